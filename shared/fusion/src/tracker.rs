@@ -1,0 +1,421 @@
+//! The tracker: one scheduler step of the paper's framework (Methods, "Tracking and Fusion
+//! Framework", figure "Proposed tracking and fusion framework").
+//!
+//! A step, at stamp t_k:
+//! 1. **predict** every track to t_k with the CTRV EKF and count a miss;
+//! 2. **associate and update**, per the fusion policy:
+//!    - *sequential* (SEKF, and the single-sensor EKFs): batches in configured sensor order; each
+//!      batch is gated and assigned against the current estimates, assigned tracks get one EKF
+//!      update each, and the batch's unassigned detections start tentative tracks that later
+//!      batches of the same step can already update;
+//!    - *averaged* (AEKF): every batch is gated and assigned against the *predicted* estimates;
+//!      each track's assigned measurements are merged (`R̄`, `z̄`) and applied as one update (a
+//!      single measurement is applied as it is). Unassigned detections are then taken batch by
+//!      batch in sensor order: those that gate with a track born earlier in this step update it,
+//!      the rest start tracks;
+//! 3. **manage**: an updated track gets hits+1 and misses = 0, and is confirmed once hits ≥
+//!    `confirm_hits`; a track whose misses exceed `max_misses` is deleted;
+//! 4. **output** the confirmed tracks, in id order.
+//!
+//! All detections of a step are treated as observed at t_k (the paper predicts to the radar
+//! time step and associates there). Batches are taken in the order (configured sensor order,
+//! batch stamp, position in the input slice), never in arrival order.
+//!
+//! [`Tracker::new`] allocates every buffer; [`Tracker::step`] allocates nothing once the
+//! association pair buffer has reached its peak (see [`crate::association`]).
+
+use nalgebra::Vector2;
+use roadfuse_wire::{Detection, TrackStatus};
+use thiserror::Error;
+
+use crate::association::Associator;
+use crate::config::{ConfigErrors, SensorConfig, TrackerConfig};
+use crate::ekf::Estimate;
+use crate::policy::{FusionPolicy, InfoSum};
+use crate::track::{Track, initial_estimate, measurement_cov};
+
+/// The detections of one sensor frame handed to a step.
+#[derive(Debug, Clone, Copy)]
+pub struct SensorBatch<'a> {
+    /// Configured id of the sensor.
+    pub sensor_id: u16,
+    /// The frame's sample time, ns (orders batches of one sensor within a step).
+    pub stamp_ns: i64,
+    /// The detections, in the radar-centric ENU frame.
+    pub detections: &'a [Detection],
+}
+
+/// A step the tracker refused; its state is unchanged.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum StepError {
+    /// The step stamp is earlier than the previous one.
+    #[error("step stamp {stamp_ns} ns is before the previous step at {last_ns} ns")]
+    StampRegressed {
+        /// Refused stamp.
+        stamp_ns: i64,
+        /// Previous step's stamp.
+        last_ns: i64,
+    },
+    /// A batch names a sensor that is not configured.
+    #[error("batch {index} is from sensor id {sensor_id}, which is not configured")]
+    UnknownSensor {
+        /// Position of the batch in the input slice.
+        index: usize,
+        /// Its sensor id.
+        sensor_id: u16,
+    },
+    /// More batches than `max_batches_per_step`.
+    #[error("{count} batches in one step exceed the limit of {max}")]
+    TooManyBatches {
+        /// Batches given.
+        count: usize,
+        /// The configured limit.
+        max: usize,
+    },
+}
+
+/// Counters since construction (for operators and tests).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrackerStats {
+    /// Steps completed.
+    pub steps: u64,
+    /// Tracks started.
+    pub births: u64,
+    /// Births refused because the track table was full.
+    pub births_dropped: u64,
+    /// Tracks deleted after too many misses.
+    pub deletions: u64,
+    /// EKF updates applied.
+    pub updates: u64,
+    /// Updates skipped because the algebra failed (singular or non-finite).
+    pub update_failures: u64,
+    /// Detections skipped because a field was invalid (see `Detection::validate`).
+    pub detections_invalid: u64,
+    /// Detections beyond `max_detections_per_batch`, dropped.
+    pub detections_over_capacity: u64,
+    /// Batches of sensors the method does not use, ignored.
+    pub batches_ignored: u64,
+}
+
+/// Per-track scratch of one step.
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    updated: bool,
+    info: InfoSum,
+}
+
+/// The multi-sensor tracker.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    cfg: TrackerConfig,
+    tracks: Vec<Track>,
+    output: Vec<Track>,
+    slots: Vec<Slot>,
+    /// (sensor rank, stamp, slice index) of the batches of this step.
+    order: Vec<(usize, i64, usize)>,
+    /// AEKF: unassigned (batch index, detection index) pairs awaiting the birth pass.
+    pending: Vec<(usize, usize)>,
+    /// Detection indices of the current candidate list.
+    cand: Vec<usize>,
+    assoc: Associator,
+    next_id: u64,
+    last_stamp_ns: Option<i64>,
+    stats: TrackerStats,
+}
+
+impl Tracker {
+    /// Validates `cfg` and allocates every buffer the steps will use.
+    pub fn new(cfg: TrackerConfig) -> Result<Self, ConfigErrors> {
+        cfg.validate()?;
+        let l = cfg.limits;
+        let max_dets = l.max_detections_per_batch;
+        Ok(Self {
+            tracks: Vec::with_capacity(l.max_tracks),
+            output: Vec::with_capacity(l.max_tracks),
+            slots: vec![Slot::default(); l.max_tracks],
+            order: Vec::with_capacity(l.max_batches_per_step),
+            pending: Vec::with_capacity(l.max_batches_per_step * max_dets),
+            cand: Vec::with_capacity(max_dets),
+            assoc: Associator::with_capacity(l.max_tracks, max_dets),
+            next_id: 1,
+            last_stamp_ns: None,
+            stats: TrackerStats::default(),
+            cfg,
+        })
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    /// Counters since construction.
+    pub fn stats(&self) -> TrackerStats {
+        self.stats
+    }
+
+    /// Every live track, tentative ones included, in id order.
+    pub fn all_tracks(&self) -> &[Track] {
+        &self.tracks
+    }
+
+    /// The confirmed tracks after the last step, in id order.
+    pub fn confirmed(&self) -> &[Track] {
+        &self.output
+    }
+
+    /// Stamp of the last completed step.
+    pub fn last_stamp_ns(&self) -> Option<i64> {
+        self.last_stamp_ns
+    }
+
+    /// Runs one step at `stamp_ns` with the given batches and returns the confirmed tracks.
+    /// Same inputs in the same state give bit-identical outputs. On error nothing changes.
+    pub fn step(
+        &mut self,
+        stamp_ns: i64,
+        batches: &[SensorBatch<'_>],
+    ) -> Result<&[Track], StepError> {
+        if let Some(last_ns) = self.last_stamp_ns
+            && stamp_ns < last_ns
+        {
+            return Err(StepError::StampRegressed { stamp_ns, last_ns });
+        }
+        let max = self.cfg.limits.max_batches_per_step;
+        if batches.len() > max {
+            return Err(StepError::TooManyBatches {
+                count: batches.len(),
+                max,
+            });
+        }
+        self.order.clear();
+        for (index, b) in batches.iter().enumerate() {
+            let Some(rank) = self.cfg.sensors.iter().position(|s| s.id == b.sensor_id) else {
+                self.order.clear();
+                return Err(StepError::UnknownSensor {
+                    index,
+                    sensor_id: b.sensor_id,
+                });
+            };
+            if self.cfg.sensors[rank].enabled {
+                self.order.push((rank, b.stamp_ns, index));
+            } else {
+                self.stats.batches_ignored += 1;
+            }
+        }
+        self.order.sort_unstable();
+
+        // 1. Predict (paper: "all existing tracks are first propagated ... and their
+        //    missed-observation counters are incremented").
+        let dt_s = self.last_stamp_ns.map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
+        for t in &mut self.tracks {
+            t.estimate.predict(dt_s, self.cfg.noise);
+            t.misses = t.misses.saturating_add(1);
+        }
+        self.slots[..self.tracks.len()].fill(Slot::default());
+
+        // 2. Associate and update.
+        match self.cfg.policy {
+            FusionPolicy::Sequential => {
+                for k in 0..self.order.len() {
+                    let b = batches[self.order[k].2];
+                    let rank = self.order[k].0;
+                    self.candidates(b.detections);
+                    self.sequential_pass(stamp_ns, rank, b.detections, 0);
+                }
+            }
+            FusionPolicy::Averaged => self.averaged(stamp_ns, batches),
+        }
+
+        // 3. Manage.
+        let confirm = self.cfg.limits.confirm_hits;
+        for (t, slot) in self.tracks.iter_mut().zip(&self.slots) {
+            if slot.updated {
+                t.hits = t.hits.saturating_add(1);
+                t.misses = 0;
+                if t.hits >= confirm {
+                    t.status = TrackStatus::Confirmed;
+                }
+            }
+        }
+        let max_misses = self.cfg.limits.max_misses;
+        let before = self.tracks.len();
+        self.tracks.retain(|t| t.misses <= max_misses);
+        self.stats.deletions += (before - self.tracks.len()) as u64;
+
+        // 4. Output.
+        self.output.clear();
+        self.output.extend(
+            self.tracks
+                .iter()
+                .filter(|t| t.status == TrackStatus::Confirmed)
+                .copied(),
+        );
+        self.last_stamp_ns = Some(stamp_ns);
+        self.stats.steps += 1;
+        Ok(&self.output)
+    }
+
+    /// The usable detections of a batch: capped at the limit, invalid ones skipped. Fills
+    /// `self.cand` with their indices.
+    fn candidates(&mut self, dets: &[Detection]) {
+        let cap = self.cfg.limits.max_detections_per_batch;
+        if dets.len() > cap {
+            self.stats.detections_over_capacity += (dets.len() - cap) as u64;
+        }
+        self.cand.clear();
+        for (j, d) in dets.iter().enumerate().take(cap) {
+            if d.validate().is_ok() {
+                self.cand.push(j);
+            } else {
+                self.stats.detections_invalid += 1;
+            }
+        }
+    }
+
+    /// Gates, assigns and updates one batch against the tracks from `first_track` on (all tracks
+    /// for SEKF; the newborn ones for the AEKF birth pass), then starts tracks from what is left.
+    /// The detections considered are `dets[j]` for `j` in `self.cand`.
+    fn sequential_pass(&mut self, stamp_ns: i64, rank: usize, dets: &[Detection], first_track: usize) {
+        let Self {
+            cfg,
+            tracks,
+            slots,
+            cand,
+            assoc,
+            stats,
+            ..
+        } = self;
+        let sensor = &cfg.sensors[rank];
+        let live = &tracks[first_track..];
+        let assigned = assoc.assign(
+            live.len(),
+            |i| live[i].id,
+            cand.len(),
+            cfg.gate,
+            |i, j| gate_d2(&live[i].estimate, &dets[cand[j]], sensor),
+        );
+        for a in assigned {
+            let ti = first_track + a.track as usize;
+            let d = &dets[cand[a.det as usize]];
+            let z = Vector2::new(d.x_m, d.y_m);
+            let r = measurement_cov(d, sensor.sigma_m);
+            match tracks[ti].estimate.update(&z, &r) {
+                Ok(()) => {
+                    slots[ti].updated = true;
+                    stats.updates += 1;
+                }
+                Err(_) => stats.update_failures += 1,
+            }
+        }
+        for k in 0..self.cand.len() {
+            if !self.assoc.det_assigned(k) {
+                let d = dets[self.cand[k]];
+                self.birth(stamp_ns, rank, &d);
+            }
+        }
+    }
+
+    /// The AEKF step: associate all batches against the predicted estimates, merge and update,
+    /// then the birth pass.
+    fn averaged(&mut self, stamp_ns: i64, batches: &[SensorBatch<'_>]) {
+        let n_existing = self.tracks.len();
+        self.pending.clear();
+        for k in 0..self.order.len() {
+            let (rank, _, index) = self.order[k];
+            let dets = batches[index].detections;
+            self.candidates(dets);
+            let Self {
+                cfg,
+                tracks,
+                slots,
+                cand,
+                assoc,
+                pending,
+                stats,
+                ..
+            } = self;
+            let sensor = &cfg.sensors[rank];
+            let assigned = assoc.assign(
+                n_existing,
+                |i| tracks[i].id,
+                cand.len(),
+                cfg.gate,
+                |i, j| gate_d2(&tracks[i].estimate, &dets[cand[j]], sensor),
+            );
+            for a in assigned {
+                let d = &dets[cand[a.det as usize]];
+                let z = Vector2::new(d.x_m, d.y_m);
+                let r = measurement_cov(d, sensor.sigma_m);
+                if slots[a.track as usize].info.add(&z, &r).is_err() {
+                    stats.update_failures += 1;
+                }
+            }
+            for (c, &j) in cand.iter().enumerate() {
+                if !assoc.det_assigned(c) {
+                    pending.push((k, j));
+                }
+            }
+        }
+        for (t, slot) in self.tracks.iter_mut().zip(self.slots.iter_mut()) {
+            let Some(fused) = slot.info.fused() else {
+                continue;
+            };
+            match fused.and_then(|(z, r)| t.estimate.update(&z, &r)) {
+                Ok(()) => {
+                    slot.updated = true;
+                    self.stats.updates += 1;
+                }
+                Err(_) => self.stats.update_failures += 1,
+            }
+        }
+        // Birth pass: per batch in order, the unassigned detections meet the tracks born so far.
+        let mut p = 0;
+        while p < self.pending.len() {
+            let k = self.pending[p].0;
+            self.cand.clear();
+            while p < self.pending.len() && self.pending[p].0 == k {
+                self.cand.push(self.pending[p].1);
+                p += 1;
+            }
+            let (rank, _, index) = self.order[k];
+            self.sequential_pass(stamp_ns, rank, batches[index].detections, n_existing);
+        }
+    }
+
+    /// Starts a tentative track from `det` if the sensor may and the table has room.
+    fn birth(&mut self, stamp_ns: i64, rank: usize, det: &Detection) {
+        let sensor = &self.cfg.sensors[rank];
+        if !sensor.can_start_tracks {
+            return;
+        }
+        if self.tracks.len() >= self.cfg.limits.max_tracks {
+            self.stats.births_dropped += 1;
+            return;
+        }
+        let i = self.tracks.len();
+        self.tracks.push(Track {
+            id: self.next_id,
+            status: TrackStatus::Tentative,
+            hits: 0,
+            misses: 0,
+            estimate: initial_estimate(det, sensor, &self.cfg.init),
+            born_sensor: sensor.id,
+            born_ns: stamp_ns,
+        });
+        // The birth detection is this step's association: hits becomes 1 in the manage phase.
+        self.slots[i] = Slot {
+            updated: true,
+            info: InfoSum::default(),
+        };
+        self.next_id += 1;
+        self.stats.births += 1;
+    }
+}
+
+/// `d²` of a detection against a track estimate (`None` if `S` is singular).
+fn gate_d2(e: &Estimate, d: &Detection, sensor: &SensorConfig) -> Option<f64> {
+    let z = Vector2::new(d.x_m, d.y_m);
+    let r = measurement_cov(d, sensor.sigma_m);
+    e.innovation(&z, &r).ok().map(|inn| inn.d2())
+}

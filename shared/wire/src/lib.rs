@@ -1,0 +1,30 @@
+//! The wire contract between roadfuse processes (DESIGN §4).
+//!
+//! This crate owns the fixed-size `#[repr(C)]` samples that travel zero-copy over iceoryx2
+//! publish/subscribe ([`DetectionFrame`], [`TrackFrame`]), their validation, the hierarchical
+//! service names, and the service settings. Both ends of a service call the same
+//! [`services`] functions, because iceoryx2 refuses to open a service whose settings differ from
+//! the ones it was created with: defining them once here is what keeps publisher and subscriber
+//! in agreement.
+//!
+//! Samples hold no pointers and no heap data; every field is plain old data for which the
+//! all-zero bit pattern is valid, which is what makes [`DetectionFrame::init_in_place`] sound.
+
+pub mod detection;
+pub mod error;
+pub mod services;
+pub mod track;
+
+pub use detection::{Detection, DetectionFrame, FrameHeader, MAX_DETECTIONS};
+pub use error::WireError;
+pub use track::{MAX_TRACKS, TrackFrame, TrackFrameHeader, TrackState, TrackStatus};
+
+/// Layout version of every sample in this crate. Bumped together with the `type_name` suffix
+/// whenever a field changes, so that a process built against another layout fails loudly when
+/// it opens the service instead of misreading bytes.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Frame flag: the sensor has published its last frame (replay end-of-stream).
+pub const FLAG_END_OF_STREAM: u16 = 1 << 0;
+/// Frame flag: the driver detected a gap in its input (dropped scans) before this frame.
+pub const FLAG_INPUT_GAP: u16 = 1 << 1;

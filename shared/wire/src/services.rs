@@ -1,0 +1,174 @@
+//! Service names and settings, defined once for every publisher and subscriber (DESIGN §4).
+//!
+//! Names are hierarchical: `roadfuse/<site>/sensors/<sensor>/detections`, `roadfuse/<site>/tracks`,
+//! `roadfuse/<site>/stats`. Settings are constants here and applied by [`open_detections`] and
+//! [`open_tracks`]; iceoryx2 refuses to open an existing service with incompatible settings, so
+//! both sides must come through these functions.
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+
+use crate::{DetectionFrame, TrackFrame, WireError};
+
+/// The publish/subscribe settings of one service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubSubSettings {
+    /// Publishers allowed at once.
+    pub max_publishers: usize,
+    /// Subscribers allowed at once.
+    pub max_subscribers: usize,
+    /// Nodes allowed to hold the service open.
+    pub max_nodes: usize,
+    /// Samples a subscriber may have queued before back-pressure (or overflow) applies.
+    pub subscriber_max_buffer_size: usize,
+    /// Samples a late-joining subscriber receives from the past.
+    pub history_size: usize,
+    /// `true`: a full subscriber queue drops its oldest sample; `false`: the publisher sees
+    /// back-pressure, so nothing is lost (replay mode relies on this for detections).
+    pub safe_overflow: bool,
+}
+
+/// Detection services: one driver publishes, the tracker (plus optional recorders) subscribe.
+/// No overflow: replay is lossless by back-pressure (DESIGN §5).
+pub const DETECTIONS: PubSubSettings = PubSubSettings {
+    max_publishers: 1,
+    max_subscribers: 4,
+    max_nodes: 8,
+    subscriber_max_buffer_size: 64,
+    history_size: 0,
+    safe_overflow: false,
+};
+
+/// The tracks service: the tracker publishes, probes and viewers subscribe. A slow viewer must
+/// never stall the tracker, so its queue overflows (the tracker's own track log is lossless).
+pub const TRACKS: PubSubSettings = PubSubSettings {
+    max_publishers: 1,
+    max_subscribers: 8,
+    max_nodes: 16,
+    subscriber_max_buffer_size: 16,
+    history_size: 1,
+    safe_overflow: true,
+};
+
+/// Checks a site or sensor name for use as a service-name segment.
+pub fn check_segment(what: &'static str, name: &str) -> Result<(), WireError> {
+    let ok = (1..=64).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(WireError::BadName {
+            what,
+            name: name.to_owned(),
+        })
+    }
+}
+
+/// `roadfuse/<site>/sensors/<sensor>/detections`
+pub fn detections_name(site: &str, sensor: &str) -> Result<String, WireError> {
+    check_segment("site", site)?;
+    check_segment("sensor", sensor)?;
+    Ok(format!("roadfuse/{site}/sensors/{sensor}/detections"))
+}
+
+/// `roadfuse/<site>/tracks`
+pub fn tracks_name(site: &str) -> Result<String, WireError> {
+    check_segment("site", site)?;
+    Ok(format!("roadfuse/{site}/tracks"))
+}
+
+/// `roadfuse/<site>/stats`
+pub fn stats_name(site: &str) -> Result<String, WireError> {
+    check_segment("site", site)?;
+    Ok(format!("roadfuse/{site}/stats"))
+}
+
+fn open<S: Service, T: core::fmt::Debug + ZeroCopySend>(
+    node: &Node<S>,
+    name: String,
+    settings: PubSubSettings,
+) -> Result<PortFactory<S, T, ()>, WireError> {
+    let service_name = ServiceName::new(&name).map_err(|e| WireError::Service {
+        service: name.clone(),
+        reason: format!("{e:?}"),
+    })?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .max_publishers(settings.max_publishers)
+        .max_subscribers(settings.max_subscribers)
+        .max_nodes(settings.max_nodes)
+        .subscriber_max_buffer_size(settings.subscriber_max_buffer_size)
+        .history_size(settings.history_size)
+        .enable_safe_overflow(settings.safe_overflow)
+        .open_or_create()
+        .map_err(|e| WireError::Service {
+            service: name,
+            reason: format!("{e:?}"),
+        })
+}
+
+/// Opens (or creates) a sensor's detections service with the [`DETECTIONS`] settings.
+pub fn open_detections<S: Service>(
+    node: &Node<S>,
+    site: &str,
+    sensor: &str,
+) -> Result<PortFactory<S, DetectionFrame, ()>, WireError> {
+    open(node, detections_name(site, sensor)?, DETECTIONS)
+}
+
+/// Opens (or creates) the site's tracks service with the [`TRACKS`] settings.
+pub fn open_tracks<S: Service>(
+    node: &Node<S>,
+    site: &str,
+) -> Result<PortFactory<S, TrackFrame, ()>, WireError> {
+    open(node, tracks_name(site)?, TRACKS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_hierarchical_and_checked() {
+        assert_eq!(
+            detections_name("helsinki-1", "radar").as_deref(),
+            Ok("roadfuse/helsinki-1/sensors/radar/detections")
+        );
+        assert_eq!(tracks_name("s").as_deref(), Ok("roadfuse/s/tracks"));
+        assert_eq!(stats_name("s").as_deref(), Ok("roadfuse/s/stats"));
+        assert!(matches!(
+            detections_name("a/b", "radar"),
+            Err(WireError::BadName { what: "site", .. })
+        ));
+        assert!(matches!(
+            detections_name("a", ""),
+            Err(WireError::BadName { what: "sensor", .. })
+        ));
+        assert!(check_segment("sensor", &"x".repeat(65)).is_err());
+    }
+
+    #[test]
+    fn both_sides_open_the_same_service_in_process() {
+        // A process-local service type: no shared memory files, nothing left behind.
+        let node = NodeBuilder::new()
+            .create::<local::Service>()
+            .expect("local node");
+        let a = open_detections(&node, "wiretest", "radar").expect("create");
+        let b = open_detections(&node, "wiretest", "radar").expect("open with same settings");
+        let publisher = a.publisher_builder().create().expect("publisher");
+        let subscriber = b.subscriber_builder().create().expect("subscriber");
+        let mut sample = publisher.loan_uninit().expect("loan");
+        let frame = DetectionFrame::init_in_place(sample.payload_mut(), 3, 9, 1_000);
+        frame
+            .push(crate::Detection::at(4.0, 5.0))
+            .expect("valid detection");
+        // SAFETY: `init_in_place` initialised the whole payload.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().expect("send");
+        let got = subscriber.receive().expect("receive").expect("a sample");
+        assert_eq!(got.payload().header.sequence, 9);
+        assert_eq!(got.payload().detections(), &[crate::Detection::at(4.0, 5.0)]);
+    }
+}
