@@ -1,0 +1,341 @@
+//! Behaviour of `Tracker::step` through its public API: the fusion policies against explicit
+//! EKF updates, the track lifecycle, the gate, ordering and determinism.
+
+use nalgebra::{Matrix2, Vector2};
+use roadfuse_fusion::config::{Method, bundled};
+use roadfuse_fusion::ctrv::{PX, PY, V, YAW};
+use roadfuse_fusion::synthetic::{Scene, SceneConfig};
+use roadfuse_fusion::{SensorBatch, StepError, Tracker, TrackerConfig};
+use roadfuse_wire::{Detection, TrackStatus};
+
+const RADAR: u16 = 1;
+const LIDAR: u16 = 2;
+const DT_NS: i64 = 100_000_000;
+
+fn cfg(method: Method) -> TrackerConfig {
+    bundled::tracker_config(method, "full").expect("shipped config is valid")
+}
+
+fn batch(sensor_id: u16, stamp_ns: i64, detections: &[Detection]) -> SensorBatch<'_> {
+    SensorBatch {
+        sensor_id,
+        stamp_ns,
+        detections,
+    }
+}
+
+/// One track born from a LiDAR detection at the origin, then one step with a radar and a LiDAR
+/// detection. Returns the tracker and the track's estimate just before the second step.
+fn born_then(method: Method, zr: [f64; 2], zl: [f64; 2]) -> (Tracker, roadfuse_fusion::ekf::Estimate) {
+    let mut t = Tracker::new(cfg(method)).expect("valid");
+    t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("step 0");
+    assert_eq!(t.all_tracks().len(), 1);
+    let before = t.all_tracks()[0].estimate;
+    let r = [Detection::at(zr[0], zr[1])];
+    let l = [Detection::at(zl[0], zl[1])];
+    // Slice order deliberately lidar first: the tracker must still apply radar first.
+    t.step(DT_NS, &[batch(LIDAR, DT_NS, &l), batch(RADAR, DT_NS, &r)])
+        .expect("step 1");
+    (t, before)
+}
+
+#[test]
+fn sekf_equals_two_explicit_sequential_updates_radar_first() {
+    let c = cfg(Method::Sekf);
+    let (sr, sl) = (c.sensors[0].sigma_m, c.sensors[1].sigma_m);
+    assert_eq!((sr, sl), (9.0, 0.4), "paper SEKF table");
+    let (t, mut e) = born_then(Method::Sekf, [1.0, 0.2], [0.9, 0.1]);
+    e.predict(0.1, c.noise);
+    let mut reversed = e;
+    e.update(&Vector2::new(1.0, 0.2), &(Matrix2::identity() * sr * sr))
+        .expect("radar");
+    e.update(&Vector2::new(0.9, 0.1), &(Matrix2::identity() * sl * sl))
+        .expect("lidar");
+    let got = t.all_tracks()[0];
+    assert_eq!(got.estimate, e, "bit-identical to radar-then-lidar updates");
+    assert_eq!(t.all_tracks().len(), 1, "both detections were associated");
+    assert_eq!((got.hits, got.misses), (2, 0));
+    // The order matters (the test would catch a lidar-first implementation).
+    reversed
+        .update(&Vector2::new(0.9, 0.1), &(Matrix2::identity() * sl * sl))
+        .expect("lidar");
+    reversed
+        .update(&Vector2::new(1.0, 0.2), &(Matrix2::identity() * sr * sr))
+        .expect("radar");
+    assert_ne!(got.estimate, reversed);
+}
+
+#[test]
+fn aekf_applies_one_update_with_the_information_average() {
+    let c = cfg(Method::Aekf);
+    let (sr, sl) = (c.sensors[0].sigma_m, c.sensors[1].sigma_m);
+    assert_eq!((sr, sl), (9.0, 0.5), "paper AEKF table");
+    let (t, mut e) = born_then(Method::Aekf, [1.0, 0.2], [0.9, 0.1]);
+    // R̄ = (1/81 + 1/0.25)⁻¹ I = (81·0.25 / (0.25 + 81)) I; z̄ = (0.25 z_r + 81 z_l) / 81.25.
+    let r_bar = 81.0 * 0.25 / 81.25;
+    let z_bar = Vector2::new(
+        (0.25 * 1.0 + 81.0 * 0.9) / 81.25,
+        (0.25 * 0.2 + 81.0 * 0.1) / 81.25,
+    );
+    e.predict(0.1, c.noise);
+    e.update(&z_bar, &(Matrix2::identity() * r_bar))
+        .expect("fused");
+    let got = t.all_tracks()[0].estimate;
+    assert!((got.x - e.x).norm() < 1e-12, "{} vs {}", got.x, e.x);
+    assert!((got.p - e.p).norm() < 1e-12);
+    assert_eq!(t.all_tracks()[0].hits, 2);
+    assert_eq!(t.stats().updates, 1, "one fused update, not two");
+}
+
+#[test]
+fn aekf_with_a_single_sensor_is_the_plain_update() {
+    let c = cfg(Method::Aekf);
+    let mut t = Tracker::new(c.clone()).expect("valid");
+    t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("step 0");
+    let mut e = t.all_tracks()[0].estimate;
+    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(0.5, -0.2)])])
+        .expect("step 1");
+    e.predict(0.1, c.noise);
+    e.update(&Vector2::new(0.5, -0.2), &(Matrix2::identity() * 0.25))
+        .expect("lidar");
+    assert_eq!(t.all_tracks()[0].estimate, e);
+}
+
+#[test]
+fn aekf_second_sensor_updates_a_track_born_in_the_same_step() {
+    // No tracks yet: radar and LiDAR see the same new vehicle. The LiDAR detection must update
+    // the radar-born track rather than start a duplicate.
+    let mut t = Tracker::new(cfg(Method::Aekf)).expect("valid");
+    t.step(
+        0,
+        &[
+            batch(RADAR, 0, &[Detection::at(10.0, 0.0)]),
+            batch(LIDAR, 0, &[Detection::at(10.5, 0.3)]),
+        ],
+    )
+    .expect("step");
+    assert_eq!(t.all_tracks().len(), 1);
+    assert_eq!(t.all_tracks()[0].born_sensor, RADAR);
+    assert_eq!(t.all_tracks()[0].hits, 1, "one step, one hit");
+}
+
+#[test]
+fn prediction_only_when_nothing_associates() {
+    let c = cfg(Method::Lidar);
+    let mut t = Tracker::new(c.clone()).expect("valid");
+    t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("step 0");
+    let mut e = t.all_tracks()[0].estimate;
+    t.step(DT_NS, &[]).expect("empty step");
+    e.predict(0.1, c.noise);
+    let got = t.all_tracks()[0];
+    assert_eq!(got.estimate, e);
+    assert_eq!((got.hits, got.misses), (1, 1));
+}
+
+#[test]
+fn the_gate_separates_update_from_birth() {
+    // LiDAR-only, γ = 24, σ_l = 0.5. After one 0.1 s step the predicted position variance is
+    // 0.25 + 100·0.1² (unknown speed prior) + tiny Q ≈ 1.25, so S ≈ 1.5 per axis and
+    // d² = dx²/1.5: a detection 5 m away (d² ≈ 16.7) is inside, 7 m away (d² ≈ 32.7) outside.
+    for (dx, inside) in [(5.0, true), (7.0, false)] {
+        let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
+        t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
+            .expect("step 0");
+        t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(dx, 0.0)])])
+            .expect("step 1");
+        let n = t.all_tracks().len();
+        assert_eq!(n, if inside { 1 } else { 2 }, "dx = {dx}");
+    }
+}
+
+#[test]
+fn one_detection_updates_at_most_one_track_and_vice_versa() {
+    let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
+    let two = [Detection::at(0.0, 0.0), Detection::at(3.0, 0.0)];
+    t.step(0, &[batch(LIDAR, 0, &two)]).expect("step 0");
+    assert_eq!(t.all_tracks().len(), 2);
+    // One detection halfway: exactly one track gets it (the nearer; ties → lower id).
+    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(1.5, 0.0)])])
+        .expect("step 1");
+    let hits: Vec<_> = t.all_tracks().iter().map(|k| (k.id, k.hits)).collect();
+    assert_eq!(hits, [(1, 2), (2, 1)], "tie broken by lower track id");
+    // Two detections both nearest to track 1: track 1 takes the closer, the other starts a track
+    // or goes to track 2 — never two updates of one track.
+    let near = [Detection::at(0.2, 0.0), Detection::at(0.1, 0.0)];
+    t.step(2 * DT_NS, &[batch(LIDAR, 2 * DT_NS, &near)])
+        .expect("step 2");
+    let t1 = t.all_tracks()[0];
+    assert_eq!(t1.hits, 3);
+}
+
+#[test]
+fn lifecycle_birth_confirmation_and_deletion_after_51_misses() {
+    let mut c = cfg(Method::Lidar);
+    c.limits.confirm_hits = 3;
+    let mut t = Tracker::new(c).expect("valid");
+    let d = [Detection::at(0.0, 0.0)];
+    for k in 0..3 {
+        let out = t.step(k * DT_NS, &[batch(LIDAR, k * DT_NS, &d)]).expect("step");
+        let confirmed = !out.is_empty();
+        assert_eq!(confirmed, k == 2, "confirmed only at the third hit (k = {k})");
+        assert_eq!(t.all_tracks().len(), 1);
+        let want = if k == 2 { TrackStatus::Confirmed } else { TrackStatus::Tentative };
+        assert_eq!(t.all_tracks()[0].status, want);
+    }
+    // Now 50 steps without detections: still there, misses counting up to 50.
+    for m in 1..=50i64 {
+        let out = t.step((2 + m) * DT_NS, &[]).expect("step");
+        assert_eq!(out.len(), 1, "kept at {m} misses");
+        assert_eq!(out[0].misses, m as u32);
+    }
+    // The 51st consecutive miss deletes it.
+    let out = t.step(53 * DT_NS, &[]).expect("step");
+    assert!(out.is_empty());
+    assert!(t.all_tracks().is_empty());
+    assert_eq!(t.stats().deletions, 1);
+}
+
+#[test]
+fn paper_default_confirms_immediately() {
+    let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
+    let out = t.step(0, &[batch(LIDAR, 0, &[Detection::at(1.0, 1.0)])]).expect("step");
+    assert_eq!(out.len(), 1);
+    assert_eq!((out[0].id, out[0].status, out[0].hits), (1, TrackStatus::Confirmed, 1));
+}
+
+#[test]
+fn radar_born_tracks_take_speed_and_heading_only_in_range() {
+    // Shipped radar range: [0.5, 30] m/s.
+    for (speed, used) in [(0.3, false), (12.0, true), (35.0, false)] {
+        let mut t = Tracker::new(cfg(Method::Radar)).expect("valid");
+        let d = [Detection::at(5.0, 5.0).with_motion(speed, 1.0)];
+        t.step(0, &[batch(RADAR, 0, &d)]).expect("step");
+        let x = t.all_tracks()[0].estimate.x;
+        assert_eq!((x[PX], x[PY]), (5.0, 5.0));
+        if used {
+            assert_eq!((x[V], x[YAW]), (12.0, 1.0));
+        } else {
+            assert_eq!((x[V], x[YAW]), (0.0, 0.0), "speed {speed}");
+        }
+    }
+    // LiDAR detections carry no kinematics into a track even if they report motion.
+    let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
+    let d = [Detection::at(0.0, 0.0).with_motion(10.0, 1.0)];
+    t.step(0, &[batch(LIDAR, 0, &d)]).expect("step");
+    assert_eq!(t.all_tracks()[0].estimate.x[V], 0.0);
+}
+
+#[test]
+fn can_start_tracks_false_only_updates() {
+    let mut c = cfg(Method::Sekf);
+    c.sensors[0].can_start_tracks = false; // radar
+    let mut t = Tracker::new(c).expect("valid");
+    t.step(0, &[batch(RADAR, 0, &[Detection::at(0.0, 0.0)])]).expect("step");
+    assert!(t.all_tracks().is_empty());
+    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(0.0, 0.0)])]).expect("step");
+    t.step(2 * DT_NS, &[batch(RADAR, 2 * DT_NS, &[Detection::at(0.5, 0.0)])]).expect("step");
+    assert_eq!(t.all_tracks().len(), 1);
+    assert_eq!(t.all_tracks()[0].hits, 2, "the radar may still update");
+}
+
+#[test]
+fn methods_ignore_the_sensors_they_do_not_use() {
+    let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
+    t.step(0, &[batch(RADAR, 0, &[Detection::at(0.0, 0.0)])]).expect("step");
+    assert!(t.all_tracks().is_empty());
+    assert_eq!(t.stats().batches_ignored, 1);
+}
+
+#[test]
+fn refused_steps_change_nothing() {
+    let mut t = Tracker::new(cfg(Method::Sekf)).expect("valid");
+    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(0.0, 0.0)])]).expect("step");
+    let before = t.all_tracks().to_vec();
+    assert_eq!(
+        t.step(0, &[]).unwrap_err(),
+        StepError::StampRegressed {
+            stamp_ns: 0,
+            last_ns: DT_NS
+        }
+    );
+    let e = t
+        .step(2 * DT_NS, &[batch(LIDAR, 0, &[]), batch(9, 0, &[])])
+        .unwrap_err();
+    assert_eq!(e, StepError::UnknownSensor { index: 1, sensor_id: 9 });
+    assert_eq!(t.all_tracks(), &before[..]);
+    assert_eq!(t.last_stamp_ns(), Some(DT_NS));
+    assert_eq!(t.stats().steps, 1);
+}
+
+#[test]
+fn invalid_detections_are_skipped_and_counted() {
+    let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
+    let d = [
+        Detection::at(f64::NAN, 0.0),
+        Detection::at(1.0, 1.0),
+        Detection::at(0.0, 0.0).with_covariance(1.0, 2.0, 1.0),
+    ];
+    t.step(0, &[batch(LIDAR, 0, &d)]).expect("step");
+    assert_eq!(t.all_tracks().len(), 1);
+    assert_eq!(t.stats().detections_invalid, 2);
+}
+
+fn run_scene(method: Method, steps: usize, reverse_batches: bool) -> Vec<Vec<roadfuse_wire::TrackState>> {
+    let mut scene = Scene::new(SceneConfig::paper_like(12, 99));
+    let mut t = Tracker::new(cfg(method)).expect("valid");
+    let (mut r, mut l) = (Vec::new(), Vec::new());
+    let mut out = Vec::new();
+    for _ in 0..steps {
+        let stamp = scene.observe_and_advance(&mut r, &mut l);
+        let mut b = vec![batch(RADAR, stamp, &r), batch(LIDAR, stamp, &l)];
+        if reverse_batches {
+            b.reverse();
+        }
+        let tracks = t.step(stamp, &b).expect("step");
+        out.push(tracks.iter().map(|k| k.to_wire()).collect());
+    }
+    out
+}
+
+#[test]
+fn same_inputs_give_bit_identical_outputs_whatever_the_slice_order() {
+    for method in Method::ALL {
+        let a = run_scene(method, 120, false);
+        let b = run_scene(method, 120, false);
+        let c = run_scene(method, 120, true);
+        assert_eq!(a, b, "{method}: repeat");
+        assert_eq!(a, c, "{method}: batch slice order must not matter");
+        assert!(a.last().is_some_and(|x| !x.is_empty()), "{method}: tracks exist");
+    }
+}
+
+#[test]
+fn fusion_tracks_the_synthetic_targets() {
+    // A sanity check of the whole loop: with LiDAR at σ 0.3 m, every target has a confirmed
+    // track within 1 m after 10 s.
+    for method in [Method::Lidar, Method::Sekf, Method::Aekf] {
+        let mut scene = Scene::new(SceneConfig::paper_like(12, 5));
+        let mut t = Tracker::new(cfg(method)).expect("valid");
+        let (mut r, mut l) = (Vec::new(), Vec::new());
+        for _ in 0..100 {
+            let stamp = scene.observe_and_advance(&mut r, &mut l);
+            t.step(stamp, &[batch(RADAR, stamp, &r), batch(LIDAR, stamp, &l)])
+                .expect("step");
+        }
+        // Truth has advanced one step past the last observation; predict the tracks to it.
+        for truth in scene.truth() {
+            let best = t
+                .confirmed()
+                .iter()
+                .map(|k| {
+                    let x = roadfuse_fusion::ctrv::predict_state(&k.estimate.x, 0.1);
+                    ((x[0] - truth.x_m).powi(2) + (x[1] - truth.y_m).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 1.0, "{method}: nearest track {best} m from a target");
+        }
+    }
+}
