@@ -1,1 +1,103 @@
-fn main() {}
+//! Criterion bench of `Tracker::step` for (tracks, detections per sensor) in {(8,8), (32,32),
+//! (128,128), (512,512)}, two sensors, SEKF and AEKF, on the shared synthetic scene with the
+//! paper's full-rate tune.
+//!
+//! Each measured step continues a real track history: a tracker warmed up on the scene is
+//! cloned (untimed) and then stepped through the following frames (timed), so every timed step
+//! is a steady-state step with `n` live tracks and `n` detections from each sensor.
+//!
+//! Run: `cargo bench --bench tracker_step`.
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use roadfuse_fusion::config::{Method, bundled};
+use roadfuse_fusion::synthetic::{Scene, SceneConfig};
+use roadfuse_fusion::{SensorBatch, Tracker};
+use roadfuse_wire::Detection;
+
+const WARMUP_FRAMES: usize = 30;
+const MEASURED_FRAMES: usize = 200;
+
+struct Frames {
+    data: Vec<(i64, Vec<Detection>, Vec<Detection>)>,
+}
+
+impl Frames {
+    fn new(targets: usize) -> Self {
+        let mut cfg = SceneConfig::paper_like(targets, 2026);
+        cfg.radar.detection_prob = 1.0;
+        cfg.radar.clutter_per_frame = 0;
+        cfg.lidar.detection_prob = 1.0;
+        let mut scene = Scene::new(cfg);
+        let data = (0..WARMUP_FRAMES + MEASURED_FRAMES)
+            .map(|_| {
+                let (mut r, mut l) = (Vec::new(), Vec::new());
+                let stamp = scene.observe_and_advance(&mut r, &mut l);
+                (stamp, r, l)
+            })
+            .collect();
+        Self { data }
+    }
+
+    fn step(&self, tracker: &mut Tracker, k: usize) -> usize {
+        let (stamp, r, l) = &self.data[k];
+        let batches = [
+            SensorBatch {
+                sensor_id: 1,
+                stamp_ns: *stamp,
+                detections: r,
+            },
+            SensorBatch {
+                sensor_id: 2,
+                stamp_ns: *stamp,
+                detections: l,
+            },
+        ];
+        tracker.step(*stamp, &batches).map_or(0, <[_]>::len)
+    }
+}
+
+fn bench_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("tracker_step");
+    group.measurement_time(Duration::from_secs(4));
+    for n in [8usize, 32, 128, 512] {
+        let frames = Frames::new(n);
+        for method in [Method::Sekf, Method::Aekf] {
+            let mut cfg = bundled::tracker_config(method, "full").expect("shipped config");
+            cfg.limits.max_tracks = cfg.limits.max_tracks.max(4 * n);
+            let mut warmed = Tracker::new(cfg).expect("valid");
+            for k in 0..WARMUP_FRAMES {
+                frames.step(&mut warmed, k);
+            }
+            assert_eq!(
+                warmed.confirmed().len(),
+                n,
+                "{method} {n}: one track per target"
+            );
+            let id = BenchmarkId::new(method.name(), format!("{n}x{n}"));
+            group.bench_function(id, |b| {
+                b.iter_custom(|iters| {
+                    let mut total = Duration::ZERO;
+                    let mut done = 0u64;
+                    while done < iters {
+                        let mut tracker = warmed.clone();
+                        let chunk = (iters - done).min(MEASURED_FRAMES as u64) as usize;
+                        let start = Instant::now();
+                        for k in WARMUP_FRAMES..WARMUP_FRAMES + chunk {
+                            black_box(frames.step(&mut tracker, k));
+                        }
+                        total += start.elapsed();
+                        done += chunk as u64;
+                    }
+                    total
+                });
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_step);
+criterion_main!(benches);

@@ -32,7 +32,9 @@ impl Associator {
     /// Buffers for up to `max_tracks` × `max_dets` per pass (pair buffer sized for a typical
     /// gated fraction, growing only beyond it).
     pub fn with_capacity(max_tracks: usize, max_dets: usize) -> Self {
-        let pair_cap = (max_tracks.saturating_mul(4)).max(max_dets.saturating_mul(4)).max(64);
+        let pair_cap = (max_tracks.saturating_mul(4))
+            .max(max_dets.saturating_mul(4))
+            .max(64);
         Self {
             pairs: Vec::with_capacity(pair_cap),
             assigned: Vec::with_capacity(max_tracks.min(max_dets).max(1)),
@@ -108,10 +110,16 @@ mod tests {
     fn run(table: &[&[f64]], ids: &[u64], gate: f64) -> Vec<(u32, u32)> {
         let mut a = Associator::with_capacity(8, 8);
         let n_dets = table.first().map_or(0, |r| r.len());
-        a.assign(table.len(), |i| ids[i], n_dets, gate, |i, j| Some(table[i][j]))
-            .iter()
-            .map(|p| (p.track, p.det))
-            .collect()
+        a.assign(
+            table.len(),
+            |i| ids[i],
+            n_dets,
+            gate,
+            |i, j| Some(table[i][j]),
+        )
+        .iter()
+        .map(|p| (p.track, p.det))
+        .collect()
     }
 
     #[test]

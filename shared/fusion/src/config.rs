@@ -47,7 +47,11 @@ pub struct ConfigErrors(pub Vec<ConfigError>);
 impl fmt::Display for ConfigErrors {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let n = self.0.len();
-        write!(f, "{n} configuration error{}:", if n == 1 { "" } else { "s" })?;
+        write!(
+            f,
+            "{n} configuration error{}:",
+            if n == 1 { "" } else { "s" }
+        )?;
         for e in &self.0 {
             write!(f, "\n  - {e}")?;
         }
@@ -174,17 +178,26 @@ impl SensorsFile {
         for (i, s) in self.sensor.iter().enumerate() {
             let key = |k: &str| format!("sensor[{i}].{k}");
             if roadfuse_wire::services::check_segment("sensor", &s.name).is_err() {
-                c.fail(key("name"), format!("{:?}: use 1-64 characters of [A-Za-z0-9_-]", s.name));
+                c.fail(
+                    key("name"),
+                    format!("{:?}: use 1-64 characters of [A-Za-z0-9_-]", s.name),
+                );
             }
             for (j, t) in self.sensor.iter().enumerate().take(i) {
                 if t.name == s.name {
-                    c.fail(key("name"), format!("{:?} is also used by sensor[{j}]", s.name));
+                    c.fail(
+                        key("name"),
+                        format!("{:?} is also used by sensor[{j}]", s.name),
+                    );
                 }
                 if t.id == s.id {
                     c.fail(key("id"), format!("{} is also used by sensor[{j}]", s.id));
                 }
                 if t.order == s.order {
-                    c.fail(key("order"), format!("{} is also used by sensor[{j}]", s.order));
+                    c.fail(
+                        key("order"),
+                        format!("{} is also used by sensor[{j}]", s.order),
+                    );
                 }
             }
             c.positive(key("sigma_m"), s.sigma_m, 1000.0);
@@ -291,14 +304,23 @@ impl TrackerFile {
             1,
             1 << 16,
         );
-        c.int_range("limits.max_batches_per_step", l.max_batches_per_step as u64, 1, 1024);
+        c.int_range(
+            "limits.max_batches_per_step",
+            l.max_batches_per_step as u64,
+            1,
+            1024,
+        );
         let p = &self.init;
         if let Some(v) = p.position_var_m2 {
             c.positive("init.position_var_m2", v, 1e6);
         }
         c.positive("init.speed_var_m2ps2", p.speed_var_m2ps2, 1e6);
         c.positive("init.yaw_var_rad2", p.yaw_var_rad2, 1e3);
-        c.positive("init.unknown_speed_var_m2ps2", p.unknown_speed_var_m2ps2, 1e6);
+        c.positive(
+            "init.unknown_speed_var_m2ps2",
+            p.unknown_speed_var_m2ps2,
+            1e6,
+        );
         c.positive("init.unknown_yaw_var_rad2", p.unknown_yaw_var_rad2, 1e3);
         c.positive("init.yaw_rate_var_rad2ps2", p.yaw_rate_var_rad2ps2, 1e3);
         c.finish()
@@ -486,7 +508,11 @@ impl TrackerConfig {
         }
         c.positive("gate", self.gate, 1e6);
         c.positive("noise.sigma_a_mps2", self.noise.sigma_a_mps2, 1000.0);
-        c.positive("noise.sigma_yaw_rate_radps", self.noise.sigma_yaw_rate_radps, 100.0);
+        c.positive(
+            "noise.sigma_yaw_rate_radps",
+            self.noise.sigma_yaw_rate_radps,
+            100.0,
+        );
         let mut errors = c.finish().err().map(|e| e.0).unwrap_or_default();
         let file = TrackerFile {
             limits: self.limits,
@@ -517,7 +543,10 @@ pub fn resolve(
     let mut c = Check::new(methods_origin);
     let Some(table) = methods.tune.get(tune) else {
         let known: Vec<_> = methods.tune.keys().map(String::as_str).collect();
-        c.fail(format!("tune.{tune}"), format!("no such tune; defined: {}", known.join(", ")));
+        c.fail(
+            format!("tune.{tune}"),
+            format!("no such tune; defined: {}", known.join(", ")),
+        );
         return Err(ConfigErrors(c.errors));
     };
     let Some(p) = table.get(method.name()) else {
@@ -545,7 +574,10 @@ pub fn resolve(
             };
             c.fail(
                 format!("tune.{tune}.{method}.{k}"),
-                format!("required: method {method} uses {:?} sensor {:?}", s.kind, s.name),
+                format!(
+                    "required: method {method} uses {:?} sensor {:?}",
+                    s.kind, s.name
+                ),
             );
         }
         out.push(SensorConfig {
@@ -624,7 +656,13 @@ mod tests {
             for &(method, gate, sa, sw, sr, sl) in rows {
                 let p = &m.tune[tune][method.name()];
                 assert_eq!(
-                    (p.gate, p.sigma_a_mps2, p.sigma_yaw_rate_radps, p.sigma_radar_m, p.sigma_lidar_m),
+                    (
+                        p.gate,
+                        p.sigma_a_mps2,
+                        p.sigma_yaw_rate_radps,
+                        p.sigma_radar_m,
+                        p.sigma_lidar_m
+                    ),
                     (gate, sa, sw, sr, sl),
                     "{tune}.{method}"
                 );
@@ -709,7 +747,14 @@ sigma_m = 0.5
         let text = "[limits]\nconfirm_hits = 0\nmax_tracks = 0\n[init]\nyaw_var_rad2 = -1.0\n";
         let e = TrackerFile::from_toml(text, "t.toml").unwrap_err();
         let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
-        assert_eq!(keys, ["limits.confirm_hits", "limits.max_tracks", "init.yaw_var_rad2"]);
+        assert_eq!(
+            keys,
+            [
+                "limits.confirm_hits",
+                "limits.max_tracks",
+                "init.yaw_var_rad2"
+            ]
+        );
     }
 
     #[test]
@@ -728,12 +773,27 @@ sigma_yaw_rate_radps = 0.95
 "#;
         let e = MethodsFile::from_toml(text, "m.toml").unwrap_err();
         let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
-        assert_eq!(keys, ["tune.full.kalman", "tune.full.kalman.sigma_a_mps2", "tune.full.sekf.gate"]);
+        assert_eq!(
+            keys,
+            [
+                "tune.full.kalman",
+                "tune.full.kalman.sigma_a_mps2",
+                "tune.full.sekf.gate"
+            ]
+        );
         // A valid table that lacks σ_l for a method using LiDAR fails at resolution.
         let text = "[tune.full.sekf]\ngate = 3.0\nsigma_a_mps2 = 1.0\nsigma_yaw_rate_radps = 1.0\nsigma_radar_m = 2.0\n";
         let m = MethodsFile::from_toml(text, "m.toml").expect("valid");
         let s = SensorsFile::from_toml(bundled::SENSORS_TOML, "s").expect("valid");
-        let e = resolve(&s, &TrackerFile::default(), &m, "m.toml", Method::Sekf, "full").unwrap_err();
+        let e = resolve(
+            &s,
+            &TrackerFile::default(),
+            &m,
+            "m.toml",
+            Method::Sekf,
+            "full",
+        )
+        .unwrap_err();
         assert_eq!(e.0[0].key, "tune.full.sekf.sigma_lidar_m");
     }
 }

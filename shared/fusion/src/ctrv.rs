@@ -227,7 +227,11 @@ mod tests {
         let (a, b) = (predict_state(&below, t), predict_state(&above, t));
         assert!((a - b).norm() < 1e-12, "jump {}", (a - b).norm());
         let (fa, fb) = (jacobian(&below, t), jacobian(&above, t));
-        assert!((fa - fb).norm() < 1e-12, "jacobian jump {}", (fa - fb).norm());
+        assert!(
+            (fa - fb).norm() < 1e-12,
+            "jacobian jump {}",
+            (fa - fb).norm()
+        );
         // And the textbook form agrees on both sides, where it is still well conditioned.
         let tb = textbook(&above, t);
         assert!(close(b[0], tb[0], 1e-9) && close(b[1], tb[1], 1e-9));
@@ -265,7 +269,9 @@ mod tests {
         ];
         for x in cases {
             for t in [0.1, 1.0] {
-                let err = (jacobian(&x, t) - finite_difference_jacobian(&x, t)).abs().max();
+                let err = (jacobian(&x, t) - finite_difference_jacobian(&x, t))
+                    .abs()
+                    .max();
                 assert!(err <= 1e-6, "x={x:?} t={t} err={err}");
             }
         }

@@ -62,6 +62,26 @@ pub fn symmetrize(p: &mut Mat5) {
     }
 }
 
+/// Keeps the speed non-negative. A track started without a known heading (ψ = 0) that drives
+/// west converges to v < 0 rather than turning ψ by π; `(v, ψ)` and `(−v, ψ + π)` give the same
+/// CTRV motion (f is invariant under the swap, see [`crate::ctrv`]), so the swap is exact. Its
+/// Jacobian `J = diag(1, 1, −1, 1, 1)` is constant, so `P ← J P J` transforms the covariance
+/// exactly: the sign of every cross term with v flips.
+pub fn canonicalize(x: &mut State, p: &mut Mat5) {
+    use crate::ctrv::V;
+    if x[V] >= 0.0 {
+        return;
+    }
+    x[V] = -x[V];
+    x[YAW] = ctrv::wrap_angle(x[YAW] + core::f64::consts::PI);
+    for i in 0..5 {
+        if i != V {
+            p[(i, V)] = -p[(i, V)];
+            p[(V, i)] = -p[(V, i)];
+        }
+    }
+}
+
 impl Estimate {
     /// Propagates the estimate by `dt_s` with the CTRV model: `x ← f(x)`, `P ← F P Fᵀ + Q`.
     pub fn predict(&mut self, dt_s: f64, noise: ProcessNoise) {
@@ -76,7 +96,11 @@ impl Estimate {
     }
 
     /// The innovation of position measurement `z` with covariance `r`.
-    pub fn innovation(&self, z: &Vector2<f64>, r: &Matrix2<f64>) -> Result<Innovation, UpdateError> {
+    pub fn innovation(
+        &self,
+        z: &Vector2<f64>,
+        r: &Matrix2<f64>,
+    ) -> Result<Innovation, UpdateError> {
         let nu = z - self.x.fixed_rows::<2>(0);
         let s = ctrv::position_block(&self.p) + r;
         let s_inv = s.try_inverse().ok_or(UpdateError::SingularInnovation)?;
@@ -101,6 +125,7 @@ impl Estimate {
         let i_kh = Mat5::identity() - k * h();
         let mut p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
         symmetrize(&mut p);
+        canonicalize(&mut x, &mut p);
         if !(x.iter().all(|v| v.is_finite()) && p.iter().all(|v| v.is_finite())) {
             return Err(UpdateError::NonFinite);
         }
@@ -180,6 +205,31 @@ mod tests {
             .expect("regular");
         // ψ⁺ = 3.1 + 0.9/2 · 1 = 3.55 ⇒ wrapped 3.55 − 2π.
         assert!(close(e.x[3], 3.55 - core::f64::consts::TAU), "{}", e.x[3]);
+    }
+
+    #[test]
+    fn negative_speed_is_swapped_for_the_opposite_heading() {
+        use crate::ctrv::predict_state;
+        let mut x = State::new(1.0, 2.0, -5.0, 0.3, 0.1);
+        let mut p = Mat5::identity();
+        p[(0, 2)] = 0.4;
+        p[(2, 0)] = 0.4;
+        p[(2, 3)] = -0.2;
+        p[(3, 2)] = -0.2;
+        let before = x;
+        canonicalize(&mut x, &mut p);
+        assert_eq!(x[2], 5.0);
+        assert!(close(
+            x[3],
+            0.3 + core::f64::consts::PI - core::f64::consts::TAU
+        ));
+        assert_eq!(
+            (p[(0, 2)], p[(2, 3)], p[(2, 2)], p[(0, 0)]),
+            (-0.4, 0.2, 1.0, 1.0)
+        );
+        // Same motion either way.
+        let (a, b) = (predict_state(&before, 1.3), predict_state(&x, 1.3));
+        assert!(close(a[0], b[0]) && close(a[1], b[1]));
     }
 
     #[test]

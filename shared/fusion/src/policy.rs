@@ -21,13 +21,16 @@ pub enum FusionPolicy {
     Averaged,
 }
 
+/// A position measurement `(z, R)`: metres and m².
+pub type PositionMeasurement = (Vector2<f64>, Matrix2<f64>);
+
 /// Running information sums for the AEKF average of one track:
 /// `R̄ = (Σ R_s⁻¹)⁻¹`, `z̄ = R̄ Σ R_s⁻¹ z_s`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InfoSum {
     info: Matrix2<f64>,
     info_z: Vector2<f64>,
-    first: (Vector2<f64>, Matrix2<f64>),
+    first: PositionMeasurement,
     n: u32,
 }
 
@@ -67,7 +70,7 @@ impl InfoSum {
 
     /// The equivalent single measurement `(z̄, R̄)`. With one measurement it is that measurement
     /// exactly (the paper's single-sensor case); `None` when empty.
-    pub fn fused(&self) -> Option<Result<(Vector2<f64>, Matrix2<f64>), UpdateError>> {
+    pub fn fused(&self) -> Option<Result<PositionMeasurement, UpdateError>> {
         match self.n {
             0 => None,
             1 => Some(Ok(self.first)),

@@ -133,7 +133,11 @@ impl Scene {
         let mut lane = Vec::with_capacity(cfg.targets);
         for i in 0..cfg.targets {
             let (row, col) = (i / cols, i % cols);
-            let heading = if row % 2 == 0 { 0.0 } else { core::f64::consts::PI };
+            let heading = if row % 2 == 0 {
+                0.0
+            } else {
+                core::f64::consts::PI
+            };
             truth.push(Truth {
                 x_m: col as f64 * cfg.spacing_m,
                 y_m: row as f64 * cfg.spacing_m,
@@ -175,7 +179,11 @@ impl Scene {
     /// Fills `radar` and `lidar` (cleared first; no allocation once they have the capacity of
     /// targets + clutter) with the current step's detections, then advances the truth by one
     /// step. Returns the stamp the detections belong to.
-    pub fn observe_and_advance(&mut self, radar: &mut Vec<Detection>, lidar: &mut Vec<Detection>) -> i64 {
+    pub fn observe_and_advance(
+        &mut self,
+        radar: &mut Vec<Detection>,
+        lidar: &mut Vec<Detection>,
+    ) -> i64 {
         let stamp_ns = self.stamp_ns();
         let (rm, lm) = (self.cfg.radar, self.cfg.lidar);
         Self::observe(&mut self.rng, &self.truth, &rm, radar);
@@ -199,9 +207,12 @@ impl Scene {
             if rng.uniform() >= m.detection_prob {
                 continue;
             }
-            let mut d = Detection::at(t.x_m + m.sigma_m * rng.normal(), t.y_m + m.sigma_m * rng.normal())
-                .with_object_id(i as u32 + 1)
-                .with_confidence(0.5 + 0.5 * rng.uniform() as f32);
+            let mut d = Detection::at(
+                t.x_m + m.sigma_m * rng.normal(),
+                t.y_m + m.sigma_m * rng.normal(),
+            )
+            .with_object_id(i as u32 + 1)
+            .with_confidence(0.5 + 0.5 * rng.uniform() as f32);
             if m.reports_motion {
                 let speed = (t.speed_mps + 0.3 * rng.normal()).max(0.0);
                 d = d.with_motion(speed, t.heading_rad + 0.05 * rng.normal());
@@ -235,7 +246,10 @@ mod tests {
         let (mut a, mut b) = (Scene::new(cfg), Scene::new(cfg));
         let (mut ra, mut la, mut rb, mut lb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..50 {
-            assert_eq!(a.observe_and_advance(&mut ra, &mut la), b.observe_and_advance(&mut rb, &mut lb));
+            assert_eq!(
+                a.observe_and_advance(&mut ra, &mut la),
+                b.observe_and_advance(&mut rb, &mut lb)
+            );
             assert_eq!((&ra, &la), (&rb, &lb));
         }
         let mut c = Scene::new(SceneConfig::paper_like(10, 8));

@@ -116,7 +116,13 @@ mod tests {
     #[test]
     fn radar_born_kinematics_only_inside_the_valid_range() {
         let priors = InitPriors::default();
-        for (speed, used) in [(0.4, false), (0.5, true), (12.0, true), (30.0, true), (30.1, false)] {
+        for (speed, used) in [
+            (0.4, false),
+            (0.5, true),
+            (12.0, true),
+            (30.0, true),
+            (30.1, false),
+        ] {
             let d = Detection::at(3.0, 4.0).with_motion(speed, 4.0);
             let e = initial_estimate(&d, &radar(), &priors);
             assert_eq!((e.x[0], e.x[1]), (3.0, 4.0));
@@ -147,7 +153,10 @@ mod tests {
     fn own_covariance_wins_over_sigma() {
         let d = Detection::at(0.0, 0.0).with_covariance(0.3, 0.1, 0.2);
         assert_eq!(measurement_cov(&d, 5.0), Matrix2::new(0.3, 0.1, 0.1, 0.2));
-        assert_eq!(measurement_cov(&Detection::at(0.0, 0.0), 0.5), Matrix2::identity() * 0.25);
+        assert_eq!(
+            measurement_cov(&Detection::at(0.0, 0.0), 0.5),
+            Matrix2::identity() * 0.25
+        );
     }
 
     #[test]

@@ -24,12 +24,12 @@
 //! [`Tracker::new`] allocates every buffer; [`Tracker::step`] allocates nothing once the
 //! association pair buffer has reached its peak (see [`crate::association`]).
 
-use nalgebra::Vector2;
+use nalgebra::{Matrix2, Vector2};
 use roadfuse_wire::{Detection, TrackStatus};
 use thiserror::Error;
 
 use crate::association::Associator;
-use crate::config::{ConfigErrors, SensorConfig, TrackerConfig};
+use crate::config::{ConfigErrors, TrackerConfig};
 use crate::ekf::Estimate;
 use crate::policy::{FusionPolicy, InfoSum};
 use crate::track::{Track, initial_estimate, measurement_cov};
@@ -113,10 +113,10 @@ pub struct Tracker {
     slots: Vec<Slot>,
     /// (sensor rank, stamp, slice index) of the batches of this step.
     order: Vec<(usize, i64, usize)>,
-    /// AEKF: unassigned (batch index, detection index) pairs awaiting the birth pass.
-    pending: Vec<(usize, usize)>,
-    /// Detection indices of the current candidate list.
-    cand: Vec<usize>,
+    /// AEKF: unassigned (position in `order`, candidate) pairs awaiting the birth pass.
+    pending: Vec<(usize, Candidate)>,
+    /// The usable detections of the batch being processed.
+    cand: Vec<Candidate>,
     assoc: Associator,
     next_id: u64,
     last_stamp_ns: Option<i64>,
@@ -207,7 +207,9 @@ impl Tracker {
 
         // 1. Predict (paper: "all existing tracks are first propagated ... and their
         //    missed-observation counters are incremented").
-        let dt_s = self.last_stamp_ns.map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
+        let dt_s = self
+            .last_stamp_ns
+            .map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
         for t in &mut self.tracks {
             t.estimate.predict(dt_s, self.cfg.noise);
             t.misses = t.misses.saturating_add(1);
@@ -220,8 +222,8 @@ impl Tracker {
                 for k in 0..self.order.len() {
                     let b = batches[self.order[k].2];
                     let rank = self.order[k].0;
-                    self.candidates(b.detections);
-                    self.sequential_pass(stamp_ns, rank, b.detections, 0);
+                    self.candidates(rank, b.detections);
+                    self.sequential_pass(stamp_ns, rank, 0);
                 }
             }
             FusionPolicy::Averaged => self.averaged(stamp_ns, batches),
@@ -256,27 +258,28 @@ impl Tracker {
         Ok(&self.output)
     }
 
-    /// The usable detections of a batch: capped at the limit, invalid ones skipped. Fills
-    /// `self.cand` with their indices.
-    fn candidates(&mut self, dets: &[Detection]) {
+    /// The usable detections of a batch: capped at the limit, invalid ones skipped, each with
+    /// its measurement `(z, R)` for the sensor at `rank`. Fills `self.cand`.
+    fn candidates(&mut self, rank: usize, dets: &[Detection]) {
         let cap = self.cfg.limits.max_detections_per_batch;
         if dets.len() > cap {
             self.stats.detections_over_capacity += (dets.len() - cap) as u64;
         }
+        let sigma_m = self.cfg.sensors[rank].sigma_m;
         self.cand.clear();
-        for (j, d) in dets.iter().enumerate().take(cap) {
+        for d in dets.iter().take(cap) {
             if d.validate().is_ok() {
-                self.cand.push(j);
+                self.cand.push(Candidate::new(*d, sigma_m));
             } else {
                 self.stats.detections_invalid += 1;
             }
         }
     }
 
-    /// Gates, assigns and updates one batch against the tracks from `first_track` on (all tracks
-    /// for SEKF; the newborn ones for the AEKF birth pass), then starts tracks from what is left.
-    /// The detections considered are `dets[j]` for `j` in `self.cand`.
-    fn sequential_pass(&mut self, stamp_ns: i64, rank: usize, dets: &[Detection], first_track: usize) {
+    /// Gates, assigns and updates the candidates in `self.cand` (one batch of the sensor at
+    /// `rank`) against the tracks from `first_track` on (all tracks for SEKF; the newborn ones
+    /// for the AEKF birth pass), then starts tracks from the unassigned candidates.
+    fn sequential_pass(&mut self, stamp_ns: i64, rank: usize, first_track: usize) {
         let Self {
             cfg,
             tracks,
@@ -286,21 +289,18 @@ impl Tracker {
             stats,
             ..
         } = self;
-        let sensor = &cfg.sensors[rank];
         let live = &tracks[first_track..];
         let assigned = assoc.assign(
             live.len(),
             |i| live[i].id,
             cand.len(),
             cfg.gate,
-            |i, j| gate_d2(&live[i].estimate, &dets[cand[j]], sensor),
+            |i, j| gate_d2(&live[i].estimate, &cand[j]),
         );
         for a in assigned {
             let ti = first_track + a.track as usize;
-            let d = &dets[cand[a.det as usize]];
-            let z = Vector2::new(d.x_m, d.y_m);
-            let r = measurement_cov(d, sensor.sigma_m);
-            match tracks[ti].estimate.update(&z, &r) {
+            let c = &cand[a.det as usize];
+            match tracks[ti].estimate.update(&c.z, &c.r) {
                 Ok(()) => {
                     slots[ti].updated = true;
                     stats.updates += 1;
@@ -310,8 +310,8 @@ impl Tracker {
         }
         for k in 0..self.cand.len() {
             if !self.assoc.det_assigned(k) {
-                let d = dets[self.cand[k]];
-                self.birth(stamp_ns, rank, &d);
+                let det = self.cand[k].det;
+                self.birth(stamp_ns, rank, &det);
             }
         }
     }
@@ -323,8 +323,7 @@ impl Tracker {
         self.pending.clear();
         for k in 0..self.order.len() {
             let (rank, _, index) = self.order[k];
-            let dets = batches[index].detections;
-            self.candidates(dets);
+            self.candidates(rank, batches[index].detections);
             let Self {
                 cfg,
                 tracks,
@@ -335,25 +334,22 @@ impl Tracker {
                 stats,
                 ..
             } = self;
-            let sensor = &cfg.sensors[rank];
             let assigned = assoc.assign(
                 n_existing,
                 |i| tracks[i].id,
                 cand.len(),
                 cfg.gate,
-                |i, j| gate_d2(&tracks[i].estimate, &dets[cand[j]], sensor),
+                |i, j| gate_d2(&tracks[i].estimate, &cand[j]),
             );
             for a in assigned {
-                let d = &dets[cand[a.det as usize]];
-                let z = Vector2::new(d.x_m, d.y_m);
-                let r = measurement_cov(d, sensor.sigma_m);
-                if slots[a.track as usize].info.add(&z, &r).is_err() {
+                let c = &cand[a.det as usize];
+                if slots[a.track as usize].info.add(&c.z, &c.r).is_err() {
                     stats.update_failures += 1;
                 }
             }
-            for (c, &j) in cand.iter().enumerate() {
-                if !assoc.det_assigned(c) {
-                    pending.push((k, j));
+            for (j, c) in cand.iter().enumerate() {
+                if !assoc.det_assigned(j) {
+                    pending.push((k, *c));
                 }
             }
         }
@@ -378,8 +374,7 @@ impl Tracker {
                 self.cand.push(self.pending[p].1);
                 p += 1;
             }
-            let (rank, _, index) = self.order[k];
-            self.sequential_pass(stamp_ns, rank, batches[index].detections, n_existing);
+            self.sequential_pass(stamp_ns, self.order[k].0, n_existing);
         }
     }
 
@@ -413,9 +408,73 @@ impl Tracker {
     }
 }
 
-/// `d²` of a detection against a track estimate (`None` if `S` is singular).
-fn gate_d2(e: &Estimate, d: &Detection, sensor: &SensorConfig) -> Option<f64> {
-    let z = Vector2::new(d.x_m, d.y_m);
-    let r = measurement_cov(d, sensor.sigma_m);
-    e.innovation(&z, &r).ok().map(|inn| inn.d2())
+/// A usable detection with its measurement.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    det: Detection,
+    z: Vector2<f64>,
+    r: Matrix2<f64>,
+}
+
+impl Candidate {
+    fn new(det: Detection, sigma_m: f64) -> Self {
+        Self {
+            z: Vector2::new(det.x_m, det.y_m),
+            r: measurement_cov(&det, sigma_m),
+            det,
+        }
+    }
+}
+
+/// `d² = νᵀS⁻¹ν` of a candidate against a track estimate, with the 2×2 inverse written out
+/// (`S = [[a, b], [b, d]]`, `S⁻¹ = [[d, −b], [−b, a]] / det`); `None` if `S` is not
+/// positive-definite. This is the innermost loop of the association.
+fn gate_d2(e: &Estimate, c: &Candidate) -> Option<f64> {
+    let (nx, ny) = (c.z[0] - e.x[0], c.z[1] - e.x[1]);
+    let a = e.p[(0, 0)] + c.r[(0, 0)];
+    let b = e.p[(0, 1)] + c.r[(0, 1)];
+    let d = e.p[(1, 1)] + c.r[(1, 1)];
+    let det = a * d - b * b;
+    (det > 0.0 && a > 0.0).then(|| (d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ctrv::{Mat5, State};
+
+    #[test]
+    fn closed_form_gate_matches_the_ekf_innovation() {
+        let mut p = Mat5::identity();
+        p[(0, 0)] = 2.0;
+        p[(1, 1)] = 0.7;
+        p[(0, 1)] = 0.3;
+        p[(1, 0)] = 0.3;
+        let e = Estimate {
+            x: State::new(1.0, -2.0, 3.0, 0.2, 0.0),
+            p,
+        };
+        for det in [
+            Detection::at(2.5, -1.0),
+            Detection::at(-4.0, 3.0).with_covariance(0.5, -0.2, 0.9),
+        ] {
+            let c = Candidate::new(det, 0.8);
+            let inn = e.innovation(&c.z, &c.r).expect("regular");
+            let d2 = gate_d2(&e, &c).expect("regular");
+            assert!(
+                (d2 - inn.d2()).abs() < 1e-12 * inn.d2().max(1.0),
+                "{d2} vs {}",
+                inn.d2()
+            );
+        }
+        let singular = Estimate {
+            x: e.x,
+            p: Mat5::zeros(),
+        };
+        let c = Candidate {
+            r: Matrix2::zeros(),
+            ..Candidate::new(Detection::at(0.0, 0.0), 1.0)
+        };
+        assert_eq!(gate_d2(&singular, &c), None);
+    }
 }

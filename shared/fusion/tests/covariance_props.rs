@@ -8,16 +8,35 @@ use roadfuse_fusion::ekf::Estimate;
 
 #[derive(Debug, Clone)]
 enum Op {
-    Predict { dt_s: f64 },
-    Update { dx: f64, dy: f64, sigma_x: f64, sigma_y: f64, rho: f64 },
+    Predict {
+        dt_s: f64,
+    },
+    Update {
+        dx: f64,
+        dy: f64,
+        sigma_x: f64,
+        sigma_y: f64,
+        rho: f64,
+    },
 }
 
 fn op() -> impl Strategy<Value = Op> {
     prop_oneof![
         (0.01f64..2.0).prop_map(|dt_s| Op::Predict { dt_s }),
-        (-10.0f64..10.0, -10.0f64..10.0, 0.05f64..10.0, 0.05f64..10.0, -0.9f64..0.9).prop_map(
-            |(dx, dy, sigma_x, sigma_y, rho)| Op::Update { dx, dy, sigma_x, sigma_y, rho }
-        ),
+        (
+            -10.0f64..10.0,
+            -10.0f64..10.0,
+            0.05f64..10.0,
+            0.05f64..10.0,
+            -0.9f64..0.9
+        )
+            .prop_map(|(dx, dy, sigma_x, sigma_y, rho)| Op::Update {
+                dx,
+                dy,
+                sigma_x,
+                sigma_y,
+                rho
+            }),
     ]
 }
 
@@ -35,7 +54,7 @@ proptest! {
 
     #[test]
     fn covariance_stays_symmetric_positive_definite(
-        x0 in (-100.0f64..100.0, -100.0f64..100.0, 0.0f64..30.0, -3.14f64..3.14, -1.0f64..1.0),
+        x0 in (-100.0f64..100.0, -100.0f64..100.0, 0.0f64..30.0, -3.0f64..3.0, -1.0f64..1.0),
         var0 in (0.01f64..100.0, 0.01f64..100.0, 0.01f64..100.0, 0.01f64..10.0, 0.01f64..1.0),
         noise in (0.1f64..10.0, 0.05f64..2.0),
         ops in proptest::collection::vec(op(), 1..60),

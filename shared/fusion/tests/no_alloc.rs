@@ -90,14 +90,22 @@ fn steady_state_steps_allocate_nothing() {
     const MEASURED: usize = 1000;
     let data = frames(WARMUP + MEASURED);
     for method in [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar] {
-        let mut tracker = Tracker::new(bundled::tracker_config(method, "full").expect("valid"))
-            .expect("valid");
+        let mut tracker =
+            Tracker::new(bundled::tracker_config(method, "full").expect("valid")).expect("valid");
         let run = |tracker: &mut Tracker, range: std::ops::Range<usize>| {
             let mut confirmed = 0usize;
             for (stamp, r, l) in &data[range] {
                 let batches = [
-                    SensorBatch { sensor_id: 1, stamp_ns: *stamp, detections: r },
-                    SensorBatch { sensor_id: 2, stamp_ns: *stamp, detections: l },
+                    SensorBatch {
+                        sensor_id: 1,
+                        stamp_ns: *stamp,
+                        detections: r,
+                    },
+                    SensorBatch {
+                        sensor_id: 2,
+                        stamp_ns: *stamp,
+                        detections: l,
+                    },
                 ];
                 confirmed += tracker.step(*stamp, &batches).expect("step").len();
             }
@@ -106,8 +114,17 @@ fn steady_state_steps_allocate_nothing() {
         run(&mut tracker, 0..WARMUP);
         let tracks_before = tracker.all_tracks().len();
         let (allocs, confirmed) = count(|| run(&mut tracker, WARMUP..WARMUP + MEASURED));
-        assert!(tracks_before >= 32, "{method}: {tracks_before} tracks in steady state");
-        assert!(confirmed >= 32 * MEASURED, "{method}: the steps did real work");
-        assert_eq!(allocs, 0, "{method}: {allocs} allocations in {MEASURED} steps");
+        assert!(
+            tracks_before >= 32,
+            "{method}: {tracks_before} tracks in steady state"
+        );
+        assert!(
+            confirmed >= 32 * MEASURED,
+            "{method}: the steps did real work"
+        );
+        assert_eq!(
+            allocs, 0,
+            "{method}: {allocs} allocations in {MEASURED} steps"
+        );
     }
 }

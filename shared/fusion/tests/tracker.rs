@@ -26,7 +26,11 @@ fn batch(sensor_id: u16, stamp_ns: i64, detections: &[Detection]) -> SensorBatch
 
 /// One track born from a LiDAR detection at the origin, then one step with a radar and a LiDAR
 /// detection. Returns the tracker and the track's estimate just before the second step.
-fn born_then(method: Method, zr: [f64; 2], zl: [f64; 2]) -> (Tracker, roadfuse_fusion::ekf::Estimate) {
+fn born_then(
+    method: Method,
+    zr: [f64; 2],
+    zl: [f64; 2],
+) -> (Tracker, roadfuse_fusion::ekf::Estimate) {
     let mut t = Tracker::new(cfg(method)).expect("valid");
     t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
         .expect("step 0");
@@ -178,11 +182,21 @@ fn lifecycle_birth_confirmation_and_deletion_after_51_misses() {
     let mut t = Tracker::new(c).expect("valid");
     let d = [Detection::at(0.0, 0.0)];
     for k in 0..3 {
-        let out = t.step(k * DT_NS, &[batch(LIDAR, k * DT_NS, &d)]).expect("step");
+        let out = t
+            .step(k * DT_NS, &[batch(LIDAR, k * DT_NS, &d)])
+            .expect("step");
         let confirmed = !out.is_empty();
-        assert_eq!(confirmed, k == 2, "confirmed only at the third hit (k = {k})");
+        assert_eq!(
+            confirmed,
+            k == 2,
+            "confirmed only at the third hit (k = {k})"
+        );
         assert_eq!(t.all_tracks().len(), 1);
-        let want = if k == 2 { TrackStatus::Confirmed } else { TrackStatus::Tentative };
+        let want = if k == 2 {
+            TrackStatus::Confirmed
+        } else {
+            TrackStatus::Tentative
+        };
         assert_eq!(t.all_tracks()[0].status, want);
     }
     // Now 50 steps without detections: still there, misses counting up to 50.
@@ -201,9 +215,14 @@ fn lifecycle_birth_confirmation_and_deletion_after_51_misses() {
 #[test]
 fn paper_default_confirms_immediately() {
     let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
-    let out = t.step(0, &[batch(LIDAR, 0, &[Detection::at(1.0, 1.0)])]).expect("step");
+    let out = t
+        .step(0, &[batch(LIDAR, 0, &[Detection::at(1.0, 1.0)])])
+        .expect("step");
     assert_eq!(out.len(), 1);
-    assert_eq!((out[0].id, out[0].status, out[0].hits), (1, TrackStatus::Confirmed, 1));
+    assert_eq!(
+        (out[0].id, out[0].status, out[0].hits),
+        (1, TrackStatus::Confirmed, 1)
+    );
 }
 
 #[test]
@@ -233,10 +252,16 @@ fn can_start_tracks_false_only_updates() {
     let mut c = cfg(Method::Sekf);
     c.sensors[0].can_start_tracks = false; // radar
     let mut t = Tracker::new(c).expect("valid");
-    t.step(0, &[batch(RADAR, 0, &[Detection::at(0.0, 0.0)])]).expect("step");
+    t.step(0, &[batch(RADAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("step");
     assert!(t.all_tracks().is_empty());
-    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(0.0, 0.0)])]).expect("step");
-    t.step(2 * DT_NS, &[batch(RADAR, 2 * DT_NS, &[Detection::at(0.5, 0.0)])]).expect("step");
+    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(0.0, 0.0)])])
+        .expect("step");
+    t.step(
+        2 * DT_NS,
+        &[batch(RADAR, 2 * DT_NS, &[Detection::at(0.5, 0.0)])],
+    )
+    .expect("step");
     assert_eq!(t.all_tracks().len(), 1);
     assert_eq!(t.all_tracks()[0].hits, 2, "the radar may still update");
 }
@@ -244,7 +269,8 @@ fn can_start_tracks_false_only_updates() {
 #[test]
 fn methods_ignore_the_sensors_they_do_not_use() {
     let mut t = Tracker::new(cfg(Method::Lidar)).expect("valid");
-    t.step(0, &[batch(RADAR, 0, &[Detection::at(0.0, 0.0)])]).expect("step");
+    t.step(0, &[batch(RADAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("step");
     assert!(t.all_tracks().is_empty());
     assert_eq!(t.stats().batches_ignored, 1);
 }
@@ -252,7 +278,8 @@ fn methods_ignore_the_sensors_they_do_not_use() {
 #[test]
 fn refused_steps_change_nothing() {
     let mut t = Tracker::new(cfg(Method::Sekf)).expect("valid");
-    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(0.0, 0.0)])]).expect("step");
+    t.step(DT_NS, &[batch(LIDAR, DT_NS, &[Detection::at(0.0, 0.0)])])
+        .expect("step");
     let before = t.all_tracks().to_vec();
     assert_eq!(
         t.step(0, &[]).unwrap_err(),
@@ -264,7 +291,13 @@ fn refused_steps_change_nothing() {
     let e = t
         .step(2 * DT_NS, &[batch(LIDAR, 0, &[]), batch(9, 0, &[])])
         .unwrap_err();
-    assert_eq!(e, StepError::UnknownSensor { index: 1, sensor_id: 9 });
+    assert_eq!(
+        e,
+        StepError::UnknownSensor {
+            index: 1,
+            sensor_id: 9
+        }
+    );
     assert_eq!(t.all_tracks(), &before[..]);
     assert_eq!(t.last_stamp_ns(), Some(DT_NS));
     assert_eq!(t.stats().steps, 1);
@@ -283,7 +316,11 @@ fn invalid_detections_are_skipped_and_counted() {
     assert_eq!(t.stats().detections_invalid, 2);
 }
 
-fn run_scene(method: Method, steps: usize, reverse_batches: bool) -> Vec<Vec<roadfuse_wire::TrackState>> {
+fn run_scene(
+    method: Method,
+    steps: usize,
+    reverse_batches: bool,
+) -> Vec<Vec<roadfuse_wire::TrackState>> {
     let mut scene = Scene::new(SceneConfig::paper_like(12, 99));
     let mut t = Tracker::new(cfg(method)).expect("valid");
     let (mut r, mut l) = (Vec::new(), Vec::new());
@@ -308,7 +345,10 @@ fn same_inputs_give_bit_identical_outputs_whatever_the_slice_order() {
         let c = run_scene(method, 120, true);
         assert_eq!(a, b, "{method}: repeat");
         assert_eq!(a, c, "{method}: batch slice order must not matter");
-        assert!(a.last().is_some_and(|x| !x.is_empty()), "{method}: tracks exist");
+        assert!(
+            a.last().is_some_and(|x| !x.is_empty()),
+            "{method}: tracks exist"
+        );
     }
 }
 

@@ -343,7 +343,11 @@ mod tests {
         assert_eq!((f.header.sensor_id, f.header.sequence), (7, 42));
         assert_eq!(f.header.stamp_ns, -5);
         assert_eq!(f.header.count, 0);
-        assert!(f.detections.iter().all(|d| d.x_m == 0.0 && d.object_id == 0));
+        assert!(
+            f.detections
+                .iter()
+                .all(|d| d.x_m == 0.0 && d.object_id == 0)
+        );
         assert!(f.validate().is_ok());
     }
 
@@ -382,16 +386,61 @@ mod tests {
 
     #[test]
     fn optional_fields_are_checked() {
-        assert!(Detection::at(0.0, 0.0).with_motion(3.0, 0.1).validate().is_ok());
-        assert!(Detection::at(0.0, 0.0).with_motion(3.0, f64::NAN).validate().is_err());
-        assert!(Detection::at(0.0, 0.0).with_motion(-1.0, 0.0).validate().is_err());
-        assert!(Detection::at(0.0, 0.0).with_motion(f64::INFINITY, 0.0).validate().is_err());
-        assert!(Detection::at(0.0, 0.0).with_covariance(1.0, 0.5, 1.0).validate().is_ok());
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_motion(3.0, 0.1)
+                .validate()
+                .is_ok()
+        );
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_motion(3.0, f64::NAN)
+                .validate()
+                .is_err()
+        );
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_motion(-1.0, 0.0)
+                .validate()
+                .is_err()
+        );
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_motion(f64::INFINITY, 0.0)
+                .validate()
+                .is_err()
+        );
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_covariance(1.0, 0.5, 1.0)
+                .validate()
+                .is_ok()
+        );
         // det = 1·1 − 1.5² < 0: not positive-definite.
-        assert!(Detection::at(0.0, 0.0).with_covariance(1.0, 1.5, 1.0).validate().is_err());
-        assert!(Detection::at(0.0, 0.0).with_covariance(1.0, f64::NAN, 1.0).validate().is_err());
-        assert!(Detection::at(0.0, 0.0).with_confidence(1.5).validate().is_err());
-        assert!(Detection::at(0.0, 0.0).with_confidence(f32::NAN).validate().is_err());
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_covariance(1.0, 1.5, 1.0)
+                .validate()
+                .is_err()
+        );
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_covariance(1.0, f64::NAN, 1.0)
+                .validate()
+                .is_err()
+        );
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_confidence(1.5)
+                .validate()
+                .is_err()
+        );
+        assert!(
+            Detection::at(0.0, 0.0)
+                .with_confidence(f32::NAN)
+                .validate()
+                .is_err()
+        );
     }
 
     #[test]
@@ -400,7 +449,10 @@ mod tests {
         f.header.count = MAX_DETECTIONS as u32 + 1;
         assert_eq!(f.detections().len(), MAX_DETECTIONS);
         let e = f.validate().unwrap_err();
-        assert!(matches!(e.error, WireError::CountOverCapacity { count: 129, .. }));
+        assert!(matches!(
+            e.error,
+            WireError::CountOverCapacity { count: 129, .. }
+        ));
         f.header.count = 1;
         f.detections[0].x_m = f64::NAN;
         let e = f.validate().unwrap_err();

@@ -9,6 +9,19 @@
 //!
 //! Samples hold no pointers and no heap data; every field is plain old data for which the
 //! all-zero bit pattern is valid, which is what makes [`DetectionFrame::init_in_place`] sound.
+//!
+//! ```
+//! use roadfuse_wire::{Detection, DetectionFrame, WireError};
+//!
+//! let mut frame = DetectionFrame::boxed(1, 0, 1_000_000);
+//! frame.push(Detection::at(12.5, -3.0).with_motion(8.0, 1.2))?;
+//! assert!(matches!(
+//!     frame.push(Detection::at(f64::NAN, 0.0)),
+//!     Err(WireError::NonFinite { field: "x_m", .. })
+//! ));
+//! assert_eq!(frame.detections().len(), 1);
+//! # Ok::<(), WireError>(())
+//! ```
 
 pub mod detection;
 pub mod error;

@@ -169,6 +169,9 @@ mod tests {
         sample.send().expect("send");
         let got = subscriber.receive().expect("receive").expect("a sample");
         assert_eq!(got.payload().header.sequence, 9);
-        assert_eq!(got.payload().detections(), &[crate::Detection::at(4.0, 5.0)]);
+        assert_eq!(
+            got.payload().detections(),
+            &[crate::Detection::at(4.0, 5.0)]
+        );
     }
 }

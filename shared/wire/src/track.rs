@@ -197,13 +197,21 @@ mod tests {
         for _ in 0..MAX_TRACKS {
             f.push(t).expect("room");
         }
-        assert_eq!(f.push(t), Err(WireError::Full { capacity: MAX_TRACKS }));
+        assert_eq!(
+            f.push(t),
+            Err(WireError::Full {
+                capacity: MAX_TRACKS
+            })
+        );
         assert_eq!(f.header.truncated, 1);
         assert_eq!(f.tracks().len(), MAX_TRACKS);
         let mut bad = t;
         bad.x[2] = f64::NAN;
         let mut g = TrackFrame::boxed(0, 0);
-        assert!(matches!(g.push(bad), Err(WireError::NonFinite { field: "x.v", .. })));
+        assert!(matches!(
+            g.push(bad),
+            Err(WireError::NonFinite { field: "x.v", .. })
+        ));
         bad.x[2] = 0.0;
         bad.status = 7;
         assert!(g.push(bad).is_err());
@@ -213,6 +221,9 @@ mod tests {
     #[test]
     fn type_name_is_versioned() {
         // SAFETY: reading the type name has no preconditions.
-        assert_eq!(unsafe { <TrackFrame as ZeroCopySend>::type_name() }, "roadfuse.TrackFrame.v1");
+        assert_eq!(
+            unsafe { <TrackFrame as ZeroCopySend>::type_name() },
+            "roadfuse.TrackFrame.v1"
+        );
     }
 }
