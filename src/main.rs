@@ -1,14 +1,19 @@
 //! `roadfuse`: the command-line tool that validates configuration and runs the fusion core.
 //!
-//! Until the process pipeline exists, the default job (`roadfuse` with no arguments, i.e.
-//! `cargo run --release`) runs the fusion core in-process on the seeded synthetic scene, with
-//! every method of the shipped configuration, and prints what it found.
+//! The default job (`roadfuse` with no arguments, i.e. `cargo run --release`) is
+//! `roadfuse replay` on the bundled default scenario: it generates the scenario on first use,
+//! replays its evaluation runs through the drivers' conversions and the tracker in-process with
+//! every method, and prints a score table. Until the process pipeline exists, everything runs in
+//! this one process.
+
+mod replay;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use roadfuse_data::sim::{SimConfig, SimOptions, Summary, generate};
 use roadfuse_fusion::config::{self, Method, MethodsFile, SensorsFile, TrackerFile};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig, Truth};
 use roadfuse_fusion::{SensorBatch, Track, Tracker, TrackerConfig};
@@ -29,10 +34,36 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Run every method on the seeded synthetic scene (the default job).
+    /// Replay a dataset through the tracker in-process with every method (the default job).
+    Replay(replay::ReplayArgs),
+    /// Run every method on a seeded synthetic lane scene (a load generator, no dataset).
     Demo(DemoArgs),
     /// Check the configuration files and list every problem at once.
     Validate,
+    /// Simulate the paper's intersection and write a dataset (docs/dataset-format.md).
+    Sim(SimArgs),
+}
+
+#[derive(clap::Args, Debug, Clone)]
+struct SimArgs {
+    /// Output folder (created; existing run files are overwritten).
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of runs.
+    #[arg(long, default_value_t = 15)]
+    runs: usize,
+    /// Of which the first N form the calibration split.
+    #[arg(long, default_value_t = 5)]
+    calibration_runs: usize,
+    /// Seed; the same seed gives byte-identical files.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Simulator parameters overriding the defaults (TOML; see truth/sim.toml of any dataset).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Worker threads (default: available cores).
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -125,10 +156,94 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        None => demo(&cli.config_dir, &DemoArgs::default()),
+        None => replay::replay(
+            &cli.config_dir,
+            &replay::ReplayArgs {
+                tune: "full".into(),
+                ..Default::default()
+            },
+        ),
+        Some(Command::Replay(args)) => replay::replay(&cli.config_dir, &args),
         Some(Command::Demo(args)) => demo(&cli.config_dir, &args),
         Some(Command::Validate) => validate(&cli.config_dir),
+        Some(Command::Sim(args)) => sim(&args),
     }
+}
+
+fn sim(args: &SimArgs) -> Result<()> {
+    let cfg = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading simulator configuration {}", path.display()))?;
+            SimConfig::from_toml(&text, &path.display().to_string()).map_err(anyhow::Error::msg)?
+        }
+        None => SimConfig::default(),
+    };
+    if args.calibration_runs > args.runs {
+        bail!(
+            "--calibration-runs {} exceeds --runs {}",
+            args.calibration_runs,
+            args.runs
+        );
+    }
+    let opts = SimOptions {
+        runs: args.runs,
+        calibration_runs: args.calibration_runs,
+        seed: args.seed,
+    };
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
+    let start = Instant::now();
+    let bar = indicatif::ProgressBar::new(args.runs as u64).with_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} runs, {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("simulating");
+    let summary = generate(&cfg, &args.out, &opts, threads, &mut |done, _| {
+        bar.set_position(done as u64)
+    })
+    .with_context(|| format!("simulating into {}", args.out.display()))?;
+    bar.finish_and_clear();
+    print_sim_summary(&args.out, &summary, start.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
+    let bins = s.motion_bins;
+    let total = bins.iter().sum::<u64>().max(1) as f64;
+    println!("dataset written to {} in {wall_s:.1} s", out.display());
+    println!(
+        "  runs {}, segments {}, simulated {:.0} s, vehicles {}",
+        s.runs, s.segments, s.simulated_s, s.vehicles
+    );
+    println!(
+        "  radar: {} scans, {} objects ({:.1} per scan)",
+        s.radar_scans,
+        s.radar_objects,
+        s.radar_objects as f64 / s.radar_scans.max(1) as f64
+    );
+    println!(
+        "  LiDAR: {} frames, {} detections ({:.1} per frame), {} below confidence 0.2",
+        s.lidar_frames,
+        s.lidar_detections,
+        s.lidar_detections as f64 / s.lidar_frames.max(1) as f64,
+        s.lidar_below_0_2
+    );
+    println!(
+        "  GNSS: CV {} samples, target {} samples",
+        s.cv_gnss, s.target_gnss
+    );
+    println!(
+        "  target samples in segments by motion bin: stationary {} ({:.1} %), slow {} ({:.1} %), moving {} ({:.1} %)",
+        bins[0],
+        100.0 * bins[0] as f64 / total,
+        bins[1],
+        100.0 * bins[1] as f64 / total,
+        bins[2],
+        100.0 * bins[2] as f64 / total
+    );
 }
 
 fn validate(dir: &Path) -> Result<()> {

@@ -103,3 +103,130 @@ fn the_demo_tracks_every_target_with_every_method() {
         assert!(matched >= 95.0, "{row}");
     }
 }
+
+fn temp(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("roadfuse-cli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn default_job_generates_the_default_scenario_once_and_replays_it() {
+    let cache = temp("cache");
+    let run = || {
+        let out = roadfuse()
+            .env("ROADFUSE_CACHE_DIR", &cache)
+            .output()
+            .expect("runs");
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        stdout
+    };
+    let first = run();
+    assert!(
+        first.contains("default scenario generated (first use)"),
+        "{first}"
+    );
+    assert!(first.contains("runs 3, segments 6"), "{first}");
+    for method in ["lidar", "radar", "sekf", "aekf"] {
+        let row = first
+            .lines()
+            .find(|l| l.starts_with(method))
+            .unwrap_or_else(|| panic!("no row for {method}:\n{first}"));
+        // 2 evaluation runs × (approach + depart) = 4 segments.
+        assert_eq!(row.split_whitespace().nth(1), Some("4"), "{row}");
+    }
+    let second = run();
+    assert!(second.contains("(cached)"), "{second}");
+    // Same data, same tracker: the score table is identical.
+    let table = |s: &str| {
+        s.lines()
+            .filter(|l| l.starts_with("lidar") || l.starts_with("aekf"))
+            .map(|l| {
+                // Drop the two timing columns at the end.
+                l.split_whitespace().take(7).collect::<Vec<_>>().join(" ")
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(table(&first), table(&second));
+    std::fs::remove_dir_all(&cache).ok();
+}
+
+#[test]
+fn sim_writes_a_dataset_and_prints_its_summary() {
+    let out_dir = temp("sim");
+    let out = roadfuse()
+        .args([
+            "sim",
+            "--runs",
+            "2",
+            "--calibration-runs",
+            "1",
+            "--seed",
+            "3",
+            "--out",
+        ])
+        .arg(&out_dir)
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("runs 2, segments 4"), "{stdout}");
+    assert!(stdout.contains("below confidence 0.2"), "{stdout}");
+    assert!(stdout.contains("by motion bin: stationary"), "{stdout}");
+    for f in [
+        "dataset.toml",
+        "run01/radar.csv",
+        "run02/lidar.csv",
+        "truth/calibration.toml",
+    ] {
+        assert!(out_dir.join(f).is_file(), "{f} missing");
+    }
+    std::fs::remove_dir_all(&out_dir).ok();
+}
+
+#[test]
+fn sim_config_errors_name_the_file_and_every_key() {
+    let dir = temp("simcfg");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let cfg = dir.join("sim.toml");
+    std::fs::write(&cfg, "[radar]\nsigma_m = -1.0\ndetection_prob = 1.5\n").expect("write");
+    let out = roadfuse()
+        .args(["sim", "--runs", "1", "--out"])
+        .arg(dir.join("out"))
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("sim.toml"), "{stderr}");
+    assert!(
+        stderr.contains("radar.sigma_m: must be > 0, got -1"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("radar.detection_prob: must be in [0, 1], got 1.5"),
+        "{stderr}"
+    );
+    std::fs::write(&cfg, "[radar]\nsigma = 1.0\n").expect("write");
+    let out = roadfuse()
+        .args(["sim", "--runs", "1", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("unknown field `sigma`"), "{stderr}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,867 @@
+//! The deterministic intersection simulator behind `roadfuse sim` (paper, "Experiment Design",
+//! "System Configuration", "Data Preprocessing").
+//!
+//! A divided road with 3 approach and 4 departure lanes runs past a radar on the median; a
+//! two-phase signal makes traffic queue, stop, wait and go; every vehicle follows the IDM. Each
+//! run the target vehicle and the CV drive the route once: a depart segment with the target in
+//! front, a loop outside the field of view, and an approach segment with the CV in front. The
+//! sensors observe the scene and the result is written in exactly the dataset format of
+//! [`crate::manifest`] and [`crate::records`], in the sensors' native frames, with the radar's
+//! true miscalibration applied. The ground truth and the true calibration go to a separate
+//! `truth/` folder that nothing on the tracking side reads.
+//!
+//! The same configuration and seed give byte-identical files: every run has its own PRNG
+//! seeded from `(seed, run index)`, no clock or hash-map order is involved, and runs are
+//! generated in parallel but written to their own files.
+
+pub mod config;
+pub mod sensors;
+pub mod world;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+
+use roadfuse_fusion::ctrv::wrap_angle;
+use roadfuse_fusion::synthetic::SplitMix64;
+use serde::Serialize;
+
+use crate::csvio::{CsvError, write_records};
+use crate::geodesy::{EnuFrame, Geodetic, compass_deg_to_enu_rad, enu_rad_to_compass_deg};
+use crate::manifest::{FORMAT, Manifest, Run, Segment, SegmentKind, Site, Split, TimeBase};
+use crate::records::{CvPose, LidarDetection, RadarObject, TargetFix};
+use crate::transform::{CalibrationFile, Pose2, enu_to_body};
+
+pub use config::SimConfig;
+use sensors::{LidarHit, Opportunity, RadarHit};
+use world::{Placed, Role, World};
+
+/// Simulation time step, ns (100 Hz). Sensor periods are multiples of it.
+pub const STEP_NS: i64 = 10_000_000;
+
+/// Longest a run may take before the route is declared stuck, s.
+const MAX_RUN_S: f64 = 900.0;
+
+/// How many runs and which seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimOptions {
+    /// Runs to generate (the paper: 15).
+    pub runs: usize,
+    /// The first `calibration_runs` runs form the calibration split (the paper: 5).
+    pub calibration_runs: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            runs: 15,
+            calibration_runs: 5,
+            seed: 1,
+        }
+    }
+}
+
+/// Why a dataset could not be generated.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The configuration is invalid.
+    #[error("simulator configuration: {}", .0.join("; "))]
+    Config(Vec<String>),
+    /// A file could not be written.
+    #[error(transparent)]
+    Csv(#[from] CsvError),
+    /// A file could not be written.
+    #[error("cannot write {path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+    /// The route did not complete (e.g. a lane blocked by the configuration).
+    #[error("run {run}: the route did not complete within {MAX_RUN_S} s (stuck in phase {phase})")]
+    Stuck {
+        /// Run name.
+        run: String,
+        /// Route phase it was stuck in.
+        phase: &'static str,
+    },
+}
+
+/// Motion bins of the reference samples (paper, Table "Distribution of reference samples across
+/// motion bins"): stationary < 0.3 m/s ≤ slow < 2.0 m/s ≤ moving.
+pub const MOTION_BIN_EDGES_MPS: [f64; 2] = [0.3, 2.0];
+
+/// What was generated.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Summary {
+    /// Runs written.
+    pub runs: usize,
+    /// Segments (approach + depart).
+    pub segments: usize,
+    /// Distinct vehicles simulated, all runs.
+    pub vehicles: u64,
+    /// Radar scans.
+    pub radar_scans: u64,
+    /// Radar objects (rows of `radar.csv`), clutter included.
+    pub radar_objects: u64,
+    /// LiDAR frames.
+    pub lidar_frames: u64,
+    /// LiDAR detections (rows of `lidar.csv`), false positives included.
+    pub lidar_detections: u64,
+    /// LiDAR detections with confidence below 0.2.
+    pub lidar_below_0_2: u64,
+    /// CV GNSS samples.
+    pub cv_gnss: u64,
+    /// Target GNSS samples.
+    pub target_gnss: u64,
+    /// Target GNSS samples inside segments per motion bin: stationary, slow, moving.
+    pub motion_bins: [u64; 3],
+    /// Simulated time, s.
+    pub simulated_s: f64,
+}
+
+impl Summary {
+    fn add(&mut self, o: &Summary) {
+        self.runs += o.runs;
+        self.segments += o.segments;
+        self.vehicles += o.vehicles;
+        self.radar_scans += o.radar_scans;
+        self.radar_objects += o.radar_objects;
+        self.lidar_frames += o.lidar_frames;
+        self.lidar_detections += o.lidar_detections;
+        self.lidar_below_0_2 += o.lidar_below_0_2;
+        self.cv_gnss += o.cv_gnss;
+        self.target_gnss += o.target_gnss;
+        for i in 0..3 {
+            self.motion_bins[i] += o.motion_bins[i];
+        }
+        self.simulated_s += o.simulated_s;
+    }
+}
+
+/// Ground-truth state of one vehicle at a LiDAR frame time (`truth/<run>/vehicles.csv`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct TruthRow {
+    /// Time, ns (common base).
+    pub t_ns: i64,
+    /// Vehicle id.
+    pub vehicle_id: u32,
+    /// 0 background, 1 target, 2 CV.
+    pub role: u8,
+    /// Centre east, m.
+    pub east_m: f64,
+    /// Centre north, m.
+    pub north_m: f64,
+    /// Speed, m/s.
+    pub speed_mps: f64,
+    /// ENU heading, rad.
+    pub heading_rad: f64,
+    /// Length, m.
+    pub length_m: f64,
+    /// Width, m.
+    pub width_m: f64,
+}
+
+/// Label of one `radar.csv` row, same order (`truth/<run>/radar_labels.csv`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct RadarLabel {
+    /// True scan time on the common base, ns.
+    pub t_ns: i64,
+    /// True vehicle id, 0 = clutter.
+    pub vehicle_id: u32,
+    /// True reflection point east (calibrated frame), m.
+    pub ref_east_m: f64,
+    /// True reflection point north, m.
+    pub ref_north_m: f64,
+}
+
+/// Label of one `lidar.csv` row, same order (`truth/<run>/lidar_labels.csv`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct LidarLabel {
+    /// Frame time, ns.
+    pub t_ns: i64,
+    /// True vehicle id, 0 = false positive.
+    pub vehicle_id: u32,
+    /// True centre east, m.
+    pub true_east_m: f64,
+    /// True centre north, m.
+    pub true_north_m: f64,
+}
+
+/// One detection opportunity (`truth/<run>/{radar,lidar}_opportunities.csv`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct OpportunityRow {
+    /// Frame time, ns.
+    pub t_ns: i64,
+    /// Vehicle id.
+    pub vehicle_id: u32,
+    /// Range from the sensor, m.
+    pub range_m: f64,
+    /// 1 when the line of sight was blocked.
+    pub occluded: u8,
+    /// Modelled detection probability.
+    pub p_detect: f64,
+    /// 1 when detected.
+    pub detected: u8,
+}
+
+impl OpportunityRow {
+    fn new(t_ns: i64, o: &Opportunity) -> Self {
+        Self {
+            t_ns,
+            vehicle_id: o.vehicle_id,
+            range_m: o.range_m,
+            occluded: u8::from(o.occluded),
+            p_detect: o.p_detect,
+            detected: u8::from(o.detected),
+        }
+    }
+}
+
+/// Everything one run produces.
+#[derive(Default)]
+struct RunOutput {
+    radar: Vec<RadarObject>,
+    lidar: Vec<LidarDetection>,
+    cv: Vec<CvPose>,
+    target: Vec<TargetFix>,
+    truth: Vec<TruthRow>,
+    radar_labels: Vec<RadarLabel>,
+    lidar_labels: Vec<LidarLabel>,
+    radar_opp: Vec<OpportunityRow>,
+    lidar_opp: Vec<OpportunityRow>,
+    segments: Vec<Segment>,
+    summary: Summary,
+}
+
+/// Phases of the route of the target and the CV within one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Warmup,
+    SpawnDepart,
+    Depart,
+    LeaveDepart,
+    Loop,
+    SpawnApproach,
+    Approach,
+    Tail,
+    Done,
+}
+
+impl Phase {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Warmup => "warm-up",
+            Self::SpawnDepart => "waiting to enter the departure lane",
+            Self::Depart => "depart segment",
+            Self::LeaveDepart => "leaving the departure lane",
+            Self::Loop => "loop outside the field of view",
+            Self::SpawnApproach => "waiting to enter the approach lane",
+            Self::Approach => "approach segment",
+            Self::Tail => "tail",
+            Self::Done => "done",
+        }
+    }
+}
+
+/// Run name of run index `i` (0-based): `run01`, `run02`, …
+pub fn run_name(i: usize) -> String {
+    format!("run{:02}", i + 1)
+}
+
+fn split_of(i: usize, opts: &SimOptions) -> Split {
+    if i < opts.calibration_runs {
+        Split::Calibration
+    } else {
+        Split::Evaluation
+    }
+}
+
+fn run_seed(seed: u64, i: usize) -> u64 {
+    let mut s = SplitMix64::new(seed ^ (i as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
+    s.next_u64()
+}
+
+/// Height of the road below the radar, m (the radar is on a lamp post).
+const ROAD_UP_M: f64 = -6.0;
+
+struct RunSim<'a> {
+    cfg: &'a SimConfig,
+    frame: EnuFrame,
+    boresight_yaw: f64,
+    rng: SplitMix64,
+    world: World,
+    out: RunOutput,
+    radar_ids: BTreeMap<u32, (u32, i64)>,
+    next_radar_id: u32,
+    scratch_radar: Vec<RadarHit>,
+    scratch_lidar: Vec<LidarHit>,
+    scratch_opp: Vec<Opportunity>,
+}
+
+impl<'a> RunSim<'a> {
+    /// How long before red onset the pair should enter `lane`: its free-flow travel time to the
+    /// stop line minus a spread (arrive on red), or uniform over the cycle.
+    fn spawn_lead_s(&mut self, lane: usize) -> f64 {
+        let r = &self.cfg.route;
+        let cycle = self.cfg.signal.cycle_s();
+        if self.rng.uniform() < r.arrive_on_red_prob {
+            let l = self.world.lanes[lane];
+            let travel_s = l.stop_u_m / (0.9 * self.cfg.traffic.desired_speed_mps);
+            (travel_s - r.arrive_on_red_spread_s * self.rng.uniform()).rem_euclid(cycle)
+        } else {
+            cycle * self.rng.uniform()
+        }
+    }
+
+    /// Whether red onset of `lane` is `lead_s` (within one step) away.
+    fn spawn_due(&self, lane: usize, t_s: f64, lead_s: f64) -> bool {
+        let to_red = self
+            .world
+            .signal
+            .time_to_next_red(self.world.lanes[lane].kind, t_s);
+        // Late by up to a few seconds is fine (the lane may have been blocked at the moment).
+        (0.0..3.0).contains(&(lead_s - to_red)) || (to_red - lead_s).abs() < 0.011
+    }
+
+    fn in_fov(&self, p: &Placed, range_m: f64) -> bool {
+        let r = p.east_m.hypot(p.north_m);
+        let off = wrap_angle(p.north_m.atan2(p.east_m) - self.boresight_yaw).abs();
+        r <= range_m && off <= self.cfg.radar.half_fov_deg.to_radians()
+    }
+
+    fn geodetic(&self, e: f64, n: f64) -> Geodetic {
+        self.frame.from_enu([e, n, ROAD_UP_M])
+    }
+
+    fn record(&mut self, t_ns: i64, in_segment: bool) {
+        let placed: Vec<Placed> = self.world.placed().collect();
+        let cfg = self.cfg;
+        if t_ns % cfg.gnss.period_ns == 0 {
+            for p in &placed {
+                let g = &cfg.gnss;
+                match p.vehicle.role {
+                    Role::Cv => {
+                        let e = p.east_m + g.sigma_m * self.rng.normal();
+                        let n = p.north_m + g.sigma_m * self.rng.normal();
+                        let geo = self.geodetic(e, n);
+                        let heading = enu_rad_to_compass_deg(p.yaw_rad)
+                            + g.heading_sigma_deg * self.rng.normal();
+                        self.out.cv.push(CvPose {
+                            t_ns,
+                            lat_deg: geo.lat_deg,
+                            lon_deg: geo.lon_deg,
+                            alt_m: geo.alt_m,
+                            heading_deg: heading.rem_euclid(360.0),
+                            speed_mps: (p.vehicle.v_mps + g.velocity_sigma_mps * self.rng.normal())
+                                .max(0.0),
+                        });
+                    }
+                    Role::Target => {
+                        let e = p.east_m + g.sigma_m * self.rng.normal();
+                        let n = p.north_m + g.sigma_m * self.rng.normal();
+                        let geo = self.geodetic(e, n);
+                        let (s, c) = p.yaw_rad.sin_cos();
+                        let ve = p.vehicle.v_mps * c + g.velocity_sigma_mps * self.rng.normal();
+                        let vn = p.vehicle.v_mps * s + g.velocity_sigma_mps * self.rng.normal();
+                        if in_segment {
+                            let speed = ve.hypot(vn);
+                            let bin = MOTION_BIN_EDGES_MPS.iter().filter(|e| speed >= **e).count();
+                            self.out.summary.motion_bins[bin] += 1;
+                        }
+                        self.out.target.push(TargetFix {
+                            t_ns,
+                            lat_deg: geo.lat_deg,
+                            lon_deg: geo.lon_deg,
+                            alt_m: geo.alt_m,
+                            vel_east_mps: ve,
+                            vel_north_mps: vn,
+                        });
+                    }
+                    Role::Background => {}
+                }
+            }
+        }
+        if t_ns % cfg.lidar.period_ns == 0 {
+            for p in &placed {
+                self.out.truth.push(TruthRow {
+                    t_ns,
+                    vehicle_id: p.vehicle.id,
+                    role: p.vehicle.role as u8,
+                    east_m: p.east_m,
+                    north_m: p.north_m,
+                    speed_mps: p.vehicle.v_mps,
+                    heading_rad: p.yaw_rad,
+                    length_m: p.vehicle.length_m,
+                    width_m: p.vehicle.width_m,
+                });
+            }
+            if let Some(cv) = placed.iter().find(|p| p.vehicle.role == Role::Cv) {
+                self.lidar(t_ns, cv, &placed);
+            }
+        }
+        if t_ns >= cfg.radar.phase_ns && (t_ns - cfg.radar.phase_ns) % cfg.radar.period_ns == 0 {
+            self.radar(t_ns, &placed);
+        }
+    }
+
+    fn lidar(&mut self, t_ns: i64, cv: &Placed, placed: &[Placed]) {
+        self.scratch_lidar.clear();
+        self.scratch_opp.clear();
+        sensors::lidar_frame(
+            &self.cfg.lidar,
+            cv,
+            placed,
+            &mut self.rng,
+            &mut self.scratch_lidar,
+            &mut self.scratch_opp,
+        );
+        let pose = Pose2 {
+            t_ns,
+            east_m: cv.east_m,
+            north_m: cv.north_m,
+            yaw_rad: cv.yaw_rad,
+        };
+        for h in &self.scratch_lidar {
+            let (x, y) = enu_to_body(&pose, h.east_m, h.north_m);
+            self.out.lidar.push(LidarDetection {
+                t_ns,
+                x_m: x,
+                y_m: y,
+                yaw_rad: wrap_angle(h.yaw_rad - cv.yaw_rad),
+                length_m: h.length_m,
+                width_m: h.width_m,
+                confidence: h.confidence,
+            });
+            self.out.lidar_labels.push(LidarLabel {
+                t_ns,
+                vehicle_id: h.vehicle_id,
+                true_east_m: h.true_east_m,
+                true_north_m: h.true_north_m,
+            });
+            if h.confidence < 0.2 {
+                self.out.summary.lidar_below_0_2 += 1;
+            }
+        }
+        self.out.summary.lidar_frames += 1;
+        self.out.lidar_opp.extend(
+            self.scratch_opp
+                .iter()
+                .map(|o| OpportunityRow::new(t_ns, o)),
+        );
+    }
+
+    fn radar(&mut self, t_ns: i64, placed: &[Placed]) {
+        self.scratch_radar.clear();
+        self.scratch_opp.clear();
+        sensors::radar_scan(
+            &self.cfg.radar,
+            self.boresight_yaw,
+            placed,
+            &mut self.rng,
+            &mut self.scratch_radar,
+            &mut self.scratch_opp,
+        );
+        let theta = self.cfg.true_calibration;
+        for h in &self.scratch_radar {
+            // What an uncalibrated radar reports: its own frame and its own clock.
+            let (t_radar, e, n) = theta.invert(t_ns, h.east_m, h.north_m);
+            let geo = self.geodetic(e, n);
+            let yaw = wrap_angle(h.yaw_rad - theta.yaw_rad);
+            let object_id = if h.vehicle_id == 0 {
+                self.next_radar_id += 1;
+                self.next_radar_id
+            } else {
+                match self.radar_ids.get(&h.vehicle_id) {
+                    Some(&(id, last)) if t_ns - last <= 1_500_000_000 => id,
+                    _ => {
+                        self.next_radar_id += 1;
+                        self.next_radar_id
+                    }
+                }
+            };
+            if h.vehicle_id != 0 {
+                self.radar_ids.insert(h.vehicle_id, (object_id, t_ns));
+            }
+            self.out.radar.push(RadarObject {
+                t_radar_ns: t_radar,
+                object_id,
+                lat_deg: geo.lat_deg,
+                lon_deg: geo.lon_deg,
+                speed_mps: h.speed_mps,
+                heading_deg: enu_rad_to_compass_deg(yaw),
+            });
+            self.out.radar_labels.push(RadarLabel {
+                t_ns,
+                vehicle_id: h.vehicle_id,
+                ref_east_m: h.ref_east_m,
+                ref_north_m: h.ref_north_m,
+            });
+        }
+        self.out.summary.radar_scans += 1;
+        self.out.radar_opp.extend(
+            self.scratch_opp
+                .iter()
+                .map(|o| OpportunityRow::new(t_ns, o)),
+        );
+    }
+}
+
+/// Simulates run `index`.
+fn simulate_run(cfg: &SimConfig, opts: &SimOptions, index: usize) -> Result<RunOutput, SimError> {
+    let name = run_name(index);
+    let mut rng = SplitMix64::new(run_seed(opts.seed, index));
+    let offset_s = rng.uniform() * cfg.signal.cycle_s();
+    let origin = Geodetic {
+        lat_deg: cfg.site.origin_lat_deg,
+        lon_deg: cfg.site.origin_lon_deg,
+        alt_m: cfg.site.origin_alt_m,
+    };
+    let mut sim = RunSim {
+        cfg,
+        frame: EnuFrame::new(origin),
+        boresight_yaw: compass_deg_to_enu_rad(cfg.site.boresight_deg),
+        world: World::new(cfg, offset_s),
+        rng,
+        out: RunOutput::default(),
+        radar_ids: BTreeMap::new(),
+        next_radar_id: 0,
+        scratch_radar: Vec::new(),
+        scratch_lidar: Vec::new(),
+        scratch_opp: Vec::new(),
+    };
+    let n_lanes = sim.world.lanes.len();
+    let rates: Vec<f64> = sim
+        .world
+        .lanes
+        .iter()
+        .map(|l| match l.kind {
+            world::LaneKind::Approach => cfg.traffic.approach_veh_per_h_per_lane,
+            world::LaneKind::Departure => cfg.traffic.departure_veh_per_h_per_lane,
+        })
+        .collect();
+    let mut next_arrival_s: Vec<f64> = (0..n_lanes)
+        .map(|l| exp_gap_s(&mut sim.rng, rates[l]))
+        .collect();
+    let dep_lane = sim.world.departure_lane(cfg.route.departure_lane);
+    let app_lane = sim.world.approach_lane(cfg.route.approach_lane);
+    let seg_range = cfg.route.segment_range_m;
+    let mut phase = Phase::Warmup;
+    let mut phase_t0_s = 0.0;
+    // Seconds before red onset at which the pair enters its lane (drawn per segment).
+    let mut spawn_lead_s = 0.0;
+    let mut seg_start: Option<i64> = None;
+    let mut step: i64 = 0;
+    loop {
+        let t_ns = step * STEP_NS;
+        let t_s = t_ns as f64 * 1e-9;
+        if t_s > MAX_RUN_S {
+            return Err(SimError::Stuck {
+                run: name,
+                phase: phase.name(),
+            });
+        }
+        // Background arrivals (the pair's lane is kept free while the pair enters it).
+        for l in 0..n_lanes {
+            while next_arrival_s[l] <= t_s {
+                let reserved = (phase == Phase::SpawnDepart && l == dep_lane)
+                    || (phase == Phase::SpawnApproach && l == app_lane);
+                if !reserved {
+                    sim.world.spawn_background(l, &mut sim.rng);
+                }
+                next_arrival_s[l] += exp_gap_s(&mut sim.rng, rates[l]);
+            }
+        }
+        let target = sim.world.find(Role::Target);
+        let in_fov = target.is_some_and(|p| sim.in_fov(&p, seg_range));
+        match phase {
+            Phase::Warmup if t_s >= cfg.traffic.warmup_s => {
+                spawn_lead_s = sim.spawn_lead_s(dep_lane);
+                phase = Phase::SpawnDepart;
+            }
+            Phase::SpawnDepart | Phase::SpawnApproach => {
+                // Depart: the target in front of the CV; approach: the CV in front.
+                let (lane, front, back, next) = if phase == Phase::SpawnDepart {
+                    (dep_lane, Role::Target, Role::Cv, Phase::Depart)
+                } else {
+                    (app_lane, Role::Cv, Role::Target, Phase::Approach)
+                };
+                let gap = cfg.route.following_gap_m;
+                if sim.spawn_due(lane, t_s, spawn_lead_s)
+                    && sim.world.spawn_pair(lane, front, back, gap, &mut sim.rng)
+                {
+                    phase = next;
+                }
+            }
+            Phase::Depart | Phase::Approach => match (seg_start, in_fov) {
+                (None, true) => seg_start = Some(t_ns),
+                (Some(start), false) => {
+                    let (kind, next) = if phase == Phase::Depart {
+                        (SegmentKind::Depart, Phase::LeaveDepart)
+                    } else {
+                        (SegmentKind::Approach, Phase::Tail)
+                    };
+                    sim.out.segments.push(Segment {
+                        kind,
+                        start_ns: start,
+                        end_ns: t_ns,
+                    });
+                    seg_start = None;
+                    phase = next;
+                    phase_t0_s = t_s;
+                }
+                _ => {}
+            },
+            Phase::LeaveDepart
+                if sim.world.find(Role::Target).is_none() && sim.world.find(Role::Cv).is_none() =>
+            {
+                phase = Phase::Loop;
+                phase_t0_s = t_s;
+            }
+            Phase::Loop if t_s - phase_t0_s >= cfg.route.loop_time_s => {
+                spawn_lead_s = sim.spawn_lead_s(app_lane);
+                phase = Phase::SpawnApproach;
+            }
+            Phase::Tail if t_s - phase_t0_s >= cfg.route.tail_s => phase = Phase::Done,
+            _ => {}
+        }
+        if phase == Phase::Done {
+            break;
+        }
+        sim.record(t_ns, seg_start.is_some());
+        sim.world.step(t_s, STEP_NS as f64 * 1e-9);
+        step += 1;
+    }
+    let s = &mut sim.out.summary;
+    s.runs = 1;
+    s.segments = sim.out.segments.len();
+    s.vehicles = u64::from(sim.world.vehicles.iter().map(|v| v.id).max().unwrap_or(0));
+    s.radar_objects = sim.out.radar.len() as u64;
+    s.lidar_detections = sim.out.lidar.len() as u64;
+    s.cv_gnss = sim.out.cv.len() as u64;
+    s.target_gnss = sim.out.target.len() as u64;
+    s.simulated_s = step as f64 * STEP_NS as f64 * 1e-9;
+    // The id counter also covers vehicles that already left.
+    s.vehicles = s.vehicles.max(u64::from(
+        sim.out
+            .truth
+            .iter()
+            .map(|r| r.vehicle_id)
+            .max()
+            .unwrap_or(0),
+    ));
+    Ok(sim.out)
+}
+
+fn exp_gap_s(rng: &mut SplitMix64, per_hour: f64) -> f64 {
+    if per_hour <= 0.0 {
+        return f64::INFINITY;
+    }
+    -(1.0 - rng.uniform()).ln() * 3600.0 / per_hour
+}
+
+fn write_plain<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), SimError> {
+    let io = |e: &dyn std::fmt::Display| SimError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| io(&e))?;
+    }
+    let mut w = csv::Writer::from_path(path).map_err(|e| io(&e))?;
+    for r in rows {
+        w.serialize(r).map_err(|e| io(&e))?;
+    }
+    w.flush().map_err(|e| io(&e))
+}
+
+fn write_text(path: &Path, text: &str) -> Result<(), SimError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| SimError::Io {
+            path: dir.display().to_string(),
+            message: e.to_string(),
+        })?;
+    }
+    std::fs::write(path, text).map_err(|e| SimError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+fn write_run(out: &Path, name: &str, r: &RunOutput) -> Result<(), SimError> {
+    let dir = out.join(name);
+    write_records(&dir.join("radar.csv"), &r.radar)?;
+    write_records(&dir.join("lidar.csv"), &r.lidar)?;
+    write_records(&dir.join("cv_gnss.csv"), &r.cv)?;
+    write_records(&dir.join("target_gnss.csv"), &r.target)?;
+    let truth = out.join("truth").join(name);
+    write_plain(&truth.join("vehicles.csv"), &r.truth)?;
+    write_plain(&truth.join("radar_labels.csv"), &r.radar_labels)?;
+    write_plain(&truth.join("lidar_labels.csv"), &r.lidar_labels)?;
+    write_plain(&truth.join("radar_opportunities.csv"), &r.radar_opp)?;
+    write_plain(&truth.join("lidar_opportunities.csv"), &r.lidar_opp)?;
+    Ok(())
+}
+
+/// Generates the dataset into `out` (created if needed). `progress(done, total)` is called after
+/// each run. Runs are simulated on up to `threads` threads; the files do not depend on it.
+pub fn generate(
+    cfg: &SimConfig,
+    out: &Path,
+    opts: &SimOptions,
+    threads: usize,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Summary, SimError> {
+    cfg.validate().map_err(SimError::Config)?;
+    if opts.runs == 0 {
+        return Err(SimError::Config(vec!["runs: must be at least 1".into()]));
+    }
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<(usize, Result<RunOutput, SimError>)>();
+    let mut results: Vec<Option<Summary>> = vec![None; opts.runs];
+    let mut segments: Vec<Vec<Segment>> = vec![Vec::new(); opts.runs];
+    let mut first_error = None;
+    std::thread::scope(|scope| {
+        for _ in 0..threads.clamp(1, opts.runs) {
+            let tx = tx.clone();
+            let next = &next;
+            scope.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= opts.runs {
+                        break;
+                    }
+                    let r = simulate_run(cfg, opts, i)
+                        .and_then(|r| write_run(out, &run_name(i), &r).map(|()| r));
+                    if tx.send((i, r)).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut done = 0;
+        for (i, r) in rx {
+            match r {
+                Ok(r) => {
+                    results[i] = Some(r.summary.clone());
+                    segments[i] = r.segments;
+                }
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
+            done += 1;
+            progress(done, opts.runs);
+        }
+    });
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let mut summary = Summary::default();
+    for s in results.iter().flatten() {
+        summary.add(s);
+    }
+    let manifest = Manifest {
+        format: FORMAT.to_owned(),
+        site: Site {
+            name: "roadfuse-sim-intersection".to_owned(),
+            origin_lat_deg: cfg.site.origin_lat_deg,
+            origin_lon_deg: cfg.site.origin_lon_deg,
+            origin_alt_m: cfg.site.origin_alt_m,
+            boresight_deg: cfg.site.boresight_deg,
+        },
+        time: TimeBase {
+            base: "cv_gnss: t_ns columns are CV GNSS time in ns since the start of the session"
+                .to_owned(),
+            radar_clock: "radar: own clock in t_radar_ns; the offset is part of the calibration"
+                .to_owned(),
+        },
+        runs: (0..opts.runs)
+            .map(|i| Run {
+                name: run_name(i),
+                split: split_of(i, opts),
+                radar: None,
+                lidar: None,
+                cv_gnss: None,
+                target_gnss: None,
+                segments: segments[i].clone(),
+            })
+            .collect(),
+    };
+    write_text(&out.join("dataset.toml"), &manifest.to_toml())?;
+    let truth_cal = CalibrationFile {
+        radar: cfg.true_calibration,
+    };
+    write_text(
+        &out.join("truth").join("calibration.toml"),
+        &truth_cal
+            .to_toml("The radar's true miscalibration theta; roadfuse calibrate must recover it."),
+    )?;
+    let sim_text = toml::to_string(cfg).map_err(|e| SimError::Io {
+        path: "truth/sim.toml".into(),
+        message: e.to_string(),
+    })?;
+    write_text(
+        &out.join("truth").join("sim.toml"),
+        &format!(
+            "# Simulator configuration used; seed {}, {} runs ({} calibration).\n{sim_text}",
+            opts.seed, opts.runs, opts.calibration_runs
+        ),
+    )?;
+    Ok(summary)
+}
+
+/// The folder of the bundled default scenario inside `cache_dir`, keyed by the simulator's
+/// configuration and options so that a change regenerates it.
+pub fn default_scenario_dir(cache_dir: &Path, cfg: &SimConfig, opts: &SimOptions) -> PathBuf {
+    let key = format!("{cfg:?}{opts:?}{}", env!("CARGO_PKG_VERSION"));
+    // FNV-1a: stable across platforms and releases.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in key.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    cache_dir.join(format!("sim-{h:016x}"))
+}
+
+/// Options of the small default scenario the main job uses with no arguments: 3 runs (1
+/// calibration, 2 evaluation), seed 1, default configuration.
+pub const DEFAULT_SCENARIO: SimOptions = SimOptions {
+    runs: 3,
+    calibration_runs: 1,
+    seed: 1,
+};
+
+/// The default scenario inside `cache_dir`, generated on first use. Returns its folder and, when
+/// it was generated now, the summary. Generation goes to a temporary folder that is renamed into
+/// place, so an interrupted first use never leaves a half-written dataset behind.
+pub fn ensure_default_scenario(
+    cache_dir: &Path,
+    threads: usize,
+) -> Result<(PathBuf, Option<Summary>), SimError> {
+    let cfg = SimConfig::default();
+    let dir = default_scenario_dir(cache_dir, &cfg, &DEFAULT_SCENARIO);
+    if dir.join(crate::manifest::MANIFEST_FILE).is_file() {
+        return Ok((dir, None));
+    }
+    let tmp = dir.with_extension(format!("tmp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let summary = generate(&cfg, &tmp, &DEFAULT_SCENARIO, threads, &mut |_, _| {})?;
+    match std::fs::rename(&tmp, &dir) {
+        Ok(()) => Ok((dir, Some(summary))),
+        // Another process won the race: use its copy.
+        Err(_) if dir.join(crate::manifest::MANIFEST_FILE).is_file() => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Ok((dir, None))
+        }
+        Err(e) => Err(SimError::Io {
+            path: dir.display().to_string(),
+            message: e.to_string(),
+        }),
+    }
+}

@@ -1,0 +1,373 @@
+//! `roadfuse replay`: the default job. Replays a dataset's evaluation runs through the drivers'
+//! conversions and the tracker in-process, for every method, and scores the confirmed tracks
+//! against the target vehicle's reference. With no `--dataset` it uses the bundled default
+//! scenario, generated on first use into the cache folder.
+//!
+//! The score is a plain nearest-track score (nearest confirmed track within 5 m of the
+//! interpolated reference at every step inside a segment); the paper's sticky evaluator and its
+//! tables come with `roadfuse eval`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use roadfuse_data::csvio::Mode;
+use roadfuse_data::geodesy::{EnuFrame, Geodetic};
+use roadfuse_data::manifest::{Manifest, Run, Split, load_run};
+use roadfuse_data::records::TargetFix;
+use roadfuse_data::replay::{
+    CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, steps,
+};
+use roadfuse_data::sim::ensure_default_scenario;
+use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
+use roadfuse_fusion::config::{Method, SensorKind};
+use roadfuse_fusion::{SensorBatch, Tracker};
+
+use crate::{Loaded, load, print_sim_summary};
+
+/// Options of `roadfuse replay`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ReplayArgs {
+    /// Dataset folder (default: the bundled default scenario).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Only this run (default: every evaluation run).
+    #[arg(long)]
+    pub run: Option<String>,
+    /// Parameter tune from methods.toml.
+    #[arg(long, default_value = "full")]
+    pub tune: String,
+    /// Radar calibration θ (TOML with a `[radar]` table: dx_m, dy_m, yaw_rad, dt_ns). Default:
+    /// `<dataset>/calibration.toml`, else the simulator's `truth/calibration.toml`.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+}
+
+/// Step of the replay, ns (the radar rate, DESIGN §5).
+const STEP_NS: i64 = 100_000_000;
+/// Evaluation gate, m (paper: g_eval = 5.0 m).
+const GATE_M: f64 = 5.0;
+/// CV poses further apart than this are not interpolated across, ns.
+const MAX_POSE_GAP_NS: i64 = 100_000_000;
+
+fn cache_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("ROADFUSE_CACHE_DIR") {
+        return PathBuf::from(d);
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(d).join("roadfuse");
+    }
+    if let Some(h) = std::env::var_os("HOME") {
+        return PathBuf::from(h).join(".cache").join("roadfuse");
+    }
+    PathBuf::from(".roadfuse-cache")
+}
+
+fn load_calibration(path: &Path) -> Result<RadarCalibration> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading calibration {}", path.display()))?;
+    let c = CalibrationFile::from_toml(&text, &path.display().to_string())
+        .map_err(anyhow::Error::msg)?;
+    Ok(c.radar)
+}
+
+/// Where θ comes from, and θ.
+fn calibration(dataset: &Path, explicit: Option<&Path>) -> Result<(String, RadarCalibration)> {
+    if let Some(p) = explicit {
+        return Ok((p.display().to_string(), load_calibration(p)?));
+    }
+    for (p, what) in [
+        (dataset.join("calibration.toml"), "dataset calibration"),
+        (
+            dataset.join("truth").join("calibration.toml"),
+            "the simulator's true θ (roadfuse calibrate is not built yet)",
+        ),
+    ] {
+        if p.is_file() {
+            return Ok((format!("{} ({what})", p.display()), load_calibration(&p)?));
+        }
+    }
+    tracing::warn!("no radar calibration found; using the identity");
+    Ok(("none: identity".into(), RadarCalibration::default()))
+}
+
+/// Linear interpolation of the reference position at `t_ns`; `None` outside the samples or
+/// across a gap of more than 100 ms.
+fn reference_at(reference: &[(i64, f64, f64)], t_ns: i64) -> Option<(f64, f64)> {
+    let i = reference.partition_point(|r| r.0 < t_ns);
+    let b = *reference.get(i)?;
+    if b.0 == t_ns {
+        return Some((b.1, b.2));
+    }
+    let a = *reference.get(i.checked_sub(1)?)?;
+    if b.0 - a.0 > 100_000_000 {
+        return None;
+    }
+    let w = (t_ns - a.0) as f64 / (b.0 - a.0) as f64;
+    Some((a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)))
+}
+
+#[derive(Default, Clone)]
+struct SegmentScore {
+    sq: f64,
+    abs: f64,
+    matched: usize,
+    samples: usize,
+}
+
+struct MethodResult {
+    segments: Vec<SegmentScore>,
+    step_us: Vec<f64>,
+    confirmed_max: usize,
+}
+
+fn run_method(
+    loaded: &Loaded,
+    method: Method,
+    tune: &str,
+    frames: &[SensorFrame],
+    order: &[u16],
+    run: &Run,
+    reference: &[(i64, f64, f64)],
+) -> Result<MethodResult> {
+    let mut tracker = Tracker::new(loaded.resolve(method, tune)?)?;
+    let mut out = MethodResult {
+        segments: vec![SegmentScore::default(); run.segments.len()],
+        step_us: Vec::new(),
+        confirmed_max: 0,
+    };
+    let mut batches: Vec<SensorBatch<'_>> = Vec::with_capacity(32);
+    for (t_k, members) in steps(frames, order, STEP_NS) {
+        batches.clear();
+        batches.extend(members.iter().map(|&i| SensorBatch {
+            sensor_id: frames[i].sensor_id,
+            stamp_ns: frames[i].stamp_ns,
+            detections: &frames[i].detections,
+        }));
+        let start = Instant::now();
+        let tracks = tracker.step(t_k, &batches)?;
+        out.step_us.push(start.elapsed().as_secs_f64() * 1e6);
+        out.confirmed_max = out.confirmed_max.max(tracks.len());
+        let Some(seg) = run
+            .segments
+            .iter()
+            .position(|s| (s.start_ns..=s.end_ns).contains(&t_k))
+        else {
+            continue;
+        };
+        let Some((re, rn)) = reference_at(reference, t_k) else {
+            continue;
+        };
+        let s = &mut out.segments[seg];
+        s.samples += 1;
+        let best = tracks
+            .iter()
+            .map(|k| (k.estimate.x[0] - re).hypot(k.estimate.x[1] - rn))
+            .fold(f64::INFINITY, f64::min);
+        if best <= GATE_M {
+            s.matched += 1;
+            s.sq += best * best;
+            s.abs += best;
+        }
+    }
+    Ok(out)
+}
+
+fn mean_std(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len().max(1) as f64;
+    let m = xs.iter().sum::<f64>() / n;
+    let v = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
+    (m, v.sqrt())
+}
+
+/// Runs the replay job.
+pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
+    let loaded = load(config_dir)?;
+    let dataset = match &args.dataset {
+        Some(d) => d.clone(),
+        None => {
+            let cache = cache_dir();
+            let threads = std::thread::available_parallelism().map_or(1, usize::from);
+            let start = Instant::now();
+            let (dir, generated) = ensure_default_scenario(&cache, threads).with_context(|| {
+                format!("preparing the default scenario in {}", cache.display())
+            })?;
+            match generated {
+                Some(summary) => {
+                    println!("default scenario generated (first use):");
+                    print_sim_summary(&dir, &summary, start.elapsed().as_secs_f64());
+                }
+                None => println!("default scenario: {} (cached)", dir.display()),
+            }
+            dir
+        }
+    };
+    let manifest = Manifest::load(&dataset)
+        .with_context(|| format!("loading dataset {}", dataset.display()))?;
+    let (cal_origin, theta) = calibration(&dataset, args.calibration.as_deref())?;
+    let sensor_id = |kind: SensorKind| {
+        loaded
+            .sensors
+            .sensor
+            .iter()
+            .find(|s| s.kind == kind)
+            .map(|s| s.id)
+    };
+    let (Some(radar_id), Some(lidar_id)) =
+        (sensor_id(SensorKind::Radar), sensor_id(SensorKind::Lidar))
+    else {
+        bail!("the sensors configuration needs a radar and a lidar sensor for replay");
+    };
+    let mut order: Vec<_> = loaded.sensors.sensor.iter().collect();
+    order.sort_by_key(|s| s.order);
+    let order: Vec<u16> = order.iter().map(|s| s.id).collect();
+    let runs: Vec<&Run> = match &args.run {
+        Some(name) => vec![
+            manifest
+                .runs
+                .iter()
+                .find(|r| &r.name == name)
+                .with_context(|| format!("no run {name:?} in {}", dataset.display()))?,
+        ],
+        None => manifest
+            .runs
+            .iter()
+            .filter(|r| r.split == Split::Evaluation)
+            .collect(),
+    };
+    if runs.is_empty() {
+        bail!("{} has no evaluation runs", dataset.display());
+    }
+    let site = &manifest.site;
+    let enu = EnuFrame::new(Geodetic {
+        lat_deg: site.origin_lat_deg,
+        lon_deg: site.origin_lon_deg,
+        alt_m: site.origin_alt_m,
+    });
+    println!(
+        "\nreplaying {} run(s) of {} in-process; radar calibration: {cal_origin}",
+        runs.len(),
+        dataset.display()
+    );
+    let mut per_method: Vec<(Method, Vec<SegmentScore>, Vec<f64>, usize)> = Vec::new();
+    for run in &runs {
+        let data = load_run(&dataset, run, Mode::Strict)?;
+        let mut stats = Default::default();
+        let mut frames = match &data.radar {
+            Some(objects) => RadarConverter::new(site, theta, radar_id).frames(objects, &mut stats),
+            None => Vec::new(),
+        };
+        let cv = CvConverter::new(
+            site,
+            &data.cv_gnss,
+            DEFAULT_MIN_CONFIDENCE,
+            MAX_POSE_GAP_NS,
+            lidar_id,
+        )
+        .with_context(|| format!("run {}: CV GNSS", run.name))?;
+        frames.extend(cv.frames(&data.lidar, &mut stats));
+        tracing::debug!(run = %run.name, ?stats, "converted");
+        let reference: Vec<(i64, f64, f64)> = data
+            .target_gnss
+            .iter()
+            .map(|f: &TargetFix| {
+                let p = enu.to_enu(Geodetic {
+                    lat_deg: f.lat_deg,
+                    lon_deg: f.lon_deg,
+                    alt_m: f.alt_m,
+                });
+                (f.t_ns, p[0], p[1])
+            })
+            .collect();
+        for method in Method::ALL {
+            if !loaded
+                .methods
+                .tune
+                .get(&args.tune)
+                .is_some_and(|t| t.contains_key(method.name()))
+            {
+                continue;
+            }
+            let r = run_method(
+                &loaded, method, &args.tune, &frames, &order, run, &reference,
+            )?;
+            match per_method.iter_mut().find(|m| m.0 == method) {
+                Some(m) => {
+                    m.1.extend(r.segments);
+                    m.2.extend(r.step_us);
+                    m.3 = m.3.max(r.confirmed_max);
+                }
+                None => per_method.push((method, r.segments, r.step_us, r.confirmed_max)),
+            }
+        }
+    }
+    println!(
+        "\n{:<6} {:>4} {:>14} {:>8} {:>7} {:>9} {:>10} {:>10}",
+        "method", "segs", "RMSE [m] (std)", "MAE [m]", "match", "max conf", "step p50", "step p99"
+    );
+    for (method, segs, mut step_us, confirmed_max) in per_method {
+        let rmse: Vec<f64> = segs
+            .iter()
+            .filter(|s| s.matched > 0)
+            .map(|s| (s.sq / s.matched as f64).sqrt())
+            .collect();
+        let mae: Vec<f64> = segs
+            .iter()
+            .filter(|s| s.matched > 0)
+            .map(|s| s.abs / s.matched as f64)
+            .collect();
+        let rate: Vec<f64> = segs
+            .iter()
+            .map(|s| s.matched as f64 / s.samples.max(1) as f64)
+            .collect();
+        let (rmse_m, rmse_s) = mean_std(&rmse);
+        step_us.sort_by(f64::total_cmp);
+        let pct = |q: f64| {
+            step_us
+                .get(((step_us.len() as f64 - 1.0) * q).round() as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
+        println!(
+            "{:<6} {:>4} {:>7.2} ({:>4.2}) {:>8.2} {:>7.3} {:>9} {:>7.1} µs {:>7.1} µs",
+            method.name(),
+            segs.len(),
+            rmse_m,
+            rmse_s,
+            mean_std(&mae).0,
+            mean_std(&rate).0,
+            confirmed_max,
+            pct(0.5),
+            pct(0.99)
+        );
+    }
+    println!(
+        "\nRMSE, MAE and match rate: averaged over segments; each step inside a segment, the nearest"
+    );
+    println!(
+        "confirmed track within {GATE_M} m of the interpolated target reference (not the paper's sticky"
+    );
+    println!(
+        "evaluator, which comes with `roadfuse eval`). Step times are wall clock of Tracker::step."
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reference_interpolation() {
+        let r = [
+            (0, 0.0, 0.0),
+            (20_000_000, 2.0, -2.0),
+            (300_000_000, 9.0, 9.0),
+        ];
+        assert_eq!(reference_at(&r, 10_000_000), Some((1.0, -1.0)));
+        assert_eq!(reference_at(&r, 20_000_000), Some((2.0, -2.0)));
+        assert_eq!(reference_at(&r, 100_000_000), None, "gap");
+        assert_eq!(reference_at(&r, -1), None);
+        assert_eq!(reference_at(&r, 300_000_001), None);
+    }
+}
