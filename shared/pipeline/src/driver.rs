@@ -1,0 +1,278 @@
+//! The sensor drivers' work, over any [`DetectionSink`]: what `radar-driver` and `cv-bridge`
+//! publish, and how (paper, "Data Preprocessing").
+//!
+//! A driver first reads and converts its whole recording ([`radar_frames`], [`cv_frames`]: the
+//! conversions of [`roadfuse_data::replay`]), then runs the publish loop [`publish`], which
+//! allocates nothing per frame: each frame is built in the transport's slot. Replay publishes as
+//! fast as the tracker takes frames (the transport's back-pressure paces it); real time paces
+//! frames by their stamps on the wall clock with a speed factor. The last frame carries
+//! end-of-stream.
+
+use std::path::Path;
+use std::time::Duration;
+
+use roadfuse_data::csvio::Mode;
+use roadfuse_data::geodesy::{EnuFrame, Geodetic};
+use roadfuse_data::manifest::{Manifest, Run, load_run};
+use roadfuse_data::replay::{
+    ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, decimate,
+};
+use roadfuse_data::transform::RadarCalibration;
+use roadfuse_runtime::clock::monotonic_ns;
+use roadfuse_runtime::transport::{DetectionSink, TransportError};
+use roadfuse_wire::FLAG_END_OF_STREAM;
+
+use crate::PipelineError;
+
+/// How a driver publishes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PublishOptions {
+    /// `None`: replay as fast as the tracker takes frames. `Some(speed)`: pace by stamps on the
+    /// wall clock, `speed` × real time.
+    pub realtime_speed: Option<f64>,
+    /// How long to wait for the tracker to subscribe before giving up, ms.
+    pub subscriber_timeout_ms: u64,
+    /// Extra wall delay added to every frame in real time, ns (fault injection in tests).
+    pub extra_delay_ns: i64,
+}
+
+impl Default for PublishOptions {
+    fn default() -> Self {
+        Self {
+            realtime_speed: None,
+            subscriber_timeout_ms: 20_000,
+            extra_delay_ns: 0,
+        }
+    }
+}
+
+/// What a driver did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PublishStats {
+    /// Frames published, the end-of-stream frame included.
+    pub frames: u64,
+    /// Detections published.
+    pub detections: u64,
+    /// Whether the loop was stopped by a termination request before the end.
+    pub interrupted: bool,
+}
+
+/// Sleeps until monotonic time `t_ns` (coarse sleep, then a short spin).
+fn sleep_until(t_ns: i64) {
+    loop {
+        let now = monotonic_ns();
+        let left = t_ns - now;
+        if left <= 0 {
+            return;
+        }
+        if left > 200_000 {
+            std::thread::sleep(Duration::from_nanos((left - 100_000) as u64));
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Publishes `frames` (already in time order) and a final end-of-stream frame. Waits for a
+/// subscriber first. `stop()` returning true ends the loop early (the end-of-stream frame is
+/// still sent).
+pub fn publish(
+    sensor_id: u16,
+    frames: &[SensorFrame],
+    sink: &mut dyn DetectionSink,
+    opts: &PublishOptions,
+    stop: &dyn Fn() -> bool,
+) -> Result<PublishStats, TransportError> {
+    if !sink.wait_for_subscriber(opts.subscriber_timeout_ms, stop) {
+        return Err(TransportError::Disconnected {
+            channel: format!(
+                "sensor {sensor_id}: no subscriber within {} ms",
+                opts.subscriber_timeout_ms
+            ),
+        });
+    }
+    let mut stats = PublishStats::default();
+    let anchor = frames.first().map(|f| (monotonic_ns(), f.stamp_ns));
+    let mut last_stamp = frames.first().map_or(0, |f| f.stamp_ns);
+    for (seq, f) in frames.iter().enumerate() {
+        if stop() {
+            stats.interrupted = true;
+            break;
+        }
+        if let (Some(speed), Some((m0, s0))) = (opts.realtime_speed, anchor) {
+            let due = m0 + ((f.stamp_ns - s0) as f64 / speed) as i64 + opts.extra_delay_ns;
+            sleep_until(due);
+        }
+        sink.send(&mut |frame| {
+            frame.header.sensor_id = sensor_id;
+            frame.header.sequence = seq as u64;
+            frame.header.stamp_ns = f.stamp_ns;
+            let n = f.detections.len().min(frame.detections.len());
+            frame.detections[..n].copy_from_slice(&f.detections[..n]);
+            frame.header.count = n as u32;
+        })?;
+        stats.frames += 1;
+        stats.detections += f.detections.len() as u64;
+        last_stamp = f.stamp_ns;
+    }
+    let seq = stats.frames;
+    sink.send(&mut |frame| {
+        frame.header.sensor_id = sensor_id;
+        frame.header.sequence = seq;
+        frame.header.stamp_ns = last_stamp;
+        frame.header.flags = FLAG_END_OF_STREAM;
+    })?;
+    stats.frames += 1;
+    Ok(stats)
+}
+
+/// Waits until the subscriber has gone (the tracker finished with the stream) or `timeout_ms`
+/// passed, so that an exiting driver never takes undelivered samples with it.
+pub fn linger(sink: &dyn DetectionSink, timeout_ms: u64, stop: &dyn Fn() -> bool) {
+    let deadline = monotonic_ns() + timeout_ms as i64 * 1_000_000;
+    while sink.subscribers() > 0 && monotonic_ns() < deadline && !stop() {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Finds a run by name.
+pub fn find_run<'a>(manifest: &'a Manifest, name: &str) -> Result<&'a Run, PipelineError> {
+    manifest
+        .runs
+        .iter()
+        .find(|r| r.name == name)
+        .ok_or_else(|| PipelineError::Input(format!("no run {name:?} in the dataset")))
+}
+
+/// The radar driver's frames of one run: WGS84 → ENU, θ applied, one frame per scan. A run
+/// without a radar recording gives no frames.
+pub fn radar_frames(
+    dataset: &Path,
+    run_name: &str,
+    theta: RadarCalibration,
+    sensor_id: u16,
+) -> Result<(Vec<SensorFrame>, ConversionStats), PipelineError> {
+    let manifest = Manifest::load(dataset)?;
+    let run = find_run(&manifest, run_name)?;
+    let data = load_run(dataset, run, Mode::Strict)?;
+    let mut stats = ConversionStats::default();
+    let frames = match &data.radar {
+        Some(objects) => {
+            RadarConverter::new(&manifest.site, theta, sensor_id).frames(objects, &mut stats)
+        }
+        None => Vec::new(),
+    };
+    Ok((frames, stats))
+}
+
+/// Occlusion injection for the paper's occlusion experiment: LiDAR detections within
+/// `radius_m` of the target reference are removed during `[start_ns, end_ns]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Occlusion {
+    /// Window start, ns (common time base).
+    pub start_ns: i64,
+    /// Window end, ns.
+    pub end_ns: i64,
+    /// Radius around the target reference, m (paper: 2.5 m).
+    pub radius_m: f64,
+}
+
+/// Options of the CV bridge.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CvOptions {
+    /// Detections below this confidence are dropped (paper: 0.2).
+    pub min_confidence: f64,
+    /// Publish LiDAR at this rate instead of every frame (the refresh-rate ablation).
+    pub rate_hz: Option<f64>,
+    /// Occlusion windows to inject.
+    pub occlusions: Vec<Occlusion>,
+    /// CV poses further apart than this are not interpolated across, ns.
+    pub max_pose_gap_ns: i64,
+}
+
+impl Default for CvOptions {
+    fn default() -> Self {
+        Self {
+            min_confidence: DEFAULT_MIN_CONFIDENCE,
+            rate_hz: None,
+            occlusions: Vec::new(),
+            max_pose_gap_ns: 100_000_000,
+        }
+    }
+}
+
+/// The CV bridge's frames of one run: confidence filter, pose interpolation, body → ENU, one
+/// frame per LiDAR frame, optionally decimated and with occlusions injected.
+pub fn cv_frames(
+    dataset: &Path,
+    run_name: &str,
+    opts: &CvOptions,
+    sensor_id: u16,
+) -> Result<(Vec<SensorFrame>, ConversionStats), PipelineError> {
+    let manifest = Manifest::load(dataset)?;
+    let run = find_run(&manifest, run_name)?;
+    let data = load_run(dataset, run, Mode::Strict)?;
+    let mut stats = ConversionStats::default();
+    if data.cv_gnss.is_empty() {
+        return Ok((Vec::new(), stats));
+    }
+    let cv = CvConverter::new(
+        &manifest.site,
+        &data.cv_gnss,
+        opts.min_confidence,
+        opts.max_pose_gap_ns,
+        sensor_id,
+    )
+    .map_err(|e| PipelineError::Input(format!("run {run_name}: CV GNSS: {e}")))?;
+    let mut frames = cv.frames(&data.lidar, &mut stats);
+    if let Some(hz) = opts.rate_hz {
+        frames = decimate(frames, hz, 100_000_000);
+    }
+    if !opts.occlusions.is_empty() {
+        let site = &manifest.site;
+        let enu = EnuFrame::new(Geodetic {
+            lat_deg: site.origin_lat_deg,
+            lon_deg: site.origin_lon_deg,
+            alt_m: site.origin_alt_m,
+        });
+        let reference: Vec<(i64, f64, f64)> = data
+            .target_gnss
+            .iter()
+            .map(|f| {
+                let p = enu.to_enu(Geodetic {
+                    lat_deg: f.lat_deg,
+                    lon_deg: f.lon_deg,
+                    alt_m: f.alt_m,
+                });
+                (f.t_ns, p[0], p[1])
+            })
+            .collect();
+        for f in &mut frames {
+            let Some(o) = opts
+                .occlusions
+                .iter()
+                .find(|o| (o.start_ns..=o.end_ns).contains(&f.stamp_ns))
+            else {
+                continue;
+            };
+            let Some((re, rn)) = nearest_reference(&reference, f.stamp_ns) else {
+                continue;
+            };
+            f.detections
+                .retain(|d| (d.x_m - re).hypot(d.y_m - rn) > o.radius_m);
+        }
+    }
+    Ok((frames, stats))
+}
+
+/// The reference position at `t_ns`, linearly interpolated between the bracketing fixes.
+pub fn nearest_reference(reference: &[(i64, f64, f64)], t_ns: i64) -> Option<(f64, f64)> {
+    let i = reference.partition_point(|r| r.0 < t_ns);
+    let b = *reference.get(i)?;
+    if b.0 == t_ns || i == 0 {
+        return (b.0 == t_ns).then_some((b.1, b.2));
+    }
+    let a = reference[i - 1];
+    let w = (t_ns - a.0) as f64 / (b.0 - a.0) as f64;
+    Some((a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)))
+}

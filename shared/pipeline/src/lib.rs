@@ -1,0 +1,119 @@
+//! The roadfuse pipeline nodes, independent of the transport: the sensor drivers
+//! ([`driver`]), the tracker node ([`tracker_node`]), and [`run_in_process`], which runs the same
+//! driver and tracker code as threads over crossbeam channels (the offline evaluation path;
+//! the process binaries run it over iceoryx2).
+
+pub mod driver;
+pub mod process;
+pub mod tracker_node;
+
+use std::io::Write;
+use std::sync::atomic::AtomicBool;
+
+use roadfuse_data::replay::SensorFrame;
+use roadfuse_fusion::TrackerConfig;
+use roadfuse_runtime::clock::MonotonicClock;
+use roadfuse_runtime::scheduler::SchedulerConfig;
+use roadfuse_runtime::transport::{TransportError, channel_pair, track_channel_pair};
+
+pub use driver::{PublishOptions, PublishStats};
+pub use tracker_node::{Input, TrackerReport, run_tracker};
+
+/// A pipeline failure, with what it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// Bad configuration.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// Bad or missing input data.
+    #[error("input: {0}")]
+    Input(String),
+    /// A dataset could not be read.
+    #[error(transparent)]
+    Dataset(#[from] roadfuse_data::manifest::ManifestError),
+    /// The transport failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The tracker refused a step.
+    #[error("tracker: {0}")]
+    Step(#[from] roadfuse_fusion::StepError),
+    /// A file could not be written.
+    #[error("{what}: {source}")]
+    Io {
+        /// Which file.
+        what: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+impl PipelineError {
+    /// An `Io` error constructor for `map_err`.
+    pub fn io(what: &str) -> impl Fn(std::io::Error) -> Self + '_ {
+        move |source| Self::Io {
+            what: what.to_owned(),
+            source,
+        }
+    }
+}
+
+/// One sensor's recording, ready to publish.
+pub struct SensorStream {
+    /// Sensor id.
+    pub sensor_id: u16,
+    /// Sensor name.
+    pub name: String,
+    /// Its frames in time order.
+    pub frames: Vec<SensorFrame>,
+}
+
+/// Runs drivers (one thread per stream) and the tracker node (this thread) over in-process
+/// channels with the same code the processes run over iceoryx2.
+pub fn run_in_process(
+    cfg: TrackerConfig,
+    sched: SchedulerConfig,
+    streams: Vec<SensorStream>,
+    publish: PublishOptions,
+    log: &mut dyn Write,
+) -> Result<(TrackerReport, Vec<PublishStats>), PipelineError> {
+    let stop = AtomicBool::new(false);
+    let (mut track_tx, _track_rx) = track_channel_pair("tracks", 16);
+    std::thread::scope(|scope| {
+        let mut inputs = Vec::new();
+        let mut handles = Vec::new();
+        for s in &streams {
+            let (mut tx, rx) = channel_pair(&s.name, 64);
+            inputs.push(Input {
+                sensor_id: s.sensor_id,
+                name: s.name.clone(),
+                source: Box::new(rx),
+            });
+            let stop = &stop;
+            handles.push(scope.spawn(move || {
+                let should_stop = || stop.load(std::sync::atomic::Ordering::Relaxed);
+                driver::publish(s.sensor_id, &s.frames, &mut tx, &publish, &should_stop)
+            }));
+        }
+        let never = || false;
+        let report = run_tracker(
+            cfg,
+            sched,
+            inputs,
+            &mut track_tx,
+            log,
+            &MonotonicClock,
+            &never,
+        );
+        if report.is_err() {
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        let mut stats = Vec::new();
+        for h in handles {
+            match h.join() {
+                Ok(r) => stats.push(r?),
+                Err(_) => return Err(PipelineError::Input("a driver thread panicked".into())),
+            }
+        }
+        Ok((report?, stats))
+    })
+}

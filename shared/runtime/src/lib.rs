@@ -1,0 +1,13 @@
+//! The roadfuse runtime: everything between the wire samples and the fusion core that the
+//! processes share.
+//!
+//! - [`clock`]: CLOCK_MONOTONIC nanoseconds (system-wide, so stamps of different processes
+//!   compare) behind a `Clock` trait with a simulated implementation for tests;
+//! - [`scheduler`]: the deterministic fixed-step scheduler (DESIGN §5);
+//! - [`latency`]: allocation-free latency histograms and their reports;
+//! - [`transport`]: detection and track publishers/subscribers over iceoryx2 or crossbeam.
+
+pub mod clock;
+pub mod latency;
+pub mod scheduler;
+pub mod transport;

@@ -1,0 +1,1254 @@
+//! The deterministic fixed-step scheduler (DESIGN §5).
+//!
+//! It owns everything between the detection subscribers and [`roadfuse_fusion::Tracker::step`]:
+//! the pending frames of every sensor, the step grid, the decision of *when* a step fires, the
+//! order in which a step's frames are handed to the tracker, and the per-sensor counters
+//! (accepted, late, overflow, absent transitions, end-of-stream).
+//!
+//! It is a pure library: it never reads a clock. The caller passes the monotonic "now" (ns, the
+//! same clock as the `recv_mono_ns` it gives to [`Scheduler::offer`]) to [`Scheduler::poll`].
+//!
+//! # Contract
+//! - Steps are `t_k = t_0 + k·Δ` on **sample** time (Δ = [`SchedulerConfig::step_ns`]). Step `k`
+//!   takes the frames with `t_{k−1} < stamp ≤ t_k` (a frame exactly at `t_k` belongs to step
+//!   `k`). `t_0` is on the Δ grid: the smallest multiple of Δ that is ≥ the first stamp.
+//! - [`Mode::Replay`]: step `k` fires when every *live* sensor's watermark (its newest stamp, or
+//!   +∞ after its end-of-stream frame) has reached `t_k`. `t_0` is fixed once every live sensor
+//!   has a watermark (or has ended), as the grid ceiling of the smallest first stamp. The output
+//!   is bit-identical whatever the interleaving of the sensors' frames, provided each sensor's
+//!   own frames arrive in stamp order and the caller honours [`Scheduler::can_accept`].
+//! - [`Mode::RealTime`]: a step also fires at its wall deadline, even if watermarks lag. The wall
+//!   anchor is the first frame received (stamp `s`, receive time `m`):
+//!   `wall(t) = m + (t − s) / speed`, `deadline(k) = wall(t_k) + slack_ns`, and
+//!   `t_0 = ceil_grid(s)`. A frame for an already-closed window is *late*: counted and dropped.
+//! - The frames of a step are ordered by (stamp, configured sensor order, arrival), never by
+//!   arrival alone.
+//! - A sensor silent for more than [`SchedulerConfig::sensor_timeout_ns`] of wall time (since
+//!   its last frame, or since the first poll if it never sent one) is *absent*: steps fire
+//!   without waiting for it until it sends again. A sensor whose pending slots are all full is
+//!   not silent (the caller is holding it back), so it never becomes absent.
+//! - A frame flagged [`roadfuse_wire::FLAG_END_OF_STREAM`] finishes its sensor; its detections,
+//!   if it carries any, are accepted first like any frame (an end-of-stream frame with no
+//!   detections is a pure marker and produces no batch). Once every sensor has ended or is
+//!   absent (and at least one has ended), the remaining steps up to the newest pending stamp
+//!   fire and then [`Scheduler::is_done`] is true.
+//! - Back-pressure instead of loss: each sensor has [`SchedulerConfig::max_pending_per_sensor`]
+//!   slots. The caller reads a sensor's subscriber only while [`Scheduler::can_accept`] is true.
+//!   A sensor whose slots are all full cannot block a step (it cannot deliver more until a step
+//!   frees a slot); so if one sensor has more frames in one window than it has slots, that
+//!   window fires with the first ones and the rest arrive late. This is deterministic too, but
+//!   it loses data: size the slots above the frames per sensor per step.
+//!
+//! # Allocation
+//! [`Scheduler::new`] allocates every slot (a [`FrameHeader`] copy and a `Vec` of capacity
+//! [`MAX_DETECTIONS`] each) and the selection buffer. [`Scheduler::offer`],
+//! [`Scheduler::poll`], [`Scheduler::with_batches`] and [`Scheduler::finish_step`] allocate
+//! nothing.
+//!
+//! # Use
+//! ```text
+//! loop {
+//!     for each sensor i with sched.can_accept(i): read a frame, sched.offer(&frame, now)
+//!     while let Some(step) = sched.poll(now) {
+//!         sched.with_batches(|batches, meta| tracker.step(step.t_k_ns, batches));
+//!         sched.finish_step();
+//!     }
+//!     if sched.is_done() { break }
+//!     wait for frames, at most until sched.next_deadline_mono_ns()
+//! }
+//! ```
+//! In replay the caller should still poll now and then while waiting, so that a dead driver is
+//! eventually declared absent.
+
+use std::fmt;
+
+use roadfuse_fusion::SensorBatch;
+use roadfuse_wire::{Detection, DetectionFrame, FLAG_END_OF_STREAM, FrameHeader, MAX_DETECTIONS};
+use thiserror::Error;
+
+/// Upper bound of [`SchedulerConfig::max_batches_per_step`]: [`Scheduler::with_batches`] builds
+/// a step's batches in a stack array of this size.
+pub const MAX_BATCHES_PER_STEP_LIMIT: usize = 128;
+
+/// Upper bound of [`SchedulerConfig::max_pending_per_sensor`] (each slot holds one full frame,
+/// about 8 KiB).
+pub const MAX_PENDING_PER_SENSOR_LIMIT: usize = 4096;
+
+/// When steps fire.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Mode {
+    /// On watermarks only: offline replay, bit-identical output.
+    Replay,
+    /// On watermarks, or at each step's wall deadline at the latest.
+    RealTime {
+        /// Sample-time nanoseconds per wall nanosecond (1.0 = real time, 2.0 = twice as fast).
+        speed: f64,
+        /// How long past a step's wall time it waits for lagging sensors, ns.
+        slack_ns: i64,
+    },
+}
+
+/// Settings of a [`Scheduler`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SchedulerConfig {
+    /// Δ, the step period on sample time, ns (default 100 ms, the radar rate).
+    pub step_ns: i64,
+    /// Replay or real-time firing.
+    pub mode: Mode,
+    /// Wall-time silence after which a sensor is absent, ns (default 10 s).
+    pub sensor_timeout_ns: i64,
+    /// Pending-frame slots per sensor (default 64).
+    pub max_pending_per_sensor: usize,
+    /// Most frames handed to one step (default 32, at most [`MAX_BATCHES_PER_STEP_LIMIT`]);
+    /// frames beyond it are dropped and counted as overflow of their sensor.
+    pub max_batches_per_step: usize,
+}
+
+impl Default for SchedulerConfig {
+    fn default() -> Self {
+        Self {
+            step_ns: 100_000_000,
+            mode: Mode::Replay,
+            sensor_timeout_ns: 10_000_000_000,
+            max_pending_per_sensor: 64,
+            max_batches_per_step: 32,
+        }
+    }
+}
+
+impl SchedulerConfig {
+    /// Checks every setting; the error names the first problem found.
+    pub fn validate(&self) -> Result<(), SchedulerError> {
+        if self.step_ns <= 0 {
+            return Err(SchedulerError::StepNotPositive(self.step_ns));
+        }
+        if let Mode::RealTime { speed, slack_ns } = self.mode {
+            if !speed.is_finite() || speed <= 0.0 {
+                return Err(SchedulerError::InvalidSpeed(speed));
+            }
+            if slack_ns < 0 {
+                return Err(SchedulerError::NegativeSlack(slack_ns));
+            }
+        }
+        if self.sensor_timeout_ns <= 0 {
+            return Err(SchedulerError::TimeoutNotPositive(self.sensor_timeout_ns));
+        }
+        if !(1..=MAX_PENDING_PER_SENSOR_LIMIT).contains(&self.max_pending_per_sensor) {
+            return Err(SchedulerError::PendingOutOfRange(
+                self.max_pending_per_sensor,
+            ));
+        }
+        if !(1..=MAX_BATCHES_PER_STEP_LIMIT).contains(&self.max_batches_per_step) {
+            return Err(SchedulerError::BatchesOutOfRange(self.max_batches_per_step));
+        }
+        Ok(())
+    }
+}
+
+/// A configuration [`Scheduler::new`] refused.
+#[derive(Debug, Error, PartialEq)]
+pub enum SchedulerError {
+    /// `step_ns` is zero or negative.
+    #[error("invalid scheduler config: step_ns must be > 0, got {0}")]
+    StepNotPositive(i64),
+    /// The real-time speed is zero, negative or not finite.
+    #[error("invalid scheduler config: real-time speed must be finite and > 0, got {0}")]
+    InvalidSpeed(f64),
+    /// The real-time slack is negative.
+    #[error("invalid scheduler config: real-time slack_ns must be >= 0, got {0}")]
+    NegativeSlack(i64),
+    /// `sensor_timeout_ns` is zero or negative.
+    #[error("invalid scheduler config: sensor_timeout_ns must be > 0, got {0}")]
+    TimeoutNotPositive(i64),
+    /// `max_pending_per_sensor` is outside `1..=MAX_PENDING_PER_SENSOR_LIMIT`.
+    #[error(
+        "invalid scheduler config: max_pending_per_sensor must be in 1..={MAX_PENDING_PER_SENSOR_LIMIT}, got {0}"
+    )]
+    PendingOutOfRange(usize),
+    /// `max_batches_per_step` is outside `1..=MAX_BATCHES_PER_STEP_LIMIT`.
+    #[error(
+        "invalid scheduler config: max_batches_per_step must be in 1..={MAX_BATCHES_PER_STEP_LIMIT}, got {0}"
+    )]
+    BatchesOutOfRange(usize),
+    /// The sensor list is empty.
+    #[error("invalid scheduler config: no sensors configured")]
+    NoSensors,
+    /// A sensor id appears twice in the sensor list.
+    #[error("invalid scheduler config: sensor id {0} is configured twice")]
+    DuplicateSensor(u16),
+}
+
+/// What [`Scheduler::offer`] did with a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Offer {
+    /// Stored for its step (or, for an end-of-stream marker without detections, noted).
+    Accepted,
+    /// Its window is already closed: counted and dropped (an end-of-stream flag still counts).
+    Late,
+    /// The sensor's slots are full: counted and dropped (the caller should have checked
+    /// [`Scheduler::can_accept`]; an end-of-stream flag still counts).
+    Overflow,
+    /// The sensor id is not configured: dropped.
+    UnknownSensor,
+    /// The sensor already sent its end-of-stream frame: dropped.
+    AfterEndOfStream,
+}
+
+/// Why a step fired.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trigger {
+    /// Every live sensor's watermark reached the step.
+    Watermark,
+    /// Its wall deadline passed (real-time mode).
+    Deadline,
+    /// Every sensor has ended or is absent; pending frames are being flushed.
+    EndOfStream,
+}
+
+/// A step that is due.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Step {
+    /// Step index, 0 at `t_0`.
+    pub k: u64,
+    /// `t_k`, sample time, ns: the stamp to pass to the tracker.
+    pub t_k_ns: i64,
+    /// Why it fired.
+    pub trigger: Trigger,
+    /// Frames handed to the step (the length of the [`Scheduler::with_batches`] slices).
+    pub n_frames: usize,
+}
+
+/// Per-frame metadata handed with the batches (for latency measurement).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameMeta {
+    /// Configured id of the sensor.
+    pub sensor_id: u16,
+    /// The frame's per-sensor sequence number.
+    pub sequence: u64,
+    /// The frame's sample time, ns.
+    pub stamp_ns: i64,
+    /// CLOCK_MONOTONIC when the driver published it, ns.
+    pub publish_mono_ns: i64,
+    /// CLOCK_MONOTONIC when it was offered to the scheduler, ns.
+    pub recv_mono_ns: i64,
+}
+
+/// Counters of one sensor since construction.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SensorCounters {
+    /// Configured id of the sensor.
+    pub sensor_id: u16,
+    /// Frames accepted (stored, or end-of-stream markers noted).
+    pub accepted: u64,
+    /// Frames dropped because their window was closed.
+    pub late: u64,
+    /// Frames dropped because the sensor's slots were full, or beyond
+    /// [`SchedulerConfig::max_batches_per_step`] in a step.
+    pub overflow: u64,
+    /// Times the sensor went from live to absent.
+    pub absent_transitions: u64,
+    /// Whether its end-of-stream frame was received.
+    pub end_of_stream: bool,
+}
+
+/// Counters since construction.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SchedulerStats {
+    /// Steps fired.
+    pub steps: u64,
+    /// Steps fired on watermarks.
+    pub watermark_steps: u64,
+    /// Steps fired at their deadline.
+    pub deadline_steps: u64,
+    /// Steps fired while flushing after end of stream.
+    pub eos_steps: u64,
+    /// Per sensor, in configured order.
+    pub sensors: Vec<SensorCounters>,
+}
+
+/// One pending frame.
+struct Slot {
+    in_use: bool,
+    header: FrameHeader,
+    detections: Vec<Detection>,
+    recv_mono_ns: i64,
+    arrival: u64,
+}
+
+/// The scheduler's view of one sensor.
+#[derive(Debug, Clone, Copy)]
+struct SensorState {
+    id: u16,
+    first_stamp_ns: Option<i64>,
+    /// Newest stamp received.
+    watermark_ns: Option<i64>,
+    eos: bool,
+    absent: bool,
+    last_heard_mono_ns: Option<i64>,
+    pending: usize,
+}
+
+/// The real-time wall anchor: the first frame received.
+#[derive(Debug, Clone, Copy)]
+struct Anchor {
+    stamp_ns: i64,
+    mono_ns: i64,
+}
+
+/// A frame selected for the current step; the derived order is the contract order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Pick {
+    stamp_ns: i64,
+    rank: usize,
+    arrival: u64,
+    slot: usize,
+}
+
+const EMPTY_META: FrameMeta = FrameMeta {
+    sensor_id: 0,
+    sequence: 0,
+    stamp_ns: 0,
+    publish_mono_ns: 0,
+    recv_mono_ns: 0,
+};
+
+/// The smallest multiple of `step_ns` (> 0) that is ≥ `stamp_ns`, saturated to `i64`.
+fn ceil_grid(stamp_ns: i64, step_ns: i64) -> i64 {
+    let (s, d) = (i128::from(stamp_ns), i128::from(step_ns));
+    let c = -((-s).div_euclid(d)) * d;
+    i64::try_from(c).unwrap_or(i64::MAX)
+}
+
+/// The deterministic fixed-step scheduler; see the [module documentation](self).
+pub struct Scheduler {
+    cfg: SchedulerConfig,
+    sensors: Vec<SensorState>,
+    /// `max_pending_per_sensor` slots per sensor, sensor `i` owning `i·P .. (i+1)·P`.
+    slots: Vec<Slot>,
+    /// The frames of the current step, in contract order.
+    picks: Vec<Pick>,
+    /// The step returned by the last poll, until `finish_step`.
+    current: Option<Step>,
+    t0_ns: Option<i64>,
+    /// Index of the next step to fire (or of `current`).
+    next_k: u64,
+    /// Every stamp ≤ this belongs to a closed window.
+    closed_ns: Option<i64>,
+    anchor: Option<Anchor>,
+    first_poll_mono_ns: Option<i64>,
+    arrivals: u64,
+    stats: SchedulerStats,
+}
+
+impl fmt::Debug for Scheduler {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Scheduler")
+            .field("cfg", &self.cfg)
+            .field("sensors", &self.sensors)
+            .field("current", &self.current)
+            .field("t0_ns", &self.t0_ns)
+            .field("next_k", &self.next_k)
+            .field("closed_ns", &self.closed_ns)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Scheduler {
+    /// Validates `cfg` and preallocates every slot. `sensor_ids` are in configured order (the
+    /// order used for ties).
+    pub fn new(cfg: SchedulerConfig, sensor_ids: &[u16]) -> Result<Self, SchedulerError> {
+        cfg.validate()?;
+        if sensor_ids.is_empty() {
+            return Err(SchedulerError::NoSensors);
+        }
+        for (i, id) in sensor_ids.iter().enumerate() {
+            if sensor_ids[..i].contains(id) {
+                return Err(SchedulerError::DuplicateSensor(*id));
+            }
+        }
+        let n_slots = sensor_ids.len() * cfg.max_pending_per_sensor;
+        let slots = (0..n_slots)
+            .map(|_| Slot {
+                in_use: false,
+                header: FrameHeader {
+                    schema_version: 0,
+                    sensor_id: 0,
+                    flags: 0,
+                    sequence: 0,
+                    stamp_ns: 0,
+                    publish_mono_ns: 0,
+                    count: 0,
+                    reserved: 0,
+                },
+                detections: Vec::with_capacity(MAX_DETECTIONS),
+                recv_mono_ns: 0,
+                arrival: 0,
+            })
+            .collect();
+        let sensors = sensor_ids
+            .iter()
+            .map(|&id| SensorState {
+                id,
+                first_stamp_ns: None,
+                watermark_ns: None,
+                eos: false,
+                absent: false,
+                last_heard_mono_ns: None,
+                pending: 0,
+            })
+            .collect();
+        let stats = SchedulerStats {
+            sensors: sensor_ids
+                .iter()
+                .map(|&sensor_id| SensorCounters {
+                    sensor_id,
+                    ..SensorCounters::default()
+                })
+                .collect(),
+            ..SchedulerStats::default()
+        };
+        Ok(Self {
+            cfg,
+            sensors,
+            slots,
+            picks: Vec::with_capacity(n_slots),
+            current: None,
+            t0_ns: None,
+            next_k: 0,
+            closed_ns: None,
+            anchor: None,
+            first_poll_mono_ns: None,
+            arrivals: 0,
+            stats,
+        })
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &SchedulerConfig {
+        &self.cfg
+    }
+
+    /// Position of `sensor_id` in the configured order.
+    pub fn sensor_index(&self, sensor_id: u16) -> Option<usize> {
+        self.sensors.iter().position(|s| s.id == sensor_id)
+    }
+
+    /// Whether the sensor at `sensor_index` has a free slot, i.e. whether the caller may read
+    /// another frame from its subscriber. False for an index out of range.
+    pub fn can_accept(&self, sensor_index: usize) -> bool {
+        self.sensors
+            .get(sensor_index)
+            .is_some_and(|s| s.pending < self.cfg.max_pending_per_sensor)
+    }
+
+    /// Takes a received frame (copying its header and its `header.count` detections into a
+    /// slot) and says what became of it. `recv_mono_ns` is when it was received.
+    pub fn offer(&mut self, frame: &DetectionFrame, recv_mono_ns: i64) -> Offer {
+        let h = frame.header;
+        let Some(i) = self.sensor_index(h.sensor_id) else {
+            return Offer::UnknownSensor;
+        };
+        let full = !self.can_accept(i);
+        let closed = self.closed_ns;
+        let s = &mut self.sensors[i];
+        let c = &mut self.stats.sensors[i];
+        if s.eos {
+            return Offer::AfterEndOfStream;
+        }
+        s.last_heard_mono_ns = Some(recv_mono_ns);
+        s.absent = false;
+        let eos = h.flags & FLAG_END_OF_STREAM != 0;
+        if eos {
+            s.eos = true;
+            c.end_of_stream = true;
+        }
+        if eos && h.count == 0 {
+            c.accepted += 1;
+            return Offer::Accepted;
+        }
+        if closed.is_some_and(|t| h.stamp_ns <= t) {
+            s.watermark_ns = Some(s.watermark_ns.map_or(h.stamp_ns, |w| w.max(h.stamp_ns)));
+            c.late += 1;
+            return Offer::Late;
+        }
+        if full {
+            c.overflow += 1;
+            return Offer::Overflow;
+        }
+        s.first_stamp_ns.get_or_insert(h.stamp_ns);
+        s.watermark_ns = Some(s.watermark_ns.map_or(h.stamp_ns, |w| w.max(h.stamp_ns)));
+        s.pending += 1;
+        c.accepted += 1;
+
+        if self.anchor.is_none() && matches!(self.cfg.mode, Mode::RealTime { .. }) {
+            self.anchor = Some(Anchor {
+                stamp_ns: h.stamp_ns,
+                mono_ns: recv_mono_ns,
+            });
+            self.set_t0(ceil_grid(h.stamp_ns, self.cfg.step_ns));
+        }
+
+        let p = self.cfg.max_pending_per_sensor;
+        let arrival = self.arrivals;
+        self.arrivals += 1;
+        // A free slot exists: `pending` was below `p` before this frame.
+        if let Some(slot) = self.slots[i * p..(i + 1) * p]
+            .iter_mut()
+            .find(|slot| !slot.in_use)
+        {
+            slot.in_use = true;
+            slot.header = h;
+            slot.detections.clear();
+            slot.detections.extend_from_slice(frame.detections());
+            slot.recv_mono_ns = recv_mono_ns;
+            slot.arrival = arrival;
+        }
+        Offer::Accepted
+    }
+
+    /// The next step due at `now_mono_ns`, if any. Calling `poll` again before
+    /// [`Self::finish_step`] returns the same step. Returning a step closes its window: a frame
+    /// offered afterwards with a stamp ≤ `t_k` is late.
+    pub fn poll(&mut self, now_mono_ns: i64) -> Option<Step> {
+        if let Some(step) = self.current {
+            return Some(step);
+        }
+        self.update_presence(now_mono_ns);
+        if self.is_done() {
+            return None;
+        }
+        self.fix_t0_replay();
+        self.t0_ns?;
+        let k = self.next_k;
+        let t_k = self.t_of(k);
+        let trigger = self.due(t_k, now_mono_ns)?;
+
+        self.picks.clear();
+        let p = self.cfg.max_pending_per_sensor;
+        for (j, slot) in self.slots.iter().enumerate() {
+            if slot.in_use && slot.header.stamp_ns <= t_k {
+                self.picks.push(Pick {
+                    stamp_ns: slot.header.stamp_ns,
+                    rank: j / p,
+                    arrival: slot.arrival,
+                    slot: j,
+                });
+            }
+        }
+        self.picks.sort_unstable();
+        let limit = self.cfg.max_batches_per_step;
+        if self.picks.len() > limit {
+            for pick in &self.picks[limit..] {
+                self.slots[pick.slot].in_use = false;
+                self.sensors[pick.rank].pending -= 1;
+                self.stats.sensors[pick.rank].overflow += 1;
+            }
+            self.picks.truncate(limit);
+        }
+        self.closed_ns = Some(t_k);
+
+        self.stats.steps += 1;
+        match trigger {
+            Trigger::Watermark => self.stats.watermark_steps += 1,
+            Trigger::Deadline => self.stats.deadline_steps += 1,
+            Trigger::EndOfStream => self.stats.eos_steps += 1,
+        }
+        let step = Step {
+            k,
+            t_k_ns: t_k,
+            trigger,
+            n_frames: self.picks.len(),
+        };
+        self.current = Some(step);
+        Some(step)
+    }
+
+    /// Calls `f` with the frames of the step returned by the last [`Self::poll`] as fusion
+    /// batches, in contract order (stamp, configured sensor order, arrival), and their metadata
+    /// in the same order. Both slices are empty when no step is pending. Allocates nothing:
+    /// the slices live in stack arrays of [`MAX_BATCHES_PER_STEP_LIMIT`] entries; a step never
+    /// holds more than [`SchedulerConfig::max_batches_per_step`] frames (the extra frames are
+    /// dropped at poll and counted as overflow of their sensor).
+    pub fn with_batches<R>(&self, f: impl FnOnce(&[SensorBatch<'_>], &[FrameMeta]) -> R) -> R {
+        let empty = SensorBatch {
+            sensor_id: 0,
+            stamp_ns: 0,
+            detections: &[],
+        };
+        let mut batches = [empty; MAX_BATCHES_PER_STEP_LIMIT];
+        let mut meta = [EMPTY_META; MAX_BATCHES_PER_STEP_LIMIT];
+        let n = if self.current.is_some() {
+            self.picks.len().min(MAX_BATCHES_PER_STEP_LIMIT)
+        } else {
+            0
+        };
+        for (j, pick) in self.picks[..n].iter().enumerate() {
+            let slot = &self.slots[pick.slot];
+            batches[j] = SensorBatch {
+                sensor_id: slot.header.sensor_id,
+                stamp_ns: slot.header.stamp_ns,
+                detections: &slot.detections,
+            };
+            meta[j] = FrameMeta {
+                sensor_id: slot.header.sensor_id,
+                sequence: slot.header.sequence,
+                stamp_ns: slot.header.stamp_ns,
+                publish_mono_ns: slot.header.publish_mono_ns,
+                recv_mono_ns: slot.recv_mono_ns,
+            };
+        }
+        f(&batches[..n], &meta[..n])
+    }
+
+    /// Closes the window of the last polled step and frees its slots. Does nothing when no
+    /// step is pending.
+    pub fn finish_step(&mut self) {
+        let Some(step) = self.current.take() else {
+            return;
+        };
+        for pick in &self.picks {
+            self.slots[pick.slot].in_use = false;
+            self.sensors[pick.rank].pending -= 1;
+        }
+        self.picks.clear();
+        self.next_k = step.k + 1;
+    }
+
+    /// Wall time (CLOCK_MONOTONIC, ns) at which the next step fires by deadline in real-time
+    /// mode, for the caller to sleep until; `None` in replay, before the first frame, and once
+    /// done.
+    pub fn next_deadline_mono_ns(&self) -> Option<i64> {
+        if self.is_done() {
+            return None;
+        }
+        self.deadline(self.next_k)
+    }
+
+    /// Whether the run is over: every sensor has ended or is absent, at least one has ended,
+    /// and no frame is pending.
+    pub fn is_done(&self) -> bool {
+        self.current.is_none()
+            && self
+                .sensors
+                .iter()
+                .all(|s| (s.eos || s.absent) && s.pending == 0)
+            && self.sensors.iter().any(|s| s.eos)
+    }
+
+    /// Counters since construction.
+    pub fn stats(&self) -> &SchedulerStats {
+        &self.stats
+    }
+
+    fn set_t0(&mut self, t0_ns: i64) {
+        self.t0_ns = Some(t0_ns);
+        self.closed_ns = Some(t0_ns.saturating_sub(self.cfg.step_ns));
+    }
+
+    /// `t_k`, saturated to `i64`.
+    fn t_of(&self, k: u64) -> i64 {
+        let t0 = i128::from(self.t0_ns.unwrap_or(0));
+        let t = t0 + i128::from(k) * i128::from(self.cfg.step_ns);
+        i64::try_from(t).unwrap_or(i64::MAX)
+    }
+
+    /// Deadline of step `k` in real-time mode, once anchored.
+    fn deadline(&self, k: u64) -> Option<i64> {
+        let Mode::RealTime { speed, slack_ns } = self.cfg.mode else {
+            return None;
+        };
+        let anchor = self.anchor?;
+        self.t0_ns?;
+        let ahead_ns = (i128::from(self.t_of(k)) - i128::from(anchor.stamp_ns)) as f64 / speed;
+        // `as` saturates a float outside the i64 range.
+        Some(
+            anchor
+                .mono_ns
+                .saturating_add(ahead_ns.round() as i64)
+                .saturating_add(slack_ns),
+        )
+    }
+
+    /// Marks silent sensors absent. A full sensor is held back by the caller, not silent.
+    fn update_presence(&mut self, now_mono_ns: i64) {
+        let first_poll = *self.first_poll_mono_ns.get_or_insert(now_mono_ns);
+        let p = self.cfg.max_pending_per_sensor;
+        for (s, c) in self.sensors.iter_mut().zip(&mut self.stats.sensors) {
+            if s.eos || s.absent {
+                continue;
+            }
+            if s.pending >= p {
+                s.last_heard_mono_ns = Some(
+                    s.last_heard_mono_ns
+                        .map_or(now_mono_ns, |t| t.max(now_mono_ns)),
+                );
+                continue;
+            }
+            let since = s.last_heard_mono_ns.unwrap_or(first_poll);
+            if now_mono_ns.saturating_sub(since) > self.cfg.sensor_timeout_ns {
+                s.absent = true;
+                c.absent_transitions += 1;
+            }
+        }
+    }
+
+    /// Replay: fixes `t_0` once every live sensor has a first stamp or has ended.
+    fn fix_t0_replay(&mut self) {
+        if self.t0_ns.is_some() {
+            return;
+        }
+        let ready = self
+            .sensors
+            .iter()
+            .all(|s| s.eos || s.absent || s.first_stamp_ns.is_some());
+        if !ready {
+            return;
+        }
+        if let Some(first) = self.sensors.iter().filter_map(|s| s.first_stamp_ns).min() {
+            self.set_t0(ceil_grid(first, self.cfg.step_ns));
+        }
+    }
+
+    /// Why step `k` at `t_k` is due now, if it is.
+    fn due(&self, t_k: i64, now_mono_ns: i64) -> Option<Trigger> {
+        let p = self.cfg.max_pending_per_sensor;
+        // The newest sample time every live sensor vouches for; `None` when no sensor is live.
+        let mut frontier: Option<i64> = None;
+        for s in &self.sensors {
+            if s.eos || s.absent {
+                continue;
+            }
+            let reach = if s.pending >= p {
+                // Full: it cannot deliver more before a step fires, so it blocks nothing
+                // beyond the window of its newest frame.
+                s.watermark_ns
+                    .map_or(i64::MIN, |w| ceil_grid(w, self.cfg.step_ns))
+            } else {
+                s.watermark_ns.unwrap_or(i64::MIN)
+            };
+            frontier = Some(frontier.map_or(reach, |f| f.min(reach)));
+        }
+        match frontier {
+            Some(f) if t_k <= f => return Some(Trigger::Watermark),
+            None if self.sensors.iter().any(|s| s.pending > 0) => {
+                return Some(Trigger::EndOfStream);
+            }
+            _ => {}
+        }
+        let deadline = self.deadline(self.next_k)?;
+        (now_mono_ns >= deadline).then_some(Trigger::Deadline)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: i64 = 1_000_000;
+
+    fn frame(sensor_id: u16, sequence: u64, stamp_ns: i64, xs: &[f64]) -> Box<DetectionFrame> {
+        let mut f = DetectionFrame::boxed(sensor_id, sequence, stamp_ns);
+        for &x in xs {
+            f.push(Detection::at(x, 0.0)).expect("valid detection");
+        }
+        f.header.publish_mono_ns = stamp_ns;
+        f
+    }
+
+    fn eos(sensor_id: u16, sequence: u64, stamp_ns: i64) -> Box<DetectionFrame> {
+        let mut f = frame(sensor_id, sequence, stamp_ns, &[]);
+        f.header.flags |= FLAG_END_OF_STREAM;
+        f
+    }
+
+    /// (t_k, [(sensor, stamp, xs)]) of the step just polled.
+    type Out = (i64, Vec<(u16, i64, Vec<f64>)>);
+
+    fn take(s: &mut Scheduler, now: i64) -> Option<(Step, Out)> {
+        let step = s.poll(now)?;
+        let out = s.with_batches(|b, m| {
+            assert_eq!(b.len(), m.len());
+            for (b, m) in b.iter().zip(m) {
+                assert_eq!((b.sensor_id, b.stamp_ns), (m.sensor_id, m.stamp_ns));
+            }
+            let v: Vec<_> = b
+                .iter()
+                .map(|b| {
+                    let xs = b.detections.iter().map(|d| d.x_m).collect();
+                    (b.sensor_id, b.stamp_ns, xs)
+                })
+                .collect();
+            (step.t_k_ns, v)
+        });
+        assert_eq!(step.n_frames, out.1.len());
+        s.finish_step();
+        Some((step, out))
+    }
+
+    fn drain(s: &mut Scheduler, now: i64) -> Vec<(Step, Out)> {
+        std::iter::from_fn(|| take(s, now)).collect()
+    }
+
+    fn replay(ids: &[u16]) -> Scheduler {
+        Scheduler::new(SchedulerConfig::default(), ids).expect("valid config")
+    }
+
+    fn realtime(ids: &[u16], slack_ns: i64) -> Scheduler {
+        let cfg = SchedulerConfig {
+            mode: Mode::RealTime {
+                speed: 1.0,
+                slack_ns,
+            },
+            ..SchedulerConfig::default()
+        };
+        Scheduler::new(cfg, ids).expect("valid config")
+    }
+
+    #[test]
+    fn ceil_grid_rounds_up_to_multiples() {
+        let d = 100 * MS;
+        assert_eq!(ceil_grid(0, d), 0);
+        assert_eq!(ceil_grid(1, d), d);
+        assert_eq!(ceil_grid(d, d), d);
+        assert_eq!(ceil_grid(d + 1, d), 2 * d);
+        assert_eq!(ceil_grid(-1, d), 0);
+        assert_eq!(ceil_grid(-d, d), -d);
+        assert_eq!(ceil_grid(-d - 1, d), -d);
+        assert_eq!(ceil_grid(i64::MAX, d), i64::MAX);
+        assert_eq!(ceil_grid(i64::MIN, 3), i64::MIN + 2);
+    }
+
+    #[test]
+    fn t0_is_grid_ceiling_of_first_stamp() {
+        for (first, t0) in [
+            (150 * MS, 200 * MS),
+            (200 * MS, 200 * MS),
+            (-50 * MS, 0),
+            (1, 100 * MS),
+        ] {
+            let mut s = replay(&[1]);
+            assert_eq!(s.offer(&frame(1, 0, first, &[1.0]), 0), Offer::Accepted);
+            assert_eq!(s.offer(&eos(1, 1, first), 0), Offer::Accepted);
+            let steps = drain(&mut s, 0);
+            assert_eq!(steps.len(), 1);
+            assert_eq!(steps[0].0.k, 0);
+            assert_eq!(steps[0].0.t_k_ns, t0, "first stamp {first}");
+            assert!(s.is_done());
+        }
+    }
+
+    #[test]
+    fn replay_t0_uses_smallest_first_stamp_of_all_sensors() {
+        let mut s = replay(&[1, 2]);
+        s.offer(&frame(1, 0, 250 * MS, &[1.0]), 0);
+        assert_eq!(s.poll(0), None, "sensor 2 has no watermark yet");
+        s.offer(&frame(2, 0, 120 * MS, &[2.0]), 0);
+        s.offer(&eos(1, 1, 0), 0);
+        s.offer(&eos(2, 1, 0), 0);
+        let ts: Vec<_> = drain(&mut s, 0).iter().map(|(st, _)| st.t_k_ns).collect();
+        assert_eq!(ts, [200 * MS, 300 * MS]);
+    }
+
+    #[test]
+    fn frame_exactly_at_t_k_belongs_to_step_k() {
+        let mut s = replay(&[1]);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        s.offer(&frame(1, 1, 200 * MS, &[2.0]), 0);
+        s.offer(&frame(1, 2, 200 * MS + 1, &[3.0]), 0);
+        s.offer(&eos(1, 3, 0), 0);
+        let steps = drain(&mut s, 0);
+        let outs: Vec<_> = steps.into_iter().map(|(_, o)| o).collect();
+        assert_eq!(
+            outs,
+            [
+                (100 * MS, vec![(1, 100 * MS, vec![1.0])]),
+                (200 * MS, vec![(1, 200 * MS, vec![2.0])]),
+                (300 * MS, vec![(1, 200 * MS + 1, vec![3.0])]),
+            ]
+        );
+    }
+
+    #[test]
+    fn replay_waits_for_slowest_live_sensor() {
+        let mut s = replay(&[1, 2]);
+        for k in 0..5 {
+            s.offer(&frame(1, k, (k as i64 + 1) * 100 * MS, &[k as f64]), 0);
+        }
+        s.offer(&frame(2, 0, 100 * MS, &[10.0]), 0);
+        let first = drain(&mut s, 0);
+        assert_eq!(first.len(), 1, "only step t=100ms is covered by sensor 2");
+        assert_eq!(first[0].0.trigger, Trigger::Watermark);
+        assert_eq!(first[0].1.1.len(), 2);
+        // Sensor 2 reaches 250 ms: steps 200 ms covered, 300 ms not yet.
+        s.offer(&frame(2, 1, 250 * MS, &[11.0]), 0);
+        let next = drain(&mut s, 0);
+        assert_eq!(next.len(), 1);
+        assert_eq!(next[0].1, (200 * MS, vec![(1, 200 * MS, vec![1.0])]));
+        assert_eq!(s.poll(1_000 * MS), None, "replay never fires on wall time");
+        assert_eq!(s.next_deadline_mono_ns(), None);
+    }
+
+    #[test]
+    fn end_of_stream_flushes_remaining_steps_and_is_done() {
+        let mut s = replay(&[1, 2]);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        s.offer(&frame(2, 0, 100 * MS, &[2.0]), 0);
+        s.offer(&frame(1, 1, 420 * MS, &[3.0]), 0);
+        // Sensor 2 ends with a frame that carries detections: they count.
+        let mut last = frame(2, 1, 150 * MS, &[4.0]);
+        last.header.flags |= FLAG_END_OF_STREAM;
+        assert_eq!(s.offer(&last, 0), Offer::Accepted);
+        assert!(!s.is_done());
+        s.offer(&eos(1, 2, 0), 0);
+        assert_eq!(
+            s.offer(&frame(1, 3, 900 * MS, &[9.0]), 0),
+            Offer::AfterEndOfStream
+        );
+        let steps = drain(&mut s, 0);
+        let ts: Vec<_> = steps.iter().map(|(st, _)| st.t_k_ns).collect();
+        assert_eq!(ts, [100 * MS, 200 * MS, 300 * MS, 400 * MS, 500 * MS]);
+        assert_eq!(steps[1].1.1, vec![(2, 150 * MS, vec![4.0])]);
+        assert!(steps[2].1.1.is_empty() && steps[3].1.1.is_empty());
+        assert_eq!(steps[4].1.1, vec![(1, 420 * MS, vec![3.0])]);
+        assert!(
+            steps
+                .iter()
+                .all(|(st, _)| st.trigger == Trigger::EndOfStream)
+        );
+        assert!(s.is_done());
+        assert_eq!(s.poll(0), None);
+        let st = s.stats();
+        assert_eq!((st.steps, st.eos_steps), (5, 5));
+        assert!(st.sensors.iter().all(|c| c.end_of_stream));
+        assert_eq!(st.sensors[0].accepted, 3);
+        assert_eq!(st.sensors[1].accepted, 2);
+    }
+
+    #[test]
+    fn no_frames_at_all_is_done_without_steps() {
+        let mut s = replay(&[1, 2]);
+        s.offer(&eos(1, 0, 0), 0);
+        s.offer(&eos(2, 0, 0), 0);
+        assert_eq!(s.poll(0), None);
+        assert!(s.is_done());
+        assert_eq!(s.stats().steps, 0);
+    }
+
+    #[test]
+    fn ties_ordered_by_sensor_order_then_arrival() {
+        // Configured order 5, 2 (not id order); sensor 2's frames arrive first.
+        let mut s = replay(&[5, 2]);
+        s.offer(&frame(2, 0, 50 * MS, &[20.0]), 0);
+        s.offer(&frame(2, 1, 80 * MS, &[21.0]), 0);
+        s.offer(&frame(5, 0, 80 * MS, &[50.0]), 0);
+        s.offer(&frame(5, 1, 80 * MS, &[51.0]), 0);
+        s.offer(&frame(5, 2, 30 * MS, &[52.0]), 0);
+        s.offer(&eos(2, 2, 0), 0);
+        s.offer(&eos(5, 3, 0), 0);
+        let steps = drain(&mut s, 0);
+        assert_eq!(steps.len(), 1);
+        let order: Vec<_> = steps[0]
+            .1
+            .1
+            .iter()
+            .map(|(id, _, xs)| (*id, xs[0]))
+            .collect();
+        assert_eq!(
+            order,
+            [(5, 52.0), (2, 20.0), (5, 50.0), (5, 51.0), (2, 21.0)]
+        );
+    }
+
+    #[test]
+    fn poll_repeats_the_step_until_finished() {
+        let mut s = replay(&[1]);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        s.offer(&frame(1, 1, 300 * MS, &[2.0]), 0);
+        let a = s.poll(0).expect("due");
+        assert_eq!(s.poll(5), Some(a));
+        // Its window is closed from the poll on.
+        assert_eq!(s.offer(&frame(1, 2, 100 * MS, &[3.0]), 0), Offer::Late);
+        s.finish_step();
+        let b = s.poll(0).expect("due");
+        assert_eq!((b.k, b.t_k_ns), (1, 200 * MS));
+        s.finish_step();
+        s.finish_step();
+        assert_eq!(s.poll(0).map(|st| st.k), Some(2));
+    }
+
+    #[test]
+    fn realtime_deadline_fires_with_lagging_sensor_and_late_frame_is_dropped() {
+        let slack = 20 * MS;
+        let mut s = realtime(&[1, 2], slack);
+        assert_eq!(s.next_deadline_mono_ns(), None, "not anchored yet");
+        // Anchor: stamp 50 ms received at wall 1000 ms; t0 = 100 ms, wall(t0) = 1050 ms.
+        let m0 = 1_000 * MS;
+        s.offer(&frame(1, 0, 50 * MS, &[1.0]), m0);
+        assert_eq!(s.next_deadline_mono_ns(), Some(m0 + 50 * MS + slack));
+        assert_eq!(
+            s.poll(m0 + 60 * MS),
+            None,
+            "sensor 2 lags, deadline not reached"
+        );
+        let (st, out) = take(&mut s, m0 + 70 * MS).expect("deadline");
+        assert_eq!((st.k, st.trigger), (0, Trigger::Deadline));
+        assert_eq!(out, (100 * MS, vec![(1, 50 * MS, vec![1.0])]));
+        assert_eq!(s.next_deadline_mono_ns(), Some(m0 + 170 * MS));
+
+        // Sensor 2's frame for the closed window arrives: late, dropped.
+        assert_eq!(
+            s.offer(&frame(2, 0, 90 * MS, &[2.0]), m0 + 75 * MS),
+            Offer::Late
+        );
+        // Both sensors now cover 200 ms: the watermark fires before the deadline.
+        s.offer(&frame(1, 1, 150 * MS, &[3.0]), m0 + 100 * MS);
+        s.offer(&frame(2, 1, 200 * MS, &[4.0]), m0 + 150 * MS);
+        assert_eq!(s.poll(m0 + 100 * MS), None);
+        s.offer(&frame(1, 2, 210 * MS, &[5.0]), m0 + 160 * MS);
+        let (st, out) = take(&mut s, m0 + 160 * MS).expect("watermark");
+        assert_eq!((st.k, st.trigger), (1, Trigger::Watermark));
+        assert_eq!(
+            out.1,
+            vec![(1, 150 * MS, vec![3.0]), (2, 200 * MS, vec![4.0])]
+        );
+
+        s.offer(&eos(1, 3, 0), m0 + 200 * MS);
+        s.offer(&eos(2, 2, 0), m0 + 200 * MS);
+        let rest = drain(&mut s, m0 + 200 * MS);
+        assert_eq!(rest.len(), 1);
+        assert_eq!(rest[0].0.trigger, Trigger::EndOfStream);
+        assert_eq!(rest[0].1, (300 * MS, vec![(1, 210 * MS, vec![5.0])]));
+        assert!(s.is_done());
+        assert_eq!(s.next_deadline_mono_ns(), None);
+        let st = s.stats();
+        assert_eq!(
+            (
+                st.steps,
+                st.deadline_steps,
+                st.watermark_steps,
+                st.eos_steps
+            ),
+            (3, 1, 1, 1)
+        );
+        assert_eq!((st.sensors[0].late, st.sensors[1].late), (0, 1));
+    }
+
+    #[test]
+    fn realtime_empty_steps_keep_firing_by_deadline() {
+        let mut s = realtime(&[1], 0);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        let (st, _) = take(&mut s, 0).expect("watermark");
+        assert_eq!(st.trigger, Trigger::Watermark);
+        assert_eq!(s.poll(99 * MS), None);
+        let steps = drain(&mut s, 300 * MS);
+        let ks: Vec<_> = steps.iter().map(|(st, _)| (st.k, st.trigger)).collect();
+        assert_eq!(
+            ks,
+            [
+                (1, Trigger::Deadline),
+                (2, Trigger::Deadline),
+                (3, Trigger::Deadline)
+            ]
+        );
+    }
+
+    #[test]
+    fn realtime_speed_scales_the_deadlines() {
+        let cfg = SchedulerConfig {
+            mode: Mode::RealTime {
+                speed: 4.0,
+                slack_ns: 0,
+            },
+            ..SchedulerConfig::default()
+        };
+        let mut s = Scheduler::new(cfg, &[1, 2]).expect("valid");
+        s.offer(&frame(1, 0, 0, &[]), 1_000);
+        assert_eq!(s.next_deadline_mono_ns(), Some(1_000));
+        take(&mut s, 1_000).expect("deadline of t0 = 0");
+        assert_eq!(s.next_deadline_mono_ns(), Some(1_000 + 25 * MS));
+    }
+
+    #[test]
+    fn absent_sensor_stops_blocking_and_returns_when_it_sends() {
+        let cfg = SchedulerConfig {
+            sensor_timeout_ns: 1_000 * MS,
+            ..SchedulerConfig::default()
+        };
+        let mut s = Scheduler::new(cfg, &[1, 2]).expect("valid");
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        s.offer(&frame(2, 0, 100 * MS, &[2.0]), 0);
+        s.offer(&frame(1, 1, 200 * MS, &[3.0]), 0);
+        s.offer(&frame(1, 2, 300 * MS, &[4.0]), 500 * MS);
+        assert_eq!(drain(&mut s, 500 * MS).len(), 1, "sensor 2 blocks t=200ms");
+        // Sensor 2 silent for exactly the timeout: still live.
+        assert_eq!(s.poll(1_000 * MS), None);
+        // Past it: absent, steps fire up to sensor 1's watermark.
+        let steps = drain(&mut s, 1_000 * MS + 1);
+        let ts: Vec<_> = steps.iter().map(|(st, _)| st.t_k_ns).collect();
+        assert_eq!(ts, [200 * MS, 300 * MS]);
+        assert_eq!(s.stats().sensors[1].absent_transitions, 1);
+        assert_eq!(s.stats().sensors[0].absent_transitions, 0);
+        assert!(!s.is_done(), "no sensor has ended");
+
+        // Sensor 2 returns: live again and blocking again.
+        assert_eq!(
+            s.offer(&frame(2, 1, 350 * MS, &[5.0]), 1_100 * MS),
+            Offer::Accepted
+        );
+        s.offer(&frame(1, 3, 500 * MS, &[6.0]), 1_100 * MS);
+        let steps = drain(&mut s, 1_100 * MS);
+        assert_eq!(steps.len(), 0, "sensor 2 at 350 ms blocks t=400ms");
+        s.offer(&frame(2, 2, 400 * MS, &[7.0]), 1_150 * MS);
+        let steps = drain(&mut s, 1_150 * MS);
+        assert_eq!(steps.len(), 1);
+        assert_eq!(
+            steps[0].1,
+            (
+                400 * MS,
+                vec![(2, 350 * MS, vec![5.0]), (2, 400 * MS, vec![7.0])]
+            )
+        );
+
+        // A sensor that never sends is absent after the timeout since the first poll.
+        let mut s = Scheduler::new(
+            SchedulerConfig {
+                sensor_timeout_ns: 10,
+                ..SchedulerConfig::default()
+            },
+            &[1, 2],
+        )
+        .expect("valid");
+        assert_eq!(s.poll(100), None);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 105);
+        s.offer(&eos(1, 1, 0), 105);
+        assert_eq!(s.poll(110), None, "10 ns of silence is not more than 10");
+        let steps = drain(&mut s, 111);
+        assert_eq!(steps.len(), 1);
+        assert_eq!(steps[0].0.trigger, Trigger::EndOfStream);
+        assert!(s.is_done());
+        assert_eq!(s.stats().sensors[1].absent_transitions, 1);
+    }
+
+    #[test]
+    fn overflow_is_refused_and_counted_and_can_accept_tells() {
+        let cfg = SchedulerConfig {
+            max_pending_per_sensor: 2,
+            ..SchedulerConfig::default()
+        };
+        let mut s = Scheduler::new(cfg, &[1, 2]).expect("valid");
+        assert!(s.can_accept(0) && s.can_accept(1));
+        assert!(!s.can_accept(2), "out of range");
+        assert_eq!(s.offer(&frame(1, 0, 10 * MS, &[1.0]), 0), Offer::Accepted);
+        assert!(s.can_accept(0));
+        assert_eq!(s.offer(&frame(1, 1, 20 * MS, &[2.0]), 0), Offer::Accepted);
+        assert!(!s.can_accept(0));
+        assert!(s.can_accept(1));
+        assert_eq!(s.offer(&frame(1, 2, 30 * MS, &[3.0]), 0), Offer::Overflow);
+        assert_eq!(
+            s.offer(&frame(9, 0, 30 * MS, &[3.0]), 0),
+            Offer::UnknownSensor
+        );
+        assert_eq!(s.stats().sensors[0].overflow, 1);
+        assert_eq!(s.stats().sensors[0].accepted, 2);
+
+        // The full sensor does not block: once sensor 2 covers t0 the step fires and frees.
+        s.offer(&frame(2, 0, 100 * MS, &[4.0]), 0);
+        let steps = drain(&mut s, 0);
+        assert_eq!(steps.len(), 1);
+        assert_eq!(steps[0].1.1.len(), 3);
+        assert!(s.can_accept(0));
+    }
+
+    #[test]
+    fn frames_beyond_batch_limit_are_dropped_as_overflow() {
+        let cfg = SchedulerConfig {
+            max_batches_per_step: 2,
+            ..SchedulerConfig::default()
+        };
+        let mut s = Scheduler::new(cfg, &[1, 2]).expect("valid");
+        s.offer(&frame(2, 0, 10 * MS, &[20.0]), 0);
+        s.offer(&frame(1, 0, 20 * MS, &[10.0]), 0);
+        s.offer(&frame(1, 1, 30 * MS, &[11.0]), 0);
+        s.offer(&eos(1, 2, 0), 0);
+        s.offer(&eos(2, 1, 0), 0);
+        let steps = drain(&mut s, 0);
+        assert_eq!(steps.len(), 1);
+        assert_eq!(
+            steps[0].1.1,
+            vec![(2, 10 * MS, vec![20.0]), (1, 20 * MS, vec![10.0])]
+        );
+        assert_eq!(s.stats().sensors[0].overflow, 1);
+        assert!(s.is_done());
+    }
+
+    #[test]
+    fn with_batches_without_a_step_is_empty() {
+        let s = replay(&[1]);
+        assert_eq!(s.with_batches(|b, m| (b.len(), m.len())), (0, 0));
+    }
+
+    #[test]
+    fn config_validation() {
+        let ok = SchedulerConfig::default();
+        assert_eq!(ok.validate(), Ok(()));
+        let bad = |f: fn(&mut SchedulerConfig)| {
+            let mut c = SchedulerConfig::default();
+            f(&mut c);
+            Scheduler::new(c, &[1]).expect_err("invalid")
+        };
+        assert_eq!(bad(|c| c.step_ns = 0), SchedulerError::StepNotPositive(0));
+        assert_eq!(bad(|c| c.step_ns = -5), SchedulerError::StepNotPositive(-5));
+        for speed in [0.0, -1.0, f64::INFINITY] {
+            let c = SchedulerConfig {
+                mode: Mode::RealTime { speed, slack_ns: 0 },
+                ..SchedulerConfig::default()
+            };
+            assert_eq!(
+                Scheduler::new(c, &[1]).expect_err("invalid"),
+                SchedulerError::InvalidSpeed(speed)
+            );
+        }
+        let c = SchedulerConfig {
+            mode: Mode::RealTime {
+                speed: f64::NAN,
+                slack_ns: 0,
+            },
+            ..SchedulerConfig::default()
+        };
+        assert!(matches!(
+            Scheduler::new(c, &[1]),
+            Err(SchedulerError::InvalidSpeed(v)) if v.is_nan()
+        ));
+        assert_eq!(
+            bad(|c| c.mode = Mode::RealTime {
+                speed: 1.0,
+                slack_ns: -1
+            }),
+            SchedulerError::NegativeSlack(-1)
+        );
+        assert_eq!(
+            bad(|c| c.sensor_timeout_ns = 0),
+            SchedulerError::TimeoutNotPositive(0)
+        );
+        assert_eq!(
+            bad(|c| c.max_pending_per_sensor = 0),
+            SchedulerError::PendingOutOfRange(0)
+        );
+        assert_eq!(
+            bad(|c| c.max_batches_per_step = 0),
+            SchedulerError::BatchesOutOfRange(0)
+        );
+        assert_eq!(
+            bad(|c| c.max_batches_per_step = MAX_BATCHES_PER_STEP_LIMIT + 1),
+            SchedulerError::BatchesOutOfRange(MAX_BATCHES_PER_STEP_LIMIT + 1)
+        );
+        assert_eq!(
+            Scheduler::new(ok.clone(), &[]).expect_err("invalid"),
+            SchedulerError::NoSensors
+        );
+        let e = Scheduler::new(ok, &[3, 4, 3]).expect_err("invalid");
+        assert_eq!(e, SchedulerError::DuplicateSensor(3));
+        assert!(e.to_string().contains("sensor id 3"), "{e}");
+    }
+}

@@ -1,0 +1,639 @@
+//! Transports: how detection frames travel from a driver to the tracker and track frames from
+//! the tracker to subscribers. Two implementations of the same four traits:
+//!
+//! - **iceoryx2** ([`Ipc`]): zero-copy shared memory between processes. A publisher loans a
+//!   slot, the frame is built in place ([`DetectionFrame::init_in_place`]), `publish_mono_ns` is
+//!   stamped, and the slot is sent. Detection services use back-pressure
+//!   (`BackpressureStrategy::RetryUntilDelivered` with no safe overflow), so a replay loses
+//!   nothing; the service settings come from [`roadfuse_wire::services`].
+//! - **crossbeam** ([`channel_pair`], [`track_channel_pair`]): bounded channels between threads
+//!   of one process, with boxed frames recycled through a return channel so that steady-state
+//!   sending allocates nothing. The offline evaluation runs the same driver and tracker code
+//!   over this path.
+//!
+//! The traits take `&mut dyn FnMut` builders and readers so that no frame is ever copied
+//! through the stack and no closure is boxed.
+
+use std::path::Path;
+
+use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use roadfuse_wire::{DetectionFrame, TrackFrame, services};
+use thiserror::Error;
+
+use crate::clock::monotonic_ns;
+
+/// A transport failure, naming the service or channel.
+#[derive(Debug, Error)]
+pub enum TransportError {
+    /// The iceoryx2 configuration could not be loaded.
+    #[error("iceoryx2 configuration {path}: {reason}")]
+    Config {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A node, service or port could not be created.
+    #[error("{what}: {reason}")]
+    Setup {
+        /// Which object.
+        what: String,
+        /// iceoryx2's error.
+        reason: String,
+    },
+    /// Sending failed.
+    #[error("sending on {channel}: {reason}")]
+    Send {
+        /// The service or channel.
+        channel: String,
+        /// Why.
+        reason: String,
+    },
+    /// Receiving failed.
+    #[error("receiving on {channel}: {reason}")]
+    Receive {
+        /// The service or channel.
+        channel: String,
+        /// Why.
+        reason: String,
+    },
+    /// The other side is gone.
+    #[error("{channel}: the other side disconnected")]
+    Disconnected {
+        /// The service or channel.
+        channel: String,
+    },
+}
+
+/// Where detection frames go (a driver's output).
+pub trait DetectionSink {
+    /// Builds a frame in place with `build` (which receives a zeroed, schema-stamped frame),
+    /// stamps `publish_mono_ns` and sends it. Blocks under back-pressure.
+    fn send(&mut self, build: &mut dyn FnMut(&mut DetectionFrame)) -> Result<(), TransportError>;
+    /// How many subscribers are attached (drivers wait for the tracker before replaying).
+    fn subscribers(&self) -> usize;
+
+    /// How long a new subscriber needs to be fully connected after it shows in
+    /// [`Self::subscribers`]; sending earlier can lose frames (see [`IpcDetectionPublisher`]).
+    fn connection_settle(&self) -> core::time::Duration {
+        core::time::Duration::ZERO
+    }
+
+    /// Waits until a subscriber is attached and connected, or `timeout_ms` passed, or `stop()`.
+    /// Returns whether a subscriber is there.
+    fn wait_for_subscriber(&self, timeout_ms: u64, stop: &dyn Fn() -> bool) -> bool {
+        let deadline = monotonic_ns() + timeout_ms as i64 * 1_000_000;
+        while self.subscribers() == 0 {
+            if monotonic_ns() > deadline || stop() {
+                return false;
+            }
+            std::thread::sleep(core::time::Duration::from_millis(1));
+        }
+        std::thread::sleep(self.connection_settle());
+        true
+    }
+}
+
+/// Where detection frames come from (the tracker's input for one sensor).
+pub trait DetectionSource {
+    /// Calls `read` with the next frame if one is there; `Ok(false)` when none is waiting.
+    fn try_recv(&mut self, read: &mut dyn FnMut(&DetectionFrame)) -> Result<bool, TransportError>;
+    /// Whether the publishing side has gone away and nothing is left to read.
+    fn is_disconnected(&self) -> bool;
+}
+
+/// Where track frames go (the tracker's output).
+pub trait TrackSink {
+    /// Builds a track frame in place, stamps `publish_mono_ns`, sends it; never blocks.
+    fn send(&mut self, build: &mut dyn FnMut(&mut TrackFrame)) -> Result<(), TransportError>;
+}
+
+/// Where track frames come from (probes, viewers).
+pub trait TrackSource {
+    /// Calls `read` with the next frame if one is there.
+    fn try_recv(&mut self, read: &mut dyn FnMut(&TrackFrame)) -> Result<bool, TransportError>;
+}
+
+// ---------------------------------------------------------------- iceoryx2
+
+/// Loads the iceoryx2 configuration every roadfuse process uses (`config/iceoryx2.toml`), with
+/// an optional prefix and root folder override so that parallel deployments and tests never
+/// share services.
+pub fn ipc_config(
+    path: &Path,
+    prefix: Option<&str>,
+    root: Option<&Path>,
+) -> Result<Config, TransportError> {
+    let err = |reason: String| TransportError::Config {
+        path: path.display().to_string(),
+        reason,
+    };
+    let text = path
+        .to_str()
+        .ok_or_else(|| err("path is not UTF-8".into()))?;
+    let file = FilePath::new(text.as_bytes()).map_err(|e| err(format!("{e:?}")))?;
+    let mut cfg = Config::from_file(&file).map_err(|e| err(format!("{e:?}")))?;
+    if let Some(p) = prefix {
+        cfg.global.prefix =
+            FileName::new(p.as_bytes()).map_err(|e| err(format!("prefix {p:?}: {e:?}")))?;
+    }
+    if let Some(r) = root {
+        let r = r.to_str().ok_or_else(|| err("root is not UTF-8".into()))?;
+        let mut r = r.to_owned();
+        if !r.ends_with('/') {
+            r.push('/');
+        }
+        let p = iceoryx2::prelude::Path::new(r.as_bytes())
+            .map_err(|e| err(format!("root {r:?}: {e:?}")))?;
+        cfg.global.set_root_path(&p);
+    }
+    Ok(cfg)
+}
+
+/// Removes the shared-memory resources of dead nodes under `cfg` (after a crash). Returns how
+/// many dead nodes were cleaned.
+pub fn cleanup_dead_nodes(cfg: &Config) -> usize {
+    let mut cleaned = 0;
+    let _ = Node::<ipc::Service>::list(cfg, |state| {
+        if let NodeState::Dead(dead) = state
+            && dead.try_remove_stale_resources().is_ok()
+        {
+            cleaned += 1;
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}
+
+/// An iceoryx2 node of one roadfuse process.
+pub struct Ipc {
+    node: Node<ipc::Service>,
+    site: String,
+    last_check_ns: core::cell::Cell<i64>,
+    terminated: core::cell::Cell<bool>,
+}
+
+fn setup(what: impl Into<String>, e: impl core::fmt::Debug) -> TransportError {
+    TransportError::Setup {
+        what: what.into(),
+        reason: format!("{e:?}"),
+    }
+}
+
+impl Ipc {
+    /// Creates the node `name` for `site` with `cfg`. iceoryx2 installs its SIGINT/SIGTERM
+    /// handling; [`Self::termination_requested`] reports it.
+    pub fn new(cfg: &Config, name: &str, site: &str) -> Result<Self, TransportError> {
+        let node_name = NodeName::new(name).map_err(|e| setup(format!("node name {name:?}"), e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(cfg)
+            .create::<ipc::Service>()
+            .map_err(|e| setup(format!("node {name}"), e))?;
+        Ok(Self {
+            node,
+            site: site.to_owned(),
+            last_check_ns: core::cell::Cell::new(i64::MIN),
+            terminated: core::cell::Cell::new(false),
+        })
+    }
+
+    /// Whether SIGINT or SIGTERM arrived. Asks iceoryx2 (a system call) at most every 2 ms, so
+    /// it is cheap enough to call per frame.
+    pub fn termination_requested(&self) -> bool {
+        if self.terminated.get() {
+            return true;
+        }
+        let now = monotonic_ns();
+        if now - self.last_check_ns.get() >= 2_000_000 {
+            self.last_check_ns.set(now);
+            if self.node.wait(core::time::Duration::ZERO).is_err() {
+                self.terminated.set(true);
+            }
+        }
+        self.terminated.get()
+    }
+
+    /// A publisher on `roadfuse/<site>/sensors/<sensor>/detections`.
+    pub fn detection_publisher(
+        &self,
+        sensor: &str,
+    ) -> Result<IpcDetectionPublisher, TransportError> {
+        let name =
+            services::detections_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
+        let factory = services::open_detections(&self.node, &self.site, sensor)
+            .map_err(|e| setup(&name, e))?;
+        let publisher = factory
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .create()
+            .map_err(|e| setup(format!("publisher on {name}"), e))?;
+        Ok(IpcDetectionPublisher {
+            factory,
+            publisher,
+            name,
+        })
+    }
+
+    /// A subscriber on a sensor's detections service.
+    pub fn detection_subscriber(
+        &self,
+        sensor: &str,
+    ) -> Result<IpcDetectionSubscriber, TransportError> {
+        let name =
+            services::detections_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
+        let factory = services::open_detections(&self.node, &self.site, sensor)
+            .map_err(|e| setup(&name, e))?;
+        let subscriber = factory
+            .subscriber_builder()
+            .create()
+            .map_err(|e| setup(format!("subscriber on {name}"), e))?;
+        Ok(IpcDetectionSubscriber {
+            factory,
+            subscriber,
+            name,
+        })
+    }
+
+    /// A publisher on `roadfuse/<site>/tracks`.
+    pub fn track_publisher(&self) -> Result<IpcTrackPublisher, TransportError> {
+        let name = services::tracks_name(&self.site).map_err(|e| setup("service name", e))?;
+        let factory = services::open_tracks(&self.node, &self.site).map_err(|e| setup(&name, e))?;
+        let publisher = factory
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| setup(format!("publisher on {name}"), e))?;
+        Ok(IpcTrackPublisher {
+            _factory: factory,
+            publisher,
+            name,
+        })
+    }
+
+    /// A subscriber on the tracks service.
+    pub fn track_subscriber(&self) -> Result<IpcTrackSubscriber, TransportError> {
+        let name = services::tracks_name(&self.site).map_err(|e| setup("service name", e))?;
+        let factory = services::open_tracks(&self.node, &self.site).map_err(|e| setup(&name, e))?;
+        let subscriber = factory
+            .subscriber_builder()
+            .create()
+            .map_err(|e| setup(format!("subscriber on {name}"), e))?;
+        Ok(IpcTrackSubscriber {
+            _factory: factory,
+            subscriber,
+            name,
+        })
+    }
+}
+
+type DetFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    DetectionFrame,
+    (),
+>;
+type TrackFactory =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TrackFrame, ()>;
+
+/// iceoryx2 detection publisher.
+///
+/// iceoryx2 0.10 connects a subscriber to a new publisher lazily, on the subscriber's next
+/// `receive`; until then a full queue counts as "not connected" and a blocking send discards
+/// instead of waiting. A driver that starts replaying the instant the tracker's subscriber shows
+/// up therefore loses everything beyond the first queue-full (measured: 64 of 1,000 frames).
+/// [`DetectionSink::connection_settle`] gives the subscriber 100 ms to connect first; the
+/// cross-process test in `tests/ipc_roundtrip.rs` checks that nothing is lost after it.
+pub struct IpcDetectionPublisher {
+    factory: DetFactory,
+    publisher: Publisher<ipc::Service, DetectionFrame, ()>,
+    name: String,
+}
+
+impl DetectionSink for IpcDetectionPublisher {
+    fn send(&mut self, build: &mut dyn FnMut(&mut DetectionFrame)) -> Result<(), TransportError> {
+        let send_err = |e: &dyn core::fmt::Debug| TransportError::Send {
+            channel: self.name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let mut sample = self.publisher.loan_uninit().map_err(|e| send_err(&e))?;
+        let frame = DetectionFrame::init_in_place(sample.payload_mut(), 0, 0, 0);
+        build(frame);
+        frame.header.publish_mono_ns = monotonic_ns();
+        // SAFETY: `init_in_place` initialised every byte of the payload.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| send_err(&e))?;
+        Ok(())
+    }
+
+    fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    fn connection_settle(&self) -> core::time::Duration {
+        core::time::Duration::from_millis(100)
+    }
+}
+
+/// iceoryx2 detection subscriber.
+pub struct IpcDetectionSubscriber {
+    factory: DetFactory,
+    subscriber: Subscriber<ipc::Service, DetectionFrame, ()>,
+    name: String,
+}
+
+impl DetectionSource for IpcDetectionSubscriber {
+    fn try_recv(&mut self, read: &mut dyn FnMut(&DetectionFrame)) -> Result<bool, TransportError> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => {
+                read(sample.payload());
+                Ok(true)
+            }
+            Ok(None) => Ok(false),
+            Err(e) => Err(TransportError::Receive {
+                channel: self.name.clone(),
+                reason: format!("{e:?}"),
+            }),
+        }
+    }
+
+    fn is_disconnected(&self) -> bool {
+        self.factory.dynamic_config().number_of_publishers() == 0
+            && !self.subscriber.has_samples().unwrap_or(false)
+    }
+}
+
+/// iceoryx2 track publisher.
+pub struct IpcTrackPublisher {
+    _factory: TrackFactory,
+    publisher: Publisher<ipc::Service, TrackFrame, ()>,
+    name: String,
+}
+
+impl TrackSink for IpcTrackPublisher {
+    fn send(&mut self, build: &mut dyn FnMut(&mut TrackFrame)) -> Result<(), TransportError> {
+        let send_err = |e: &dyn core::fmt::Debug| TransportError::Send {
+            channel: self.name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let mut sample = self.publisher.loan_uninit().map_err(|e| send_err(&e))?;
+        let frame = TrackFrame::init_in_place(sample.payload_mut(), 0, 0);
+        build(frame);
+        frame.header.publish_mono_ns = monotonic_ns();
+        // SAFETY: `init_in_place` initialised every byte of the payload.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| send_err(&e))?;
+        Ok(())
+    }
+}
+
+/// iceoryx2 track subscriber.
+pub struct IpcTrackSubscriber {
+    _factory: TrackFactory,
+    subscriber: Subscriber<ipc::Service, TrackFrame, ()>,
+    name: String,
+}
+
+impl TrackSource for IpcTrackSubscriber {
+    fn try_recv(&mut self, read: &mut dyn FnMut(&TrackFrame)) -> Result<bool, TransportError> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => {
+                read(sample.payload());
+                Ok(true)
+            }
+            Ok(None) => Ok(false),
+            Err(e) => Err(TransportError::Receive {
+                channel: self.name.clone(),
+                reason: format!("{e:?}"),
+            }),
+        }
+    }
+}
+
+// ---------------------------------------------------------------- crossbeam
+
+/// Sending half of an in-process detection channel.
+pub struct ChannelDetectionSender {
+    tx: Sender<Box<DetectionFrame>>,
+    recycle: Receiver<Box<DetectionFrame>>,
+    name: String,
+}
+
+/// Receiving half of an in-process detection channel.
+pub struct ChannelDetectionReceiver {
+    rx: Receiver<Box<DetectionFrame>>,
+    recycle: Sender<Box<DetectionFrame>>,
+    disconnected: bool,
+}
+
+/// A bounded in-process detection channel of `capacity` frames (back-pressure when full), with
+/// `capacity + 2` frames preallocated and recycled.
+pub fn channel_pair(
+    name: &str,
+    capacity: usize,
+) -> (ChannelDetectionSender, ChannelDetectionReceiver) {
+    let (tx, rx) = bounded(capacity);
+    let (rtx, rrx) = bounded(capacity + 2);
+    for _ in 0..capacity + 2 {
+        let _ = rtx.try_send(DetectionFrame::boxed(0, 0, 0));
+    }
+    (
+        ChannelDetectionSender {
+            tx,
+            recycle: rrx,
+            name: name.to_owned(),
+        },
+        ChannelDetectionReceiver {
+            rx,
+            recycle: rtx,
+            disconnected: false,
+        },
+    )
+}
+
+impl DetectionSink for ChannelDetectionSender {
+    fn send(&mut self, build: &mut dyn FnMut(&mut DetectionFrame)) -> Result<(), TransportError> {
+        // Waiting for a recycled frame is the back-pressure: all frames are in flight.
+        let mut frame = self
+            .recycle
+            .recv()
+            .map_err(|_| TransportError::Disconnected {
+                channel: self.name.clone(),
+            })?;
+        // Same initial state as a loaned iceoryx2 slot.
+        let slot: &mut core::mem::MaybeUninit<DetectionFrame> =
+            // SAFETY: a `&mut T` is a valid `&mut MaybeUninit<T>`; `init_in_place` only writes
+            // valid values (zero bytes, then the header).
+            unsafe { &mut *(frame.as_mut() as *mut DetectionFrame).cast() };
+        let f = DetectionFrame::init_in_place(slot, 0, 0, 0);
+        build(f);
+        f.header.publish_mono_ns = monotonic_ns();
+        self.tx
+            .send(frame)
+            .map_err(|_| TransportError::Disconnected {
+                channel: self.name.clone(),
+            })
+    }
+
+    fn subscribers(&self) -> usize {
+        // In-process wiring always connects the receiver before the sender is used.
+        1
+    }
+}
+
+impl DetectionSource for ChannelDetectionReceiver {
+    fn try_recv(&mut self, read: &mut dyn FnMut(&DetectionFrame)) -> Result<bool, TransportError> {
+        match self.rx.try_recv() {
+            Ok(frame) => {
+                read(&frame);
+                let _ = self.recycle.try_send(frame);
+                Ok(true)
+            }
+            Err(crossbeam_channel::TryRecvError::Empty) => Ok(false),
+            Err(crossbeam_channel::TryRecvError::Disconnected) => {
+                self.disconnected = true;
+                Ok(false)
+            }
+        }
+    }
+
+    fn is_disconnected(&self) -> bool {
+        self.disconnected
+    }
+}
+
+/// Sending half of an in-process track channel (drops frames when the reader is behind, like
+/// the tracks service).
+pub struct ChannelTrackSender {
+    tx: Sender<Box<TrackFrame>>,
+    recycle: Receiver<Box<TrackFrame>>,
+    name: String,
+}
+
+/// Receiving half of an in-process track channel.
+pub struct ChannelTrackReceiver {
+    rx: Receiver<Box<TrackFrame>>,
+    recycle: Sender<Box<TrackFrame>>,
+}
+
+/// A bounded in-process track channel.
+pub fn track_channel_pair(
+    name: &str,
+    capacity: usize,
+) -> (ChannelTrackSender, ChannelTrackReceiver) {
+    let (tx, rx) = bounded(capacity);
+    let (rtx, rrx) = bounded(capacity + 2);
+    for _ in 0..capacity + 2 {
+        let _ = rtx.try_send(TrackFrame::boxed(0, 0));
+    }
+    (
+        ChannelTrackSender {
+            tx,
+            recycle: rrx,
+            name: name.to_owned(),
+        },
+        ChannelTrackReceiver { rx, recycle: rtx },
+    )
+}
+
+impl TrackSink for ChannelTrackSender {
+    fn send(&mut self, build: &mut dyn FnMut(&mut TrackFrame)) -> Result<(), TransportError> {
+        let Ok(mut frame) = self.recycle.try_recv() else {
+            // Every frame is queued at a slow reader: drop this one, as the tracks service does.
+            return Ok(());
+        };
+        let slot: &mut core::mem::MaybeUninit<TrackFrame> =
+            // SAFETY: as for detection frames above.
+            unsafe { &mut *(frame.as_mut() as *mut TrackFrame).cast() };
+        let f = TrackFrame::init_in_place(slot, 0, 0);
+        build(f);
+        f.header.publish_mono_ns = monotonic_ns();
+        match self.tx.try_send(frame) {
+            Ok(()) | Err(TrySendError::Full(_)) => Ok(()),
+            Err(TrySendError::Disconnected(_)) => Err(TransportError::Disconnected {
+                channel: self.name.clone(),
+            }),
+        }
+    }
+}
+
+impl TrackSource for ChannelTrackReceiver {
+    fn try_recv(&mut self, read: &mut dyn FnMut(&TrackFrame)) -> Result<bool, TransportError> {
+        match self.rx.try_recv() {
+            Ok(frame) => {
+                read(&frame);
+                let _ = self.recycle.try_send(frame);
+                Ok(true)
+            }
+            Err(_) => Ok(false),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roadfuse_wire::Detection;
+
+    fn shipped_config() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/iceoryx2.toml")
+    }
+
+    #[test]
+    fn shipped_iceoryx2_config_loads_with_the_roadfuse_prefix() {
+        let path = shipped_config();
+        if std::env::var_os("ROADFUSE_WRITE_ICEORYX2_CONFIG").is_some() {
+            let mut cfg = Config::default();
+            cfg.global.prefix = FileName::new(b"roadfuse_").expect("valid");
+            let text = toml::to_string(&cfg).expect("serialise");
+            std::fs::write(&path, format!("# iceoryx2 configuration loaded by every roadfuse process (--iceoryx2-config).\n# iceoryx2 0.10 defaults, with the prefix `roadfuse_`; `roadfuse run` and the tests\n# override the prefix (and the root folder) per deployment so that parallel runs never\n# share services.\n{text}")).expect("write");
+        }
+        let cfg = ipc_config(&path, None, None).expect("shipped config loads");
+        assert_eq!(cfg.global.prefix.as_bytes(), b"roadfuse_");
+        let mut expected = Config::default();
+        expected.global.prefix = cfg.global.prefix;
+        assert_eq!(
+            cfg, expected,
+            "config/iceoryx2.toml: iceoryx2 defaults except the prefix"
+        );
+        let o =
+            ipc_config(&path, Some("rf_test_"), Some(Path::new("/tmp/rf-root"))).expect("override");
+        assert_eq!(o.global.prefix.as_bytes(), b"rf_test_");
+        assert_eq!(o.global.root_path().as_bytes(), b"/tmp/rf-root/");
+        assert!(ipc_config(Path::new("/nonexistent.toml"), None, None).is_err());
+    }
+
+    #[test]
+    fn channel_round_trip_keeps_order_and_content() {
+        let (mut tx, mut rx) = channel_pair("test", 4);
+        let producer = std::thread::spawn(move || {
+            for i in 0..100u64 {
+                tx.send(&mut |f| {
+                    f.header.sequence = i;
+                    f.push(Detection::at(i as f64, 0.0)).expect("room");
+                })
+                .expect("send");
+            }
+        });
+        let mut got = Vec::new();
+        while got.len() < 100 {
+            rx.try_recv(&mut |f| {
+                got.push((
+                    f.header.sequence,
+                    f.detections()[0].x_m,
+                    f.header.publish_mono_ns,
+                ))
+            })
+            .expect("recv");
+        }
+        producer.join().expect("producer");
+        assert!(!rx.try_recv(&mut |_| {}).expect("recv"), "nothing left");
+        for (i, (seq, x, mono)) in got.iter().enumerate() {
+            assert_eq!((*seq, *x), (i as u64, i as f64));
+            assert!(*mono > 0);
+        }
+        assert!(rx.is_disconnected());
+    }
+}
