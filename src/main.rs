@@ -1,12 +1,13 @@
 //! `roadfuse`: the command-line tool that validates configuration and runs the fusion core.
 //!
-//! The default job (`roadfuse` with no arguments, i.e. `cargo run --release`) is
-//! `roadfuse replay` on the bundled default scenario: it generates the scenario on first use,
-//! replays its evaluation runs through the drivers' conversions and the tracker in-process with
-//! every method, and prints a score table. Until the process pipeline exists, everything runs in
-//! this one process.
+//! The default job (`roadfuse` with no arguments, i.e. `cargo run --release`) is `roadfuse run`
+//! on the bundled default scenario (generated on first use): the tracker and the drivers run as
+//! separate processes over iceoryx2, and it prints the track count, the latency table and where
+//! the outputs are. The process bodies are subcommands of this same binary (`tracker`,
+//! `radar-driver`, `cv-bridge`), so `cargo run` builds everything the pipeline needs.
 
 mod replay;
+mod run;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -34,8 +35,17 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Replay a dataset through the tracker in-process with every method (the default job).
+    /// Replay dataset runs through the tracker and driver processes over iceoryx2 (the default
+    /// job).
+    Run(run::RunArgs),
+    /// Replay a dataset through the tracker in-process with every method and score it.
     Replay(replay::ReplayArgs),
+    /// The tracker process (normally started by `roadfuse run`).
+    Tracker(roadfuse_pipeline::nodes::tracker::Args),
+    /// The radar driver process (normally started by `roadfuse run`).
+    RadarDriver(roadfuse_pipeline::nodes::radar_driver::Args),
+    /// The CV bridge process (normally started by `roadfuse run`).
+    CvBridge(roadfuse_pipeline::nodes::cv_bridge::Args),
     /// Run every method on a seeded synthetic lane scene (a load generator, no dataset).
     Demo(DemoArgs),
     /// Check the configuration files and list every problem at once.
@@ -147,6 +157,22 @@ impl Loaded {
 }
 
 fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match &cli.command {
+        Some(Command::Tracker(a)) => {
+            roadfuse_pipeline::process::init_logging();
+            return roadfuse_pipeline::nodes::tracker::run(a);
+        }
+        Some(Command::RadarDriver(a)) => {
+            roadfuse_pipeline::process::init_logging();
+            return roadfuse_pipeline::nodes::radar_driver::run(a);
+        }
+        Some(Command::CvBridge(a)) => {
+            roadfuse_pipeline::process::init_logging();
+            return roadfuse_pipeline::nodes::cv_bridge::run(a);
+        }
+        _ => {}
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -154,16 +180,12 @@ fn main() -> Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
     match cli.command {
-        None => replay::replay(
-            &cli.config_dir,
-            &replay::ReplayArgs {
-                tune: "full".into(),
-                ..Default::default()
-            },
-        ),
+        None => run::run(&cli.config_dir, &run::RunArgs::default_job()),
+        Some(Command::Run(args)) => run::run(&cli.config_dir, &args),
         Some(Command::Replay(args)) => replay::replay(&cli.config_dir, &args),
+        // Handled before logging was set up.
+        Some(Command::Tracker(_) | Command::RadarDriver(_) | Command::CvBridge(_)) => Ok(()),
         Some(Command::Demo(args)) => demo(&cli.config_dir, &args),
         Some(Command::Validate) => validate(&cli.config_dir),
         Some(Command::Sim(args)) => sim(&args),

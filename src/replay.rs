@@ -50,7 +50,9 @@ const GATE_M: f64 = 5.0;
 /// CV poses further apart than this are not interpolated across, ns.
 const MAX_POSE_GAP_NS: i64 = 100_000_000;
 
-fn cache_dir() -> PathBuf {
+/// The cache folder of the default scenario: `$ROADFUSE_CACHE_DIR`, else
+/// `$XDG_CACHE_HOME/roadfuse`, else `~/.cache/roadfuse`, else `./.roadfuse-cache`.
+pub fn cache_dir() -> PathBuf {
     if let Some(d) = std::env::var_os("ROADFUSE_CACHE_DIR") {
         return PathBuf::from(d);
     }

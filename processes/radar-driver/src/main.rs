@@ -1,95 +1,16 @@
-//! `radar-driver`: replays one run's roadside-radar objects (WGS84, radar clock) as
-//! `DetectionFrame`s on `roadfuse/<site>/sensors/<sensor>/detections`: WGS84 → radar-centric
-//! ENU, calibration θ applied (position, heading and clock offset), one frame per scan, built in
-//! place in the loaned shared-memory slot.
+//! The `radar-driver` process binary: see [`roadfuse_pipeline::nodes::radar_driver`].
 
-use std::path::PathBuf;
-
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
-use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
-use roadfuse_fusion::config::SensorsFile;
-use roadfuse_pipeline::driver::{PublishOptions, linger, publish, radar_frames};
-use roadfuse_pipeline::process::{IpcArgs, init_logging};
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "radar-driver",
-    version,
-    about = "Publish a recorded radar run over iceoryx2"
-)]
-struct Args {
-    /// Dataset folder (docs/dataset-format.md).
-    #[arg(long)]
-    dataset: PathBuf,
-    /// Run name.
-    #[arg(long)]
-    run: String,
-    /// Sensor name in sensors.toml.
-    #[arg(long, default_value = "radar")]
-    sensor: String,
-    /// Folder with sensors.toml.
-    #[arg(long, default_value = "config")]
-    config_dir: PathBuf,
-    /// Radar calibration θ (calibration.toml format); default: identity.
-    #[arg(long)]
-    calibration: Option<PathBuf>,
-    /// Pace frames by their stamps at this multiple of real time (default: replay, as fast as
-    /// the tracker takes them).
-    #[arg(long)]
-    realtime: Option<f64>,
-    /// Extra delay of every frame in real time, ms (fault injection).
-    #[arg(long, default_value_t = 0.0)]
-    extra_delay_ms: f64,
+#[command(name = "radar-driver", version)]
+struct Cli {
     #[command(flatten)]
-    ipc: IpcArgs,
+    args: roadfuse_pipeline::nodes::radar_driver::Args,
 }
 
 fn main() -> Result<()> {
-    init_logging();
-    let args = Args::parse();
-    let sensors_path = args.config_dir.join("sensors.toml");
-    let text = std::fs::read_to_string(&sensors_path)
-        .with_context(|| format!("reading {}", sensors_path.display()))?;
-    let sensors = SensorsFile::from_toml(&text, &sensors_path.display().to_string())?;
-    let sensor = sensors
-        .sensor
-        .iter()
-        .find(|s| s.name == args.sensor)
-        .with_context(|| format!("no sensor {:?} in {}", args.sensor, sensors_path.display()))?;
-    let theta = match &args.calibration {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            CalibrationFile::from_toml(&text, &p.display().to_string())
-                .map_err(anyhow::Error::msg)?
-                .radar
-        }
-        None => {
-            tracing::warn!("no --calibration: radar positions and clock are used uncorrected");
-            RadarCalibration::default()
-        }
-    };
-    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?theta, realtime = ?args.realtime, "radar-driver configuration");
-    let (frames, stats) = radar_frames(&args.dataset, &args.run, theta, sensor.id)?;
-    tracing::info!(frames = frames.len(), ?stats, "converted");
-    let node = args.ipc.node(&format!("radar-driver-{}", sensor.name))?;
-    let mut publisher = node.detection_publisher(&sensor.name)?;
-    let opts = PublishOptions {
-        realtime_speed: args.realtime,
-        extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
-        ..PublishOptions::default()
-    };
-    let stop = || node.termination_requested();
-    let result = publish(sensor.id, &frames, &mut publisher, &opts, &stop);
-    if result.is_ok() {
-        linger(&publisher, 60_000, &stop);
-    }
-    let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
-    tracing::info!(?stats, "radar-driver done");
-    println!(
-        "published {} frames ({} detections)",
-        stats.frames, stats.detections
-    );
-    Ok(())
+    roadfuse_pipeline::process::init_logging();
+    roadfuse_pipeline::nodes::radar_driver::run(&Cli::parse().args)
 }

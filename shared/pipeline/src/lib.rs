@@ -4,6 +4,7 @@
 //! the process binaries run it over iceoryx2).
 
 pub mod driver;
+pub mod nodes;
 pub mod process;
 pub mod tracker_node;
 

@@ -260,14 +260,16 @@ fn run(
         if !remaining {
             break;
         }
-        let want_poll = poll_one_in > 0 && next_random(&mut rng) % poll_one_in == 0;
+        let want_poll = poll_one_in > 0 && next_random(&mut rng).is_multiple_of(poll_one_in);
         if ready.is_empty() || want_poll {
             let fired = record(&mut s, &mut out);
             assert!(
                 fired || !ready.is_empty(),
                 "stalled: no sensor can deliver and no step is due"
             );
-            continue;
+            if fired || ready.is_empty() {
+                continue;
+            }
         }
         let i = ready[(next_random(&mut rng) % ready.len() as u64) as usize];
         let r = s.offer(&frames[i][next[i]], 0);

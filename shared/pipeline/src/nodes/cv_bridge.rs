@@ -1,0 +1,123 @@
+//! The `cv-bridge` process: replays one run's CV LiDAR detections as `DetectionFrame`s on
+//! `roadfuse/<site>/sensors/<sensor>/detections`: detections below the confidence threshold are
+//! dropped (paper: 0.2), the CV GNSS/INS pose is interpolated at the LiDAR time and the
+//! detections are transformed from the body frame to the radar-centric ENU frame; one frame per
+//! LiDAR frame. Experiment options: a reduced LiDAR rate and occlusion injection.
+
+use std::path::PathBuf;
+
+use crate::driver::{CvOptions, Occlusion, PublishOptions, cv_frames, linger, publish};
+use crate::process::IpcArgs;
+use anyhow::{Context, Result, bail};
+use roadfuse_fusion::config::SensorsFile;
+
+/// The process's options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Dataset folder (docs/dataset-format.md).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Run name.
+    #[arg(long)]
+    pub run: String,
+    /// Sensor name in sensors.toml.
+    #[arg(long, default_value = "lidar")]
+    pub sensor: String,
+    /// Folder with sensors.toml.
+    #[arg(long, default_value = "config")]
+    pub config_dir: PathBuf,
+    /// Confidence threshold.
+    #[arg(long, default_value_t = 0.2)]
+    pub min_confidence: f64,
+    /// Publish LiDAR at this rate, Hz (refresh-rate ablation).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
+    /// Remove detections within `--occlusion-radius-m` of the target reference during
+    /// START_NS..END_NS (repeatable), e.g. `--occlusion 12000000000..15000000000`.
+    #[arg(long)]
+    pub occlusion: Vec<String>,
+    /// Radius of the injected occlusions, m.
+    #[arg(long, default_value_t = 2.5)]
+    pub occlusion_radius_m: f64,
+    /// Pace frames by their stamps at this multiple of real time (default: replay).
+    #[arg(long)]
+    pub realtime: Option<f64>,
+    /// Extra delay of every frame in real time, ms (fault injection).
+    #[arg(long, default_value_t = 0.0)]
+    pub extra_delay_ms: f64,
+    /// iceoryx2 options.
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+}
+
+fn parse_window(s: &str, radius_m: f64) -> Result<Occlusion> {
+    let Some((a, b)) = s.split_once("..") else {
+        bail!("--occlusion {s:?}: expected START_NS..END_NS");
+    };
+    let start_ns: i64 = a
+        .trim()
+        .parse()
+        .with_context(|| format!("--occlusion {s:?}: start"))?;
+    let end_ns: i64 = b
+        .trim()
+        .parse()
+        .with_context(|| format!("--occlusion {s:?}: end"))?;
+    if end_ns <= start_ns {
+        bail!("--occlusion {s:?}: end must be after start");
+    }
+    Ok(Occlusion {
+        start_ns,
+        end_ns,
+        radius_m,
+    })
+}
+
+/// Runs the process with `args` until its stream ends or a termination request arrives.
+pub fn run(args: &Args) -> Result<()> {
+    let sensors_path = args.config_dir.join("sensors.toml");
+    let text = std::fs::read_to_string(&sensors_path)
+        .with_context(|| format!("reading {}", sensors_path.display()))?;
+    let sensors = SensorsFile::from_toml(&text, &sensors_path.display().to_string())?;
+    let sensor = sensors
+        .sensor
+        .iter()
+        .find(|s| s.name == args.sensor)
+        .with_context(|| format!("no sensor {:?} in {}", args.sensor, sensors_path.display()))?;
+    if let Some(hz) = args.rate_hz
+        && !(hz.is_finite() && hz > 0.0 && hz <= 10.0)
+    {
+        bail!("--rate-hz {hz}: must be in (0, 10]");
+    }
+    let opts = CvOptions {
+        min_confidence: args.min_confidence,
+        rate_hz: args.rate_hz,
+        occlusions: args
+            .occlusion
+            .iter()
+            .map(|s| parse_window(s, args.occlusion_radius_m))
+            .collect::<Result<_>>()?,
+        ..CvOptions::default()
+    };
+    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.realtime, "cv-bridge configuration");
+    let (frames, stats) = cv_frames(&args.dataset, &args.run, &opts, sensor.id)?;
+    tracing::info!(frames = frames.len(), ?stats, "converted");
+    let node = args.ipc.node(&format!("cv-bridge-{}", sensor.name))?;
+    let mut publisher = node.detection_publisher(&sensor.name)?;
+    let publish_opts = PublishOptions {
+        realtime_speed: args.realtime,
+        extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
+        ..PublishOptions::default()
+    };
+    let stop = || node.termination_requested();
+    let result = publish(sensor.id, &frames, &mut publisher, &publish_opts, &stop);
+    if result.is_ok() {
+        linger(&publisher, 60_000, &stop);
+    }
+    let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
+    tracing::info!(?stats, "cv-bridge done");
+    println!(
+        "published {} frames ({} detections)",
+        stats.frames, stats.detections
+    );
+    Ok(())
+}

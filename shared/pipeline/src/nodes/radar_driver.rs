@@ -1,0 +1,90 @@
+//! The `radar-driver` process: replays one run's roadside-radar objects (WGS84, radar clock) as
+//! `DetectionFrame`s on `roadfuse/<site>/sensors/<sensor>/detections`: WGS84 → radar-centric
+//! ENU, calibration θ applied (position, heading and clock offset), one frame per scan, built in
+//! place in the loaned shared-memory slot.
+
+use std::path::PathBuf;
+
+use crate::driver::{PublishOptions, linger, publish, radar_frames};
+use crate::process::IpcArgs;
+use anyhow::{Context, Result};
+use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
+use roadfuse_fusion::config::SensorsFile;
+
+/// The process's options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Dataset folder (docs/dataset-format.md).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Run name.
+    #[arg(long)]
+    pub run: String,
+    /// Sensor name in sensors.toml.
+    #[arg(long, default_value = "radar")]
+    pub sensor: String,
+    /// Folder with sensors.toml.
+    #[arg(long, default_value = "config")]
+    pub config_dir: PathBuf,
+    /// Radar calibration θ (calibration.toml format); default: identity.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Pace frames by their stamps at this multiple of real time (default: replay, as fast as
+    /// the tracker takes them).
+    #[arg(long)]
+    pub realtime: Option<f64>,
+    /// Extra delay of every frame in real time, ms (fault injection).
+    #[arg(long, default_value_t = 0.0)]
+    pub extra_delay_ms: f64,
+    /// iceoryx2 options.
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+}
+
+/// Runs the process with `args` until its stream ends or a termination request arrives.
+pub fn run(args: &Args) -> Result<()> {
+    let sensors_path = args.config_dir.join("sensors.toml");
+    let text = std::fs::read_to_string(&sensors_path)
+        .with_context(|| format!("reading {}", sensors_path.display()))?;
+    let sensors = SensorsFile::from_toml(&text, &sensors_path.display().to_string())?;
+    let sensor = sensors
+        .sensor
+        .iter()
+        .find(|s| s.name == args.sensor)
+        .with_context(|| format!("no sensor {:?} in {}", args.sensor, sensors_path.display()))?;
+    let theta = match &args.calibration {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            CalibrationFile::from_toml(&text, &p.display().to_string())
+                .map_err(anyhow::Error::msg)?
+                .radar
+        }
+        None => {
+            tracing::warn!("no --calibration: radar positions and clock are used uncorrected");
+            RadarCalibration::default()
+        }
+    };
+    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?theta, realtime = ?args.realtime, "radar-driver configuration");
+    let (frames, stats) = radar_frames(&args.dataset, &args.run, theta, sensor.id)?;
+    tracing::info!(frames = frames.len(), ?stats, "converted");
+    let node = args.ipc.node(&format!("radar-driver-{}", sensor.name))?;
+    let mut publisher = node.detection_publisher(&sensor.name)?;
+    let opts = PublishOptions {
+        realtime_speed: args.realtime,
+        extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
+        ..PublishOptions::default()
+    };
+    let stop = || node.termination_requested();
+    let result = publish(sensor.id, &frames, &mut publisher, &opts, &stop);
+    if result.is_ok() {
+        linger(&publisher, 60_000, &stop);
+    }
+    let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
+    tracing::info!(?stats, "radar-driver done");
+    println!(
+        "published {} frames ({} detections)",
+        stats.frames, stats.detections
+    );
+    Ok(())
+}

@@ -1,0 +1,173 @@
+//! The `tracker` process: subscribes to the detections service of every sensor the method uses, runs the
+//! deterministic fixed-step scheduler and `Tracker::step`, publishes a `TrackFrame` per step on
+//! `roadfuse/<site>/tracks`, writes the confirmed tracks to a CSV track log, and on exit prints
+//! the latency table and writes `.hgrm` files and HdrHistogram V2 logs.
+
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use crate::process::IpcArgs;
+use crate::tracker_node::{Input, TrackerReport, run_tracker, track_log_path};
+use anyhow::{Context, Result, bail};
+use roadfuse_fusion::config::{Method, MethodsFile, SensorsFile, TrackerFile, resolve};
+use roadfuse_runtime::clock::MonotonicClock;
+use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
+
+/// The process's options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Folder with sensors.toml, tracker.toml, methods.toml.
+    #[arg(long, default_value = "config")]
+    pub config_dir: PathBuf,
+    /// Method preset: lidar, radar, sekf, aekf.
+    #[arg(long, default_value = "aekf")]
+    pub method: String,
+    /// Tune in methods.toml.
+    #[arg(long, default_value = "full")]
+    pub tune: String,
+    /// Output folder (track log, latency files).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Name of the run (names the output files).
+    #[arg(long, default_value = "live")]
+    pub run: String,
+    /// Real-time mode at this multiple of real time (default: replay mode).
+    #[arg(long)]
+    pub realtime: Option<f64>,
+    /// Real-time mode: how long after its wall time a step may wait for late sensors, ms.
+    #[arg(long, default_value_t = 50.0)]
+    pub slack_ms: f64,
+    /// Scheduler step, ms.
+    #[arg(long, default_value_t = 100.0)]
+    pub step_ms: f64,
+    /// iceoryx2 options.
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+}
+
+fn read(dir: &Path, name: &str) -> Result<(String, String)> {
+    let p = dir.join(name);
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    Ok((text, p.display().to_string()))
+}
+
+/// Writes the counters the orchestrator and the tests read back: `key = value` lines.
+fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
+    let mut s = String::new();
+    s.push_str(&format!("steps = {}\n", r.scheduler.steps));
+    s.push_str(&format!(
+        "deadline_steps = {}\n",
+        r.scheduler.deadline_steps
+    ));
+    s.push_str(&format!("track_rows = {}\n", r.track_rows));
+    s.push_str(&format!("confirmed_tracks = {}\n", r.confirmed_tracks));
+    s.push_str(&format!("interrupted = {}\n", r.interrupted));
+    for (name, n) in &r.received {
+        s.push_str(&format!("received.{name} = {n}\n"));
+    }
+    for (c, (name, _)) in r.scheduler.sensors.iter().zip(&r.received) {
+        s.push_str(&format!("accepted.{name} = {}\n", c.accepted));
+        s.push_str(&format!("late.{name} = {}\n", c.late));
+        s.push_str(&format!("overflow.{name} = {}\n", c.overflow));
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Runs the process with `args` until its stream ends or a termination request arrives.
+pub fn run(args: &Args) -> Result<()> {
+    let Some(method) = Method::parse(&args.method) else {
+        bail!(
+            "--method {:?}: expected one of {}",
+            args.method,
+            Method::NAMES
+        );
+    };
+    let (s_text, s_origin) = read(&args.config_dir, "sensors.toml")?;
+    let (t_text, t_origin) = read(&args.config_dir, "tracker.toml")?;
+    let (m_text, m_origin) = read(&args.config_dir, "methods.toml")?;
+    let sensors = SensorsFile::from_toml(&s_text, &s_origin)?;
+    let tracker_file = TrackerFile::from_toml(&t_text, &t_origin)?;
+    let methods = MethodsFile::from_toml(&m_text, &m_origin)?;
+    let cfg = resolve(
+        &sensors,
+        &tracker_file,
+        &methods,
+        &m_origin,
+        method,
+        &args.tune,
+    )?;
+    let mode = match args.realtime {
+        Some(speed) => Mode::RealTime {
+            speed,
+            slack_ns: (args.slack_ms * 1e6) as i64,
+        },
+        None => Mode::Replay,
+    };
+    let sched = SchedulerConfig {
+        step_ns: (args.step_ms * 1e6) as i64,
+        mode,
+        max_batches_per_step: cfg.limits.max_batches_per_step,
+        ..SchedulerConfig::default()
+    };
+    tracing::info!(?cfg, ?sched, "tracker configuration");
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let node = args.ipc.node("tracker")?;
+    let mut inputs = Vec::new();
+    for s in cfg.sensors.iter().filter(|s| s.enabled) {
+        inputs.push(Input {
+            sensor_id: s.id,
+            name: s.name.clone(),
+            source: Box::new(node.detection_subscriber(&s.name)?),
+        });
+    }
+    let mut tracks = node.track_publisher()?;
+    let log_path = track_log_path(&args.out, &args.run);
+    let file = std::fs::File::create(&log_path)
+        .with_context(|| format!("creating {}", log_path.display()))?;
+    let mut log = BufWriter::with_capacity(1 << 20, file);
+    let start_unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let started = std::time::Instant::now();
+    let stop = || node.termination_requested();
+    let report = run_tracker(
+        cfg,
+        sched,
+        inputs,
+        &mut tracks,
+        &mut log,
+        &MonotonicClock,
+        &stop,
+    )?;
+    let lat_dir = args.out.join(format!("latency_{}", args.run));
+    std::fs::create_dir_all(&lat_dir).with_context(|| format!("creating {}", lat_dir.display()))?;
+    report
+        .latency
+        .write_hgrm(&lat_dir)
+        .context("writing .hgrm files")?;
+    report
+        .latency
+        .write_v2_logs(&lat_dir, start_unix_s, started.elapsed().as_secs_f64())
+        .context("writing V2 logs")?;
+    let table = report.latency.table();
+    std::fs::write(lat_dir.join("table.txt"), &table).context("writing the latency table")?;
+    write_counters(
+        &args.out.join(format!("counters_{}.txt", args.run)),
+        &report,
+    )?;
+    println!(
+        "tracker: {} steps, {} confirmed tracks, {} track-log rows{}",
+        report.scheduler.steps,
+        report.confirmed_tracks,
+        report.track_rows,
+        if report.interrupted {
+            " (interrupted)"
+        } else {
+            ""
+        }
+    );
+    print!("{table}");
+    tracing::info!(tracker = ?report.tracker, scheduler = ?report.scheduler, "tracker done");
+    Ok(())
+}
