@@ -82,10 +82,15 @@ struct Proc {
     log: PathBuf,
 }
 
+/// The last `n` lines of a child's log, starting at its `Error:` line when it has one.
 fn last_lines(path: &Path, n: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();
-    lines[lines.len().saturating_sub(n)..].join("\n")
+    let from = lines
+        .iter()
+        .rposition(|l| l.starts_with("Error:"))
+        .unwrap_or(lines.len().saturating_sub(n));
+    lines[from..lines.len().min(from + n)].join("\n")
 }
 
 fn terminate(procs: &mut [Proc]) {
@@ -177,6 +182,39 @@ fn calibration(dataset: &Path, explicit: Option<&Path>) -> Option<PathBuf> {
     })
 }
 
+/// The earliest frame stamp of a run over the method's sensors (after calibration), for the
+/// shared real-time anchor.
+fn first_stamp_ns(
+    dataset: &Path,
+    run: &str,
+    cfg: &roadfuse_fusion::TrackerConfig,
+    theta: Option<&Path>,
+) -> Result<i64> {
+    let theta = match theta {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            roadfuse_data::transform::CalibrationFile::from_toml(&text, &p.display().to_string())
+                .map_err(anyhow::Error::msg)?
+                .radar
+        }
+        None => Default::default(),
+    };
+    let mut first = i64::MAX;
+    for s in cfg.sensors.iter().filter(|s| s.enabled) {
+        let frames = match s.kind {
+            SensorKind::Radar => {
+                roadfuse_pipeline::driver::radar_frames(dataset, run, theta, s.id)?.0
+            }
+            _ => roadfuse_pipeline::driver::cv_frames(dataset, run, &Default::default(), s.id)?.0,
+        };
+        if let Some(f) = frames.first() {
+            first = first.min(f.stamp_ns);
+        }
+    }
+    Ok(if first == i64::MAX { 0 } else { first })
+}
+
 /// Runs `roadfuse run`.
 pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     let loaded: Loaded = load(config_dir)?;
@@ -197,9 +235,19 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         Some(d) => d.clone(),
         None => {
             let cache = crate::replay::cache_dir();
-            ensure_default_scenario(&cache, 2)
-                .with_context(|| format!("preparing the default scenario in {}", cache.display()))?
-                .0
+            let (dir, generated) = ensure_default_scenario(&cache, 2).with_context(|| {
+                format!("preparing the default scenario in {}", cache.display())
+            })?;
+            println!(
+                "default scenario: {} ({})",
+                dir.display(),
+                if generated.is_some() {
+                    "generated now"
+                } else {
+                    "cached"
+                }
+            );
+            dir
         }
     };
     let manifest =
@@ -268,6 +316,25 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             .map(|s| vec!["--realtime".to_owned(), s.to_string()])
             .unwrap_or_default();
         common.extend(realtime.iter().cloned());
+        // Real time: one pacing anchor for all drivers, the run's earliest frame due 1 s from
+        // now (time for every process to start and connect).
+        let anchor: Vec<String> = match args.realtime {
+            Some(_) => {
+                let first = first_stamp_ns(&dataset, run_name, &cfg, theta.as_deref())?;
+                let mono = roadfuse_runtime::clock::monotonic_ns() + 1_000_000_000;
+                vec![
+                    "--anchor-mono-ns".to_owned(),
+                    mono.to_string(),
+                    "--anchor-stamp-ns".to_owned(),
+                    first.to_string(),
+                ]
+            }
+            None => Vec::new(),
+        };
+        println!(
+            "  {run_name}: iceoryx2 prefix {prefix}, root {}",
+            root.display()
+        );
         let started = Instant::now();
         let mut procs = Vec::new();
         let mut targs = vec![
@@ -314,6 +381,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
                 s.name.clone(),
             ];
             dargs.extend(extra);
+            dargs.extend(anchor.iter().cloned());
             dargs.extend(common.iter().cloned());
             procs.push(spawn(
                 &exe,

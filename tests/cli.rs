@@ -111,8 +111,9 @@ fn temp(tag: &str) -> std::path::PathBuf {
 }
 
 #[test]
-fn default_job_generates_the_default_scenario_once_and_replays_it() {
+fn default_job_generates_the_default_scenario_once_and_runs_the_pipeline() {
     let cache = temp("cache");
+    let out_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("out");
     let run = || {
         let out = roadfuse()
             .env("ROADFUSE_CACHE_DIR", &cache)
@@ -124,35 +125,41 @@ fn default_job_generates_the_default_scenario_once_and_replays_it() {
             "{stdout}{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        stdout
+        let log = std::fs::read(out_dir.join("tracks_run02.csv")).expect("track log of run02");
+        (stdout, log)
     };
-    let first = run();
-    assert!(
-        first.contains("default scenario generated (first use)"),
-        "{first}"
-    );
-    assert!(first.contains("runs 3, segments 6"), "{first}");
-    for method in ["lidar", "radar", "sekf", "aekf"] {
-        let row = first
+    let (first, log1) = run();
+    assert!(first.contains("(generated now)"), "{first}");
+    // The default scenario's two evaluation runs, each through the three processes.
+    for r in ["run02", "run03"] {
+        let line = first
             .lines()
-            .find(|l| l.starts_with(method))
-            .unwrap_or_else(|| panic!("no row for {method}:\n{first}"));
-        // 2 evaluation runs × (approach + depart) = 4 segments.
-        assert_eq!(row.split_whitespace().nth(1), Some("4"), "{row}");
+            .find(|l| l.starts_with(&format!("{r}:")))
+            .unwrap_or_else(|| panic!("no summary for {r}:\n{first}"));
+        assert!(
+            line.contains("confirmed tracks") && line.contains(" 0 late"),
+            "{line}"
+        );
     }
-    let second = run();
+    for metric in [
+        "transport_radar",
+        "transport_lidar",
+        "scheduler_wait",
+        "update_loop",
+        "end_to_end",
+    ] {
+        assert!(
+            first.lines().any(|l| l.starts_with(metric)),
+            "no {metric} row:\n{first}"
+        );
+    }
+    assert!(first.contains("outputs: "), "{first}");
+    let (second, log2) = run();
     assert!(second.contains("(cached)"), "{second}");
-    // Same data, same tracker: the score table is identical.
-    let table = |s: &str| {
-        s.lines()
-            .filter(|l| l.starts_with("lidar") || l.starts_with("aekf"))
-            .map(|l| {
-                // Drop the two timing columns at the end.
-                l.split_whitespace().take(7).collect::<Vec<_>>().join(" ")
-            })
-            .collect::<Vec<_>>()
-    };
-    assert_eq!(table(&first), table(&second));
+    assert!(
+        log1 == log2,
+        "same data, same pipeline: identical track logs"
+    );
     std::fs::remove_dir_all(&cache).ok();
 }
 

@@ -11,9 +11,10 @@
 use std::path::Path;
 use std::time::Duration;
 
-use roadfuse_data::csvio::Mode;
+use roadfuse_data::csvio::{Mode, read_records};
 use roadfuse_data::geodesy::{EnuFrame, Geodetic};
-use roadfuse_data::manifest::{Manifest, Run, load_run};
+use roadfuse_data::manifest::{Manifest, ManifestError, Run};
+use roadfuse_data::records::{CvPose, LidarDetection, RadarObject, TargetFix};
 use roadfuse_data::replay::{
     ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, decimate,
 };
@@ -34,6 +35,10 @@ pub struct PublishOptions {
     pub subscriber_timeout_ms: u64,
     /// Extra wall delay added to every frame in real time, ns (fault injection in tests).
     pub extra_delay_ns: i64,
+    /// Real time: the shared pacing anchor `(monotonic ns, sample ns)`: a frame stamped `s` is
+    /// due at `mono + (s − sample)/speed`. All drivers of a run get the same anchor so that their
+    /// streams stay aligned on sample time; `None` anchors at this driver's first frame.
+    pub anchor: Option<(i64, i64)>,
 }
 
 impl Default for PublishOptions {
@@ -42,6 +47,7 @@ impl Default for PublishOptions {
             realtime_speed: None,
             subscriber_timeout_ms: 20_000,
             extra_delay_ns: 0,
+            anchor: None,
         }
     }
 }
@@ -92,7 +98,9 @@ pub fn publish(
         });
     }
     let mut stats = PublishStats::default();
-    let anchor = frames.first().map(|f| (monotonic_ns(), f.stamp_ns));
+    let anchor = opts
+        .anchor
+        .or_else(|| frames.first().map(|f| (monotonic_ns(), f.stamp_ns)));
     let mut last_stamp = frames.first().map_or(0, |f| f.stamp_ns);
     for (seq, f) in frames.iter().enumerate() {
         if stop() {
@@ -154,11 +162,12 @@ pub fn radar_frames(
 ) -> Result<(Vec<SensorFrame>, ConversionStats), PipelineError> {
     let manifest = Manifest::load(dataset)?;
     let run = find_run(&manifest, run_name)?;
-    let data = load_run(dataset, run, Mode::Strict)?;
     let mut stats = ConversionStats::default();
-    let frames = match &data.radar {
-        Some(objects) => {
-            RadarConverter::new(&manifest.site, theta, sensor_id).frames(objects, &mut stats)
+    let frames = match run.radar_path() {
+        Some(path) => {
+            let (objects, _) = read_records::<RadarObject>(&dataset.join(path), Mode::Strict)
+                .map_err(ManifestError::from)?;
+            RadarConverter::new(&manifest.site, theta, sensor_id).frames(&objects, &mut stats)
         }
         None => Vec::new(),
     };
@@ -211,20 +220,24 @@ pub fn cv_frames(
 ) -> Result<(Vec<SensorFrame>, ConversionStats), PipelineError> {
     let manifest = Manifest::load(dataset)?;
     let run = find_run(&manifest, run_name)?;
-    let data = load_run(dataset, run, Mode::Strict)?;
+    let read = |path: String| dataset.join(path);
+    let (lidar, _) = read_records::<LidarDetection>(&read(run.lidar_path()), Mode::Strict)
+        .map_err(ManifestError::from)?;
+    let (cv_gnss, _) = read_records::<CvPose>(&read(run.cv_gnss_path()), Mode::Strict)
+        .map_err(ManifestError::from)?;
     let mut stats = ConversionStats::default();
-    if data.cv_gnss.is_empty() {
+    if cv_gnss.is_empty() {
         return Ok((Vec::new(), stats));
     }
     let cv = CvConverter::new(
         &manifest.site,
-        &data.cv_gnss,
+        &cv_gnss,
         opts.min_confidence,
         opts.max_pose_gap_ns,
         sensor_id,
     )
     .map_err(|e| PipelineError::Input(format!("run {run_name}: CV GNSS: {e}")))?;
-    let mut frames = cv.frames(&data.lidar, &mut stats);
+    let mut frames = cv.frames(&lidar, &mut stats);
     if let Some(hz) = opts.rate_hz {
         frames = decimate(frames, hz, 100_000_000);
     }
@@ -235,8 +248,10 @@ pub fn cv_frames(
             lon_deg: site.origin_lon_deg,
             alt_m: site.origin_alt_m,
         });
-        let reference: Vec<(i64, f64, f64)> = data
-            .target_gnss
+        // The target reference is read only for this experiment option.
+        let (target, _) = read_records::<TargetFix>(&read(run.target_gnss_path()), Mode::Strict)
+            .map_err(ManifestError::from)?;
+        let reference: Vec<(i64, f64, f64)> = target
             .iter()
             .map(|f| {
                 let p = enu.to_enu(Geodetic {

@@ -208,7 +208,7 @@ impl Ipc {
             return true;
         }
         let now = monotonic_ns();
-        if now - self.last_check_ns.get() >= 2_000_000 {
+        if now.saturating_sub(self.last_check_ns.get()) >= 2_000_000 {
             self.last_check_ns.set(now);
             if self.node.wait(core::time::Duration::ZERO).is_err() {
                 self.terminated.set(true);

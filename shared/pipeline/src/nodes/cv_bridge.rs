@@ -45,6 +45,13 @@ pub struct Args {
     /// Extra delay of every frame in real time, ms (fault injection).
     #[arg(long, default_value_t = 0.0)]
     pub extra_delay_ms: f64,
+    /// Real time: CLOCK_MONOTONIC ns at which sample time `--anchor-stamp-ns` is due (the
+    /// orchestrator gives every driver of a run the same anchor).
+    #[arg(long, requires = "anchor_stamp_ns")]
+    pub anchor_mono_ns: Option<i64>,
+    /// Real time: the sample time, ns, that is due at `--anchor-mono-ns`.
+    #[arg(long, requires = "anchor_mono_ns")]
+    pub anchor_stamp_ns: Option<i64>,
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
@@ -106,6 +113,7 @@ pub fn run(args: &Args) -> Result<()> {
     let publish_opts = PublishOptions {
         realtime_speed: args.realtime,
         extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
+        anchor: args.anchor_mono_ns.zip(args.anchor_stamp_ns),
         ..PublishOptions::default()
     };
     let stop = || node.termination_requested();
