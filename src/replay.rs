@@ -12,11 +12,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use roadfuse_data::csvio::Mode;
-use roadfuse_data::geodesy::{EnuFrame, Geodetic};
 use roadfuse_data::manifest::{Manifest, Run, Split, load_run};
-use roadfuse_data::records::TargetFix;
 use roadfuse_data::replay::{
-    CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, steps,
+    CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, reference_at,
+    reference_track, steps,
 };
 use roadfuse_data::sim::ensure_default_scenario;
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
@@ -47,6 +46,8 @@ pub struct ReplayArgs {
 const STEP_NS: i64 = 100_000_000;
 /// Evaluation gate, m (paper: g_eval = 5.0 m).
 const GATE_M: f64 = 5.0;
+/// Reference fixes further apart than this are not interpolated across, ns.
+const MAX_REFERENCE_GAP_NS: i64 = 100_000_000;
 /// CV poses further apart than this are not interpolated across, ns.
 const MAX_POSE_GAP_NS: i64 = 100_000_000;
 
@@ -91,22 +92,6 @@ fn calibration(dataset: &Path, explicit: Option<&Path>) -> Result<(String, Radar
     }
     tracing::warn!("no radar calibration found; using the identity");
     Ok(("none: identity".into(), RadarCalibration::default()))
-}
-
-/// Linear interpolation of the reference position at `t_ns`; `None` outside the samples or
-/// across a gap of more than 100 ms.
-fn reference_at(reference: &[(i64, f64, f64)], t_ns: i64) -> Option<(f64, f64)> {
-    let i = reference.partition_point(|r| r.0 < t_ns);
-    let b = *reference.get(i)?;
-    if b.0 == t_ns {
-        return Some((b.1, b.2));
-    }
-    let a = *reference.get(i.checked_sub(1)?)?;
-    if b.0 - a.0 > 100_000_000 {
-        return None;
-    }
-    let w = (t_ns - a.0) as f64 / (b.0 - a.0) as f64;
-    Some((a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)))
 }
 
 #[derive(Default, Clone)]
@@ -157,7 +142,7 @@ fn run_method(
         else {
             continue;
         };
-        let Some((re, rn)) = reference_at(reference, t_k) else {
+        let Some((re, rn)) = reference_at(reference, t_k, MAX_REFERENCE_GAP_NS) else {
             continue;
         };
         let s = &mut out.segments[seg];
@@ -241,11 +226,6 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
         bail!("{} has no evaluation runs", dataset.display());
     }
     let site = &manifest.site;
-    let enu = EnuFrame::new(Geodetic {
-        lat_deg: site.origin_lat_deg,
-        lon_deg: site.origin_lon_deg,
-        alt_m: site.origin_alt_m,
-    });
     println!(
         "\nreplaying {} run(s) of {} in-process; radar calibration: {cal_origin}",
         runs.len(),
@@ -269,18 +249,7 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
         .with_context(|| format!("run {}: CV GNSS", run.name))?;
         frames.extend(cv.frames(&data.lidar, &mut stats));
         tracing::debug!(run = %run.name, ?stats, "converted");
-        let reference: Vec<(i64, f64, f64)> = data
-            .target_gnss
-            .iter()
-            .map(|f: &TargetFix| {
-                let p = enu.to_enu(Geodetic {
-                    lat_deg: f.lat_deg,
-                    lon_deg: f.lon_deg,
-                    alt_m: f.alt_m,
-                });
-                (f.t_ns, p[0], p[1])
-            })
-            .collect();
+        let reference = reference_track(site, &data.target_gnss);
         for method in Method::ALL {
             if !loaded
                 .methods
@@ -353,23 +322,4 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
         "evaluator, which comes with `roadfuse eval`). Step times are wall clock of Tracker::step."
     );
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn reference_interpolation() {
-        let r = [
-            (0, 0.0, 0.0),
-            (20_000_000, 2.0, -2.0),
-            (300_000_000, 9.0, 9.0),
-        ];
-        assert_eq!(reference_at(&r, 10_000_000), Some((1.0, -1.0)));
-        assert_eq!(reference_at(&r, 20_000_000), Some((2.0, -2.0)));
-        assert_eq!(reference_at(&r, 100_000_000), None, "gap");
-        assert_eq!(reference_at(&r, -1), None);
-        assert_eq!(reference_at(&r, 300_000_001), None);
-    }
 }

@@ -312,3 +312,63 @@ fn a_failing_child_is_reported_with_its_status_and_log() {
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&ds);
 }
+
+#[test]
+fn sigterm_stops_the_run_cleanly_with_outputs_flushed() {
+    let ds = dataset("term");
+    let out = temp("term-out");
+    // Real time at 1×: the run would take minutes; stop it after a moment.
+    let child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "run",
+            "--dataset",
+            ds.to_str().expect("utf-8"),
+            "--run",
+            "run01",
+            "--realtime",
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("starts");
+    // Wait until the tracker has published something (its track log has rows), at most 20 s.
+    let log = out.join("tracks_run01.csv");
+    let start = std::time::Instant::now();
+    while start.elapsed() < std::time::Duration::from_secs(20)
+        && std::fs::metadata(out.join("logs").join("run01-tracker.log"))
+            .map_or(true, |m| m.len() == 0)
+    {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGTERM);
+    }
+    let o = child.wait_with_output().expect("exits");
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "an interrupted run is not a success");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    let c = counters(&out);
+    assert_eq!(
+        c["interrupted"], "true",
+        "the tracker saw the termination request"
+    );
+    let text = std::fs::read_to_string(&log).expect("track log flushed");
+    assert!(
+        text.starts_with("step,stamp_ns,id,"),
+        "{}",
+        &text[..text.len().min(200)]
+    );
+    assert!(
+        out.join("latency_run01").join("update_loop.hgrm").is_file(),
+        "histograms written"
+    );
+    no_shm_left(&prefix_of(&stdout));
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&ds);
+}

@@ -14,7 +14,7 @@ use roadfuse_wire::Detection;
 
 use crate::geodesy::{EnuFrame, Geodetic, compass_deg_to_enu_rad};
 use crate::manifest::Site;
-use crate::records::{CvPose, LidarDetection, RadarObject};
+use crate::records::{CvPose, LidarDetection, RadarObject, TargetFix};
 use crate::transform::{Pose2, PoseTrack, RadarCalibration, TransformError, body_to_enu};
 
 /// The detections of one sensor frame, in the radar-centric ENU frame, on the common time base.
@@ -207,6 +207,40 @@ impl CvConverter {
     }
 }
 
+/// The target vehicle's reference trajectory in the site's ENU frame: `(t_ns, east_m,
+/// north_m)` per GNSS fix (used by evaluation, the score of `roadfuse replay`, and the
+/// occlusion injection; never by the trackers).
+pub fn reference_track(site: &Site, fixes: &[TargetFix]) -> Vec<(i64, f64, f64)> {
+    let enu = site_frame(site);
+    fixes
+        .iter()
+        .map(|f| {
+            let p = enu.to_enu(Geodetic {
+                lat_deg: f.lat_deg,
+                lon_deg: f.lon_deg,
+                alt_m: f.alt_m,
+            });
+            (f.t_ns, p[0], p[1])
+        })
+        .collect()
+}
+
+/// The reference position at `t_ns`, linearly interpolated between the bracketing fixes; `None`
+/// outside the track or across a gap longer than `max_gap_ns`.
+pub fn reference_at(track: &[(i64, f64, f64)], t_ns: i64, max_gap_ns: i64) -> Option<(f64, f64)> {
+    let i = track.partition_point(|r| r.0 < t_ns);
+    let b = *track.get(i)?;
+    if b.0 == t_ns {
+        return Some((b.1, b.2));
+    }
+    let a = *track.get(i.checked_sub(1)?)?;
+    if b.0 - a.0 > max_gap_ns {
+        return None;
+    }
+    let w = (t_ns - a.0) as f64 / (b.0 - a.0) as f64;
+    Some((a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)))
+}
+
 /// Keeps one LiDAR frame per `1/rate_hz` (the paper's refresh-rate ablation): a frame is kept
 /// when at least `period − half a source period` has passed since the last kept one.
 pub fn decimate(frames: Vec<SensorFrame>, rate_hz: f64, source_period_ns: i64) -> Vec<SensorFrame> {
@@ -292,6 +326,22 @@ mod tests {
             s,
             vec![(100, vec![2, 1, 0]), (200, vec![3]), (300, vec![4])]
         );
+    }
+
+    #[test]
+    fn reference_interpolation() {
+        let r = [
+            (0, 0.0, 0.0),
+            (20_000_000, 2.0, -2.0),
+            (300_000_000, 9.0, 9.0),
+        ];
+        assert_eq!(reference_at(&r, 10_000_000, 100_000_000), Some((1.0, -1.0)));
+        assert_eq!(reference_at(&r, 20_000_000, 100_000_000), Some((2.0, -2.0)));
+        assert_eq!(reference_at(&r, 100_000_000, 100_000_000), None, "gap");
+        // Halfway between 20 ms and 300 ms: (2 + 9) / 2, (−2 + 9) / 2.
+        assert_eq!(reference_at(&r, 160_000_000, 300_000_000), Some((5.5, 3.5)));
+        assert_eq!(reference_at(&r, -1, 100_000_000), None);
+        assert_eq!(reference_at(&r, 300_000_001, 100_000_000), None);
     }
 
     #[test]

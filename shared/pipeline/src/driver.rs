@@ -12,11 +12,11 @@ use std::path::Path;
 use std::time::Duration;
 
 use roadfuse_data::csvio::{Mode, read_records};
-use roadfuse_data::geodesy::{EnuFrame, Geodetic};
 use roadfuse_data::manifest::{Manifest, ManifestError, Run};
 use roadfuse_data::records::{CvPose, LidarDetection, RadarObject, TargetFix};
 use roadfuse_data::replay::{
     ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, decimate,
+    reference_at, reference_track,
 };
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_runtime::clock::monotonic_ns;
@@ -242,26 +242,10 @@ pub fn cv_frames(
         frames = decimate(frames, hz, 100_000_000);
     }
     if !opts.occlusions.is_empty() {
-        let site = &manifest.site;
-        let enu = EnuFrame::new(Geodetic {
-            lat_deg: site.origin_lat_deg,
-            lon_deg: site.origin_lon_deg,
-            alt_m: site.origin_alt_m,
-        });
         // The target reference is read only for this experiment option.
         let (target, _) = read_records::<TargetFix>(&read(run.target_gnss_path()), Mode::Strict)
             .map_err(ManifestError::from)?;
-        let reference: Vec<(i64, f64, f64)> = target
-            .iter()
-            .map(|f| {
-                let p = enu.to_enu(Geodetic {
-                    lat_deg: f.lat_deg,
-                    lon_deg: f.lon_deg,
-                    alt_m: f.alt_m,
-                });
-                (f.t_ns, p[0], p[1])
-            })
-            .collect();
+        let reference = reference_track(&manifest.site, &target);
         for f in &mut frames {
             let Some(o) = opts
                 .occlusions
@@ -270,7 +254,7 @@ pub fn cv_frames(
             else {
                 continue;
             };
-            let Some((re, rn)) = nearest_reference(&reference, f.stamp_ns) else {
+            let Some((re, rn)) = reference_at(&reference, f.stamp_ns, 100_000_000) else {
                 continue;
             };
             f.detections
@@ -278,16 +262,4 @@ pub fn cv_frames(
         }
     }
     Ok((frames, stats))
-}
-
-/// The reference position at `t_ns`, linearly interpolated between the bracketing fixes.
-pub fn nearest_reference(reference: &[(i64, f64, f64)], t_ns: i64) -> Option<(f64, f64)> {
-    let i = reference.partition_point(|r| r.0 < t_ns);
-    let b = *reference.get(i)?;
-    if b.0 == t_ns || i == 0 {
-        return (b.0 == t_ns).then_some((b.1, b.2));
-    }
-    let a = reference[i - 1];
-    let w = (t_ns - a.0) as f64 / (b.0 - a.0) as f64;
-    Some((a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)))
 }

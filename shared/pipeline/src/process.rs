@@ -4,7 +4,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use roadfuse_data::replay::SensorFrame;
+use roadfuse_fusion::config::{SensorSpec, SensorsFile};
 use roadfuse_runtime::transport::{Ipc, ipc_config};
+
+use crate::driver::{PublishOptions, linger, publish};
 
 /// iceoryx2 options of a process.
 #[derive(clap::Args, Debug, Clone)]
@@ -47,4 +51,42 @@ pub fn init_logging() {
         .with_ansi(false)
         .with_writer(std::io::stderr)
         .try_init();
+}
+
+/// The sensor named `name` in `<config_dir>/sensors.toml`.
+pub fn find_sensor(config_dir: &std::path::Path, name: &str) -> Result<SensorSpec> {
+    let path = config_dir.join("sensors.toml");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let sensors = SensorsFile::from_toml(&text, &path.display().to_string())?;
+    sensors
+        .sensor
+        .into_iter()
+        .find(|s| s.name == name)
+        .with_context(|| format!("no sensor {name:?} in {}", path.display()))
+}
+
+/// A driver process's life after conversion: create its node (`<role>-<sensor>`) and publisher,
+/// publish the frames, stay until the tracker has read the stream, print what was published.
+pub fn serve_frames(
+    ipc: &IpcArgs,
+    role: &str,
+    sensor: &SensorSpec,
+    frames: &[SensorFrame],
+    opts: &PublishOptions,
+) -> Result<()> {
+    let node = ipc.node(&format!("{role}-{}", sensor.name))?;
+    let mut publisher = node.detection_publisher(&sensor.name)?;
+    let stop = || node.termination_requested();
+    let result = publish(sensor.id, frames, &mut publisher, opts, &stop);
+    if result.is_ok() {
+        linger(&publisher, 60_000, &stop);
+    }
+    let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
+    tracing::info!(?stats, "{role} done");
+    println!(
+        "published {} frames ({} detections)",
+        stats.frames, stats.detections
+    );
+    Ok(())
 }

@@ -6,10 +6,9 @@
 
 use std::path::PathBuf;
 
-use crate::driver::{CvOptions, Occlusion, PublishOptions, cv_frames, linger, publish};
-use crate::process::IpcArgs;
+use crate::driver::{CvOptions, Occlusion, PublishOptions, cv_frames};
+use crate::process::{IpcArgs, find_sensor, serve_frames};
 use anyhow::{Context, Result, bail};
-use roadfuse_fusion::config::SensorsFile;
 
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
@@ -81,15 +80,7 @@ fn parse_window(s: &str, radius_m: f64) -> Result<Occlusion> {
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
-    let sensors_path = args.config_dir.join("sensors.toml");
-    let text = std::fs::read_to_string(&sensors_path)
-        .with_context(|| format!("reading {}", sensors_path.display()))?;
-    let sensors = SensorsFile::from_toml(&text, &sensors_path.display().to_string())?;
-    let sensor = sensors
-        .sensor
-        .iter()
-        .find(|s| s.name == args.sensor)
-        .with_context(|| format!("no sensor {:?} in {}", args.sensor, sensors_path.display()))?;
+    let sensor = &find_sensor(&args.config_dir, &args.sensor)?;
     if let Some(hz) = args.rate_hz
         && !(hz.is_finite() && hz > 0.0 && hz <= 10.0)
     {
@@ -108,24 +99,11 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.realtime, "cv-bridge configuration");
     let (frames, stats) = cv_frames(&args.dataset, &args.run, &opts, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
-    let node = args.ipc.node(&format!("cv-bridge-{}", sensor.name))?;
-    let mut publisher = node.detection_publisher(&sensor.name)?;
     let publish_opts = PublishOptions {
         realtime_speed: args.realtime,
         extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
         anchor: args.anchor_mono_ns.zip(args.anchor_stamp_ns),
         ..PublishOptions::default()
     };
-    let stop = || node.termination_requested();
-    let result = publish(sensor.id, &frames, &mut publisher, &publish_opts, &stop);
-    if result.is_ok() {
-        linger(&publisher, 60_000, &stop);
-    }
-    let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
-    tracing::info!(?stats, "cv-bridge done");
-    println!(
-        "published {} frames ({} detections)",
-        stats.frames, stats.detections
-    );
-    Ok(())
+    serve_frames(&args.ipc, "cv-bridge", sensor, &frames, &publish_opts)
 }

@@ -5,11 +5,10 @@
 
 use std::path::PathBuf;
 
-use crate::driver::{PublishOptions, linger, publish, radar_frames};
-use crate::process::IpcArgs;
+use crate::driver::{PublishOptions, radar_frames};
+use crate::process::{IpcArgs, find_sensor, serve_frames};
 use anyhow::{Context, Result};
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
-use roadfuse_fusion::config::SensorsFile;
 
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
@@ -50,15 +49,7 @@ pub struct Args {
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
-    let sensors_path = args.config_dir.join("sensors.toml");
-    let text = std::fs::read_to_string(&sensors_path)
-        .with_context(|| format!("reading {}", sensors_path.display()))?;
-    let sensors = SensorsFile::from_toml(&text, &sensors_path.display().to_string())?;
-    let sensor = sensors
-        .sensor
-        .iter()
-        .find(|s| s.name == args.sensor)
-        .with_context(|| format!("no sensor {:?} in {}", args.sensor, sensors_path.display()))?;
+    let sensor = &find_sensor(&args.config_dir, &args.sensor)?;
     let theta = match &args.calibration {
         Some(p) => {
             let text =
@@ -75,24 +66,11 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?theta, realtime = ?args.realtime, "radar-driver configuration");
     let (frames, stats) = radar_frames(&args.dataset, &args.run, theta, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
-    let node = args.ipc.node(&format!("radar-driver-{}", sensor.name))?;
-    let mut publisher = node.detection_publisher(&sensor.name)?;
     let opts = PublishOptions {
         realtime_speed: args.realtime,
         extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
         anchor: args.anchor_mono_ns.zip(args.anchor_stamp_ns),
         ..PublishOptions::default()
     };
-    let stop = || node.termination_requested();
-    let result = publish(sensor.id, &frames, &mut publisher, &opts, &stop);
-    if result.is_ok() {
-        linger(&publisher, 60_000, &stop);
-    }
-    let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
-    tracing::info!(?stats, "radar-driver done");
-    println!(
-        "published {} frames ({} detections)",
-        stats.frames, stats.detections
-    );
-    Ok(())
+    serve_frames(&args.ipc, "radar-driver", sensor, &frames, &opts)
 }
