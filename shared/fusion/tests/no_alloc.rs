@@ -6,7 +6,6 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use roadfuse_fusion::config::{Method, bundled};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
@@ -15,15 +14,19 @@ use roadfuse_wire::Detection;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+// Both the flag and the count are per thread: tests run in parallel threads, and a shared
+// count would let one test's allocations leak into another's figure.
 thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn note() {
-    if ARMED.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
+    let _ = ARMED.try_with(|a| {
+        if a.get() {
+            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+        }
+    });
 }
 
 // SAFETY: forwards to the system allocator unchanged; only counts.
@@ -54,11 +57,11 @@ static GLOBAL: Counting = Counting;
 
 /// Counts allocations made by `f` on this thread.
 fn count<R>(f: impl FnOnce() -> R) -> (usize, R) {
-    ALLOCATIONS.store(0, Ordering::Relaxed);
+    ALLOCATIONS.with(|n| n.set(0));
     ARMED.with(|a| a.set(true));
     let r = f();
     ARMED.with(|a| a.set(false));
-    (ALLOCATIONS.load(Ordering::Relaxed), r)
+    (ALLOCATIONS.with(Cell::get), r)
 }
 
 /// Pre-generates `steps` frames of the scene: (stamp, radar, lidar).

@@ -1,0 +1,173 @@
+//! The drivers' publish loop allocates nothing in steady state over the in-process channel, and
+//! over iceoryx2 nothing beyond what iceoryx2 0.10 itself allocates per loaned sample (one small
+//! reference-counted state per `loan_uninit`, measured on a raw iceoryx2 publisher in the same
+//! test). Counted by a global allocator armed on the publishing thread only.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::Path;
+
+use roadfuse_data::replay::SensorFrame;
+use roadfuse_pipeline::driver::{PublishOptions, publish};
+use roadfuse_runtime::transport::{DetectionSource, Ipc, channel_pair, ipc_config};
+use roadfuse_wire::Detection;
+
+struct Counting;
+
+fn note() {
+    let _ = ARMED.try_with(|a| {
+        if a.get() {
+            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+        }
+    });
+}
+// Both the flag and the count are per thread: tests run in parallel threads, and a shared
+// count would let one test's allocations leak into another's figure.
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn counted<R>(f: impl FnOnce() -> R) -> (usize, R) {
+    ALLOCATIONS.with(|n| n.set(0));
+    ARMED.with(|a| a.set(true));
+    let r = f();
+    ARMED.with(|a| a.set(false));
+    (ALLOCATIONS.with(Cell::get), r)
+}
+
+fn frames(n: usize, sensor_id: u16) -> Vec<SensorFrame> {
+    (0..n)
+        .map(|k| SensorFrame {
+            sensor_id,
+            stamp_ns: k as i64 * 100_000_000,
+            detections: (0..20).map(|i| Detection::at(i as f64, k as f64)).collect(),
+        })
+        .collect()
+}
+
+#[test]
+fn the_counter_counts() {
+    let (n, v) = counted(|| vec![0u8; 32]);
+    assert!(n >= 1);
+    drop(v);
+}
+
+#[test]
+fn channel_publish_loop_allocates_nothing() {
+    let data = frames(2000, 2);
+    let (mut tx, mut rx) = channel_pair("lidar", 64);
+    let consumer = std::thread::spawn(move || {
+        let mut n = 0;
+        let mut eos = 0;
+        while eos < 2 {
+            if rx
+                .try_recv(&mut |f| {
+                    n += 1;
+                    eos += usize::from(f.is_end_of_stream());
+                })
+                .expect("receive")
+            {
+                continue;
+            }
+            std::thread::yield_now();
+        }
+        n
+    });
+    let opts = PublishOptions::default();
+    // Warm-up pass (crossbeam's waker lists grow the first times a side blocks), then the
+    // counted pass.
+    publish(2, &data, &mut tx, &opts, &|| false).expect("warm-up");
+    let (allocs, stats) =
+        counted(|| publish(2, &data, &mut tx, &opts, &|| false).expect("publish"));
+    assert_eq!(stats.frames, 2001);
+    assert_eq!(allocs, 0, "{allocs} allocations publishing 2,000 frames");
+    assert_eq!(consumer.join().expect("consumer"), 2 * 2001);
+}
+
+#[test]
+fn iceoryx2_publish_loop_allocates_nothing() {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/iceoryx2.toml");
+    let prefix = format!("rfpa_{}_", std::process::id());
+    let cfg = ipc_config(&shipped, Some(&prefix), None).expect("config");
+    let rx_node = Ipc::new(&cfg, "alloc-rx", "pa").expect("node");
+    let mut sub = rx_node.detection_subscriber("radar").expect("subscriber");
+    let tx_node = Ipc::new(&cfg, "alloc-tx", "pa").expect("node");
+    let mut publ = tx_node.detection_publisher("radar").expect("publisher");
+    let data = frames(40, 1);
+    let opts = PublishOptions::default();
+    let mut received = 0;
+    let mut drain = |sub: &mut dyn DetectionSource| {
+        while sub.try_recv(&mut |_| received += 1).expect("receive") {}
+    };
+    // One thread: each pass publishes fewer frames than the subscriber queue holds, then drains.
+    publish(1, &data, &mut publ, &opts, &|| false).expect("warm-up");
+    drain(&mut sub);
+    let mut total = 0;
+    for _ in 0..5 {
+        let (allocs, stats) =
+            counted(|| publish(1, &data, &mut publ, &opts, &|| false).expect("publish"));
+        total += allocs;
+        assert_eq!(stats.frames, 41);
+        drain(&mut sub);
+    }
+    assert_eq!(received, 6 * 41);
+
+    // The same number of loans and sends on a raw iceoryx2 publisher, after the same warm-up.
+    let raw_node = iceoryx2::prelude::NodeBuilder::new()
+        .config(&cfg)
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .expect("raw node");
+    let factory =
+        roadfuse_wire::services::open_detections(&raw_node, "pa", "raw").expect("service");
+    let raw_pub = factory.publisher_builder().create().expect("raw publisher");
+    let raw_sub = factory
+        .subscriber_builder()
+        .create()
+        .expect("raw subscriber");
+    let raw_pass = || {
+        for i in 0..41u64 {
+            let mut s = raw_pub.loan_uninit().expect("loan");
+            roadfuse_wire::DetectionFrame::init_in_place(s.payload_mut(), 1, i, 0);
+            // SAFETY: init_in_place initialised the payload.
+            unsafe { s.assume_init() }.send().expect("send");
+        }
+    };
+    let raw_drain = || while raw_sub.receive().expect("receive").is_some() {};
+    raw_pass();
+    raw_drain();
+    let mut raw_total = 0;
+    for _ in 0..5 {
+        raw_total += counted(raw_pass).0;
+        raw_drain();
+    }
+    assert!(
+        raw_total > 0,
+        "iceoryx2 0.10 allocates per loan; if this changes, tighten the test to 0"
+    );
+    assert_eq!(
+        total, raw_total,
+        "roadfuse's publish loop adds no allocation to iceoryx2's own ({total} vs raw {raw_total} for 205 frames)"
+    );
+}
