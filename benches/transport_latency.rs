@@ -1,6 +1,7 @@
 //! One-way latency of a `DetectionFrame` between two processes, raw iceoryx2 beside roadfuse's
-//! own publisher/subscriber layer, in one run of one harness (busy-poll on both sides, one frame
-//! every 200 µs so that queueing does not enter the figure).
+//! own publisher/subscriber layer, in one run of one harness (the subscriber busy-polls, the
+//! publisher sleeps between frames, one frame every 200 µs or more, so that queueing does not
+//! enter the figure).
 //!
 //! Run: `cargo bench --bench transport_latency`. The bench spawns itself as the publishing
 //! child (`RF_BENCH_CHILD=raw|roadfuse`). Latency = receive − publish on CLOCK_MONOTONIC.
@@ -23,11 +24,14 @@ fn config(prefix: &str) -> Config {
     ipc_config(&shipped, Some(prefix), None).expect("iceoryx2 config")
 }
 
+/// Waits for the next send time, sleeping (not spinning) so that the publisher leaves a core to
+/// the busy-polling subscriber; the publish stamp is taken after the wait.
 fn pace(next: &mut i64) {
-    while monotonic_ns() < *next {
-        std::hint::spin_loop();
+    let left = *next - monotonic_ns();
+    if left > 0 {
+        std::thread::sleep(Duration::from_nanos(left as u64));
     }
-    *next += PERIOD_NS;
+    *next = monotonic_ns().max(*next) + PERIOD_NS;
 }
 
 fn child(mode: &str, prefix: &str) {
