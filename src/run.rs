@@ -291,9 +291,14 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     );
     println!(
         "  radar calibration: {}",
-        theta
-            .as_ref()
-            .map_or("none".into(), |p| p.display().to_string())
+        match &theta {
+            None => "none (radar positions and clock uncorrected)".into(),
+            Some(p) if p.parent().is_some_and(|d| d.ends_with("truth")) => format!(
+                "{} (the simulator's true θ; roadfuse calibrate is not built yet)",
+                p.display()
+            ),
+            Some(p) => p.display().to_string(),
+        }
     );
     let site = "rf";
     for (i, run_name) in runs.iter().enumerate() {
