@@ -6,6 +6,7 @@
 //! the outputs are. The process bodies are subcommands of this same binary (`tracker`,
 //! `radar-driver`, `cv-bridge`), so `cargo run` builds everything the pipeline needs.
 
+mod eval;
 mod replay;
 mod run;
 
@@ -40,6 +41,8 @@ enum Command {
     Run(run::RunArgs),
     /// Replay a dataset through the tracker in-process with every method and score it.
     Replay(replay::ReplayArgs),
+    /// The paper's overall and by-segment tables on a dataset (sticky evaluator).
+    Eval(eval::EvalArgs),
     /// The tracker process (normally started by `roadfuse run`).
     Tracker(roadfuse_pipeline::nodes::tracker::Args),
     /// The radar driver process (normally started by `roadfuse run`).
@@ -184,6 +187,7 @@ fn main() -> Result<()> {
         None => run::run(&cli.config_dir, &run::RunArgs::default_job()),
         Some(Command::Run(args)) => run::run(&cli.config_dir, &args),
         Some(Command::Replay(args)) => replay::replay(&cli.config_dir, &args),
+        Some(Command::Eval(args)) => eval::eval(&cli.config_dir, &args),
         // Handled before logging was set up.
         Some(Command::Tracker(_) | Command::RadarDriver(_) | Command::CvBridge(_)) => Ok(()),
         Some(Command::Demo(args)) => demo(&cli.config_dir, &args),

@@ -237,3 +237,77 @@ fn sim_config_errors_name_the_file_and_every_key() {
     assert!(stderr.contains("unknown field `sigma`"), "{stderr}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn eval_prints_the_overall_and_by_segment_tables_and_json() {
+    let ds = temp("eval-ds");
+    let out = roadfuse()
+        .args([
+            "sim",
+            "--runs",
+            "2",
+            "--calibration-runs",
+            "1",
+            "--seed",
+            "4",
+            "--out",
+        ])
+        .arg(&ds)
+        .output()
+        .expect("sim");
+    assert!(out.status.success());
+    let o = roadfuse()
+        .args(["eval", "--dataset"])
+        .arg(&ds)
+        .output()
+        .expect("eval");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for method in ["lidar", "radar", "sekf", "aekf"] {
+        // One evaluation run: 2 segments overall, 1 approach and 1 depart.
+        let overall = stdout
+            .lines()
+            .find(|l| l.starts_with(method) && l.split_whitespace().nth(1) == Some("2"))
+            .unwrap_or_else(|| panic!("no overall row for {method}:\n{stdout}"));
+        let rmse: f64 = overall
+            .split_whitespace()
+            .nth(2)
+            .and_then(|v| v.parse().ok())
+            .expect("RMSE");
+        assert!(rmse > 0.0 && rmse < 5.0, "{overall}");
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.starts_with(method) && l.contains("approach"))
+        );
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.starts_with(method) && l.contains("depart"))
+        );
+    }
+    let o = roadfuse()
+        .args(["eval", "--methods", "lidar,aekf", "--json", "--dataset"])
+        .arg(&ds)
+        .output()
+        .expect("eval --json");
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success());
+    assert!(
+        text.trim_start().starts_with('[') && text.contains("\"method\": \"aekf\""),
+        "{text}"
+    );
+    assert!(text.contains("\"by_segment\""), "{text}");
+    let bad = roadfuse()
+        .args(["eval", "--methods", "kalman", "--dataset"])
+        .arg(&ds)
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown method \"kalman\""));
+    std::fs::remove_dir_all(&ds).ok();
+}

@@ -59,6 +59,7 @@ impl PipelineError {
 }
 
 /// One sensor's recording, ready to publish.
+#[derive(Debug, Clone)]
 pub struct SensorStream {
     /// Sensor id.
     pub sensor_id: u16,
