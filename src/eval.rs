@@ -47,6 +47,9 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
+/// One segment's matches: label (`run/kind`), kind, matches.
+type SegmentMatches = (String, SegmentKind, Vec<Match>);
+
 /// One method's results.
 #[derive(Debug, Serialize)]
 struct MethodResult {
@@ -152,7 +155,7 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
         bail!("the sensors configuration needs a radar and a lidar sensor");
     };
     // Per method: every segment's matches, labelled.
-    let mut per_method: Vec<(Method, Vec<(String, SegmentKind, Vec<Match>)>)> =
+    let mut per_method: Vec<(Method, Vec<SegmentMatches>)> =
         methods.iter().map(|m| (*m, Vec::new())).collect();
     for run in &runs {
         let (radar_frames, _) = radar_frames(&args.dataset, &run.name, theta, radar.id)?;
