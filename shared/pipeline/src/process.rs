@@ -40,6 +40,37 @@ impl IpcArgs {
     }
 }
 
+/// How a driver paces its frames (shared by every driver process).
+#[derive(clap::Args, Debug, Clone)]
+pub struct PaceArgs {
+    /// Pace frames by their stamps at this multiple of real time (default: replay, as fast as
+    /// the tracker takes them).
+    #[arg(long)]
+    pub realtime: Option<f64>,
+    /// Extra delay of every frame in real time, ms (fault injection).
+    #[arg(long, default_value_t = 0.0)]
+    pub extra_delay_ms: f64,
+    /// Real time: CLOCK_MONOTONIC ns at which sample time `--anchor-stamp-ns` is due (the
+    /// orchestrator gives every driver of a run the same anchor).
+    #[arg(long, requires = "anchor_stamp_ns")]
+    pub anchor_mono_ns: Option<i64>,
+    /// Real time: the sample time, ns, that is due at `--anchor-mono-ns`.
+    #[arg(long, requires = "anchor_mono_ns")]
+    pub anchor_stamp_ns: Option<i64>,
+}
+
+impl PaceArgs {
+    /// The publish options these flags describe.
+    pub fn publish_options(&self) -> PublishOptions {
+        PublishOptions {
+            realtime_speed: self.realtime,
+            extra_delay_ns: (self.extra_delay_ms * 1e6) as i64,
+            anchor: self.anchor_mono_ns.zip(self.anchor_stamp_ns),
+            ..PublishOptions::default()
+        }
+    }
+}
+
 /// Logs to stderr at `RUST_LOG` (default info), without colours (the orchestrator keeps these
 /// lines in log files).
 pub fn init_logging() {

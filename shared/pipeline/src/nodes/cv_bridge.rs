@@ -6,8 +6,8 @@
 
 use std::path::PathBuf;
 
-use crate::driver::{CvOptions, Occlusion, PublishOptions, cv_frames};
-use crate::process::{IpcArgs, find_sensor, serve_frames};
+use crate::driver::{CvOptions, Occlusion, cv_frames};
+use crate::process::{IpcArgs, PaceArgs, find_sensor, serve_frames};
 use anyhow::{Context, Result, bail};
 
 /// The process's options.
@@ -38,19 +38,9 @@ pub struct Args {
     /// Radius of the injected occlusions, m.
     #[arg(long, default_value_t = 2.5)]
     pub occlusion_radius_m: f64,
-    /// Pace frames by their stamps at this multiple of real time (default: replay).
-    #[arg(long)]
-    pub realtime: Option<f64>,
-    /// Extra delay of every frame in real time, ms (fault injection).
-    #[arg(long, default_value_t = 0.0)]
-    pub extra_delay_ms: f64,
-    /// Real time: CLOCK_MONOTONIC ns at which sample time `--anchor-stamp-ns` is due (the
-    /// orchestrator gives every driver of a run the same anchor).
-    #[arg(long, requires = "anchor_stamp_ns")]
-    pub anchor_mono_ns: Option<i64>,
-    /// Real time: the sample time, ns, that is due at `--anchor-mono-ns`.
-    #[arg(long, requires = "anchor_mono_ns")]
-    pub anchor_stamp_ns: Option<i64>,
+    /// Pacing options.
+    #[command(flatten)]
+    pub pace: PaceArgs,
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
@@ -96,14 +86,9 @@ pub fn run(args: &Args) -> Result<()> {
             .collect::<Result<_>>()?,
         ..CvOptions::default()
     };
-    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.realtime, "cv-bridge configuration");
+    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.pace.realtime, "cv-bridge configuration");
     let (frames, stats) = cv_frames(&args.dataset, &args.run, &opts, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
-    let publish_opts = PublishOptions {
-        realtime_speed: args.realtime,
-        extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
-        anchor: args.anchor_mono_ns.zip(args.anchor_stamp_ns),
-        ..PublishOptions::default()
-    };
+    let publish_opts = args.pace.publish_options();
     serve_frames(&args.ipc, "cv-bridge", sensor, &frames, &publish_opts)
 }

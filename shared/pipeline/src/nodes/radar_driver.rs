@@ -5,8 +5,8 @@
 
 use std::path::PathBuf;
 
-use crate::driver::{PublishOptions, radar_frames};
-use crate::process::{IpcArgs, find_sensor, serve_frames};
+use crate::driver::radar_frames;
+use crate::process::{IpcArgs, PaceArgs, find_sensor, serve_frames};
 use anyhow::{Context, Result};
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
 
@@ -28,20 +28,9 @@ pub struct Args {
     /// Radar calibration θ (calibration.toml format); default: identity.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
-    /// Pace frames by their stamps at this multiple of real time (default: replay, as fast as
-    /// the tracker takes them).
-    #[arg(long)]
-    pub realtime: Option<f64>,
-    /// Extra delay of every frame in real time, ms (fault injection).
-    #[arg(long, default_value_t = 0.0)]
-    pub extra_delay_ms: f64,
-    /// Real time: CLOCK_MONOTONIC ns at which sample time `--anchor-stamp-ns` is due (the
-    /// orchestrator gives every driver of a run the same anchor).
-    #[arg(long, requires = "anchor_stamp_ns")]
-    pub anchor_mono_ns: Option<i64>,
-    /// Real time: the sample time, ns, that is due at `--anchor-mono-ns`.
-    #[arg(long, requires = "anchor_mono_ns")]
-    pub anchor_stamp_ns: Option<i64>,
+    /// Pacing options.
+    #[command(flatten)]
+    pub pace: PaceArgs,
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
@@ -63,14 +52,9 @@ pub fn run(args: &Args) -> Result<()> {
             RadarCalibration::default()
         }
     };
-    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?theta, realtime = ?args.realtime, "radar-driver configuration");
+    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?theta, realtime = ?args.pace.realtime, "radar-driver configuration");
     let (frames, stats) = radar_frames(&args.dataset, &args.run, theta, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
-    let opts = PublishOptions {
-        realtime_speed: args.realtime,
-        extra_delay_ns: (args.extra_delay_ms * 1e6) as i64,
-        anchor: args.anchor_mono_ns.zip(args.anchor_stamp_ns),
-        ..PublishOptions::default()
-    };
+    let opts = args.pace.publish_options();
     serve_frames(&args.ipc, "radar-driver", sensor, &frames, &opts)
 }
