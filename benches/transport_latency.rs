@@ -12,7 +12,9 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use roadfuse_runtime::clock::monotonic_ns;
-use roadfuse_runtime::transport::{DetectionSink, DetectionSource, Ipc, ipc_config};
+use roadfuse_runtime::transport::{
+    DetectionSink, DetectionSource, Ipc, ipc_config, remove_prefix_files,
+};
 use roadfuse_wire::{Detection, DetectionFrame, services};
 
 const FRAMES: u64 = 10_000;
@@ -127,6 +129,7 @@ fn measure(mode: &str) -> Histogram<u64> {
         }
     }
     let _ = child.wait();
+    remove_prefix_files(&prefix);
     hist
 }
 

@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use roadfuse_data::manifest::{Manifest, Split};
 use roadfuse_data::sim::ensure_default_scenario;
 use roadfuse_fusion::config::{Method, SensorKind};
-use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config};
+use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config, remove_prefix_files};
 
 use crate::{Loaded, load};
 
@@ -142,20 +142,12 @@ fn cleanup(prefix: &str, root: &Path, cfg_path: &Path) -> Vec<String> {
     if let Ok(cfg) = ipc_config(cfg_path, Some(prefix), Some(root)) {
         cleanup_dead_nodes(&cfg);
     }
-    let mut left = Vec::new();
-    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            if name.starts_with(prefix) {
-                // iceoryx2 keeps a per-prefix management segment after its last node exits; the
-                // prefix is this run's alone, so removing it is safe.
-                if !name.ends_with(".global_mgmt") {
-                    left.push(name.clone());
-                }
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
+    // iceoryx2 keeps a per-prefix management segment after its last node exits; anything else
+    // left under this run's prefix is reported.
+    let left: Vec<String> = remove_prefix_files(prefix)
+        .into_iter()
+        .filter(|n| !n.ends_with(".global_mgmt"))
+        .collect();
     let _ = std::fs::remove_dir_all(root);
     left
 }

@@ -9,7 +9,9 @@ use std::path::Path;
 
 use roadfuse_data::replay::SensorFrame;
 use roadfuse_pipeline::driver::{PublishOptions, publish};
-use roadfuse_runtime::transport::{DetectionSource, Ipc, channel_pair, ipc_config};
+use roadfuse_runtime::transport::{
+    DetectionSource, Ipc, channel_pair, ipc_config, remove_prefix_files,
+};
 use roadfuse_wire::Detection;
 
 struct Counting;
@@ -162,6 +164,10 @@ fn iceoryx2_publish_loop_allocates_nothing() {
         raw_total += counted(raw_pass).0;
         raw_drain();
     }
+    drop((
+        raw_sub, raw_pub, factory, raw_node, sub, publ, rx_node, tx_node,
+    ));
+    remove_prefix_files(&prefix);
     assert!(
         raw_total > 0,
         "iceoryx2 0.10 allocates per loan; if this changes, tighten the test to 0"

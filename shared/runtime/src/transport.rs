@@ -168,6 +168,25 @@ pub fn cleanup_dead_nodes(cfg: &Config) -> usize {
     cleaned
 }
 
+/// Removes every `/dev/shm` file whose name starts with `prefix` and returns the names removed.
+/// iceoryx2 keeps a per-prefix `global_mgmt` segment after its last node exits; call this only
+/// for a prefix that no live process uses (a run's or a test's own).
+pub fn remove_prefix_files(prefix: &str) -> Vec<String> {
+    let mut removed = Vec::new();
+    if prefix.is_empty() {
+        return removed;
+    }
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(prefix) && std::fs::remove_file(e.path()).is_ok() {
+                removed.push(name);
+            }
+        }
+    }
+    removed
+}
+
 /// An iceoryx2 node of one roadfuse process.
 pub struct Ipc {
     node: Node<ipc::Service>,

@@ -4,7 +4,9 @@
 
 use std::path::Path;
 
-use roadfuse_runtime::transport::{DetectionSink, DetectionSource, Ipc, ipc_config};
+use roadfuse_runtime::transport::{
+    DetectionSink, DetectionSource, Ipc, ipc_config, remove_prefix_files,
+};
 use roadfuse_wire::Detection;
 
 #[test]
@@ -53,6 +55,7 @@ fn frames_cross_between_nodes_in_order() {
         assert!(*mono > 0);
     }
     drop((sub, rx_node, tx_node));
+    remove_prefix_files(&prefix);
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -100,8 +103,9 @@ fn frames_cross_between_processes_without_loss() {
             .try_recv(&mut |f| seqs.push(f.header.sequence))
             .expect("receive");
     }
-    drop(sub);
+    drop((sub, node));
     let _ = child.wait();
+    remove_prefix_files(&prefix);
     assert_eq!(seqs.len(), 1000, "received {} of 1000", seqs.len());
     assert!(seqs.iter().enumerate().all(|(i, s)| *s == i as u64));
 }
