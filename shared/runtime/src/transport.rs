@@ -309,6 +309,81 @@ impl Ipc {
     }
 }
 
+/// What the transports need of a sample type: an in-place zeroed start and a publish stamp.
+trait WireFrame: core::fmt::Debug + ZeroCopySend + 'static {
+    /// Zero-fills `slot` (schema version set) and returns it initialised.
+    fn init_zeroed(slot: &mut core::mem::MaybeUninit<Self>) -> &mut Self
+    where
+        Self: Sized;
+    /// Sets `publish_mono_ns`.
+    fn stamp_publish(&mut self, mono_ns: i64);
+}
+
+impl WireFrame for DetectionFrame {
+    fn init_zeroed(slot: &mut core::mem::MaybeUninit<Self>) -> &mut Self {
+        DetectionFrame::init_in_place(slot, 0, 0, 0)
+    }
+    fn stamp_publish(&mut self, mono_ns: i64) {
+        self.header.publish_mono_ns = mono_ns;
+    }
+}
+
+impl WireFrame for TrackFrame {
+    fn init_zeroed(slot: &mut core::mem::MaybeUninit<Self>) -> &mut Self {
+        TrackFrame::init_in_place(slot, 0, 0)
+    }
+    fn stamp_publish(&mut self, mono_ns: i64) {
+        self.header.publish_mono_ns = mono_ns;
+    }
+}
+
+/// Loans a slot, builds the frame in it, stamps it and sends it.
+fn ipc_send<T: WireFrame>(
+    publisher: &Publisher<ipc::Service, T, ()>,
+    name: &str,
+    build: &mut dyn FnMut(&mut T),
+) -> Result<(), TransportError> {
+    let send_err = |e: &dyn core::fmt::Debug| TransportError::Send {
+        channel: name.to_owned(),
+        reason: format!("{e:?}"),
+    };
+    let mut sample = publisher.loan_uninit().map_err(|e| send_err(&e))?;
+    let frame = T::init_zeroed(sample.payload_mut());
+    build(frame);
+    frame.stamp_publish(monotonic_ns());
+    // SAFETY: `init_zeroed` initialised every byte of the payload.
+    let sample = unsafe { sample.assume_init() };
+    sample.send().map_err(|e| send_err(&e))?;
+    Ok(())
+}
+
+/// Reads the next sample, if any.
+fn ipc_recv<T: WireFrame>(
+    subscriber: &Subscriber<ipc::Service, T, ()>,
+    name: &str,
+    read: &mut dyn FnMut(&T),
+) -> Result<bool, TransportError> {
+    match subscriber.receive() {
+        Ok(Some(sample)) => {
+            read(sample.payload());
+            Ok(true)
+        }
+        Ok(None) => Ok(false),
+        Err(e) => Err(TransportError::Receive {
+            channel: name.to_owned(),
+            reason: format!("{e:?}"),
+        }),
+    }
+}
+
+/// Re-initialises a recycled boxed frame to the state of a freshly loaned slot.
+fn reinit<T: WireFrame>(frame: &mut T) -> &mut T {
+    // SAFETY: a `&mut T` is a valid `&mut MaybeUninit<T>`; `init_zeroed` writes only valid
+    // values (zero bytes, then the header).
+    let slot: &mut core::mem::MaybeUninit<T> = unsafe { &mut *(frame as *mut T).cast() };
+    T::init_zeroed(slot)
+}
+
 type DetFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
     ipc::Service,
     DetectionFrame,
@@ -333,18 +408,7 @@ pub struct IpcDetectionPublisher {
 
 impl DetectionSink for IpcDetectionPublisher {
     fn send(&mut self, build: &mut dyn FnMut(&mut DetectionFrame)) -> Result<(), TransportError> {
-        let send_err = |e: &dyn core::fmt::Debug| TransportError::Send {
-            channel: self.name.clone(),
-            reason: format!("{e:?}"),
-        };
-        let mut sample = self.publisher.loan_uninit().map_err(|e| send_err(&e))?;
-        let frame = DetectionFrame::init_in_place(sample.payload_mut(), 0, 0, 0);
-        build(frame);
-        frame.header.publish_mono_ns = monotonic_ns();
-        // SAFETY: `init_in_place` initialised every byte of the payload.
-        let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| send_err(&e))?;
-        Ok(())
+        ipc_send(&self.publisher, &self.name, build)
     }
 
     fn subscribers(&self) -> usize {
@@ -365,17 +429,7 @@ pub struct IpcDetectionSubscriber {
 
 impl DetectionSource for IpcDetectionSubscriber {
     fn try_recv(&mut self, read: &mut dyn FnMut(&DetectionFrame)) -> Result<bool, TransportError> {
-        match self.subscriber.receive() {
-            Ok(Some(sample)) => {
-                read(sample.payload());
-                Ok(true)
-            }
-            Ok(None) => Ok(false),
-            Err(e) => Err(TransportError::Receive {
-                channel: self.name.clone(),
-                reason: format!("{e:?}"),
-            }),
-        }
+        ipc_recv(&self.subscriber, &self.name, read)
     }
 
     fn is_disconnected(&self) -> bool {
@@ -393,18 +447,7 @@ pub struct IpcTrackPublisher {
 
 impl TrackSink for IpcTrackPublisher {
     fn send(&mut self, build: &mut dyn FnMut(&mut TrackFrame)) -> Result<(), TransportError> {
-        let send_err = |e: &dyn core::fmt::Debug| TransportError::Send {
-            channel: self.name.clone(),
-            reason: format!("{e:?}"),
-        };
-        let mut sample = self.publisher.loan_uninit().map_err(|e| send_err(&e))?;
-        let frame = TrackFrame::init_in_place(sample.payload_mut(), 0, 0);
-        build(frame);
-        frame.header.publish_mono_ns = monotonic_ns();
-        // SAFETY: `init_in_place` initialised every byte of the payload.
-        let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| send_err(&e))?;
-        Ok(())
+        ipc_send(&self.publisher, &self.name, build)
     }
 }
 
@@ -417,17 +460,7 @@ pub struct IpcTrackSubscriber {
 
 impl TrackSource for IpcTrackSubscriber {
     fn try_recv(&mut self, read: &mut dyn FnMut(&TrackFrame)) -> Result<bool, TransportError> {
-        match self.subscriber.receive() {
-            Ok(Some(sample)) => {
-                read(sample.payload());
-                Ok(true)
-            }
-            Ok(None) => Ok(false),
-            Err(e) => Err(TransportError::Receive {
-                channel: self.name.clone(),
-                reason: format!("{e:?}"),
-            }),
-        }
+        ipc_recv(&self.subscriber, &self.name, read)
     }
 }
 
@@ -482,13 +515,9 @@ impl DetectionSink for ChannelDetectionSender {
                 channel: self.name.clone(),
             })?;
         // Same initial state as a loaned iceoryx2 slot.
-        let slot: &mut core::mem::MaybeUninit<DetectionFrame> =
-            // SAFETY: a `&mut T` is a valid `&mut MaybeUninit<T>`; `init_in_place` only writes
-            // valid values (zero bytes, then the header).
-            unsafe { &mut *(frame.as_mut() as *mut DetectionFrame).cast() };
-        let f = DetectionFrame::init_in_place(slot, 0, 0, 0);
+        let f = reinit(frame.as_mut());
         build(f);
-        f.header.publish_mono_ns = monotonic_ns();
+        f.stamp_publish(monotonic_ns());
         self.tx
             .send(frame)
             .map_err(|_| TransportError::Disconnected {
@@ -563,12 +592,9 @@ impl TrackSink for ChannelTrackSender {
             // Every frame is queued at a slow reader: drop this one, as the tracks service does.
             return Ok(());
         };
-        let slot: &mut core::mem::MaybeUninit<TrackFrame> =
-            // SAFETY: as for detection frames above.
-            unsafe { &mut *(frame.as_mut() as *mut TrackFrame).cast() };
-        let f = TrackFrame::init_in_place(slot, 0, 0);
+        let f = reinit(frame.as_mut());
         build(f);
-        f.header.publish_mono_ns = monotonic_ns();
+        f.stamp_publish(monotonic_ns());
         match self.tx.try_send(frame) {
             Ok(()) | Err(TrySendError::Full(_)) => Ok(()),
             Err(TrySendError::Disconnected(_)) => Err(TransportError::Disconnected {
