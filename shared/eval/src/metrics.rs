@@ -95,6 +95,9 @@ pub struct Aggregate {
     pub drop_rate_mean: f64,
     /// All samples of all segments together.
     pub pooled: Metrics,
+    /// The pooled samples per motion bin (stationary, slow, moving): the paper's
+    /// motion-conditioned figures.
+    pub pooled_bins: [Metrics; 3],
 }
 
 fn mean_std(xs: &[f64]) -> (f64, f64) {
@@ -131,6 +134,7 @@ pub fn aggregate(segments: &[(SegmentMetrics, &[Match])]) -> Aggregate {
         match_rate_mean: mean_std(&with(|m| m.match_rate)).0,
         drop_rate_mean: mean_std(&with(|m| m.drop_rate)).0,
         pooled: Metrics::of(&pooled, None),
+        pooled_bins: [0, 1, 2].map(|b| Metrics::of(&pooled, Some(b))),
     }
 }
 
@@ -179,6 +183,8 @@ mod tests {
         assert!((agg.rmse_mean_m - 2.0).abs() < 1e-12);
         assert!((agg.rmse_std_m - 1.0).abs() < 1e-12);
         assert!((agg.pooled.rmse_m - 3f64.sqrt()).abs() < 1e-12);
+        assert_eq!(agg.pooled_bins[2].matched, 4);
+        assert_eq!(agg.pooled_bins[0].samples, 0);
         assert!((agg.match_rate_mean - 1.0).abs() < 1e-12);
     }
 }

@@ -1,7 +1,9 @@
 //! Gated nearest-neighbour association (paper, Methods, "Measurement-to-Track Association"):
 //! every (track, detection) pair with `d² = νᵀS⁻¹ν ≤ γ` is a candidate; candidates are sorted by
-//! `d²` and assigned greedily under a one-to-one constraint. Ties are broken by track id, then
-//! detection index, so the result never depends on memory order or on the sort algorithm.
+//! a cost (the paper's `d²`, or the negative log-likelihood `d² + ln det S`, see
+//! [`crate::config::AssociationCost`]) and assigned greedily under a one-to-one constraint. Ties
+//! are broken by track id, then detection index, so the result never depends on memory order or
+//! on the sort algorithm.
 //!
 //! The associator owns its buffers; [`Associator::assign`] allocates only if the number of gated
 //! pairs exceeds every earlier peak (the buffer then keeps the larger size).
@@ -11,6 +13,8 @@
 pub struct Assignment {
     /// Squared Mahalanobis distance of the pair.
     pub d2: f64,
+    /// The assignment cost (`d²`, or `d² + ln det S`).
+    pub cost: f64,
     /// Id of the track (the tie-break key).
     pub track_id: u64,
     /// Index of the track in the caller's candidate list.
@@ -44,8 +48,9 @@ impl Associator {
     }
 
     /// Associates `n_tracks` tracks with `n_dets` detections. `d2(i, j)` returns the squared
-    /// Mahalanobis distance of track `i` and detection `j`, or `None` when it cannot be computed;
-    /// pairs with `d² > gate` are rejected. Returns the assignments in ascending `d²` order.
+    /// Mahalanobis distance of track `i` and detection `j` and the pair's assignment cost, or
+    /// `None` when it cannot be computed; pairs with `d² > gate` are rejected. Returns the
+    /// assignments in ascending cost order.
     ///
     /// `n_tracks` and `n_dets` must not exceed the capacities given at construction.
     pub fn assign(
@@ -54,7 +59,7 @@ impl Associator {
         track_id: impl Fn(usize) -> u64,
         n_dets: usize,
         gate: f64,
-        mut d2: impl FnMut(usize, usize) -> Option<f64>,
+        mut d2: impl FnMut(usize, usize) -> Option<(f64, f64)>,
     ) -> &[Assignment] {
         debug_assert!(n_tracks <= self.track_taken.len() && n_dets <= self.det_taken.len());
         self.pairs.clear();
@@ -64,9 +69,10 @@ impl Associator {
         for i in 0..n_tracks {
             let id = track_id(i);
             for j in 0..n_dets {
-                if let Some(d) = d2(i, j).filter(|d| *d <= gate) {
+                if let Some((d, cost)) = d2(i, j).filter(|(d, _)| *d <= gate) {
                     self.pairs.push(Assignment {
                         d2: d,
+                        cost,
                         track_id: id,
                         track: i as u32,
                         det: j as u32,
@@ -74,9 +80,9 @@ impl Associator {
                 }
             }
         }
-        // A total order on (d², track id, detection index): an unstable sort is deterministic.
+        // A total order on (cost, track id, detection index): an unstable sort is deterministic.
         self.pairs.sort_unstable_by(|a, b| {
-            a.d2.total_cmp(&b.d2)
+            a.cost.total_cmp(&b.cost)
                 .then(a.track_id.cmp(&b.track_id))
                 .then(a.det.cmp(&b.det))
         });
@@ -115,7 +121,7 @@ mod tests {
             |i| ids[i],
             n_dets,
             gate,
-            |i, j| Some(table[i][j]),
+            |i, j| Some((table[i][j], table[i][j])),
         )
         .iter()
         .map(|p| (p.track, p.det))

@@ -273,6 +273,28 @@ impl Default for InitPriors {
     }
 }
 
+/// The order in which gated pairs are assigned (`[association] cost`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AssociationCost {
+    /// By `d² = νᵀS⁻¹ν`, as the paper writes it ("Measurement-to-Track Association").
+    Mahalanobis,
+    /// By the negative log-likelihood `d² + ln det S`. With `d²` alone a track with a large
+    /// covariance (a radar-born track with σ_r = 9 m) looks closer to every detection than a
+    /// converged one and takes the LiDAR detections of the vehicle that track already follows;
+    /// the `ln det S` term charges for that spread. The gate is still `d² ≤ γ`.
+    #[default]
+    Likelihood,
+}
+
+/// Association options (`[association]`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AssociationOptions {
+    /// The assignment order of the gated pairs.
+    pub cost: AssociationCost,
+}
+
 /// The tracker document.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -281,6 +303,8 @@ pub struct TrackerFile {
     pub limits: Limits,
     /// New-track priors.
     pub init: InitPriors,
+    /// Association options.
+    pub association: AssociationOptions,
 }
 
 impl TrackerFile {
@@ -485,6 +509,8 @@ pub struct TrackerConfig {
     pub policy: FusionPolicy,
     /// Association gate γ on d².
     pub gate: f64,
+    /// Assignment order of the gated pairs.
+    pub association: AssociationOptions,
     /// CTRV process noise.
     pub noise: ProcessNoise,
     /// Track-table limits.
@@ -517,6 +543,7 @@ impl TrackerConfig {
         let file = TrackerFile {
             limits: self.limits,
             init: self.init,
+            association: self.association,
         };
         if let Err(e) = file.validate("tracker config") {
             errors.extend(e.0);
@@ -601,6 +628,7 @@ pub fn resolve(
         sensors: out,
         policy: method.policy(),
         gate: p.gate,
+        association: tracker.association,
         noise: ProcessNoise {
             sigma_a_mps2: p.sigma_a_mps2,
             sigma_yaw_rate_radps: p.sigma_yaw_rate_radps,

@@ -29,7 +29,7 @@ use roadfuse_wire::{Detection, TrackStatus};
 use thiserror::Error;
 
 use crate::association::Associator;
-use crate::config::{ConfigErrors, TrackerConfig};
+use crate::config::{AssociationCost, ConfigErrors, TrackerConfig};
 use crate::ekf::Estimate;
 use crate::policy::{FusionPolicy, InfoSum};
 use crate::track::{Track, initial_estimate, measurement_cov};
@@ -290,12 +290,13 @@ impl Tracker {
             ..
         } = self;
         let live = &tracks[first_track..];
+        let cost = cfg.association.cost;
         let assigned = assoc.assign(
             live.len(),
             |i| live[i].id,
             cand.len(),
             cfg.gate,
-            |i, j| gate_d2(&live[i].estimate, &cand[j]),
+            |i, j| gate_cost(&live[i].estimate, &cand[j], cost),
         );
         for a in assigned {
             let ti = first_track + a.track as usize;
@@ -334,12 +335,13 @@ impl Tracker {
                 stats,
                 ..
             } = self;
+            let cost = cfg.association.cost;
             let assigned = assoc.assign(
                 n_existing,
                 |i| tracks[i].id,
                 cand.len(),
                 cfg.gate,
-                |i, j| gate_d2(&tracks[i].estimate, &cand[j]),
+                |i, j| gate_cost(&tracks[i].estimate, &cand[j], cost),
             );
             for a in assigned {
                 let c = &cand[a.det as usize];
@@ -427,15 +429,24 @@ impl Candidate {
 }
 
 /// `d² = νᵀS⁻¹ν` of a candidate against a track estimate, with the 2×2 inverse written out
-/// (`S = [[a, b], [b, d]]`, `S⁻¹ = [[d, −b], [−b, a]] / det`); `None` if `S` is not
-/// positive-definite. This is the innermost loop of the association.
-fn gate_d2(e: &Estimate, c: &Candidate) -> Option<f64> {
+/// (`S = [[a, b], [b, d]]`, `S⁻¹ = [[d, −b], [−b, a]] / det`), and `det S`; `None` if `S` is
+/// not positive-definite.
+fn gate_d2_det(e: &Estimate, c: &Candidate) -> Option<(f64, f64)> {
     let (nx, ny) = (c.z[0] - e.x[0], c.z[1] - e.x[1]);
     let a = e.p[(0, 0)] + c.r[(0, 0)];
     let b = e.p[(0, 1)] + c.r[(0, 1)];
     let d = e.p[(1, 1)] + c.r[(1, 1)];
     let det = a * d - b * b;
-    (det > 0.0 && a > 0.0).then(|| (d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det)
+    (det > 0.0 && a > 0.0).then(|| ((d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det, det))
+}
+
+/// `(d², assignment cost)` of a candidate against a track estimate. This is the innermost loop
+/// of the association.
+fn gate_cost(e: &Estimate, c: &Candidate, cost: AssociationCost) -> Option<(f64, f64)> {
+    gate_d2_det(e, c).map(|(d2, det)| match cost {
+        AssociationCost::Mahalanobis => (d2, d2),
+        AssociationCost::Likelihood => (d2, d2 + det.ln()),
+    })
 }
 
 #[cfg(test)]
@@ -460,12 +471,19 @@ mod tests {
         ] {
             let c = Candidate::new(det, 0.8);
             let inn = e.innovation(&c.z, &c.r).expect("regular");
-            let d2 = gate_d2(&e, &c).expect("regular");
+            let (d2, det) = gate_d2_det(&e, &c).expect("regular");
             assert!(
                 (d2 - inn.d2()).abs() < 1e-12 * inn.d2().max(1.0),
                 "{d2} vs {}",
                 inn.d2()
             );
+            let s = e.p.fixed_view::<2, 2>(0, 0) + c.r;
+            assert!((det - s.determinant()).abs() < 1e-12 * det.abs());
+            let (_, mahalanobis) =
+                gate_cost(&e, &c, AssociationCost::Mahalanobis).expect("regular");
+            let (_, likelihood) = gate_cost(&e, &c, AssociationCost::Likelihood).expect("regular");
+            assert_eq!(mahalanobis, d2);
+            assert!((likelihood - (d2 + s.determinant().ln())).abs() < 1e-12);
         }
         let singular = Estimate {
             x: e.x,
@@ -475,6 +493,6 @@ mod tests {
             r: Matrix2::zeros(),
             ..Candidate::new(Detection::at(0.0, 0.0), 1.0)
         };
-        assert_eq!(gate_d2(&singular, &c), None);
+        assert_eq!(gate_d2_det(&singular, &c), None);
     }
 }

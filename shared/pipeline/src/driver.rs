@@ -210,6 +210,24 @@ impl Default for CvOptions {
     }
 }
 
+/// Removes the detections within each window's radius of the target reference (`(t_ns, east_m,
+/// north_m)`, see [`reference_track`]) from the frames stamped inside the window.
+pub fn occlude(frames: &mut [SensorFrame], occlusions: &[Occlusion], reference: &[(i64, f64, f64)]) {
+    for f in frames {
+        let Some(o) = occlusions
+            .iter()
+            .find(|o| (o.start_ns..=o.end_ns).contains(&f.stamp_ns))
+        else {
+            continue;
+        };
+        let Some((re, rn)) = reference_at(reference, f.stamp_ns, 100_000_000) else {
+            continue;
+        };
+        f.detections
+            .retain(|d| (d.x_m - re).hypot(d.y_m - rn) > o.radius_m);
+    }
+}
+
 /// The CV bridge's frames of one run: confidence filter, pose interpolation, body → ENU, one
 /// frame per LiDAR frame, optionally decimated and with occlusions injected.
 pub fn cv_frames(
@@ -245,21 +263,11 @@ pub fn cv_frames(
         // The target reference is read only for this experiment option.
         let (target, _) = read_records::<TargetFix>(&read(run.target_gnss_path()), Mode::Strict)
             .map_err(ManifestError::from)?;
-        let reference = reference_track(&manifest.site, &target);
-        for f in &mut frames {
-            let Some(o) = opts
-                .occlusions
-                .iter()
-                .find(|o| (o.start_ns..=o.end_ns).contains(&f.stamp_ns))
-            else {
-                continue;
-            };
-            let Some((re, rn)) = reference_at(&reference, f.stamp_ns, 100_000_000) else {
-                continue;
-            };
-            f.detections
-                .retain(|d| (d.x_m - re).hypot(d.y_m - rn) > o.radius_m);
-        }
+        occlude(
+            &mut frames,
+            &opts.occlusions,
+            &reference_track(&manifest.site, &target),
+        );
     }
     Ok((frames, stats))
 }

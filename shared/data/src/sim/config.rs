@@ -233,6 +233,9 @@ pub struct RadarModel {
     /// Detection probability multiplier for a vehicle slower than 0.3 m/s (Doppler radars
     /// lose stationary objects).
     pub stationary_factor: f64,
+    /// Detection probability multiplier for a vehicle moving away from the radar (a traffic
+    /// radar aimed at approaching traffic sees the rear of receding vehicles poorly).
+    pub receding_factor: f64,
     /// Detection probability multiplier when the line of sight is blocked by a nearer vehicle.
     pub occluded_factor: f64,
     /// Standard deviation of the position noise per axis, m.
@@ -256,6 +259,7 @@ impl Default for RadarModel {
             half_fov_deg: 40.0,
             detection_prob: 0.75,
             stationary_factor: 0.35,
+            receding_factor: 1.0,
             occluded_factor: 0.1,
             sigma_m: 1.3,
             noise_dof: 5,
@@ -280,6 +284,9 @@ pub struct LidarModel {
     pub occluded_factor: f64,
     /// Standard deviation of the position noise per axis, m.
     pub sigma_m: f64,
+    /// The detected box centre lies this far toward the sensor along the line of sight, m (the
+    /// detector sees only the near faces of a vehicle).
+    pub centre_bias_m: f64,
     /// Yaw noise, rad.
     pub yaw_sigma_rad: f64,
     /// Mean false positives per frame (Poisson) within `false_positive_range_m`.
@@ -298,6 +305,7 @@ impl Default for LidarModel {
             detection_prob: 0.97,
             occluded_factor: 0.05,
             sigma_m: 0.4,
+            centre_bias_m: 0.0,
             yaw_sigma_rad: 0.05,
             false_positives_per_frame: 1.5,
             false_positive_range_m: 40.0,
@@ -368,6 +376,13 @@ impl SimConfig {
         pos("lidar.sigma_m", self.lidar.sigma_m);
         pos("gnss.sigma_m", self.gnss.sigma_m);
         pos("route.following_gap_m", self.route.following_gap_m);
+        if !(self.lidar.centre_bias_m.is_finite() && (0.0..=5.0).contains(&self.lidar.centre_bias_m))
+        {
+            p.push(format!(
+                "lidar.centre_bias_m: must be in [0, 5] m, got {}",
+                self.lidar.centre_bias_m
+            ));
+        }
         for (key, v) in [
             ("radar.period_ns", self.radar.period_ns),
             ("lidar.period_ns", self.lidar.period_ns),
@@ -390,6 +405,7 @@ impl SimConfig {
         for (key, v) in [
             ("radar.detection_prob", self.radar.detection_prob),
             ("radar.stationary_factor", self.radar.stationary_factor),
+            ("radar.receding_factor", self.radar.receding_factor),
             ("radar.occluded_factor", self.radar.occluded_factor),
             ("lidar.detection_prob", self.lidar.detection_prob),
             ("lidar.occluded_factor", self.lidar.occluded_factor),

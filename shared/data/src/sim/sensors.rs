@@ -138,6 +138,9 @@ pub fn radar_scan(
         let mut p = m.detection_prob * (1.0 - (range / m.max_range_m).powi(2)) * aspect;
         if v.vehicle.v_mps < 0.3 {
             p *= m.stationary_factor;
+        } else if v.yaw_rad.cos() * v.east_m + v.yaw_rad.sin() * v.north_m > 0.0 {
+            // Heading away from the radar at the origin.
+            p *= m.receding_factor;
         }
         let blocked = occluded((0.0, 0.0), v, all, None);
         if blocked {
@@ -245,12 +248,19 @@ pub fn lidar_frame(
         }
         let confidence =
             (0.92 - 0.5 * range / m.max_range_m + 0.08 * rng.normal()).clamp(0.05, 0.99);
+        // Unit line of sight from the vehicle back to the sensor (range > 0: vehicles never
+        // overlap the CV).
+        let (ux, uy) = if range > 0.0 {
+            ((eye.0 - v.east_m) / range, (eye.1 - v.north_m) / range)
+        } else {
+            (0.0, 0.0)
+        };
         hits.push(LidarHit {
             vehicle_id: v.vehicle.id,
             true_east_m: v.east_m,
             true_north_m: v.north_m,
-            east_m: v.east_m + m.sigma_m * rng.normal(),
-            north_m: v.north_m + m.sigma_m * rng.normal(),
+            east_m: v.east_m + m.centre_bias_m * ux + m.sigma_m * rng.normal(),
+            north_m: v.north_m + m.centre_bias_m * uy + m.sigma_m * rng.normal(),
             yaw_rad: wrap_angle(v.yaw_rad + m.yaw_sigma_rad * rng.normal()),
             length_m: (v.vehicle.length_m + 0.15 * rng.normal()).max(0.5),
             width_m: (v.vehicle.width_m + 0.08 * rng.normal()).max(0.5),

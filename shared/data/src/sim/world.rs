@@ -310,17 +310,22 @@ impl World {
                 let front = me.u_m + 0.5 * me.length_m;
                 let mut gap = f64::INFINITY;
                 let mut v_lead = 0.0;
+                let mut lead_role = None;
                 for other in &self.vehicles {
                     if other.lane == me.lane && other.u_m > me.u_m {
                         let g = other.u_m - 0.5 * other.length_m - front;
                         if g < gap {
                             gap = g;
                             v_lead = other.v_mps;
+                            lead_role = Some(other.role);
                         }
                     }
                 }
+                // The experiment pair drives as a pair: the target follows the CV through the
+                // light instead of being split from it by an amber phase.
+                let follows_cv = me.role == Role::Target && lead_role == Some(Role::Cv);
                 let to_stop = lane.stop_u_m - front;
-                if to_stop > -0.5 {
+                if to_stop > -0.5 && !follows_cv {
                     let stop = match self.signal.light(lane.kind, t_s) {
                         Light::Green => false,
                         Light::Red => true,

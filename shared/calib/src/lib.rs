@@ -1,0 +1,1 @@
+//! roadfuse calibration: the radar's spatial and temporal θ from radar–LiDAR pairs (work in progress).

@@ -1,0 +1,1 @@
+//! roadfuse plots: PNG figures for reports and benchmarks (work in progress).
