@@ -1,27 +1,21 @@
-//! `roadfuse eval`: the paper's "overall" and "by segment" tables on a dataset. Every run of the
-//! split goes through the in-process pipeline (the same driver and tracker code as the
-//! processes, over crossbeam channels; `tests/pipeline.rs` proves the track logs identical) for
-//! each method, and the confirmed tracks are scored against the target reference with the
-//! sticky evaluator of `roadfuse-eval`.
+//! `roadfuse eval`: the paper's "overall" and "by segment" tables (Results, tables
+//! `tab:main_results` and `tab:segment_results`) on a dataset, every run of the split through
+//! the in-process pipeline for each method (see [`crate::experiment`]).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
 
-use anyhow::{Context, Result, bail};
-use roadfuse_data::csvio::{Mode, read_records};
-use roadfuse_data::manifest::{Manifest, SegmentKind, Split};
-use roadfuse_data::records::TargetFix;
-use roadfuse_data::replay::{reference_at, reference_track};
-use roadfuse_data::transform::CalibrationFile;
-use roadfuse_eval::{
-    Aggregate, EvalConfig, Match, RefSample, TrackPoint, aggregate, match_segment, segment_metrics,
-};
-use roadfuse_fusion::config::{Method, SensorKind};
-use roadfuse_pipeline::driver::{CvOptions, cv_frames, radar_frames};
-use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
-use roadfuse_runtime::scheduler::SchedulerConfig;
+use anyhow::Result;
+use roadfuse_data::manifest::SegmentKind;
+use roadfuse_eval::{Aggregate, aggregate, segment_metrics};
+use roadfuse_fusion::config::Method;
 use serde::Serialize;
 
+use crate::experiment::{
+    Experiment, Job, JobOutput, SegmentResult, Variant, find_calibration, kind_name,
+    parse_methods, parse_split, read_calibration, stop_flag,
+};
 use crate::load;
 
 /// Options of `roadfuse eval`.
@@ -36,7 +30,7 @@ pub struct EvalArgs {
     /// Methods, comma-separated.
     #[arg(long, default_value = "lidar,radar,sekf,aekf", value_delimiter = ',')]
     pub methods: Vec<String>,
-    /// Parameter tune from methods.toml (`full` or `1hz`).
+    /// Parameter tune from methods.toml (`full`, `1hz`, or one written by `roadfuse tune`).
     #[arg(long, default_value = "full")]
     pub tune: String,
     /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
@@ -47,235 +41,78 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-/// One segment's matches: label (`run/kind`), kind, matches.
-type SegmentMatches = (String, SegmentKind, Vec<Match>);
-
 /// One method's results.
-#[derive(Debug, Serialize)]
-struct MethodResult {
-    method: String,
-    tune: String,
-    overall: Aggregate,
-    by_segment: BTreeMap<String, Aggregate>,
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodResult {
+    /// Method name.
+    pub method: String,
+    /// Tune name.
+    pub tune: String,
+    /// Averaged over all segments.
+    pub overall: Aggregate,
+    /// Averaged over the approach and over the depart segments.
+    pub by_segment: BTreeMap<String, Aggregate>,
 }
 
-/// Confirmed tracks per step stamp, parsed back from a track log.
-fn tracks_by_step(log: &[u8]) -> Result<BTreeMap<i64, Vec<TrackPoint>>> {
-    let text = std::str::from_utf8(log).context("track log is not UTF-8")?;
-    let mut out: BTreeMap<i64, Vec<TrackPoint>> = BTreeMap::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let parse = |k: usize| {
-            f.get(k)
-                .with_context(|| format!("track log line {}: field {k} missing", i + 1))
-        };
-        let stamp: i64 = parse(1)?
-            .parse()
-            .with_context(|| format!("track log line {}", i + 1))?;
-        let id: u64 = parse(2)?
-            .parse()
-            .with_context(|| format!("track log line {}", i + 1))?;
-        let x: f64 = parse(3)?
-            .parse()
-            .with_context(|| format!("track log line {}", i + 1))?;
-        let y: f64 = parse(4)?
-            .parse()
-            .with_context(|| format!("track log line {}", i + 1))?;
-        out.entry(stamp)
-            .or_default()
-            .push(TrackPoint { id, x_m: x, y_m: y });
+/// Aggregates one method's segments into the overall and by-segment figures.
+pub fn summarize(method: Method, tune: &str, segs: &[SegmentResult]) -> MethodResult {
+    let metrics = |filter: &dyn Fn(SegmentKind) -> bool| {
+        let these: Vec<_> = segs
+            .iter()
+            .filter(|s| filter(s.kind))
+            .map(|s| (segment_metrics(&s.label, &s.matches), s.matches.as_slice()))
+            .collect();
+        aggregate(&these)
+    };
+    let mut by_segment = BTreeMap::new();
+    for kind in [SegmentKind::Approach, SegmentKind::Depart] {
+        by_segment.insert(kind_name(kind).to_owned(), metrics(&|k| k == kind));
     }
-    Ok(out)
-}
-
-/// The target's speed at `t_ns` from the nearest GNSS fix at or after it.
-fn speed_at(fixes: &[TargetFix], t_ns: i64) -> f64 {
-    let i = fixes
-        .partition_point(|f| f.t_ns < t_ns)
-        .min(fixes.len().saturating_sub(1));
-    fixes
-        .get(i)
-        .map_or(0.0, |f| f.vel_east_mps.hypot(f.vel_north_mps))
-}
-
-fn kind_name(k: SegmentKind) -> &'static str {
-    match k {
-        SegmentKind::Approach => "approach",
-        SegmentKind::Depart => "depart",
+    MethodResult {
+        method: method.name().to_owned(),
+        tune: tune.to_owned(),
+        overall: metrics(&|_| true),
+        by_segment,
     }
 }
 
-/// Runs `roadfuse eval`.
-pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
-    let loaded = load(config_dir)?;
-    let cfg_eval = EvalConfig::default();
-    let manifest = Manifest::load(&args.dataset)
-        .with_context(|| format!("loading {}", args.dataset.display()))?;
-    let split = if args.split == "calibration" {
-        Split::Calibration
-    } else {
-        Split::Evaluation
-    };
-    let methods: Vec<Method> = args
-        .methods
-        .iter()
-        .map(|m| {
-            Method::parse(m).with_context(|| {
-                format!(
-                    "--methods: unknown method {m:?}; expected {}",
-                    Method::NAMES
-                )
-            })
-        })
-        .collect::<Result<_>>()?;
-    let theta_path = args.calibration.clone().or_else(|| {
-        [
-            args.dataset.join("calibration.toml"),
-            args.dataset.join("truth").join("calibration.toml"),
-        ]
-        .into_iter()
-        .find(|p| p.is_file())
-    });
-    let theta = match &theta_path {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            CalibrationFile::from_toml(&text, &p.display().to_string())
-                .map_err(anyhow::Error::msg)?
-                .radar
-        }
-        None => Default::default(),
-    };
-    let runs: Vec<_> = manifest.runs.iter().filter(|r| r.split == split).collect();
-    if runs.is_empty() {
-        bail!("{} has no {} runs", args.dataset.display(), args.split);
-    }
-    let sensor = |kind: SensorKind| loaded.sensors.sensor.iter().find(|s| s.kind == kind);
-    let (Some(radar), Some(lidar)) = (sensor(SensorKind::Radar), sensor(SensorKind::Lidar)) else {
-        bail!("the sensors configuration needs a radar and a lidar sensor");
-    };
-    // Per method: every segment's matches, labelled.
-    let mut per_method: Vec<(Method, Vec<SegmentMatches>)> =
-        methods.iter().map(|m| (*m, Vec::new())).collect();
-    for run in &runs {
-        let (radar_frames, _) = radar_frames(&args.dataset, &run.name, theta, radar.id)?;
-        let (lidar_frames, _) =
-            cv_frames(&args.dataset, &run.name, &CvOptions::default(), lidar.id)?;
-        let (fixes, _) =
-            read_records::<TargetFix>(&args.dataset.join(run.target_gnss_path()), Mode::Strict)?;
-        let reference = reference_track(&manifest.site, &fixes);
-        for (method, segs) in &mut per_method {
-            let cfg = loaded.resolve(*method, &args.tune)?;
-            let streams = vec![
-                SensorStream {
-                    sensor_id: radar.id,
-                    name: radar.name.clone(),
-                    frames: radar_frames.clone(),
-                },
-                SensorStream {
-                    sensor_id: lidar.id,
-                    name: lidar.name.clone(),
-                    frames: lidar_frames.clone(),
-                },
-            ];
-            let mut log = Vec::new();
-            run_in_process(
-                cfg,
-                SchedulerConfig::default(),
-                streams,
-                PublishOptions::default(),
-                &mut log,
-            )
-            .with_context(|| format!("run {} with {method}", run.name))?;
-            let tracks = tracks_by_step(&log)?;
-            let steps = {
-                let cfg = SchedulerConfig::default();
-                let first = tracks.keys().next().copied().unwrap_or(0);
-                (first, cfg.step_ns)
-            };
-            for seg in &run.segments {
-                // Every step time inside the segment (steps with no confirmed track included).
-                let mut t = steps.0 + (seg.start_ns - steps.0).div_euclid(steps.1) * steps.1;
-                if t < seg.start_ns {
-                    t += steps.1;
-                }
-                let mut samples = Vec::new();
-                while t <= seg.end_ns {
-                    if let Some((x, y)) = reference_at(&reference, t, 100_000_000) {
-                        samples.push((
-                            RefSample {
-                                t_ns: t,
-                                x_m: x,
-                                y_m: y,
-                                speed_mps: speed_at(&fixes, t),
-                            },
-                            t,
-                        ));
-                    }
-                    t += steps.1;
-                }
-                let empty: Vec<TrackPoint> = Vec::new();
-                let matches = match_segment(
-                    &cfg_eval,
-                    samples
-                        .iter()
-                        .map(|(r, t)| (*r, tracks.get(t).map_or(empty.as_slice(), Vec::as_slice))),
-                );
-                segs.push((
-                    format!("{}/{}", run.name, kind_name(seg.kind)),
-                    seg.kind,
-                    matches,
-                ));
-            }
+/// Runs every method over `runs` and returns each method's segments (method order kept).
+pub fn run_methods(
+    exp: &Experiment,
+    methods: &[Method],
+    tune: &str,
+    runs: &[usize],
+    variant: &Variant,
+    stop: &AtomicBool,
+) -> Result<Vec<Vec<SegmentResult>>> {
+    let mut jobs = Vec::new();
+    for m in methods {
+        let cfg = exp.config(*m, tune)?;
+        for &run in runs {
+            jobs.push(Job {
+                run,
+                cfg: cfg.clone(),
+                variant: variant.clone(),
+            });
         }
     }
-    let results: Vec<MethodResult> = per_method
-        .iter()
-        .map(|(method, segs)| {
-            let all: Vec<_> = segs
-                .iter()
-                .map(|(l, _, m)| (segment_metrics(l, m), m.as_slice()))
-                .collect();
-            let mut by_segment = BTreeMap::new();
-            for kind in [SegmentKind::Approach, SegmentKind::Depart] {
-                let these: Vec<_> = segs
-                    .iter()
-                    .filter(|(_, k, _)| *k == kind)
-                    .map(|(l, _, m)| (segment_metrics(l, m), m.as_slice()))
-                    .collect();
-                by_segment.insert(kind_name(kind).to_owned(), aggregate(&these));
-            }
-            MethodResult {
-                method: method.name().to_owned(),
-                tune: args.tune.clone(),
-                overall: aggregate(&all),
-                by_segment,
-            }
-        })
-        .collect();
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&results)?);
-        return Ok(());
+    let out = exp.run_jobs("eval", &jobs, stop)?;
+    let mut per_method = vec![Vec::new(); methods.len()];
+    for (k, o) in out.into_iter().enumerate() {
+        let JobOutput { segments, .. } = o;
+        per_method[k / runs.len()].extend(segments);
     }
-    println!(
-        "{} {} runs of {}, tune {}, radar calibration {}",
-        runs.len(),
-        args.split,
-        args.dataset.display(),
-        args.tune,
-        theta_path
-            .as_ref()
-            .map_or("none".into(), |p| p.display().to_string())
-    );
-    println!(
-        "\nOverall (averaged over segments; gate {} m, sticky matching)",
-        cfg_eval.gate_m
-    );
+    Ok(per_method)
+}
+
+/// Prints the overall and by-segment tables.
+pub fn print_tables(results: &[MethodResult], gate_m: f64) {
+    println!("\nOverall (averaged over segments; gate {gate_m} m, sticky matching)");
     println!(
         "{:<6} {:>5} {:>16} {:>8} {:>8} {:>8}",
         "method", "segs", "RMSE [m] (std)", "MAE [m]", "match", "drop"
     );
-    for r in &results {
+    for r in results {
         let o = &r.overall;
         println!(
             "{:<6} {:>5} {:>9.2} ({:>4.2}) {:>8.2} {:>8.3} {:>8.3}",
@@ -293,7 +130,7 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
         "{:<6} {:<9} {:>5} {:>16} {:>8} {:>8}",
         "method", "segment", "segs", "RMSE [m] (std)", "MAE [m]", "match"
     );
-    for r in &results {
+    for r in results {
         for (kind, a) in &r.by_segment {
             println!(
                 "{:<6} {:<9} {:>5} {:>9.2} ({:>4.2}) {:>8.2} {:>8.3}",
@@ -307,5 +144,57 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
             );
         }
     }
+}
+
+/// Loads a dataset for an experiment command: the configuration, the runs of `splits` and θ.
+pub fn open(
+    config_dir: &Path,
+    dataset: &Path,
+    splits: &[roadfuse_data::manifest::Split],
+    calibration: Option<&Path>,
+) -> Result<Experiment> {
+    let loaded = load(config_dir)?;
+    let theta_path = find_calibration(dataset, calibration);
+    let theta = match &theta_path {
+        Some(p) => read_calibration(p)?,
+        None => Default::default(),
+    };
+    Experiment::load(dataset, loaded, splits, (theta, theta_path))
+}
+
+/// Runs `roadfuse eval`.
+pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
+    let split = parse_split(&args.split)?;
+    let methods = parse_methods(&args.methods)?;
+    let exp = open(
+        config_dir,
+        &args.dataset,
+        &[split],
+        args.calibration.as_deref(),
+    )?;
+    let runs = exp.runs_of(split);
+    let stop = stop_flag();
+    let per_method = run_methods(&exp, &methods, &args.tune, &runs, &Variant::default(), stop)?;
+    let results: Vec<MethodResult> = methods
+        .iter()
+        .zip(&per_method)
+        .map(|(m, segs)| summarize(*m, &args.tune, segs))
+        .collect();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&results)?);
+        return Ok(());
+    }
+    println!(
+        "{} {} runs of {}, tune {}, radar calibration {}",
+        runs.len(),
+        args.split,
+        args.dataset.display(),
+        args.tune,
+        exp.theta
+            .1
+            .as_ref()
+            .map_or("none".into(), |p| p.display().to_string())
+    );
+    print_tables(&results, exp.eval.gate_m);
     Ok(())
 }

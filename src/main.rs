@@ -6,9 +6,13 @@
 //! the outputs are. The process bodies are subcommands of this same binary (`tracker`,
 //! `radar-driver`, `cv-bridge`), so `cargo run` builds everything the pipeline needs.
 
+mod ablate;
+mod calibrate;
 mod eval;
+mod experiment;
 mod replay;
 mod run;
+mod tune;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -43,6 +47,12 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// The paper's overall and by-segment tables on a dataset (sticky evaluator).
     Eval(eval::EvalArgs),
+    /// Estimate the radar calibration θ from the calibration runs; writes calibration.toml.
+    Calibrate(calibrate::CalibrateArgs),
+    /// The paper's robustness experiments: LiDAR rate, occlusion windows, motion bins.
+    Ablate(ablate::AblateArgs),
+    /// Grid-search one method's parameters on the calibration split; writes a methods table.
+    Tune(tune::TuneArgs),
     /// The tracker process (normally started by `roadfuse run`).
     Tracker(roadfuse_pipeline::nodes::tracker::Args),
     /// The radar driver process (normally started by `roadfuse run`).
@@ -107,7 +117,7 @@ impl Default for DemoArgs {
 }
 
 /// The three configuration documents as loaded from a folder.
-struct Loaded {
+pub struct Loaded {
     sensors: SensorsFile,
     tracker: TrackerFile,
     methods: MethodsFile,
@@ -147,7 +157,8 @@ fn load(dir: &Path) -> Result<Loaded> {
 }
 
 impl Loaded {
-    fn resolve(&self, method: Method, tune: &str) -> Result<TrackerConfig> {
+    /// The tracker configuration of a method with a tune.
+    pub fn resolve(&self, method: Method, tune: &str) -> Result<TrackerConfig> {
         Ok(config::resolve(
             &self.sensors,
             &self.tracker,
@@ -188,6 +199,9 @@ fn main() -> Result<()> {
         Some(Command::Run(args)) => run::run(&cli.config_dir, &args),
         Some(Command::Replay(args)) => replay::replay(&cli.config_dir, &args),
         Some(Command::Eval(args)) => eval::eval(&cli.config_dir, &args),
+        Some(Command::Calibrate(args)) => calibrate::run(&args),
+        Some(Command::Ablate(args)) => ablate::ablate(&cli.config_dir, &args),
+        Some(Command::Tune(args)) => tune::tune(&cli.config_dir, &args),
         // Handled before logging was set up.
         Some(Command::Tracker(_) | Command::RadarDriver(_) | Command::CvBridge(_)) => Ok(()),
         Some(Command::Demo(args)) => demo(&cli.config_dir, &args),

@@ -157,7 +157,8 @@ fn reflect(v: f64, lo: f64, hi: f64) -> f64 {
 
 /// Minimises `f` over the box `[lower, upper]` (same lengths, `lower < upper` everywhere;
 /// checked by the caller's option validation, violations give an empty outcome with `f = ∞`).
-/// `on_generation` is called after the initial population and after every generation.
+/// `on_generation` is called after the initial population and after every generation, on the
+/// calling thread. Evaluations run on rayon's current pool.
 pub fn minimize<F>(
     f: &F,
     lower: &[f64],
@@ -169,6 +170,30 @@ pub fn minimize<F>(
 where
     F: Fn(&[f64]) -> f64 + Sync,
 {
+    minimize_in(None, f, lower, upper, opts, on_generation, stop)
+}
+
+/// [`minimize`] with the evaluations on `pool` (`None`: rayon's current pool). The callbacks
+/// stay on the calling thread, so they need not be `Sync`.
+pub fn minimize_in<F>(
+    pool: Option<&rayon::ThreadPool>,
+    f: &F,
+    lower: &[f64],
+    upper: &[f64],
+    opts: &DeOptions,
+    on_generation: &mut dyn FnMut(Generation),
+    stop: &dyn Fn() -> bool,
+) -> DeOutcome
+where
+    F: Fn(&[f64]) -> f64 + Sync,
+{
+    let eval_all = |xs: &[Vec<f64>]| -> Vec<f64> {
+        let go = || xs.par_iter().map(|x| f(x)).collect();
+        match pool {
+            Some(p) => p.install(go),
+            None => go(),
+        }
+    };
     let dim = lower.len();
     let np = opts.population.max(5);
     if dim == 0
@@ -197,7 +222,7 @@ where
             member[j] = lower[j] + u * (upper[j] - lower[j]);
         }
     }
-    let mut fit: Vec<f64> = pop.par_iter().map(|x| f(x)).collect();
+    let mut fit: Vec<f64> = eval_all(&pop);
     let mut evaluations = np as u64;
     let best_index = |fit: &[f64]| {
         fit.iter()
@@ -256,7 +281,7 @@ where
                 };
             }
         }
-        let trial_fit: Vec<f64> = trials.par_iter().map(|x| f(x)).collect();
+        let trial_fit: Vec<f64> = eval_all(&trials);
         evaluations += np as u64;
         for i in 0..np {
             if key(trial_fit[i]) <= key(fit[i]) {
@@ -372,11 +397,18 @@ mod tests {
         let a = run(&rastrigin, &[-5.0; 4], &[5.0; 4], &opts);
         let b = run(&rastrigin, &[-5.0; 4], &[5.0; 4], &opts);
         assert_eq!(a, b);
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
-        let c = pool
-            .map(|p| p.install(|| run(&rastrigin, &[-5.0; 4], &[5.0; 4], &opts)))
-            .ok();
-        assert_eq!(c.as_ref(), Some(&a), "thread count changed the result");
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().ok();
+        assert!(pool.is_some());
+        let c = minimize_in(
+            pool.as_ref(),
+            &rastrigin,
+            &[-5.0; 4],
+            &[5.0; 4],
+            &opts,
+            &mut |_| {},
+            &|| false,
+        );
+        assert_eq!(c, a, "thread count changed the result");
         let d = run(
             &rastrigin,
             &[-5.0; 4],

@@ -162,20 +162,23 @@ impl Default for ResidualWeights {
 
 /// The match-shortage penalty `J_short(s)` (eq. segment_calibration_objective).
 ///
-/// With `n_s` the associated radar–LiDAR pairs of segment `s` and `F_s` the LiDAR frames the
-/// segment contributes (after `frame_stride`), the expected count is
-/// `n_min = max(min_pairs, min_pairs_per_frame · F_s)` and
-/// `J_short(s) = weight_m · max(0, 1 − n_s / n_min)²`: zero while a candidate keeps enough
-/// associations, rising smoothly to `weight_m` as they vanish.
+/// For each LiDAR frame the *capacity* is `min(LiDAR detections, radar objects matched to the
+/// frame that lie inside the detections' bounding box grown by the gate)`: the most pairs the
+/// frame could give. With `n_s` the associated pairs of segment `s` and `C_s` its summed
+/// capacity, the expected count is `n_min = min(C_s, max(min_pairs, min_fraction · C_s))` and
+/// `J_short(s) = weight_m · max(0, 1 − n_s / n_min)²`: zero while a candidate associates at
+/// least that share of what it could, rising smoothly to `weight_m` as the associations vanish.
+/// It is what stops a candidate from scoring well by matching a few objects perfectly and gating
+/// out the rest.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ShortPenalty {
     /// Penalty when no pair is associated, metres (the objective's unit).
     pub weight_m: f64,
-    /// Fewest pairs a segment should have whatever its length.
+    /// Fewest pairs a segment should have whatever its capacity.
     pub min_pairs: usize,
-    /// Pairs per contributing LiDAR frame below which the penalty starts.
-    pub min_pairs_per_frame: f64,
+    /// Share of the capacity below which the penalty starts.
+    pub min_fraction: f64,
 }
 
 impl Default for ShortPenalty {
@@ -183,7 +186,7 @@ impl Default for ShortPenalty {
         Self {
             weight_m: 1.0,
             min_pairs: 10,
-            min_pairs_per_frame: 0.5,
+            min_fraction: 0.3,
         }
     }
 }
@@ -229,6 +232,18 @@ impl Prior {
     }
 }
 
+/// How radar objects are brought to a LiDAR frame's time `t_r = t_l − Δt` (radar clock).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TemporalMatching {
+    /// The radar scan nearest to `t_r` (within `window_ns`), each object moved to `t_r` with
+    /// the velocity the radar reports for it.
+    NearestExtrapolated,
+    /// Objects in both scans bracketing `t_r` interpolated linearly between them; objects in
+    /// only the nearer scan extrapolated as above.
+    Interpolated,
+}
+
 /// Everything [`calibrate`](crate::calibrate) and [`objective`](crate::objective) need besides
 /// the data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -239,6 +254,8 @@ pub struct CalibrationOptions {
     /// Temporal matching window, ns: a radar object seen in only one of the two scans
     /// bracketing the LiDAR time is used when that scan is at most this far from it (60 ms).
     pub window_ns: i64,
+    /// How radar objects are brought to the LiDAR time.
+    pub temporal: TemporalMatching,
     /// Two consecutive radar scans further apart than this are not interpolated between, ns
     /// (250 ms: a dropped scan is bridged, a recording gap is not).
     pub max_scan_gap_ns: i64,
@@ -269,6 +286,7 @@ impl Default for CalibrationOptions {
         Self {
             gate_m: 4.0,
             window_ns: 60_000_000,
+            temporal: TemporalMatching::NearestExtrapolated,
             max_scan_gap_ns: 250_000_000,
             radar_face_offset_m: 0.0,
             frame_stride: 1,
@@ -293,7 +311,7 @@ impl CalibrationOptions {
             }
         };
         positive("gate_m", self.gate_m);
-        positive("short.min_pairs_per_frame", self.short.min_pairs_per_frame);
+
         positive("prior.sigma_xy_m", self.prior.sigma_xy_m);
         positive("prior.sigma_yaw_deg", self.prior.sigma_yaw_deg);
         positive("prior.sigma_dt_ns", self.prior.sigma_dt_ns);
@@ -307,6 +325,10 @@ impl CalibrationOptions {
         non_negative("residuals.p90_weight", self.residuals.p90_weight);
         non_negative("short.weight_m", self.short.weight_m);
         non_negative("prior.weight_m", self.prior.weight_m);
+        let fr = self.short.min_fraction;
+        if !(fr.is_finite() && fr > 0.0 && fr <= 1.0) {
+            errors.push(format!("short.min_fraction: must be in (0, 1], got {fr}"));
+        }
         let t = self.residuals.trim_fraction;
         if !(t.is_finite() && (0.0..1.0).contains(&t)) {
             errors.push(format!(

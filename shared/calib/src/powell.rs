@@ -477,13 +477,14 @@ mod tests {
         let f = |x: &[f64]| (1.0 - x[0]).powi(2) + 100.0 * (x[1] - x[0] * x[0]).powi(2);
         let out = run(&f, &[-1.2, 1.0], -5.0, 5.0, &tight());
         assert!((out.x[0] - 1.0).abs() < 1e-4 && (out.x[1] - 1.0).abs() < 1e-4, "{:?}", out);
-        // 4-D Rosenbrock as well.
+        // 4-D Rosenbrock as well, from a start in the global minimum's basin (it also has a local
+        // minimum near (−0.78, 0.61, 0.38, 0.15), which a local method rightly stops in).
         let f4 = |x: &[f64]| {
             (0..3)
                 .map(|i| (1.0 - x[i]).powi(2) + 100.0 * (x[i + 1] - x[i] * x[i]).powi(2))
                 .sum::<f64>()
         };
-        let out = run(&f4, &[-1.0, 0.5, 1.5, -0.5], -5.0, 5.0, &tight());
+        let out = run(&f4, &[0.0, 0.0, 0.0, 0.0], -5.0, 5.0, &tight());
         assert!(out.x.iter().all(|v| (v - 1.0).abs() < 1e-4), "{:?}", out);
     }
 

@@ -107,10 +107,13 @@ fn conversions_recover_the_truth() {
         }
     }
     let sigma = (sq / (2 * n) as f64).sqrt();
-    // LiDAR σ 0.4 m plus GNSS 0.02 m and the heading error times range: a little above 0.4.
+    // Per axis: the noise σ and the centre bias b along the line of sight (b²/2 per axis), plus
+    // GNSS 0.02 m and the heading error times range: a little above sqrt(σ² + b²/2).
+    let (s, b) = (cfg.lidar.sigma_m, cfg.lidar.centre_bias_m);
+    let expected = (s * s + b * b / 2.0).sqrt();
     assert!(
-        sigma > 0.38 && sigma < 0.48,
-        "LiDAR σ through the bridge {sigma}"
+        sigma > 0.95 * expected && sigma < 1.2 * expected,
+        "LiDAR σ through the bridge {sigma}, expected a little above {expected}"
     );
 
     // Steps: every frame lands in exactly one step, in time order.

@@ -127,7 +127,10 @@ fn generated_data_matches_the_configured_models() {
                 yaw_rad: cv.heading_rad,
             };
             let (e, n) = body_to_enu(&pose, d.x_m, d.y_m);
-            lidar_err.push((e - l.true_east_m, n - l.true_north_m));
+            // Unit line of sight from the vehicle to the CV, along which the centre bias lies.
+            let (ux, uy) = (cv.east_m - l.true_east_m, cv.north_m - l.true_north_m);
+            let r = ux.hypot(uy);
+            lidar_err.push((e - l.true_east_m, n - l.true_north_m, ux / r, uy / r));
         }
         radar_opp.extend(read_plain::<OpportunityRow>(
             &truth_dir.join("radar_opportunities.csv"),
@@ -142,8 +145,20 @@ fn generated_data_matches_the_configured_models() {
         cfg.radar.sigma_m,
         "radar position noise σ [m]",
     );
+    // LiDAR: the mean error along the line of sight is the centre bias; without it, the noise σ.
+    let n_l = lidar_err.len() as f64;
+    let bias = lidar_err
+        .iter()
+        .map(|(ex, ey, ux, uy)| ex * ux + ey * uy)
+        .sum::<f64>()
+        / n_l;
+    within(bias, cfg.lidar.centre_bias_m, "LiDAR centre bias [m]");
+    let unbiased: Vec<(f64, f64)> = lidar_err
+        .iter()
+        .map(|(ex, ey, ux, uy)| (ex - bias * ux, ey - bias * uy))
+        .collect();
     within(
-        sigma(&lidar_err),
+        sigma(&unbiased),
         cfg.lidar.sigma_m,
         "LiDAR position noise σ [m]",
     );

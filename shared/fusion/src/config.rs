@@ -373,7 +373,7 @@ pub struct MethodParams {
 }
 
 /// The methods document: `tune.<tune name>.<method name>`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MethodsFile {
     /// Tune name → method name → parameters.

@@ -1,1 +1,44 @@
-//! roadfuse plots: PNG figures for reports and benchmarks (work in progress).
+//! roadfuse plots: PNG figures for the evaluation report and the latency benchmarks.
+//!
+//! Four figure functions, each a pure function of plain data that writes one PNG:
+//!
+//! * [`error_clouds`] — pooled localisation error clouds, one equal-aspect panel per method
+//!   with dashed 1/2/5 m range circles;
+//! * [`line_chart`] — generic x/y lines with markers and a legend, linear or log axes;
+//! * [`birdseye`] — bird's-eye view of a segment in a local ENU frame: reference trajectory,
+//!   detections per sensor, tracks coloured by id;
+//! * [`percentile_plot`] — latency percentile distribution on the HdrHistogram-style
+//!   `1/(1−p)` axis (0 %, 90 %, 99 %, 99.9 %, …).
+//!
+//! Every function has a `*_with` variant taking [`PlotOptions`] (size; default 1000×800).
+//!
+//! Rendering is self-contained: text uses Noto Sans embedded at compile time (from the
+//! `notosans` crate), shapes are rasterised by `plotters`' bitmap backend at 2× supersampling
+//! and box-filtered down (anti-aliasing), and the result is encoded with `png`. No system fonts,
+//! no native libraries.
+//!
+//! Inputs are never trusted: empty series, NaN/infinite values (skipped and counted in a note
+//! inside the plot), single points and identical values all give a valid figure; the functions
+//! do not panic. Failures are a [`PlotError`] naming the output path. Missing parent
+//! directories of the output path are created.
+
+#![forbid(unsafe_code)]
+
+mod axis;
+mod birdseye;
+mod canvas;
+mod clouds;
+mod error;
+mod frame;
+mod legend;
+mod line;
+mod percentile;
+mod style;
+mod text;
+
+pub use birdseye::{BirdsEye, birdseye, birdseye_with};
+pub use canvas::PlotOptions;
+pub use clouds::{CIRCLE_RADII_M, ErrorCloud, error_clouds, error_clouds_with};
+pub use error::PlotError;
+pub use line::{LineChart, Series, line_chart, line_chart_with};
+pub use percentile::{PercentileChart, percentile_plot, percentile_plot_with};

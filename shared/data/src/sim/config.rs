@@ -114,8 +114,8 @@ pub struct SignalConfig {
 impl Default for SignalConfig {
     fn default() -> Self {
         Self {
-            approach_green_s: 22.0,
-            departure_green_s: 26.0,
+            approach_green_s: 30.0,
+            departure_green_s: 30.0,
             amber_s: 3.0,
             all_red_s: 2.0,
         }
@@ -164,7 +164,7 @@ impl Default for TrafficConfig {
             departure_veh_per_h_per_lane: 240.0,
             desired_speed_mps: 11.1,
             desired_speed_spread_mps: 1.0,
-            max_accel_mps2: 1.05,
+            max_accel_mps2: 0.8,
             comfort_decel_mps2: 1.4,
             time_headway_s: 1.3,
             min_gap_m: 2.0,
@@ -210,7 +210,7 @@ impl Default for RouteConfig {
             loop_time_s: 25.0,
             segment_range_m: 160.0,
             tail_s: 5.0,
-            arrive_on_red_prob: 0.8,
+            arrive_on_red_prob: 0.9,
             arrive_on_red_spread_s: 10.0,
         }
     }
@@ -257,9 +257,9 @@ impl Default for RadarModel {
             phase_ns: 40_000_000,
             max_range_m: 180.0,
             half_fov_deg: 40.0,
-            detection_prob: 0.75,
-            stationary_factor: 0.35,
-            receding_factor: 1.0,
+            detection_prob: 0.6,
+            stationary_factor: 0.05,
+            receding_factor: 0.15,
             occluded_factor: 0.1,
             sigma_m: 1.3,
             noise_dof: 5,
@@ -304,8 +304,8 @@ impl Default for LidarModel {
             max_range_m: 70.0,
             detection_prob: 0.97,
             occluded_factor: 0.05,
-            sigma_m: 0.4,
-            centre_bias_m: 0.0,
+            sigma_m: 0.55,
+            centre_bias_m: 0.55,
             yaw_sigma_rad: 0.05,
             false_positives_per_frame: 1.5,
             false_positive_range_m: 40.0,
