@@ -62,6 +62,12 @@ pub struct AblateArgs {
     /// The sparse-rate tune (rate ablation only).
     #[arg(long, default_value = "1hz")]
     pub sparse_tune: String,
+    /// LiDAR rates, Hz (rate and motion; 10 is the full rate).
+    #[arg(long, value_delimiter = ',', default_values_t = RATES_HZ)]
+    pub rates: Vec<f64>,
+    /// Occlusion durations, s.
+    #[arg(long, value_delimiter = ',', default_values_t = OCCLUSION_S)]
+    pub durations: Vec<f64>,
     /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
     #[arg(long)]
     pub calibration: Option<PathBuf>,
@@ -203,13 +209,18 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// The occlusion experiment.
-pub fn occlusion(exp: &Experiment, methods: &[Method], tune: &str) -> Result<Vec<OcclusionRow>> {
+pub fn occlusion(
+    exp: &Experiment,
+    methods: &[Method],
+    tune: &str,
+    durations_s: &[f64],
+) -> Result<Vec<OcclusionRow>> {
     let runs = exp.runs_of(Split::Evaluation);
     let stop = stop_flag();
     // The same jobs without occlusion: one per run and method.
     let base = run_methods(exp, methods, tune, &runs, &Variant::default(), stop)?;
     let mut rows = Vec::new();
-    for &dur in &OCCLUSION_S {
+    for &dur in durations_s {
         // (method, occluded, baseline) metrics over every window of this duration.
         let mut occluded: Vec<Vec<Metrics>> = vec![Vec::new(); methods.len()];
         let mut baseline: Vec<Vec<Metrics>> = vec![Vec::new(); methods.len()];
@@ -325,6 +336,12 @@ pub fn print_motion(rows: &[RateRow], methods: &[Method]) {
 /// Runs `roadfuse ablate`.
 pub fn ablate(config_dir: &Path, args: &AblateArgs) -> Result<()> {
     let methods = parse_methods(&args.methods)?;
+    if let Some(r) = args.rates.iter().find(|r| !(r.is_finite() && **r > 0.0 && **r <= 10.0)) {
+        anyhow::bail!("--rates: every rate must be in (0, 10] Hz, got {r}");
+    }
+    if let Some(d) = args.durations.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
+        anyhow::bail!("--durations: every duration must be > 0 s, got {d}");
+    }
     let exp = open(
         config_dir,
         &args.dataset,
@@ -337,7 +354,7 @@ pub fn ablate(config_dir: &Path, args: &AblateArgs) -> Result<()> {
                 &exp,
                 &methods,
                 &[&args.tune, &args.sparse_tune],
-                &RATES_HZ,
+                &args.rates,
             )?;
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
@@ -346,7 +363,7 @@ pub fn ablate(config_dir: &Path, args: &AblateArgs) -> Result<()> {
             }
         }
         Which::Motion => {
-            let rows = rate(&exp, &methods, &[&args.tune], &RATES_HZ)?;
+            let rows = rate(&exp, &methods, &[&args.tune], &args.rates)?;
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
@@ -354,7 +371,7 @@ pub fn ablate(config_dir: &Path, args: &AblateArgs) -> Result<()> {
             }
         }
         Which::Occlusion => {
-            let rows = occlusion(&exp, &methods, &args.tune)?;
+            let rows = occlusion(&exp, &methods, &args.tune, &args.durations)?;
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {

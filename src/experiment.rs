@@ -104,8 +104,6 @@ pub struct Experiment {
     pub dataset: PathBuf,
     /// The configuration.
     pub loaded: Loaded,
-    /// The manifest.
-    pub manifest: Manifest,
     /// The radar θ in use, and where it came from (`None`: identity).
     pub theta: (RadarCalibration, Option<PathBuf>),
     /// Evaluator settings.
@@ -219,13 +217,21 @@ impl Experiment {
         Ok(Self {
             dataset: dataset.to_path_buf(),
             loaded,
-            manifest,
             theta,
             eval: EvalConfig::default(),
             runs,
             radar,
             lidar,
         })
+    }
+
+    /// The configured name of the radar or LiDAR sensor.
+    pub fn sensor_name(&self, kind: SensorKind) -> String {
+        if kind == SensorKind::Radar {
+            self.radar.name.clone()
+        } else {
+            self.lidar.name.clone()
+        }
     }
 
     /// Indices of the runs of `split`.

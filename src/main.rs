@@ -11,6 +11,7 @@ mod calibrate;
 mod eval;
 mod experiment;
 mod replay;
+mod report;
 mod run;
 mod tune;
 
@@ -51,6 +52,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// The paper's robustness experiments: LiDAR rate, occlusion windows, motion bins.
     Ablate(ablate::AblateArgs),
+    /// Every experiment of the paper on a dataset: report.md, JSON tables and PNG figures.
+    Report(report::ReportArgs),
     /// Grid-search one method's parameters on the calibration split; writes a methods table.
     Tune(tune::TuneArgs),
     /// The tracker process (normally started by `roadfuse run`).
@@ -201,6 +204,7 @@ fn main() -> Result<()> {
         Some(Command::Eval(args)) => eval::eval(&cli.config_dir, &args),
         Some(Command::Calibrate(args)) => calibrate::run(&args),
         Some(Command::Ablate(args)) => ablate::ablate(&cli.config_dir, &args),
+        Some(Command::Report(args)) => report::report(&cli.config_dir, &args),
         Some(Command::Tune(args)) => tune::tune(&cli.config_dir, &args),
         // Handled before logging was set up.
         Some(Command::Tracker(_) | Command::RadarDriver(_) | Command::CvBridge(_)) => Ok(()),

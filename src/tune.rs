@@ -74,9 +74,9 @@ impl Default for Grid {
         Self {
             gate: vec![16.0, 28.0, 44.0],
             sigma_a_mps2: vec![2.5, 4.5, 8.0],
-            sigma_yaw_rate_radps: vec![0.4, 0.65, 0.95],
+            sigma_yaw_rate_radps: vec![0.25, 0.45, 0.8],
             sigma_radar_m: vec![1.5, 4.0, 9.0],
-            sigma_lidar_m: vec![0.3, 0.5, 0.8],
+            sigma_lidar_m: vec![0.5, 0.8, 1.2],
             match_tolerance: 0.01,
         }
     }

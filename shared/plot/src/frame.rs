@@ -184,13 +184,13 @@ pub(crate) fn draw(cv: &Canvas<'_>, outer: Rect, spec: &FrameSpec<'_>) -> Result
             plot.w() / l(1.0),
             size::X_TICK_SPACING,
         )?;
-        let ya = axis::build(
-            spec.y.scale,
-            yr.0,
-            yr.1,
-            plot.h() / l(1.0),
-            size::Y_TICK_SPACING,
-        )?;
+        // Equal-aspect axes share one tick spacing, so both get the same step.
+        let y_spacing = if spec.equal_aspect {
+            size::X_TICK_SPACING
+        } else {
+            size::Y_TICK_SPACING
+        };
+        let ya = axis::build(spec.y.scale, yr.0, yr.1, plot.h() / l(1.0), y_spacing)?;
         let new_w = ya
             .major
             .iter()

@@ -22,6 +22,28 @@
 //! do not panic. Failures are a [`PlotError`] naming the output path. Missing parent
 //! directories of the output path are created.
 
+//!
+//! ```no_run
+//! use roadfuse_plot::{LineChart, Series, line_chart};
+//!
+//! let chart = LineChart {
+//!     title: "Position RMSE against LiDAR rate".into(),
+//!     x_label: "LiDAR rate (Hz)".into(),
+//!     y_label: "RMSE (m)".into(),
+//!     log_x: true,
+//!     log_y: false,
+//!     series: vec![Series {
+//!         name: "SEKF".into(),
+//!         points: vec![(10.0, 0.8), (5.0, 0.9), (2.0, 1.1), (1.0, 1.3), (0.5, 1.6)],
+//!     }],
+//! };
+//! line_chart("out/figures/rmse_vs_rate.png", &chart)?;
+//! # Ok::<(), roadfuse_plot::PlotError>(())
+//! ```
+//!
+//! `cargo run -p roadfuse-plot --example gallery` renders one example of each figure to
+//! `/tmp/plot-examples/`.
+
 #![forbid(unsafe_code)]
 
 mod axis;
