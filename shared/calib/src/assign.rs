@@ -42,7 +42,7 @@ pub(crate) fn associate(
 ) {
     let (nr, nc) = (radar.len(), lidar.len());
     // A NaN or negative gate admits nothing.
-    if nr == 0 || nc == 0 || !(gate_m >= 0.0) {
+    if nr == 0 || nc == 0 || gate_m.is_nan() || gate_m < 0.0 {
         return;
     }
     let gate = gate_m.min(MAX_GATE_M);
@@ -216,7 +216,13 @@ mod tests {
             let d = (radar[r][0] - lidar[c][0]).hypot(radar[r][1] - lidar[c][1]);
             (d <= gate).then(|| (d * 1000.0).round() as i64)
         };
-        go(0, &mut vec![false; lidar.len()], &cost, radar.len(), lidar.len())
+        go(
+            0,
+            &mut vec![false; lidar.len()],
+            &cost,
+            radar.len(),
+            lidar.len(),
+        )
     }
 
     #[test]
@@ -240,7 +246,10 @@ mod tests {
         let radar = [[0.0, 0.0], [-2.0, 0.0]];
         let lidar = [[-1.0, 0.0], [2.5, 0.0]];
         let got = pairs(&radar, &lidar, 3.0);
-        assert_eq!(got.iter().map(|p| (p.0, p.1)).collect::<Vec<_>>(), [(0, 1), (1, 0)]);
+        assert_eq!(
+            got.iter().map(|p| (p.0, p.1)).collect::<Vec<_>>(),
+            [(0, 1), (1, 0)]
+        );
         // More rows than columns is transposed, not refused.
         let radar = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]];
         let lidar = [[0.9, 0.0], [1.9, 0.0]];

@@ -131,7 +131,7 @@ pub struct RunSummary {
 }
 
 /// The calibration runs, read and indexed once; the input of [`calibrate`](crate::calibrate)
-/// and [`objective`](crate::objective).
+/// and [`objective`](crate::objective()).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CalibrationData {
     pub(crate) runs: Vec<RunData>,
@@ -260,10 +260,7 @@ impl CalibrationData {
                 reasons: skipped,
             });
         }
-        Ok(Self {
-            runs: out,
-            skipped,
-        })
+        Ok(Self { runs: out, skipped })
     }
 
     /// What each usable run holds.
@@ -334,9 +331,7 @@ fn index_run(run: RunFrames) -> Result<Result<RunData, String>, CalibError> {
             if !(d.x_m.is_finite() && d.y_m.is_finite()) {
                 continue;
             }
-            let motion = d
-                .motion()
-                .filter(|(v, h)| v.is_finite() && h.is_finite());
+            let motion = d.motion().filter(|(v, h)| v.is_finite() && h.is_finite());
             let (vx, vy) = motion.map_or((0.0, 0.0), |(v, h)| (v * h.cos(), v * h.sin()));
             points.push((
                 d.object_id,
@@ -372,9 +367,7 @@ fn index_run(run: RunFrames) -> Result<Result<RunData, String>, CalibError> {
     // unique in both scans.
     let unique = |pts: &[(u32, RadarPoint)], i: usize| {
         let id = pts[i].0;
-        id != 0
-            && (i == 0 || pts[i - 1].0 != id)
-            && pts.get(i + 1).is_none_or(|p| p.0 != id)
+        id != 0 && (i == 0 || pts[i - 1].0 != id) && pts.get(i + 1).is_none_or(|p| p.0 != id)
     };
     for w in scans.windows(2) {
         let (a, b) = (w[0], w[1]);
@@ -428,7 +421,12 @@ fn index_run(run: RunFrames) -> Result<Result<RunData, String>, CalibError> {
                 .map(|d| [d.x_m, d.y_m]),
         );
         if seg.points.len() > start {
-            let mut bbox_m = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+            let mut bbox_m = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
             for p in &seg.points[start..] {
                 bbox_m = [
                     bbox_m[0].min(p[0]),

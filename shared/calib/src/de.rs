@@ -196,10 +196,7 @@ where
     };
     let dim = lower.len();
     let np = opts.population.max(5);
-    if dim == 0
-        || upper.len() != dim
-        || lower.iter().zip(upper).any(|(l, u)| !(l < u))
-    {
+    if dim == 0 || upper.len() != dim || !lower.iter().zip(upper).all(|(l, u)| l < u) {
         return DeOutcome {
             x: lower.to_vec(),
             f: f64::INFINITY,
@@ -479,10 +476,15 @@ mod tests {
         let out = run(&sphere, &[1.0; 4], &[1.0; 4], &DeOptions::default());
         assert_eq!(out.evaluations, 0);
         assert!(out.f.is_infinite());
-        let nan = run(&|_: &[f64]| f64::NAN, &[0.0; 2], &[1.0; 2], &DeOptions {
-            generations: 3,
-            ..DeOptions::default()
-        });
+        let nan = run(
+            &|_: &[f64]| f64::NAN,
+            &[0.0; 2],
+            &[1.0; 2],
+            &DeOptions {
+                generations: 3,
+                ..DeOptions::default()
+            },
+        );
         assert!(nan.f.is_nan());
         let bad = DeOptions {
             population: 2,

@@ -15,19 +15,28 @@
 //! ```
 //!
 //! - [`data`]: loading through the drivers' conversions, θ-independent indexing.
-//! - [`temporal`](crate#temporal-matching): radar objects at a LiDAR time under Δt (scan
-//!   interpolation, see the module source docs).
-//! - spatial association: gated Hungarian assignment per frame pair.
-//! - [`objective()`]: `J_joint(θ)`; [`evaluate`] for the per-run, per-segment breakdown.
+//! - temporal matching (`temporal.rs`, see below): the radar objects at a LiDAR time under Δt.
+//! - spatial association (`assign.rs`): gated Hungarian assignment per frame pair.
+//! - [`objective()`]: `J_joint(θ)`; [`evaluate`] for the per-run, per-segment breakdown;
+//!   [`pairs`] for every associated pair (plots, diagnostics).
 //! - [`de`], [`powell`]: the optimisers, generic and reusable.
 //! - [`calibrate`]: differential evolution over Ω, then Powell from its best; the lower wins.
 //!
 //! # Temporal matching
-//! For a LiDAR frame at `t_l` the radar is looked up at `t_r = t_l − Δt` on its own clock.
-//! Objects present in both scans bracketing `t_r` are interpolated linearly (same radar object
-//! id), which resolves Δt far below the 100 ms scan period; objects seen in only one of them
-//! are used when that scan is within `window_ns` (60 ms) of `t_r`, extrapolated with the
-//! radar's reported velocity.
+//! For a LiDAR frame at `t_l` the radar is looked up at `t_r = t_l − Δt` on its own clock. By
+//! default ([`TemporalMatching::NearestExtrapolated`](options::TemporalMatching)) the scan
+//! nearest to `t_r` (within `window_ns`, 60 ms) is taken and each of its objects is moved to
+//! `t_r` with the velocity the radar reports for it; this resolves Δt continuously, far below
+//! the 100 ms scan period, and every object keeps the noise of one measurement whatever Δt is.
+//! Interpolating between the two bracketing scans (`Interpolated`) averages two noisy
+//! measurements near mid-interval and one at a scan, so the objective gets a 100 ms ripple in
+//! Δt (measured on the simulator: local minima at ±100 ms nearly as deep as the true one); it
+//! is kept as an option.
+//!
+//! # Reflection point
+//! The radar reports the vehicle face toward it, the LiDAR the box centre. Each radar object is
+//! moved `radar_face_offset_m` (2.3 m) away from the radar along its reported heading before θ
+//! is applied; without it the optimum absorbs the offset into Δx (measured: −2.3 m).
 
 pub mod data;
 pub mod de;
@@ -46,7 +55,9 @@ use serde::Serialize;
 
 pub use data::{CalibrationData, LoadOptions, RunFrames, RunSummary, load_calibration_data};
 pub use error::CalibError;
-pub use objective::{Evaluation, ResidualStats, RunEvaluation, SegmentEvaluation, evaluate, objective};
+pub use objective::{
+    Evaluation, Pair, ResidualStats, RunEvaluation, SegmentEvaluation, evaluate, objective, pairs,
+};
 pub use options::{Bounds, CalibrationOptions, Prior, ResidualWeights, ShortPenalty};
 
 /// Which optimiser produced the result.

@@ -111,6 +111,56 @@ pub struct Evaluation {
     pub runs: Vec<RunEvaluation>,
 }
 
+/// One associated radar–LiDAR pair at θ (for diagnostics and plots).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Pair {
+    /// Index of the run in [`CalibrationData::summary`].
+    pub run: usize,
+    /// Index of the segment within the run.
+    pub segment: usize,
+    /// LiDAR frame time, ns (common time base).
+    pub t_ns: i64,
+    /// Calibrated radar position `(east_m, north_m)`.
+    pub radar_m: [f64; 2],
+    /// LiDAR position `(east_m, north_m)`.
+    pub lidar_m: [f64; 2],
+    /// Residual `e_k`, m.
+    pub residual_m: f64,
+}
+
+/// Every associated pair at θ, in run, segment and time order (the same association as
+/// [`objective`]).
+pub fn pairs(
+    data: &CalibrationData,
+    opts: &CalibrationOptions,
+    theta: &RadarCalibration,
+) -> Vec<Pair> {
+    let pl = placement(opts, theta);
+    let mut sc = Scratch::default();
+    let mut out = Vec::new();
+    for (ri, run) in data.runs.iter().enumerate() {
+        for (si, seg) in run.segments.iter().enumerate() {
+            for f in seg.frames.iter().step_by(opts.frame_stride.max(1)) {
+                sc.radar.clear();
+                radar_at(run, f.t_ns, &pl, &mut sc.radar);
+                let lidar = seg.points.get(f.start..f.end).unwrap_or(&[]);
+                let radar = &sc.radar;
+                associate(radar, lidar, opts.gate_m, &mut sc.assoc, &mut |r, c, d| {
+                    out.push(Pair {
+                        run: ri,
+                        segment: si,
+                        t_ns: f.t_ns,
+                        radar_m: radar[r],
+                        lidar_m: lidar[c],
+                        residual_m: d,
+                    });
+                });
+            }
+        }
+    }
+    out
+}
+
 /// Per-evaluation buffers.
 #[derive(Default)]
 struct Scratch {
@@ -146,9 +196,13 @@ fn segment_terms(
             .count();
         capacity += near.min(lidar.len());
         let residuals = &mut sc.residuals;
-        associate(&sc.radar, lidar, opts.gate_m, &mut sc.assoc, &mut |_, _, d| {
-            residuals.push(d)
-        });
+        associate(
+            &sc.radar,
+            lidar,
+            opts.gate_m,
+            &mut sc.assoc,
+            &mut |_, _, d| residuals.push(d),
+        );
     }
     if let Some(p) = pooled {
         p.extend_from_slice(&sc.residuals);
@@ -171,8 +225,10 @@ fn segment_terms(
         0.0
     };
     let short = s.weight_m * shortage * shortage;
-    let objective =
-        stats.rmse_trimmed_m + w.median_weight * stats.median_m + w.p90_weight * stats.p90_m + short;
+    let objective = stats.rmse_trimmed_m
+        + w.median_weight * stats.median_m
+        + w.p90_weight * stats.p90_m
+        + short;
     SegmentEvaluation {
         kind: seg.kind,
         start_ns: seg.start_ns,
@@ -202,7 +258,11 @@ fn placement(opts: &CalibrationOptions, theta: &RadarCalibration) -> Placement {
 
 /// `J_joint(θ)` (eq. calibration_objective): what the optimisers minimise. Options are used as
 /// given (call [`CalibrationOptions::validate`] first); a zero `frame_stride` counts as 1.
-pub fn objective(data: &CalibrationData, opts: &CalibrationOptions, theta: &RadarCalibration) -> f64 {
+pub fn objective(
+    data: &CalibrationData,
+    opts: &CalibrationOptions,
+    theta: &RadarCalibration,
+) -> f64 {
     let pl = placement(opts, theta);
     let prior = opts.prior.value(theta);
     let mut sc = Scratch::default();

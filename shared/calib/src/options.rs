@@ -244,7 +244,7 @@ pub enum TemporalMatching {
     Interpolated,
 }
 
-/// Everything [`calibrate`](crate::calibrate) and [`objective`](crate::objective) need besides
+/// Everything [`calibrate`](crate::calibrate) and [`objective`](crate::objective()) need besides
 /// the data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -261,7 +261,10 @@ pub struct CalibrationOptions {
     pub max_scan_gap_ns: i64,
     /// Distance from the radar's reported point (the vehicle face toward the radar) to the
     /// vehicle centre the LiDAR reports, metres; each radar object is moved this far away from
-    /// the radar along its reported heading before θ is applied. 0 compares the raw points.
+    /// the radar along its reported heading (radially when it reports none) before θ is
+    /// applied. Default 2.3 m, half of a 4.6 m car (the simulator's lengths are 4.2–5.0 m).
+    /// 0 compares the raw points, as the paper's residual does; the whole offset then ends up
+    /// in Δx (and Δt), since every vehicle in view shows the radar the same face direction.
     pub radar_face_offset_m: f64,
     /// Use every `frame_stride`-th LiDAR frame of each segment (1 = all).
     pub frame_stride: usize,
@@ -288,7 +291,7 @@ impl Default for CalibrationOptions {
             window_ns: 60_000_000,
             temporal: TemporalMatching::NearestExtrapolated,
             max_scan_gap_ns: 250_000_000,
-            radar_face_offset_m: 0.0,
+            radar_face_offset_m: 2.3,
             frame_stride: 1,
             bounds: Bounds::default(),
             residuals: ResidualWeights::default(),

@@ -144,8 +144,7 @@ fn line_search(
     x: &[f64],
     d: &[f64],
     f0: f64,
-    lower: &[f64],
-    upper: &[f64],
+    (lower, upper): (&[f64], &[f64]),
     xtol: f64,
     scratch: &mut [f64],
 ) -> (f64, f64) {
@@ -311,7 +310,7 @@ pub fn minimize(
     if n == 0
         || lower.len() != n
         || upper.len() != n
-        || lower.iter().zip(upper).any(|(l, u)| !(l < u))
+        || !lower.iter().zip(upper).all(|(l, u)| l < u)
     {
         return PowellOutcome {
             x: x0.to_vec(),
@@ -359,8 +358,7 @@ pub fn minimize(
                 &x,
                 d,
                 fval,
-                lower,
-                upper,
+                (lower, upper),
                 opts.xtol / norm,
                 &mut scratch,
             );
@@ -403,8 +401,7 @@ pub fn minimize(
                         &x,
                         &disp,
                         fval,
-                        lower,
-                        upper,
+                        (lower, upper),
                         opts.xtol / norm,
                         &mut scratch,
                     );
@@ -433,9 +430,23 @@ pub fn minimize(
 mod tests {
     use super::*;
 
-    fn run(f: &dyn Fn(&[f64]) -> f64, x0: &[f64], lo: f64, hi: f64, opts: &PowellOptions) -> PowellOutcome {
+    fn run(
+        f: &dyn Fn(&[f64]) -> f64,
+        x0: &[f64],
+        lo: f64,
+        hi: f64,
+        opts: &PowellOptions,
+    ) -> PowellOutcome {
         let n = x0.len();
-        minimize(f, x0, &vec![lo; n], &vec![hi; n], opts, &mut |_| {}, &|| false)
+        minimize(
+            f,
+            x0,
+            &vec![lo; n],
+            &vec![hi; n],
+            opts,
+            &mut |_| {},
+            &|| false,
+        )
     }
 
     fn tight() -> PowellOptions {
@@ -467,7 +478,12 @@ mod tests {
         };
         let out = run(&f, &[4.0, 4.0, -4.0, -4.0], -5.0, 5.0, &tight());
         for (v, want) in out.x.iter().zip(c) {
-            assert!((v - want).abs() < 1e-4, "{:?} after {} evals", out.x, out.evaluations);
+            assert!(
+                (v - want).abs() < 1e-4,
+                "{:?} after {} evals",
+                out.x,
+                out.evaluations
+            );
         }
         assert!(out.converged);
     }
@@ -476,7 +492,11 @@ mod tests {
     fn minimises_rosenbrock() {
         let f = |x: &[f64]| (1.0 - x[0]).powi(2) + 100.0 * (x[1] - x[0] * x[0]).powi(2);
         let out = run(&f, &[-1.2, 1.0], -5.0, 5.0, &tight());
-        assert!((out.x[0] - 1.0).abs() < 1e-4 && (out.x[1] - 1.0).abs() < 1e-4, "{:?}", out);
+        assert!(
+            (out.x[0] - 1.0).abs() < 1e-4 && (out.x[1] - 1.0).abs() < 1e-4,
+            "{:?}",
+            out
+        );
         // 4-D Rosenbrock as well, from a start in the global minimum's basin (it also has a local
         // minimum near (−0.78, 0.61, 0.38, 0.15), which a local method rightly stops in).
         let f4 = |x: &[f64]| {
@@ -507,8 +527,16 @@ mod tests {
             &mut |it| reports.push(it.best_f),
             &|| false,
         );
-        assert!(seen.borrow().iter().flatten().all(|v| (-2.0..=2.0).contains(v)));
-        assert!((out.x[0] - 2.0).abs() < 1e-6 && (out.x[1] - 2.0).abs() < 1e-6, "{out:?}");
+        assert!(
+            seen.borrow()
+                .iter()
+                .flatten()
+                .all(|v| (-2.0..=2.0).contains(v))
+        );
+        assert!(
+            (out.x[0] - 2.0).abs() < 1e-6 && (out.x[1] - 2.0).abs() < 1e-6,
+            "{out:?}"
+        );
         assert!(reports.windows(2).all(|w| w[1] <= w[0]));
         // A start outside the box is clamped in.
         let out = run(&f, &[9.0, -9.0], -2.0, 2.0, &tight());

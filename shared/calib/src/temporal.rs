@@ -6,18 +6,20 @@
 //! (common time base) the radar time is `t_r = t_l − Δt` (θ's `t_cal = t_radar + Δt` solved for
 //! `t_radar`). With scan `a` the last at or before `t_r` and `b` the next one:
 //!
-//! - if `b − a ≤ max_scan_gap_ns`, an object present in both (same radar object id) is
-//!   **interpolated linearly** to `t_r`: this resolves Δt much finer than the 100 ms scan period,
-//!   so the objective varies smoothly with Δt instead of in 100 ms steps;
-//! - an object present only in the **nearer** of the two scans is used when that scan lies
-//!   within `window_ns` of `t_r`, **extrapolated** to `t_r` with the radar's own reported
-//!   velocity (unshifted when the radar reports none). Taking single-scan objects from the
-//!   nearer scan only keeps their number independent of where `t_r` falls between the scans
-//!   (taking both scans' would double the clutter, which has a new id every scan, around
-//!   mid-interval and give the objective a 100 ms ripple in Δt); `window_ns = 0` uses
-//!   interpolated objects only, which drops the clutter entirely;
-//! - when the scans are further apart (a recording gap), the nearer one alone is used under the
-//!   same window rule.
+//! **`NearestExtrapolated` (default).** The nearer of `a` and `b` is used when it lies within
+//! `window_ns` of `t_r`; each of its objects is moved to `t_r` with the velocity the radar
+//! reports for it (unshifted when it reports none). With 10 Hz scans the move is at most 50 ms,
+//! so the velocity noise hardly matters, Δt is resolved continuously, and every object carries
+//! the noise of exactly one measurement whatever Δt is.
+//!
+//! **`Interpolated`.** If `b − a ≤ max_scan_gap_ns`, an object present in both (same radar
+//! object id) is interpolated linearly to `t_r`; an object present only in the nearer scan is
+//! used under the window rule, extrapolated as above (taking both scans' single objects would
+//! double the clutter, which has a new id every scan, around mid-interval). A recording gap
+//! falls back to the nearer scan. Measured on the simulator, interpolation averages two noisy
+//! positions near mid-interval but none at a scan, so the objective dips every 100 ms of Δt
+//! (local minima at ±100 ms nearly as deep as the true one) and the estimate is pulled toward
+//! a mid-interval phase; this is why it is not the default.
 //!
 //! Each position is then moved `radar_face_offset_m` along the object's face-to-centre
 //! direction and calibrated with θ: `p_cal = Rot(ψ)·p + (Δx, Δy)`.
