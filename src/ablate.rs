@@ -71,6 +71,9 @@ pub struct AblateArgs {
     /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// Evaluator settings.
+    #[command(flatten)]
+    pub scoring: crate::experiment::ScoringArgs,
     /// Print the table as JSON instead of text.
     #[arg(long)]
     pub json: bool,
@@ -342,12 +345,13 @@ pub fn ablate(config_dir: &Path, args: &AblateArgs) -> Result<()> {
     if let Some(d) = args.durations.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
         anyhow::bail!("--durations: every duration must be > 0 s, got {d}");
     }
-    let exp = open(
+    let mut exp = open(
         config_dir,
         &args.dataset,
         &[Split::Evaluation],
         args.calibration.as_deref(),
     )?;
+    exp.eval = args.scoring.config()?;
     match args.which {
         Which::Rate => {
             let rows = rate(

@@ -36,6 +36,9 @@ pub struct EvalArgs {
     /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// Evaluator settings.
+    #[command(flatten)]
+    pub scoring: crate::experiment::ScoringArgs,
     /// Print the tables as JSON instead of text.
     #[arg(long)]
     pub json: bool,
@@ -166,12 +169,13 @@ pub fn open(
 pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
     let split = parse_split(&args.split)?;
     let methods = parse_methods(&args.methods)?;
-    let exp = open(
+    let mut exp = open(
         config_dir,
         &args.dataset,
         &[split],
         args.calibration.as_deref(),
     )?;
+    exp.eval = args.scoring.config()?;
     let runs = exp.runs_of(split);
     let stop = stop_flag();
     let per_method = run_methods(&exp, &methods, &args.tune, &runs, &Variant::default(), stop)?;

@@ -122,6 +122,43 @@ pub fn kind_name(k: SegmentKind) -> &'static str {
     }
 }
 
+/// The evaluator's settings on the command line (paper values by default).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ScoringArgs {
+    /// Evaluation gate g_eval, m.
+    #[arg(long, default_value_t = 5.0)]
+    pub eval_gate_m: f64,
+    /// Consecutive missed samples after which the evaluator may acquire another track.
+    #[arg(long, default_value_t = 10)]
+    pub reacquire_after: u32,
+    /// Motion-bin edges on the reference speed, m/s (stationary < a ≤ slow < b ≤ moving).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.3, 2.0])]
+    pub bin_edges_mps: Vec<f64>,
+}
+
+impl ScoringArgs {
+    /// The evaluator configuration, every problem listed at once.
+    pub fn config(&self) -> Result<EvalConfig> {
+        if self.bin_edges_mps.len() != 2 {
+            bail!(
+                "--bin-edges-mps: expected two edges (e.g. 0.3,2.0), got {}",
+                self.bin_edges_mps.len()
+            );
+        }
+        let cfg = EvalConfig {
+            gate_m: self.eval_gate_m,
+            reacquire_after: self.reacquire_after,
+            bin_edges_mps: [
+                self.bin_edges_mps.first().copied().unwrap_or(f64::NAN),
+                self.bin_edges_mps.get(1).copied().unwrap_or(f64::NAN),
+            ],
+        };
+        cfg.validate()
+            .map_err(|e| anyhow::anyhow!("evaluator options: {}", e.join("; ")))?;
+        Ok(cfg)
+    }
+}
+
 /// The calibration file to use: the explicit one, else `<dataset>/calibration.toml`, else the
 /// simulator's `truth/calibration.toml`.
 pub fn find_calibration(dataset: &Path, explicit: Option<&Path>) -> Option<PathBuf> {

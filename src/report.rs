@@ -39,6 +39,9 @@ pub struct ReportArgs {
     /// Use this calibration file instead of estimating θ.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// Evaluator settings.
+    #[command(flatten)]
+    pub scoring: crate::experiment::ScoringArgs,
     /// Sections to run, comma-separated.
     #[arg(
         long,
@@ -48,7 +51,7 @@ pub struct ReportArgs {
     )]
     pub sections: Vec<Section>,
     /// Without the `tune` section: the full-rate and the 1 Hz tune from methods.toml.
-    #[arg(long, value_delimiter = ',', num_args = 2, default_value = "full,1hz")]
+    #[arg(long, value_delimiter = ',', default_value = "full,1hz")]
     pub tunes: Vec<String>,
 }
 
@@ -112,6 +115,12 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
 
     // 1. Calibration.
     let t = Instant::now();
+    if args.tunes.len() != 2 {
+        anyhow::bail!(
+            "--tunes: expected the full-rate and the sparse tune (e.g. full,1hz), got {:?}",
+            args.tunes
+        );
+    }
     let has = |s: Section| args.sections.contains(&s);
     let given = crate::experiment::find_calibration(&args.dataset, args.calibration.as_deref());
     let (theta_path, cal): (Option<PathBuf>, Option<CalibrationReport>) = match given {
@@ -140,6 +149,7 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
         &[Split::Calibration, Split::Evaluation],
         (theta, theta_path.clone()),
     )?;
+    exp.eval = args.scoring.config()?;
 
     // 2. Tuning.
     let t = Instant::now();

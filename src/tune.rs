@@ -44,6 +44,9 @@ pub struct TuneArgs {
     /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// Evaluator settings.
+    #[command(flatten)]
+    pub scoring: crate::experiment::ScoringArgs,
     /// Print every grid point's result as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -305,12 +308,13 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
         }
         None => Grid::default(),
     };
-    let exp = open(
+    let mut exp = open(
         config_dir,
         &args.dataset,
         &[Split::Calibration],
         args.calibration.as_deref(),
     )?;
+    exp.eval = args.scoring.config()?;
     let result = grid_search(&exp, method, &grid, args.lidar_rate)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&result)?);

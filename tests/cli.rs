@@ -19,9 +19,9 @@ fn shipped_configuration_validates() {
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // 4 full-rate tables + 3 at 1 Hz.
+    // 4 full-rate tables + 3 at 1 Hz, for the paper and for the simulator.
     assert!(
-        stdout.contains("2 sensors, 7 method tables resolve"),
+        stdout.contains("2 sensors, 14 method tables resolve"),
         "{stdout}"
     );
 }

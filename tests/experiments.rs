@@ -1,0 +1,253 @@
+//! End to end on a small simulated dataset, through the `roadfuse` binary as a researcher runs
+//! it: the shapes of the paper's findings (Results) hold.
+//!
+//! - overall (`tab:main_results`): LiDAR-only, SEKF and AEKF within 15 % RMSE of one another;
+//!   radar-only at least 2× their RMSE with a far lower match rate;
+//! - refresh rate (`tab:lidar_refresh_rate_ablation`): RMSE rises as the LiDAR rate falls from
+//!   10 to 0.5 Hz;
+//! - occlusion (`tab:lidar_occlusion_ablation`): occlusion windows raise the RMSE inside them
+//!   and lower the match rate;
+//! - `roadfuse report` writes its tables, JSON and figures.
+//!
+//! The methods use the `sim` tunes of `config/methods.toml` (selected by `roadfuse tune` on the
+//! default simulated dataset's calibration split); the dataset here has another seed.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+use serde_json::Value;
+
+fn roadfuse() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_roadfuse"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let out = roadfuse().args(args).output().expect("roadfuse runs");
+    assert!(
+        out.status.success(),
+        "roadfuse {args:?} failed\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// 7 runs (2 calibration, 5 evaluation: 10 evaluation segments), generated once per test binary.
+fn dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        // Inside the target folder, replaced on every run: nothing is left in the temp folder.
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiments-dataset");
+        let _ = std::fs::remove_dir_all(&d);
+        let s = d.to_str().expect("utf-8 temp path");
+        run_ok(&[
+            "sim",
+            "--out",
+            s,
+            "--runs",
+            "7",
+            "--calibration-runs",
+            "2",
+            "--seed",
+            "7",
+        ]);
+        d
+    })
+}
+
+fn json(args: &[&str]) -> Value {
+    let text = run_ok(args);
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{args:?}: not JSON ({e}):\n{text}"))
+}
+
+fn num(v: &Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for k in path {
+        x = &x[*k];
+    }
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path:?} is not a number in {v}"))
+}
+
+#[test]
+fn overall_table_has_the_papers_shape() {
+    let ds = dataset().to_str().expect("utf-8");
+    let v = json(&["eval", "--dataset", ds, "--tune", "sim", "--json"]);
+    let rows = v.as_array().expect("one row per method");
+    let get = |m: &str| {
+        rows.iter()
+            .find(|r| r["method"] == m)
+            .unwrap_or_else(|| panic!("no {m} row"))
+    };
+    let rmse = |m: &str| num(get(m), &["overall", "rmse_mean_m"]);
+    let matched = |m: &str| num(get(m), &["overall", "match_rate_mean"]);
+    let lidar_like = [rmse("lidar"), rmse("sekf"), rmse("aekf")];
+    let lo = lidar_like.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = lidar_like.iter().copied().fold(0.0, f64::max);
+    eprintln!(
+        "RMSE lidar/sekf/aekf/radar {lidar_like:.3?} {:.3}; match {:.3} {:.3} {:.3} {:.3}",
+        rmse("radar"),
+        matched("lidar"),
+        matched("sekf"),
+        matched("aekf"),
+        matched("radar")
+    );
+    assert!(
+        hi <= 1.15 * lo,
+        "LiDAR-only, SEKF and AEKF RMSE must lie within 15 % of one another: {lidar_like:?}"
+    );
+    assert!(
+        rmse("radar") >= 2.0 * hi,
+        "radar-only RMSE {} must be at least twice the others' {hi}",
+        rmse("radar")
+    );
+    let lowest_other = [matched("lidar"), matched("sekf"), matched("aekf")]
+        .into_iter()
+        .fold(1.0, f64::min);
+    assert!(
+        matched("radar") < 0.6 * lowest_other,
+        "radar-only match rate {} must be far below the others' ({lowest_other})",
+        matched("radar")
+    );
+    // By segment: both kinds are reported for every method.
+    for r in rows {
+        for kind in ["approach", "depart"] {
+            assert!(num(r, &["by_segment", kind, "segments"]) >= 1.0);
+        }
+    }
+}
+
+#[test]
+fn rmse_rises_as_the_lidar_rate_falls() {
+    let ds = dataset().to_str().expect("utf-8");
+    let v = json(&[
+        "ablate",
+        "rate",
+        "--dataset",
+        ds,
+        "--tune",
+        "sim",
+        "--sparse-tune",
+        "sim_1hz",
+        "--rates",
+        "10,2,0.5",
+        "--json",
+    ]);
+    let rows = v.as_array().expect("rows");
+    assert_eq!(rows.len(), 3 * 3 * 2, "3 rates × 3 methods × 2 tunes");
+    for m in ["lidar", "sekf", "aekf"] {
+        let at = |hz: f64| {
+            rows.iter()
+                .find(|r| r["method"] == m && r["tune"] == "sim" && num(r, &["rate_hz"]) == hz)
+                .map(|r| num(r, &["rmse_m"]))
+                .unwrap_or_else(|| panic!("no {m} row at {hz} Hz"))
+        };
+        let (a, b, c) = (at(10.0), at(2.0), at(0.5));
+        eprintln!("{m}: 10 Hz {a:.3}, 2 Hz {b:.3}, 0.5 Hz {c:.3}");
+        assert!(a < b && b < c, "{m}: RMSE must rise as the rate falls: {a} {b} {c}");
+    }
+    // The change column is relative to the best row at the same rate, so each rate has a 0.
+    for hz in [10.0, 2.0, 0.5] {
+        let best = rows
+            .iter()
+            .filter(|r| num(r, &["rate_hz"]) == hz)
+            .map(|r| num(r, &["delta_pct"]))
+            .fold(f64::INFINITY, f64::min);
+        assert!(best.abs() < 1e-9, "{hz} Hz: smallest Δ {best}");
+    }
+}
+
+#[test]
+fn occlusion_windows_raise_the_rmse_inside_them() {
+    let ds = dataset().to_str().expect("utf-8");
+    let v = json(&[
+        "ablate",
+        "occlusion",
+        "--dataset",
+        ds,
+        "--tune",
+        "sim",
+        "--durations",
+        "5",
+        "--json",
+    ]);
+    let rows = v.as_array().expect("rows");
+    assert_eq!(rows.len(), 3);
+    for r in rows {
+        let (d_rmse, d_match) = (num(r, &["rmse_delta_m"]), num(r, &["match_delta"]));
+        eprintln!(
+            "{}: RMSE {:.3} (Δ {d_rmse:+.3}), match Δ {d_match:+.3}, {} windows",
+            r["method"],
+            num(r, &["rmse_m"]),
+            r["windows"]
+        );
+        assert!(num(r, &["windows"]) >= 20.0, "3 starts × 10 segments");
+        assert!(d_rmse > 0.0, "{}: occlusion must raise RMSE", r["method"]);
+        assert!(d_match <= 0.0, "{}: occlusion must not raise the match rate", r["method"]);
+    }
+}
+
+#[test]
+fn report_writes_tables_json_and_figures() {
+    let ds = dataset().to_str().expect("utf-8");
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiments-report");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = out.to_str().expect("utf-8");
+    run_ok(&[
+        "report",
+        "--dataset",
+        ds,
+        "--out",
+        o,
+        "--sections",
+        "eval",
+        "--tunes",
+        "sim,sim_1hz",
+    ]);
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    for needle in ["## Overall", "## By segment", "error_clouds.png", "birdseye.png"] {
+        assert!(md.contains(needle), "report.md lacks {needle}:\n{md}");
+    }
+    for f in ["error_clouds.png", "birdseye.png"] {
+        let bytes = std::fs::read(out.join(f)).expect("figure");
+        assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "{f} is a PNG");
+    }
+    let eval: Value =
+        serde_json::from_slice(&std::fs::read(out.join("eval.json")).expect("eval.json"))
+            .expect("JSON");
+    assert_eq!(eval.as_array().map(Vec::len), Some(4));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn calibrate_writes_a_theta_the_radar_driver_reads() {
+    let ds = dataset();
+    let out = ds.join("estimated-calibration.toml");
+    let v = json(&[
+        "calibrate",
+        "--dataset",
+        ds.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--json",
+    ]);
+    let text = std::fs::read_to_string(&out).expect("calibration file written");
+    let file: toml::Value = toml::from_str(&text).expect("TOML");
+    for (key, json_key) in [("dx_m", "dx_m"), ("dy_m", "dy_m"), ("yaw_rad", "yaw_rad")] {
+        let written = file["radar"][key].as_float().expect("float");
+        let reported = num(&v, &["result", "theta", json_key]);
+        assert!((written - reported).abs() <= 1e-12 * reported.abs().max(1.0), "{key}");
+    }
+    // The estimate explains the radar–LiDAR pairs better than no calibration, and lands near the
+    // simulator's truth (2 calibration runs only: looser than the 15-run figures).
+    let j = num(&v, &["result", "objective"]);
+    let j0 = num(&v, &["identity_objective"]);
+    assert!(j < j0, "J at the estimate {j} must beat the identity {j0}");
+    let err = v["error"].as_array().expect("truth is known");
+    let e: Vec<f64> = err.iter().map(|x| x.as_f64().expect("number")).collect();
+    eprintln!("θ error: {:.3} m, {:.3} m, {:.3}°, {:.1} ms", e[0], e[1], e[2], e[3]);
+    assert!(e[0] < 1.0 && e[1] < 1.0 && e[2] < 1.0 && e[3] < 150.0, "{e:?}");
+}
