@@ -12,7 +12,7 @@
 //! - **motion** (`tab:motion_bin_rmse_fulltune`): pooled RMSE per motion bin per LiDAR rate with
 //!   the full-rate tune.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::Result;
 use roadfuse_data::manifest::Split;
@@ -21,7 +21,7 @@ use roadfuse_fusion::config::Method;
 use roadfuse_pipeline::driver::Occlusion;
 use serde::Serialize;
 
-use crate::eval::{open, run_methods, summarize};
+use crate::eval::{run_methods, summarize};
 use crate::experiment::{Experiment, SegmentResult, Variant, parse_methods, stop_flag};
 
 /// The paper's LiDAR rates, Hz (10 Hz is the full rate).
@@ -50,9 +50,9 @@ pub struct AblateArgs {
     /// The experiment.
     #[arg(value_enum)]
     pub which: Which,
-    /// Dataset folder (its evaluation split is used).
-    #[arg(long)]
-    pub dataset: PathBuf,
+    /// The dataset, θ and the evaluator settings.
+    #[command(flatten)]
+    pub data: crate::experiment::DatasetArgs,
     /// Methods, comma-separated.
     #[arg(long, default_value = "lidar,sekf,aekf", value_delimiter = ',')]
     pub methods: Vec<String>,
@@ -68,12 +68,6 @@ pub struct AblateArgs {
     /// Occlusion durations, s.
     #[arg(long, value_delimiter = ',', default_values_t = OCCLUSION_S)]
     pub durations: Vec<f64>,
-    /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
-    #[arg(long)]
-    pub calibration: Option<PathBuf>,
-    /// Evaluator settings.
-    #[command(flatten)]
-    pub scoring: crate::experiment::ScoringArgs,
     /// Print the table as JSON instead of text.
     #[arg(long)]
     pub json: bool,
@@ -339,19 +333,21 @@ pub fn print_motion(rows: &[RateRow], methods: &[Method]) {
 /// Runs `roadfuse ablate`.
 pub fn ablate(config_dir: &Path, args: &AblateArgs) -> Result<()> {
     let methods = parse_methods(&args.methods)?;
-    if let Some(r) = args.rates.iter().find(|r| !(r.is_finite() && **r > 0.0 && **r <= 10.0)) {
+    if let Some(r) = args
+        .rates
+        .iter()
+        .find(|r| !(r.is_finite() && **r > 0.0 && **r <= 10.0))
+    {
         anyhow::bail!("--rates: every rate must be in (0, 10] Hz, got {r}");
     }
-    if let Some(d) = args.durations.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
+    if let Some(d) = args
+        .durations
+        .iter()
+        .find(|d| !(d.is_finite() && **d > 0.0))
+    {
         anyhow::bail!("--durations: every duration must be > 0 s, got {d}");
     }
-    let mut exp = open(
-        config_dir,
-        &args.dataset,
-        &[Split::Evaluation],
-        args.calibration.as_deref(),
-    )?;
-    exp.eval = args.scoring.config()?;
+    let exp = args.data.open(config_dir, &[Split::Evaluation])?;
     match args.which {
         Which::Rate => {
             let rows = rate(

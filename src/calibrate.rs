@@ -87,8 +87,7 @@ pub fn run_calibration(dataset: &Path, seed: Option<u64>) -> Result<CalibrationR
             (e.dt_ns - t.dt_ns).abs() as f64 * 1e-6,
         ]
     });
-    let identity_objective =
-        roadfuse_calib::objective(&data, &opts, &RadarCalibration::default());
+    let identity_objective = roadfuse_calib::objective(&data, &opts, &RadarCalibration::default());
     Ok(CalibrationReport {
         result,
         truth,

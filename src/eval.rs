@@ -3,7 +3,7 @@
 //! the in-process pipeline for each method (see [`crate::experiment`]).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::Result;
@@ -13,17 +13,16 @@ use roadfuse_fusion::config::Method;
 use serde::Serialize;
 
 use crate::experiment::{
-    Experiment, Job, JobOutput, SegmentResult, Variant, find_calibration, kind_name,
-    parse_methods, parse_split, read_calibration, stop_flag,
+    Experiment, Job, JobOutput, SegmentResult, Variant, kind_name, parse_methods, parse_split,
+    stop_flag,
 };
-use crate::load;
 
 /// Options of `roadfuse eval`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct EvalArgs {
-    /// Dataset folder.
-    #[arg(long)]
-    pub dataset: PathBuf,
+    /// The dataset, θ and the evaluator settings.
+    #[command(flatten)]
+    pub data: crate::experiment::DatasetArgs,
     /// Split to evaluate.
     #[arg(long, default_value = "evaluation", value_parser = ["evaluation", "calibration"])]
     pub split: String,
@@ -33,12 +32,6 @@ pub struct EvalArgs {
     /// Parameter tune from methods.toml (`full`, `1hz`, or one written by `roadfuse tune`).
     #[arg(long, default_value = "full")]
     pub tune: String,
-    /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
-    #[arg(long)]
-    pub calibration: Option<PathBuf>,
-    /// Evaluator settings.
-    #[command(flatten)]
-    pub scoring: crate::experiment::ScoringArgs,
     /// Print the tables as JSON instead of text.
     #[arg(long)]
     pub json: bool,
@@ -149,33 +142,11 @@ pub fn print_tables(results: &[MethodResult], gate_m: f64) {
     }
 }
 
-/// Loads a dataset for an experiment command: the configuration, the runs of `splits` and θ.
-pub fn open(
-    config_dir: &Path,
-    dataset: &Path,
-    splits: &[roadfuse_data::manifest::Split],
-    calibration: Option<&Path>,
-) -> Result<Experiment> {
-    let loaded = load(config_dir)?;
-    let theta_path = find_calibration(dataset, calibration);
-    let theta = match &theta_path {
-        Some(p) => read_calibration(p)?,
-        None => Default::default(),
-    };
-    Experiment::load(dataset, loaded, splits, (theta, theta_path))
-}
-
 /// Runs `roadfuse eval`.
 pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
     let split = parse_split(&args.split)?;
     let methods = parse_methods(&args.methods)?;
-    let mut exp = open(
-        config_dir,
-        &args.dataset,
-        &[split],
-        args.calibration.as_deref(),
-    )?;
-    exp.eval = args.scoring.config()?;
+    let exp = args.data.open(config_dir, &[split])?;
     let runs = exp.runs_of(split);
     let stop = stop_flag();
     let per_method = run_methods(&exp, &methods, &args.tune, &runs, &Variant::default(), stop)?;
@@ -192,7 +163,7 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
         "{} {} runs of {}, tune {}, radar calibration {}",
         runs.len(),
         args.split,
-        args.dataset.display(),
+        args.data.dataset.display(),
         args.tune,
         exp.theta
             .1

@@ -122,6 +122,35 @@ pub fn kind_name(k: SegmentKind) -> &'static str {
     }
 }
 
+/// The dataset options every experiment command takes.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DatasetArgs {
+    /// Dataset folder.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Evaluator settings.
+    #[command(flatten)]
+    pub scoring: ScoringArgs,
+}
+
+impl DatasetArgs {
+    /// Loads the configuration, the runs of `splits` and θ, with the evaluator settings.
+    pub fn open(&self, config_dir: &Path, splits: &[Split]) -> Result<Experiment> {
+        let loaded = crate::load(config_dir)?;
+        let theta_path = find_calibration(&self.dataset, self.calibration.as_deref());
+        let theta = match &theta_path {
+            Some(p) => read_calibration(p)?,
+            None => Default::default(),
+        };
+        let mut exp = Experiment::load(&self.dataset, loaded, splits, (theta, theta_path))?;
+        exp.eval = self.scoring.config()?;
+        Ok(exp)
+    }
+}
+
 /// The evaluator's settings on the command line (paper values by default).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ScoringArgs {
@@ -176,9 +205,11 @@ pub fn find_calibration(dataset: &Path, explicit: Option<&Path>) -> Option<PathB
 pub fn read_calibration(path: &Path) -> Result<RadarCalibration> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(CalibrationFile::from_toml(&text, &path.display().to_string())
-        .map_err(anyhow::Error::msg)?
-        .radar)
+    Ok(
+        CalibrationFile::from_toml(&text, &path.display().to_string())
+            .map_err(anyhow::Error::msg)?
+            .radar,
+    )
 }
 
 /// Parses a comma-separated method list.
@@ -340,9 +371,12 @@ impl Experiment {
             }
             let matches = match_segment(
                 &self.eval,
-                samples
-                    .iter()
-                    .map(|r| (*r, tracks.get(&r.t_ns).map_or(empty.as_slice(), Vec::as_slice))),
+                samples.iter().map(|r| {
+                    (
+                        *r,
+                        tracks.get(&r.t_ns).map_or(empty.as_slice(), Vec::as_slice),
+                    )
+                }),
             );
             segments.push(SegmentResult {
                 run: run.name.clone(),

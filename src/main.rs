@@ -357,7 +357,7 @@ fn demo(dir: &Path, args: &DemoArgs) -> Result<()> {
         scene_cfg.lidar.detection_prob * 100.0
     );
     println!(
-        "  the fusion core runs in-process with {}; the process pipeline is not built yet\n",
+        "  the fusion core runs in-process with {} (a load generator: `roadfuse run` is the process pipeline)\n",
         dir.join("methods.toml").display()
     );
     println!(

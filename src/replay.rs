@@ -18,7 +18,7 @@ use roadfuse_data::replay::{
     reference_track, steps,
 };
 use roadfuse_data::sim::ensure_default_scenario;
-use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
+use roadfuse_data::transform::RadarCalibration;
 use roadfuse_fusion::config::{Method, SensorKind};
 use roadfuse_fusion::{SensorBatch, Tracker};
 
@@ -66,32 +66,18 @@ pub fn cache_dir() -> PathBuf {
     PathBuf::from(".roadfuse-cache")
 }
 
-fn load_calibration(path: &Path) -> Result<RadarCalibration> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading calibration {}", path.display()))?;
-    let c = CalibrationFile::from_toml(&text, &path.display().to_string())
-        .map_err(anyhow::Error::msg)?;
-    Ok(c.radar)
-}
-
 /// Where θ comes from, and θ.
 fn calibration(dataset: &Path, explicit: Option<&Path>) -> Result<(String, RadarCalibration)> {
-    if let Some(p) = explicit {
-        return Ok((p.display().to_string(), load_calibration(p)?));
-    }
-    for (p, what) in [
-        (dataset.join("calibration.toml"), "dataset calibration"),
-        (
-            dataset.join("truth").join("calibration.toml"),
-            "the simulator's true θ (roadfuse calibrate is not built yet)",
-        ),
-    ] {
-        if p.is_file() {
-            return Ok((format!("{} ({what})", p.display()), load_calibration(&p)?));
+    match crate::experiment::find_calibration(dataset, explicit) {
+        Some(p) => Ok((
+            p.display().to_string(),
+            crate::experiment::read_calibration(&p)?,
+        )),
+        None => {
+            tracing::warn!("no radar calibration found; using the identity");
+            Ok(("none: identity".into(), RadarCalibration::default()))
         }
     }
-    tracing::warn!("no radar calibration found; using the identity");
-    Ok(("none: identity".into(), RadarCalibration::default()))
 }
 
 #[derive(Default, Clone)]

@@ -30,18 +30,15 @@ use crate::tune::{Grid, TuneResult, grid_search, method_table};
 /// Options of `roadfuse report`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ReportArgs {
-    /// Dataset folder.
-    #[arg(long)]
-    pub dataset: PathBuf,
+    /// The dataset, θ and the evaluator settings.
+    #[command(flatten)]
+    pub data: crate::experiment::DatasetArgs,
     /// Output folder (created).
     #[arg(long)]
     pub out: PathBuf,
     /// Use this calibration file instead of estimating θ.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
-    /// Evaluator settings.
-    #[command(flatten)]
-    pub scoring: crate::experiment::ScoringArgs,
     /// Sections to run, comma-separated.
     #[arg(
         long,
@@ -111,7 +108,7 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut md = String::new();
-    let _ = writeln!(md, "# roadfuse report: {}\n", args.dataset.display());
+    let _ = writeln!(md, "# roadfuse report: {}\n", args.data.dataset.display());
 
     // 1. Calibration.
     let t = Instant::now();
@@ -122,14 +119,15 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
         );
     }
     let has = |s: Section| args.sections.contains(&s);
-    let given = crate::experiment::find_calibration(&args.dataset, args.calibration.as_deref());
+    let given =
+        crate::experiment::find_calibration(&args.data.dataset, args.data.calibration.as_deref());
     let (theta_path, cal): (Option<PathBuf>, Option<CalibrationReport>) = match given {
-        Some(p) if args.calibration.is_some() || !has(Section::Calibrate) => (Some(p), None),
+        Some(p) if args.data.calibration.is_some() || !has(Section::Calibrate) => (Some(p), None),
         None if !has(Section::Calibrate) => (None, None),
         _ => {
-            let r = run_calibration(&args.dataset, None)?;
+            let r = run_calibration(&args.data.dataset, None)?;
             let p = out.join("calibration.toml");
-            std::fs::write(&p, calibration_toml(&r, &args.dataset))
+            std::fs::write(&p, calibration_toml(&r, &args.data.dataset))
                 .with_context(|| format!("writing {}", p.display()))?;
             write_json(out, "calibration", &r)?;
             (Some(p), Some(r))
@@ -144,12 +142,12 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
         None => Default::default(),
     };
     let mut exp = Experiment::load(
-        &args.dataset,
+        &args.data.dataset,
         loaded,
         &[Split::Calibration, Split::Evaluation],
         (theta, theta_path.clone()),
     )?;
-    exp.eval = args.scoring.config()?;
+    exp.eval = args.data.scoring.config()?;
 
     // 2. Tuning.
     let t = Instant::now();
@@ -165,7 +163,7 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
                         continue;
                     }
                     let r = grid_search(&exp, m, &grid, rate)?;
-                    tables.push_str(&method_table(&r, tune, &args.dataset)?);
+                    tables.push_str(&method_table(&r, tune, &args.data.dataset)?);
                     tables.push('\n');
                     if let Some(best) = r.scored.first() {
                         exp.loaded
@@ -192,44 +190,44 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
     let stop = stop_flag();
     let runs = exp.runs_of(Split::Evaluation);
     if has(Section::Eval) {
-    let per = run_methods(&exp, &Method::ALL, &full, &runs, &Variant::default(), stop)?;
-    let results: Vec<MethodResult> = Method::ALL
-        .iter()
-        .zip(&per)
-        .map(|(m, s)| summarize(*m, &full, s))
-        .collect();
-    write_json(out, "eval", &results)?;
-    section_eval(&mut md, &results, &full);
-    let clouds: Vec<ErrorCloud> = Method::ALL
-        .iter()
-        .zip(&per)
-        .zip(&results)
-        .map(|((m, segs), r)| ErrorCloud {
-            title: format!(
-                "{} — RMSE {} m, n = {}",
-                m.name(),
-                fmt(r.overall.pooled.rmse_m, 2),
-                r.overall.pooled.matched
-            ),
-            points_m: segs
-                .iter()
-                .flat_map(|s| s.matches.iter().filter_map(|x| x.track.map(|t| (t.1, t.2))))
-                .collect(),
-        })
-        .collect();
-    roadfuse_plot::error_clouds(out.join("error_clouds.png"), &clouds)?;
-    let _ = writeln!(
-        md,
-        "![Pooled error clouds](error_clouds.png)\n\n*Pooled localisation error (track − reference) per method; dashed circles at 1, 2 and 5 m (the paper's `fig:error_cloud_methods_grid`).*\n"
-    );
-    if let Some(&run) = runs.first() {
-        birdseye(&exp, run, &full, out)?;
+        let per = run_methods(&exp, &Method::ALL, &full, &runs, &Variant::default(), stop)?;
+        let results: Vec<MethodResult> = Method::ALL
+            .iter()
+            .zip(&per)
+            .map(|(m, s)| summarize(*m, &full, s))
+            .collect();
+        write_json(out, "eval", &results)?;
+        section_eval(&mut md, &results, &full);
+        let clouds: Vec<ErrorCloud> = Method::ALL
+            .iter()
+            .zip(&per)
+            .zip(&results)
+            .map(|((m, segs), r)| ErrorCloud {
+                title: format!(
+                    "{} — RMSE {} m, n = {}",
+                    m.name(),
+                    fmt(r.overall.pooled.rmse_m, 2),
+                    r.overall.pooled.matched
+                ),
+                points_m: segs
+                    .iter()
+                    .flat_map(|s| s.matches.iter().filter_map(|x| x.track.map(|t| (t.1, t.2))))
+                    .collect(),
+            })
+            .collect();
+        roadfuse_plot::error_clouds(out.join("error_clouds.png"), &clouds)?;
         let _ = writeln!(
             md,
-            "![Bird's-eye view](birdseye.png)\n\n*Run {}, depart segment, 30 s around its middle, AEKF: the target reference, and the radar and LiDAR detections and confirmed tracks within 12 m of it.*\n",
-            exp.runs[run].name
+            "![Pooled error clouds](error_clouds.png)\n\n*Pooled localisation error (track − reference) per method; dashed circles at 1, 2 and 5 m (the paper's `fig:error_cloud_methods_grid`).*\n"
         );
-    }
+        if let Some(&run) = runs.first() {
+            birdseye(&exp, run, &full, out)?;
+            let _ = writeln!(
+                md,
+                "![Bird's-eye view](birdseye.png)\n\n*Run {}, depart segment, 30 s around its middle, AEKF: the target reference, and the radar and LiDAR detections and confirmed tracks within 12 m of it.*\n",
+                exp.runs[run].name
+            );
+        }
     }
     stage("eval", t);
 
@@ -241,7 +239,11 @@ pub fn report(config_dir: &Path, args: &ReportArgs) -> Result<()> {
         write_json(out, "ablate_rate", &rate_rows)?;
         section_rate(&mut md, &rate_rows);
         rate_plot(&rate_rows, out)?;
-        let motion: Vec<RateRow> = rate_rows.iter().filter(|r| r.tune == full).cloned().collect();
+        let motion: Vec<RateRow> = rate_rows
+            .iter()
+            .filter(|r| r.tune == full)
+            .cloned()
+            .collect();
         write_json(out, "ablate_motion", &motion)?;
         section_motion(&mut md, &motion, &fusion);
     }
@@ -291,7 +293,10 @@ fn section_calibration(md: &mut String, path: Option<&Path>, r: Option<&Calibrat
         r.wall_s,
         path.display()
     );
-    let _ = writeln!(md, "| | Δx [m] | Δy [m] | ψ [°] | Δt [ms] |\n|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "| | Δx [m] | Δy [m] | ψ [°] | Δt [ms] |\n|---|---|---|---|---|"
+    );
     let _ = writeln!(
         md,
         "| estimate | {:+.3} | {:+.3} | {:+.3} | {:+.1} |",

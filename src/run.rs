@@ -163,17 +163,6 @@ pub fn read_counters(path: &Path) -> Result<BTreeMap<String, String>> {
         .collect())
 }
 
-fn calibration(dataset: &Path, explicit: Option<&Path>) -> Option<PathBuf> {
-    explicit.map(Path::to_path_buf).or_else(|| {
-        [
-            dataset.join("calibration.toml"),
-            dataset.join("truth").join("calibration.toml"),
-        ]
-        .into_iter()
-        .find(|p| p.is_file())
-    })
-}
-
 /// The earliest frame stamp of a run over the method's sensors (after calibration), for the
 /// shared real-time anchor.
 fn first_stamp_ns(
@@ -183,13 +172,7 @@ fn first_stamp_ns(
     theta: Option<&Path>,
 ) -> Result<i64> {
     let theta = match theta {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            roadfuse_data::transform::CalibrationFile::from_toml(&text, &p.display().to_string())
-                .map_err(anyhow::Error::msg)?
-                .radar
-        }
+        Some(p) => crate::experiment::read_calibration(p)?,
         None => Default::default(),
     };
     let mut first = i64::MAX;
@@ -258,7 +241,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             .map(|r| r.name.clone())
             .collect(),
     };
-    let theta = calibration(&dataset, args.calibration.as_deref());
+    let theta = crate::experiment::find_calibration(&dataset, args.calibration.as_deref());
     let exe = std::env::current_exe().context("locating the roadfuse binary")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -286,7 +269,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         match &theta {
             None => "none (radar positions and clock uncorrected)".into(),
             Some(p) if p.parent().is_some_and(|d| d.ends_with("truth")) => format!(
-                "{} (the simulator's true θ; roadfuse calibrate is not built yet)",
+                "{} (the simulator's true θ; `roadfuse calibrate` writes the dataset's own)",
                 p.display()
             ),
             Some(p) => p.display().to_string(),

@@ -16,15 +16,15 @@ use roadfuse_data::manifest::Split;
 use roadfuse_fusion::config::{Method, MethodParams, MethodsFile, SensorKind};
 use serde::{Deserialize, Serialize};
 
-use crate::eval::{open, summarize};
+use crate::eval::summarize;
 use crate::experiment::{Experiment, Job, Variant, stop_flag};
 
 /// Options of `roadfuse tune`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TuneArgs {
-    /// Dataset folder (its calibration split is used).
-    #[arg(long)]
-    pub dataset: PathBuf,
+    /// The dataset, θ and the evaluator settings.
+    #[command(flatten)]
+    pub data: crate::experiment::DatasetArgs,
     /// Method to tune.
     #[arg(long)]
     pub method: String,
@@ -41,12 +41,6 @@ pub struct TuneArgs {
     /// Write the method table to this file (default: print it).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
-    #[arg(long)]
-    pub calibration: Option<PathBuf>,
-    /// Evaluator settings.
-    #[command(flatten)]
-    pub scoring: crate::experiment::ScoringArgs,
     /// Print every grid point's result as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -188,7 +182,10 @@ pub fn grid_search(
 ) -> Result<TuneResult> {
     let runs = exp.runs_of(Split::Calibration);
     if runs.is_empty() {
-        bail!("{} has no calibration runs to tune on", exp.dataset.display());
+        bail!(
+            "{} has no calibration runs to tune on",
+            exp.dataset.display()
+        );
     }
     let points = grid.points(method);
     let mut methods = exp.loaded.methods.clone();
@@ -241,7 +238,8 @@ pub fn grid_search(
         .map(|s| s.match_rate)
         .filter(|m| m.is_finite())
         .fold(0.0, f64::max);
-    let eligible = |s: &Scored| s.rmse_m.is_finite() && s.match_rate >= best_match - grid.match_tolerance;
+    let eligible =
+        |s: &Scored| s.rmse_m.is_finite() && s.match_rate >= best_match - grid.match_tolerance;
     scored.sort_by(|a, b| {
         eligible(b)
             .cmp(&eligible(a))
@@ -308,13 +306,7 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
         }
         None => Grid::default(),
     };
-    let mut exp = open(
-        config_dir,
-        &args.dataset,
-        &[Split::Calibration],
-        args.calibration.as_deref(),
-    )?;
-    exp.eval = args.scoring.config()?;
+    let exp = args.data.open(config_dir, &[Split::Calibration])?;
     let result = grid_search(&exp, method, &grid, args.lidar_rate)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&result)?);
@@ -324,7 +316,7 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
         Some(hz) => format!("tuned_{}hz", format!("{hz}").replace('.', "p")),
         None => "tuned".into(),
     });
-    let table = method_table(&result, &name, &args.dataset)?;
+    let table = method_table(&result, &name, &args.data.dataset)?;
     let mut top = String::new();
     let _ = writeln!(
         top,

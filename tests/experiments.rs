@@ -147,7 +147,10 @@ fn rmse_rises_as_the_lidar_rate_falls() {
         };
         let (a, b, c) = (at(10.0), at(2.0), at(0.5));
         eprintln!("{m}: 10 Hz {a:.3}, 2 Hz {b:.3}, 0.5 Hz {c:.3}");
-        assert!(a < b && b < c, "{m}: RMSE must rise as the rate falls: {a} {b} {c}");
+        assert!(
+            a < b && b < c,
+            "{m}: RMSE must rise as the rate falls: {a} {b} {c}"
+        );
     }
     // The change column is relative to the best row at the same rate, so each rate has a 0.
     for hz in [10.0, 2.0, 0.5] {
@@ -186,7 +189,11 @@ fn occlusion_windows_raise_the_rmse_inside_them() {
         );
         assert!(num(r, &["windows"]) >= 20.0, "3 starts × 10 segments");
         assert!(d_rmse > 0.0, "{}: occlusion must raise RMSE", r["method"]);
-        assert!(d_match <= 0.0, "{}: occlusion must not raise the match rate", r["method"]);
+        assert!(
+            d_match <= 0.0,
+            "{}: occlusion must not raise the match rate",
+            r["method"]
+        );
     }
 }
 
@@ -208,7 +215,12 @@ fn report_writes_tables_json_and_figures() {
         "sim,sim_1hz",
     ]);
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
-    for needle in ["## Overall", "## By segment", "error_clouds.png", "birdseye.png"] {
+    for needle in [
+        "## Overall",
+        "## By segment",
+        "error_clouds.png",
+        "birdseye.png",
+    ] {
         assert!(md.contains(needle), "report.md lacks {needle}:\n{md}");
     }
     for f in ["error_clouds.png", "birdseye.png"] {
@@ -239,7 +251,10 @@ fn calibrate_writes_a_theta_the_radar_driver_reads() {
     for (key, json_key) in [("dx_m", "dx_m"), ("dy_m", "dy_m"), ("yaw_rad", "yaw_rad")] {
         let written = file["radar"][key].as_float().expect("float");
         let reported = num(&v, &["result", "theta", json_key]);
-        assert!((written - reported).abs() <= 1e-12 * reported.abs().max(1.0), "{key}");
+        assert!(
+            (written - reported).abs() <= 1e-12 * reported.abs().max(1.0),
+            "{key}"
+        );
     }
     // The estimate explains the radar–LiDAR pairs better than no calibration, and lands near the
     // simulator's truth (2 calibration runs only: looser than the 15-run figures).
@@ -248,6 +263,12 @@ fn calibrate_writes_a_theta_the_radar_driver_reads() {
     assert!(j < j0, "J at the estimate {j} must beat the identity {j0}");
     let err = v["error"].as_array().expect("truth is known");
     let e: Vec<f64> = err.iter().map(|x| x.as_f64().expect("number")).collect();
-    eprintln!("θ error: {:.3} m, {:.3} m, {:.3}°, {:.1} ms", e[0], e[1], e[2], e[3]);
-    assert!(e[0] < 1.0 && e[1] < 1.0 && e[2] < 1.0 && e[3] < 150.0, "{e:?}");
+    eprintln!(
+        "θ error: {:.3} m, {:.3} m, {:.3}°, {:.1} ms",
+        e[0], e[1], e[2], e[3]
+    );
+    assert!(
+        e[0] < 1.0 && e[1] < 1.0 && e[2] < 1.0 && e[3] < 150.0,
+        "{e:?}"
+    );
 }

@@ -82,7 +82,8 @@ impl Associator {
         }
         // A total order on (cost, track id, detection index): an unstable sort is deterministic.
         self.pairs.sort_unstable_by(|a, b| {
-            a.cost.total_cmp(&b.cost)
+            a.cost
+                .total_cmp(&b.cost)
                 .then(a.track_id.cmp(&b.track_id))
                 .then(a.det.cmp(&b.det))
         });
@@ -170,7 +171,13 @@ mod tests {
     #[test]
     fn uncomputable_pairs_are_skipped() {
         let mut a = Associator::with_capacity(2, 2);
-        let got = a.assign(2, |i| i as u64, 2, 5.0, |i, j| (i != j).then_some((1.0, 1.0)));
+        let got = a.assign(
+            2,
+            |i| i as u64,
+            2,
+            5.0,
+            |i, j| (i != j).then_some((1.0, 1.0)),
+        );
         assert_eq!(got.len(), 2);
         assert!(got.iter().all(|p| p.track != p.det));
         assert!(a.det_assigned(0) && a.det_assigned(1));

@@ -396,7 +396,11 @@ fn converged_and_wide(cost: roadfuse_fusion::config::AssociationCost) -> (Tracke
     let radar = [Detection::at(0.0, 0.0), Detection::at(4.0, 0.0)];
     t.step(stamp, &[batch(RADAR, stamp, &radar)]).expect("step");
     stamp += DT_NS;
-    assert_eq!(t.all_tracks().len(), 2, "the far radar detection starts a track");
+    assert_eq!(
+        t.all_tracks().len(),
+        2,
+        "the far radar detection starts a track"
+    );
     let (a, b) = (t.all_tracks()[0].id, t.all_tracks()[1].id);
     t.step(stamp, &[batch(LIDAR, stamp, &[Detection::at(0.3, 0.0)])])
         .expect("step");
@@ -408,11 +412,19 @@ fn likelihood_cost_keeps_the_lidar_detection_on_the_converged_track() {
     use roadfuse_fusion::config::AssociationCost;
     let find = |t: &Tracker, id: u64| *t.all_tracks().iter().find(|x| x.id == id).expect("track");
     let (t, a, b) = converged_and_wide(AssociationCost::Likelihood);
-    assert_eq!(find(&t, a).misses, 0, "the converged track took the detection");
+    assert_eq!(
+        find(&t, a).misses,
+        0,
+        "the converged track took the detection"
+    );
     assert_eq!(find(&t, b).misses, 1, "the wide track coasted");
     assert!((find(&t, b).estimate.x[PX] - 4.0).abs() < 0.5);
     let (t, a, b) = converged_and_wide(AssociationCost::Mahalanobis);
-    assert_eq!(find(&t, a).misses, 1, "by d² alone the wide track outbids it");
+    assert_eq!(
+        find(&t, a).misses,
+        1,
+        "by d² alone the wide track outbids it"
+    );
     assert_eq!(find(&t, b).misses, 0);
     assert!(
         (find(&t, b).estimate.x[PX] - 0.3).abs() < 0.2,

@@ -212,7 +212,11 @@ impl Default for CvOptions {
 
 /// Removes the detections within each window's radius of the target reference (`(t_ns, east_m,
 /// north_m)`, see [`reference_track`]) from the frames stamped inside the window.
-pub fn occlude(frames: &mut [SensorFrame], occlusions: &[Occlusion], reference: &[(i64, f64, f64)]) {
+pub fn occlude(
+    frames: &mut [SensorFrame],
+    occlusions: &[Occlusion],
+    reference: &[(i64, f64, f64)],
+) {
     for f in frames {
         let Some(o) = occlusions
             .iter()

@@ -376,7 +376,8 @@ impl SimConfig {
         pos("lidar.sigma_m", self.lidar.sigma_m);
         pos("gnss.sigma_m", self.gnss.sigma_m);
         pos("route.following_gap_m", self.route.following_gap_m);
-        if !(self.lidar.centre_bias_m.is_finite() && (0.0..=5.0).contains(&self.lidar.centre_bias_m))
+        if !(self.lidar.centre_bias_m.is_finite()
+            && (0.0..=5.0).contains(&self.lidar.centre_bias_m))
         {
             p.push(format!(
                 "lidar.centre_bias_m: must be in [0, 5] m, got {}",
