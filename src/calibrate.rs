@@ -158,6 +158,10 @@ pub fn print_report(r: &CalibrationReport) {
 /// Runs `roadfuse calibrate`.
 pub fn run(args: &CalibrateArgs) -> Result<()> {
     let r = run_calibration(&args.dataset, args.seed)?;
+    if r.result.interrupted {
+        print_report(&r);
+        anyhow::bail!("interrupted: the best θ so far is printed above and was not written");
+    }
     let out = args
         .out
         .clone()

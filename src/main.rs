@@ -197,6 +197,19 @@ fn main() -> Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
+    if matches!(
+        cli.command,
+        Some(
+            Command::Eval(_)
+                | Command::Ablate(_)
+                | Command::Tune(_)
+                | Command::Calibrate(_)
+                | Command::Report(_)
+        )
+    ) {
+        // Experiments stop cleanly on Ctrl-C: install the handler before any work starts.
+        experiment::stop_flag();
+    }
     match cli.command {
         None => run::run(&cli.config_dir, &run::RunArgs::default_job()),
         Some(Command::Run(args)) => run::run(&cli.config_dir, &args),

@@ -272,3 +272,47 @@ fn calibrate_writes_a_theta_the_radar_driver_reads() {
         "{e:?}"
     );
 }
+
+#[test]
+fn ctrl_c_stops_a_long_experiment_cleanly() {
+    let ds = dataset().to_str().expect("utf-8");
+    let child = roadfuse()
+        .args([
+            "ablate",
+            "occlusion",
+            "--dataset",
+            ds,
+            "--tune",
+            "sim",
+            "--json",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("starts");
+    // Let it load the dataset and start its jobs, then interrupt it as a terminal would.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let pid = libc::pid_t::try_from(child.id()).expect("pid fits");
+    // SAFETY: sending a signal to a child process we started and still own.
+    let rc = unsafe { libc::kill(pid, libc::SIGINT) };
+    assert_eq!(rc, 0, "SIGINT delivered");
+    let started = std::time::Instant::now();
+    let out = child.wait_with_output().expect("exits");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "an interrupted experiment does not report success"
+    );
+    assert!(
+        stderr.contains("interrupted"),
+        "says why it stopped:\n{stderr}"
+    );
+    assert!(
+        out.stdout.is_empty(),
+        "no partial table is printed as if complete"
+    );
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(30),
+        "stops after the jobs in flight, not after the whole experiment"
+    );
+}
