@@ -75,6 +75,18 @@ const PAPER_OVERALL: [(&str, f64, f64, f64, f64); 4] = [
     ("aekf", 0.81, 0.29, 0.73, 0.984),
 ];
 
+/// The paper's by-segment table (`tab:segment_results`): RMSE, std, MAE, match rate.
+const PAPER_SEGMENT: [(&str, &str, f64, f64, f64, f64); 8] = [
+    ("lidar", "approach", 0.90, 0.36, 0.82, 0.969),
+    ("lidar", "depart", 0.78, 0.23, 0.67, 0.995),
+    ("radar", "approach", 2.93, 0.57, 2.76, 0.379),
+    ("radar", "depart", 3.61, 0.56, 3.48, 0.067),
+    ("sekf", "approach", 0.92, 0.37, 0.82, 0.969),
+    ("sekf", "depart", 0.78, 0.19, 0.66, 0.994),
+    ("aekf", "approach", 0.90, 0.36, 0.82, 0.969),
+    ("aekf", "depart", 0.73, 0.20, 0.65, 0.997),
+];
+
 /// Wall time of each stage.
 #[derive(Debug, Default, Serialize)]
 struct Timing {
@@ -391,19 +403,28 @@ fn section_eval(md: &mut String, results: &[MethodResult], tune: &str) {
     }
     let _ = writeln!(
         md,
-        "\n## By segment (`tab:segment_results`)\n\n| method | segment | segments | RMSE [m] (std) | MAE [m] | match rate |\n|---|---|---|---|---|---|"
+        "\n## By segment (`tab:segment_results`)\n\nPaper values in brackets.\n\n| method | segment | segments | RMSE [m] (std) | MAE [m] | match rate |\n|---|---|---|---|---|---|"
     );
     for r in results {
         for (kind, a) in &r.by_segment {
+            let paper = PAPER_SEGMENT
+                .iter()
+                .find(|p| p.0 == r.method && p.1 == kind);
+            let b = |f: &dyn Fn(&(&str, &str, f64, f64, f64, f64)) -> String| {
+                paper.map_or(String::new(), |p| format!(" [{}]", f(p)))
+            };
             let _ = writeln!(
                 md,
-                "| {} | {kind} | {} | {} ({}) | {} | {} |",
+                "| {} | {kind} | {} | {} ({}){} | {}{} | {}{} |",
                 r.method,
                 a.segments,
                 fmt(a.rmse_mean_m, 2),
                 fmt(a.rmse_std_m, 2),
+                b(&|p| format!("{:.2} ({:.2})", p.2, p.3)),
                 fmt(a.mae_mean_m, 2),
-                fmt(a.match_rate_mean, 3)
+                b(&|p| format!("{:.2}", p.4)),
+                fmt(a.match_rate_mean, 3),
+                b(&|p| format!("{:.3}", p.5))
             );
         }
     }
