@@ -291,12 +291,13 @@ impl Tracker {
         } = self;
         let live = &tracks[first_track..];
         let cost = cfg.association.cost;
+        let mut memo = LnDetMemo::new();
         let assigned = assoc.assign(
             live.len(),
             |i| live[i].id,
             cand.len(),
             cfg.gate,
-            |i, j| gate_cost(&live[i].estimate, &cand[j], cost),
+            |i, j| memo.cost(i, &live[i].estimate, &cand[j], cost),
         );
         for a in assigned {
             let ti = first_track + a.track as usize;
@@ -336,12 +337,13 @@ impl Tracker {
                 ..
             } = self;
             let cost = cfg.association.cost;
+            let mut memo = LnDetMemo::new();
             let assigned = assoc.assign(
                 n_existing,
                 |i| tracks[i].id,
                 cand.len(),
                 cfg.gate,
-                |i, j| gate_cost(&tracks[i].estimate, &cand[j], cost),
+                |i, j| memo.cost(i, &tracks[i].estimate, &cand[j], cost),
             );
             for a in assigned {
                 let c = &cand[a.det as usize];
@@ -431,6 +433,7 @@ impl Candidate {
 /// `d² = νᵀS⁻¹ν` of a candidate against a track estimate, with the 2×2 inverse written out
 /// (`S = [[a, b], [b, d]]`, `S⁻¹ = [[d, −b], [−b, a]] / det`), and `det S`; `None` if `S` is
 /// not positive-definite.
+#[inline(always)]
 fn gate_d2_det(e: &Estimate, c: &Candidate) -> Option<(f64, f64)> {
     let (nx, ny) = (c.z[0] - e.x[0], c.z[1] - e.x[1]);
     let a = e.p[(0, 0)] + c.r[(0, 0)];
@@ -440,8 +443,52 @@ fn gate_d2_det(e: &Estimate, c: &Candidate) -> Option<(f64, f64)> {
     (det > 0.0 && a > 0.0).then(|| ((d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det, det))
 }
 
-/// `(d², assignment cost)` of a candidate against a track estimate. This is the innermost loop
-/// of the association.
+/// [`gate_cost`] for the association loop, which visits the detections of one track in turn:
+/// `ln det S` depends only on the track's `P` and the detection's `R`, and one sensor's
+/// detections share `R` unless they carry their own covariance, so the logarithm is taken once
+/// per track and `R` instead of once per pair (the same value, bit for bit). This is the
+/// innermost loop of the association.
+struct LnDetMemo {
+    track: usize,
+    r: Matrix2<f64>,
+    ln_det: f64,
+}
+
+impl LnDetMemo {
+    fn new() -> Self {
+        Self {
+            track: usize::MAX,
+            r: Matrix2::zeros(),
+            ln_det: 0.0,
+        }
+    }
+
+    #[inline(always)]
+    fn cost(
+        &mut self,
+        track: usize,
+        e: &Estimate,
+        c: &Candidate,
+        cost: AssociationCost,
+    ) -> Option<(f64, f64)> {
+        let (d2, det) = gate_d2_det(e, c)?;
+        Some(match cost {
+            AssociationCost::Mahalanobis => (d2, d2),
+            AssociationCost::Likelihood => {
+                if self.track != track || self.r != c.r {
+                    self.track = track;
+                    self.r = c.r;
+                    self.ln_det = det.ln();
+                }
+                (d2, d2 + self.ln_det)
+            }
+        })
+    }
+}
+
+/// `(d², assignment cost)` of a candidate against a track estimate (the reference for
+/// [`LnDetMemo`]).
+#[cfg(test)]
 fn gate_cost(e: &Estimate, c: &Candidate, cost: AssociationCost) -> Option<(f64, f64)> {
     gate_d2_det(e, c).map(|(d2, det)| match cost {
         AssociationCost::Mahalanobis => (d2, d2),
@@ -484,6 +531,18 @@ mod tests {
             let (_, likelihood) = gate_cost(&e, &c, AssociationCost::Likelihood).expect("regular");
             assert_eq!(mahalanobis, d2);
             assert!((likelihood - (d2 + s.determinant().ln())).abs() < 1e-12);
+            // The memo gives the same values, bit for bit, however it is reused.
+            let mut memo = LnDetMemo::new();
+            for _ in 0..2 {
+                assert_eq!(
+                    memo.cost(3, &e, &c, AssociationCost::Likelihood),
+                    Some((d2, likelihood))
+                );
+            }
+            assert_eq!(
+                memo.cost(4, &e, &c, AssociationCost::Mahalanobis),
+                Some((d2, d2))
+            );
         }
         let singular = Estimate {
             x: e.x,
