@@ -116,6 +116,33 @@ fn recovers_the_simulators_theta_from_two_calibration_runs() {
 }
 
 #[test]
+fn recovers_theta_on_the_default_datasets_calibration_split() {
+    // The simulator's defaults as shipped, and the calibration split of the default dataset
+    // (`roadfuse sim`: 5 calibration runs, seed 1).
+    let dir = tempfile::tempdir().expect("temporary folder");
+    let opts = SimOptions {
+        runs: 5,
+        calibration_runs: 5,
+        seed: 1,
+    };
+    if let Err(e) = generate(&SimConfig::default(), dir.path(), &opts, 2, &mut |_, _| {}) {
+        panic!("simulation failed: {e}");
+    }
+    let truth = truth_of(dir.path());
+    let data = match load_calibration_data(dir.path(), &LoadOptions::default()) {
+        Ok(d) => d,
+        Err(e) => panic!("load failed: {e}"),
+    };
+    let t1 = Instant::now();
+    let r = match calibrate(&data, &CalibrationOptions::default(), &|_| {}, &|| false) {
+        Ok(r) => r,
+        Err(e) => panic!("calibrate failed: {e}"),
+    };
+    report("default dataset", &r, &truth, t1.elapsed().as_secs_f64());
+    assert_close(&r.theta, &truth);
+}
+
+#[test]
 #[ignore = "needs a dataset folder: ROADFUSE_CALIB_DATASET or /tmp/sim15"]
 fn calibrates_a_dataset_folder() {
     let dir = std::env::var("ROADFUSE_CALIB_DATASET").unwrap_or_else(|_| "/tmp/sim15".to_owned());
