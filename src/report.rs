@@ -75,8 +75,11 @@ const PAPER_OVERALL: [(&str, f64, f64, f64, f64); 4] = [
     ("aekf", 0.81, 0.29, 0.73, 0.984),
 ];
 
-/// The paper's by-segment table (`tab:segment_results`): RMSE, std, MAE, match rate.
-const PAPER_SEGMENT: [(&str, &str, f64, f64, f64, f64); 8] = [
+/// One row of the paper's by-segment table: method, segment, RMSE, std, MAE, match rate.
+type PaperSegmentRow = (&'static str, &'static str, f64, f64, f64, f64);
+
+/// The paper's by-segment table (`tab:segment_results`).
+const PAPER_SEGMENT: [PaperSegmentRow; 8] = [
     ("lidar", "approach", 0.90, 0.36, 0.82, 0.969),
     ("lidar", "depart", 0.78, 0.23, 0.67, 0.995),
     ("radar", "approach", 2.93, 0.57, 2.76, 0.379),
@@ -410,7 +413,7 @@ fn section_eval(md: &mut String, results: &[MethodResult], tune: &str) {
             let paper = PAPER_SEGMENT
                 .iter()
                 .find(|p| p.0 == r.method && p.1 == kind);
-            let b = |f: &dyn Fn(&(&str, &str, f64, f64, f64, f64)) -> String| {
+            let b = |f: &dyn Fn(&PaperSegmentRow) -> String| {
                 paper.map_or(String::new(), |p| format!(" [{}]", f(p)))
             };
             let _ = writeln!(
