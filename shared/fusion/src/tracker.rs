@@ -443,8 +443,8 @@ fn gate_d2_det(e: &Estimate, c: &Candidate) -> Option<(f64, f64)> {
     (det > 0.0 && a > 0.0).then(|| ((d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det, det))
 }
 
-/// [`gate_cost`] for the association loop, which visits the detections of one track in turn:
-/// `ln det S` depends only on the track's `P` and the detection's `R`, and one sensor's
+/// `(d², assignment cost)` for the association loop, which visits the detections of one track
+/// in turn: `ln det S` depends only on the track's `P` and the detection's `R`, and one sensor's
 /// detections share `R` unless they carry their own covariance, so the logarithm is taken once
 /// per track and `R` instead of once per pair (the same value, bit for bit). This is the
 /// innermost loop of the association.
