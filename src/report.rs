@@ -36,9 +36,6 @@ pub struct ReportArgs {
     /// Output folder (created).
     #[arg(long)]
     pub out: PathBuf,
-    /// Use this calibration file instead of estimating θ.
-    #[arg(long)]
-    pub calibration: Option<PathBuf>,
     /// Sections to run, comma-separated.
     #[arg(
         long,
