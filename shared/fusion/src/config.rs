@@ -288,11 +288,23 @@ pub enum AssociationCost {
 }
 
 /// Association options (`[association]`).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AssociationOptions {
     /// The assignment order of the gated pairs.
     pub cost: AssociationCost,
+    /// Spatial gating (a grid lookup; the same assignments as brute force) is used from this
+    /// many track × detection pairs per batch on; 0 always, a huge value never.
+    pub spatial_min_pairs: usize,
+}
+
+impl Default for AssociationOptions {
+    fn default() -> Self {
+        Self {
+            cost: AssociationCost::default(),
+            spatial_min_pairs: 4096,
+        }
+    }
 }
 
 /// The tracker document.

@@ -290,15 +290,7 @@ impl Tracker {
             ..
         } = self;
         let live = &tracks[first_track..];
-        let cost = cfg.association.cost;
-        let mut memo = LnDetMemo::new();
-        let assigned = assoc.assign(
-            live.len(),
-            |i| live[i].id,
-            cand.len(),
-            cfg.gate,
-            |i, j| memo.cost(i, &live[i].estimate, &cand[j], cost),
-        );
+        let assigned = gated_assign(assoc, live, cand, cfg);
         for a in assigned {
             let ti = first_track + a.track as usize;
             let c = &cand[a.det as usize];
@@ -336,15 +328,7 @@ impl Tracker {
                 stats,
                 ..
             } = self;
-            let cost = cfg.association.cost;
-            let mut memo = LnDetMemo::new();
-            let assigned = assoc.assign(
-                n_existing,
-                |i| tracks[i].id,
-                cand.len(),
-                cfg.gate,
-                |i, j| memo.cost(i, &tracks[i].estimate, &cand[j], cost),
-            );
+            let assigned = gated_assign(assoc, &tracks[..n_existing], cand, cfg);
             for a in assigned {
                 let c = &cand[a.det as usize];
                 if slots[a.track as usize].info.add(&c.z, &c.r).is_err() {
@@ -428,6 +412,49 @@ impl Candidate {
             det,
         }
     }
+}
+
+/// Gates and assigns `cand` against `tracks` (paper, "Measurement-to-Track Association"): by
+/// brute force for small problems, with spatial gating (identical assignments, see
+/// [`crate::association`]) once tracks × detections reaches `association.spatial_min_pairs`.
+fn gated_assign<'a>(
+    assoc: &'a mut Associator,
+    tracks: &[Track],
+    cand: &[Candidate],
+    cfg: &TrackerConfig,
+) -> &'a [crate::association::Assignment] {
+    let cost = cfg.association.cost;
+    let mut memo = LnDetMemo::new();
+    let d2 = |i: usize, j: usize| memo.cost(i, &tracks[i].estimate, &cand[j], cost);
+    if tracks.len().saturating_mul(cand.len()) < cfg.association.spatial_min_pairs {
+        return assoc.assign(tracks.len(), |i| tracks[i].id, cand.len(), cfg.gate, d2);
+    }
+    let r_max = cand
+        .iter()
+        .map(|c| lambda_max_2x2(c.r[(0, 0)], c.r[(0, 1)], c.r[(1, 1)]))
+        .fold(0.0, f64::max);
+    assoc.assign_spatial(
+        tracks.len(),
+        |i| tracks[i].id,
+        |i| {
+            let e = &tracks[i].estimate;
+            (
+                e.x[0],
+                e.x[1],
+                lambda_max_2x2(e.p[(0, 0)], e.p[(0, 1)], e.p[(1, 1)]),
+            )
+        },
+        cand.len(),
+        |j| (cand[j].z[0], cand[j].z[1]),
+        r_max,
+        cfg.gate,
+        d2,
+    )
+}
+
+/// Largest eigenvalue of the symmetric 2×2 matrix `[[a, b], [b, d]]`.
+fn lambda_max_2x2(a: f64, b: f64, d: f64) -> f64 {
+    0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
 }
 
 /// `d² = νᵀS⁻¹ν` of a candidate against a track estimate, with the 2×2 inverse written out

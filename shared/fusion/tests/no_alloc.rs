@@ -92,9 +92,14 @@ fn steady_state_steps_allocate_nothing() {
     const WARMUP: usize = 100;
     const MEASURED: usize = 1000;
     let data = frames(WARMUP + MEASURED);
-    for method in [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar] {
-        let mut tracker =
-            Tracker::new(bundled::tracker_config(method, "full").expect("valid")).expect("valid");
+    // Each method with brute-force association and with spatial gating on every batch.
+    for (method, spatial) in [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
+        .into_iter()
+        .flat_map(|m| [(m, false), (m, true)])
+    {
+        let mut cfg = bundled::tracker_config(method, "full").expect("valid");
+        cfg.association.spatial_min_pairs = if spatial { 0 } else { usize::MAX };
+        let mut tracker = Tracker::new(cfg).expect("valid");
         let run = |tracker: &mut Tracker, range: std::ops::Range<usize>| {
             let mut confirmed = 0usize;
             for (stamp, r, l) in &data[range] {
@@ -127,7 +132,7 @@ fn steady_state_steps_allocate_nothing() {
         );
         assert_eq!(
             allocs, 0,
-            "{method}: {allocs} allocations in {MEASURED} steps"
+            "{method} (spatial gating {spatial}): {allocs} allocations in {MEASURED} steps"
         );
     }
 }

@@ -431,3 +431,32 @@ fn likelihood_cost_keeps_the_lidar_detection_on_the_converged_track() {
         "and jumps onto the detection"
     );
 }
+
+/// Spatial gating changes how the gated pairs are found, never which: a busy synthetic scene
+/// tracked with the grid on every batch and with brute force gives bit-identical tracks at every
+/// step, for both policies.
+#[test]
+fn spatial_gating_tracks_bit_identically_to_brute_force() {
+    for method in [Method::Sekf, Method::Aekf] {
+        let mut brute_cfg = cfg(method);
+        brute_cfg.association.spatial_min_pairs = usize::MAX;
+        let mut grid_cfg = cfg(method);
+        grid_cfg.association.spatial_min_pairs = 0;
+        let (mut brute, mut grid) = (
+            Tracker::new(brute_cfg).expect("valid"),
+            Tracker::new(grid_cfg).expect("valid"),
+        );
+        let mut scene = Scene::new(SceneConfig::paper_like(96, 5));
+        let (mut r, mut l) = (Vec::new(), Vec::new());
+        for _ in 0..150 {
+            r.clear();
+            l.clear();
+            let stamp = scene.observe_and_advance(&mut r, &mut l);
+            let batches = [batch(RADAR, stamp, &r), batch(LIDAR, stamp, &l)];
+            let a = brute.step(stamp, &batches).expect("step").to_vec();
+            let b = grid.step(stamp, &batches).expect("step").to_vec();
+            assert_eq!(a, b, "{method} at {stamp}");
+        }
+        assert!(brute.confirmed().len() >= 80, "the scene is busy");
+    }
+}
