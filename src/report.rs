@@ -600,11 +600,23 @@ fn birdseye(exp: &Experiment, run: usize, tune: &str, out: &Path) -> Result<()> 
     };
     let radar_name = exp.sensor_name(SensorKind::Radar);
     let lidar_name = exp.sensor_name(SensorKind::Lidar);
-    let mut tracks: std::collections::BTreeMap<u64, Vec<(f64, f64)>> = Default::default();
+    // Per track: its points near the reference, as one line per stretch of consecutive steps
+    // (the plot gives one id one colour), so no segment is drawn across a gap.
+    let step_ns = roadfuse_runtime::scheduler::SchedulerConfig::default().step_ns;
+    let mut tracks: Vec<(u64, Vec<(f64, f64)>)> = Vec::new();
+    let mut open: std::collections::BTreeMap<u64, (i64, usize)> = Default::default();
     if let Some(tr) = &o.tracks {
         for (&t, pts) in tr.range(t0..=t1) {
             for p in pts.iter().filter(|p| near_ref(t, p.x_m, p.y_m)) {
-                tracks.entry(p.id).or_default().push((p.x_m, p.y_m));
+                let line = match open.get(&p.id) {
+                    Some(&(last, k)) if t - last <= step_ns => k,
+                    _ => {
+                        tracks.push((p.id, Vec::new()));
+                        tracks.len() - 1
+                    }
+                };
+                open.insert(p.id, (t, line));
+                tracks[line].1.push((p.x_m, p.y_m));
             }
         }
     }
@@ -621,7 +633,7 @@ fn birdseye(exp: &Experiment, run: usize, tune: &str, out: &Path) -> Result<()> 
                 (radar_name, near(&data.radar)),
                 (lidar_name, near(&data.lidar)),
             ],
-            tracks: tracks.into_iter().collect(),
+            tracks,
         },
     )?;
     Ok(())

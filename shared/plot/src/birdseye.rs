@@ -172,7 +172,7 @@ fn draw(cv: &Canvas<'_>, view: &BirdsEye) -> Result<(), Fail> {
                 Some(&cv.pen(color.to_rgba(), 1.5)),
             )?;
         }
-        if view.tracks.len() <= MAX_LABELLED_TRACKS
+        if ids.len() <= MAX_LABELLED_TRACKS
             && let Some(last) = pts.iter().rev().find(|p| finite(p))
         {
             let q = frame.to_px(*last);
@@ -189,10 +189,11 @@ fn draw(cv: &Canvas<'_>, view: &BirdsEye) -> Result<(), Fail> {
             )?;
         }
     }
-    match view.tracks.len() {
+    // Entries of one id (a track drawn in several stretches) are one track in the legend.
+    match ids.len() {
         0 => {}
         n if n <= MAX_LISTED_TRACKS => {
-            for (id, _) in &view.tracks {
+            for id in &ids {
                 entries.push(Entry {
                     label: format!("track #{id}"),
                     color: color_of(*id),
