@@ -297,34 +297,23 @@ mod tests {
         n_dets: usize,
     ) -> (Vec<(f64, f64, [f64; 3])>, Vec<(f64, f64, [f64; 3])>) {
         let mut rng = crate::synthetic::SplitMix64::new(seed);
-        let spd = |scale: f64, rng: &mut crate::synthetic::SplitMix64| {
+        // A point in a 200 m × 30 m road patch with an SPD covariance of the given scale.
+        let point = |scale: f64, rng: &mut crate::synthetic::SplitMix64| {
+            let (x, y) = (200.0 * rng.uniform(), 30.0 * rng.uniform());
             let (a, d) = (
                 scale * (0.05 + rng.uniform()),
                 scale * (0.05 + rng.uniform()),
             );
             let b = (rng.uniform() - 0.5) * (a * d).sqrt();
-            [a, b, d]
+            (x, y, [a, b, d])
         };
+        // Every fifth track is wide (a radar-born or coasting track); every other detection has
+        // the radar's R (σ 9 m), the rest the LiDAR's.
         let tracks = (0..n_tracks)
-            .map(|k| {
-                // Every fifth track is wide (a radar-born or coasting track).
-                let scale = if k % 5 == 0 { 80.0 } else { 0.3 };
-                (
-                    200.0 * rng.uniform(),
-                    30.0 * rng.uniform(),
-                    spd(scale, &mut rng),
-                )
-            })
+            .map(|k| point(if k % 5 == 0 { 80.0 } else { 0.3 }, &mut rng))
             .collect();
         let dets = (0..n_dets)
-            .map(|k| {
-                let scale = if k % 2 == 0 { 0.25 } else { 81.0 };
-                (
-                    200.0 * rng.uniform(),
-                    30.0 * rng.uniform(),
-                    spd(scale, &mut rng),
-                )
-            })
+            .map(|k| point(if k % 2 == 0 { 0.25 } else { 81.0 }, &mut rng))
             .collect();
         (tracks, dets)
     }
