@@ -76,23 +76,11 @@ impl Associator {
         gate: f64,
         mut d2: impl FnMut(usize, usize) -> Option<(f64, f64)>,
     ) -> &[Assignment] {
-        debug_assert!(n_tracks <= self.track_taken.len() && n_dets <= self.det_taken.len());
-        self.pairs.clear();
-        self.assigned.clear();
-        self.track_taken[..n_tracks].fill(false);
-        self.det_taken[..n_dets].fill(false);
+        self.begin(n_tracks, n_dets);
         for i in 0..n_tracks {
             let id = track_id(i);
             for j in 0..n_dets {
-                if let Some((d, cost)) = d2(i, j).filter(|(d, _)| *d <= gate) {
-                    self.pairs.push(Assignment {
-                        d2: d,
-                        cost,
-                        track_id: id,
-                        track: i as u32,
-                        det: j as u32,
-                    });
-                }
+                push_gated(&mut self.pairs, gate, id, i, j, d2(i, j));
             }
         }
         self.finish()
@@ -115,11 +103,7 @@ impl Associator {
         gate: f64,
         mut d2: impl FnMut(usize, usize) -> Option<(f64, f64)>,
     ) -> &[Assignment] {
-        debug_assert!(n_tracks <= self.track_taken.len() && n_dets <= self.det_taken.len());
-        self.pairs.clear();
-        self.assigned.clear();
-        self.track_taken[..n_tracks].fill(false);
-        self.det_taken[..n_dets].fill(false);
+        self.begin(n_tracks, n_dets);
         // Gate radius of a track, inflated a little against rounding (the bound must hold).
         let radius = |lambda_p: f64| (gate * (lambda_p + r_max)).sqrt() * (1.0 + 1e-9) + 1e-9;
         self.radii.clear();
@@ -152,35 +136,33 @@ impl Associator {
             let r = radius(lambda_p);
             let (x0, x1, y0, y1) = (key(x - r), key(x + r), key(y - r), key(y + r));
             let span = (x1 - x0 + 1).saturating_mul(y1 - y0 + 1);
-            let mut visit = |j: u32, pairs: &mut Vec<Assignment>| {
-                if let Some((d, cost)) = d2(i, j as usize).filter(|(d, _)| *d <= gate) {
-                    pairs.push(Assignment {
-                        d2: d,
-                        cost,
-                        track_id: id,
-                        track: i as u32,
-                        det: j,
-                    });
-                }
-            };
             if !(r.is_finite() && x.is_finite() && y.is_finite()) || span > self.cells.len() as i64
             {
                 // Unbounded, or more cells than detections: every detection.
                 for j in 0..n_dets {
-                    visit(j as u32, &mut self.pairs);
+                    push_gated(&mut self.pairs, gate, id, i, j, d2(i, j));
                 }
                 continue;
             }
             for cx in x0..=x1 {
                 let lo = self.cells.partition_point(|c| (c.0, c.1) < (cx, y0));
                 let hi = self.cells.partition_point(|c| (c.0, c.1) <= (cx, y1));
-                for k in lo..hi {
-                    let j = self.cells[k].2;
-                    visit(j, &mut self.pairs);
+                for &(_, _, j) in &self.cells[lo..hi] {
+                    let j = j as usize;
+                    push_gated(&mut self.pairs, gate, id, i, j, d2(i, j));
                 }
             }
         }
         self.finish()
+    }
+
+    /// Clears the buffers for a pass over `n_tracks` × `n_dets`.
+    fn begin(&mut self, n_tracks: usize, n_dets: usize) {
+        debug_assert!(n_tracks <= self.track_taken.len() && n_dets <= self.det_taken.len());
+        self.pairs.clear();
+        self.assigned.clear();
+        self.track_taken[..n_tracks].fill(false);
+        self.det_taken[..n_dets].fill(false);
     }
 
     /// Sorts the gated pairs and assigns greedily, one to one.
@@ -211,6 +193,26 @@ impl Associator {
     /// The assignments of the last [`Self::assign`].
     pub fn assignments(&self) -> &[Assignment] {
         &self.assigned
+    }
+}
+
+/// Records pair (`i`, `j`) with its `(d², cost)` when it was computable and passes the gate.
+fn push_gated(
+    pairs: &mut Vec<Assignment>,
+    gate: f64,
+    track_id: u64,
+    i: usize,
+    j: usize,
+    d2_cost: Option<(f64, f64)>,
+) {
+    if let Some((d2, cost)) = d2_cost.filter(|(d, _)| *d <= gate) {
+        pairs.push(Assignment {
+            d2,
+            cost,
+            track_id,
+            track: i as u32,
+            det: j as u32,
+        });
     }
 }
 
