@@ -79,13 +79,8 @@ pub fn run_calibration(dataset: &Path, seed: Option<u64>) -> Result<CalibrationR
         None
     };
     let error = truth.map(|t| {
-        let e = result.theta;
-        [
-            (e.dx_m - t.dx_m).abs(),
-            (e.dy_m - t.dy_m).abs(),
-            (e.yaw_rad - t.yaw_rad).abs().to_degrees(),
-            (e.dt_ns - t.dt_ns).abs() as f64 * 1e-6,
-        ]
+        let (e, t) = (in_units(&result.theta), in_units(&t));
+        [0, 1, 2, 3].map(|k| (e[k] - t[k]).abs())
     });
     let identity_objective = roadfuse_calib::objective(&data, &opts, &RadarCalibration::default());
     Ok(CalibrationReport {
@@ -95,6 +90,22 @@ pub fn run_calibration(dataset: &Path, seed: Option<u64>) -> Result<CalibrationR
         identity_objective,
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// θ in the units it is shown in: Δx m, Δy m, ψ degrees, Δt ms.
+pub fn in_units(t: &RadarCalibration) -> [f64; 4] {
+    [
+        t.dx_m,
+        t.dy_m,
+        t.yaw_rad.to_degrees(),
+        t.dt_ns as f64 * 1e-6,
+    ]
+}
+
+/// `dx +1.800 m, dy -1.200 m, yaw +1.500°, dt +250.0 ms`.
+fn theta_text(t: &RadarCalibration) -> String {
+    let [dx, dy, yaw, dt] = in_units(t);
+    format!("dx {dx:+.3} m, dy {dy:+.3} m, yaw {yaw:+.3}°, dt {dt:+.1} ms")
 }
 
 /// The calibration file's text for θ.
@@ -117,13 +128,9 @@ pub fn calibration_toml(r: &CalibrationReport, dataset: &Path) -> String {
 
 /// Prints θ, the residuals and the error against the truth.
 pub fn print_report(r: &CalibrationReport) {
-    let t = r.result.theta;
     println!(
-        "θ: dx {:+.3} m, dy {:+.3} m, yaw {:+.3}°, dt {:+.1} ms ({:?} won; J {:.4}, identity J {:.4}; {} evaluations, {:.1} s{})",
-        t.dx_m,
-        t.dy_m,
-        t.yaw_rad.to_degrees(),
-        t.dt_ns as f64 * 1e-6,
+        "θ: {} ({:?} won; J {:.4}, identity J {:.4}; {} evaluations, {:.1} s{})",
+        theta_text(&r.result.theta),
         r.result.winner,
         r.result.objective,
         r.identity_objective,
@@ -142,11 +149,8 @@ pub fn print_report(r: &CalibrationReport) {
     );
     if let (Some(tr), Some(e)) = (r.truth, r.error) {
         println!(
-            "truth: dx {:+.3} m, dy {:+.3} m, yaw {:+.3}°, dt {:+.1} ms; error {:.3} m, {:.3} m, {:.3}°, {:.1} ms",
-            tr.dx_m,
-            tr.dy_m,
-            tr.yaw_rad.to_degrees(),
-            tr.dt_ns as f64 * 1e-6,
+            "truth: {}; error {:.3} m, {:.3} m, {:.3}°, {:.1} ms",
+            theta_text(&tr),
             e[0],
             e[1],
             e[2],

@@ -21,7 +21,7 @@ use roadfuse_plot::{BirdsEye, ErrorCloud, LineChart, Series};
 use serde::Serialize;
 
 use crate::ablate::{self, OcclusionRow, RATES_HZ, RateRow};
-use crate::calibrate::{CalibrationReport, calibration_toml, run_calibration};
+use crate::calibrate::{CalibrationReport, calibration_toml, in_units, run_calibration};
 use crate::eval::{MethodResult, run_methods, summarize};
 use crate::experiment::{Experiment, Job, Variant, stop_flag};
 use crate::load;
@@ -294,7 +294,6 @@ fn section_calibration(md: &mut String, path: Option<&Path>, r: Option<&Calibrat
         };
         return;
     };
-    let t = r.result.theta;
     let _ = writeln!(
         md,
         "Estimated from the calibration runs (DE + Powell, {:?} won, J = {:.4}, identity J = {:.4}, {} evaluations, {:.1} s); written to `{}`.\n",
@@ -309,27 +308,20 @@ fn section_calibration(md: &mut String, path: Option<&Path>, r: Option<&Calibrat
         md,
         "| | Δx [m] | Δy [m] | ψ [°] | Δt [ms] |\n|---|---|---|---|---|"
     );
-    let _ = writeln!(
-        md,
-        "| estimate | {:+.3} | {:+.3} | {:+.3} | {:+.1} |",
-        t.dx_m,
-        t.dy_m,
-        t.yaw_rad.to_degrees(),
-        t.dt_ns as f64 * 1e-6
-    );
+    let row = |md: &mut String, label: &str, [dx, dy, yaw, dt]: [f64; 4], signed: bool| {
+        let _ = if signed {
+            writeln!(
+                md,
+                "| {label} | {dx:+.3} | {dy:+.3} | {yaw:+.3} | {dt:+.1} |"
+            )
+        } else {
+            writeln!(md, "| {label} | {dx:.3} | {dy:.3} | {yaw:.3} | {dt:.1} |")
+        };
+    };
+    row(md, "estimate", in_units(&r.result.theta), true);
     if let (Some(tr), Some(e)) = (r.truth, r.error) {
-        let _ = writeln!(
-            md,
-            "| truth | {:+.3} | {:+.3} | {:+.3} | {:+.1} |\n| error | {:.3} | {:.3} | {:.3} | {:.1} |",
-            tr.dx_m,
-            tr.dy_m,
-            tr.yaw_rad.to_degrees(),
-            tr.dt_ns as f64 * 1e-6,
-            e[0],
-            e[1],
-            e[2],
-            e[3]
-        );
+        row(md, "truth", in_units(&tr), true);
+        row(md, "error", e, false);
     }
     let s = r.result.evaluation.residuals;
     let _ = writeln!(
