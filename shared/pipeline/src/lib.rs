@@ -105,6 +105,7 @@ pub fn run_in_process(
             log,
             &MonotonicClock,
             &never,
+            None,
         );
         if report.is_err() {
             stop.store(true, std::sync::atomic::Ordering::Relaxed);

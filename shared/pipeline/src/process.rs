@@ -1,12 +1,14 @@
 //! What every roadfuse process binary shares: the iceoryx2 options (config file, prefix, root,
-//! site), logging set-up, and the resolved-configuration log line.
+//! site), the real-time options (`<config-dir>/runtime.toml`, `--wait`), logging set-up, and the
+//! resolved-configuration log line.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use roadfuse_data::replay::SensorFrame;
 use roadfuse_fusion::config::{SensorSpec, SensorsFile};
-use roadfuse_runtime::transport::{Ipc, ipc_config};
+use roadfuse_runtime::rt::{self, Realtime, RuntimeFile};
+use roadfuse_runtime::transport::{Ipc, WaitMode, ipc_config};
 
 use crate::driver::{PublishOptions, linger, publish};
 
@@ -37,6 +39,46 @@ impl IpcArgs {
         )
         .with_context(|| format!("loading {}", self.iceoryx2_config.display()))?;
         Ipc::new(&cfg, name, &self.site).with_context(|| format!("creating iceoryx2 node {name}"))
+    }
+}
+
+/// Real-time options of a process: `<config-dir>/runtime.toml` plus command-line overrides.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct RtArgs {
+    /// How to wait for input: poll (busy-poll) or event (block on the iceoryx2 wake event);
+    /// overrides runtime.toml.
+    #[arg(long, value_parser = parse_wait)]
+    pub wait: Option<WaitMode>,
+}
+
+fn parse_wait(s: &str) -> Result<WaitMode, String> {
+    WaitMode::parse(s).ok_or_else(|| format!("{s:?} is not one of {}", WaitMode::NAMES))
+}
+
+impl RtArgs {
+    /// Reads `<config_dir>/runtime.toml` (absent: the defaults), resolves the options of `role`,
+    /// applies `--wait`, and applies pinning and SCHED_FIFO to the calling thread. Call it first
+    /// thing in a process. A refused option is an error, never a silent fallback.
+    pub fn apply(&self, config_dir: &std::path::Path, role: &str) -> Result<Realtime> {
+        let path = config_dir.join("runtime.toml");
+        let file = match std::fs::read_to_string(&path) {
+            Ok(text) => RuntimeFile::from_toml(&text, &path.display().to_string())?,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                tracing::info!(path = %path.display(), "no runtime configuration: defaults");
+                RuntimeFile::default()
+            }
+            Err(e) => {
+                return Err(e).with_context(|| format!("reading {}", path.display()));
+            }
+        };
+        let mut rt = file.resolve(role);
+        if let Some(w) = self.wait {
+            rt.wait = w;
+        }
+        rt::apply(role, &rt)?;
+        let (policy, prio) = rt::current_scheduler();
+        tracing::info!(%rt, policy, prio, cpus = ?rt::available_cpus().unwrap_or_default(), "{role}: real-time options applied");
+        Ok(rt)
     }
 }
 

@@ -21,7 +21,7 @@ use roadfuse_fusion::{Tracker, TrackerConfig, TrackerStats};
 use roadfuse_runtime::clock::Clock;
 use roadfuse_runtime::latency::LatencySet;
 use roadfuse_runtime::scheduler::{Mode, Offer, Scheduler, SchedulerConfig, SchedulerStats};
-use roadfuse_runtime::transport::{DetectionSource, TrackSink};
+use roadfuse_runtime::transport::{DetectionSource, TrackSink, Wake};
 use roadfuse_wire::{MAX_TRACKS, TrackStatus};
 
 use crate::PipelineError;
@@ -63,8 +63,16 @@ pub fn track_log_path(out: &Path, run: &str) -> PathBuf {
     out.join(format!("tracks_{run}.csv"))
 }
 
+/// Longest a waiting node blocks before it looks at its stop flag again.
+const MAX_WAIT: Duration = Duration::from_millis(2);
+
 /// Runs the node until every input has ended (end-of-stream or absent) and every step fired,
 /// or until `stop()` returns true. The track log is written to `log` (buffered; flushed at the end).
+///
+/// With nothing to read and no step due, the node busy-polls (yielding the core) when `wake` is
+/// `None`, and otherwise blocks on `wake` until a publisher notifies, the next real-time
+/// deadline, or 2 ms (the stop flag's latency).
+#[allow(clippy::too_many_arguments)]
 pub fn run_tracker(
     cfg: TrackerConfig,
     sched_cfg: SchedulerConfig,
@@ -73,6 +81,7 @@ pub fn run_tracker(
     log: &mut dyn Write,
     clock: &dyn Clock,
     stop: &dyn Fn() -> bool,
+    wake: Option<&dyn Wake>,
 ) -> Result<TrackerReport, PipelineError> {
     let ids: Vec<u16> = inputs.iter().map(|i| i.sensor_id).collect();
     let realtime = matches!(sched_cfg.mode, Mode::RealTime { .. });
@@ -221,17 +230,20 @@ pub fn run_tracker(
             stall_reported = true;
         }
         if !progressed {
-            // Idle: in real time sleep toward the next deadline, in replay just yield.
-            match scheduler.next_deadline_mono_ns() {
-                Some(d) if realtime => {
-                    let left = d - clock.now_ns();
-                    if left > 200_000 {
-                        std::thread::sleep(Duration::from_nanos(
-                            (left.min(1_000_000) - 100_000) as u64,
-                        ));
+            match wake {
+                // Busy-poll.
+                None => std::thread::yield_now(),
+                Some(w) => {
+                    let timeout = match scheduler.next_deadline_mono_ns() {
+                        Some(d) if realtime => {
+                            Duration::from_nanos((d - clock.now_ns()).max(0) as u64).min(MAX_WAIT)
+                        }
+                        _ => MAX_WAIT,
+                    };
+                    if !timeout.is_zero() {
+                        w.wait(timeout).map_err(PipelineError::Transport)?;
                     }
                 }
-                _ => std::thread::yield_now(),
             }
         }
     }

@@ -5,9 +5,11 @@
 //!   compare) behind a `Clock` trait with a simulated implementation for tests;
 //! - [`scheduler`]: the deterministic fixed-step scheduler (DESIGN §5);
 //! - [`latency`]: allocation-free latency histograms and their reports;
-//! - [`transport`]: detection and track publishers/subscribers over iceoryx2 or crossbeam.
+//! - [`transport`]: detection and track publishers/subscribers over iceoryx2 or crossbeam;
+//! - [`rt`]: real-time options of a process (CPU pinning, SCHED_FIFO, wait mode).
 
 pub mod clock;
 pub mod latency;
+pub mod rt;
 pub mod scheduler;
 pub mod transport;

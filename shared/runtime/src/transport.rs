@@ -13,10 +13,19 @@
 //!
 //! The traits take `&mut dyn FnMut` builders and readers so that no frame is ever copied
 //! through the stack and no closure is boxed.
+//!
+//! **Waiting** ([`WaitMode`]): a reader with nothing to read either busy-polls or blocks on an
+//! iceoryx2 event. Every iceoryx2 publisher notifies its site's wake service after each send
+//! (`roadfuse/<site>/detections/ready`, `roadfuse/<site>/tracks/ready`; a notify with no
+//! listener attached costs a shared-memory check), and a reader in event mode waits on an
+//! [`IpcWake`] listener of it. One wake service per site rather than one per sensor lets the
+//! tracker block on a single listener for all its inputs.
 
 use std::path::Path;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -66,6 +75,53 @@ pub enum TransportError {
         /// The service or channel.
         channel: String,
     },
+}
+
+/// How a process waits when no input is there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WaitMode {
+    /// Busy-poll: never sleep, yield the core between polls. Lowest latency, one core per
+    /// waiting process.
+    Poll,
+    /// Block on the iceoryx2 wake event (see [`IpcWake`]): no CPU while idle, plus the OS
+    /// wake-up latency.
+    #[default]
+    Event,
+}
+
+impl WaitMode {
+    /// `"poll"` or `"event"`.
+    pub const NAMES: &'static str = "poll, event";
+
+    /// Parses `"poll"` or `"event"`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "poll" => Some(Self::Poll),
+            "event" => Some(Self::Event),
+            _ => None,
+        }
+    }
+
+    /// The configuration name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Poll => "poll",
+            Self::Event => "event",
+        }
+    }
+}
+
+impl core::fmt::Display for WaitMode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Something a reader can block on until input may be there.
+pub trait Wake {
+    /// Blocks until at least one notification arrived, `timeout` passed or a signal arrived;
+    /// consumes every pending notification and returns how many there were (0 otherwise).
+    fn wait(&self, timeout: core::time::Duration) -> Result<u64, TransportError>;
 }
 
 /// Where detection frames go (a driver's output).
@@ -250,9 +306,11 @@ impl Ipc {
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .create()
             .map_err(|e| setup(format!("publisher on {name}"), e))?;
+        let wake = self.notifier(services::detections_ready_name(&self.site))?;
         Ok(IpcDetectionPublisher {
             factory,
             publisher,
+            wake,
             name,
         })
     }
@@ -277,6 +335,47 @@ impl Ipc {
         })
     }
 
+    fn notifier(
+        &self,
+        name: Result<String, roadfuse_wire::WireError>,
+    ) -> Result<Notifier<ipc::Service>, TransportError> {
+        let name = name.map_err(|e| setup("service name", e))?;
+        let factory = services::open_wake(&self.node, &name).map_err(|e| setup(&name, e))?;
+        factory
+            .notifier_builder()
+            .create()
+            .map_err(|e| setup(format!("notifier on {name}"), e))
+    }
+
+    fn wake(
+        &self,
+        name: Result<String, roadfuse_wire::WireError>,
+    ) -> Result<IpcWake, TransportError> {
+        let name = name.map_err(|e| setup("service name", e))?;
+        let factory = services::open_wake(&self.node, &name).map_err(|e| setup(&name, e))?;
+        let listener = factory
+            .listener_builder()
+            .create()
+            .map_err(|e| setup(format!("listener on {name}"), e))?;
+        Ok(IpcWake {
+            _factory: factory,
+            listener,
+            name,
+        })
+    }
+
+    /// A listener on `roadfuse/<site>/detections/ready`, which every detection publisher of the
+    /// site notifies after each frame: the tracker's event-mode wait. Create it before the
+    /// subscribers so that no notification of a first frame can be missed.
+    pub fn detection_wake(&self) -> Result<IpcWake, TransportError> {
+        self.wake(services::detections_ready_name(&self.site))
+    }
+
+    /// A listener on `roadfuse/<site>/tracks/ready`, notified after each track frame.
+    pub fn track_wake(&self) -> Result<IpcWake, TransportError> {
+        self.wake(services::tracks_ready_name(&self.site))
+    }
+
     /// A publisher on `roadfuse/<site>/tracks`.
     pub fn track_publisher(&self) -> Result<IpcTrackPublisher, TransportError> {
         let name = services::tracks_name(&self.site).map_err(|e| setup("service name", e))?;
@@ -286,9 +385,11 @@ impl Ipc {
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|e| setup(format!("publisher on {name}"), e))?;
+        let wake = self.notifier(services::tracks_ready_name(&self.site))?;
         Ok(IpcTrackPublisher {
             _factory: factory,
             publisher,
+            wake,
             name,
         })
     }
@@ -302,7 +403,7 @@ impl Ipc {
             .create()
             .map_err(|e| setup(format!("subscriber on {name}"), e))?;
         Ok(IpcTrackSubscriber {
-            _factory: factory,
+            factory,
             subscriber,
             name,
         })
@@ -337,9 +438,10 @@ impl WireFrame for TrackFrame {
     }
 }
 
-/// Loans a slot, builds the frame in it, stamps it and sends it.
+/// Loans a slot, builds the frame in it, stamps it, sends it and notifies the wake service.
 fn ipc_send<T: WireFrame>(
     publisher: &Publisher<ipc::Service, T, ()>,
+    wake: &Notifier<ipc::Service>,
     name: &str,
     build: &mut dyn FnMut(&mut T),
 ) -> Result<(), TransportError> {
@@ -354,6 +456,7 @@ fn ipc_send<T: WireFrame>(
     // SAFETY: `init_zeroed` initialised every byte of the payload.
     let sample = unsafe { sample.assume_init() };
     sample.send().map_err(|e| send_err(&e))?;
+    wake.notify().map_err(|e| send_err(&e))?;
     Ok(())
 }
 
@@ -403,12 +506,13 @@ type TrackFactory =
 pub struct IpcDetectionPublisher {
     factory: DetFactory,
     publisher: Publisher<ipc::Service, DetectionFrame, ()>,
+    wake: Notifier<ipc::Service>,
     name: String,
 }
 
 impl DetectionSink for IpcDetectionPublisher {
     fn send(&mut self, build: &mut dyn FnMut(&mut DetectionFrame)) -> Result<(), TransportError> {
-        ipc_send(&self.publisher, &self.name, build)
+        ipc_send(&self.publisher, &self.wake, &self.name, build)
     }
 
     fn subscribers(&self) -> usize {
@@ -442,18 +546,47 @@ impl DetectionSource for IpcDetectionSubscriber {
 pub struct IpcTrackPublisher {
     _factory: TrackFactory,
     publisher: Publisher<ipc::Service, TrackFrame, ()>,
+    wake: Notifier<ipc::Service>,
     name: String,
 }
 
 impl TrackSink for IpcTrackPublisher {
     fn send(&mut self, build: &mut dyn FnMut(&mut TrackFrame)) -> Result<(), TransportError> {
-        ipc_send(&self.publisher, &self.name, build)
+        ipc_send(&self.publisher, &self.wake, &self.name, build)
+    }
+}
+
+impl IpcTrackSubscriber {
+    /// Whether the tracks service has no publisher (the tracker is gone or not yet there).
+    pub fn has_publisher(&self) -> bool {
+        self.factory.dynamic_config().number_of_publishers() > 0
+    }
+}
+
+/// A listener on a site's wake service ([`Ipc::detection_wake`], [`Ipc::track_wake`]).
+pub struct IpcWake {
+    _factory: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    listener: Listener<ipc::Service>,
+    name: String,
+}
+
+impl Wake for IpcWake {
+    fn wait(&self, timeout: core::time::Duration) -> Result<u64, TransportError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n),
+            // A signal (SIGINT/SIGTERM) interrupted the wait: the caller's stop check sees it.
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
+            Err(e) => Err(TransportError::Receive {
+                channel: self.name.clone(),
+                reason: format!("{e:?}"),
+            }),
+        }
     }
 }
 
 /// iceoryx2 track subscriber.
 pub struct IpcTrackSubscriber {
-    _factory: TrackFactory,
+    factory: TrackFactory,
     subscriber: Subscriber<ipc::Service, TrackFrame, ()>,
     name: String,
 }

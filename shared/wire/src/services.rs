@@ -1,7 +1,10 @@
 //! Service names and settings, defined once for every publisher and subscriber (DESIGN §4).
 //!
 //! Names are hierarchical: `roadfuse/<site>/sensors/<sensor>/detections`, `roadfuse/<site>/tracks`,
-//! `roadfuse/<site>/stats`. Settings are constants here and applied by [`open_detections`] and
+//! `roadfuse/<site>/stats`, and the two event services that wake a waiting reader:
+//! `roadfuse/<site>/detections/ready` (every detection publisher of the site notifies it after a
+//! send; the tracker listens) and `roadfuse/<site>/tracks/ready` (the track publisher notifies,
+//! probes and viewers listen). Settings are constants here and applied by [`open_detections`] and
 //! [`open_tracks`]; iceoryx2 refuses to open an existing service with incompatible settings, so
 //! both sides must come through these functions.
 
@@ -85,6 +88,58 @@ pub fn stats_name(site: &str) -> Result<String, WireError> {
     Ok(format!("roadfuse/{site}/stats"))
 }
 
+/// The event settings of the wake-up services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EventSettings {
+    /// Notifiers allowed at once (one per publisher).
+    pub max_notifiers: usize,
+    /// Listeners allowed at once (one per waiting reader).
+    pub max_listeners: usize,
+    /// Nodes allowed to hold the service open.
+    pub max_nodes: usize,
+}
+
+/// `roadfuse/<site>/detections/ready` and `roadfuse/<site>/tracks/ready`: every publisher of the
+/// site's detection services (or of its tracks service) may notify, every reader may listen.
+pub const WAKE: EventSettings = EventSettings {
+    max_notifiers: 32,
+    max_listeners: 8,
+    max_nodes: 40,
+};
+
+/// `roadfuse/<site>/detections/ready`: notified after every detection frame of the site.
+pub fn detections_ready_name(site: &str) -> Result<String, WireError> {
+    check_segment("site", site)?;
+    Ok(format!("roadfuse/{site}/detections/ready"))
+}
+
+/// `roadfuse/<site>/tracks/ready`: notified after every track frame of the site.
+pub fn tracks_ready_name(site: &str) -> Result<String, WireError> {
+    check_segment("site", site)?;
+    Ok(format!("roadfuse/{site}/tracks/ready"))
+}
+
+/// Opens (or creates) the event service `name` with the [`WAKE`] settings.
+pub fn open_wake<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, WireError> {
+    let service_name = ServiceName::new(name).map_err(|e| WireError::Service {
+        service: name.to_owned(),
+        reason: format!("{e:?}"),
+    })?;
+    node.service_builder(&service_name)
+        .event()
+        .max_notifiers(WAKE.max_notifiers)
+        .max_listeners(WAKE.max_listeners)
+        .max_nodes(WAKE.max_nodes)
+        .open_or_create()
+        .map_err(|e| WireError::Service {
+            service: name.to_owned(),
+            reason: format!("{e:?}"),
+        })
+}
+
 fn open<S: Service, T: core::fmt::Debug + ZeroCopySend>(
     node: &Node<S>,
     name: String,
@@ -138,6 +193,15 @@ mod tests {
         );
         assert_eq!(tracks_name("s").as_deref(), Ok("roadfuse/s/tracks"));
         assert_eq!(stats_name("s").as_deref(), Ok("roadfuse/s/stats"));
+        assert_eq!(
+            detections_ready_name("s").as_deref(),
+            Ok("roadfuse/s/detections/ready")
+        );
+        assert_eq!(
+            tracks_ready_name("s").as_deref(),
+            Ok("roadfuse/s/tracks/ready")
+        );
+        assert!(tracks_ready_name("a b").is_err());
         assert!(matches!(
             detections_name("a/b", "radar"),
             Err(WireError::BadName { what: "site", .. })

@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use crate::driver::{CvOptions, Occlusion, cv_frames};
-use crate::process::{IpcArgs, PaceArgs, find_sensor, serve_frames};
+use crate::process::{IpcArgs, PaceArgs, RtArgs, find_sensor, serve_frames};
 use anyhow::{Context, Result, bail};
 
 /// The process's options.
@@ -44,6 +44,9 @@ pub struct Args {
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
+    /// Real-time options.
+    #[command(flatten)]
+    pub rt: RtArgs,
 }
 
 fn parse_window(s: &str, radius_m: f64) -> Result<Occlusion> {
@@ -70,6 +73,7 @@ fn parse_window(s: &str, radius_m: f64) -> Result<Occlusion> {
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
+    args.rt.apply(&args.config_dir, "cv-bridge")?;
     let sensor = &find_sensor(&args.config_dir, &args.sensor)?;
     if let Some(hz) = args.rate_hz
         && !(hz.is_finite() && hz > 0.0 && hz <= 10.0)

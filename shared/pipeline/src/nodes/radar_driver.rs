@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use crate::driver::radar_frames;
-use crate::process::{IpcArgs, PaceArgs, find_sensor, serve_frames};
+use crate::process::{IpcArgs, PaceArgs, RtArgs, find_sensor, serve_frames};
 use anyhow::{Context, Result};
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
 
@@ -34,10 +34,14 @@ pub struct Args {
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
+    /// Real-time options.
+    #[command(flatten)]
+    pub rt: RtArgs,
 }
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
+    args.rt.apply(&args.config_dir, "radar-driver")?;
     let sensor = &find_sensor(&args.config_dir, &args.sensor)?;
     let theta = match &args.calibration {
         Some(p) => {

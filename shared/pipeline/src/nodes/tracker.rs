@@ -6,12 +6,13 @@
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use crate::process::IpcArgs;
+use crate::process::{IpcArgs, RtArgs};
 use crate::tracker_node::{Input, TrackerReport, run_tracker, track_log_path};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::{Method, MethodsFile, SensorsFile, TrackerFile, resolve};
 use roadfuse_runtime::clock::MonotonicClock;
 use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
+use roadfuse_runtime::transport::{WaitMode, Wake};
 
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
@@ -43,6 +44,9 @@ pub struct Args {
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
+    /// Real-time options.
+    #[command(flatten)]
+    pub rt: RtArgs,
 }
 
 fn read(dir: &Path, name: &str) -> Result<(String, String)> {
@@ -75,6 +79,7 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
+    let rt = args.rt.apply(&args.config_dir, "tracker")?;
     let Some(method) = Method::parse(&args.method) else {
         bail!(
             "--method {:?}: expected one of {}",
@@ -113,6 +118,11 @@ pub fn run(args: &Args) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let node = args.ipc.node("tracker")?;
+    // The listener exists before the subscribers, so no first frame's notification is missed.
+    let wake = match rt.wait {
+        WaitMode::Event => Some(node.detection_wake()?),
+        WaitMode::Poll => None,
+    };
     let mut inputs = Vec::new();
     for s in cfg.sensors.iter().filter(|s| s.enabled) {
         inputs.push(Input {
@@ -139,6 +149,7 @@ pub fn run(args: &Args) -> Result<()> {
         &mut log,
         &MonotonicClock,
         &stop,
+        wake.as_ref().map(|w| w as &dyn Wake),
     )?;
     let lat_dir = args.out.join(format!("latency_{}", args.run));
     std::fs::create_dir_all(&lat_dir).with_context(|| format!("creating {}", lat_dir.display()))?;
