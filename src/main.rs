@@ -7,6 +7,7 @@
 //! `radar-driver`, `cv-bridge`), so `cargo run` builds everything the pipeline needs.
 
 mod ablate;
+mod bench;
 mod calibrate;
 mod eval;
 mod experiment;
@@ -68,6 +69,18 @@ enum Command {
     Validate,
     /// Simulate the paper's intersection and write a dataset (docs/dataset-format.md).
     Sim(SimArgs),
+    /// Latency benchmarks: the pipeline end to end, the transports side by side, step scaling.
+    Bench(bench::BenchArgs),
+    /// The far side of `roadfuse bench transport` (started by it).
+    #[command(hide = true)]
+    BenchPeer(bench::transport::PeerArgs),
+    /// A synthetic sensor-driver process (started by `roadfuse bench pipeline`).
+    #[command(hide = true)]
+    SynthDriver(roadfuse_pipeline::nodes::synth_driver::Args),
+    /// A subscriber on the tracks service that measures latency (started by `roadfuse bench
+    /// pipeline`).
+    #[command(hide = true)]
+    Probe(roadfuse_pipeline::nodes::probe::Args),
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -188,6 +201,14 @@ fn main() -> Result<()> {
             roadfuse_pipeline::process::init_logging();
             return roadfuse_pipeline::nodes::cv_bridge::run(a);
         }
+        Some(Command::SynthDriver(a)) => {
+            roadfuse_pipeline::process::init_logging();
+            return roadfuse_pipeline::nodes::synth_driver::run(a);
+        }
+        Some(Command::Probe(a)) => {
+            roadfuse_pipeline::process::init_logging();
+            return roadfuse_pipeline::nodes::probe::run(a);
+        }
         _ => {}
     }
     tracing_subscriber::fmt()
@@ -220,10 +241,18 @@ fn main() -> Result<()> {
         Some(Command::Report(args)) => report::report(&cli.config_dir, &args),
         Some(Command::Tune(args)) => tune::tune(&cli.config_dir, &args),
         // Handled before logging was set up.
-        Some(Command::Tracker(_) | Command::RadarDriver(_) | Command::CvBridge(_)) => Ok(()),
+        Some(
+            Command::Tracker(_)
+            | Command::RadarDriver(_)
+            | Command::CvBridge(_)
+            | Command::SynthDriver(_)
+            | Command::Probe(_),
+        ) => Ok(()),
         Some(Command::Demo(args)) => demo(&cli.config_dir, &args),
         Some(Command::Validate) => validate(&cli.config_dir),
         Some(Command::Sim(args)) => sim(&args),
+        Some(Command::Bench(args)) => bench::bench(&cli.config_dir, &args),
+        Some(Command::BenchPeer(args)) => bench::transport::peer(&args),
     }
 }
 

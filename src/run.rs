@@ -75,15 +75,15 @@ impl RunArgs {
     }
 }
 
-/// One child process of a run.
-struct Proc {
-    name: String,
-    child: Child,
-    log: PathBuf,
+/// One child process of a run (also of `roadfuse bench pipeline`).
+pub(crate) struct Proc {
+    pub(crate) name: String,
+    pub(crate) child: Child,
+    pub(crate) log: PathBuf,
 }
 
 /// The last `n` lines of a child's log, starting at its `Error:` line when it has one.
-fn last_lines(path: &Path, n: usize) -> String {
+pub(crate) fn last_lines(path: &Path, n: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();
     let from = lines
@@ -93,7 +93,7 @@ fn last_lines(path: &Path, n: usize) -> String {
     lines[from..lines.len().min(from + n)].join("\n")
 }
 
-fn terminate(procs: &mut [Proc]) {
+pub(crate) fn terminate(procs: &mut [Proc]) {
     for p in procs.iter_mut() {
         if let Ok(None) = p.child.try_wait() {
             // SAFETY: plain kill(2) on our own child's pid.
@@ -114,7 +114,7 @@ fn terminate(procs: &mut [Proc]) {
     }
 }
 
-fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> Result<Proc> {
+pub(crate) fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> Result<Proc> {
     let log = logs.join(format!("{name}.log"));
     let out = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
     let err = out.try_clone().context("log file handle")?;
@@ -138,7 +138,7 @@ fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> Result<Proc> {
 
 /// Removes every file this run's prefix left in /dev/shm and the run's iceoryx2 root folder.
 /// Returns what was left behind before the removal (empty after a clean run).
-fn cleanup(prefix: &str, root: &Path, cfg_path: &Path) -> Vec<String> {
+pub(crate) fn cleanup(prefix: &str, root: &Path, cfg_path: &Path) -> Vec<String> {
     if let Ok(cfg) = ipc_config(cfg_path, Some(prefix), Some(root)) {
         cleanup_dead_nodes(&cfg);
     }

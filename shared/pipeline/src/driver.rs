@@ -21,7 +21,7 @@ use roadfuse_data::replay::{
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::{DetectionSink, TransportError};
-use roadfuse_wire::FLAG_END_OF_STREAM;
+use roadfuse_wire::{Detection, FLAG_END_OF_STREAM};
 
 use crate::PipelineError;
 
@@ -79,12 +79,52 @@ fn sleep_until(t_ns: i64) {
     }
 }
 
-/// Publishes `frames` (already in time order) and a final end-of-stream frame. Waits for a
-/// subscriber first. `stop()` returning true ends the loop early (the end-of-stream frame is
-/// still sent).
+/// What a driver publishes, frame by frame, without allocating: a recording converted up front
+/// ([`SensorFrame`] slices) or a generator ([`crate::synth::SynthSource`]).
+pub trait FrameSource {
+    /// Number of frames.
+    fn frames(&self) -> usize;
+    /// Sample time of frame `i`, ns (non-decreasing in `i`).
+    fn stamp_ns(&self, i: usize) -> i64;
+    /// Writes frame `i`'s detections into `out` and returns how many. Called once per frame, in
+    /// order.
+    fn fill(&mut self, i: usize, out: &mut [Detection]) -> usize;
+}
+
+impl FrameSource for &[SensorFrame] {
+    fn frames(&self) -> usize {
+        self.len()
+    }
+    fn stamp_ns(&self, i: usize) -> i64 {
+        self[i].stamp_ns
+    }
+    fn fill(&mut self, i: usize, out: &mut [Detection]) -> usize {
+        let d = &self[i].detections;
+        let n = d.len().min(out.len());
+        out[..n].copy_from_slice(&d[..n]);
+        n
+    }
+}
+
+/// Publishes `frames` (already in time order) and a final end-of-stream frame: [`publish_from`]
+/// over a recording.
 pub fn publish(
     sensor_id: u16,
     frames: &[SensorFrame],
+    sink: &mut dyn DetectionSink,
+    opts: &PublishOptions,
+    stop: &dyn Fn() -> bool,
+) -> Result<PublishStats, TransportError> {
+    let mut src = frames;
+    publish_from(sensor_id, &mut src, sink, opts, stop)
+}
+
+/// Publishes every frame of `src` and a final end-of-stream frame. Waits for a subscriber
+/// first. `stop()` returning true ends the loop early (the end-of-stream frame is still sent).
+/// Each frame is built in the transport's slot; nothing is allocated per frame.
+pub fn publish_from(
+    sensor_id: u16,
+    src: &mut dyn FrameSource,
     sink: &mut dyn DetectionSink,
     opts: &PublishOptions,
     stop: &dyn Fn() -> bool,
@@ -98,30 +138,34 @@ pub fn publish(
         });
     }
     let mut stats = PublishStats::default();
+    let n_frames = src.frames();
+    let first_stamp = (n_frames > 0).then(|| src.stamp_ns(0));
     let anchor = opts
         .anchor
-        .or_else(|| frames.first().map(|f| (monotonic_ns(), f.stamp_ns)));
-    let mut last_stamp = frames.first().map_or(0, |f| f.stamp_ns);
-    for (seq, f) in frames.iter().enumerate() {
+        .or_else(|| first_stamp.map(|s| (monotonic_ns(), s)));
+    let mut last_stamp = first_stamp.unwrap_or(0);
+    for seq in 0..n_frames {
         if stop() {
             stats.interrupted = true;
             break;
         }
+        let stamp_ns = src.stamp_ns(seq);
         if let (Some(speed), Some((m0, s0))) = (opts.realtime_speed, anchor) {
-            let due = m0 + ((f.stamp_ns - s0) as f64 / speed) as i64 + opts.extra_delay_ns;
+            let due = m0 + ((stamp_ns - s0) as f64 / speed) as i64 + opts.extra_delay_ns;
             sleep_until(due);
         }
+        let mut count = 0;
         sink.send(&mut |frame| {
             frame.header.sensor_id = sensor_id;
             frame.header.sequence = seq as u64;
-            frame.header.stamp_ns = f.stamp_ns;
-            let n = f.detections.len().min(frame.detections.len());
-            frame.detections[..n].copy_from_slice(&f.detections[..n]);
+            frame.header.stamp_ns = stamp_ns;
+            let n = src.fill(seq, &mut frame.detections);
             frame.header.count = n as u32;
+            count = n;
         })?;
         stats.frames += 1;
-        stats.detections += f.detections.len() as u64;
-        last_stamp = f.stamp_ns;
+        stats.detections += count as u64;
+        last_stamp = stamp_ns;
     }
     let seq = stats.frames;
     sink.send(&mut |frame| {

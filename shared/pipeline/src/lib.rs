@@ -1,11 +1,13 @@
 //! The roadfuse pipeline nodes, independent of the transport: the sensor drivers
-//! ([`driver`]), the tracker node ([`tracker_node`]), and [`run_in_process`], which runs the same
+//! ([`driver`], with the benchmarks' synthetic sensor in [`synth`]), the tracker node
+//! ([`tracker_node`]), and [`run_in_process`], which runs the same
 //! driver and tracker code as threads over crossbeam channels (the offline evaluation path;
 //! the process binaries run it over iceoryx2).
 
 pub mod driver;
 pub mod nodes;
 pub mod process;
+pub mod synth;
 pub mod tracker_node;
 
 use std::io::Write;
@@ -18,7 +20,7 @@ use roadfuse_runtime::scheduler::SchedulerConfig;
 use roadfuse_runtime::transport::{TransportError, channel_pair, track_channel_pair};
 
 pub use driver::{PublishOptions, PublishStats};
-pub use tracker_node::{Input, TrackerReport, run_tracker};
+pub use tracker_node::{Input, NodeOptions, TrackerReport, run_tracker};
 
 /// A pipeline failure, with what it concerns.
 #[derive(Debug, thiserror::Error)]
@@ -105,7 +107,7 @@ pub fn run_in_process(
             log,
             &MonotonicClock,
             &never,
-            None,
+            &tracker_node::NodeOptions::default(),
         );
         if report.is_err() {
             stop.store(true, std::sync::atomic::Ordering::Relaxed);

@@ -5,12 +5,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use roadfuse_data::replay::SensorFrame;
 use roadfuse_fusion::config::{SensorSpec, SensorsFile};
 use roadfuse_runtime::rt::{self, Realtime, RuntimeFile};
 use roadfuse_runtime::transport::{Ipc, WaitMode, ipc_config};
 
-use crate::driver::{PublishOptions, linger, publish};
+use crate::driver::{FrameSource, PublishOptions, PublishStats, linger, publish_from};
 
 /// iceoryx2 options of a process.
 #[derive(clap::Args, Debug, Clone)]
@@ -145,13 +144,13 @@ pub fn serve_frames(
     ipc: &IpcArgs,
     role: &str,
     sensor: &SensorSpec,
-    frames: &[SensorFrame],
+    frames: &mut dyn FrameSource,
     opts: &PublishOptions,
-) -> Result<()> {
+) -> Result<PublishStats> {
     let node = ipc.node(&format!("{role}-{}", sensor.name))?;
     let mut publisher = node.detection_publisher(&sensor.name)?;
     let stop = || node.termination_requested();
-    let result = publish(sensor.id, frames, &mut publisher, opts, &stop);
+    let result = publish_from(sensor.id, frames, &mut publisher, opts, &stop);
     if result.is_ok() {
         linger(&publisher, 60_000, &stop);
     }
@@ -161,5 +160,5 @@ pub fn serve_frames(
         "published {} frames ({} detections)",
         stats.frames, stats.detections
     );
-    Ok(())
+    Ok(stats)
 }

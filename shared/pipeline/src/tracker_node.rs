@@ -55,6 +55,28 @@ pub struct TrackerReport {
     pub interrupted: bool,
 }
 
+/// How the node waits and what it keeps.
+#[derive(Clone, Copy)]
+pub struct NodeOptions<'a> {
+    /// Event-mode wait; `None`: busy-poll.
+    pub wake: Option<&'a dyn Wake>,
+    /// Keep up to this many raw samples per latency metric (0: none).
+    pub keep_samples: usize,
+    /// Record latency only for frames and steps stamped at or after this sample time, ns (a
+    /// benchmark's warm-up is left out); `i64::MIN` records everything.
+    pub record_from_ns: i64,
+}
+
+impl Default for NodeOptions<'_> {
+    fn default() -> Self {
+        Self {
+            wake: None,
+            keep_samples: 0,
+            record_from_ns: i64::MIN,
+        }
+    }
+}
+
 /// Header of the CSV track log.
 pub const TRACK_LOG_HEADER: &str = "step,stamp_ns,id,x_m,y_m,v_mps,yaw_rad,yaw_rate_radps,status,hits,misses,p_xx_m2,p_xy_m2,p_yy_m2";
 
@@ -69,9 +91,9 @@ const MAX_WAIT: Duration = Duration::from_millis(2);
 /// Runs the node until every input has ended (end-of-stream or absent) and every step fired,
 /// or until `stop()` returns true. The track log is written to `log` (buffered; flushed at the end).
 ///
-/// With nothing to read and no step due, the node busy-polls (yielding the core) when `wake` is
-/// `None`, and otherwise blocks on `wake` until a publisher notifies, the next real-time
-/// deadline, or 2 ms (the stop flag's latency).
+/// With nothing to read and no step due, the node busy-polls (yielding the core) when
+/// `opts.wake` is `None`, and otherwise blocks on it until a publisher notifies, the next
+/// real-time deadline, or 2 ms (the stop flag's latency).
 #[allow(clippy::too_many_arguments)]
 pub fn run_tracker(
     cfg: TrackerConfig,
@@ -81,8 +103,9 @@ pub fn run_tracker(
     log: &mut dyn Write,
     clock: &dyn Clock,
     stop: &dyn Fn() -> bool,
-    wake: Option<&dyn Wake>,
+    opts: &NodeOptions<'_>,
 ) -> Result<TrackerReport, PipelineError> {
+    let wake = opts.wake;
     let ids: Vec<u16> = inputs.iter().map(|i| i.sensor_id).collect();
     let realtime = matches!(sched_cfg.mode, Mode::RealTime { .. });
     let mut scheduler =
@@ -95,6 +118,9 @@ pub fn run_tracker(
     names.extend(["scheduler_wait", "update_loop", "end_to_end"].map(String::from));
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut latency = LatencySet::new(&name_refs);
+    if opts.keep_samples > 0 {
+        latency.keep_samples(opts.keep_samples);
+    }
     let n_inputs = inputs.len();
     let (wait_m, update_m, e2e_m) = (n_inputs, n_inputs + 1, n_inputs + 2);
     let mut received = vec![0u64; n_inputs];
@@ -122,9 +148,11 @@ pub fn run_tracker(
                     .source
                     .try_recv(&mut |frame| {
                         let recv = clock.now_ns();
-                        latency
-                            .metric_mut(i)
-                            .record(recv - frame.header.publish_mono_ns);
+                        if frame.header.stamp_ns >= opts.record_from_ns {
+                            latency
+                                .metric_mut(i)
+                                .record(recv - frame.header.publish_mono_ns);
+                        }
                         offered = Some(scheduler.offer(frame, recv));
                     })
                     .map_err(PipelineError::Transport)?;
@@ -204,12 +232,14 @@ pub fn run_tracker(
                 Ok::<_, PipelineError>((newest_recv, newest_pub, t1 - t0, publish_mono))
             });
             let (newest_recv, newest_pub, update_ns, publish_mono) = result?;
-            if let Some(r) = newest_recv {
-                latency.metric_mut(wait_m).record(fired - r);
-            }
-            latency.metric_mut(update_m).record(update_ns);
-            if let Some(p) = newest_pub {
-                latency.metric_mut(e2e_m).record(publish_mono - p);
+            if step.t_k_ns >= opts.record_from_ns {
+                if let Some(r) = newest_recv {
+                    latency.metric_mut(wait_m).record(fired - r);
+                }
+                latency.metric_mut(update_m).record(update_ns);
+                if let Some(p) = newest_pub {
+                    latency.metric_mut(e2e_m).record(publish_mono - p);
+                }
             }
             scheduler.finish_step();
         }

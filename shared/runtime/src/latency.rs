@@ -54,6 +54,10 @@ pub struct Metric {
     histogram: Histogram<u64>,
     clamped_negative: u64,
     saturated: u64,
+    /// Raw values as recorded (after clamping), when kept ([`Metric::keep_samples`]).
+    samples: Vec<u64>,
+    /// Values not kept because `samples` was full.
+    samples_dropped: u64,
 }
 
 impl Metric {
@@ -67,7 +71,26 @@ impl Metric {
             histogram,
             clamped_negative: 0,
             saturated: 0,
+            samples: Vec::new(),
+            samples_dropped: 0,
         }
+    }
+
+    /// Also keeps the first `capacity` raw values, in a buffer allocated here (recording still
+    /// never allocates; values beyond it are counted in [`Metric::samples_dropped`]). For
+    /// checking reports against a direct computation over the same samples.
+    pub fn keep_samples(&mut self, capacity: usize) {
+        self.samples = Vec::with_capacity(capacity);
+    }
+
+    /// The kept raw values (ns), in recording order.
+    pub fn samples(&self) -> &[u64] {
+        &self.samples
+    }
+
+    /// Values recorded while the sample buffer was full.
+    pub fn samples_dropped(&self) -> u64 {
+        self.samples_dropped
     }
 
     /// The name given at construction.
@@ -95,6 +118,13 @@ impl Metric {
         };
         // In range by construction, so this is a plain counter increment (no resize, no clamp).
         self.histogram.saturating_record(value);
+        if self.samples.capacity() > 0 {
+            if self.samples.len() < self.samples.capacity() {
+                self.samples.push(value);
+            } else {
+                self.samples_dropped += 1;
+            }
+        }
     }
 
     /// Number of negative values recorded as 0.
@@ -247,6 +277,33 @@ impl LatencySet {
             let text =
                 percentile_distribution(&m.histogram, HGRM_TICKS_PER_HALF_DISTANCE, NS_PER_US);
             std::fs::write(&path, text)?;
+            paths.push(path);
+        }
+        Ok(paths)
+    }
+
+    /// Keeps the first `capacity` raw values of every metric ([`Metric::keep_samples`]).
+    pub fn keep_samples(&mut self, capacity: usize) {
+        for m in &mut self.metrics {
+            m.keep_samples(capacity);
+        }
+    }
+
+    /// Writes per metric that keeps samples `<dir>/<file_stem>.samples`: one recorded value in
+    /// ns per line, in recording order. Returns the paths written.
+    pub fn write_samples(&self, dir: &Path) -> io::Result<Vec<PathBuf>> {
+        std::fs::create_dir_all(dir)?;
+        let mut paths = Vec::new();
+        for (m, stem) in self.metrics.iter().zip(self.file_stems()) {
+            if m.samples.capacity() == 0 {
+                continue;
+            }
+            let path = dir.join(format!("{stem}.samples"));
+            let mut out = BufWriter::new(File::create(&path)?);
+            for v in &m.samples {
+                writeln!(out, "{v}")?;
+            }
+            out.flush()?;
             paths.push(path);
         }
         Ok(paths)
@@ -619,6 +676,42 @@ mod tests {
         assert_eq!(s.p90_ns, 1098 * 8192 + 8191); // 9_000_000
         assert_eq!(s.p99_ns, 1208 * 8192 + 8191); // 9_900_000
         assert_eq!(s.max_ns, 1220 * 8192 + 8191); // 10_000_000
+    }
+
+    #[test]
+    fn kept_samples_are_the_recorded_values_up_to_the_capacity() {
+        let mut m = Metric::new("kept");
+        m.keep_samples(3);
+        for v in [5, -2, 7, 9] {
+            m.record(v);
+        }
+        assert_eq!(
+            m.samples(),
+            &[5, 0, 7],
+            "clamped like the histogram, in order"
+        );
+        assert_eq!(m.samples_dropped(), 1);
+        assert_eq!(
+            m.histogram().len(),
+            4,
+            "the histogram still has every value"
+        );
+        let mut set = LatencySet::new(&["a b", "c"]);
+        set.keep_samples(4);
+        set.metric_mut(0).record(12);
+        set.metric_mut(0).record(3);
+        let dir = std::env::temp_dir().join(format!("rf-samples-{}", std::process::id()));
+        let paths = set.write_samples(&dir).expect("write");
+        assert_eq!(paths.len(), 2);
+        assert_eq!(
+            std::fs::read_to_string(dir.join("a_b.samples")).expect("read"),
+            "12\n3\n"
+        );
+        assert_eq!(
+            std::fs::read_to_string(dir.join("c.samples")).expect("read"),
+            ""
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

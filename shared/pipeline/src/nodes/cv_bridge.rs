@@ -94,5 +94,12 @@ pub fn run(args: &Args) -> Result<()> {
     let (frames, stats) = cv_frames(&args.dataset, &args.run, &opts, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
     let publish_opts = args.pace.publish_options();
-    serve_frames(&args.ipc, "cv-bridge", sensor, &frames, &publish_opts)
+    serve_frames(
+        &args.ipc,
+        "cv-bridge",
+        sensor,
+        &mut frames.as_slice(),
+        &publish_opts,
+    )?;
+    Ok(())
 }

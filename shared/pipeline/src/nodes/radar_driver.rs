@@ -60,5 +60,12 @@ pub fn run(args: &Args) -> Result<()> {
     let (frames, stats) = radar_frames(&args.dataset, &args.run, theta, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
     let opts = args.pace.publish_options();
-    serve_frames(&args.ipc, "radar-driver", sensor, &frames, &opts)
+    serve_frames(
+        &args.ipc,
+        "radar-driver",
+        sensor,
+        &mut frames.as_slice(),
+        &opts,
+    )?;
+    Ok(())
 }

@@ -1,0 +1,2 @@
+//! Criterion benches of the pieces of a step (being built).
+fn main() {}
