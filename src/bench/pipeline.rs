@@ -130,6 +130,8 @@ pub struct ProcessRow {
 pub struct RunReport {
     /// The wait mode forced on every process, or "config".
     pub wait: String,
+    /// The run's iceoryx2 prefix (its files are removed afterwards).
+    pub iceoryx2_prefix: String,
     /// Wall time from the first process started to the last one exited, s.
     pub wall_s: f64,
     /// The latency metrics.
@@ -517,7 +519,9 @@ fn run_once(
         tracing::warn!(?left, "iceoryx2 files were left behind and removed");
     }
     let cpu = result?;
-    collect(&out, args, label, wall_s, &cpu, &names_rt)
+    let mut run = collect(&out, args, label, wall_s, &cpu, &names_rt)?;
+    run.iceoryx2_prefix = prefix;
+    Ok(run)
 }
 
 /// Reads the histograms and counters a run's processes wrote.
@@ -615,6 +619,7 @@ fn collect(
         .collect();
     let run = RunReport {
         wait: label.to_owned(),
+        iceoryx2_prefix: String::new(),
         wall_s,
         rows,
         processes,

@@ -5,8 +5,9 @@
 //! that oscillates around each lane's mean (so the filter sees accelerations). Each sensor
 //! detects a target with probability `detection_prob`, adds Gaussian position noise `sigma_m`,
 //! and adds `clutter_per_frame` uniformly placed false detections. The radar also reports speed
-//! and heading, as the paper's radar does. It is not the intersection simulator of the dataset
-//! work; it is a controllable, repeatable load.
+//! and heading, as the paper's radar does. [`Scene::observe_with`] observes the same step with
+//! further sensors (e.g. two radars and two LiDARs). It is not the intersection simulator of the
+//! dataset work; it is a controllable, repeatable load.
 
 use roadfuse_wire::Detection;
 
@@ -201,6 +202,17 @@ impl Scene {
         stamp_ns
     }
 
+    /// Fills `out` (cleared first) with the current step's detections by an extra sensor
+    /// `model` (any id, noise, detection rate and clutter), without advancing the truth; returns
+    /// the stamp the detections belong to. Call it before [`Self::observe_and_advance`] to add
+    /// sensors to a step (e.g. a second radar and a second LiDAR). It draws from the scene's
+    /// PRNG, so the noise of later frames depends on the calls made; the same sequence of calls
+    /// gives the same detections.
+    pub fn observe_with(&mut self, model: &SensorModel, out: &mut Vec<Detection>) -> i64 {
+        Self::observe(&mut self.rng, &self.truth, model, out);
+        self.stamp_ns()
+    }
+
     fn observe(rng: &mut SplitMix64, truth: &[Truth], m: &SensorModel, out: &mut Vec<Detection>) {
         out.clear();
         for (i, t) in truth.iter().enumerate() {
@@ -281,5 +293,42 @@ mod tests {
         let sigma = (sq / (2 * n) as f64).sqrt();
         assert!((rate - 0.95).abs() < 0.01, "rate {rate}");
         assert!((sigma - 0.3).abs() < 0.01, "sigma {sigma}");
+    }
+
+    #[test]
+    fn an_extra_sensor_observes_the_current_truth_without_advancing() {
+        let cfg = SceneConfig::paper_like(20, 11);
+        let mut s = Scene::new(cfg);
+        let (mut r, mut l) = (Vec::new(), Vec::new());
+        s.observe_and_advance(&mut r, &mut l);
+        let extra = SensorModel {
+            sensor_id: 7,
+            sigma_m: 0.1,
+            detection_prob: 1.0,
+            clutter_per_frame: 2,
+            reports_motion: true,
+        };
+        let (truth, stamp_ns) = (s.truth().to_vec(), s.stamp_ns());
+        let mut out = vec![Detection::at(1e6, 1e6)];
+        assert_eq!(s.observe_with(&extra, &mut out), stamp_ns);
+        assert_eq!(s.stamp_ns(), stamp_ns, "the step did not advance");
+        assert_eq!(s.truth(), &truth[..], "the truth did not move");
+        assert_eq!(
+            out.len(),
+            20 + 2,
+            "every target plus the clutter; cleared first"
+        );
+        for (i, d) in out[..20].iter().enumerate() {
+            assert_eq!(d.object_id as usize, i + 1);
+            let t = truth[i];
+            assert!((d.x_m - t.x_m).abs() < 1.0 && (d.y_m - t.y_m).abs() < 1.0);
+            assert!(d.motion().is_some());
+        }
+        // Deterministic: the same calls on the same scene give the same detections.
+        let mut again = Scene::new(cfg);
+        again.observe_and_advance(&mut r, &mut l);
+        let mut out2 = Vec::new();
+        again.observe_with(&extra, &mut out2);
+        assert_eq!(out, out2);
     }
 }

@@ -109,6 +109,51 @@ fn channel_publish_loop_allocates_nothing() {
 }
 
 #[test]
+fn synthetic_driver_loop_allocates_nothing() {
+    use roadfuse_pipeline::driver::publish_from;
+    use roadfuse_pipeline::synth::{SynthOptions, SynthSource};
+    let opts = SynthOptions {
+        targets: 128,
+        rate_hz: 10.0,
+        frames: 2000,
+        sigma_m: 0.5,
+        reports_motion: true,
+        seed: 1,
+    };
+    let (mut tx, mut rx) = channel_pair("radar", 64);
+    let consumer = std::thread::spawn(move || {
+        let (mut n, mut eos, mut detections) = (0, 0, 0);
+        while eos < 2 {
+            if rx
+                .try_recv(&mut |f| {
+                    n += 1;
+                    detections += f.detections().len();
+                    eos += usize::from(f.is_end_of_stream());
+                })
+                .expect("receive")
+            {
+                continue;
+            }
+            std::thread::yield_now();
+        }
+        (n, detections)
+    });
+    let publish = PublishOptions::default();
+    let mut warm = SynthSource::new(opts);
+    publish_from(1, &mut warm, &mut tx, &publish, &|| false).expect("warm-up");
+    // A fresh source: its buffers are allocated in `new`, outside the counted loop.
+    let mut src = SynthSource::new(opts);
+    let (allocs, stats) =
+        counted(|| publish_from(1, &mut src, &mut tx, &publish, &|| false).expect("publish"));
+    assert_eq!((stats.frames, stats.detections), (2001, 2000 * 128));
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations generating and publishing 2,000 frames of 128 targets"
+    );
+    assert_eq!(consumer.join().expect("consumer"), (2 * 2001, 2 * 2000 * 128));
+}
+
+#[test]
 fn iceoryx2_publish_loop_allocates_nothing() {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/iceoryx2.toml");
     let prefix = format!("rfpa_{}_", std::process::id());
