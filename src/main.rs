@@ -25,6 +25,7 @@ use roadfuse_data::sim::{SimConfig, SimOptions, Summary, generate};
 use roadfuse_fusion::config::{self, Method, MethodsFile, SensorsFile, TrackerFile};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig, Truth};
 use roadfuse_fusion::{SensorBatch, Track, Tracker, TrackerConfig};
+use roadfuse_runtime::rt::RuntimeFile;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -332,8 +333,41 @@ fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
     );
 }
 
+/// The problems of `<dir>/runtime.toml` (none when it is absent: processes then use defaults).
+fn runtime_problems(dir: &Path) -> (Vec<String>, usize) {
+    let path = dir.join("runtime.toml");
+    match std::fs::read_to_string(&path) {
+        Ok(text) => match RuntimeFile::from_toml(&text, &path.display().to_string()) {
+            Ok(f) => (Vec::new(), f.process.len()),
+            Err(e) => (e.0, 0),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => (Vec::new(), 0),
+        Err(e) => (vec![format!("{}: {e}", path.display())], 0),
+    }
+}
+
 fn validate(dir: &Path) -> Result<()> {
-    let loaded = load(dir)?;
+    let (rt_problems, rt_blocks) = runtime_problems(dir);
+    let loaded = match load(dir) {
+        Ok(l) if rt_problems.is_empty() => l,
+        other => {
+            let mut all: Vec<String> = match other {
+                Ok(_) => Vec::new(),
+                Err(e) => match e.downcast_ref::<config::ConfigErrors>() {
+                    Some(c) => c.0.iter().map(ToString::to_string).collect(),
+                    None if rt_problems.is_empty() => return Err(e),
+                    None => vec![format!("{e:#}")],
+                },
+            };
+            all.extend(rt_problems);
+            let n = all.len();
+            bail!(
+                "{n} configuration error{}:\n  - {}",
+                if n == 1 { "" } else { "s" },
+                all.join("\n  - ")
+            );
+        }
+    };
     let mut resolved = 0;
     let mut problems = Vec::new();
     for tune in loaded.methods.tune.keys() {
@@ -351,7 +385,7 @@ fn validate(dir: &Path) -> Result<()> {
         bail!("{}", problems.join("\n"));
     }
     println!(
-        "{}: {} sensors, {} method tables resolve; configuration is valid",
+        "{}: {} sensors, {} method tables resolve, runtime.toml has {rt_blocks} process blocks; configuration is valid",
         dir.display(),
         loaded.sensors.sensor.len(),
         resolved

@@ -21,7 +21,7 @@ fn shipped_configuration_validates() {
     );
     // 4 full-rate tables + 3 at 1 Hz, for the paper and for the simulator.
     assert!(
-        stdout.contains("2 sensors, 14 method tables resolve"),
+        stdout.contains("2 sensors, 14 method tables resolve, runtime.toml has 2 process blocks"),
         "{stdout}"
     );
 }
@@ -39,6 +39,11 @@ fn broken_configuration_lists_every_error_with_its_file() {
     .expect("write");
     std::fs::write(dir.join("tracker.toml"), "[limits]\nconfirm_hits = 0\n").expect("write");
     std::fs::copy(shipped.join("methods.toml"), dir.join("methods.toml")).expect("copy");
+    std::fs::write(
+        dir.join("runtime.toml"),
+        "[process.tracker]\nfifo_priority = 100\n",
+    )
+    .expect("write");
     let out = roadfuse()
         .args([
             "--config-dir",
@@ -49,7 +54,11 @@ fn broken_configuration_lists_every_error_with_its_file() {
         .expect("runs");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(stderr.contains("2 configuration errors"), "{stderr}");
+    assert!(stderr.contains("3 configuration errors"), "{stderr}");
+    assert!(
+        stderr.contains("runtime.toml: process.tracker.fifo_priority: 100 is outside 1..=99"),
+        "{stderr}"
+    );
     assert!(
         stderr.contains("sensors.toml: sensor[1].sigma_m: must be in (0, 1000], got -0.5"),
         "{stderr}"
