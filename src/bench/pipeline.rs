@@ -743,12 +743,13 @@ pub fn render(report: &Report, out: &Path) -> String {
         ));
         s.push_str(&line);
         if report.mode == "flood" {
+            let active_s = get("tracker.active_ns") as f64 * 1e-9;
             s.push_str(&format!(
-                "throughput: {} steps in {:.2} s wall = {:.0} steps/s ({:.1}× real time)\n",
+                "throughput: {} steps in {:.3} s (first frame received to last step published) = {:.0} steps/s, {:.1}× real time\n",
                 get("tracker.steps"),
-                run.wall_s,
-                get("tracker.steps") as f64 / run.wall_s.max(1e-9),
-                get("tracker.steps") as f64 / report.rate_hz / run.wall_s.max(1e-9)
+                active_s,
+                get("tracker.steps") as f64 / active_s.max(1e-9),
+                get("tracker.steps") as f64 / report.rate_hz / active_s.max(1e-9)
             ));
         }
     }

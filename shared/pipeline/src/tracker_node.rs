@@ -53,6 +53,8 @@ pub struct TrackerReport {
     pub latency: LatencySet,
     /// Whether a termination request ended the run early.
     pub interrupted: bool,
+    /// From the first frame received to the last step published, ns (0 without input).
+    pub active_ns: i64,
 }
 
 /// How the node waits and what it keeps.
@@ -131,6 +133,7 @@ pub fn run_tracker(
     let mut confirmed_ids = 0u64;
     writeln!(log, "{TRACK_LOG_HEADER}").map_err(PipelineError::io("track log"))?;
     let mut interrupted = false;
+    let (mut first_recv_ns, mut last_publish_ns) = (None::<i64>, 0i64);
     let mut last_progress_ns = clock.now_ns();
     let mut stall_reported = false;
     loop {
@@ -148,6 +151,7 @@ pub fn run_tracker(
                     .source
                     .try_recv(&mut |frame| {
                         let recv = clock.now_ns();
+                        first_recv_ns.get_or_insert(recv);
                         if frame.header.stamp_ns >= opts.record_from_ns {
                             latency
                                 .metric_mut(i)
@@ -232,6 +236,7 @@ pub fn run_tracker(
                 Ok::<_, PipelineError>((newest_recv, newest_pub, t1 - t0, publish_mono))
             });
             let (newest_recv, newest_pub, update_ns, publish_mono) = result?;
+            last_publish_ns = publish_mono;
             if step.t_k_ns >= opts.record_from_ns {
                 if let Some(r) = newest_recv {
                     latency.metric_mut(wait_m).record(fired - r);
@@ -290,5 +295,6 @@ pub fn run_tracker(
         confirmed_tracks: confirmed_ids,
         latency,
         interrupted,
+        active_ns: first_recv_ns.map_or(0, |f| (last_publish_ns - f).max(0)),
     })
 }

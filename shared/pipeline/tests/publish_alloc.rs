@@ -150,7 +150,10 @@ fn synthetic_driver_loop_allocates_nothing() {
         allocs, 0,
         "{allocs} allocations generating and publishing 2,000 frames of 128 targets"
     );
-    assert_eq!(consumer.join().expect("consumer"), (2 * 2001, 2 * 2000 * 128));
+    assert_eq!(
+        consumer.join().expect("consumer"),
+        (2 * 2001, 2 * 2000 * 128)
+    );
 }
 
 #[test]
