@@ -1,7 +1,7 @@
 //! The drivers' publish loop allocates nothing in steady state over the in-process channel, and
 //! over iceoryx2 nothing beyond what iceoryx2 0.10 itself allocates per loaned sample (one small
 //! reference-counted state per `loan_uninit`, measured on a raw iceoryx2 publisher in the same
-//! test). Counted by a global allocator armed on the publishing thread only.
+//! test), wake-up notifications included; the reader's event-mode wait allocates nothing. Counted by a global allocator armed on the publishing thread only.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -10,7 +10,7 @@ use std::path::Path;
 use roadfuse_data::replay::SensorFrame;
 use roadfuse_pipeline::driver::{PublishOptions, publish};
 use roadfuse_runtime::transport::{
-    DetectionSource, Ipc, channel_pair, ipc_config, remove_prefix_files,
+    DetectionSource, Ipc, Wake, channel_pair, ipc_config, remove_prefix_files,
 };
 use roadfuse_wire::Detection;
 
@@ -162,13 +162,19 @@ fn iceoryx2_publish_loop_allocates_nothing() {
     let prefix = format!("rfpa_{}_", std::process::id());
     let cfg = ipc_config(&shipped, Some(&prefix), None).expect("config");
     let rx_node = Ipc::new(&cfg, "alloc-rx", "pa").expect("node");
+    let wake = rx_node.detection_wake().expect("wake listener");
     let mut sub = rx_node.detection_subscriber("radar").expect("subscriber");
     let tx_node = Ipc::new(&cfg, "alloc-tx", "pa").expect("node");
     let mut publ = tx_node.detection_publisher("radar").expect("publisher");
     let data = frames(40, 1);
     let opts = PublishOptions::default();
     let mut received = 0;
+    let (mut wake_allocs, mut notifications) = (0, 0);
+    // The tracker's event-mode wait: take the pending notifications, then read.
     let mut drain = |sub: &mut dyn DetectionSource| {
+        let (n, got) = counted(|| wake.wait(std::time::Duration::ZERO).expect("wait"));
+        wake_allocs += n;
+        notifications += got;
         while sub.try_recv(&mut |_| received += 1).expect("receive") {}
     };
     // One thread: each pass publishes fewer frames than the subscriber queue holds, then drains.
@@ -183,6 +189,15 @@ fn iceoryx2_publish_loop_allocates_nothing() {
         drain(&mut sub);
     }
     assert_eq!(received, 6 * 41);
+    assert_eq!(
+        notifications,
+        6 * 41,
+        "one wake-up notification per frame sent"
+    );
+    assert_eq!(
+        wake_allocs, 0,
+        "waiting on the wake event allocates nothing"
+    );
 
     // The same number of loans and sends on a raw iceoryx2 publisher, after the same warm-up.
     let raw_node = iceoryx2::prelude::NodeBuilder::new()
@@ -213,7 +228,7 @@ fn iceoryx2_publish_loop_allocates_nothing() {
         raw_drain();
     }
     drop((
-        raw_sub, raw_pub, factory, raw_node, sub, publ, rx_node, tx_node,
+        raw_sub, raw_pub, factory, raw_node, sub, publ, wake, rx_node, tx_node,
     ));
     remove_prefix_files(&prefix);
     assert!(
