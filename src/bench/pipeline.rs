@@ -22,9 +22,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use hdrhistogram::Histogram;
 use roadfuse_runtime::clock::monotonic_ns;
-use roadfuse_runtime::latency::read_v2_log;
+use roadfuse_runtime::latency::{Summary, read_v2_log};
 use roadfuse_runtime::rt::RuntimeFile;
 use roadfuse_runtime::transport::WaitMode;
 use serde::Serialize;
@@ -89,21 +88,10 @@ pub struct Row {
     pub metric: String,
     /// Which process recorded it.
     pub recorded_by: String,
-    /// Samples.
-    pub count: u64,
-    /// Percentiles and max, ns (hdrhistogram `value_at_quantile`: the highest value equivalent
-    /// to the value of rank ⌈q·count⌉).
-    pub p50_ns: u64,
-    /// 90th percentile, ns.
-    pub p90_ns: u64,
-    /// 99th percentile, ns.
-    pub p99_ns: u64,
-    /// 99.9th percentile, ns.
-    pub p999_ns: u64,
-    /// 99.99th percentile, ns.
-    pub p9999_ns: u64,
-    /// Largest value, ns.
-    pub max_ns: u64,
+    /// Count, percentiles (hdrhistogram `value_at_quantile`: the highest value equivalent to the
+    /// value of rank ⌈q·count⌉), max and mean, ns.
+    #[serde(flatten)]
+    pub summary: Summary,
     /// The V2 log the figures come from.
     pub hlog: PathBuf,
     /// The raw samples (with `--keep-samples`).
@@ -165,29 +153,6 @@ pub struct Report {
     pub method: String,
     /// Runs, one per wait mode.
     pub runs: Vec<RunReport>,
-}
-
-/// The summary row of a histogram.
-pub fn row_of(
-    metric: &str,
-    recorded_by: &str,
-    h: &Histogram<u64>,
-    hlog: PathBuf,
-    samples: Option<PathBuf>,
-) -> Row {
-    Row {
-        metric: metric.to_owned(),
-        recorded_by: recorded_by.to_owned(),
-        count: h.len(),
-        p50_ns: h.value_at_quantile(0.5),
-        p90_ns: h.value_at_quantile(0.9),
-        p99_ns: h.value_at_quantile(0.99),
-        p999_ns: h.value_at_quantile(0.999),
-        p9999_ns: h.value_at_quantile(0.9999),
-        max_ns: h.max(),
-        hlog,
-        samples,
-    }
 }
 
 /// Sensor names and kinds of an N-sensor bench: radar0, lidar1, radar2, …
@@ -539,13 +504,13 @@ fn collect(
             bail!("{}: no histogram", path.display());
         };
         let samples = path.with_extension("samples");
-        Ok(row_of(
-            metric,
-            by,
-            &h,
-            path,
-            samples.is_file().then_some(samples),
-        ))
+        Ok(Row {
+            metric: metric.to_owned(),
+            recorded_by: by.to_owned(),
+            summary: Summary::of(&h),
+            hlog: path,
+            samples: samples.is_file().then_some(samples),
+        })
     };
     let lat = out.join("latency_bench");
     let mut rows = Vec::new();
@@ -571,12 +536,12 @@ fn collect(
     let p99 = |name: &str| {
         rows.iter()
             .find(|r| r.metric == name)
-            .map_or(0, |r| r.p99_ns)
+            .map_or(0, |r| r.summary.p99_ns)
     };
     let slowest_transport = rows
         .iter()
         .filter(|r| r.metric.starts_with("transport_"))
-        .map(|r| r.p99_ns)
+        .map(|r| r.summary.p99_ns)
         .max()
         .unwrap_or(0);
     let sum_of_parts_p99_ns =
@@ -689,13 +654,13 @@ pub fn render(report: &Report, out: &Path) -> String {
             s.push_str(&format!(
                 "{:<20} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}\n",
                 r.metric,
-                r.count,
-                us(r.p50_ns),
-                us(r.p90_ns),
-                us(r.p99_ns),
-                us(r.p999_ns),
-                us(r.p9999_ns),
-                us(r.max_ns)
+                r.summary.count,
+                us(r.summary.p50_ns),
+                us(r.summary.p90_ns),
+                us(r.summary.p99_ns),
+                us(r.summary.p999_ns),
+                us(r.summary.p9999_ns),
+                us(r.summary.max_ns)
             ));
         }
         s.push_str(&format!(
@@ -765,7 +730,7 @@ pub fn render(report: &Report, out: &Path) -> String {
             for run in &report.runs {
                 s.push_str(&format!(
                     " {:>12.1}",
-                    run.rows.get(i).map_or(f64::NAN, |r| us(r.p99_ns))
+                    run.rows.get(i).map_or(f64::NAN, |r| us(r.summary.p99_ns))
                 ));
             }
             s.push('\n');
@@ -787,6 +752,7 @@ pub fn render(report: &Report, out: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hdrhistogram::Histogram;
 
     #[test]
     fn sensors_alternate_kinds_and_the_file_resolves() {
@@ -798,14 +764,14 @@ mod tests {
     }
 
     #[test]
-    fn summary_rows_follow_the_nearest_rank_definition() {
+    fn summaries_follow_the_nearest_rank_definition() {
         // 1..=1000 ns: the q-quantile is the value of rank ⌈q·1000⌉, i.e. q·1000 itself; values
         // below 2048 are exact at 3 significant digits.
         let mut h = Histogram::<u64>::new_with_bounds(1, 1_000_000, 3).expect("bounds");
         for v in 1..=1000u64 {
             h.record(v).expect("in range");
         }
-        let r = row_of("m", "t", &h, PathBuf::new(), None);
+        let r = Summary::of(&h);
         assert_eq!(
             (
                 r.count, r.p50_ns, r.p90_ns, r.p99_ns, r.p999_ns, r.p9999_ns, r.max_ns

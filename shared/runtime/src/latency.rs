@@ -145,22 +145,12 @@ impl Metric {
     /// Count, percentiles, max and mean, with hdrhistogram's `value_at_quantile` semantics
     /// (the highest value equivalent to the value at the quantile). All zero when empty.
     pub fn summary(&self) -> Summary {
-        let h = &self.histogram;
-        Summary {
-            count: h.len(),
-            p50_ns: h.value_at_quantile(0.5),
-            p90_ns: h.value_at_quantile(0.9),
-            p99_ns: h.value_at_quantile(0.99),
-            p999_ns: h.value_at_quantile(0.999),
-            p9999_ns: h.value_at_quantile(0.9999),
-            max_ns: h.max(),
-            mean_ns: h.mean(),
-        }
+        Summary::of(&self.histogram)
     }
 }
 
-/// Summary statistics of one [`Metric`], in nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Summary statistics of one [`Metric`] (or any nanosecond histogram), in nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Summary {
     /// Number of recorded values.
     pub count: u64,
@@ -178,6 +168,23 @@ pub struct Summary {
     pub max_ns: u64,
     /// Mean of the recorded values (hdrhistogram's `mean`).
     pub mean_ns: f64,
+}
+
+impl Summary {
+    /// The summary of a histogram, with hdrhistogram's `value_at_quantile` semantics (the
+    /// highest value equivalent to the value of rank ⌈q·count⌉). All zero when empty.
+    pub fn of(h: &Histogram<u64>) -> Self {
+        Self {
+            count: h.len(),
+            p50_ns: h.value_at_quantile(0.5),
+            p90_ns: h.value_at_quantile(0.9),
+            p99_ns: h.value_at_quantile(0.99),
+            p999_ns: h.value_at_quantile(0.999),
+            p9999_ns: h.value_at_quantile(0.9999),
+            max_ns: h.max(),
+            mean_ns: h.mean(),
+        }
+    }
 }
 
 /// A fixed set of metrics, created once at start-up.
