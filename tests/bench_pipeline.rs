@@ -9,10 +9,8 @@ use std::process::Command;
 use hdrhistogram::Histogram;
 
 fn temp(name: &str) -> PathBuf {
-    let p = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!(
-        "bench-pipeline-{name}-{}",
-        std::process::id()
-    ));
+    let p = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("bench-pipeline-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&p);
     p
 }
@@ -139,7 +137,11 @@ fn bench_percentiles_equal_a_direct_computation_over_the_recorded_samples() {
             "synth-driver-lidar1"
         ]
     );
-    assert!(out.join("run_event").join("percentiles_event.png").is_file());
+    assert!(
+        out.join("run_event")
+            .join("percentiles_event.png")
+            .is_file()
+    );
     let leftovers: Vec<String> = std::fs::read_dir("/dev/shm")
         .expect("/dev/shm")
         .flatten()

@@ -1,21 +1,55 @@
 //! Gated nearest-neighbour association (paper, Methods, "Measurement-to-Track Association"):
-//! every (track, detection) pair with `d² = νᵀS⁻¹ν ≤ γ` is a candidate; candidates are sorted by
-//! a cost (the paper's `d²`, or the negative log-likelihood `d² + ln det S`, see
-//! [`crate::config::AssociationCost`]) and assigned greedily under a one-to-one constraint. Ties
-//! are broken by track id, then detection index, so the result never depends on memory order or
-//! on the sort algorithm.
+//! every (track, detection) pair with `d² = νᵀS⁻¹ν ≤ γ` is a candidate; candidates are taken in
+//! ascending order of a cost (the paper's `d²`, or the negative log-likelihood `d² + ln det S`,
+//! see [`crate::config::AssociationCost`]) and assigned greedily under a one-to-one constraint.
+//! Ties are broken by track id, then detection index: the order `≺` on `(cost, track id,
+//! detection)` is total (`f64::total_cmp` on the cost), so the result never depends on memory
+//! order or on a sort algorithm.
 //!
-//! The associator owns its buffers; [`Associator::assign`] allocates only if the number of gated
-//! pairs exceeds every earlier peak (the buffer then keeps the larger size).
+//! **The greedy as a lazy merge.** The paper's procedure sorts all `P` gated pairs and walks
+//! them. Here each track's gated pairs are stored contiguously (its *span*) and its cheapest pair
+//! is moved to the front of the span in the same pass; the `n` span heads are sorted once, and a
+//! binary heap takes the later candidates of tracks that lose their head. Repeatedly the smaller
+//! of the next head and the heap's top is taken: if its detection is free, the pair is assigned
+//! and its track leaves the merge; if not, the rest of the track's span is sorted (the first time
+//! only) and the track's next pair with a free detection goes into the heap. Cost: `P + n log n`
+//! plus, per conflict, a heap operation and at most one sort of one span, instead of `P log P`.
+//!
+//! *Why this assigns exactly what the global greedy assigns, in the same order.* The global
+//! greedy walks all pairs in `≺` order and accepts a pair iff its track and its detection are
+//! both free. (1) The merge examines pairs in ascending `≺` order: the heads are sorted, and a
+//! pair pushed into the heap comes after, in its span's order, the pair just examined, which was
+//! the smallest pair left in either stream; so each examined pair is ≻ every earlier one (a
+//! k-way merge). (2) It examines every pair the walk might accept: a track's pairs are examined
+//! in order until the track is assigned; the only pairs passed over are those of assigned tracks
+//! and those whose detection is already taken, which the walk rejects too (nothing is ever
+//! released). (3) By induction along `≺`, before each examined pair both have accepted the same
+//! pairs, so the same detections are taken and the pair's track is free in both; both accept iff
+//! its detection is free. Hence the same accepted pairs, accepted in the same order. At any time
+//! the merge holds at most one pair per track, so `(cost, track id)` decides every comparison;
+//! the id enters as the span's rank in id order (the span index when ids ascend, as the
+//! tracker's do). Tested against a reference global sort on random scenes with contested gates
+//! and tied costs.
 //!
 //! **Spatial gating.** [`Associator::assign_spatial`] finds the same gated pairs without testing
 //! every track against every detection. `d² = νᵀS⁻¹ν ≥ |ν|² / λmax(S)` and
-//! `λmax(S) ≤ λmax(HPHᵀ) + λmax(R)`, so a pair can pass `d² ≤ γ` only if the detection lies
-//! within `r = sqrt(γ (λmax(HPHᵀ) + max λmax(R)))` of the track. Detections are binned into a
-//! square grid (cells of the median track radius) by sorting their cell keys into a
-//! preallocated buffer; each track visits the cells its radius touches. The gated pairs are then
-//! the same set as brute force finds, and the total order of the sort makes the assignments
-//! identical (tested).
+//! `λmax(S) ≤ λmax(HPHᵀ) + λmax(R)` (Weyl), so a pair can pass `d² ≤ γ` only if the detection
+//! lies within `r = sqrt(γ (λmax(HPHᵀ) + max λmax(R)))` of the track (`r` inflated by 1e-9 against
+//! rounding). The finite detections are binned by a counting sort into a row-major grid over
+//! their bounding box (cell edge half the median track radius, enlarged if needed to keep at
+//! most 4 cells per detection), so the detections of consecutive cells of one row are one
+//! contiguous slice. A track reads one slice per grid row of the square around its circle, keeps
+//! without branching the detections with `|ν|² ≤ r²`, and runs the full test on those only.
+//! Cell indices are monotone in the coordinate, so the slices hold every detection within `r`.
+//! The gated pairs are therefore the same set as brute force finds (found in a different order
+//! within a span, which the merge does not see), and the assignments are identical (tested).
+//!
+//! The associator owns its buffers, sized at construction. A pass allocates only if it has more
+//! gated pairs than every earlier pass (the pair buffer then keeps the larger size), or more
+//! tracks or detections than the construction capacities.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 
 /// One accepted track–detection assignment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,16 +66,75 @@ pub struct Assignment {
     pub det: u32,
 }
 
+/// A gated pair, stored in its track's [`Span`] of the pair buffer.
+#[derive(Debug, Clone, Copy)]
+struct Gated {
+    cost: f64,
+    d2: f64,
+    det: u32,
+}
+
+impl Gated {
+    /// Key of the order within one span: `≺` with the track fixed, i.e. `(cost, detection)`.
+    #[inline(always)]
+    fn span_key(&self) -> u128 {
+        (u128::from(order_bits(self.cost)) << 32) | u128::from(self.det)
+    }
+}
+
+/// The gated pairs of one track: `pairs[start..end]`, the smallest first; `sorted` tells whether
+/// `pairs[start + 1..end]` is sorted yet.
+#[derive(Debug, Clone, Copy)]
+struct Span {
+    start: usize,
+    end: usize,
+    track_id: u64,
+    track: u32,
+    /// Position in `(track id, span index)` order, set by `finish`.
+    rank: u32,
+    sorted: bool,
+}
+
+/// The position of `x` in the IEEE 754 total order as an unsigned integer:
+/// `order_bits(a) < order_bits(b)` exactly when `a.total_cmp(&b)` is `Less`.
+#[inline(always)]
+fn order_bits(x: f64) -> u64 {
+    let b = x.to_bits();
+    // Negative values (sign bit set) order backwards: flip every bit; the others go above them.
+    if b >> 63 == 1 { !b } else { b | 1 << 63 }
+}
+
+/// Key of a candidate in the merge: its cost, then its span's rank in track-id order, then the
+/// span index (which never decides, the rank being unique; it rides along to find the span).
+#[inline(always)]
+fn merge_key(cost: f64, rank: u32, span: u32) -> u128 {
+    (u128::from(order_bits(cost)) << 64) | (u128::from(rank) << 32) | u128::from(span)
+}
+
 /// Reusable gate-and-assign machinery.
 #[derive(Debug, Clone)]
 pub struct Associator {
-    pairs: Vec<Assignment>,
-    /// Detections sorted by grid cell: `(cell x, cell y, detection index)`.
-    cells: Vec<(i64, i64, u32)>,
+    /// Gated pairs, contiguous per track (see `spans`).
+    pairs: Vec<Gated>,
+    /// One per track with at least one gated pair, in track order.
+    spans: Vec<Span>,
+    /// Scratch for the ranks of the spans when the track ids do not ascend.
+    ranks: Vec<u32>,
+    /// Merge keys of the spans' first pairs, sorted.
+    heads: Vec<u128>,
+    /// `(merge key, position in pairs)` of later pairs of tracks that lost their earlier ones.
+    heap: BinaryHeap<Reverse<(u128, usize)>>,
+    /// The detections binned by cell.
+    grid: Grid,
+    /// Scratch: the detections within one track's radius.
+    near: Vec<u32>,
     /// Finite track radii, for the cell size.
     radii: Vec<f64>,
+    /// Per track: position and gate radius.
+    circles: Vec<(f64, f64, f64)>,
     assigned: Vec<Assignment>,
-    track_taken: Vec<bool>,
+    /// Detections in the last pass, and which of them were assigned.
+    n_dets: usize,
     det_taken: Vec<bool>,
 }
 
@@ -54,10 +147,16 @@ impl Associator {
             .max(64);
         Self {
             pairs: Vec::with_capacity(pair_cap),
-            cells: Vec::with_capacity(max_dets),
+            spans: Vec::with_capacity(max_tracks),
+            ranks: Vec::with_capacity(max_tracks),
+            heads: Vec::with_capacity(max_tracks),
+            heap: BinaryHeap::with_capacity(max_tracks),
+            grid: Grid::with_capacity(max_dets),
+            near: vec![0; max_dets],
             radii: Vec::with_capacity(max_tracks),
+            circles: Vec::with_capacity(max_tracks),
             assigned: Vec::with_capacity(max_tracks.min(max_dets).max(1)),
-            track_taken: vec![false; max_tracks],
+            n_dets: 0,
             det_taken: vec![false; max_dets],
         }
     }
@@ -65,9 +164,9 @@ impl Associator {
     /// Associates `n_tracks` tracks with `n_dets` detections. `d2(i, j)` returns the squared
     /// Mahalanobis distance of track `i` and detection `j` and the pair's assignment cost, or
     /// `None` when it cannot be computed; pairs with `d² > gate` are rejected. Returns the
-    /// assignments in ascending cost order.
+    /// assignments in ascending cost order (ties by track id, then detection index).
     ///
-    /// `n_tracks` and `n_dets` must not exceed the capacities given at construction.
+    /// Sizes beyond the capacities given at construction are served by growing the buffers.
     pub fn assign(
         &mut self,
         n_tracks: usize,
@@ -76,12 +175,13 @@ impl Associator {
         gate: f64,
         mut d2: impl FnMut(usize, usize) -> Option<(f64, f64)>,
     ) -> &[Assignment] {
-        self.begin(n_tracks, n_dets);
+        self.begin(n_dets);
         for i in 0..n_tracks {
-            let id = track_id(i);
+            let start = self.pairs.len();
             for j in 0..n_dets {
-                push_gated(&mut self.pairs, gate, id, i, j, d2(i, j));
+                push_gated(&mut self.pairs, gate, j, d2(i, j));
             }
+            self.close_span(start, track_id(i), i);
         }
         self.finish()
     }
@@ -89,8 +189,8 @@ impl Associator {
     /// [`Self::assign`] with spatial gating (see the module docs): the same assignments, visiting
     /// only the detections within each track's gate radius. `track_at(i)` gives track `i`'s
     /// position and `λmax` of its position covariance `HPHᵀ`; `det_at(j)` detection `j`'s
-    /// position; `r_max` bounds `λmax(R)` over the detections. A track whose radius is not
-    /// finite is tested against every detection.
+    /// position; `r_max` bounds `λmax(R)` over the detections. A track whose radius or position
+    /// is not finite is tested against every detection.
     #[allow(clippy::too_many_arguments)]
     pub fn assign_spatial(
         &mut self,
@@ -103,114 +203,377 @@ impl Associator {
         gate: f64,
         mut d2: impl FnMut(usize, usize) -> Option<(f64, f64)>,
     ) -> &[Assignment] {
-        self.begin(n_tracks, n_dets);
+        self.begin(n_dets);
         // Gate radius of a track, inflated a little against rounding (the bound must hold).
         let radius = |lambda_p: f64| (gate * (lambda_p + r_max)).sqrt() * (1.0 + 1e-9) + 1e-9;
         self.radii.clear();
+        self.circles.clear();
         for i in 0..n_tracks {
-            let r = radius(track_at(i).2);
+            let (x, y, lambda_p) = track_at(i);
+            let r = radius(lambda_p);
+            self.circles.push((x, y, r));
             if r.is_finite() {
                 self.radii.push(r);
             }
         }
-        let cell_m = if self.radii.is_empty() {
+        let median_r = if self.radii.is_empty() {
             1.0
         } else {
             let mid = self.radii.len() / 2;
-            let (_, m, _) = self.radii.select_nth_unstable_by(mid, f64::total_cmp);
-            m.clamp(0.25, 1e4)
+            *self.radii.select_nth_unstable_by(mid, f64::total_cmp).1
         };
-        let key = |v: f64| (v / cell_m).floor() as i64;
-        self.cells.clear();
-        for j in 0..n_dets {
-            let (x, y) = det_at(j);
-            // A non-finite position cannot pass any gate; brute force rejects it too.
-            if x.is_finite() && y.is_finite() {
-                self.cells.push((key(x), key(y), j as u32));
-            }
+        self.grid
+            .build(n_dets, &det_at, median_r * CELL_PER_MEDIAN_RADIUS);
+        if self.near.len() < n_dets {
+            self.near.resize(n_dets, 0);
         }
-        self.cells.sort_unstable();
         for i in 0..n_tracks {
-            let id = track_id(i);
-            let (x, y, lambda_p) = track_at(i);
-            let r = radius(lambda_p);
-            let (x0, x1, y0, y1) = (key(x - r), key(x + r), key(y - r), key(y + r));
-            let span = (x1 - x0 + 1).saturating_mul(y1 - y0 + 1);
-            if !(r.is_finite() && x.is_finite() && y.is_finite()) || span > self.cells.len() as i64
-            {
-                // Unbounded, or more cells than detections: every detection.
+            let Self {
+                pairs,
+                grid,
+                near,
+                circles,
+                ..
+            } = self;
+            let start = pairs.len();
+            let (x, y, r) = circles[i];
+            if !(r.is_finite() && x.is_finite() && y.is_finite()) {
+                // Unbounded: every detection.
                 for j in 0..n_dets {
-                    push_gated(&mut self.pairs, gate, id, i, j, d2(i, j));
+                    push_gated(pairs, gate, j, d2(i, j));
                 }
-                continue;
-            }
-            for cx in x0..=x1 {
-                let lo = self.cells.partition_point(|c| (c.0, c.1) < (cx, y0));
-                let hi = self.cells.partition_point(|c| (c.0, c.1) <= (cx, y1));
-                for &(_, _, j) in &self.cells[lo..hi] {
+            } else if let Some((c0, c1, r0, r1)) = grid.cover(x, y, r) {
+                // The detections of the covered cells that lie within the radius, collected
+                // without a branch per detection (each is written, and kept if inside), then the
+                // full test on those. Every detection is in one cell, so `k` ≤ `near.len()`.
+                let r2 = r * r;
+                let mut k = 0;
+                for row in r0..=r1 {
+                    for p in grid.row_range(row, c0, c1) {
+                        let (dx, dy) = (p.x - x, p.y - y);
+                        near[k] = p.det;
+                        k += usize::from(dx * dx + dy * dy <= r2);
+                    }
+                }
+                for &j in &near[..k] {
                     let j = j as usize;
-                    push_gated(&mut self.pairs, gate, id, i, j, d2(i, j));
+                    push_gated(pairs, gate, j, d2(i, j));
                 }
             }
+            self.close_span(start, track_id(i), i);
         }
         self.finish()
     }
 
-    /// Clears the buffers for a pass over `n_tracks` × `n_dets`.
-    fn begin(&mut self, n_tracks: usize, n_dets: usize) {
-        debug_assert!(n_tracks <= self.track_taken.len() && n_dets <= self.det_taken.len());
+    /// Clears the buffers for a pass over `n_dets` detections.
+    fn begin(&mut self, n_dets: usize) {
         self.pairs.clear();
+        self.spans.clear();
         self.assigned.clear();
-        self.track_taken[..n_tracks].fill(false);
+        if self.det_taken.len() < n_dets {
+            self.det_taken.resize(n_dets, false);
+        }
         self.det_taken[..n_dets].fill(false);
+        self.n_dets = n_dets;
     }
 
-    /// Sorts the gated pairs and assigns greedily, one to one.
-    fn finish(&mut self) -> &[Assignment] {
-        // A total order on (cost, track id, detection index): an unstable sort is deterministic.
-        self.pairs.sort_unstable_by(|a, b| {
-            a.cost
-                .total_cmp(&b.cost)
-                .then(a.track_id.cmp(&b.track_id))
-                .then(a.det.cmp(&b.det))
-        });
-        for p in &self.pairs {
-            let (t, d) = (p.track as usize, p.det as usize);
-            if !self.track_taken[t] && !self.det_taken[d] {
-                self.track_taken[t] = true;
-                self.det_taken[d] = true;
-                self.assigned.push(*p);
+    /// Records the pairs pushed since `start` as the span of track `track` (index) with id
+    /// `track_id`, its smallest pair moved to the front.
+    fn close_span(&mut self, start: usize, track_id: u64, track: usize) {
+        let end = self.pairs.len();
+        let Some(slice) = self.pairs.get_mut(start..end).filter(|s| !s.is_empty()) else {
+            return;
+        };
+        let (mut best, mut best_key) = (0, slice[0].span_key());
+        for (k, g) in slice.iter().enumerate().skip(1) {
+            let key = g.span_key();
+            if key < best_key {
+                (best, best_key) = (k, key);
             }
         }
-        &self.assigned
+        slice.swap(0, best);
+        self.spans.push(Span {
+            start,
+            end,
+            track_id,
+            track: track as u32,
+            rank: 0,
+            sorted: end - start <= 2,
+        });
     }
 
-    /// Whether detection `j` was assigned in the last [`Self::assign`].
+    /// Greedy one-to-one assignment of the gated pairs in ascending `(cost, track id, detection)`
+    /// order, as the lazy merge of the spans described (and proved equal to the global greedy)
+    /// in the module docs.
+    fn finish(&mut self) -> &[Assignment] {
+        let Self {
+            pairs,
+            spans,
+            ranks,
+            heads,
+            heap,
+            assigned,
+            det_taken,
+            ..
+        } = self;
+        // Rank the spans by (track id, span index): the identity when the ids ascend (the
+        // tracker's tracks are in id order), else one sort of the spans.
+        if spans.windows(2).all(|w| w[0].track_id < w[1].track_id) {
+            for (k, s) in spans.iter_mut().enumerate() {
+                s.rank = k as u32;
+            }
+        } else {
+            ranks.clear();
+            ranks.extend(0..spans.len() as u32);
+            ranks.sort_unstable_by_key(|&k| (spans[k as usize].track_id, k));
+            for (rank, &k) in ranks.iter().enumerate() {
+                spans[k as usize].rank = rank as u32;
+            }
+        }
+        heads.clear();
+        heads.extend(
+            spans
+                .iter()
+                .enumerate()
+                .map(|(k, s)| merge_key(pairs[s.start].cost, s.rank, k as u32)),
+        );
+        heads.sort_unstable();
+        heap.clear();
+        let mut next_head = 0;
+        loop {
+            // The smaller of the two ascending streams, the sorted heads and the heap.
+            let (key, at) = match (heads.get(next_head), heap.peek()) {
+                (Some(&h), Some(&Reverse((k, _)))) if k < h => match heap.pop() {
+                    Some(Reverse(e)) => e,
+                    None => break,
+                },
+                (Some(&h), _) => {
+                    next_head += 1;
+                    (h, spans[h as u32 as usize].start)
+                }
+                (None, _) => match heap.pop() {
+                    Some(Reverse(e)) => e,
+                    None => break,
+                },
+            };
+            let k = key as u32 as usize;
+            let s = &mut spans[k];
+            let g = pairs[at];
+            let d = g.det as usize;
+            if !det_taken[d] {
+                det_taken[d] = true;
+                assigned.push(Assignment {
+                    d2: g.d2,
+                    cost: g.cost,
+                    track_id: s.track_id,
+                    track: s.track,
+                    det: g.det,
+                });
+                // The track is taken: its other pairs are never looked at.
+                continue;
+            }
+            // The detection went to a smaller pair: on to the track's next pair whose detection
+            // is still free (a taken detection never becomes free again).
+            if !s.sorted {
+                pairs[s.start + 1..s.end].sort_unstable_by_key(Gated::span_key);
+                s.sorted = true;
+            }
+            let next = (at + 1..s.end).find(|&at| !det_taken[pairs[at].det as usize]);
+            if let Some(at) = next {
+                heap.push(Reverse((merge_key(pairs[at].cost, s.rank, k as u32), at)));
+            }
+        }
+        assigned
+    }
+
+    /// Whether detection `j` was assigned in the last pass ([`Self::assign`] or
+    /// [`Self::assign_spatial`]); `false` beyond its detections.
     pub fn det_assigned(&self, j: usize) -> bool {
-        self.det_taken[j]
+        j < self.n_dets && self.det_taken[j]
     }
 
-    /// The assignments of the last [`Self::assign`].
+    /// The assignments of the last pass, in ascending cost order.
     pub fn assignments(&self) -> &[Assignment] {
         &self.assigned
     }
 }
 
-/// Records pair (`i`, `j`) with its `(d², cost)` when it was computable and passes the gate.
-fn push_gated(
-    pairs: &mut Vec<Assignment>,
-    gate: f64,
-    track_id: u64,
-    i: usize,
-    j: usize,
-    d2_cost: Option<(f64, f64)>,
-) {
+/// Grid cell edge over the median gate radius of the tracks.
+const CELL_PER_MEDIAN_RADIUS: f64 = 0.5;
+/// Most grid cells per detection (the cells grow for detections spread over a large area).
+const CELLS_PER_DET: usize = 4;
+/// Cells allowed in addition to [`CELLS_PER_DET`] per detection.
+const CELLS_EXTRA: usize = 16;
+
+/// A detection in the grid.
+#[derive(Debug, Clone, Copy, Default)]
+struct GridPoint {
+    x: f64,
+    y: f64,
+    det: u32,
+}
+
+/// The finite detections of a batch binned into square cells over their bounding box and
+/// stored row-major by cell (a counting sort), so that the detections of consecutive cells of
+/// one row are one contiguous slice.
+#[derive(Debug, Clone)]
+struct Grid {
+    /// Bounding box of the detections: lower-left and upper-right corners.
+    lo: (f64, f64),
+    hi: (f64, f64),
+    /// Cell edge, m; infinite for the one-cell grid of degenerate extents.
+    cell: f64,
+    cols: usize,
+    rows: usize,
+    /// `points[start[c]..start[c + 1]]` are the detections of cell `c = row · cols + col`.
+    start: Vec<u32>,
+    points: Vec<GridPoint>,
+    /// Scratch: `(cell, detection)` of each finite detection, in detection order.
+    cell_of: Vec<(u32, u32)>,
+}
+
+impl Grid {
+    fn with_capacity(max_dets: usize) -> Self {
+        Self {
+            lo: (0.0, 0.0),
+            hi: (0.0, 0.0),
+            cell: f64::INFINITY,
+            cols: 1,
+            rows: 1,
+            // Up to twice the cell budget (rounding of the extent), plus the two counters.
+            start: Vec::with_capacity(2 * (max_dets * CELLS_PER_DET + CELLS_EXTRA) + 2),
+            points: Vec::with_capacity(max_dets),
+            cell_of: Vec::with_capacity(max_dets),
+        }
+    }
+
+    /// Column (or row) of coordinate `v` on an axis starting at `v0` with `n` cells of `cell` m.
+    /// Monotone non-decreasing in `v`, which makes the cover of a track conservative.
+    #[inline(always)]
+    fn index(v: f64, v0: f64, cell: f64, n: usize) -> usize {
+        let c = (v - v0) / cell;
+        // From 1 on the conversion truncates, i.e. floors (and saturates); below 1 (and for NaN)
+        // the index is 0; the clamp keeps it in the grid.
+        if c >= 1.0 { (c as usize).min(n - 1) } else { 0 }
+    }
+
+    /// Bins the finite detections of `det_at(0..n_dets)` into cells of `cell` m, or larger ones
+    /// if the detections spread over more than [`CELLS_PER_DET`] cells each.
+    fn build(&mut self, n_dets: usize, det_at: &impl Fn(usize) -> (f64, f64), cell: f64) {
+        self.points.clear();
+        self.cell_of.clear();
+        let (mut lo, mut hi) = ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN));
+        let mut n = 0usize;
+        for j in 0..n_dets {
+            let (x, y) = det_at(j);
+            // A non-finite position cannot pass any gate; brute force rejects it too.
+            if x.is_finite() && y.is_finite() {
+                lo = (lo.0.min(x), lo.1.min(y));
+                hi = (hi.0.max(x), hi.1.max(y));
+                n += 1;
+            }
+        }
+        (self.lo, self.hi) = (lo, hi);
+        let (w, h) = (hi.0 - lo.0, hi.1 - lo.1);
+        // The smallest cell c with (w/c + 1)(h/c + 1) ≤ budget: with u = 1/c the quadratic
+        // wh·u² + (w + h)·u + 1 − budget ≤ 0, whose root is written without cancellation.
+        let budget = (n * CELLS_PER_DET + CELLS_EXTRA) as f64;
+        let (a, b) = (w * h, w + h);
+        let u_max = 2.0 * (budget - 1.0) / (b + (b * b + 4.0 * a * (budget - 1.0)).sqrt());
+        let cell = cell.max(1.0 / u_max) * (1.0 + 1e-9);
+        let cols = (w / cell).floor() + 1.0;
+        let rows = (h / cell).floor() + 1.0;
+        // Rounding may add a row or a column to the budget; more means an overflowed extent.
+        if n > 0 && cell.is_finite() && cell > 0.0 && cols * rows <= 2.0 * budget {
+            (self.cell, self.cols, self.rows) = (cell, cols as usize, rows as usize);
+        } else {
+            // No detections, or coordinates beyond the range of a grid: one cell.
+            (self.cell, self.cols, self.rows) = (f64::INFINITY, 1, 1);
+        }
+        let cells = self.cols * self.rows;
+        self.start.clear();
+        self.start.resize(cells + 2, 0);
+        for j in 0..n_dets {
+            let (x, y) = det_at(j);
+            if x.is_finite() && y.is_finite() {
+                let c = self.cell_at(x, y);
+                // Counted two slots ahead, so that the prefix sum makes `start[c + 1]` the
+                // start of cell `c`.
+                self.start[c + 2] += 1;
+                self.cell_of.push((c as u32, j as u32));
+            }
+        }
+        let mut sum = 0;
+        for c in &mut self.start[2..] {
+            sum += *c;
+            *c = sum;
+        }
+        // Scatter in detection order, `start[c + 1]` being the next free slot of cell `c`;
+        // afterwards it is the end of cell `c`, i.e. the start of cell `c + 1`.
+        self.points.resize(n, GridPoint::default());
+        for &(c, j) in &self.cell_of {
+            let (x, y) = det_at(j as usize);
+            let slot = &mut self.start[c as usize + 1];
+            self.points[*slot as usize] = GridPoint { x, y, det: j };
+            *slot += 1;
+        }
+    }
+
+    /// Cell of a finite position.
+    #[inline(always)]
+    fn cell_at(&self, x: f64, y: f64) -> usize {
+        if self.cell.is_finite() {
+            let col = Self::index(x, self.lo.0, self.cell, self.cols);
+            let row = Self::index(y, self.lo.1, self.cell, self.rows);
+            row * self.cols + col
+        } else {
+            0
+        }
+    }
+
+    /// The cells `(first col, last col, first row, last row)` that hold every detection within
+    /// `r` of the finite `(x, y)`, or `None` when no detection can be that close.
+    #[inline(always)]
+    fn cover(&self, x: f64, y: f64, r: f64) -> Option<(usize, usize, usize, usize)> {
+        // Rounding is monotone, so a detection at most r from x lies in [fl(x − r), fl(x + r)].
+        let (x0, x1, y0, y1) = (x - r, x + r, y - r, y + r);
+        if self.points.is_empty()
+            || x1 < self.lo.0
+            || x0 > self.hi.0
+            || y1 < self.lo.1
+            || y0 > self.hi.1
+        {
+            return None;
+        }
+        if !self.cell.is_finite() {
+            return Some((0, 0, 0, 0));
+        }
+        let (cell, cols, rows) = (self.cell, self.cols, self.rows);
+        Some((
+            Self::index(x0, self.lo.0, cell, cols),
+            Self::index(x1, self.lo.0, cell, cols),
+            Self::index(y0, self.lo.1, cell, rows),
+            Self::index(y1, self.lo.1, cell, rows),
+        ))
+    }
+
+    /// The detections of cells `c0..=c1` of row `row`.
+    #[inline(always)]
+    fn row_range(&self, row: usize, c0: usize, c1: usize) -> &[GridPoint] {
+        let base = row * self.cols;
+        let (lo, hi) = (self.start[base + c0], self.start[base + c1 + 1]);
+        &self.points[lo as usize..hi as usize]
+    }
+}
+
+/// Records the pair with detection `j` and its `(d², cost)` when it was computable and passes
+/// the gate.
+#[inline(always)]
+fn push_gated(pairs: &mut Vec<Gated>, gate: f64, j: usize, d2_cost: Option<(f64, f64)>) {
     if let Some((d2, cost)) = d2_cost.filter(|(d, _)| *d <= gate) {
-        pairs.push(Assignment {
-            d2,
+        pairs.push(Gated {
             cost,
-            track_id,
-            track: i as u32,
+            d2,
             det: j as u32,
         });
     }
@@ -219,6 +582,49 @@ fn push_gated(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The paper's procedure as written (and as this module did it before the merge): sort all
+    /// gated pairs by `(cost, track id, detection)`, walk them, accept a pair iff its track and
+    /// its detection are free. The reference for the merge.
+    fn reference(
+        n_tracks: usize,
+        track_id: impl Fn(usize) -> u64,
+        n_dets: usize,
+        gate: f64,
+        mut d2: impl FnMut(usize, usize) -> Option<(f64, f64)>,
+    ) -> Vec<Assignment> {
+        let mut pairs = Vec::new();
+        for i in 0..n_tracks {
+            for j in 0..n_dets {
+                if let Some((d2, cost)) = d2(i, j).filter(|(d, _)| *d <= gate) {
+                    pairs.push(Assignment {
+                        d2,
+                        cost,
+                        track_id: track_id(i),
+                        track: i as u32,
+                        det: j as u32,
+                    });
+                }
+            }
+        }
+        pairs.sort_by(|a, b| {
+            a.cost
+                .total_cmp(&b.cost)
+                .then(a.track_id.cmp(&b.track_id))
+                .then(a.det.cmp(&b.det))
+        });
+        let (mut track_taken, mut det_taken) = (vec![false; n_tracks], vec![false; n_dets]);
+        let mut out = Vec::new();
+        for p in pairs {
+            let (t, d) = (p.track as usize, p.det as usize);
+            if !track_taken[t] && !det_taken[d] {
+                track_taken[t] = true;
+                det_taken[d] = true;
+                out.push(p);
+            }
+        }
+        out
+    }
 
     /// Runs the associator on a dense table of d² values (row = track, column = detection).
     fn run(table: &[&[f64]], ids: &[u64], gate: f64) -> Vec<(u32, u32)> {
@@ -366,10 +772,170 @@ mod tests {
                 )
                 .to_vec();
             assert_eq!(got, want, "seed {seed}: {n_t} tracks, {n_d} detections");
+            let reference = reference(
+                n_t,
+                |i| 100 + i as u64,
+                n_d,
+                gate,
+                |i, j| d2_cost(&tracks[i], &dets[j]),
+            );
+            assert_eq!(want, reference, "seed {seed}: merge vs global sort");
             // The scene is not trivial: gates are contested.
             if n_t > 20 && n_d > 20 {
                 assert!(!want.is_empty(), "seed {seed}");
             }
+        }
+    }
+
+    /// Brute force and spatial gating against the global sort with many conflicts and tied
+    /// costs (costs rounded to whole numbers), and with track ids that do not ascend (scrambled,
+    /// so the spans are ranked by id), on random scenes.
+    #[test]
+    fn merge_equals_the_global_greedy_with_ties_and_unordered_ids() {
+        let mut contested = 0;
+        for seed in 0..300u64 {
+            let (n_t, n_d) = (1 + (seed as usize * 11) % 50, 1 + (seed as usize * 5) % 70);
+            let (tracks, dets) = scene(1000 + seed, n_t, n_d);
+            let gate = [24.0, 44.0][seed as usize % 2];
+            let r_max = dets.iter().map(|z| lambda_max(&z.2)).fold(0.0, f64::max);
+            // Unique ids in a scrambled order (an odd multiplier permutes u64).
+            let ids: Vec<u64> = if seed % 3 == 0 {
+                (0..n_t as u64).collect()
+            } else {
+                (0..n_t as u64)
+                    .map(|i| (i ^ seed).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+                    .collect()
+            };
+            let tied = seed % 2 == 0;
+            let cost = |i: usize, j: usize| {
+                d2_cost(&tracks[i], &dets[j]).map(|(d2, c)| (d2, if tied { d2.round() } else { c }))
+            };
+            let want = reference(n_t, |i| ids[i], n_d, gate, cost);
+            let mut a = Associator::with_capacity(n_t, n_d);
+            let brute = a.assign(n_t, |i| ids[i], n_d, gate, cost).to_vec();
+            assert_eq!(brute, want, "seed {seed}: brute force");
+            let spatial = a
+                .assign_spatial(
+                    n_t,
+                    |i| ids[i],
+                    |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
+                    n_d,
+                    |j| (dets[j].0, dets[j].1),
+                    r_max,
+                    gate,
+                    cost,
+                )
+                .to_vec();
+            assert_eq!(spatial, want, "seed {seed}: spatial");
+            for j in 0..n_d {
+                assert_eq!(a.det_assigned(j), want.iter().any(|p| p.det as usize == j));
+            }
+            assert!(!a.det_assigned(n_d));
+            // Scenes where some track lost every gated detection to other tracks.
+            let gated_tracks = (0..n_t)
+                .filter(|&i| (0..n_d).any(|j| cost(i, j).is_some_and(|(d, _)| d <= gate)))
+                .count();
+            contested += usize::from(want.len() < gated_tracks.min(n_d));
+        }
+        assert!(contested > 50, "only {contested} contested scenes");
+    }
+
+    #[test]
+    fn order_bits_is_the_total_order() {
+        let v = [
+            f64::NEG_INFINITY,
+            -f64::MAX,
+            -1.5,
+            -f64::MIN_POSITIVE,
+            -1e-310,
+            -0.0,
+            0.0,
+            1e-310,
+            f64::MIN_POSITIVE,
+            1.0,
+            1.5,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        for a in v {
+            for b in v {
+                assert_eq!(
+                    order_bits(a).cmp(&order_bits(b)),
+                    a.total_cmp(&b),
+                    "{a} vs {b}"
+                );
+            }
+        }
+    }
+
+    /// Spatial gating on grids that degenerate: every detection at one point, coordinates near
+    /// the limits of `f64`, non-finite detections and tracks, tracks far from every detection, an
+    /// elongated road; and more tracks and detections than the construction capacities.
+    #[test]
+    fn spatial_gating_survives_degenerate_extents() {
+        let tight = [0.5, 0.0, 0.5];
+        type Points = Vec<(f64, f64, [f64; 3])>;
+        let cases: Vec<(Points, Points)> = vec![
+            (
+                (0..5).map(|k| (k as f64 * 0.3, 0.0, tight)).collect(),
+                (0..7).map(|_| (0.5, 0.0, tight)).collect(),
+            ),
+            (
+                vec![
+                    (-1e308, 0.0, tight),
+                    (1e308, 1e308, tight),
+                    (3.0, 4.0, tight),
+                ],
+                vec![
+                    (-1e308, 0.5, tight),
+                    (1e308, 1e308, tight),
+                    (3.5, 4.0, tight),
+                ],
+            ),
+            (
+                vec![
+                    (0.0, 0.0, tight),
+                    (5.0, 5.0, [f64::INFINITY, 0.0, 1.0]),
+                    (f64::NAN, 0.0, tight),
+                ],
+                vec![
+                    (0.2, 0.1, tight),
+                    (f64::NAN, 1.0, tight),
+                    (f64::INFINITY, 0.0, tight),
+                    (5.5, 5.0, tight),
+                ],
+            ),
+            (
+                vec![
+                    (-5000.0, 3.0, tight),
+                    (250.5, 0.0, tight),
+                    (9750.2, 0.2, tight),
+                ],
+                (0..40).map(|k| (250.0 * k as f64, 0.1, tight)).collect(),
+            ),
+        ];
+        for (c, (tracks, dets)) in cases.iter().enumerate() {
+            let (n_t, n_d) = (tracks.len(), dets.len());
+            let cost = |i: usize, j: usize| d2_cost(&tracks[i], &dets[j]);
+            let want = reference(n_t, |i| i as u64, n_d, 24.0, cost);
+            // Capacities below the sizes: the buffers grow instead of failing.
+            let mut a = Associator::with_capacity(1, 1);
+            let got = a
+                .assign_spatial(
+                    n_t,
+                    |i| i as u64,
+                    |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
+                    n_d,
+                    |j| (dets[j].0, dets[j].1),
+                    0.5,
+                    24.0,
+                    cost,
+                )
+                .to_vec();
+            assert_eq!(got, want, "case {c}");
+            assert!(!want.is_empty(), "case {c}");
         }
     }
 

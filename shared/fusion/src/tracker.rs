@@ -109,7 +109,10 @@ struct Slot {
 pub struct Tracker {
     cfg: TrackerConfig,
     tracks: Vec<Track>,
+    /// The confirmed tracks, unless `output_is_all`.
     output: Vec<Track>,
+    /// Every track in `tracks` was confirmed after the last step (then `output` is empty).
+    output_is_all: bool,
     slots: Vec<Slot>,
     /// (sensor rank, stamp, slice index) of the batches of this step.
     order: Vec<(usize, i64, usize)>,
@@ -132,6 +135,7 @@ impl Tracker {
         Ok(Self {
             tracks: Vec::with_capacity(l.max_tracks),
             output: Vec::with_capacity(l.max_tracks),
+            output_is_all: false,
             slots: vec![Slot::default(); l.max_tracks],
             order: Vec::with_capacity(l.max_batches_per_step),
             pending: Vec::with_capacity(l.max_batches_per_step * max_dets),
@@ -161,7 +165,11 @@ impl Tracker {
 
     /// The confirmed tracks after the last step, in id order.
     pub fn confirmed(&self) -> &[Track] {
-        &self.output
+        if self.output_is_all {
+            &self.tracks
+        } else {
+            &self.output
+        }
     }
 
     /// Stamp of the last completed step.
@@ -245,17 +253,24 @@ impl Tracker {
         self.tracks.retain(|t| t.misses <= max_misses);
         self.stats.deletions += (before - self.tracks.len()) as u64;
 
-        // 4. Output.
+        // 4. Output. When every track is confirmed (always, with the paper's `confirm_hits` = 1)
+        //    the output is the track table itself, and nothing is copied.
         self.output.clear();
-        self.output.extend(
-            self.tracks
-                .iter()
-                .filter(|t| t.status == TrackStatus::Confirmed)
-                .copied(),
-        );
+        self.output_is_all = self
+            .tracks
+            .iter()
+            .all(|t| t.status == TrackStatus::Confirmed);
+        if !self.output_is_all {
+            self.output.extend(
+                self.tracks
+                    .iter()
+                    .filter(|t| t.status == TrackStatus::Confirmed)
+                    .copied(),
+            );
+        }
         self.last_stamp_ns = Some(stamp_ns);
         self.stats.steps += 1;
-        Ok(&self.output)
+        Ok(self.confirmed())
     }
 
     /// The usable detections of a batch: capped at the limit, invalid ones skipped, each with
@@ -423,8 +438,23 @@ fn gated_assign<'a>(
     cand: &[Candidate],
     cfg: &TrackerConfig,
 ) -> &'a [crate::association::Assignment] {
+    // Usually every detection of a batch has the sensor's R; then S depends on the track only.
+    if cand.windows(2).all(|w| same_bits(&w[0].r, &w[1].r)) {
+        gated_assign_with::<true>(assoc, tracks, cand, cfg)
+    } else {
+        gated_assign_with::<false>(assoc, tracks, cand, cfg)
+    }
+}
+
+/// [`gated_assign`], with `SHARED_R` telling whether all of `cand` have the same `R`, bit for bit.
+fn gated_assign_with<'a, const SHARED_R: bool>(
+    assoc: &'a mut Associator,
+    tracks: &[Track],
+    cand: &[Candidate],
+    cfg: &TrackerConfig,
+) -> &'a [crate::association::Assignment] {
     let cost = cfg.association.cost;
-    let mut memo = LnDetMemo::new();
+    let mut memo = GateMemo::<SHARED_R>::new();
     let d2 = |i: usize, j: usize| memo.cost(i, &tracks[i].estimate, &cand[j], cost);
     if tracks.len().saturating_mul(cand.len()) < cfg.association.spatial_min_pairs {
         return assoc.assign(tracks.len(), |i| tracks[i].id, cand.len(), cfg.gate, d2);
@@ -452,6 +482,13 @@ fn gated_assign<'a>(
     )
 }
 
+/// Whether two matrices are equal bit for bit.
+fn same_bits(a: &Matrix2<f64>, b: &Matrix2<f64>) -> bool {
+    a.iter()
+        .zip(b.iter())
+        .all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
 /// Largest eigenvalue of the symmetric 2×2 matrix `[[a, b], [b, d]]`.
 fn lambda_max_2x2(a: f64, b: f64, d: f64) -> f64 {
     0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
@@ -459,8 +496,8 @@ fn lambda_max_2x2(a: f64, b: f64, d: f64) -> f64 {
 
 /// `d² = νᵀS⁻¹ν` of a candidate against a track estimate, with the 2×2 inverse written out
 /// (`S = [[a, b], [b, d]]`, `S⁻¹ = [[d, −b], [−b, a]] / det`), and `det S`; `None` if `S` is
-/// not positive-definite.
-#[inline(always)]
+/// not positive-definite. The reference for [`GateMemo`].
+#[cfg(test)]
 fn gate_d2_det(e: &Estimate, c: &Candidate) -> Option<(f64, f64)> {
     let (nx, ny) = (c.z[0] - e.x[0], c.z[1] - e.x[1]);
     let a = e.p[(0, 0)] + c.r[(0, 0)];
@@ -471,21 +508,29 @@ fn gate_d2_det(e: &Estimate, c: &Candidate) -> Option<(f64, f64)> {
 }
 
 /// `(d², assignment cost)` for the association loop, which visits the detections of one track
-/// in turn: `ln det S` depends only on the track's `P` and the detection's `R`, and one sensor's
-/// detections share `R` unless they carry their own covariance, so the logarithm is taken once
-/// per track and `R` instead of once per pair (the same value, bit for bit). This is the
-/// innermost loop of the association.
-struct LnDetMemo {
+/// in turn. `S = HP⁻Hᵀ + R`, its determinant and `ln det S` depend only on the track's `P` and
+/// the detection's `R`, and one sensor's detections share `R` unless they carry their own
+/// covariance, so they are computed once per track (and per `R`, compared bit for bit, unless
+/// `SHARED_R` says the whole batch has one `R`) instead of once per pair: the same operations on
+/// the same values as `gate_d2_det` (the tests' reference), so the same results, bit for bit. Per pair only `ν` and
+/// `νᵀS⁻¹ν` remain. This is the innermost loop of the association.
+struct GateMemo<const SHARED_R: bool> {
+    /// The track (and, per-detection `R`, the `R`) the memo holds.
     track: usize,
     r: Matrix2<f64>,
+    /// `(a, b, d, det S)` of `S = [[a, b], [b, d]]`, or `None` if `S` is not positive-definite
+    /// (with `SHARED_R` only).
+    s: Option<(f64, f64, f64, f64)>,
+    /// `ln det S` (for the likelihood cost).
     ln_det: f64,
 }
 
-impl LnDetMemo {
+impl<const SHARED_R: bool> GateMemo<SHARED_R> {
     fn new() -> Self {
         Self {
             track: usize::MAX,
             r: Matrix2::zeros(),
+            s: None,
             ln_det: 0.0,
         }
     }
@@ -498,23 +543,46 @@ impl LnDetMemo {
         c: &Candidate,
         cost: AssociationCost,
     ) -> Option<(f64, f64)> {
-        let (d2, det) = gate_d2_det(e, c)?;
-        Some(match cost {
-            AssociationCost::Mahalanobis => (d2, d2),
-            AssociationCost::Likelihood => {
-                if self.track != track || self.r != c.r {
-                    self.track = track;
-                    self.r = c.r;
+        let likelihood = cost == AssociationCost::Likelihood;
+        let s_of = |e: &Estimate| {
+            let a = e.p[(0, 0)] + c.r[(0, 0)];
+            let b = e.p[(0, 1)] + c.r[(0, 1)];
+            let d = e.p[(1, 1)] + c.r[(1, 1)];
+            let det = a * d - b * b;
+            (det > 0.0 && a > 0.0).then_some((a, b, d, det))
+        };
+        let (a, b, d, det) = if SHARED_R {
+            // One R for the whole batch: S once per track.
+            if self.track != track {
+                self.track = track;
+                self.s = s_of(e);
+                if let (Some((_, _, _, det)), true) = (self.s, likelihood) {
                     self.ln_det = det.ln();
                 }
-                (d2, d2 + self.ln_det)
             }
+            self.s?
+        } else {
+            // Per-detection R: S per pair, the logarithm once per track and R.
+            let s = s_of(e)?;
+            if likelihood && (self.track != track || self.r != c.r) {
+                self.track = track;
+                self.r = c.r;
+                self.ln_det = s.3.ln();
+            }
+            s
+        };
+        let (nx, ny) = (c.z[0] - e.x[0], c.z[1] - e.x[1]);
+        let d2 = (d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det;
+        Some(if likelihood {
+            (d2, d2 + self.ln_det)
+        } else {
+            (d2, d2)
         })
     }
 }
 
 /// `(d², assignment cost)` of a candidate against a track estimate (the reference for
-/// [`LnDetMemo`]).
+/// [`GateMemo`]).
 #[cfg(test)]
 fn gate_cost(e: &Estimate, c: &Candidate, cost: AssociationCost) -> Option<(f64, f64)> {
     gate_d2_det(e, c).map(|(d2, det)| match cost {
@@ -559,7 +627,7 @@ mod tests {
             assert_eq!(mahalanobis, d2);
             assert!((likelihood - (d2 + s.determinant().ln())).abs() < 1e-12);
             // The memo gives the same values, bit for bit, however it is reused.
-            let mut memo = LnDetMemo::new();
+            let mut memo = GateMemo::<false>::new();
             for _ in 0..2 {
                 assert_eq!(
                     memo.cost(3, &e, &c, AssociationCost::Likelihood),
@@ -580,5 +648,64 @@ mod tests {
             ..Candidate::new(Detection::at(0.0, 0.0), 1.0)
         };
         assert_eq!(gate_d2_det(&singular, &c), None);
+    }
+
+    /// The memo, as the association loop drives it (the detections of one track after another),
+    /// gives the reference values bit for bit: with one R for the batch, and with per-detection
+    /// R, some shared, for both costs; and `None` for a track whose S is singular.
+    #[test]
+    fn gate_memo_is_bit_identical_to_the_reference() {
+        let mut rng = crate::synthetic::SplitMix64::new(17);
+        let mut estimates = Vec::new();
+        for k in 0..6 {
+            let mut p = Mat5::identity() * (0.1 + 5.0 * rng.uniform());
+            p[(0, 1)] = 0.3 * rng.uniform();
+            p[(1, 0)] = p[(0, 1)];
+            if k == 4 {
+                // Not positive-definite with a zero R.
+                p = Mat5::zeros();
+            }
+            let x = State::new(10.0 * rng.uniform(), 10.0 * rng.uniform(), 3.0, 0.2, 0.0);
+            estimates.push(Estimate { x, p });
+        }
+        let at = |rng: &mut crate::synthetic::SplitMix64| {
+            Detection::at(10.0 * rng.uniform(), 10.0 * rng.uniform())
+        };
+        let shared: Vec<_> = (0..8)
+            .map(|_| Candidate {
+                r: Matrix2::zeros(),
+                ..Candidate::new(at(&mut rng), 1.0)
+            })
+            .collect();
+        let own: Vec<_> = (0..8)
+            .map(|k| {
+                let d = at(&mut rng);
+                let d = if k % 3 == 0 {
+                    d
+                } else {
+                    d.with_covariance(0.2 + (k % 2) as f64, 0.05, 0.4)
+                };
+                Candidate::new(d, 0.7)
+            })
+            .collect();
+        for cost in [AssociationCost::Likelihood, AssociationCost::Mahalanobis] {
+            let mut memo_shared = GateMemo::<true>::new();
+            let mut memo_own = GateMemo::<false>::new();
+            for (i, e) in estimates.iter().enumerate() {
+                for c in &shared {
+                    let (got, want) = (memo_shared.cost(i, e, c, cost), gate_cost(e, c, cost));
+                    assert_eq!(got.map(bits), want.map(bits), "{cost:?} track {i}");
+                    assert_eq!(got.is_none(), i == 4);
+                }
+                for c in &own {
+                    let (got, want) = (memo_own.cost(i, e, c, cost), gate_cost(e, c, cost));
+                    assert_eq!(got.map(bits), want.map(bits), "{cost:?} track {i}");
+                }
+            }
+        }
+    }
+
+    fn bits((a, b): (f64, f64)) -> (u64, u64) {
+        (a.to_bits(), b.to_bits())
     }
 }
