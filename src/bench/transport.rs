@@ -153,7 +153,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', default_value = "poll,event", value_parser = parse_wait)]
     pub wait: Vec<WaitMode>,
     /// Measured frames per row, all rounds together (split evenly over the rounds).
-    #[arg(long, default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = 60_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub frames: u64,
     /// Frames discarded at the start of every measurement (each round of each row).
     #[arg(long, default_value_t = 1000)]
@@ -166,7 +166,7 @@ pub struct Args {
     pub gap_us: u64,
     /// Measurements per row; the rows' histograms merge their rounds, and every other round runs
     /// the transports in reverse order.
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..))]
     pub rounds: u32,
     /// Longest wait for one echo (and for a peer to start or to exit), ms.
     #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]

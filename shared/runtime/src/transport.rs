@@ -338,13 +338,14 @@ impl Ipc {
     fn notifier(
         &self,
         name: Result<String, roadfuse_wire::WireError>,
-    ) -> Result<Notifier<ipc::Service>, TransportError> {
+    ) -> Result<WakeNotifier, TransportError> {
         let name = name.map_err(|e| setup("service name", e))?;
         let factory = services::open_wake(&self.node, &name).map_err(|e| setup(&name, e))?;
-        factory
+        let notifier = factory
             .notifier_builder()
             .create()
-            .map_err(|e| setup(format!("notifier on {name}"), e))
+            .map_err(|e| setup(format!("notifier on {name}"), e))?;
+        Ok(WakeNotifier { factory, notifier })
     }
 
     fn wake(
@@ -438,10 +439,27 @@ impl WireFrame for TrackFrame {
     }
 }
 
+/// A publisher's notifier on its site's wake service.
+struct WakeNotifier {
+    factory: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl WakeNotifier {
+    /// Notifies the listeners, if any: with none attached (every reader busy-polls) this is one
+    /// read of shared memory, so poll-mode deployments do not pay for the event path.
+    fn notify(&self) -> Result<(), iceoryx2::port::notifier::NotifierNotifyError> {
+        if self.factory.dynamic_config().number_of_listeners() > 0 {
+            self.notifier.notify()?;
+        }
+        Ok(())
+    }
+}
+
 /// Loans a slot, builds the frame in it, stamps it, sends it and notifies the wake service.
 fn ipc_send<T: WireFrame>(
     publisher: &Publisher<ipc::Service, T, ()>,
-    wake: &Notifier<ipc::Service>,
+    wake: &WakeNotifier,
     name: &str,
     build: &mut dyn FnMut(&mut T),
 ) -> Result<(), TransportError> {
@@ -506,7 +524,7 @@ type TrackFactory =
 pub struct IpcDetectionPublisher {
     factory: DetFactory,
     publisher: Publisher<ipc::Service, DetectionFrame, ()>,
-    wake: Notifier<ipc::Service>,
+    wake: WakeNotifier,
     name: String,
 }
 
@@ -546,7 +564,7 @@ impl DetectionSource for IpcDetectionSubscriber {
 pub struct IpcTrackPublisher {
     _factory: TrackFactory,
     publisher: Publisher<ipc::Service, TrackFrame, ()>,
-    wake: Notifier<ipc::Service>,
+    wake: WakeNotifier,
     name: String,
 }
 
