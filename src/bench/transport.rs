@@ -35,8 +35,9 @@
 //! Every iceoryx2 measurement runs under a prefix (`rfbt<pid>_<n>_`) and root folder of its own,
 //! both removed afterwards together with any dead-node resources; the peer process is always
 //! killed and reaped, also on error paths (a guard kills it on drop). Measurements of the same
-//! wait mode run back to back, `--rounds` times with the transport order reversed every other
-//! round, and each row merges its rounds (`--frames` is split evenly over them).
+//! wait mode run back to back, `--rounds` times with the transport order rotated every two rounds
+//! and reversed every other round (each transport takes every position), and each row merges its
+//! rounds (`--frames` is split evenly over them).
 
 use std::cell::{Cell, RefCell};
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
@@ -164,8 +165,8 @@ pub struct Args {
     /// Pause between an echo and the next ping, µs (slept, not spun).
     #[arg(long, default_value_t = 100)]
     pub gap_us: u64,
-    /// Measurements per row; the rows' histograms merge their rounds, and every other round runs
-    /// the transports in reverse order.
+    /// Measurements per row; the rows' histograms merge their rounds. The transport order is
+    /// rotated every two rounds and reversed every other round.
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..))]
     pub rounds: u32,
     /// Longest wait for one echo (and for a peer to start or to exit), ms.
@@ -1756,11 +1757,14 @@ pub fn run(args: &Args) -> Result<()> {
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut set = LatencySet::new(&name_refs);
 
-    // Schedule: per round, per wait mode, the transports (reversed every other round).
+    // Schedule: per round, per wait mode, the transports, rotated by one every two rounds and
+    // reversed every other round, so that each transport takes every position and every
+    // neighbour in turn (the VM's state after a busy-polling row carries into the next one).
     let mut schedule = Vec::new();
     for round in 0..args.rounds {
         for (wi, _) in waits.iter().enumerate() {
             let mut order: Vec<usize> = (0..transports.len()).collect();
+            order.rotate_left((round as usize / 2) % transports.len().max(1));
             if round % 2 == 1 {
                 order.reverse();
             }
