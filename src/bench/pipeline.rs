@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use hdrhistogram::Histogram;
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::latency::{Summary, read_v2_log};
 use roadfuse_runtime::rt::RuntimeFile;
@@ -498,25 +499,29 @@ fn collect(
     cpu: &[(String, f64, f64)],
     names_rt: &[(String, String)],
 ) -> Result<RunReport> {
-    let read = |path: PathBuf, metric: &str, by: &str| -> Result<Row> {
+    // Each metric's histogram, read once: for its row and for the plot.
+    let mut histograms = Vec::new();
+    let mut rows = Vec::new();
+    let mut read = |path: PathBuf, metric: &str, by: &str| -> Result<()> {
         let logs = read_v2_log(&path).with_context(|| format!("reading {}", path.display()))?;
         let Some((_, h)) = logs.into_iter().next() else {
             bail!("{}: no histogram", path.display());
         };
         let samples = path.with_extension("samples");
-        Ok(Row {
+        rows.push(Row {
             metric: metric.to_owned(),
             recorded_by: by.to_owned(),
             summary: Summary::of(&h),
             hlog: path,
             samples: samples.is_file().then_some(samples),
-        })
+        });
+        histograms.push(h);
+        Ok(())
     };
     let lat = out.join("latency_bench");
-    let mut rows = Vec::new();
     for (name, _) in sensor_names(args.sensors) {
         let m = format!("transport_{name}");
-        rows.push(read(lat.join(format!("{m}.hlog")), &m, "tracker")?);
+        read(lat.join(format!("{m}.hlog")), &m, "tracker")?;
     }
     for m in ["scheduler_wait", "update_loop", "end_to_end"] {
         let metric = if m == "end_to_end" {
@@ -524,15 +529,15 @@ fn collect(
         } else {
             m
         };
-        rows.push(read(lat.join(format!("{m}.hlog")), metric, "tracker")?);
+        read(lat.join(format!("{m}.hlog")), metric, "tracker")?;
     }
     let probe = out.join("probe");
-    rows.push(read(
+    read(
         probe.join("tracks_transport.hlog"),
         "tracks_transport",
         "probe",
-    )?);
-    rows.push(read(probe.join("end_to_end.hlog"), "end_to_end", "probe")?);
+    )?;
+    read(probe.join("end_to_end.hlog"), "end_to_end", "probe")?;
     let p99 = |name: &str| {
         rows.iter()
             .find(|r| r.metric == name)
@@ -592,29 +597,29 @@ fn collect(
         sum_of_parts_p99_ns,
         end_to_end_p99_ns,
     };
-    plot(out, &run)?;
+    plot(out, &run, &histograms)?;
     Ok(run)
 }
 
-/// The HdrHistogram-style percentile plot of a run.
-fn plot(out: &Path, run: &RunReport) -> Result<()> {
-    let mut series = Vec::new();
-    for r in &run.rows {
-        let logs = read_v2_log(&r.hlog).with_context(|| format!("reading {}", r.hlog.display()))?;
-        let Some((_, h)) = logs.into_iter().next() else {
-            continue;
-        };
-        let pts: Vec<(f64, f64)> = h
-            .iter_quantiles(5)
-            .map(|v| {
-                (
-                    (v.quantile_iterated_to() * 100.0).min(99.9999),
-                    v.value_iterated_to() as f64 / 1000.0,
-                )
-            })
-            .collect();
-        series.push((r.metric.clone(), pts));
-    }
+/// The HdrHistogram-style percentile plot of a run (`histograms` in the order of its rows).
+fn plot(out: &Path, run: &RunReport, histograms: &[Histogram<u64>]) -> Result<()> {
+    let series = run
+        .rows
+        .iter()
+        .zip(histograms)
+        .map(|(r, h)| {
+            let pts: Vec<(f64, f64)> = h
+                .iter_quantiles(5)
+                .map(|v| {
+                    (
+                        (v.quantile_iterated_to() * 100.0).min(99.9999),
+                        v.value_iterated_to() as f64 / 1000.0,
+                    )
+                })
+                .collect();
+            (r.metric.clone(), pts)
+        })
+        .collect();
     let chart = roadfuse_plot::PercentileChart {
         title: format!("roadfuse bench pipeline, wait {}", run.wait),
         y_label: "latency (µs)".into(),
@@ -752,7 +757,6 @@ pub fn render(report: &Report, out: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hdrhistogram::Histogram;
 
     #[test]
     fn sensors_alternate_kinds_and_the_file_resolves() {
