@@ -81,6 +81,25 @@ impl RtArgs {
     }
 }
 
+/// What a measuring process's latency histograms record and keep (tracker, probe).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct MeasureArgs {
+    /// Also keep up to this many raw samples per latency metric and write them (`.samples`).
+    #[arg(long, default_value_t = 0)]
+    pub keep_samples: usize,
+    /// Record latency only for frames and steps stamped at or after this sample time, ns (a
+    /// benchmark's warm-up).
+    #[arg(long)]
+    pub record_from_ns: Option<i64>,
+}
+
+impl MeasureArgs {
+    /// The first sample time recorded (`i64::MIN`: everything).
+    pub fn record_from(&self) -> i64 {
+        self.record_from_ns.unwrap_or(i64::MIN)
+    }
+}
+
 /// How a driver paces its frames (shared by every driver process).
 #[derive(clap::Args, Debug, Clone)]
 pub struct PaceArgs {

@@ -21,7 +21,7 @@ use roadfuse_fusion::{Tracker, TrackerConfig, TrackerStats};
 use roadfuse_runtime::clock::Clock;
 use roadfuse_runtime::latency::LatencySet;
 use roadfuse_runtime::scheduler::{Mode, Offer, Scheduler, SchedulerConfig, SchedulerStats};
-use roadfuse_runtime::transport::{DetectionSource, TrackSink, Wake};
+use roadfuse_runtime::transport::{DetectionSource, MAX_WAIT, TrackSink, Wake, idle};
 use roadfuse_wire::{MAX_TRACKS, TrackStatus};
 
 use crate::PipelineError;
@@ -87,9 +87,6 @@ pub fn track_log_path(out: &Path, run: &str) -> PathBuf {
     out.join(format!("tracks_{run}.csv"))
 }
 
-/// Longest a waiting node blocks before it looks at its stop flag again.
-const MAX_WAIT: Duration = Duration::from_millis(2);
-
 /// Runs the node until every input has ended (end-of-stream or absent) and every step fired,
 /// or until `stop()` returns true. The track log is written to `log` (buffered; flushed at the end).
 ///
@@ -107,7 +104,6 @@ pub fn run_tracker(
     stop: &dyn Fn() -> bool,
     opts: &NodeOptions<'_>,
 ) -> Result<TrackerReport, PipelineError> {
-    let wake = opts.wake;
     let ids: Vec<u16> = inputs.iter().map(|i| i.sensor_id).collect();
     let realtime = matches!(sched_cfg.mode, Mode::RealTime { .. });
     let mut scheduler =
@@ -265,21 +261,13 @@ pub fn run_tracker(
             stall_reported = true;
         }
         if !progressed {
-            match wake {
-                // Busy-poll.
-                None => std::thread::yield_now(),
-                Some(w) => {
-                    let timeout = match scheduler.next_deadline_mono_ns() {
-                        Some(d) if realtime => {
-                            Duration::from_nanos((d - clock.now_ns()).max(0) as u64).min(MAX_WAIT)
-                        }
-                        _ => MAX_WAIT,
-                    };
-                    if !timeout.is_zero() {
-                        w.wait(timeout).map_err(PipelineError::Transport)?;
-                    }
+            let timeout = match scheduler.next_deadline_mono_ns() {
+                Some(d) if realtime => {
+                    Duration::from_nanos((d - clock.now_ns()).max(0) as u64).min(MAX_WAIT)
                 }
-            }
+                _ => MAX_WAIT,
+            };
+            idle(opts.wake, timeout).map_err(PipelineError::Transport)?;
         }
     }
     log.flush().map_err(PipelineError::io("track log"))?;

@@ -316,6 +316,16 @@ impl LatencySet {
         Ok(paths)
     }
 
+    /// Writes every report file of the set into `dir`: the `.hgrm` distributions
+    /// ([`Self::write_hgrm`]), the V2 interval logs ([`Self::write_v2_logs`]) and, for metrics
+    /// that keep them, the raw samples ([`Self::write_samples`]).
+    pub fn write_files(&self, dir: &Path, start_unix_s: f64, duration_s: f64) -> io::Result<()> {
+        self.write_hgrm(dir)?;
+        self.write_v2_logs(dir, start_unix_s, duration_s)?;
+        self.write_samples(dir)?;
+        Ok(())
+    }
+
     /// Writes per metric `<dir>/<file_stem>.hlog` (see [`LatencySet::file_stems`]): an
     /// HdrHistogram interval log with a `#[StartTime: ...]` and a `#[BaseTime: ...]` header (both
     /// `start_unix_s`) and one interval, starting at 0 s after BaseTime and lasting `duration_s`,

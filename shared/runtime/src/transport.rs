@@ -124,6 +124,22 @@ pub trait Wake {
     fn wait(&self, timeout: core::time::Duration) -> Result<u64, TransportError>;
 }
 
+/// Longest a waiting reader should block before it looks at its stop flag again.
+pub const MAX_WAIT: core::time::Duration = core::time::Duration::from_millis(2);
+
+/// What a reader does when nothing is there: busy-poll (`wake` is `None`: yield the core once)
+/// or block on `wake` for at most `timeout` (nothing when `timeout` is zero).
+pub fn idle(wake: Option<&dyn Wake>, timeout: core::time::Duration) -> Result<(), TransportError> {
+    match wake {
+        None => std::thread::yield_now(),
+        Some(w) if !timeout.is_zero() => {
+            w.wait(timeout)?;
+        }
+        Some(_) => {}
+    }
+    Ok(())
+}
+
 /// Where detection frames go (a driver's output).
 pub trait DetectionSink {
     /// Builds a frame in place with `build` (which receives a zeroed, schema-stamped frame),
@@ -335,12 +351,21 @@ impl Ipc {
         })
     }
 
+    /// Opens the wake service `name` (a name from [`services`]).
+    fn wake_service(
+        &self,
+        name: Result<String, roadfuse_wire::WireError>,
+    ) -> Result<(String, WakeFactory), TransportError> {
+        let name = name.map_err(|e| setup("service name", e))?;
+        let factory = services::open_wake(&self.node, &name).map_err(|e| setup(&name, e))?;
+        Ok((name, factory))
+    }
+
     fn notifier(
         &self,
         name: Result<String, roadfuse_wire::WireError>,
     ) -> Result<WakeNotifier, TransportError> {
-        let name = name.map_err(|e| setup("service name", e))?;
-        let factory = services::open_wake(&self.node, &name).map_err(|e| setup(&name, e))?;
+        let (name, factory) = self.wake_service(name)?;
         let notifier = factory
             .notifier_builder()
             .create()
@@ -352,8 +377,7 @@ impl Ipc {
         &self,
         name: Result<String, roadfuse_wire::WireError>,
     ) -> Result<IpcWake, TransportError> {
-        let name = name.map_err(|e| setup("service name", e))?;
-        let factory = services::open_wake(&self.node, &name).map_err(|e| setup(&name, e))?;
+        let (name, factory) = self.wake_service(name)?;
         let listener = factory
             .listener_builder()
             .create()
@@ -441,7 +465,7 @@ impl WireFrame for TrackFrame {
 
 /// A publisher's notifier on its site's wake service.
 struct WakeNotifier {
-    factory: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    factory: WakeFactory,
     notifier: Notifier<ipc::Service>,
 }
 
@@ -510,6 +534,7 @@ type DetFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactor
     DetectionFrame,
     (),
 >;
+type WakeFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 type TrackFactory =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TrackFrame, ()>;
 
@@ -575,7 +600,7 @@ impl TrackSink for IpcTrackPublisher {
 }
 
 impl IpcTrackSubscriber {
-    /// Whether the tracks service has no publisher (the tracker is gone or not yet there).
+    /// Whether the tracks service has a publisher (false: the tracker is gone or not yet there).
     pub fn has_publisher(&self) -> bool {
         self.factory.dynamic_config().number_of_publishers() > 0
     }
@@ -583,7 +608,7 @@ impl IpcTrackSubscriber {
 
 /// A listener on a site's wake service ([`Ipc::detection_wake`], [`Ipc::track_wake`]).
 pub struct IpcWake {
-    _factory: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    _factory: WakeFactory,
     listener: Listener<ipc::Service>,
     name: String,
 }

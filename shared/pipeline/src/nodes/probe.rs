@@ -6,13 +6,12 @@
 //! SIGINT/SIGTERM, and writes `.hgrm`, `.hlog` (and optionally the raw samples) and its counters.
 
 use std::path::PathBuf;
-use std::time::Duration;
 
-use crate::process::{IpcArgs, RtArgs};
+use crate::process::{IpcArgs, MeasureArgs, RtArgs};
 use anyhow::{Context, Result, bail};
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::latency::LatencySet;
-use roadfuse_runtime::transport::{TrackSource, WaitMode, Wake};
+use roadfuse_runtime::transport::{MAX_WAIT, TrackSource, WaitMode, Wake, idle};
 
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
@@ -23,16 +22,13 @@ pub struct Args {
     /// Folder with runtime.toml.
     #[arg(long, default_value = "config")]
     pub config_dir: PathBuf,
-    /// Also keep up to this many raw samples per metric and write them (`.samples`).
-    #[arg(long, default_value_t = 0)]
-    pub keep_samples: usize,
     /// Give up when no tracker publishes within this time, s.
     #[arg(long, default_value_t = 30.0)]
     pub wait_for_tracker_s: f64,
-    /// Record latency only for track frames stamped at or after this sample time, ns (a
-    /// benchmark's warm-up); frames before it are still counted.
-    #[arg(long)]
-    pub record_from_ns: Option<i64>,
+    /// What the latency histograms record and keep (frames before `--record-from-ns` are still
+    /// counted).
+    #[command(flatten)]
+    pub measure: MeasureArgs,
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
@@ -51,8 +47,8 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let mut sub = node.track_subscriber()?;
     let mut latency = LatencySet::new(&["end_to_end", "tracks_transport"]);
-    if args.keep_samples > 0 {
-        latency.keep_samples(args.keep_samples);
+    if args.measure.keep_samples > 0 {
+        latency.keep_samples(args.measure.keep_samples);
     }
     let (mut frames, mut first_step, mut last_step) = (0u64, None::<u64>, 0u64);
     let mut truncated = 0u64;
@@ -60,7 +56,7 @@ pub fn run(args: &Args) -> Result<()> {
     let start_unix_s = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
-    let record_from_ns = args.record_from_ns.unwrap_or(i64::MIN);
+    let record_from_ns = args.measure.record_from();
     let mut seen_publisher = false;
     let mut gone_since: Option<i64> = None;
     let mut interrupted = false;
@@ -102,31 +98,18 @@ pub fn run(args: &Args) -> Result<()> {
                 args.wait_for_tracker_s
             );
         }
-        match &wake {
-            Some(w) => {
-                w.wait(Duration::from_millis(2))?;
-            }
-            None => std::thread::yield_now(),
-        }
+        idle(wake.as_ref().map(|w| w as &dyn Wake), MAX_WAIT)?;
     }
     let missed = first_step.map_or(0, |f| (last_step - f + 1).saturating_sub(frames));
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     latency
-        .write_hgrm(&args.out)
-        .context("writing .hgrm files")?;
-    latency
-        .write_v2_logs(
+        .write_files(
             &args.out,
             start_unix_s,
             (monotonic_ns() - started) as f64 * 1e-9,
         )
-        .context("writing V2 logs")?;
-    if args.keep_samples > 0 {
-        latency
-            .write_samples(&args.out)
-            .context("writing samples")?;
-    }
+        .with_context(|| format!("writing latency files to {}", args.out.display()))?;
     let counters = args.out.join("probe_counters.txt");
     std::fs::write(
         &counters,

@@ -6,7 +6,7 @@
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use crate::process::{IpcArgs, RtArgs};
+use crate::process::{IpcArgs, MeasureArgs, RtArgs};
 use crate::tracker_node::{Input, NodeOptions, TrackerReport, run_tracker, track_log_path};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::{Method, MethodsFile, SensorsFile, TrackerFile, resolve};
@@ -41,13 +41,9 @@ pub struct Args {
     /// Scheduler step, ms.
     #[arg(long, default_value_t = 100.0)]
     pub step_ms: f64,
-    /// Also keep up to this many raw samples per latency metric and write them (`.samples`).
-    #[arg(long, default_value_t = 0)]
-    pub keep_samples: usize,
-    /// Record latency only for frames and steps stamped at or after this sample time, ns (a
-    /// benchmark's warm-up).
-    #[arg(long)]
-    pub record_from_ns: Option<i64>,
+    /// What the latency histograms record and keep.
+    #[command(flatten)]
+    pub measure: MeasureArgs,
     /// iceoryx2 options.
     #[command(flatten)]
     pub ipc: IpcArgs,
@@ -159,26 +155,16 @@ pub fn run(args: &Args) -> Result<()> {
         &stop,
         &NodeOptions {
             wake: wake.as_ref().map(|w| w as &dyn Wake),
-            keep_samples: args.keep_samples,
-            record_from_ns: args.record_from_ns.unwrap_or(i64::MIN),
+            keep_samples: args.measure.keep_samples,
+            record_from_ns: args.measure.record_from(),
         },
     )?;
     let lat_dir = args.out.join(format!("latency_{}", args.run));
     std::fs::create_dir_all(&lat_dir).with_context(|| format!("creating {}", lat_dir.display()))?;
     report
         .latency
-        .write_hgrm(&lat_dir)
-        .context("writing .hgrm files")?;
-    report
-        .latency
-        .write_v2_logs(&lat_dir, start_unix_s, started.elapsed().as_secs_f64())
-        .context("writing V2 logs")?;
-    if args.keep_samples > 0 {
-        report
-            .latency
-            .write_samples(&lat_dir)
-            .context("writing samples")?;
-    }
+        .write_files(&lat_dir, start_unix_s, started.elapsed().as_secs_f64())
+        .with_context(|| format!("writing latency files to {}", lat_dir.display()))?;
     let table = report.latency.table();
     std::fs::write(lat_dir.join("table.txt"), &table).context("writing the latency table")?;
     write_counters(
