@@ -333,16 +333,12 @@ fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
     );
 }
 
-/// The problems of `<dir>/runtime.toml` (none when it is absent: processes then use defaults).
+/// The problems of `<dir>/runtime.toml` (none when it is absent: processes then use defaults)
+/// and its number of process blocks.
 fn runtime_problems(dir: &Path) -> (Vec<String>, usize) {
-    let path = dir.join("runtime.toml");
-    match std::fs::read_to_string(&path) {
-        Ok(text) => match RuntimeFile::from_toml(&text, &path.display().to_string()) {
-            Ok(f) => (Vec::new(), f.process.len()),
-            Err(e) => (e.0, 0),
-        },
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => (Vec::new(), 0),
-        Err(e) => (vec![format!("{}: {e}", path.display())], 0),
+    match RuntimeFile::load(dir) {
+        Ok(f) => (Vec::new(), f.map_or(0, |f| f.process.len())),
+        Err(e) => (e.0, 0),
     }
 }
 

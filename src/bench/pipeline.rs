@@ -267,15 +267,13 @@ pub fn run(config_dir: &Path, args: &Args) -> Result<()> {
         if from.is_file() {
             std::fs::copy(&from, cfg_dir.join(f))
                 .with_context(|| format!("copying {}", from.display()))?;
+        } else {
+            // No stale copy from an earlier run may stand in for a file the user does not have.
+            let _ = std::fs::remove_file(cfg_dir.join(f));
         }
     }
-    let rt_file = match std::fs::read_to_string(cfg_dir.join("runtime.toml")) {
-        Ok(text) => RuntimeFile::from_toml(
-            &text,
-            &config_dir.join("runtime.toml").display().to_string(),
-        )?,
-        Err(_) => RuntimeFile::default(),
-    };
+    // The same options the processes will read from the copy.
+    let rt_file = RuntimeFile::load(config_dir)?.unwrap_or_default();
     let mut runs = Vec::new();
     for (k, wait) in waits.iter().enumerate() {
         let label = wait.map_or("config".to_owned(), |w| w.name().to_owned());

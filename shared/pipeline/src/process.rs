@@ -59,17 +59,10 @@ impl RtArgs {
     /// applies `--wait`, and applies pinning and SCHED_FIFO to the calling thread. Call it first
     /// thing in a process. A refused option is an error, never a silent fallback.
     pub fn apply(&self, config_dir: &std::path::Path, role: &str) -> Result<Realtime> {
-        let path = config_dir.join("runtime.toml");
-        let file = match std::fs::read_to_string(&path) {
-            Ok(text) => RuntimeFile::from_toml(&text, &path.display().to_string())?,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                tracing::info!(path = %path.display(), "no runtime configuration: defaults");
-                RuntimeFile::default()
-            }
-            Err(e) => {
-                return Err(e).with_context(|| format!("reading {}", path.display()));
-            }
-        };
+        let file = RuntimeFile::load(config_dir)?.unwrap_or_else(|| {
+            tracing::info!(dir = %config_dir.display(), "no runtime.toml: real-time defaults");
+            RuntimeFile::default()
+        });
         let mut rt = file.resolve(role);
         if let Some(w) = self.wait {
             rt.wait = w;

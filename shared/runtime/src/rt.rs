@@ -139,6 +139,17 @@ impl RuntimeFile {
         }
     }
 
+    /// Reads and checks `<dir>/runtime.toml`; `Ok(None)` when there is none (the processes then
+    /// use the defaults). A file that cannot be read is an error naming it.
+    pub fn load(dir: &std::path::Path) -> Result<Option<Self>, RtConfigErrors> {
+        let path = dir.join("runtime.toml");
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Self::from_toml(&text, &path.display().to_string()).map(Some),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(RtConfigErrors(vec![format!("{}: {e}", path.display())])),
+        }
+    }
+
     /// The options of the process `role`: its block over `[default]`, field by field.
     pub fn resolve(&self, role: &str) -> Realtime {
         let own = self.process.get(role);
