@@ -5,6 +5,7 @@
 //! the process binaries run it over iceoryx2).
 
 pub mod driver;
+pub mod health;
 pub mod nodes;
 pub mod process;
 pub mod synth;
