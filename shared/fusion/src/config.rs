@@ -307,6 +307,12 @@ impl Default for AssociationOptions {
     }
 }
 
+/// Largest `limits.max_batches_per_step` any roadfuse process accepts: the scheduler hands a
+/// step's frames to the tracker from a stack array of this many entries
+/// (`roadfuse_runtime::scheduler::MAX_BATCHES_PER_STEP_LIMIT` is this constant). Defined here so
+/// that the configuration check and the process that enforces it cannot disagree.
+pub const MAX_BATCHES_PER_STEP: usize = 128;
+
 /// The tracker document.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -344,7 +350,7 @@ impl TrackerFile {
             "limits.max_batches_per_step",
             l.max_batches_per_step as u64,
             1,
-            1024,
+            MAX_BATCHES_PER_STEP as u64,
         );
         let p = &self.init;
         if let Some(v) = p.position_var_m2 {
@@ -795,6 +801,19 @@ sigma_m = 0.5
                 "init.yaw_var_rad2"
             ]
         );
+    }
+
+    #[test]
+    fn batches_per_step_is_limited_to_what_the_scheduler_holds() {
+        // The scheduler refuses more than 128 batches per step; validate must say so first
+        // (issue 11, defect 8: 200 passed `validate` and then stopped the tracker).
+        let e =
+            TrackerFile::from_toml("[limits]\nmax_batches_per_step = 200\n", "t.toml").unwrap_err();
+        assert_eq!(e.0.len(), 1);
+        assert_eq!(e.0[0].key, "limits.max_batches_per_step");
+        assert!(e.to_string().contains("128"), "{e}");
+        let ok = format!("[limits]\nmax_batches_per_step = {MAX_BATCHES_PER_STEP}\n");
+        assert!(TrackerFile::from_toml(&ok, "t.toml").is_ok());
     }
 
     #[test]
