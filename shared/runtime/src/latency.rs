@@ -8,9 +8,13 @@
 //!   clamped to 0 and values above 600 s are saturated, both counted;
 //! - [`LatencySet`]: the fixed set of metrics of a process, created once, with the percentile
 //!   table printed on exit ([`LatencySet::table`]), `.hgrm` percentile distributions for the
-//!   standard plotter ([`LatencySet::write_hgrm`]) and HdrHistogram V2 interval logs for tools
-//!   ([`LatencySet::write_v2_logs`]);
-//! - [`read_hgrm`] and [`read_v2_log`]: read those files back (tests, offline tooling).
+//!   standard plotter ([`LatencySet::write_hgrm`]) and HdrHistogram V2 interval logs for tools:
+//!   either one interval per run written at exit ([`LatencySet::write_v2_logs`]), or one
+//!   interval per health period appended and flushed as the run goes
+//!   ([`LatencySet::start_interval_logs`], [`LatencySet::close_interval`],
+//!   [`LatencySet::finish_interval_logs`]), so that a crash loses at most one period;
+//! - [`read_hgrm`], [`read_v2_log`] and [`read_v2_log_total`]: read those files back (tests,
+//!   offline tooling; the total sums a multi-interval log into the whole run).
 //!
 //! Values are recorded in nanoseconds; the reports print microseconds.
 
@@ -24,7 +28,7 @@ use hdrhistogram::Histogram;
 use hdrhistogram::serialization::interval_log::{
     IntervalLogIterator, IntervalLogWriterBuilder, IntervalLogWriterError, LogEntry, Tag,
 };
-use hdrhistogram::serialization::{Deserializer, V2DeflateSerializer};
+use hdrhistogram::serialization::{Deserializer, V2DeflateSerializeError, V2DeflateSerializer};
 
 /// Lowest discernible value of every metric histogram, in nanoseconds.
 pub const LOWEST_NS: u64 = 1;
@@ -58,22 +62,71 @@ pub struct Metric {
     samples: Vec<u64>,
     /// Values not kept because `samples` was full.
     samples_dropped: u64,
+    /// The per-interval histograms, once intervals are on ([`Metric::start_intervals`]).
+    intervals: Option<Box<Intervals>>,
+}
+
+/// The two per-interval histograms of a [`Metric`]: the one being recorded and the last closed.
+#[derive(Debug, Clone)]
+struct Intervals {
+    /// Values recorded since the last [`Metric::close_interval`].
+    current: Histogram<u64>,
+    /// The values of the interval closed last (empty before the first close).
+    last: Histogram<u64>,
+}
+
+/// An empty histogram with the metric bounds, auto-resize off (all memory allocated here).
+fn metric_histogram() -> Histogram<u64> {
+    let mut histogram = Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG)
+        .expect("constant histogram bounds are valid");
+    histogram.auto(false);
+    histogram
 }
 
 impl Metric {
     /// Creates an empty metric; all memory the histogram will ever need is allocated here.
     pub fn new(name: &str) -> Self {
-        let mut histogram = Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG)
-            .expect("constant histogram bounds are valid");
-        histogram.auto(false);
         Self {
             name: name.to_owned(),
-            histogram,
+            histogram: metric_histogram(),
             clamped_negative: 0,
             saturated: 0,
             samples: Vec::new(),
             samples_dropped: 0,
+            intervals: None,
         }
+    }
+
+    /// Also keeps per-interval histograms from now on (allocated here; recording still never
+    /// allocates): every value goes into the whole-run histogram and into the current interval,
+    /// which [`Metric::close_interval`] closes. Calling it again changes nothing.
+    pub fn start_intervals(&mut self) {
+        if self.intervals.is_none() {
+            self.intervals = Some(Box::new(Intervals {
+                current: metric_histogram(),
+                last: metric_histogram(),
+            }));
+        }
+    }
+
+    /// Closes the current interval: its values become [`Metric::last_interval`] and a new,
+    /// empty interval starts. Never allocates. Does nothing before [`Metric::start_intervals`].
+    pub fn close_interval(&mut self) {
+        if let Some(iv) = self.intervals.as_deref_mut() {
+            std::mem::swap(&mut iv.current, &mut iv.last);
+            iv.current.reset();
+        }
+    }
+
+    /// The values of the interval closed last (`None` before [`Metric::start_intervals`]; an
+    /// empty histogram before the first close).
+    pub fn last_interval(&self) -> Option<&Histogram<u64>> {
+        self.intervals.as_deref().map(|iv| &iv.last)
+    }
+
+    /// The values recorded since the last close (`None` before [`Metric::start_intervals`]).
+    pub fn current_interval(&self) -> Option<&Histogram<u64>> {
+        self.intervals.as_deref().map(|iv| &iv.current)
     }
 
     /// Also keeps the first `capacity` raw values, in a buffer allocated here (recording still
@@ -118,6 +171,9 @@ impl Metric {
         };
         // In range by construction, so this is a plain counter increment (no resize, no clamp).
         self.histogram.saturating_record(value);
+        if let Some(iv) = self.intervals.as_deref_mut() {
+            iv.current.saturating_record(value);
+        }
         if self.samples.capacity() > 0 {
             if self.samples.len() < self.samples.capacity() {
                 self.samples.push(value);
@@ -188,9 +244,131 @@ impl Summary {
 }
 
 /// A fixed set of metrics, created once at start-up.
-#[derive(Debug, Clone)]
+///
+/// A clone copies the metrics and their histograms, never the open interval log files (the clone
+/// has none).
+#[derive(Debug)]
 pub struct LatencySet {
     metrics: Vec<Metric>,
+    /// The per-period V2 logs, once [`LatencySet::start_interval_logs`] opened them.
+    logs: Option<IntervalLogs>,
+    /// Whether per-period V2 logs were ever opened (then [`LatencySet::write_files`] leaves the
+    /// `.hlog` files alone).
+    interval_logs_used: bool,
+}
+
+impl Clone for LatencySet {
+    fn clone(&self) -> Self {
+        Self {
+            metrics: self.metrics.clone(),
+            logs: None,
+            interval_logs_used: self.interval_logs_used,
+        }
+    }
+}
+
+/// The open per-period V2 interval logs of a [`LatencySet`], one per metric.
+struct IntervalLogs {
+    /// Path and writer per metric, in metric order.
+    files: Vec<(PathBuf, BufWriter<File>)>,
+    /// The logs' `StartTime`/`BaseTime`, Unix seconds.
+    base_unix_s: f64,
+    /// When the current interval started, Unix seconds.
+    interval_start_unix_s: f64,
+    serializer: V2DeflateSerializer,
+    /// One interval line as the hdrhistogram writer formats it (reused).
+    scratch: Vec<u8>,
+}
+
+impl std::fmt::Debug for IntervalLogs {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IntervalLogs")
+            .field(
+                "files",
+                &self.files.iter().map(|(p, _)| p).collect::<Vec<_>>(),
+            )
+            .field("base_unix_s", &self.base_unix_s)
+            .field("interval_start_unix_s", &self.interval_start_unix_s)
+            .finish_non_exhaustive()
+    }
+}
+
+/// `t` Unix seconds as a [`Duration`] since the epoch, `InvalidInput` naming `what` if it is
+/// negative or not finite.
+fn unix_duration(what: &str, t: f64) -> io::Result<Duration> {
+    Duration::try_from_secs_f64(t)
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, format!("{what} {t}: {e}")))
+}
+
+/// The interval log tag of a metric: its name, or its file stem if the name cannot be a tag.
+fn log_tag<'a>(name: &'a str, stem: &'a str) -> Option<Tag<'a>> {
+    Tag::new(name)
+        .filter(|t| !t.is_empty())
+        .or_else(|| Tag::new(stem))
+}
+
+fn interval_error(e: IntervalLogWriterError<V2DeflateSerializeError>) -> io::Error {
+    match e {
+        IntervalLogWriterError::IoError(e) => e,
+        IntervalLogWriterError::SerializeError(e) => io::Error::other(e),
+    }
+}
+
+/// Writes the header of a V2 interval log: a comment naming the writer and the metric, the
+/// format version, `StartTime` and `BaseTime` (both `start_time`), the legend line and the
+/// `MaxValueDivisor` comment (interval maxima are in milliseconds).
+fn write_v2_header(
+    out: &mut impl Write,
+    metric: &str,
+    start_time: SystemTime,
+    serializer: &mut V2DeflateSerializer,
+) -> io::Result<()> {
+    let mut header = IntervalLogWriterBuilder::new();
+    header
+        .add_comment(&format!(
+            "[Logged with roadfuse-runtime {}, metric {}]",
+            env!("CARGO_PKG_VERSION"),
+            metric.replace(['\r', '\n'], " ")
+        ))
+        .add_comment("[Histogram log format version 1.3]")
+        .with_start_time(start_time)
+        .with_base_time(start_time);
+    // Writes the headers; the returned writer is dropped to append the legend line. The
+    // builder below then writes its `#[MaxValueDivisor: ...]` comment.
+    header.begin_log_with(out, serializer)?;
+    writeln!(
+        out,
+        "\"StartTimestamp\",\"Interval_Length\",\"Interval_Max\",\"Interval_Compressed_Histogram\""
+    )?;
+    IntervalLogWriterBuilder::new()
+        .with_max_value_divisor(NS_PER_MS)
+        .begin_log_with(out, serializer)?;
+    Ok(())
+}
+
+/// Appends one interval line to `out`: the hdrhistogram writer formats it into `scratch` (after
+/// the `MaxValueDivisor` comment its builder always writes first, which is skipped), so every
+/// interval has exactly the layout of [`LatencySet::write_v2_logs`]'s.
+fn write_v2_interval(
+    out: &mut impl Write,
+    h: &Histogram<u64>,
+    start: Duration,
+    duration: Duration,
+    tag: Option<Tag<'_>>,
+    serializer: &mut V2DeflateSerializer,
+    scratch: &mut Vec<u8>,
+) -> io::Result<()> {
+    scratch.clear();
+    let mut log = IntervalLogWriterBuilder::new()
+        .with_max_value_divisor(NS_PER_MS)
+        .begin_log_with(scratch, serializer)?;
+    log.write_histogram(h, start, duration, tag)
+        .map_err(interval_error)?;
+    let line_start = scratch
+        .iter()
+        .position(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
+    out.write_all(&scratch[line_start..])
 }
 
 impl LatencySet {
@@ -199,7 +377,148 @@ impl LatencySet {
     pub fn new(names: &[&str]) -> Self {
         Self {
             metrics: names.iter().map(|n| Metric::new(n)).collect(),
+            logs: None,
+            interval_logs_used: false,
         }
+    }
+
+    /// Turns on the per-interval histograms of every metric ([`Metric::start_intervals`])
+    /// without opening log files: [`LatencySet::close_interval`] then only closes the interval
+    /// (for [`LatencySet::interval_value_at_quantile_ns`]).
+    pub fn start_intervals(&mut self) {
+        for m in &mut self.metrics {
+            m.start_intervals();
+        }
+    }
+
+    /// Opens per metric `<dir>/<file_stem>.hlog` (see [`LatencySet::file_stems`]; truncating an
+    /// existing file) and writes its V2 interval log headers, with `StartTime` and `BaseTime`
+    /// `start_unix_s`, and turns the per-interval histograms on. From then on each
+    /// [`LatencySet::close_interval`] appends one interval per metric and flushes the files, and
+    /// [`LatencySet::write_files`] no longer writes `.hlog` files (finish with
+    /// [`LatencySet::finish_interval_logs`]). Values recorded before this call are in the
+    /// whole-run histograms but in no interval. Creates `dir` if needed. Returns the paths.
+    ///
+    /// # Errors
+    /// `InvalidInput` if `start_unix_s` is negative or not finite (nothing is opened), and any
+    /// I/O error.
+    pub fn start_interval_logs(
+        &mut self,
+        dir: &Path,
+        start_unix_s: f64,
+    ) -> io::Result<Vec<PathBuf>> {
+        let start_time = UNIX_EPOCH + unix_duration("start_unix_s", start_unix_s)?;
+        std::fs::create_dir_all(dir)?;
+        let mut serializer = V2DeflateSerializer::new();
+        let mut files = Vec::with_capacity(self.metrics.len());
+        for (m, stem) in self.metrics.iter().zip(self.file_stems()) {
+            let path = dir.join(format!("{stem}.hlog"));
+            let mut out = BufWriter::new(File::create(&path)?);
+            write_v2_header(&mut out, &m.name, start_time, &mut serializer)?;
+            out.flush()?;
+            files.push((path, out));
+        }
+        let paths = files.iter().map(|(p, _)| p.clone()).collect();
+        self.start_intervals();
+        self.logs = Some(IntervalLogs {
+            files,
+            base_unix_s: start_unix_s,
+            interval_start_unix_s: start_unix_s,
+            serializer,
+            scratch: Vec::new(),
+        });
+        self.interval_logs_used = true;
+        Ok(paths)
+    }
+
+    /// Closes the current interval of every metric ([`Metric::close_interval`]): with interval
+    /// logs open, first appends to each metric's log the values recorded since the previous
+    /// close (or since [`LatencySet::start_interval_logs`]) as one V2 interval from then to
+    /// `now_unix_s` (a clock that went back gives a zero-length interval), then flushes every
+    /// log. The whole-run histograms keep accumulating. May allocate (once per period).
+    ///
+    /// # Errors
+    /// `InvalidInput` if `now_unix_s` is not finite, and any I/O error; the intervals are closed
+    /// even then, so one failed write loses one interval of the logs, never the health figures.
+    pub fn close_interval(&mut self, now_unix_s: f64) -> io::Result<()> {
+        let written = self.write_interval(now_unix_s);
+        for m in &mut self.metrics {
+            m.close_interval();
+        }
+        written
+    }
+
+    /// The interval lines of [`LatencySet::close_interval`].
+    fn write_interval(&mut self, now_unix_s: f64) -> io::Result<()> {
+        let Some(logs) = self.logs.as_mut() else {
+            return Ok(());
+        };
+        if !now_unix_s.is_finite() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("now_unix_s {now_unix_s}: not finite"),
+            ));
+        }
+        let start_s = (logs.interval_start_unix_s - logs.base_unix_s).max(0.0);
+        let duration_s = (now_unix_s - logs.interval_start_unix_s).max(0.0);
+        logs.interval_start_unix_s = now_unix_s.max(logs.interval_start_unix_s);
+        let start = Duration::from_secs_f64(start_s);
+        let duration = Duration::from_secs_f64(duration_s);
+        let stems = file_stems_of(&self.metrics);
+        let mut first_error = None;
+        for ((m, stem), (_, out)) in self.metrics.iter().zip(&stems).zip(&mut logs.files) {
+            let Some(h) = m.current_interval() else {
+                continue;
+            };
+            let written = write_v2_interval(
+                out,
+                h,
+                start,
+                duration,
+                log_tag(&m.name, stem),
+                &mut logs.serializer,
+                &mut logs.scratch,
+            )
+            .and_then(|()| out.flush());
+            if let Err(e) = written {
+                first_error.get_or_insert(e);
+            }
+        }
+        first_error.map_or(Ok(()), Err)
+    }
+
+    /// Closes the last interval at `now_unix_s` ([`LatencySet::close_interval`]) and closes the
+    /// interval logs. Does nothing when none are open.
+    ///
+    /// # Errors
+    /// As [`LatencySet::close_interval`]; the files are closed even then.
+    pub fn finish_interval_logs(&mut self, now_unix_s: f64) -> io::Result<()> {
+        if self.logs.is_none() {
+            return Ok(());
+        }
+        let closed = self.close_interval(now_unix_s);
+        self.logs = None;
+        closed
+    }
+
+    /// Whether interval logs are open ([`LatencySet::start_interval_logs`], not yet finished).
+    pub fn interval_logs_open(&self) -> bool {
+        self.logs.is_some()
+    }
+
+    /// The value at quantile `q` (0..=1, hdrhistogram's `value_at_quantile`) of metric `metric`
+    /// over the interval closed last, ns. `None` if the index is out of range, intervals are
+    /// off, or that interval recorded nothing.
+    pub fn interval_value_at_quantile_ns(&self, metric: usize, q: f64) -> Option<u64> {
+        let h = self.metrics.get(metric)?.last_interval()?;
+        (!h.is_empty()).then(|| h.value_at_quantile(q))
+    }
+
+    /// The [`Summary`] of metric `metric` over the interval closed last (`None` as for
+    /// [`LatencySet::interval_value_at_quantile_ns`]).
+    pub fn interval_summary(&self, metric: usize) -> Option<Summary> {
+        let h = self.metrics.get(metric)?.last_interval()?;
+        (!h.is_empty()).then(|| Summary::of(h))
     }
 
     /// Index of the (first) metric called `name`; look it up once, then record through
@@ -257,19 +576,7 @@ impl LatencySet {
     /// File stems of the metrics, in order: [`file_stem`] of the name, made unique within the set
     /// by appending `_<index>` where two names sanitise to the same stem.
     pub fn file_stems(&self) -> Vec<String> {
-        let mut used = HashSet::new();
-        self.metrics
-            .iter()
-            .enumerate()
-            .map(|(i, m)| {
-                let mut stem = file_stem(&m.name);
-                while used.contains(&stem) {
-                    stem = format!("{stem}_{i}");
-                }
-                used.insert(stem.clone());
-                stem
-            })
-            .collect()
+        file_stems_of(&self.metrics)
     }
 
     /// Writes per metric `<dir>/<file_stem>.hgrm` (see [`LatencySet::file_stems`]): the
@@ -317,11 +624,15 @@ impl LatencySet {
     }
 
     /// Writes every report file of the set into `dir`: the `.hgrm` distributions
-    /// ([`Self::write_hgrm`]), the V2 interval logs ([`Self::write_v2_logs`]) and, for metrics
-    /// that keep them, the raw samples ([`Self::write_samples`]).
+    /// ([`Self::write_hgrm`]), the V2 interval logs ([`Self::write_v2_logs`]: one interval for
+    /// the whole run; skipped when per-period logs were opened with
+    /// [`Self::start_interval_logs`], which already hold every period) and, for metrics that keep
+    /// them, the raw samples ([`Self::write_samples`]).
     pub fn write_files(&self, dir: &Path, start_unix_s: f64, duration_s: f64) -> io::Result<()> {
         self.write_hgrm(dir)?;
-        self.write_v2_logs(dir, start_unix_s, duration_s)?;
+        if !self.interval_logs_used {
+            self.write_v2_logs(dir, start_unix_s, duration_s)?;
+        }
         self.write_samples(dir)?;
         Ok(())
     }
@@ -346,61 +657,49 @@ impl LatencySet {
         start_unix_s: f64,
         duration_s: f64,
     ) -> io::Result<Vec<PathBuf>> {
-        let start = Duration::try_from_secs_f64(start_unix_s).map_err(|e| {
-            io::Error::new(
-                io::ErrorKind::InvalidInput,
-                format!("start_unix_s {start_unix_s}: {e}"),
-            )
-        })?;
-        let duration = Duration::try_from_secs_f64(duration_s).map_err(|e| {
-            io::Error::new(
-                io::ErrorKind::InvalidInput,
-                format!("duration_s {duration_s}: {e}"),
-            )
-        })?;
+        let start = unix_duration("start_unix_s", start_unix_s)?;
+        let duration = unix_duration("duration_s", duration_s)?;
         let start_time: SystemTime = UNIX_EPOCH + start;
 
         std::fs::create_dir_all(dir)?;
         let mut paths = Vec::with_capacity(self.metrics.len());
         let mut serializer = V2DeflateSerializer::new();
+        let mut scratch = Vec::new();
         for (m, stem) in self.metrics.iter().zip(self.file_stems()) {
             let path = dir.join(format!("{stem}.hlog"));
             let mut out = BufWriter::new(File::create(&path)?);
-
-            let mut header = IntervalLogWriterBuilder::new();
-            header
-                .add_comment(&format!(
-                    "[Logged with roadfuse-runtime {}, metric {}]",
-                    env!("CARGO_PKG_VERSION"),
-                    m.name.replace(['\r', '\n'], " ")
-                ))
-                .add_comment("[Histogram log format version 1.3]")
-                .with_start_time(start_time)
-                .with_base_time(start_time);
-            // Writes the headers; the returned writer is dropped to append the legend line. The
-            // writer of the interval (below) adds its `#[MaxValueDivisor: ...]` comment.
-            header.begin_log_with(&mut out, &mut serializer)?;
-            writeln!(
-                out,
-                "\"StartTimestamp\",\"Interval_Length\",\"Interval_Max\",\"Interval_Compressed_Histogram\""
+            write_v2_header(&mut out, &m.name, start_time, &mut serializer)?;
+            write_v2_interval(
+                &mut out,
+                &m.histogram,
+                Duration::ZERO,
+                duration,
+                log_tag(&m.name, &stem),
+                &mut serializer,
+                &mut scratch,
             )?;
-
-            let mut log = IntervalLogWriterBuilder::new()
-                .with_max_value_divisor(NS_PER_MS)
-                .begin_log_with(&mut out, &mut serializer)?;
-            let tag = Tag::new(&m.name)
-                .filter(|t| !t.is_empty())
-                .or_else(|| Tag::new(&stem));
-            log.write_histogram(&m.histogram, Duration::ZERO, duration, tag)
-                .map_err(|e| match e {
-                    IntervalLogWriterError::IoError(e) => e,
-                    IntervalLogWriterError::SerializeError(e) => io::Error::other(e),
-                })?;
             out.flush()?;
             paths.push(path);
         }
         Ok(paths)
     }
+}
+
+/// [`LatencySet::file_stems`] of `metrics`.
+fn file_stems_of(metrics: &[Metric]) -> Vec<String> {
+    let mut used = HashSet::new();
+    metrics
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            let mut stem = file_stem(&m.name);
+            while used.contains(&stem) {
+                stem = format!("{stem}_{i}");
+            }
+            used.insert(stem.clone());
+            stem
+        })
+        .collect()
 }
 
 /// The file stem of a metric name: every character outside `[A-Za-z0-9_-]` replaced by `_`
@@ -628,6 +927,33 @@ pub fn read_v2_log(path: &Path) -> io::Result<Vec<(Option<String>, Histogram<u64
         out.push((interval.tag().map(|t| t.as_str().to_owned()), histogram));
     }
     Ok(out)
+}
+
+/// Reads back an HdrHistogram interval log as one histogram: the sum of all its intervals (a
+/// per-period log of [`LatencySet::start_interval_logs`] summed is the whole run, as one interval
+/// of [`LatencySet::write_v2_logs`]), with the tag of the first interval.
+///
+/// # Errors
+/// As [`read_v2_log`], and `InvalidData` if the log holds no interval.
+pub fn read_v2_log_total(path: &Path) -> io::Result<(Option<String>, Histogram<u64>)> {
+    let mut intervals = read_v2_log(path)?.into_iter();
+    let Some((tag, mut total)) = intervals.next() else {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("{}: no interval", path.display()),
+        ));
+    };
+    // Sums never fail on range: the total grows to hold what a foreign log recorded.
+    total.auto(true);
+    for (_, h) in intervals {
+        total.add(&h).map_err(|e| {
+            io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("{}: intervals do not add up: {e:?}", path.display()),
+            )
+        })?;
+    }
+    Ok((tag, total))
 }
 
 /// Standard-alphabet base64 with optional `=` padding (the interval log encoding).

@@ -1,13 +1,17 @@
 //! Latency reports written to disk and read back (`.hgrm` percentile distributions, V2 interval
-//! logs), the printed table against the summaries, and the zero-allocation guarantee of
-//! `Metric::record` (checked with a counting global allocator armed on the current thread only).
+//! logs, one interval per run or one per period), the printed table against the summaries, and
+//! the zero-allocation guarantee of `Metric::record`, with and without per-period intervals
+//! (checked with a counting global allocator armed on the current thread only).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::io;
 use std::path::PathBuf;
 
-use roadfuse_runtime::latency::{LatencySet, Metric, read_hgrm, read_v2_log};
+use hdrhistogram::Histogram;
+use roadfuse_runtime::latency::{
+    HIGHEST_NS, LOWEST_NS, LatencySet, Metric, SIGFIG, read_hgrm, read_v2_log, read_v2_log_total,
+};
 
 // ---------------------------------------------------------------------------------------------
 // Counting allocator
@@ -388,5 +392,194 @@ fn malformed_v2_log_is_invalid_data_with_line_number() {
     let err = read_v2_log(&bad_histogram).expect_err("undecodable histogram accepted");
     assert_eq!(err.kind(), io::ErrorKind::InvalidData);
     assert!(err.to_string().contains("line 2"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Per-period interval logs
+// ---------------------------------------------------------------------------------------------
+
+/// A plain hdrhistogram of `values` with the metric bounds (built without the latency module).
+fn reference(values: &[i64]) -> Histogram<u64> {
+    let mut h = Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG).expect("bounds");
+    for &v in values {
+        h.record(v.clamp(0, HIGHEST_NS as i64) as u64)
+            .expect("in range");
+    }
+    h
+}
+
+/// Per period, the values recorded into "update_loop" and "transport radar/1".
+fn periods() -> [(Vec<i64>, Vec<i64>); 3] {
+    [
+        ((1..=100).map(|us| us * 1_000).collect(), vec![5_000, 7_000]),
+        ((1..=10).map(|us| us * 20_000).collect(), vec![]),
+        (vec![3_000_000, 9_000, 1], vec![-4, 700_000_000_000, 12]),
+    ]
+}
+
+#[test]
+fn interval_logs_hold_one_interval_per_close() {
+    let dir = temp_dir("intervals");
+    let mut set = LatencySet::new(&["update_loop", "transport radar/1"]);
+    // Before the logs open: in the whole run, in no interval.
+    set.metric_mut(0).record(42_000_000);
+    let paths = set
+        .start_interval_logs(&dir, 1_700_000_000.0)
+        .expect("open logs");
+    assert!(set.interval_logs_open());
+    let closes = [1_700_000_005.0, 1_700_000_010.0, 1_700_000_015.5];
+    for (i, ((a, b), close)) in periods().iter().zip(closes).enumerate() {
+        for &v in a {
+            set.metric_mut(0).record(v);
+        }
+        for &v in b {
+            set.metric_mut(1).record(v);
+        }
+        set.close_interval(close).expect("close");
+        // Flushed at each close: a reader (or a crash) sees every closed interval now.
+        let on_disk = read_v2_log(&paths[0]).expect("read while open");
+        assert_eq!(on_disk.len(), i + 1, "after close {i}");
+        // The health figure is the interval's, not the run's.
+        let want = reference(a);
+        assert_eq!(
+            set.interval_value_at_quantile_ns(0, 0.99),
+            Some(want.value_at_quantile(0.99)),
+            "close {i}"
+        );
+        assert_eq!(
+            set.interval_summary(0).map(|s| (s.count, s.max_ns)),
+            Some((want.len(), want.max()))
+        );
+        if b.is_empty() {
+            assert_eq!(set.interval_value_at_quantile_ns(1, 0.99), None);
+        }
+    }
+    set.finish_interval_logs(1_700_000_016.0)
+        .expect("finish (an empty last interval)");
+    assert!(!set.interval_logs_open());
+
+    let periods = periods();
+    let want_starts = [
+        "0.000,5.000,",
+        "5.000,5.000,",
+        "10.000,5.500,",
+        "15.500,0.500,",
+    ];
+    for (k, (path, tag)) in paths
+        .iter()
+        .zip(["update_loop", "transport_radar_1"])
+        .enumerate()
+    {
+        let text = std::fs::read_to_string(path).expect("read");
+        assert_eq!(
+            text.matches("#[StartTime: 1700000000.000").count(),
+            1,
+            "{text}"
+        );
+        assert_eq!(
+            text.matches("#[MaxValueDivisor: 1000000.000]").count(),
+            1,
+            "{text}"
+        );
+        for start in want_starts {
+            assert!(
+                text.contains(&format!("Tag={tag},{start}")),
+                "{start} in {text}"
+            );
+        }
+        let intervals = read_v2_log(path).expect("read back");
+        assert_eq!(intervals.len(), 4, "3 closes and the finish");
+        for (i, (read_tag, h)) in intervals.iter().enumerate() {
+            assert_eq!(read_tag.as_deref(), Some(tag));
+            let values: &[i64] = match (i, k) {
+                (3, _) => &[],
+                (_, 0) => &periods[i].0,
+                (_, _) => &periods[i].1,
+            };
+            let want = reference(values);
+            assert_eq!(h.len(), values.len() as u64, "metric {k} interval {i}");
+            assert_eq!(h.max(), want.max(), "metric {k} interval {i}");
+            assert!(*h == want, "metric {k} interval {i} differs");
+        }
+        // Summed, the intervals are the whole run from the open on (42 ms came before it).
+        let (_, total) = read_v2_log_total(path).expect("total");
+        let all: Vec<i64> = periods
+            .iter()
+            .flat_map(|(a, b)| if k == 0 { a.clone() } else { b.clone() })
+            .collect();
+        assert!(total == reference(&all), "metric {k} total");
+    }
+    assert_eq!(set.metrics()[0].histogram().len(), 1 + 100 + 10 + 3);
+    // The exit report leaves the per-period logs alone (it would replace them by one interval).
+    set.write_files(&dir, 1_700_000_000.0, 16.0).expect("files");
+    assert_eq!(read_v2_log(&paths[0]).expect("read").len(), 4);
+    assert!(dir.join("update_loop.hgrm").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn interval_logs_refuse_bad_times() {
+    let dir = temp_dir("intervals-bad");
+    let mut set = LatencySet::new(&["update_loop"]);
+    let err = set
+        .start_interval_logs(&dir, -1.0)
+        .expect_err("negative start accepted");
+    assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+    assert!(!set.interval_logs_open());
+    set.start_interval_logs(&dir, 100.0).expect("open");
+    set.metric_mut(0).record(1_000);
+    let err = set.close_interval(f64::NAN).expect_err("NaN accepted");
+    assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+    // The interval still closed (the health figure is not lost with the log line).
+    assert_eq!(set.interval_summary(0).map(|s| s.count), Some(1));
+    // A clock stepping back gives a zero-length interval, not an error.
+    set.close_interval(50.0).expect("clock back");
+    let text = std::fs::read_to_string(dir.join("update_loop.hlog")).expect("read");
+    assert!(text.contains("Tag=update_loop,0.000,0.000,"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_single_interval_log_totals_to_itself() {
+    let dir = temp_dir("total-single");
+    let set = sample_set();
+    let paths = set.write_v2_logs(&dir, 1.0, 2.0).expect("write");
+    let (tag, total) = read_v2_log_total(&paths[0]).expect("total");
+    assert_eq!(tag.as_deref(), Some("update_loop"));
+    assert!(&total == set.metrics()[0].histogram());
+    let empty = dir.join("none.hlog");
+    std::fs::write(&empty, "#[StartTime: 1.000 (seconds since epoch)]\n").expect("write");
+    let err = read_v2_log_total(&empty).expect_err("no interval accepted");
+    assert_eq!(err.kind(), io::ErrorKind::InvalidData);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn recording_between_closes_does_not_allocate() {
+    let dir = temp_dir("intervals-alloc");
+    let mut set = LatencySet::new(&["update_loop", "e2e"]);
+    set.start_interval_logs(&dir, 1_000.0).expect("open");
+    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+    for period in 0..3_u32 {
+        let n = allocations_in(|| {
+            for _ in 0..20_000 {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                let value = (state >> 24) as i64 - (1 << 30);
+                let set = std::hint::black_box(&mut set);
+                set.metric_mut(0).record(value);
+                set.metric_mut(1).record(value / 3);
+            }
+        });
+        assert_eq!(n, 0, "period {period}: record allocated {n} times");
+        // Closing is outside the hot path (once per period) and may allocate.
+        set.close_interval(1_001.0 + f64::from(period))
+            .expect("close");
+        assert_eq!(set.interval_summary(0).map(|s| s.count), Some(20_000));
+    }
+    set.finish_interval_logs(1_010.0).expect("finish");
+    assert_eq!(read_v2_log(&dir.join("e2e.hlog")).expect("read").len(), 4);
     let _ = std::fs::remove_dir_all(&dir);
 }
