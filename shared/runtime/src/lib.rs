@@ -3,11 +3,13 @@
 //!
 //! - [`clock`]: CLOCK_MONOTONIC nanoseconds (system-wide, so stamps of different processes
 //!   compare) behind a `Clock` trait with a simulated implementation for tests;
+//! - [`boundary`]: the input boundary, checking every received frame before the scheduler;
 //! - [`scheduler`]: the deterministic fixed-step scheduler (DESIGN §5);
 //! - [`latency`]: allocation-free latency histograms and their reports;
 //! - [`transport`]: detection and track publishers/subscribers over iceoryx2 or crossbeam;
 //! - [`rt`]: real-time options of a process (CPU pinning, SCHED_FIFO, wait mode).
 
+pub mod boundary;
 pub mod clock;
 pub mod latency;
 pub mod rt;

@@ -247,8 +247,12 @@ pub struct SensorCounters {
     pub overflow: u64,
     /// Times the sensor went from live to absent.
     pub absent_transitions: u64,
-    /// Whether its end-of-stream frame was received.
+    /// Whether its end-of-stream frame was received (in real-time mode: and it has not sent
+    /// again since).
     pub end_of_stream: bool,
+    /// Times the sensor came back: a frame after its end-of-stream in real-time mode (a
+    /// restarted driver), or a frame after it had been declared absent.
+    pub restarts: u64,
 }
 
 /// Counters since construction.
@@ -262,8 +266,41 @@ pub struct SchedulerStats {
     pub deadline_steps: u64,
     /// Steps fired while flushing after end of stream.
     pub eos_steps: u64,
+    /// Due steps without any frame skipped by [`Scheduler::skip_idle_steps`] (not fired, not
+    /// in `steps`).
+    pub skipped_steps: u64,
+    /// Times the step grid was restarted by [`Scheduler::rebase`].
+    pub rebases: u64,
+    /// Pending frames dropped by [`Scheduler::rebase`].
+    pub rebase_dropped: u64,
     /// Per sensor, in configured order.
     pub sensors: Vec<SensorCounters>,
+}
+
+/// Where a sensor stands (see [`Scheduler::sensor_view`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Presence {
+    /// No frame received yet.
+    Waiting,
+    /// Sending.
+    Live,
+    /// Silent past [`SchedulerConfig::sensor_timeout_ns`].
+    Absent,
+    /// Sent its end-of-stream frame.
+    Ended,
+}
+
+/// A sensor as the scheduler sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SensorView {
+    /// Where it stands.
+    pub presence: Presence,
+    /// Newest stamp received, ns.
+    pub watermark_ns: Option<i64>,
+    /// When its last frame was received (CLOCK_MONOTONIC, ns).
+    pub last_heard_mono_ns: Option<i64>,
+    /// Frames waiting for their step.
+    pub pending: usize,
 }
 
 /// One pending frame.
@@ -445,16 +482,42 @@ impl Scheduler {
     /// Takes a received frame (copying its header and its `header.count` detections into a
     /// slot) and says what became of it. `recv_mono_ns` is when it was received.
     pub fn offer(&mut self, frame: &DetectionFrame, recv_mono_ns: i64) -> Offer {
+        self.offer_with(frame, recv_mono_ns, |_, _| true)
+    }
+
+    /// [`Self::offer`] keeping only the detections for which `keep(index, detection)` is true
+    /// (the input boundary drops invalid or out-of-site detections this way, without copying
+    /// the frame). A frame whose detections are all dropped still counts as a frame: it
+    /// advances its sensor's watermark and is handed to its step as an empty batch.
+    ///
+    /// In [`Mode::RealTime`] a frame from a sensor that has ended revives it (a restarted
+    /// driver; counted in [`SensorCounters::restarts`]); in [`Mode::Replay`] it is refused as
+    /// [`Offer::AfterEndOfStream`].
+    pub fn offer_with(
+        &mut self,
+        frame: &DetectionFrame,
+        recv_mono_ns: i64,
+        keep: impl Fn(usize, &Detection) -> bool,
+    ) -> Offer {
         let h = frame.header;
         let Some(i) = self.sensor_index(h.sensor_id) else {
             return Offer::UnknownSensor;
         };
         let full = !self.can_accept(i);
         let closed = self.closed_ns;
+        let realtime = matches!(self.cfg.mode, Mode::RealTime { .. });
         let s = &mut self.sensors[i];
         let c = &mut self.stats.sensors[i];
         if s.eos {
-            return Offer::AfterEndOfStream;
+            if !realtime {
+                return Offer::AfterEndOfStream;
+            }
+            // A live sensor's driver was restarted: end-of-stream ended only that run.
+            s.eos = false;
+            c.end_of_stream = false;
+            c.restarts += 1;
+        } else if s.absent {
+            c.restarts += 1;
         }
         s.last_heard_mono_ns = Some(recv_mono_ns);
         s.absent = false;
@@ -481,7 +544,7 @@ impl Scheduler {
         s.pending += 1;
         c.accepted += 1;
 
-        if self.anchor.is_none() && matches!(self.cfg.mode, Mode::RealTime { .. }) {
+        if self.anchor.is_none() && realtime {
             self.anchor = Some(Anchor {
                 stamp_ns: h.stamp_ns,
                 mono_ns: recv_mono_ns,
@@ -500,7 +563,14 @@ impl Scheduler {
             slot.in_use = true;
             slot.header = h;
             slot.detections.clear();
-            slot.detections.extend_from_slice(frame.detections());
+            let kept = frame
+                .detections()
+                .iter()
+                .enumerate()
+                .filter(|(j, d)| keep(*j, d))
+                .map(|(_, d)| *d);
+            slot.detections.extend(kept);
+            slot.header.count = slot.detections.len() as u32;
             slot.recv_mono_ns = recv_mono_ns;
             slot.arrival = arrival;
         }
@@ -511,6 +581,16 @@ impl Scheduler {
     /// [`Self::finish_step`] returns the same step. Returning a step closes its window: a frame
     /// offered afterwards with a stamp ≤ `t_k` is late.
     pub fn poll(&mut self, now_mono_ns: i64) -> Option<Step> {
+        self.poll_due(now_mono_ns, true)
+    }
+
+    /// [`Self::poll`], with deadline firing allowed only when `deadline_ok` is true. In
+    /// real-time mode the caller passes `false` while its inputs still hold frames it has not
+    /// read yet (e.g. after the process was stalled): a step then fires only once its
+    /// watermark is reached, and the queued frames are read before windows close by
+    /// deadline, so a stall does not turn them all into late frames. `now_mono_ns` should be
+    /// a time taken *before* the caller last drained its inputs.
+    pub fn poll_due(&mut self, now_mono_ns: i64, deadline_ok: bool) -> Option<Step> {
         if let Some(step) = self.current {
             return Some(step);
         }
@@ -522,7 +602,7 @@ impl Scheduler {
         self.t0_ns?;
         let k = self.next_k;
         let t_k = self.t_of(k);
-        let trigger = self.due(t_k, now_mono_ns)?;
+        let trigger = self.due(t_k, now_mono_ns, deadline_ok)?;
 
         self.picks.clear();
         let p = self.cfg.max_pending_per_sensor;
@@ -710,10 +790,9 @@ impl Scheduler {
         }
     }
 
-    /// Why step `k` at `t_k` is due now, if it is.
-    fn due(&self, t_k: i64, now_mono_ns: i64) -> Option<Trigger> {
+    /// The newest sample time every live sensor vouches for; `None` when no sensor is live.
+    fn frontier(&self) -> Option<i64> {
         let p = self.cfg.max_pending_per_sensor;
-        // The newest sample time every live sensor vouches for; `None` when no sensor is live.
         let mut frontier: Option<i64> = None;
         for s in &self.sensors {
             if s.eos || s.absent {
@@ -729,15 +808,176 @@ impl Scheduler {
             };
             frontier = Some(frontier.map_or(reach, |f| f.min(reach)));
         }
-        match frontier {
+        frontier
+    }
+
+    /// Why step `k` at `t_k` is due now, if it is.
+    fn due(&self, t_k: i64, now_mono_ns: i64, deadline_ok: bool) -> Option<Trigger> {
+        match self.frontier() {
             Some(f) if t_k <= f => return Some(Trigger::Watermark),
             None if self.sensors.iter().any(|s| s.pending > 0) => {
                 return Some(Trigger::EndOfStream);
             }
             _ => {}
         }
+        if !deadline_ok {
+            return None;
+        }
         let deadline = self.deadline(self.next_k)?;
         (now_mono_ns >= deadline).then_some(Trigger::Deadline)
+    }
+
+    /// The index of the last step due at `now_mono_ns` (by watermark, end of stream, or, when
+    /// `deadline_ok`, deadline), `u64::MAX` when every step up to the pending frames is due
+    /// (end of stream), `None` when none is.
+    fn due_horizon(&self, now_mono_ns: i64, deadline_ok: bool) -> Option<u64> {
+        let t0 = i128::from(self.t0_ns?);
+        let d = i128::from(self.cfg.step_ns);
+        let k_of = |t: i128| -> Option<u64> {
+            // Largest k with t0 + k·Δ ≤ t.
+            (t >= t0).then(|| u64::try_from((t - t0).div_euclid(d)).unwrap_or(u64::MAX))
+        };
+        let mut horizon = match self.frontier() {
+            Some(f) => k_of(i128::from(f)),
+            None if self.sensors.iter().any(|s| s.pending > 0) => return Some(u64::MAX),
+            None => None,
+        };
+        if deadline_ok
+            && let (Mode::RealTime { speed, slack_ns }, Some(a)) = (self.cfg.mode, self.anchor)
+        {
+            // Invert deadline(k) ≤ now, then correct the float rounding on the exact test.
+            let ahead = (now_mono_ns as f64 - slack_ns as f64 - a.mono_ns as f64) * speed;
+            if ahead.is_finite() {
+                let t_max = i128::from(a.stamp_ns) + ahead.floor() as i128;
+                if let Some(mut k) = k_of(t_max.clamp(i128::from(i64::MIN), i128::from(i64::MAX))) {
+                    for _ in 0..4 {
+                        if self
+                            .deadline(k.saturating_add(1))
+                            .is_some_and(|t| t <= now_mono_ns)
+                        {
+                            k = k.saturating_add(1);
+                        }
+                    }
+                    let mut ok = true;
+                    while self.deadline(k).is_some_and(|t| t > now_mono_ns) {
+                        if k == 0 {
+                            ok = false;
+                            break;
+                        }
+                        k -= 1;
+                    }
+                    if ok && self.deadline(k).is_some() {
+                        horizon = Some(horizon.map_or(k, |h| h.max(k)));
+                    }
+                }
+            }
+        }
+        horizon
+    }
+
+    /// Skips a long run of due steps that no frame falls in, so that a gap in the data (a
+    /// clock jump, a sensor back after a long silence, a stall) costs O(1) work instead of one
+    /// step per Δ. Only jumps when more than `min_steps` steps would be skipped; the step at
+    /// the end of the run (the first one holding a pending frame, or the last due one) is left
+    /// to [`Self::poll`]. Returns how many steps were skipped (counted in
+    /// [`SchedulerStats::skipped_steps`]).
+    ///
+    /// The caller decides whether skipping is harmless: the tracker node skips only while the
+    /// tracker holds no track, because an empty step on an empty tracker changes nothing but
+    /// its stamp, so the track log is the same as if every step had fired.
+    pub fn skip_idle_steps(&mut self, now_mono_ns: i64, deadline_ok: bool, min_steps: u64) -> u64 {
+        if self.current.is_some() {
+            return 0;
+        }
+        self.update_presence(now_mono_ns);
+        if self.is_done() {
+            return 0;
+        }
+        self.fix_t0_replay();
+        let Some(t0) = self.t0_ns else {
+            return 0;
+        };
+        let Some(horizon) = self.due_horizon(now_mono_ns, deadline_ok) else {
+            return 0;
+        };
+        let d = i128::from(self.cfg.step_ns);
+        // The step whose window holds the oldest pending frame: smallest k with t_k ≥ stamp.
+        let first_pending = self
+            .slots
+            .iter()
+            .filter(|s| s.in_use)
+            .map(|s| s.header.stamp_ns)
+            .min()
+            .map(|s| {
+                let off = i128::from(s) - i128::from(t0);
+                let k = -((-off).div_euclid(d));
+                u64::try_from(k.max(0)).unwrap_or(u64::MAX)
+            });
+        let target = first_pending.map_or(horizon, |k| k.min(horizon));
+        if target == u64::MAX || target <= self.next_k.saturating_add(min_steps) {
+            return 0;
+        }
+        let n = target - self.next_k;
+        self.next_k = target;
+        self.closed_ns = Some(
+            self.t_of(target - 1)
+                .max(self.closed_ns.unwrap_or(i64::MIN)),
+        );
+        self.stats.skipped_steps += n;
+        n
+    }
+
+    /// Restarts the step grid: every pending frame is dropped (counted in
+    /// [`SchedulerStats::rebase_dropped`]), and `t_0` (and in real-time mode the wall anchor)
+    /// is fixed again from the next frames, as at construction. Sensors keep their
+    /// end-of-stream and absence state and their counters.
+    ///
+    /// For a time base that went back for good (see the input boundary's clock resync): the
+    /// frames on the new time base would all be late for the old grid. The caller must also
+    /// restart its tracker (its tracks live on the old time base).
+    pub fn rebase(&mut self) {
+        for slot in &mut self.slots {
+            if slot.in_use {
+                slot.in_use = false;
+                self.stats.rebase_dropped += 1;
+            }
+        }
+        for s in &mut self.sensors {
+            s.pending = 0;
+            s.first_stamp_ns = None;
+            s.watermark_ns = None;
+        }
+        self.picks.clear();
+        self.current = None;
+        self.t0_ns = None;
+        self.next_k = 0;
+        self.closed_ns = None;
+        self.anchor = None;
+        self.stats.rebases += 1;
+    }
+
+    /// Where the sensor at `sensor_index` stands, for health reports; `None` out of range.
+    pub fn sensor_view(&self, sensor_index: usize) -> Option<SensorView> {
+        let s = self.sensors.get(sensor_index)?;
+        Some(SensorView {
+            presence: if s.eos {
+                Presence::Ended
+            } else if s.absent {
+                Presence::Absent
+            } else if s.last_heard_mono_ns.is_none() {
+                Presence::Waiting
+            } else {
+                Presence::Live
+            },
+            watermark_ns: s.watermark_ns,
+            last_heard_mono_ns: s.last_heard_mono_ns,
+            pending: s.pending,
+        })
+    }
+
+    /// The sample time every step up to which has been closed (`None` before `t_0`).
+    pub fn closed_ns(&self) -> Option<i64> {
+        self.closed_ns
     }
 }
 
