@@ -6,6 +6,7 @@
 //! - [`boundary`]: the input boundary, checking every received frame before the scheduler;
 //! - [`scheduler`]: the deterministic fixed-step scheduler (DESIGN §5);
 //! - [`latency`]: allocation-free latency histograms and their reports;
+//! - [`sdnotify`]: systemd readiness, status and watchdog notifications;
 //! - [`transport`]: detection and track publishers/subscribers over iceoryx2 or crossbeam;
 //! - [`rt`]: real-time options of a process (CPU pinning, SCHED_FIFO, wait mode).
 
@@ -14,4 +15,5 @@ pub mod clock;
 pub mod latency;
 pub mod rt;
 pub mod scheduler;
+pub mod sdnotify;
 pub mod transport;

@@ -583,3 +583,45 @@ fn recording_between_closes_does_not_allocate() {
     assert_eq!(read_v2_log(&dir.join("e2e.hlog")).expect("read").len(), 4);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+// ---------------------------------------------------------------------------------------------
+// The systemd watchdog tick (this is the runtime's allocation-counting test binary)
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn watchdog_tick_does_not_allocate() {
+    use roadfuse_runtime::sdnotify::Notifier;
+    use std::os::unix::net::UnixDatagram;
+    let dir = temp_dir("sdnotify-alloc");
+    let sock = dir.join("notify.sock");
+    let server = UnixDatagram::bind(&sock).expect("bind");
+    server.set_nonblocking(true).expect("nonblocking");
+    let mut n = Notifier::from_vars(
+        Some(sock.as_os_str()),
+        Some(std::ffi::OsStr::new("1000")),
+        None,
+        std::process::id(),
+    )
+    .expect("notifier");
+    let (mut sent, mut received) = (0, 0);
+    let mut buf = [0_u8; 32];
+    let allocations = allocations_in(|| {
+        // 1 ms watchdog: a WATCHDOG=1 every 500 µs of the simulated clock, ticked every 100 µs;
+        // the "systemd" end reads as it goes (a unix datagram queue holds only a few messages).
+        for i in 0..1_000_i64 {
+            if std::hint::black_box(&mut n).tick(i * 100_000) {
+                sent += 1;
+            }
+            while let Ok(len) = server.recv(&mut buf) {
+                assert_eq!(&buf[..len], b"WATCHDOG=1");
+                received += 1;
+            }
+        }
+    });
+    assert_eq!(
+        allocations, 0,
+        "Notifier::tick allocated {allocations} times"
+    );
+    assert_eq!((sent, received, n.send_errors()), (200, 200, 0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
