@@ -9,6 +9,7 @@ pub mod health;
 pub mod nodes;
 pub mod process;
 pub mod synth;
+pub mod track_log;
 pub mod tracker_node;
 
 use std::io::Write;
