@@ -35,7 +35,7 @@ use roadfuse_runtime::rt::RuntimeFile;
 )]
 struct Cli {
     /// Folder holding sensors.toml, tracker.toml and methods.toml.
-    #[arg(long, global = true, default_value = "config")]
+    #[arg(long, global = true, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
     config_dir: PathBuf,
     #[command(subcommand)]
     command: Option<Command>,
@@ -343,7 +343,11 @@ fn runtime_problems(dir: &Path) -> (Vec<String>, usize) {
 }
 
 fn validate(dir: &Path) -> Result<()> {
-    let (rt_problems, rt_blocks) = runtime_problems(dir);
+    let (mut rt_problems, rt_blocks) = runtime_problems(dir);
+    if dir.join("iceoryx2.toml").exists() {
+        let ipc = roadfuse_runtime::transport::check_ipc_config_file(&dir.join("iceoryx2.toml"));
+        rt_problems.extend(ipc);
+    }
     let loaded = match load(dir) {
         Ok(l) if rt_problems.is_empty() => l,
         other => {

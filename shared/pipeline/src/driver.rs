@@ -61,6 +61,44 @@ pub struct PublishStats {
     pub detections: u64,
     /// Whether the loop was stopped by a termination request before the end.
     pub interrupted: bool,
+    /// Frames not delivered to a reader that stayed full beyond the send timeout, one per
+    /// frame and reader ([`DetectionSink::undelivered`]).
+    pub undelivered: u64,
+    /// Stuck-reader episodes: how many times a reader was given up on.
+    pub given_up: u64,
+    /// Frames that reached no reader at all.
+    pub reached_none: u64,
+}
+
+/// Shortest interval between two "reader stuck" warnings of one publish loop, ns.
+const STUCK_WARN_INTERVAL_NS: i64 = 10_000_000_000;
+
+/// The transport's delivery counters since `base`, into `stats`; warns (at most every
+/// [`STUCK_WARN_INTERVAL_NS`]) when a reader was newly given up on.
+fn note_delivery(
+    sensor_id: u16,
+    sink: &dyn DetectionSink,
+    base: (u64, u64, u64),
+    stats: &mut PublishStats,
+    last_warn_ns: &mut i64,
+) {
+    let given_up = sink.given_up() - base.1;
+    if given_up > stats.given_up {
+        let now = monotonic_ns();
+        if now.saturating_sub(*last_warn_ns) >= STUCK_WARN_INTERVAL_NS {
+            *last_warn_ns = now;
+            tracing::warn!(
+                sensor_id,
+                episodes = given_up,
+                undelivered = sink.undelivered() - base.0,
+                stuck_now = sink.stuck_readers(),
+                "a reader of sensor {sensor_id}'s detections stopped reading: its frames are dropped (counted) until it reads again; the other readers get every frame"
+            );
+        }
+    }
+    stats.undelivered = sink.undelivered() - base.0;
+    stats.given_up = given_up;
+    stats.reached_none = sink.reached_none() - base.2;
 }
 
 /// Sleeps until monotonic time `t_ns` (coarse sleep, then a short spin).
@@ -144,6 +182,8 @@ pub fn publish_from(
         .anchor
         .or_else(|| first_stamp.map(|s| (monotonic_ns(), s)));
     let mut last_stamp = first_stamp.unwrap_or(0);
+    let base = (sink.undelivered(), sink.given_up(), sink.reached_none());
+    let mut last_warn_ns = i64::MIN;
     for seq in 0..n_frames {
         if stop() {
             stats.interrupted = true;
@@ -166,6 +206,7 @@ pub fn publish_from(
         stats.frames += 1;
         stats.detections += count as u64;
         last_stamp = stamp_ns;
+        note_delivery(sensor_id, sink, base, &mut stats, &mut last_warn_ns);
     }
     let seq = stats.frames;
     sink.send(&mut |frame| {
@@ -175,14 +216,16 @@ pub fn publish_from(
         frame.header.flags = FLAG_END_OF_STREAM;
     })?;
     stats.frames += 1;
+    note_delivery(sensor_id, sink, base, &mut stats, &mut last_warn_ns);
     Ok(stats)
 }
 
-/// Waits until the subscriber has gone (the tracker finished with the stream) or `timeout_ms`
-/// passed, so that an exiting driver never takes undelivered samples with it.
+/// Waits until every subscriber that still reads has gone (the tracker finished with the
+/// stream) or `timeout_ms` passed, so that an exiting driver never takes undelivered samples
+/// with it; readers the publisher gave up on (stuck) are not waited for.
 pub fn linger(sink: &dyn DetectionSink, timeout_ms: u64, stop: &dyn Fn() -> bool) {
     let deadline = monotonic_ns() + timeout_ms as i64 * 1_000_000;
-    while sink.subscribers() > 0 && monotonic_ns() < deadline && !stop() {
+    while sink.subscribers() > sink.stuck_readers() && monotonic_ns() < deadline && !stop() {
         std::thread::sleep(Duration::from_millis(2));
     }
 }

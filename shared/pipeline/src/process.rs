@@ -1,26 +1,32 @@
 //! What every roadfuse process binary shares: the iceoryx2 options (config file, prefix, root,
-//! site), the real-time options (`<config-dir>/runtime.toml`, `--wait`), logging set-up, and the
+//! site) and the private, checked deployment they open ([`IpcArgs::node`]), the real-time
+//! options (`<config-dir>/runtime.toml`, `--wait`), logging set-up, and the
 //! resolved-configuration log line.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use roadfuse_fusion::config::{SensorSpec, SensorsFile};
 use roadfuse_runtime::rt::{self, Realtime, RuntimeFile};
-use roadfuse_runtime::transport::{Ipc, WaitMode, ipc_config};
+use roadfuse_runtime::secure::{self, Deployment};
+use roadfuse_runtime::transport::{Ipc, SendPolicy, WaitMode, ipc_config, ipc_default_config};
 
 use crate::driver::{FrameSource, PublishOptions, PublishStats, linger, publish_from};
 
 /// iceoryx2 options of a process.
 #[derive(clap::Args, Debug, Clone)]
 pub struct IpcArgs {
-    /// The iceoryx2 configuration file every process loads.
-    #[arg(long, default_value = "config/iceoryx2.toml")]
-    pub iceoryx2_config: PathBuf,
-    /// Prefix of this deployment's iceoryx2 files (overrides the file's).
+    /// The iceoryx2 configuration file every process loads (default:
+    /// `<config-dir>/iceoryx2.toml`, iceoryx2's defaults when the folder has none); unknown keys
+    /// are refused.
+    #[arg(long)]
+    pub iceoryx2_config: Option<PathBuf>,
+    /// Prefix of this deployment's iceoryx2 files (default: the random one stored in
+    /// `<root>/prefix`, created on first use).
     #[arg(long)]
     pub iceoryx2_prefix: Option<String>,
-    /// Root folder of this deployment's iceoryx2 files (overrides the file's).
+    /// Root folder of this deployment's iceoryx2 files, created 0700 and checked (default:
+    /// $RUNTIME_DIRECTORY, else $XDG_RUNTIME_DIR/roadfuse, else <temp>/roadfuse-<uid>).
     #[arg(long)]
     pub iceoryx2_root: Option<PathBuf>,
     /// Site name: the service-name segment `roadfuse/<site>/...`.
@@ -29,15 +35,39 @@ pub struct IpcArgs {
 }
 
 impl IpcArgs {
-    /// The node `name` of this process.
-    pub fn node(&self, name: &str) -> Result<Ipc> {
-        let cfg = ipc_config(
-            &self.iceoryx2_config,
-            self.iceoryx2_prefix.as_deref(),
+    /// The iceoryx2 configuration file: `--iceoryx2-config`, else `<config_dir>/iceoryx2.toml`.
+    pub fn config_path(&self, config_dir: &Path) -> PathBuf {
+        self.iceoryx2_config
+            .clone()
+            .unwrap_or_else(|| config_dir.join("iceoryx2.toml"))
+    }
+
+    /// The node `name` of this process, in its private deployment: the root folder is
+    /// resolved, created 0700 and checked, the prefix read from it (or given), the
+    /// configuration file checked for unknown keys, the prefix's shared memory checked for
+    /// tampering, and node creation bounded ([`secure::open_node`]).
+    pub fn node(&self, config_dir: &Path, name: &str) -> Result<Ipc> {
+        let path = self.config_path(config_dir);
+        let dep = Deployment::prepare(
             self.iceoryx2_root.as_deref(),
+            self.iceoryx2_prefix.as_deref(),
         )
-        .with_context(|| format!("loading {}", self.iceoryx2_config.display()))?;
-        Ipc::new(&cfg, name, &self.site).with_context(|| format!("creating iceoryx2 node {name}"))
+        .with_context(|| format!("{name}: preparing the iceoryx2 deployment"))?;
+        if let Some(mode) = dep.root.tightened_from {
+            tracing::warn!(root = %dep.root.path.display(), "iceoryx2 root was mode {mode:04o} (readable by others); now 0700");
+        }
+        let (prefix, root) = (Some(dep.prefix.as_str()), Some(dep.root.path.as_path()));
+        let cfg = if self.iceoryx2_config.is_none() && !path.exists() {
+            tracing::info!(dir = %config_dir.display(), "no iceoryx2.toml: iceoryx2 defaults");
+            ipc_default_config(prefix, root)?
+        } else {
+            ipc_config(&path, prefix, root)
+                .with_context(|| format!("loading {}", path.display()))?
+        };
+        let ipc = secure::open_node(&cfg, name, &self.site, secure::NODE_CREATION_BOUND)
+            .with_context(|| format!("creating iceoryx2 node {name}"))?;
+        tracing::info!(root = %dep.root.path.display(), prefix = %dep.prefix, config = %path.display(), "{name}: iceoryx2 node created");
+        Ok(ipc)
     }
 }
 
@@ -150,17 +180,29 @@ pub fn find_sensor(config_dir: &std::path::Path, name: &str) -> Result<SensorSpe
         .with_context(|| format!("no sensor {name:?} in {}", path.display()))
 }
 
-/// A driver process's life after conversion: create its node (`<role>-<sensor>`) and publisher,
-/// publish the frames, stay until the tracker has read the stream, print what was published.
+/// A driver process's life after conversion: create its node (`<role>-<sensor>`) and publisher
+/// (its send timeout from `<config_dir>/runtime.toml`, else the default of replay or real
+/// time), publish the frames, stay until the tracker has read the stream, print what was
+/// published and what readers did not take.
 pub fn serve_frames(
     ipc: &IpcArgs,
+    config_dir: &Path,
     role: &str,
     sensor: &SensorSpec,
     frames: &mut dyn FrameSource,
     opts: &PublishOptions,
 ) -> Result<PublishStats> {
-    let node = ipc.node(&format!("{role}-{}", sensor.name))?;
-    let mut publisher = node.detection_publisher(&sensor.name)?;
+    let rt = RuntimeFile::load(config_dir)?
+        .unwrap_or_default()
+        .resolve(role);
+    let policy = SendPolicy::resolve(rt.send_timeout_ms, opts.realtime_speed.is_some());
+    let node = ipc.node(config_dir, &format!("{role}-{}", sensor.name))?;
+    let mut publisher = node.detection_publisher_with(&sensor.name, policy)?;
+    tracing::info!(
+        service = publisher.service_name(),
+        send_timeout_ms = policy.send_timeout.as_millis() as u64,
+        "{role}: publishing"
+    );
     let stop = || node.termination_requested();
     let result = publish_from(sensor.id, frames, &mut publisher, opts, &stop);
     if result.is_ok() {
@@ -169,8 +211,13 @@ pub fn serve_frames(
     let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
     tracing::info!(?stats, "{role} done");
     println!(
-        "published {} frames ({} detections)",
-        stats.frames, stats.detections
+        "published {} frames ({} detections); undelivered {} (frame × reader, {} stuck-reader episodes, send timeout {} ms), reached no reader {}",
+        stats.frames,
+        stats.detections,
+        stats.undelivered,
+        stats.given_up,
+        policy.send_timeout.as_millis(),
+        stats.reached_none,
     );
     Ok(stats)
 }

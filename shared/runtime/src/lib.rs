@@ -8,12 +8,14 @@
 //! - [`latency`]: allocation-free latency histograms and their reports;
 //! - [`sdnotify`]: systemd readiness, status and watchdog notifications;
 //! - [`transport`]: detection and track publishers/subscribers over iceoryx2 or crossbeam;
-//! - [`rt`]: real-time options of a process (CPU pinning, SCHED_FIFO, wait mode).
+//! - [`rt`]: real-time options of a process (CPU pinning, SCHED_FIFO, wait mode);
+//! - [`secure`]: the deployment's private iceoryx2 root, prefix and shared memory.
 
 pub mod boundary;
 pub mod clock;
 pub mod latency;
 pub mod rt;
 pub mod scheduler;
+pub mod secure;
 pub mod sdnotify;
 pub mod transport;

@@ -8,7 +8,12 @@
 //! [process.tracker]       # one block per process role (tracker, radar-driver, cv-bridge, …)
 //! cpus = [1]              # pin to these CPUs (sched_setaffinity)
 //! fifo_priority = 50      # SCHED_FIFO at this priority, 1..=99 (sched_setscheduler)
+//! send_timeout_ms = 20    # a driver gives up on a reader whose queue stays full this long
 //! ```
+//!
+//! `send_timeout_ms` (0..=600000) is the back-pressure bound of a driver's detection publisher
+//! (`transport::SendPolicy`): absent, a replay waits `SendPolicy::REPLAY_MS` and a live driver
+//! `SendPolicy::LIVE_MS`; 0 never waits (a full reader loses the frame at once).
 //!
 //! A `[process.<role>]` value overrides the `[default]` one field by field. Every problem of the
 //! file is listed at once, each as `file: key: message`. [`apply`] never falls back silently: a
@@ -32,6 +37,8 @@ pub struct ProcessOptions {
     pub cpus: Option<Vec<usize>>,
     /// SCHED_FIFO priority, 1..=99.
     pub fifo_priority: Option<i64>,
+    /// A driver's send timeout towards a reader with a full queue, ms.
+    pub send_timeout_ms: Option<u64>,
 }
 
 /// `config/runtime.toml`.
@@ -60,6 +67,8 @@ pub struct Realtime {
     pub cpus: Vec<usize>,
     /// SCHED_FIFO priority; `None`: the normal scheduler.
     pub fifo_priority: Option<i32>,
+    /// A driver's send timeout, ms; `None`: the default of its mode (replay or live).
+    pub send_timeout_ms: Option<u64>,
 }
 
 impl core::fmt::Display for Realtime {
@@ -71,14 +80,21 @@ impl core::fmt::Display for Realtime {
             write!(f, ", cpus {:?}", self.cpus)?;
         }
         match self.fifo_priority {
-            Some(p) => write!(f, ", SCHED_FIFO {p}"),
-            None => write!(f, ", SCHED_OTHER"),
+            Some(p) => write!(f, ", SCHED_FIFO {p}")?,
+            None => write!(f, ", SCHED_OTHER")?,
+        }
+        match self.send_timeout_ms {
+            Some(ms) => write!(f, ", send timeout {ms} ms"),
+            None => write!(f, ", default send timeout"),
         }
     }
 }
 
 /// Highest CPU index accepted in a file (the size of a `cpu_set_t`).
 pub const MAX_CPU: usize = 1023;
+
+/// Highest `send_timeout_ms` accepted (10 minutes).
+pub const MAX_SEND_TIMEOUT_MS: u64 = 600_000;
 
 fn check_block(origin: &str, key: &str, o: &ProcessOptions, errors: &mut Vec<String>) {
     if let Some(w) = &o.wait
@@ -109,6 +125,13 @@ fn check_block(origin: &str, key: &str, o: &ProcessOptions, errors: &mut Vec<Str
     {
         errors.push(format!(
             "{origin}: {key}.fifo_priority: {p} is outside 1..=99; omit the key for the normal scheduler"
+        ));
+    }
+    if let Some(ms) = o.send_timeout_ms
+        && ms > MAX_SEND_TIMEOUT_MS
+    {
+        errors.push(format!(
+            "{origin}: {key}.send_timeout_ms: {ms} is above {MAX_SEND_TIMEOUT_MS}; omit the key for the default of the mode"
         ));
     }
 }
@@ -162,11 +185,15 @@ impl RuntimeFile {
         let fifo = own
             .and_then(|o| o.fifo_priority)
             .or(self.default.fifo_priority);
+        let send_timeout_ms = own
+            .and_then(|o| o.send_timeout_ms)
+            .or(self.default.send_timeout_ms);
         Realtime {
             // Checked in `from_toml`.
             wait: wait.and_then(|w| WaitMode::parse(w)).unwrap_or_default(),
             cpus: cpus.cloned().unwrap_or_default(),
             fifo_priority: fifo.map(|p| p as i32),
+            send_timeout_ms,
         }
     }
 }
@@ -318,12 +345,17 @@ mod tests {
 wait = "poll"
 cpus = [0]
 
+send_timeout_ms = 1000
+
 [process.tracker]
 wait = "event"
 fifo_priority = 20
 
 [process.probe]
 cpus = [0, 1]
+
+[process.radar-driver]
+send_timeout_ms = 0
 "#,
             "rt.toml",
         )
@@ -334,6 +366,7 @@ cpus = [0, 1]
                 wait: WaitMode::Event,
                 cpus: vec![0],
                 fifo_priority: Some(20),
+                send_timeout_ms: Some(1000),
             }
         );
         assert_eq!(
@@ -342,6 +375,7 @@ cpus = [0, 1]
                 wait: WaitMode::Poll,
                 cpus: vec![0, 1],
                 fifo_priority: None,
+                send_timeout_ms: Some(1000),
             }
         );
         assert_eq!(
@@ -350,6 +384,7 @@ cpus = [0, 1]
                 wait: WaitMode::Poll,
                 cpus: vec![0],
                 fifo_priority: None,
+                send_timeout_ms: Some(0),
             }
         );
         assert_eq!(
@@ -371,6 +406,7 @@ cpus = []
 [process.tracker]
 fifo_priority = 0
 cpus = [1, 1, 5000]
+send_timeout_ms = 600001
 
 [process."bad name"]
 wait = "poll"
@@ -386,10 +422,11 @@ wait = "poll"
             "rt.toml: process.tracker.cpus: CPU 1 is listed twice",
             "rt.toml: process.tracker.cpus: CPU 5000 is above 1023",
             "rt.toml: process.\"bad name\": a role name",
+            "rt.toml: process.tracker.send_timeout_ms: 600001 is above 600000",
         ] {
             assert!(text.contains(needle), "missing {needle:?} in:\n{text}");
         }
-        assert_eq!(e.0.len(), 6, "{text}");
+        assert_eq!(e.0.len(), 7, "{text}");
         let unknown = RuntimeFile::from_toml("[default]\nwiat = \"poll\"\n", "rt.toml")
             .expect_err("unknown key");
         assert!(

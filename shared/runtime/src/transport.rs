@@ -3,9 +3,9 @@
 //!
 //! - **iceoryx2** ([`Ipc`]): zero-copy shared memory between processes. A publisher loans a
 //!   slot, the frame is built in place ([`DetectionFrame::init_in_place`]), `publish_mono_ns` is
-//!   stamped, and the slot is sent. Detection services use back-pressure
-//!   (`BackpressureStrategy::RetryUntilDelivered` with no safe overflow), so a replay loses
-//!   nothing; the service settings come from [`roadfuse_wire::services`].
+//!   stamped, and the slot is sent. Detection services use back-pressure (no safe overflow),
+//!   bounded by a send timeout per reader ([`SendPolicy`], "Back-pressure policy" below); the
+//!   service settings come from [`roadfuse_wire::services`].
 //! - **crossbeam** ([`channel_pair`], [`track_channel_pair`]): bounded channels between threads
 //!   of one process, with boxed frames recycled through a return channel so that steady-state
 //!   sending allocates nothing. The offline evaluation runs the same driver and tracker code
@@ -20,6 +20,23 @@
 //! listener attached costs a shared-memory check), and a reader in event mode waits on an
 //! [`IpcWake`] listener of it. One wake service per site rather than one per sensor lets the
 //! tracker block on a single listener for all its inputs.
+//!
+//! **Back-pressure policy** (docs/architecture.md, "Back-pressure policy"). A detection
+//! publisher waits for a reader whose queue is full, so that a reader that keeps up loses
+//! nothing, but never longer than its [`SendPolicy::send_timeout`]: then it gives up on that
+//! reader for this frame, marks it *stuck*, and drops every later frame for it at once (no
+//! wait) until the reader has room again, when it is waited for as before. No reader, stuck,
+//! stopped (SIGSTOP) or killed, can therefore stall a driver for more than one timeout per stuck
+//! episode, and the other readers keep getting every frame. Each frame not delivered to a reader
+//! is counted ([`DetectionSink::undelivered`]), so are the episodes
+//! ([`DetectionSink::given_up`]) and the frames that reached no reader at all
+//! ([`DetectionSink::reached_none`]; `sample.send()` returns how many readers it reached). A
+//! newly stuck reader also triggers iceoryx2's dead-node cleanup, so the port of a reader that
+//! was killed is removed and no longer counts. The timeout is per process role in
+//! `runtime.toml` (`send_timeout_ms`); without it a replay waits [`SendPolicy::REPLAY_MS`] (a
+//! tracker descheduled on a loaded host must not lose frames) and a live driver
+//! [`SendPolicy::LIVE_MS`] (a live sensor's frames must not queue behind a dead viewer). The
+//! handler, the stuck table and the counters allocate nothing.
 
 use std::path::Path;
 
@@ -28,6 +45,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use roadfuse_wire::{DetectionFrame, TrackFrame, services};
 use thiserror::Error;
@@ -148,6 +166,28 @@ pub trait DetectionSink {
     /// How many subscribers are attached (drivers wait for the tracker before replaying).
     fn subscribers(&self) -> usize;
 
+    /// Frames not delivered to a reader because its queue stayed full beyond the send timeout
+    /// (one per frame and reader; see the module's back-pressure policy). 0 for transports
+    /// that never give up.
+    fn undelivered(&self) -> u64 {
+        0
+    }
+
+    /// How many times a reader was given up on (a new stuck episode).
+    fn given_up(&self) -> u64 {
+        0
+    }
+
+    /// Frames that reached no reader at all.
+    fn reached_none(&self) -> u64 {
+        0
+    }
+
+    /// Readers currently marked stuck (their frames are dropped without waiting).
+    fn stuck_readers(&self) -> usize {
+        0
+    }
+
     /// How long a new subscriber needs to be fully connected after it shows in
     /// [`Self::subscribers`]; sending earlier can lose frames (see [`IpcDetectionPublisher`]).
     fn connection_settle(&self) -> core::time::Duration {
@@ -191,9 +231,73 @@ pub trait TrackSource {
 
 // ---------------------------------------------------------------- iceoryx2
 
-/// Loads the iceoryx2 configuration every roadfuse process uses (`config/iceoryx2.toml`), with
-/// an optional prefix and root folder override so that parallel deployments and tests never
-/// share services.
+/// Every key path (`a.b.c`) of a TOML value's tables, leaves and sub-tables alike.
+fn key_paths(v: &toml::Value, at: &str, out: &mut Vec<String>) {
+    if let toml::Value::Table(t) = v {
+        for (k, sub) in t {
+            let p = if at.is_empty() {
+                k.clone()
+            } else {
+                format!("{at}.{k}")
+            };
+            key_paths(sub, &p, out);
+            out.push(p);
+        }
+    }
+}
+
+/// iceoryx2 0.10's `Config` as TOML, every optional key set, so that its key tree is complete.
+fn reference_config() -> Option<toml::Value> {
+    let mut c = Config::default();
+    c.global.service.flatbuffer_schema_path = iceoryx2::prelude::Path::new(b"/").ok();
+    c.defaults.event.deadline = Some(core::time::Duration::from_secs(1));
+    c.defaults.event.notifier_created_event = Some(0);
+    c.defaults.event.notifier_dropped_event = Some(0);
+    c.defaults.event.notifier_dead_event = Some(0);
+    toml::Value::try_from(&c).ok()
+}
+
+/// Every problem of an iceoryx2 configuration file, each as `file: message`: unreadable, not
+/// TOML, a key iceoryx2 0.10 does not know (its own loader ignores them silently; all are
+/// listed), or a value of the wrong type. Empty: the file is valid.
+pub fn check_ipc_config_file(path: &Path) -> Vec<String> {
+    let origin = path.display();
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) => return vec![format!("{origin}: cannot read it: {e}")],
+    };
+    let value: toml::Value = match toml::from_str(&text) {
+        Ok(v) => v,
+        Err(e) => return vec![format!("{origin}: {}", e.to_string().trim())],
+    };
+    let mut problems = Vec::new();
+    let mut known = Vec::new();
+    if let Some(r) = reference_config() {
+        key_paths(&r, "", &mut known);
+    }
+    let mut keys = Vec::new();
+    key_paths(&value, "", &mut keys);
+    keys.sort();
+    for k in &keys {
+        let parent_unknown = k
+            .rsplit_once('.')
+            .is_some_and(|(parent, _)| !known.iter().any(|n| n == parent));
+        if !known.iter().any(|n| n == k) && !parent_unknown {
+            problems.push(format!(
+                "{origin}: unknown key `{k}` (iceoryx2 0.10 would ignore it silently; see its default config for the keys)"
+            ));
+        }
+    }
+    if let Err(e) = toml::from_str::<Config>(&text) {
+        problems.push(format!("{origin}: {}", e.to_string().trim()));
+    }
+    problems
+}
+
+/// Loads the iceoryx2 configuration every roadfuse process uses (`<config-dir>/iceoryx2.toml`),
+/// refusing unknown keys ([`check_ipc_config_file`]), with an optional prefix and root folder
+/// override: the processes always pass their deployment's ([`crate::secure`]), so that
+/// parallel deployments and tests never share services.
 pub fn ipc_config(
     path: &Path,
     prefix: Option<&str>,
@@ -203,11 +307,43 @@ pub fn ipc_config(
         path: path.display().to_string(),
         reason,
     };
+    let problems = check_ipc_config_file(path);
+    if !problems.is_empty() {
+        return Err(err(problems.join("\n")));
+    }
     let text = path
         .to_str()
         .ok_or_else(|| err("path is not UTF-8".into()))?;
     let file = FilePath::new(text.as_bytes()).map_err(|e| err(format!("{e:?}")))?;
-    let mut cfg = Config::from_file(&file).map_err(|e| err(format!("{e:?}")))?;
+    let cfg = Config::from_file(&file).map_err(|e| err(format!("{e:?}")))?;
+    with_overrides(cfg, path, prefix, root)
+}
+
+/// The iceoryx2 configuration of a process whose configuration folder has no `iceoryx2.toml`:
+/// iceoryx2 0.10's defaults (what the shipped file holds) with the deployment's prefix and
+/// root.
+pub fn ipc_default_config(
+    prefix: Option<&str>,
+    root: Option<&Path>,
+) -> Result<Config, TransportError> {
+    with_overrides(
+        Config::default(),
+        Path::new("(iceoryx2 defaults)"),
+        prefix,
+        root,
+    )
+}
+
+fn with_overrides(
+    mut cfg: Config,
+    path: &Path,
+    prefix: Option<&str>,
+    root: Option<&Path>,
+) -> Result<Config, TransportError> {
+    let err = |reason: String| TransportError::Config {
+        path: path.display().to_string(),
+        reason,
+    };
     if let Some(p) = prefix {
         cfg.global.prefix =
             FileName::new(p.as_bytes()).map_err(|e| err(format!("prefix {p:?}: {e:?}")))?;
@@ -276,14 +412,22 @@ fn setup(what: impl Into<String>, e: impl core::fmt::Debug) -> TransportError {
 
 impl Ipc {
     /// Creates the node `name` for `site` with `cfg`. iceoryx2 installs its SIGINT/SIGTERM
-    /// handling; [`Self::termination_requested`] reports it.
+    /// handling; [`Self::termination_requested`] reports it. The prefix's `global_mgmt`
+    /// segment is created private (0600) first, where iceoryx2 would make it world-writable
+    /// ([`crate::secure::precreate_global_mgmt`]). A process of a deployment uses
+    /// [`crate::secure::open_node`], which also checks for tampering and bounds the wait.
     pub fn new(cfg: &Config, name: &str, site: &str) -> Result<Self, TransportError> {
         let node_name = NodeName::new(name).map_err(|e| setup(format!("node name {name:?}"), e))?;
+        crate::secure::precreate_global_mgmt(cfg)
+            .map_err(|e| setup(format!("node {name}: global_mgmt segment"), e.to_string()))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(cfg)
             .create::<ipc::Service>()
             .map_err(|e| setup(format!("node {name}"), e))?;
+        crate::secure::restrict_prefix_files(&String::from_utf8_lossy(
+            cfg.global.prefix.as_bytes(),
+        ));
         Ok(Self {
             node,
             site: site.to_owned(),
@@ -308,18 +452,32 @@ impl Ipc {
         self.terminated.get()
     }
 
-    /// A publisher on `roadfuse/<site>/sensors/<sensor>/detections`.
+    /// A publisher on `roadfuse/<site>/sensors/<sensor>/detections` with the replay policy
+    /// ([`SendPolicy::replay`]).
     pub fn detection_publisher(
         &self,
         sensor: &str,
+    ) -> Result<IpcDetectionPublisher, TransportError> {
+        self.detection_publisher_with(sensor, SendPolicy::replay())
+    }
+
+    /// A publisher on a sensor's detections service that gives up on a reader after
+    /// `policy.send_timeout` (the module's back-pressure policy).
+    pub fn detection_publisher_with(
+        &self,
+        sensor: &str,
+        policy: SendPolicy,
     ) -> Result<IpcDetectionPublisher, TransportError> {
         let name =
             services::detections_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
         let factory = services::open_detections(&self.node, &self.site, sensor)
             .map_err(|e| setup(&name, e))?;
+        let readers = std::sync::Arc::new(StuckReaders::new(policy));
+        let handler = std::sync::Arc::clone(&readers);
         let publisher = factory
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(move |info: &BackpressureInfo| handler.on_full(info))
             .create()
             .map_err(|e| setup(format!("publisher on {name}"), e))?;
         let wake = self.notifier(services::detections_ready_name(&self.site))?;
@@ -328,6 +486,9 @@ impl Ipc {
             publisher,
             wake,
             name,
+            readers,
+            reached_none: 0,
+            config: self.node.config().clone(),
         })
     }
 
@@ -481,12 +642,13 @@ impl WakeNotifier {
 }
 
 /// Loans a slot, builds the frame in it, stamps it, sends it and notifies the wake service.
+/// Returns how many readers the frame reached.
 fn ipc_send<T: WireFrame>(
     publisher: &Publisher<ipc::Service, T, ()>,
     wake: &WakeNotifier,
     name: &str,
     build: &mut dyn FnMut(&mut T),
-) -> Result<(), TransportError> {
+) -> Result<usize, TransportError> {
     let send_err = |e: &dyn core::fmt::Debug| TransportError::Send {
         channel: name.to_owned(),
         reason: format!("{e:?}"),
@@ -497,9 +659,9 @@ fn ipc_send<T: WireFrame>(
     frame.stamp_publish(monotonic_ns());
     // SAFETY: `init_zeroed` initialised every byte of the payload.
     let sample = unsafe { sample.assume_init() };
-    sample.send().map_err(|e| send_err(&e))?;
+    let reached = sample.send().map_err(|e| send_err(&e))?;
     wake.notify().map_err(|e| send_err(&e))?;
-    Ok(())
+    Ok(reached)
 }
 
 /// Reads the next sample, if any.
@@ -538,7 +700,160 @@ type WakeFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Serv
 type TrackFactory =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TrackFrame, ()>;
 
-/// iceoryx2 detection publisher.
+/// How long a detection publisher waits for a reader whose queue is full before it gives up on
+/// that reader (the module's back-pressure policy).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SendPolicy {
+    /// Longest wait for one reader in one stuck episode.
+    pub send_timeout: core::time::Duration,
+}
+
+impl SendPolicy {
+    /// Default send timeout of a replay, ms: long enough that a tracker descheduled on a
+    /// loaded host loses nothing; a stuck reader costs it once per episode.
+    pub const REPLAY_MS: u64 = 5_000;
+    /// Default send timeout of a live (real-time) driver, ms: a live sensor must not queue
+    /// behind a dead viewer; a reader that is 64 frames behind is not keeping up anyway.
+    pub const LIVE_MS: u64 = 20;
+
+    /// The replay default ([`Self::REPLAY_MS`]).
+    pub fn replay() -> Self {
+        Self::from_ms(Self::REPLAY_MS)
+    }
+
+    /// The live default ([`Self::LIVE_MS`]).
+    pub fn live() -> Self {
+        Self::from_ms(Self::LIVE_MS)
+    }
+
+    /// A send timeout of `ms` milliseconds.
+    pub fn from_ms(ms: u64) -> Self {
+        Self {
+            send_timeout: core::time::Duration::from_millis(ms),
+        }
+    }
+
+    /// `send_timeout_ms` if configured, else the default of the mode (`live`: real time).
+    pub fn resolve(send_timeout_ms: Option<u64>, live: bool) -> Self {
+        match send_timeout_ms {
+            Some(ms) => Self::from_ms(ms),
+            None if live => Self::live(),
+            None => Self::replay(),
+        }
+    }
+}
+
+/// Readers one publisher can remember as stuck at once (the detections service allows 4).
+const STUCK_SLOTS: usize = 8;
+
+/// One reader the back-pressure handler has seen with a full queue.
+#[derive(Default)]
+struct StuckSlot {
+    used: core::sync::atomic::AtomicBool,
+    port_hi: core::sync::atomic::AtomicU64,
+    port_lo: core::sync::atomic::AtomicU64,
+    stuck: core::sync::atomic::AtomicBool,
+    seen_epoch: core::sync::atomic::AtomicU64,
+}
+
+/// What a detection publisher's back-pressure handler shares with the publisher: the readers
+/// seen full, which of them are stuck, and the counters. Fixed size, atomics only: the handler
+/// runs inside `send` on the publishing thread and allocates nothing.
+struct StuckReaders {
+    timeout: core::time::Duration,
+    /// Incremented by every send; a slot not seen by the handler during a send had room.
+    epoch: core::sync::atomic::AtomicU64,
+    slots: [StuckSlot; STUCK_SLOTS],
+    undelivered: core::sync::atomic::AtomicU64,
+    given_up: core::sync::atomic::AtomicU64,
+    /// A reader became stuck during the current send (consumed by the publisher).
+    newly_stuck: core::sync::atomic::AtomicBool,
+}
+
+impl StuckReaders {
+    fn new(policy: SendPolicy) -> Self {
+        Self {
+            timeout: policy.send_timeout,
+            epoch: core::sync::atomic::AtomicU64::new(1),
+            slots: Default::default(),
+            undelivered: core::sync::atomic::AtomicU64::new(0),
+            given_up: core::sync::atomic::AtomicU64::new(0),
+            newly_stuck: core::sync::atomic::AtomicBool::new(false),
+        }
+    }
+
+    /// The slot of `port`, claiming a free one if it has none; `None` when the table is full.
+    fn slot(&self, port: u128) -> Option<&StuckSlot> {
+        use core::sync::atomic::Ordering::Relaxed;
+        let (hi, lo) = ((port >> 64) as u64, port as u64);
+        let found = self.slots.iter().find(|s| {
+            s.used.load(Relaxed) && s.port_hi.load(Relaxed) == hi && s.port_lo.load(Relaxed) == lo
+        });
+        found.or_else(|| {
+            let free = self.slots.iter().find(|s| !s.used.load(Relaxed))?;
+            free.port_hi.store(hi, Relaxed);
+            free.port_lo.store(lo, Relaxed);
+            free.stuck.store(false, Relaxed);
+            free.used.store(true, Relaxed);
+            Some(free)
+        })
+    }
+
+    /// The back-pressure handler: a reader's queue is full.
+    fn on_full(&self, info: &BackpressureInfo) -> BackpressureAction {
+        use core::sync::atomic::Ordering::Relaxed;
+        let slot = self.slot(info.receiver_port_id);
+        if let Some(s) = slot {
+            s.seen_epoch.store(self.epoch.load(Relaxed), Relaxed);
+            if s.stuck.load(Relaxed) {
+                self.undelivered.fetch_add(1, Relaxed);
+                return BackpressureAction::DiscardData;
+            }
+        }
+        if info.elapsed_time < self.timeout {
+            return BackpressureAction::Retry;
+        }
+        if let Some(s) = slot {
+            s.stuck.store(true, Relaxed);
+        }
+        self.undelivered.fetch_add(1, Relaxed);
+        self.given_up.fetch_add(1, Relaxed);
+        self.newly_stuck.store(true, Relaxed);
+        BackpressureAction::DiscardData
+    }
+
+    /// Before a send: a new epoch.
+    fn begin_send(&self) {
+        self.epoch
+            .fetch_add(1, core::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// After a send: readers the handler did not see had room (or are gone) and are
+    /// forgotten; returns whether a reader became stuck during the send.
+    fn end_send(&self) -> bool {
+        use core::sync::atomic::Ordering::Relaxed;
+        let epoch = self.epoch.load(Relaxed);
+        for s in &self.slots {
+            if s.used.load(Relaxed) && s.seen_epoch.load(Relaxed) != epoch {
+                s.stuck.store(false, Relaxed);
+                s.used.store(false, Relaxed);
+            }
+        }
+        self.newly_stuck.swap(false, Relaxed)
+    }
+
+    fn stuck(&self) -> usize {
+        use core::sync::atomic::Ordering::Relaxed;
+        self.slots
+            .iter()
+            .filter(|s| s.used.load(Relaxed) && s.stuck.load(Relaxed))
+            .count()
+    }
+}
+
+/// iceoryx2 detection publisher, with the module's back-pressure policy: it waits for a reader
+/// with a full queue at most [`SendPolicy::send_timeout`] per stuck episode, counts what it could
+/// not deliver, and cleans up dead nodes when a reader gets stuck.
 ///
 /// iceoryx2 0.10 connects a subscriber to a new publisher lazily, on the subscriber's next
 /// `receive`; until then a full queue counts as "not connected" and a blocking send discards
@@ -551,15 +866,56 @@ pub struct IpcDetectionPublisher {
     publisher: Publisher<ipc::Service, DetectionFrame, ()>,
     wake: WakeNotifier,
     name: String,
+    readers: std::sync::Arc<StuckReaders>,
+    reached_none: u64,
+    config: Config,
+}
+
+impl IpcDetectionPublisher {
+    /// The service name, for log lines.
+    pub fn service_name(&self) -> &str {
+        &self.name
+    }
 }
 
 impl DetectionSink for IpcDetectionPublisher {
     fn send(&mut self, build: &mut dyn FnMut(&mut DetectionFrame)) -> Result<(), TransportError> {
-        ipc_send(&self.publisher, &self.wake, &self.name, build)
+        self.readers.begin_send();
+        let sent = ipc_send(&self.publisher, &self.wake, &self.name, build);
+        if self.readers.end_send() {
+            // A reader was given up on: if it was killed, remove its port now so that it is
+            // not waited for again (iceoryx2 would otherwise keep it until the next node
+            // creation). Rare (once per stuck episode), so its allocations do not matter.
+            cleanup_dead_nodes(&self.config);
+        }
+        if sent? == 0 {
+            self.reached_none += 1;
+        }
+        Ok(())
     }
 
     fn subscribers(&self) -> usize {
         self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    fn undelivered(&self) -> u64 {
+        self.readers
+            .undelivered
+            .load(core::sync::atomic::Ordering::Relaxed)
+    }
+
+    fn given_up(&self) -> u64 {
+        self.readers
+            .given_up
+            .load(core::sync::atomic::Ordering::Relaxed)
+    }
+
+    fn reached_none(&self) -> u64 {
+        self.reached_none
+    }
+
+    fn stuck_readers(&self) -> usize {
+        self.readers.stuck()
     }
 
     fn connection_settle(&self) -> core::time::Duration {
@@ -595,7 +951,7 @@ pub struct IpcTrackPublisher {
 
 impl TrackSink for IpcTrackPublisher {
     fn send(&mut self, build: &mut dyn FnMut(&mut TrackFrame)) -> Result<(), TransportError> {
-        ipc_send(&self.publisher, &self.wake, &self.name, build)
+        ipc_send(&self.publisher, &self.wake, &self.name, build).map(|_| ())
     }
 }
 
@@ -805,25 +1161,85 @@ mod tests {
     #[test]
     fn shipped_iceoryx2_config_loads_with_the_roadfuse_prefix() {
         let path = shipped_config();
-        if std::env::var_os("ROADFUSE_WRITE_ICEORYX2_CONFIG").is_some() {
-            let mut cfg = Config::default();
-            cfg.global.prefix = FileName::new(b"roadfuse_").expect("valid");
-            let text = toml::to_string(&cfg).expect("serialise");
-            std::fs::write(&path, format!("# iceoryx2 configuration loaded by every roadfuse process (--iceoryx2-config).\n# iceoryx2 0.10 defaults, with the prefix `roadfuse_`; `roadfuse run` and the tests\n# override the prefix (and the root folder) per deployment so that parallel runs never\n# share services.\n{text}")).expect("write");
-        }
+        assert_eq!(check_ipc_config_file(&path), Vec::<String>::new());
         let cfg = ipc_config(&path, None, None).expect("shipped config loads");
         assert_eq!(cfg.global.prefix.as_bytes(), b"roadfuse_");
+        assert_eq!(cfg.global.root_path().as_bytes(), b"/run/roadfuse/");
         let mut expected = Config::default();
         expected.global.prefix = cfg.global.prefix;
+        expected.global.set_root_path(cfg.global.root_path());
         assert_eq!(
             cfg, expected,
-            "config/iceoryx2.toml: iceoryx2 defaults except the prefix"
+            "config/iceoryx2.toml: iceoryx2 defaults except the prefix and the root path"
         );
         let o =
             ipc_config(&path, Some("rf_test_"), Some(Path::new("/tmp/rf-root"))).expect("override");
         assert_eq!(o.global.prefix.as_bytes(), b"rf_test_");
         assert_eq!(o.global.root_path().as_bytes(), b"/tmp/rf-root/");
         assert!(ipc_config(Path::new("/nonexistent.toml"), None, None).is_err());
+    }
+
+    #[test]
+    fn unknown_iceoryx2_keys_are_all_listed_with_file_and_key() {
+        let dir = std::env::temp_dir().join(format!("rf-iox-keys-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let file = dir.join("iceoryx2.toml");
+        let shipped = std::fs::read_to_string(shipped_config()).expect("shipped");
+        // Three misspellings iceoryx2's own loader accepts silently, one of them a whole table,
+        // plus the optional keys iceoryx2 knows but does not write by default.
+        let text = shipped
+            .replace(
+                "prefix = \"roadfuse_\"",
+                "prefix = \"roadfuse_\"\nroot_path = \"/x/\"",
+            )
+            .replace(
+                "max-subscribers = 8",
+                "max-subscribers = 8\nmax-subscriber = 9",
+            )
+            + "\n[defaults.event.deadline]\nsecs = 1\nnanos = 0\n\n[global.nodes]\ndirectory = \"n\"\n";
+        std::fs::write(&file, &text).expect("write");
+        // iceoryx2 itself loads it without a word.
+        let fp = FilePath::new(file.to_str().expect("utf-8").as_bytes()).expect("path");
+        assert!(
+            Config::from_file(&fp).is_ok(),
+            "iceoryx2 ignores unknown keys"
+        );
+        let problems = check_ipc_config_file(&file);
+        let f = file.display().to_string();
+        assert_eq!(
+            problems,
+            vec![
+                format!(
+                    "{f}: unknown key `defaults.publish-subscribe.max-subscriber` (iceoryx2 0.10 would ignore it silently; see its default config for the keys)"
+                ),
+                format!(
+                    "{f}: unknown key `global.nodes` (iceoryx2 0.10 would ignore it silently; see its default config for the keys)"
+                ),
+                format!(
+                    "{f}: unknown key `global.root_path` (iceoryx2 0.10 would ignore it silently; see its default config for the keys)"
+                ),
+            ]
+        );
+        let e = ipc_config(&file, None, None)
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            e.contains("global.root_path") && e.contains("global.nodes"),
+            "{e}"
+        );
+        // A wrong type is reported too, with the file.
+        std::fs::write(
+            &file,
+            shipped.replace("max-subscribers = 8", "max-subscribers = \"8\""),
+        )
+        .expect("write");
+        let problems = check_ipc_config_file(&file);
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert!(
+            problems[0].starts_with(&format!("{f}: ")) && problems[0].contains("max-subscribers"),
+            "{problems:?}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

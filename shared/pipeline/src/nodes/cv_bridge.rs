@@ -23,7 +23,7 @@ pub struct Args {
     #[arg(long, default_value = "lidar")]
     pub sensor: String,
     /// Folder with sensors.toml.
-    #[arg(long, default_value = "config")]
+    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
     pub config_dir: PathBuf,
     /// Confidence threshold.
     #[arg(long, default_value_t = 0.2)]
@@ -96,6 +96,7 @@ pub fn run(args: &Args) -> Result<()> {
     let publish_opts = args.pace.publish_options();
     serve_frames(
         &args.ipc,
+        &args.config_dir,
         "cv-bridge",
         sensor,
         &mut frames.as_slice(),

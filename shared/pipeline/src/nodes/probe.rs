@@ -20,7 +20,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Folder with runtime.toml.
-    #[arg(long, default_value = "config")]
+    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
     pub config_dir: PathBuf,
     /// Give up when no tracker publishes within this time, s.
     #[arg(long, default_value_t = 30.0)]
@@ -40,7 +40,7 @@ pub struct Args {
 /// Runs the process with `args` until the tracker has gone or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
     let rt = args.rt.apply(&args.config_dir, "probe")?;
-    let node = args.ipc.node("probe")?;
+    let node = args.ipc.node(&args.config_dir, "probe")?;
     let wake = match rt.wait {
         WaitMode::Event => Some(node.track_wake()?),
         WaitMode::Poll => None,

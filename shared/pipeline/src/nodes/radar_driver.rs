@@ -23,7 +23,7 @@ pub struct Args {
     #[arg(long, default_value = "radar")]
     pub sensor: String,
     /// Folder with sensors.toml.
-    #[arg(long, default_value = "config")]
+    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
     pub config_dir: PathBuf,
     /// Radar calibration θ (calibration.toml format); default: identity.
     #[arg(long)]
@@ -62,6 +62,7 @@ pub fn run(args: &Args) -> Result<()> {
     let opts = args.pace.publish_options();
     serve_frames(
         &args.ipc,
+        &args.config_dir,
         "radar-driver",
         sensor,
         &mut frames.as_slice(),

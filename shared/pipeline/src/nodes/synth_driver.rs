@@ -17,7 +17,7 @@ pub struct Args {
     #[arg(long)]
     pub sensor: String,
     /// Folder with sensors.toml and runtime.toml.
-    #[arg(long, default_value = "config")]
+    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
     pub config_dir: PathBuf,
     /// Moving targets in every frame (1..=128).
     #[arg(long, default_value_t = 32)]
@@ -71,6 +71,7 @@ pub fn run(args: &Args) -> Result<()> {
     let mut src = SynthSource::new(opts);
     let stats = serve_frames(
         &args.ipc,
+        &args.config_dir,
         "synth-driver",
         &sensor,
         &mut src,

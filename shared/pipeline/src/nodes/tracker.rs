@@ -18,7 +18,7 @@ use roadfuse_runtime::transport::{WaitMode, Wake};
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
     /// Folder with sensors.toml, tracker.toml, methods.toml.
-    #[arg(long, default_value = "config")]
+    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
     pub config_dir: PathBuf,
     /// Method preset: lidar, radar, sekf, aekf.
     #[arg(long, default_value = "aekf")]
@@ -121,7 +121,7 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(?cfg, ?sched, "tracker configuration");
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let node = args.ipc.node("tracker")?;
+    let node = args.ipc.node(&args.config_dir, "tracker")?;
     // The listener exists before the subscribers, so no first frame's notification is missed.
     let wake = match rt.wait {
         WaitMode::Event => Some(node.detection_wake()?),
