@@ -311,7 +311,12 @@ pub fn deployment_prefix(root: &Path, explicit: Option<&str>) -> Result<String, 
     let file = root.join(PREFIX_FILE);
     if std::fs::symlink_metadata(&file).is_err() {
         let prefix = format!("rf{:08x}_", random_u32()?);
-        let tmp = root.join(format!(".{PREFIX_FILE}.{}", std::process::id()));
+        // Unique per process and thread: several may get here at once.
+        let tmp = root.join(format!(
+            ".{PREFIX_FILE}.{}.{:08x}",
+            std::process::id(),
+            random_u32()?
+        ));
         let mut f = std::fs::OpenOptions::new()
             .write(true)
             .create_new(true)

@@ -233,7 +233,12 @@ fn watch<T>(rx: &mpsc::Receiver<T>, what: &str) -> T {
 }
 
 fn assert_in_order(seqs: &[u64], n: usize) {
-    assert_eq!(seqs.len(), n, "the tracker side received {} of {n}", seqs.len());
+    assert_eq!(
+        seqs.len(),
+        n,
+        "the tracker side received {} of {n}",
+        seqs.len()
+    );
     assert!(
         seqs.iter().enumerate().all(|(i, s)| *s == i as u64),
         "in order, none lost"
@@ -267,7 +272,10 @@ fn a_reader_that_stops_reading_costs_one_timeout_and_is_counted() {
     watch(&created, "publisher creation");
     let _out = scope.spawn_reader("stuck", "");
     batch.send(n).expect("publisher thread");
-    let s = watch(&sent, "publishing 300 frames past a reader that never reads");
+    let s = watch(
+        &sent,
+        "publishing 300 frames past a reader that never reads",
+    );
     assert_in_order(&watch(&seqs_rx, "tracker side"), n as usize);
     // The stuck reader's queue took the first `queue` frames; every later one was dropped for
     // it, after one timeout.
