@@ -240,3 +240,90 @@ fn iceoryx2_publish_loop_allocates_nothing() {
         "roadfuse's publish loop adds no allocation to iceoryx2's own ({total} vs raw {raw_total} for 205 frames)"
     );
 }
+
+/// The back-pressure handler path (issue 11, defect 4): a second subscriber that stopped
+/// reading is given up on once (during the warm-up: one send timeout, one dead-node cleanup,
+/// one warning); afterwards every frame is dropped for it by the handler, counted, and the
+/// publish loop still allocates nothing beyond iceoryx2's own per-loan allocation.
+#[test]
+fn iceoryx2_publish_loop_past_a_stuck_reader_allocates_nothing_more() {
+    use roadfuse_runtime::transport::{DetectionSink, SendPolicy};
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/iceoryx2.toml");
+    let prefix = format!("rfps_{}_", std::process::id());
+    let cfg = ipc_config(&shipped, Some(&prefix), None).expect("config");
+    let rx_node = Ipc::new(&cfg, "stuck-rx", "ps").expect("node");
+    let mut sub = rx_node.detection_subscriber("radar").expect("subscriber");
+    let mut stuck = rx_node
+        .detection_subscriber("radar")
+        .expect("stuck subscriber");
+    let tx_node = Ipc::new(&cfg, "stuck-tx", "ps").expect("node");
+    let mut publ = tx_node
+        .detection_publisher_with("radar", SendPolicy::from_ms(20))
+        .expect("publisher");
+    // The stuck reader receives once (which connects it), then never again.
+    assert!(!stuck.try_recv(&mut |_| {}).expect("receive"));
+    let data = frames(40, 1);
+    let opts = PublishOptions::default();
+    let mut received = 0;
+    let mut drain = |sub: &mut dyn DetectionSource| {
+        while sub.try_recv(&mut |_| received += 1).expect("receive") {}
+    };
+    // Warm-up: 3 × 41 frames overflow the stuck reader's 64-frame queue once.
+    for _ in 0..3 {
+        publish(1, &data, &mut publ, &opts, &|| false).expect("warm-up");
+        drain(&mut sub);
+    }
+    assert_eq!((publ.given_up(), publ.stuck_readers()), (1, 1));
+    let undelivered_before = publ.undelivered();
+    assert_eq!(undelivered_before, 3 * 41 - 64);
+    let mut total = 0;
+    for _ in 0..5 {
+        let (allocs, stats) =
+            counted(|| publish(1, &data, &mut publ, &opts, &|| false).expect("publish"));
+        total += allocs;
+        assert_eq!(
+            (stats.frames, stats.undelivered, stats.given_up),
+            (41, 41, 0)
+        );
+        drain(&mut sub);
+    }
+    assert_eq!(received, 8 * 41, "the reading subscriber got every frame");
+    assert_eq!(publ.undelivered() - undelivered_before, 5 * 41);
+
+    // The same number of loans and sends on a raw iceoryx2 publisher (no stuck reader).
+    let raw_node = iceoryx2::prelude::NodeBuilder::new()
+        .config(&cfg)
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .expect("raw node");
+    let factory =
+        roadfuse_wire::services::open_detections(&raw_node, "ps", "raw").expect("service");
+    let raw_pub = factory.publisher_builder().create().expect("raw publisher");
+    let raw_sub = factory
+        .subscriber_builder()
+        .create()
+        .expect("raw subscriber");
+    let raw_pass = || {
+        for i in 0..41u64 {
+            let mut s = raw_pub.loan_uninit().expect("loan");
+            roadfuse_wire::DetectionFrame::init_in_place(s.payload_mut(), 1, i, 0);
+            // SAFETY: init_in_place initialised the payload.
+            unsafe { s.assume_init() }.send().expect("send");
+        }
+    };
+    let raw_drain = || while raw_sub.receive().expect("receive").is_some() {};
+    raw_pass();
+    raw_drain();
+    let mut raw_total = 0;
+    for _ in 0..5 {
+        raw_total += counted(raw_pass).0;
+        raw_drain();
+    }
+    drop((
+        raw_sub, raw_pub, factory, raw_node, sub, stuck, publ, rx_node, tx_node,
+    ));
+    remove_prefix_files(&prefix);
+    assert_eq!(
+        total, raw_total,
+        "the handler path adds no allocation to iceoryx2's own ({total} vs raw {raw_total} for 205 frames)"
+    );
+}
