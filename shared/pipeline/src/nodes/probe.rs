@@ -4,6 +4,11 @@
 //! transport (received − published); it counts frames and the steps it missed (the tracks
 //! service drops frames for a slow reader). It ends when the tracker's publisher has gone, or on
 //! SIGINT/SIGTERM, and writes `.hgrm`, `.hlog` (and optionally the raw samples) and its counters.
+//!
+//! With `--detections <sensor>` it is instead a plain reader of that sensor's detections
+//! service (a recorder or viewer), which runs until SIGTERM whatever the publisher does: the
+//! reader `roadfuse soak` stops with SIGSTOP to check that a stuck reader cannot stall a live
+//! driver. It writes `reader_<sensor>.txt` (frames read) on exit.
 
 use std::path::PathBuf;
 
@@ -22,6 +27,9 @@ pub struct Args {
     /// Folder with runtime.toml.
     #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
     pub config_dir: PathBuf,
+    /// Read this sensor's detections service instead of the tracks (until SIGTERM).
+    #[arg(long)]
+    pub detections: Option<String>,
     /// Give up when no tracker publishes within this time, s.
     #[arg(long, default_value_t = 30.0)]
     pub wait_for_tracker_s: f64,
@@ -40,6 +48,9 @@ pub struct Args {
 /// Runs the process with `args` until the tracker has gone or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
     let rt = args.rt.apply(&args.config_dir, "probe")?;
+    if let Some(sensor) = &args.detections {
+        return read_detections(args, sensor, rt.wait);
+    }
     let node = args.ipc.node(&args.config_dir, "probe")?;
     let wake = match rt.wait {
         WaitMode::Event => Some(node.track_wake()?),
@@ -121,5 +132,32 @@ pub fn run(args: &Args) -> Result<()> {
     .with_context(|| format!("writing {}", counters.display()))?;
     println!("probe: {frames} track frames, {missed} steps missed");
     print!("{}", latency.table());
+    Ok(())
+}
+
+/// `--detections`: read a sensor's detections until a termination request.
+fn read_detections(args: &Args, sensor: &str, wait: WaitMode) -> Result<()> {
+    use roadfuse_runtime::transport::DetectionSource;
+    let node = args
+        .ipc
+        .node(&args.config_dir, &format!("reader-{sensor}"))?;
+    let wake = match wait {
+        WaitMode::Event => Some(node.detection_wake()?),
+        WaitMode::Poll => None,
+    };
+    let mut sub = node.detection_subscriber(sensor)?;
+    let mut frames = 0u64;
+    while !node.termination_requested() {
+        if sub.try_recv(&mut |_| frames += 1)? {
+            continue;
+        }
+        idle(wake.as_ref().map(|w| w as &dyn Wake), MAX_WAIT)?;
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let path = args.out.join(format!("reader_{sensor}.txt"));
+    std::fs::write(&path, format!("frames = {frames}\n"))
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("reader {sensor}: {frames} frames");
     Ok(())
 }

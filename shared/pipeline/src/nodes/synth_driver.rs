@@ -1,12 +1,19 @@
-//! The `synth-driver` process: a synthetic sensor for the benchmarks. It publishes frames of a
-//! controllable number of moving targets ([`crate::synth`]) on the sensor's detections service,
-//! exactly as a real driver does (in-place frames, back-pressure, end-of-stream), paced in real
-//! time or as fast as the tracker takes them ("flood"), and writes its counters on exit.
+//! The `synth-driver` process: a synthetic sensor for the benchmarks and the live deployment. It
+//! publishes frames of a controllable number of moving targets ([`crate::synth`]) on the
+//! sensor's detections service, exactly as a real driver does (in-place frames, back-pressure,
+//! end-of-stream), paced in real time or as fast as the tracker takes them ("flood"), and writes
+//! its counters on exit.
+//!
+//! With `--live` it is a live sensor ([`crate::synth::publish_live`]): it publishes until
+//! SIGTERM, frames stamped from the deployment's sample clock (`--anchor-mono-ns`,
+//! `--anchor-stamp-ns`, `--realtime` speed; without an anchor, the wall clock), so a restarted
+//! driver continues on the same time base. `--stamp-offset-ms` (a wrong clock) and
+//! `--hostile-frames` (garbage frames) are fault injection for `roadfuse soak`.
 
 use std::path::PathBuf;
 
 use crate::process::{IpcArgs, PaceArgs, RtArgs, find_sensor, serve_frames};
-use crate::synth::{SynthOptions, SynthSource};
+use crate::synth::{LiveClock, LiveOptions, LiveSource, SynthOptions, SynthSource, publish_live};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::SensorKind;
 
@@ -37,6 +44,23 @@ pub struct Args {
     /// Write `frames`, `detections` and `interrupted` here on exit (`key = value` lines).
     #[arg(long)]
     pub counters: Option<PathBuf>,
+    /// Live sensor: publish until SIGTERM on the deployment's sample clock (`--duration-s` is
+    /// ignored).
+    #[arg(long)]
+    pub live: bool,
+    /// Live: add this to every stamp, ms, without changing when frames are sent (a sensor whose
+    /// clock jumped).
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_negative_numbers = true,
+        requires = "live"
+    )]
+    pub stamp_offset_ms: f64,
+    /// Live: send a hostile frame (far-future stamp, unknown sensor id, schema 99, count 100000,
+    /// NaN position, stamp an hour back; cycled) before each of the first N frames.
+    #[arg(long, default_value_t = 0, requires = "live")]
+    pub hostile_frames: u32,
     /// Pacing options (`--realtime 1` paces frames by their stamps; default: flood).
     #[command(flatten)]
     pub pace: PaceArgs,
@@ -52,6 +76,9 @@ pub struct Args {
 pub fn run(args: &Args) -> Result<()> {
     args.rt.apply(&args.config_dir, "synth-driver")?;
     let sensor = find_sensor(&args.config_dir, &args.sensor)?;
+    if args.live {
+        return run_live(args, &sensor);
+    }
     if !(args.duration_s.is_finite() && args.duration_s > 0.0) {
         bail!("--duration-s {}: must be > 0", args.duration_s);
     }
@@ -77,6 +104,10 @@ pub fn run(args: &Args) -> Result<()> {
         &mut src,
         &args.pace.publish_options(),
     )?;
+    write_counters(args, &stats)
+}
+
+fn write_counters(args: &Args, stats: &crate::PublishStats) -> Result<()> {
     if let Some(path) = &args.counters {
         std::fs::write(
             path,
@@ -88,4 +119,73 @@ pub fn run(args: &Args) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+/// `--live`: publish on the deployment's clock until a termination request.
+fn run_live(args: &Args, sensor: &roadfuse_fusion::config::SensorSpec) -> Result<()> {
+    let speed = args.pace.realtime.unwrap_or(1.0);
+    let mut problems = Vec::new();
+    if !(speed.is_finite() && speed > 0.0) {
+        problems.push(format!("--realtime {speed}: must be > 0"));
+    }
+    if !args.stamp_offset_ms.is_finite() {
+        problems.push(format!(
+            "--stamp-offset-ms {}: must be finite",
+            args.stamp_offset_ms
+        ));
+    }
+    let opts = SynthOptions {
+        targets: args.targets,
+        rate_hz: args.rate_hz,
+        frames: 0,
+        sigma_m: args.sigma_m.unwrap_or(sensor.sigma_m),
+        reports_motion: sensor.kind == SensorKind::Radar,
+        seed: args.seed,
+    };
+    problems.extend(opts.problems());
+    if !problems.is_empty() {
+        bail!("synth-driver {}: {}", sensor.name, problems.join("; "));
+    }
+    let clock = match (args.pace.anchor_mono_ns, args.pace.anchor_stamp_ns) {
+        (Some(anchor_mono_ns), Some(anchor_stamp_ns)) => LiveClock {
+            anchor_mono_ns,
+            anchor_stamp_ns,
+            speed,
+        },
+        _ => LiveClock::now(speed),
+    };
+    let src = LiveSource::new(opts, clock.anchor_stamp_ns);
+    let first_frame =
+        src.first_frame_after(clock.stamp_at(roadfuse_runtime::clock::monotonic_ns()));
+    let live = LiveOptions {
+        clock,
+        stamp_offset_ns: (args.stamp_offset_ms * 1e6) as i64,
+        hostile_frames: args.hostile_frames,
+        first_frame: Some(first_frame),
+    };
+    tracing::info!(sensor = %sensor.name, id = sensor.id, ?opts, ?live, "synth-driver live configuration");
+    let node = args
+        .ipc
+        .node(&args.config_dir, &format!("synth-driver-{}", sensor.name))?;
+    // A live sensor never waits long for a reader (the transport's back-pressure policy).
+    let rt = roadfuse_runtime::rt::RuntimeFile::load(&args.config_dir)?
+        .unwrap_or_default()
+        .resolve("synth-driver");
+    let policy = roadfuse_runtime::transport::SendPolicy::resolve(rt.send_timeout_ms, true);
+    let mut publisher = node.detection_publisher_with(&sensor.name, policy)?;
+    // The line tests and `roadfuse soak` read: the first stamp this instance publishes.
+    println!(
+        "live: first frame stamp_ns {}",
+        src.stamp_of(first_frame)
+            .saturating_add(live.stamp_offset_ns)
+    );
+    let stop = || node.termination_requested();
+    let stats = publish_live(sensor.id, &src, &live, &mut publisher, &stop)
+        .with_context(|| format!("publishing {}", sensor.name))?;
+    tracing::info!(?stats, "synth-driver live done");
+    println!(
+        "published {} frames ({} detections)",
+        stats.frames, stats.detections
+    );
+    write_counters(args, &stats)
 }
