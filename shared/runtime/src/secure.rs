@@ -20,8 +20,10 @@
 //! 1. [`prepare_root`]: the root is `--iceoryx2-root`, else `$RUNTIME_DIRECTORY` (systemd's
 //!    `RuntimeDirectory=`), else `$XDG_RUNTIME_DIR/roadfuse`, else `<temp>/roadfuse-<uid>`
 //!    ([`resolve_root`]); it is created 0700; it is refused when it is a symbolic link, not a
-//!    folder, owned by another uid, or group/world-writable; a folder of ours that others may
-//!    only read or enter (systemd's default `RuntimeDirectoryMode=0755`) is tightened to 0700;
+//!    folder, owned by another uid, or group/world-writable, or when its parent lets another
+//!    user replace it (owned by another user, or writable by others and not sticky); a folder
+//!    of ours that others may only read or enter (systemd's default
+//!    `RuntimeDirectoryMode=0755`) is tightened to 0700;
 //! 2. [`deployment_prefix`]: a prefix with a random part per deployment (`rf<8 hex>_`), stored
 //!    in `<root>/prefix` (0600) so that every process of the deployment finds the same one;
 //!    `--iceoryx2-prefix` overrides it;
@@ -88,6 +90,20 @@ pub enum SecureError {
         /// Its owner.
         owner: u32,
         /// Its permission bits.
+        mode: u32,
+    },
+    /// The root's parent folder lets another user replace the root.
+    #[error(
+        "iceoryx2 root {path}: its parent folder {parent} (owner uid {owner}, mode {mode:04o}) lets another user rename or replace the root: use a root whose parent is owned by this user or root and is not writable by others (or is sticky, like /tmp)"
+    )]
+    RootParent {
+        /// The root.
+        path: String,
+        /// Its parent.
+        parent: String,
+        /// The parent's owner.
+        owner: u32,
+        /// The parent's permission bits.
         mode: u32,
     },
     /// The root is not a plain folder.
@@ -262,6 +278,20 @@ pub fn prepare_root(root: &Path) -> Result<RootState, SecureError> {
             mode,
         });
     }
+    if let Some(parent) = root.parent().filter(|p| !p.as_os_str().is_empty()) {
+        let pm = std::fs::metadata(parent).map_err(io("reading", parent))?;
+        let (powner, pmode) = (pm.uid(), pm.mode() & 0o7777);
+        let foreign = powner != uid && powner != 0;
+        let open_to_others = pmode & 0o022 != 0 && pmode & 0o1000 == 0;
+        if foreign || open_to_others {
+            return Err(SecureError::RootParent {
+                path,
+                parent: parent.display().to_string(),
+                owner: powner,
+                mode: pmode,
+            });
+        }
+    }
     let mut tightened_from = None;
     if mode & 0o077 != 0 {
         std::fs::set_permissions(root, std::fs::Permissions::from_mode(0o700))
@@ -273,6 +303,15 @@ pub fn prepare_root(root: &Path) -> Result<RootState, SecureError> {
         created,
         tightened_from,
     })
+}
+
+/// A root for one job inside this user's default root (`<default root>/<tag>`), for an
+/// orchestrator such as `roadfuse run` that gives each of its jobs a root of its own: the
+/// default root is prepared and checked first ([`prepare_root`]), so the job's root is never
+/// in a folder another user controls. The job's root itself is created by its processes.
+pub fn job_root(tag: &str) -> Result<PathBuf, SecureError> {
+    let base = prepare_root(&resolve_root(None))?;
+    Ok(base.path.join(tag))
 }
 
 /// Whether `p` can be an iceoryx2 prefix (and a `/dev/shm` file-name start).

@@ -253,6 +253,20 @@ fn a_root_planted_or_opened_up_by_someone_else_is_refused_with_what_to_do() {
     let e = prepare_root(&link).expect_err("symlink").to_string();
     assert!(e.contains("a symbolic link"), "{e}");
 
+    // A root inside a folder others may write (not sticky): they could replace it.
+    let open_parent = scope.root.join("open");
+    std::fs::create_dir_all(&open_parent).expect("mkdir");
+    std::fs::set_permissions(&open_parent, std::fs::Permissions::from_mode(0o777)).expect("chmod");
+    let e = prepare_root(&open_parent.join("root"))
+        .expect_err("open parent")
+        .to_string();
+    assert!(
+        e.contains("its parent folder") && e.contains("mode 0777"),
+        "{e}"
+    );
+    std::fs::set_permissions(&open_parent, std::fs::Permissions::from_mode(0o1777)).expect("chmod");
+    prepare_root(&open_parent.join("root")).expect("a sticky parent, like /tmp, is fine");
+
     if !is_root() {
         println!("skipped the `nobody` half: needs root to switch uid (CI runs as root)");
         return;
