@@ -14,6 +14,7 @@ mod experiment;
 mod replay;
 mod report;
 mod run;
+mod status;
 mod tune;
 
 use std::path::{Path, PathBuf};
@@ -68,6 +69,9 @@ enum Command {
     Demo(DemoArgs),
     /// Check the configuration files and list every problem at once.
     Validate,
+    /// Print the live status of running processes (their status_<run>.json snapshots); exit 1
+    /// if one is stale, has warnings or an absent sensor, 2 if one cannot be read.
+    Status(status::StatusArgs),
     /// Simulate the paper's intersection and write a dataset (docs/dataset-format.md).
     Sim(SimArgs),
     /// Latency benchmarks: the pipeline end to end, the transports side by side, step scaling.
@@ -251,6 +255,7 @@ fn main() -> Result<()> {
         ) => Ok(()),
         Some(Command::Demo(args)) => demo(&cli.config_dir, &args),
         Some(Command::Validate) => validate(&cli.config_dir),
+        Some(Command::Status(args)) => status::status(&args),
         Some(Command::Sim(args)) => sim(&args),
         Some(Command::Bench(args)) => bench::bench(&cli.config_dir, &args),
         Some(Command::BenchPeer(args)) => bench::transport::peer(&args),

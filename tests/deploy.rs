@@ -1,0 +1,298 @@
+//! The systemd units in deploy/systemd cannot drift from the binaries: every flag an
+//! `ExecStart=` passes exists in that process's `--help`, every flag the process requires is
+//! passed, every `${VAR}` is set in deploy/etc/roadfuse.env, the units carry the supervision,
+//! resource and hardening settings the deployment relies on, and `systemd-analyze verify`
+//! accepts them (skipped, with the reason printed, where it is not installed).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn deploy() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy")
+}
+
+/// A unit file as `(section, key) -> values` (a key may repeat), comments and blanks dropped.
+fn parse_unit(path: &Path) -> BTreeMap<(String, String), Vec<String>> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut out: BTreeMap<(String, String), Vec<String>> = BTreeMap::new();
+    let mut section = String::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with(';') {
+            continue;
+        }
+        if let Some(s) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            section = s.to_owned();
+            continue;
+        }
+        let (k, v) = line
+            .split_once('=')
+            .unwrap_or_else(|| panic!("{}:{}: not key=value: {line}", path.display(), n + 1));
+        assert!(
+            !line.ends_with('\\'),
+            "{}:{}: keep ExecStart on one line",
+            path.display(),
+            n + 1
+        );
+        out.entry((section.clone(), k.trim().to_owned()))
+            .or_default()
+            .push(v.trim().to_owned());
+    }
+    out
+}
+
+fn services() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(deploy().join("systemd"))
+        .expect("deploy/systemd")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "service"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// The `--long` flags a help text lists, and the ones its usage line requires.
+fn help_flags(sub: &str) -> (BTreeSet<String>, BTreeSet<String>) {
+    let o = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .args([sub, "--help"])
+        .output()
+        .expect("run roadfuse --help");
+    assert!(o.status.success(), "roadfuse {sub} --help failed");
+    let help = String::from_utf8_lossy(&o.stdout).into_owned();
+    let flags_in = |text: &str| -> BTreeSet<String> {
+        text.split(|c: char| c.is_whitespace() || matches!(c, ',' | '[' | ']' | '=' | '<' | '>'))
+            .filter(|t| t.starts_with("--") && t.len() > 2)
+            .map(str::to_owned)
+            .collect()
+    };
+    let usage = help
+        .lines()
+        .find(|l| l.starts_with("Usage:"))
+        .unwrap_or_else(|| panic!("no usage line in roadfuse {sub} --help"));
+    // Optional flags are inside [..] on the usage line; what is left there is required.
+    let required = flags_in(&usage.replace("[OPTIONS]", ""));
+    (flags_in(&help), required)
+}
+
+fn env_file_keys() -> BTreeSet<String> {
+    let path = deploy().join("etc/roadfuse.env");
+    std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(|l| {
+            let (k, _) = l
+                .split_once('=')
+                .unwrap_or_else(|| panic!("roadfuse.env: {l}"));
+            k.to_owned()
+        })
+        .collect()
+}
+
+#[test]
+fn exec_start_flags_exist_in_the_binaries_help() {
+    let env_keys = env_file_keys();
+    let units = services();
+    let binaries: Vec<String> = units
+        .iter()
+        .map(|u| {
+            let unit = parse_unit(u);
+            let exec = &unit[&("Service".to_owned(), "ExecStart".to_owned())];
+            assert_eq!(exec.len(), 1, "{}: one ExecStart", u.display());
+            let words: Vec<&str> = exec[0].split_whitespace().collect();
+            let bin = words[0]
+                .strip_prefix("/usr/local/bin/")
+                .unwrap_or_else(|| panic!("{}: binary outside /usr/local/bin", u.display()));
+            let (known, required) = help_flags(bin);
+            let passed: BTreeSet<String> = words
+                .iter()
+                .filter(|w| w.starts_with("--"))
+                .map(|w| w.split('=').next().unwrap_or(w).to_owned())
+                .collect();
+            for flag in &passed {
+                assert!(
+                    known.contains(flag),
+                    "{}: {bin} has no flag {flag} (its --help lists {known:?})",
+                    u.display()
+                );
+            }
+            for flag in &required {
+                assert!(
+                    passed.contains(flag),
+                    "{}: {bin} requires {flag}",
+                    u.display()
+                );
+            }
+            // Every option takes a value here: a flag followed by another flag lost its value.
+            for pair in words.windows(2) {
+                if pair[0].starts_with("--") && !pair[0].contains('=') {
+                    assert!(
+                        !pair[1].starts_with("--"),
+                        "{}: {} has no value",
+                        u.display(),
+                        pair[0]
+                    );
+                }
+            }
+            for w in &words {
+                if let Some(var) = w.strip_prefix("${").and_then(|w| w.strip_suffix('}')) {
+                    assert!(
+                        env_keys.contains(var),
+                        "{}: ${{{var}}} is not set in deploy/etc/roadfuse.env",
+                        u.display()
+                    );
+                }
+            }
+            bin.to_owned()
+        })
+        .collect();
+    let set: BTreeSet<&str> = binaries.iter().map(String::as_str).collect();
+    assert_eq!(
+        set,
+        BTreeSet::from(["cv-bridge", "radar-driver", "tracker"]),
+        "a unit per process"
+    );
+}
+
+#[test]
+fn units_carry_supervision_limits_and_hardening() {
+    let want_service = [
+        ("Type", "notify"),
+        ("Restart", "always"),
+        ("RuntimeDirectory", "roadfuse"),
+        ("RuntimeDirectoryMode", "0700"),
+        ("RuntimeDirectoryPreserve", "yes"),
+        ("User", "roadfuse"),
+        ("NoNewPrivileges", "yes"),
+        ("ProtectSystem", "strict"),
+        ("ReadWritePaths", "/var/lib/roadfuse"),
+        ("PrivateTmp", "yes"),
+        ("RemoveIPC", "no"),
+        ("EnvironmentFile", "/etc/roadfuse/roadfuse.env"),
+    ];
+    let present = [
+        ("Unit", "StartLimitIntervalSec"),
+        ("Unit", "StartLimitBurst"),
+        ("Service", "RestartSec"),
+        ("Service", "WatchdogSec"),
+        ("Service", "LimitMEMLOCK"),
+        ("Service", "LimitRTPRIO"),
+    ];
+    // A private /dev (its own /dev/shm) or no real-time scheduling would break the pipeline.
+    let forbidden = [
+        "PrivateDevices",
+        "RestrictRealtime",
+        "DynamicUser",
+        "PrivateIPC",
+    ];
+    for u in services() {
+        let unit = parse_unit(&u);
+        let get = |s: &str, k: &str| unit.get(&(s.to_owned(), k.to_owned()));
+        for (k, v) in want_service {
+            assert_eq!(
+                get("Service", k).map(|v| v.as_slice()),
+                Some(&[v.to_owned()][..]),
+                "{}: {k}",
+                u.display()
+            );
+        }
+        for (s, k) in present {
+            assert!(get(s, k).is_some(), "{}: [{s}] {k} missing", u.display());
+        }
+        for k in forbidden {
+            assert!(
+                get("Service", k).is_none(),
+                "{}: {k} must not be set",
+                u.display()
+            );
+        }
+        let exec = &get("Service", "ExecStart").expect("ExecStart")[0];
+        for flag in [
+            "--config-dir /etc/roadfuse",
+            "--iceoryx2-root /run/roadfuse",
+        ] {
+            assert!(exec.contains(flag), "{}: {flag}", u.display());
+        }
+        assert_eq!(
+            get("Install", "WantedBy").map(|v| v.as_slice()),
+            Some(&["roadfuse.target".to_owned()][..])
+        );
+        assert_eq!(
+            get("Unit", "PartOf").map(|v| v.as_slice()),
+            Some(&["roadfuse.target".to_owned()][..])
+        );
+    }
+    // The target wants one unit per process, each backed by a unit file (or a template).
+    let target = parse_unit(&deploy().join("systemd/roadfuse.target"));
+    let wants = &target[&("Unit".to_owned(), "Wants".to_owned())][0];
+    for w in wants.split_whitespace() {
+        let file = match w.split_once('@') {
+            Some((stem, _)) => format!("{stem}@.service"),
+            None => w.to_owned(),
+        };
+        assert!(
+            deploy().join("systemd").join(&file).is_file(),
+            "{w}: no {file}"
+        );
+    }
+}
+
+#[test]
+fn systemd_analyze_verify_accepts_the_units() {
+    let Ok(version) = Command::new("systemd-analyze").arg("--version").output() else {
+        println!("skipped: systemd-analyze is not installed");
+        return;
+    };
+    if !version.status.success() {
+        println!("skipped: systemd-analyze --version failed");
+        return;
+    }
+    // verify checks that ExecStart= is executable: point the units at the built binary.
+    let dir = std::env::temp_dir().join(format!("roadfuse-deploy-verify-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let bin = dir.join("bin");
+    std::fs::create_dir_all(&bin).expect("dir");
+    for b in ["tracker", "radar-driver", "cv-bridge"] {
+        std::os::unix::fs::symlink(env!("CARGO_BIN_EXE_roadfuse"), bin.join(b)).expect("link");
+    }
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(deploy().join("systemd")).expect("deploy/systemd") {
+        let path = entry.expect("entry").path();
+        let name = path
+            .file_name()
+            .expect("name")
+            .to_string_lossy()
+            .into_owned();
+        let text = std::fs::read_to_string(&path)
+            .expect("read")
+            .replace("/usr/local/bin/", &format!("{}/", bin.display()));
+        std::fs::write(dir.join(&name), text).expect("write");
+        files.push(name);
+    }
+    let args: Vec<PathBuf> = files
+        .iter()
+        .map(|f| match f.strip_suffix("@.service") {
+            Some(stem) => dir.join(format!("{stem}@test.service")),
+            None => dir.join(f),
+        })
+        .collect();
+    let o = Command::new("systemd-analyze")
+        .args(["verify", "--man=no"])
+        .args(&args)
+        .output()
+        .expect("run systemd-analyze verify");
+    let out = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // verify prints parse problems without failing: any line about our units is a failure.
+    let ours: Vec<&str> = out.lines().filter(|l| l.contains("roadfuse")).collect();
+    assert!(
+        o.status.success() && ours.is_empty(),
+        "systemd-analyze verify:\n{out}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
