@@ -338,14 +338,18 @@ impl Experiment {
         ];
         let sched = SchedulerConfig::default();
         let mut log = Vec::new();
-        run_in_process(
+        let (report, _) = run_in_process(
             job.cfg.clone(),
             sched.clone(),
             streams,
             PublishOptions::default(),
             &mut log,
+            &stop_requested,
         )
         .with_context(|| format!("run {}", run.name))?;
+        if report.interrupted {
+            bail!("interrupted");
+        }
         let tracks = tracks_by_step(&log)?;
         let first = tracks.keys().next().copied().unwrap_or(0);
         let step_ns = sched.step_ns;
@@ -359,6 +363,9 @@ impl Experiment {
             }
             let mut samples = Vec::new();
             while t <= seg.end_ns {
+                if stop_requested() {
+                    bail!("interrupted");
+                }
                 if let Some((x, y)) = reference_at(&run.reference, t, REFERENCE_MAX_GAP_NS) {
                     samples.push(RefSample {
                         t_ns: t,
@@ -424,10 +431,18 @@ pub fn progress_bar(what: &str, len: u64) -> ProgressBar {
     bar
 }
 
-/// Installs a Ctrl-C handler raising the returned flag (once per process; later calls return
-/// the same flag).
+/// The process-wide stop flag raised by the Ctrl-C/SIGTERM handler of [`stop_flag`].
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Whether a stop was requested (Ctrl-C or SIGTERM, once [`stop_flag`] installed the handler);
+/// the stop hook of the in-process pipeline runs.
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// Installs a Ctrl-C/SIGTERM handler raising the returned flag (once per process; later calls
+/// return the same flag).
 pub fn stop_flag() -> &'static AtomicBool {
-    static STOP: AtomicBool = AtomicBool::new(false);
     static INSTALLED: std::sync::Once = std::sync::Once::new();
     INSTALLED.call_once(|| {
         if let Err(e) = ctrlc::set_handler(|| {

@@ -11,11 +11,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use hdrhistogram::Histogram;
 use roadfuse_data::csvio::Mode;
 use roadfuse_data::manifest::{Manifest, Run, Split, load_run};
 use roadfuse_data::replay::{
-    CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, reference_at,
-    reference_track, steps,
+    CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, reference_at, reference_track,
 };
 use roadfuse_data::sim::ensure_default_scenario;
 use roadfuse_data::transform::RadarCalibration;
@@ -88,9 +88,46 @@ struct SegmentScore {
     samples: usize,
 }
 
+/// Step times of `Tracker::step`: a fixed-size histogram (ns, 3 significant digits), so a run
+/// of any length (a far-future row makes billions of steps) costs the same memory.
+struct StepTimes(Histogram<u64>);
+
+/// Largest step time recorded, ns (longer ones are recorded as this): one hour.
+const STEP_TIME_MAX_NS: u64 = 3_600_000_000_000;
+
+impl StepTimes {
+    fn new() -> Self {
+        let mut h = Histogram::new_with_bounds(1, STEP_TIME_MAX_NS, 3)
+            .expect("constant histogram bounds are valid");
+        h.auto(false);
+        Self(h)
+    }
+
+    fn record_ns(&mut self, ns: u64) {
+        self.0.saturating_record(ns.clamp(1, STEP_TIME_MAX_NS));
+    }
+
+    fn merge(&mut self, other: &Self) {
+        // Same bounds on both sides: adding cannot fail.
+        let _ = self.0.add(&other.0);
+    }
+
+    /// The `q` quantile in µs (0 without samples).
+    fn quantile_us(&self, q: f64) -> f64 {
+        if self.0.is_empty() {
+            return 0.0;
+        }
+        self.0.value_at_quantile(q) as f64 * 1e-3
+    }
+}
+
+/// A jump over more than this many empty steps is taken in one go while the tracker has no
+/// track (an empty step on an empty tracker changes nothing but its stamp).
+const MAX_EMPTY_STEPS: i64 = 32;
+
 struct MethodResult {
     segments: Vec<SegmentScore>,
-    step_us: Vec<f64>,
+    step_times: StepTimes,
     confirmed_max: usize,
 }
 
@@ -106,21 +143,52 @@ fn run_method(
     let mut tracker = Tracker::new(loaded.resolve(method, tune)?)?;
     let mut out = MethodResult {
         segments: vec![SegmentScore::default(); run.segments.len()],
-        step_us: Vec::new(),
+        step_times: StepTimes::new(),
         confirmed_max: 0,
     };
     let mut batches: Vec<SensorBatch<'_>> = Vec::with_capacity(32);
-    for (t_k, members) in steps(frames, order, STEP_NS) {
+    // Steps t_k = t0 + kΔ on the Δ grid from the first frame: step k takes the frames with
+    // t_{k−1} < stamp ≤ t_k in (stamp, sensor order, position) order — the scheduler contract,
+    // computed lazily so that a gap in the data costs no memory.
+    let rank = |id: u16| order.iter().position(|s| *s == id).unwrap_or(usize::MAX);
+    let mut idx: Vec<usize> = (0..frames.len()).collect();
+    idx.sort_by_key(|&i| (frames[i].stamp_ns, rank(frames[i].sensor_id), i));
+    let Some(&first) = idx.first() else {
+        return Ok(out);
+    };
+    let grid = |t: i64| {
+        let c = t.div_euclid(STEP_NS) * STEP_NS;
+        if c < t { c.saturating_add(STEP_NS) } else { c }
+    };
+    let mut t_k = grid(frames[first].stamp_ns);
+    let mut p = 0;
+    while p < idx.len() {
+        if crate::experiment::stop_requested() {
+            bail!("interrupted");
+        }
+        let target = grid(frames[idx[p]].stamp_ns);
+        if tracker.all_tracks().is_empty() && target.saturating_sub(t_k) > MAX_EMPTY_STEPS * STEP_NS
+        {
+            t_k = target;
+        }
+        let start_p = p;
+        while p < idx.len() && frames[idx[p]].stamp_ns <= t_k {
+            p += 1;
+        }
         batches.clear();
-        batches.extend(members.iter().map(|&i| SensorBatch {
+        batches.extend(idx[start_p..p].iter().map(|&i| SensorBatch {
             sensor_id: frames[i].sensor_id,
             stamp_ns: frames[i].stamp_ns,
             detections: &frames[i].detections,
         }));
         let start = Instant::now();
         let tracks = tracker.step(t_k, &batches)?;
-        out.step_us.push(start.elapsed().as_secs_f64() * 1e6);
+        out.step_times
+            .record_ns(u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX));
         out.confirmed_max = out.confirmed_max.max(tracks.len());
+        let t_step = t_k;
+        t_k = t_k.saturating_add(STEP_NS);
+        let t_k = t_step;
         let Some(seg) = run
             .segments
             .iter()
@@ -155,6 +223,8 @@ fn mean_std(xs: &[f64]) -> (f64, f64) {
 
 /// Runs the replay job.
 pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
+    // Ctrl-C/SIGTERM ends the replay between two steps.
+    crate::experiment::stop_flag();
     let loaded = load(config_dir)?;
     let dataset = match &args.dataset {
         Some(d) => d.clone(),
@@ -217,7 +287,7 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
         runs.len(),
         dataset.display()
     );
-    let mut per_method: Vec<(Method, Vec<SegmentScore>, Vec<f64>, usize)> = Vec::new();
+    let mut per_method: Vec<(Method, Vec<SegmentScore>, StepTimes, usize)> = Vec::new();
     for run in &runs {
         let data = load_run(&dataset, run, Mode::Strict)?;
         let mut stats = Default::default();
@@ -251,10 +321,10 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
             match per_method.iter_mut().find(|m| m.0 == method) {
                 Some(m) => {
                     m.1.extend(r.segments);
-                    m.2.extend(r.step_us);
+                    m.2.merge(&r.step_times);
                     m.3 = m.3.max(r.confirmed_max);
                 }
-                None => per_method.push((method, r.segments, r.step_us, r.confirmed_max)),
+                None => per_method.push((method, r.segments, r.step_times, r.confirmed_max)),
             }
         }
     }
@@ -262,7 +332,7 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
         "\n{:<6} {:>4} {:>14} {:>8} {:>7} {:>9} {:>10} {:>10}",
         "method", "segs", "RMSE [m] (std)", "MAE [m]", "match", "max conf", "step p50", "step p99"
     );
-    for (method, segs, mut step_us, confirmed_max) in per_method {
+    for (method, segs, step_times, confirmed_max) in per_method {
         let rmse: Vec<f64> = segs
             .iter()
             .filter(|s| s.matched > 0)
@@ -278,13 +348,7 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
             .map(|s| s.matched as f64 / s.samples.max(1) as f64)
             .collect();
         let (rmse_m, rmse_s) = mean_std(&rmse);
-        step_us.sort_by(f64::total_cmp);
-        let pct = |q: f64| {
-            step_us
-                .get(((step_us.len() as f64 - 1.0) * q).round() as usize)
-                .copied()
-                .unwrap_or(0.0)
-        };
+        let pct = |q: f64| step_times.quantile_us(q);
         println!(
             "{:<6} {:>4} {:>7.2} ({:>4.2}) {:>8.2} {:>7.3} {:>9} {:>7.1} µs {:>7.1} µs",
             method.name(),
@@ -308,4 +372,42 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
         "evaluator, which comes with `roadfuse eval`). Step times are wall clock of Tracker::step."
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_times_are_bounded_and_keep_the_percentiles() {
+        let mut t = StepTimes::new();
+        let size = t.0.distinct_values();
+        // One million steps of 1..=1000 µs, and a few absurd values.
+        for i in 0..1_000_000u64 {
+            t.record_ns((i % 1000 + 1) * 1_000);
+        }
+        t.record_ns(0);
+        t.record_ns(u64::MAX);
+        assert_eq!(
+            t.0.distinct_values(),
+            size,
+            "fixed-size: no growth per sample"
+        );
+        assert_eq!(t.0.len(), 1_000_002);
+        // Exact p50 and p99 of the uniform 1..=1000 µs are 500 and 990 µs.
+        assert!(
+            (t.quantile_us(0.5) - 500.0).abs() <= 1.0,
+            "{}",
+            t.quantile_us(0.5)
+        );
+        assert!(
+            (t.quantile_us(0.99) - 990.0).abs() <= 1.0,
+            "{}",
+            t.quantile_us(0.99)
+        );
+        let mut m = StepTimes::new();
+        m.merge(&t);
+        assert_eq!(m.0.len(), t.0.len());
+        assert_eq!(StepTimes::new().quantile_us(0.5), 0.0);
+    }
 }

@@ -177,6 +177,7 @@ fn processes_lose_nothing_repeat_bit_identically_and_match_in_process() {
         streams,
         PublishOptions::default(),
         &mut log,
+        &|| false,
     )
     .expect("in process");
     assert!(

@@ -74,13 +74,18 @@ pub struct SensorStream {
 }
 
 /// Runs drivers (one thread per stream) and the tracker node (this thread) over in-process
-/// channels with the same code the processes run over iceoryx2.
+/// channels with the same code the processes run over iceoryx2 (the same input boundary and
+/// scheduler, in [`run_tracker`]).
+///
+/// `stop()` (e.g. a Ctrl-C/SIGTERM flag) ends the run early: the tracker returns with
+/// [`TrackerReport::interrupted`] set, and the drivers are told to stop.
 pub fn run_in_process(
     cfg: TrackerConfig,
     sched: SchedulerConfig,
     streams: Vec<SensorStream>,
     publish: PublishOptions,
     log: &mut dyn Write,
+    stop_requested: &dyn Fn() -> bool,
 ) -> Result<(TrackerReport, Vec<PublishStats>), PipelineError> {
     let stop = AtomicBool::new(false);
     let (mut track_tx, _track_rx) = track_channel_pair("tracks", 16);
@@ -100,7 +105,6 @@ pub fn run_in_process(
                 driver::publish(s.sensor_id, &s.frames, &mut tx, &publish, &should_stop)
             }));
         }
-        let never = || false;
         let report = run_tracker(
             cfg,
             sched,
@@ -108,16 +112,25 @@ pub fn run_in_process(
             &mut track_tx,
             log,
             &MonotonicClock,
-            &never,
-            &tracker_node::NodeOptions::default(),
+            stop_requested,
+            &tracker_node::NodeOptions {
+                health_interval_ns: 0,
+                ..tracker_node::NodeOptions::default()
+            },
         );
-        if report.is_err() {
+        if report.as_ref().map_or(true, |r| r.interrupted) {
+            // The drivers may be blocked on a full channel: stopping them and dropping the
+            // receivers (in `run_tracker`'s inputs) lets them return.
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
         }
+        let interrupted = report.as_ref().is_ok_and(|r| r.interrupted);
         let mut stats = Vec::new();
         for h in handles {
             match h.join() {
-                Ok(r) => stats.push(r?),
+                Ok(Ok(s)) => stats.push(s),
+                // Interrupted: a driver cut off from the stopped tracker is expected.
+                Ok(Err(_)) if interrupted => {}
+                Ok(Err(e)) => return Err(PipelineError::Transport(e)),
                 Err(_) => return Err(PipelineError::Input("a driver thread panicked".into())),
             }
         }

@@ -12,19 +12,63 @@
 //! Back-pressure: a sensor's subscriber is only read while the scheduler has room for it, so a
 //! sensor running ahead waits in its transport queue (and then its driver blocks) instead of
 //! frames being dropped.
+//!
+//! Robustness (issue 11):
+//! - every frame passes the input boundary ([`roadfuse_runtime::boundary::InputGuard`]) before
+//!   the scheduler; bad frames and detections are dropped and counted, with rate-limited
+//!   warnings. Input never ends the node: an unknown or wrong sensor id, random bytes, a
+//!   [`roadfuse_fusion::StepError`] are counted and logged. Only real faults (configuration,
+//!   the track log's I/O, the transport) return an error;
+//! - one loop iteration fires at most [`MAX_STEPS_PER_ITERATION`] steps, checks `stop()`
+//!   between them and goes back to receiving; a long run of empty steps is skipped in O(1)
+//!   while the tracker holds no track (the track log is the same as if they had fired);
+//! - in real-time mode a step due only by its deadline fires only after the inputs were read
+//!   down to what had arrived when the iteration began, so a stalled node (SIGSTOP) reads its
+//!   queued frames before it closes their windows;
+//! - a clock resync whose new time base is behind the steps already fired restarts the step
+//!   grid and the tracker (its tracks are dropped; counted in [`TrackerReport::tracker_resets`]);
+//! - the track log is written in whole lines and flushed every
+//!   [`NodeOptions::flush_interval_ns`] and whenever the node is idle;
+//! - [`NodeOptions::tick`] is called once per iteration (a watchdog hook), and
+//!   [`NodeOptions::on_health`] receives a [`Status`] snapshot every
+//!   [`NodeOptions::health_interval_ns`] and once at exit.
 
+use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use roadfuse_fusion::{Tracker, TrackerConfig, TrackerStats};
+use roadfuse_runtime::boundary::{
+    BoundaryConfig, DropReason, InputGuard, SensorBoundaryStats, Verdict,
+};
 use roadfuse_runtime::clock::Clock;
-use roadfuse_runtime::latency::LatencySet;
-use roadfuse_runtime::scheduler::{Mode, Offer, Scheduler, SchedulerConfig, SchedulerStats};
+use roadfuse_runtime::latency::{LatencySet, Metric};
+use roadfuse_runtime::scheduler::{
+    Mode, Offer, Presence, Scheduler, SchedulerConfig, SchedulerStats,
+};
 use roadfuse_runtime::transport::{DetectionSource, MAX_WAIT, TrackSink, Wake, idle};
-use roadfuse_wire::{MAX_TRACKS, TrackStatus};
+use roadfuse_wire::{DetectionFrame, MAX_TRACKS, TrackStatus};
 
 use crate::PipelineError;
+use crate::health::{STATUS_VERSION, SensorState, SensorStatus, Status};
+
+/// Most steps one loop iteration fires before it receives again and looks at `stop()`.
+pub const MAX_STEPS_PER_ITERATION: usize = 32;
+
+/// The smallest future bound in replay mode, ns (one hour): a recording may hold gaps of that
+/// length in one sensor's stream (a vehicle out of range), which replay cannot tell from a
+/// clock fault by the wall clock.
+pub const REPLAY_MIN_FUTURE_NS: i64 = 3_600_000_000_000;
+
+/// Most frames read from one input per loop iteration.
+const RECV_BURST: usize = 16;
+
+/// A wall gap between two loop iterations longer than this is reported as a stall, ns.
+const STALL_NS: i64 = 1_000_000_000;
+
+/// Rate limit of the step-error and sensor-id warnings, ns.
+const WARN_INTERVAL_NS: i64 = 10_000_000_000;
 
 /// One sensor input of the tracker node.
 pub struct Input {
@@ -39,12 +83,18 @@ pub struct Input {
 /// What the node did.
 #[derive(Debug)]
 pub struct TrackerReport {
-    /// Scheduler counters (steps, per-sensor accepted/late/overflow).
+    /// Scheduler counters (steps, per-sensor accepted/late/overflow/restarts).
     pub scheduler: SchedulerStats,
-    /// Tracker counters.
+    /// Tracker counters (of the last tracker, after a reset).
     pub tracker: TrackerStats,
     /// Frames received per sensor, in input order.
     pub received: Vec<(String, u64)>,
+    /// Input-boundary counters per sensor, in input order.
+    pub boundary: Vec<SensorBoundaryStats>,
+    /// Steps the tracker refused (counted, never fatal).
+    pub step_errors: u64,
+    /// Times the tracker was restarted because the time base went back for good.
+    pub tracker_resets: u64,
     /// Track-log rows written.
     pub track_rows: u64,
     /// Distinct confirmed track ids seen.
@@ -57,7 +107,7 @@ pub struct TrackerReport {
     pub active_ns: i64,
 }
 
-/// How the node waits and what it keeps.
+/// How the node waits, what it keeps, and its hooks.
 #[derive(Clone, Copy)]
 pub struct NodeOptions<'a> {
     /// Event-mode wait; `None`: busy-poll.
@@ -67,6 +117,19 @@ pub struct NodeOptions<'a> {
     /// Record latency only for frames and steps stamped at or after this sample time, ns (a
     /// benchmark's warm-up is left out); `i64::MIN` records everything.
     pub record_from_ns: i64,
+    /// The input boundary's settings.
+    pub boundary: BoundaryConfig,
+    /// The track log is flushed at least this often while steps fire, ns (default 1 s), and
+    /// whenever the node is idle.
+    pub flush_interval_ns: i64,
+    /// Called once per loop iteration with CLOCK_MONOTONIC now, ns (a watchdog hook).
+    pub tick: Option<&'a dyn Fn(i64)>,
+    /// Period of the health snapshot, ns (default 5 s; 0: off).
+    pub health_interval_ns: i64,
+    /// Receives each health snapshot, and a final one at exit.
+    pub on_health: Option<&'a dyn Fn(&Status)>,
+    /// Run name written into the health snapshot.
+    pub run: &'a str,
 }
 
 impl Default for NodeOptions<'_> {
@@ -75,6 +138,12 @@ impl Default for NodeOptions<'_> {
             wake: None,
             keep_samples: 0,
             record_from_ns: i64::MIN,
+            boundary: BoundaryConfig::default(),
+            flush_interval_ns: 1_000_000_000,
+            tick: None,
+            health_interval_ns: 5_000_000_000,
+            on_health: None,
+            run: "",
         }
     }
 }
@@ -87,8 +156,117 @@ pub fn track_log_path(out: &Path, run: &str) -> PathBuf {
     out.join(format!("tracks_{run}.csv"))
 }
 
+/// The counters of one health interval (what changed since the last snapshot).
+struct HealthState {
+    start_ns: i64,
+    last_ns: i64,
+    steps_at_last: u64,
+    accepted_at_last: Vec<u64>,
+    late_at_last: Vec<u64>,
+    invalid_at_last: Vec<u64>,
+    presence_at_last: Vec<Presence>,
+    stall_max_ns: i64,
+    step_errors_at_last: u64,
+    update: Metric,
+    confirmed_last_step: u64,
+}
+
+/// Mutable state shared by the receive callback and the step loop.
+struct Node<'c> {
+    tracker_cfg: TrackerConfig,
+    tracker: Tracker,
+    scheduler: Scheduler,
+    guard: InputGuard,
+    latency: LatencySet,
+    clock: &'c dyn Clock,
+    record_from_ns: i64,
+    names: Vec<String>,
+    received: Vec<u64>,
+    step_errors: u64,
+    tracker_resets: u64,
+    last_step_warn_ns: Option<i64>,
+    first_recv_ns: Option<i64>,
+}
+
+impl Node<'_> {
+    /// Checks one received frame at the boundary and offers it to the scheduler.
+    fn receive(&mut self, i: usize, frame: &DetectionFrame) {
+        let recv = self.clock.now_ns();
+        self.first_recv_ns.get_or_insert(recv);
+        let verdict = self.guard.check(i, frame, recv);
+        match verdict {
+            Verdict::Drop(reason) => self.warn_drop(i, reason, recv),
+            Verdict::Accept {
+                invalid,
+                out_of_site,
+                resynced,
+                ..
+            } => {
+                if invalid > 0 {
+                    self.warn_drop(i, DropReason::DetectionInvalid, recv);
+                }
+                if out_of_site > 0 {
+                    self.warn_drop(i, DropReason::OutOfSite, recv);
+                }
+                if frame.header.stamp_ns >= self.record_from_ns {
+                    self.latency
+                        .metric_mut(i)
+                        .record(recv - frame.header.publish_mono_ns);
+                }
+                let keep = |j: usize, _: &roadfuse_wire::Detection| verdict.keep(j);
+                let mut offer = self.scheduler.offer_with(frame, recv, keep);
+                if resynced {
+                    tracing::warn!(
+                        sensor = %self.names[i],
+                        stamp_ns = frame.header.stamp_ns,
+                        "clock resync: the sensor's time base jumped for good; accepting the new one"
+                    );
+                    if offer == Offer::Late {
+                        // The new time base is behind the steps already fired: restart the grid
+                        // and the tracker, whose tracks live on the old time base.
+                        tracing::warn!(
+                            sensor = %self.names[i],
+                            "time base went back: restarting the step grid and the tracker (tracks dropped)"
+                        );
+                        self.scheduler.rebase();
+                        match Tracker::new(self.tracker_cfg.clone()) {
+                            Ok(t) => self.tracker = t,
+                            Err(e) => tracing::error!("tracker restart refused: {e}"),
+                        }
+                        self.tracker_resets += 1;
+                        offer = self.scheduler.offer_with(frame, recv, keep);
+                    }
+                }
+                if offer == Offer::UnknownSensor {
+                    // Cannot happen after the boundary's identity check; counted all the same.
+                    self.warn_drop(i, DropReason::SensorId, recv);
+                }
+            }
+        }
+    }
+
+    fn warn_drop(&mut self, i: usize, reason: DropReason, now: i64) {
+        if let Some(w) = self.guard.should_log(i, reason, now) {
+            tracing::warn!(
+                sensor = %self.names[i],
+                reason = reason.name(),
+                field = w.fault.field,
+                value = w.fault.value,
+                suppressed = w.suppressed,
+                "input boundary: {} dropped",
+                if reason.is_frame_level() {
+                    "frame"
+                } else {
+                    "detection"
+                }
+            );
+        }
+    }
+}
+
 /// Runs the node until every input has ended (end-of-stream or absent) and every step fired,
-/// or until `stop()` returns true. The track log is written to `log` (buffered; flushed at the end).
+/// or until `stop()` returns true. The track log is written to `log` in whole lines, flushed
+/// every [`NodeOptions::flush_interval_ns`], when idle and at the end.
 ///
 /// With nothing to read and no step due, the node busy-polls (yielding the core) when
 /// `opts.wake` is `None`, and otherwise blocks on it until a publisher notifies, the next
@@ -106,9 +284,34 @@ pub fn run_tracker(
 ) -> Result<TrackerReport, PipelineError> {
     let ids: Vec<u16> = inputs.iter().map(|i| i.sensor_id).collect();
     let realtime = matches!(sched_cfg.mode, Mode::RealTime { .. });
-    let mut scheduler =
+    let mode = sched_cfg.mode;
+    if opts.flush_interval_ns <= 0 || opts.health_interval_ns < 0 {
+        return Err(PipelineError::Config(format!(
+            "node options: flush_interval_ns must be > 0 (got {}), health_interval_ns >= 0 (got {})",
+            opts.flush_interval_ns, opts.health_interval_ns
+        )));
+    }
+    let scheduler =
         Scheduler::new(sched_cfg, &ids).map_err(|e| PipelineError::Config(e.to_string()))?;
-    let mut tracker = Tracker::new(cfg).map_err(|e| PipelineError::Config(e.to_string()))?;
+    // Real time: the future bound follows the wall clock (a sensor back after a silence is not
+    // refused). Replay: frames come as fast as they are read, so the bound is per sensor, fixed,
+    // and at least `REPLAY_MIN_FUTURE_NS`, so that a recording's own gaps pass; the cross-sensor
+    // first-frame check would depend on the arrival interleaving and is off.
+    let boundary = match mode {
+        Mode::RealTime { speed, .. } => BoundaryConfig {
+            pace: Some(speed),
+            ..opts.boundary
+        },
+        Mode::Replay => BoundaryConfig {
+            pace: None,
+            first_frame_vs_others: false,
+            max_future_ns: opts.boundary.max_future_ns.max(REPLAY_MIN_FUTURE_NS),
+            ..opts.boundary
+        },
+    };
+    let guard =
+        InputGuard::new(boundary, &ids).map_err(|e| PipelineError::Config(e.to_string()))?;
+    let tracker = Tracker::new(cfg.clone()).map_err(|e| PipelineError::Config(e.to_string()))?;
     let mut names: Vec<String> = inputs
         .iter()
         .map(|i| format!("transport_{}", i.name))
@@ -121,64 +324,146 @@ pub fn run_tracker(
     }
     let n_inputs = inputs.len();
     let (wait_m, update_m, e2e_m) = (n_inputs, n_inputs + 1, n_inputs + 2);
-    let mut received = vec![0u64; n_inputs];
+    let mut node = Node {
+        tracker_cfg: cfg,
+        tracker,
+        scheduler,
+        guard,
+        latency,
+        clock,
+        record_from_ns: opts.record_from_ns,
+        names: inputs.iter().map(|i| i.name.clone()).collect(),
+        received: vec![0u64; n_inputs],
+        step_errors: 0,
+        tracker_resets: 0,
+        last_step_warn_ns: None,
+        first_recv_ns: None,
+    };
     let mut track_rows = 0u64;
     // Bitset of confirmed ids seen (ids are small consecutive integers from 1); it grows only
     // when a new id exceeds its size, i.e. rarely.
     let mut seen = vec![0u64; 64];
     let mut confirmed_ids = 0u64;
+    // One step's lines, written to the log in one call so the log only ever holds whole lines.
+    let mut lines = String::with_capacity(64 * 1024);
     writeln!(log, "{TRACK_LOG_HEADER}").map_err(PipelineError::io("track log"))?;
     let mut interrupted = false;
-    let (mut first_recv_ns, mut last_publish_ns) = (None::<i64>, 0i64);
-    let mut last_progress_ns = clock.now_ns();
+    let mut last_publish_ns = 0i64;
+    let start_ns = clock.now_ns();
+    let mut last_progress_ns = start_ns;
     let mut stall_reported = false;
+    let mut last_flush_ns = start_ns;
+    let mut unflushed = true;
+    let mut last_iter_ns = start_ns;
+    let mut health = HealthState {
+        start_ns,
+        last_ns: start_ns,
+        steps_at_last: 0,
+        accepted_at_last: vec![0; n_inputs],
+        late_at_last: vec![0; n_inputs],
+        invalid_at_last: vec![0; n_inputs],
+        presence_at_last: vec![Presence::Waiting; n_inputs],
+        stall_max_ns: 0,
+        step_errors_at_last: 0,
+        update: {
+            let mut m = Metric::new("update_loop_interval");
+            m.start_intervals();
+            m
+        },
+        confirmed_last_step: 0,
+    };
     loop {
         if stop() {
             interrupted = true;
             break;
         }
+        // Everything that arrived before `now` is read before a step closes by deadline at it.
+        let now = clock.now_ns();
+        if let Some(tick) = opts.tick {
+            tick(now);
+        }
+        let gap = now - last_iter_ns;
+        if gap > STALL_NS {
+            tracing::warn!(
+                gap_s = gap as f64 * 1e-9,
+                "tracker loop stalled (no iteration for {:.1} s)",
+                gap as f64 * 1e-9
+            );
+            health.stall_max_ns = health.stall_max_ns.max(gap);
+        }
+        last_iter_ns = now;
         let mut progressed = false;
         // Receive: a bounded burst per input, only while the scheduler has room for it.
+        let mut drained = true;
         for (i, input) in inputs.iter_mut().enumerate() {
             let mut burst = 0;
-            while burst < 16 && scheduler.can_accept(i) {
-                let mut offered = None;
+            loop {
+                if !node.scheduler.can_accept(i) {
+                    // Full: nothing more can be read before a step frees a slot.
+                    break;
+                }
+                if burst == RECV_BURST {
+                    drained = false;
+                    break;
+                }
                 let got = input
                     .source
-                    .try_recv(&mut |frame| {
-                        let recv = clock.now_ns();
-                        first_recv_ns.get_or_insert(recv);
-                        if frame.header.stamp_ns >= opts.record_from_ns {
-                            latency
-                                .metric_mut(i)
-                                .record(recv - frame.header.publish_mono_ns);
-                        }
-                        offered = Some(scheduler.offer(frame, recv));
-                    })
+                    .try_recv(&mut |frame| node.receive(i, frame))
                     .map_err(PipelineError::Transport)?;
                 if !got {
                     break;
                 }
-                received[i] += 1;
+                node.received[i] += 1;
                 burst += 1;
                 progressed = true;
-                if let Some(Offer::UnknownSensor) = offered {
-                    return Err(PipelineError::Input(format!(
-                        "input {} delivered a frame of a sensor that is not configured",
-                        input.name
-                    )));
-                }
             }
         }
-        // Fire every step that is due.
-        while let Some(step) = scheduler.poll(clock.now_ns()) {
+        // Fire the steps that are due, a bounded number per iteration.
+        if node.tracker.all_tracks().is_empty()
+            && node
+                .scheduler
+                .skip_idle_steps(now, drained, MAX_STEPS_PER_ITERATION as u64)
+                > 0
+        {
             progressed = true;
-            let fired = clock.now_ns();
+        }
+        let mut fired = 0;
+        while fired < MAX_STEPS_PER_ITERATION {
+            if fired > 0 && stop() {
+                break;
+            }
+            let Some(step) = node.scheduler.poll_due(now, drained) else {
+                break;
+            };
+            fired += 1;
+            progressed = true;
+            let fired_ns = clock.now_ns();
+            let Node {
+                scheduler,
+                tracker,
+                step_errors,
+                last_step_warn_ns,
+                ..
+            } = &mut node;
             let result = scheduler.with_batches(|batches, metas| {
                 let newest_recv = metas.iter().map(|m| m.recv_mono_ns).max();
                 let newest_pub = metas.iter().map(|m| m.publish_mono_ns).max();
                 let t0 = clock.now_ns();
-                let tracks = tracker.step(step.t_k_ns, batches)?;
+                let tracks = match tracker.step(step.t_k_ns, batches) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        *step_errors += 1;
+                        if last_step_warn_ns.is_none_or(|t| t0 - t >= WARN_INTERVAL_NS) {
+                            *last_step_warn_ns = Some(t0);
+                            tracing::warn!(
+                                step = step.k,
+                                errors = *step_errors,
+                                "tracker refused a step: {e}"
+                            );
+                        }
+                        return Ok(None);
+                    }
+                };
                 let t1 = clock.now_ns();
                 let mut publish_mono = 0;
                 sink.send(&mut |frame| {
@@ -194,10 +479,12 @@ pub fn run_tracker(
                     publish_mono = clock.now_ns();
                 })
                 .map_err(PipelineError::Transport)?;
+                lines.clear();
                 for t in tracks {
                     let (x, p) = (&t.estimate.x, &t.estimate.p);
-                    writeln!(
-                        log,
+                    // Writing into a String cannot fail.
+                    let _ = writeln!(
+                        lines,
                         "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                         step.k,
                         step.t_k_ns,
@@ -217,8 +504,7 @@ pub fn run_tracker(
                         p[(0, 0)],
                         p[(0, 1)],
                         p[(1, 1)]
-                    )
-                    .map_err(PipelineError::io("track log"))?;
+                    );
                     track_rows += 1;
                     let (word, bit) = ((t.id / 64) as usize, t.id % 64);
                     if word >= seen.len() {
@@ -229,22 +515,45 @@ pub fn run_tracker(
                         confirmed_ids += 1;
                     }
                 }
-                Ok::<_, PipelineError>((newest_recv, newest_pub, t1 - t0, publish_mono))
+                log.write_all(lines.as_bytes())
+                    .map_err(PipelineError::io("track log"))?;
+                Ok::<_, PipelineError>(Some((
+                    newest_recv,
+                    newest_pub,
+                    t1 - t0,
+                    publish_mono,
+                    tracks.len() as u64,
+                )))
             });
-            let (newest_recv, newest_pub, update_ns, publish_mono) = result?;
-            last_publish_ns = publish_mono;
-            if step.t_k_ns >= opts.record_from_ns {
-                if let Some(r) = newest_recv {
-                    latency.metric_mut(wait_m).record(fired - r);
-                }
-                latency.metric_mut(update_m).record(update_ns);
-                if let Some(p) = newest_pub {
-                    latency.metric_mut(e2e_m).record(publish_mono - p);
+            if let Some((newest_recv, newest_pub, update_ns, publish_mono, n_tracks)) = result? {
+                last_publish_ns = publish_mono;
+                unflushed = true;
+                health.update.record(update_ns);
+                health.confirmed_last_step = n_tracks;
+                if step.t_k_ns >= opts.record_from_ns {
+                    if let Some(r) = newest_recv {
+                        node.latency.metric_mut(wait_m).record(fired_ns - r);
+                    }
+                    node.latency.metric_mut(update_m).record(update_ns);
+                    if let Some(p) = newest_pub {
+                        node.latency.metric_mut(e2e_m).record(publish_mono - p);
+                    }
                 }
             }
-            scheduler.finish_step();
+            node.scheduler.finish_step();
         }
-        if scheduler.is_done() {
+        if unflushed && clock.now_ns() - last_flush_ns >= opts.flush_interval_ns {
+            log.flush().map_err(PipelineError::io("track log"))?;
+            last_flush_ns = clock.now_ns();
+            unflushed = false;
+        }
+        if opts.health_interval_ns > 0 && now - health.last_ns >= opts.health_interval_ns {
+            let status = snapshot(&node, &inputs, &mut health, now, opts);
+            if let Some(f) = opts.on_health {
+                f(&status);
+            }
+        }
+        if node.scheduler.is_done() {
             break;
         }
         if progressed {
@@ -255,13 +564,18 @@ pub fn run_tracker(
             let room: Vec<(&str, bool)> = inputs
                 .iter()
                 .enumerate()
-                .map(|(i, inp)| (inp.name.as_str(), scheduler.can_accept(i)))
+                .map(|(i, inp)| (inp.name.as_str(), node.scheduler.can_accept(i)))
                 .collect();
-            tracing::warn!(?room, stats = ?scheduler.stats(), received = ?received, "no progress for 2 s: waiting for sensor input");
+            tracing::warn!(?room, stats = ?node.scheduler.stats(), received = ?node.received, "no progress for 2 s: waiting for sensor input");
             stall_reported = true;
         }
         if !progressed {
-            let timeout = match scheduler.next_deadline_mono_ns() {
+            if unflushed {
+                log.flush().map_err(PipelineError::io("track log"))?;
+                last_flush_ns = clock.now_ns();
+                unflushed = false;
+            }
+            let timeout = match node.scheduler.next_deadline_mono_ns() {
                 Some(d) if realtime => {
                     Duration::from_nanos((d - clock.now_ns()).max(0) as u64).min(MAX_WAIT)
                 }
@@ -271,18 +585,147 @@ pub fn run_tracker(
         }
     }
     log.flush().map_err(PipelineError::io("track log"))?;
+    if let Some(f) = opts.on_health {
+        let now = clock.now_ns();
+        f(&snapshot(&node, &inputs, &mut health, now, opts));
+    }
     Ok(TrackerReport {
-        scheduler: scheduler.stats().clone(),
-        tracker: tracker.stats(),
+        scheduler: node.scheduler.stats().clone(),
+        tracker: node.tracker.stats(),
         received: inputs
             .iter()
             .map(|i| i.name.clone())
-            .zip(received)
+            .zip(node.received.iter().copied())
             .collect(),
+        boundary: node.guard.all_stats().to_vec(),
+        step_errors: node.step_errors,
+        tracker_resets: node.tracker_resets,
         track_rows,
         confirmed_tracks: confirmed_ids,
-        latency,
+        latency: node.latency,
         interrupted,
-        active_ns: first_recv_ns.map_or(0, |f| (last_publish_ns - f).max(0)),
+        active_ns: node
+            .first_recv_ns
+            .map_or(0, |f| (last_publish_ns - f).max(0)),
     })
+}
+
+/// Builds the health snapshot of the interval ending at `now` and starts the next interval.
+fn snapshot(
+    node: &Node<'_>,
+    inputs: &[Input],
+    h: &mut HealthState,
+    now: i64,
+    opts: &NodeOptions<'_>,
+) -> Status {
+    let interval_s = (now - h.last_ns).max(1) as f64 * 1e-9;
+    h.update.close_interval();
+    let (p99, max) = match h.update.last_interval() {
+        Some(iv) if !iv.is_empty() => (
+            Some(iv.value_at_quantile(0.99) as f64 * 1e-3),
+            Some(iv.max() as f64 * 1e-3),
+        ),
+        _ => (None, None),
+    };
+    let stats = node.scheduler.stats();
+    let mut warnings = Vec::new();
+    let mut sensors = Vec::with_capacity(inputs.len());
+    for (i, input) in inputs.iter().enumerate() {
+        let c = &stats.sensors[i];
+        let b = node.guard.stats(i).cloned().unwrap_or_default();
+        let view = node.scheduler.sensor_view(i);
+        let presence = view.map_or(Presence::Waiting, |v| v.presence);
+        let state = match presence {
+            Presence::Waiting => SensorState::Waiting,
+            Presence::Live => SensorState::Live,
+            Presence::Absent => SensorState::Absent,
+            Presence::Ended => SensorState::Ended,
+        };
+        let invalid: Vec<(String, u64)> = DropReason::ALL
+            .iter()
+            .filter(|r| b.count(**r) > 0)
+            .map(|r| (r.name().to_owned(), b.count(*r)))
+            .collect();
+        let invalid_total: u64 = b.dropped.iter().sum();
+        if presence == Presence::Absent && h.presence_at_last[i] != Presence::Absent {
+            warnings.push(format!("sensor {} went absent", input.name));
+        }
+        if c.late > h.late_at_last[i] {
+            warnings.push(format!(
+                "sensor {}: {} late frames in the interval",
+                input.name,
+                c.late - h.late_at_last[i]
+            ));
+        }
+        if invalid_total > h.invalid_at_last[i] {
+            warnings.push(format!(
+                "sensor {}: {} frames or detections dropped at the input boundary in the interval",
+                input.name,
+                invalid_total - h.invalid_at_last[i]
+            ));
+        }
+        let accepted_interval = c.accepted.saturating_sub(h.accepted_at_last[i]);
+        sensors.push(SensorStatus {
+            name: input.name.clone(),
+            id: input.sensor_id,
+            state,
+            rate_hz: accepted_interval as f64 / interval_s,
+            received: node.received[i],
+            accepted: c.accepted,
+            late: c.late,
+            overflow: c.overflow,
+            invalid,
+            restarts: c.restarts,
+            newest_stamp_ns: node
+                .guard
+                .last_stamp_ns(i)
+                .or(view.and_then(|v| v.watermark_ns)),
+            silent_s: view
+                .and_then(|v| v.last_heard_mono_ns)
+                .map(|t| (now - t).max(0) as f64 * 1e-9),
+        });
+        h.accepted_at_last[i] = c.accepted;
+        h.late_at_last[i] = c.late;
+        h.invalid_at_last[i] = invalid_total;
+        h.presence_at_last[i] = presence;
+    }
+    if h.stall_max_ns > 0 {
+        warnings.push(format!(
+            "the tracker loop stalled for {:.1} s",
+            h.stall_max_ns as f64 * 1e-9
+        ));
+    }
+    if node.step_errors > h.step_errors_at_last {
+        warnings.push(format!(
+            "{} steps refused by the tracker in the interval",
+            node.step_errors - h.step_errors_at_last
+        ));
+    }
+    let status = Status {
+        version: STATUS_VERSION,
+        process: "tracker".into(),
+        run: opts.run.to_owned(),
+        pid: std::process::id(),
+        unix_time_s: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
+        uptime_s: (now - h.start_ns).max(0) as f64 * 1e-9,
+        interval_s: if opts.health_interval_ns > 0 {
+            opts.health_interval_ns as f64 * 1e-9
+        } else {
+            interval_s
+        },
+        steps: stats.steps,
+        steps_interval: stats.steps - h.steps_at_last,
+        confirmed_tracks: h.confirmed_last_step,
+        update_p99_us: p99,
+        update_max_us: max,
+        sensors,
+        warnings,
+    };
+    h.steps_at_last = stats.steps;
+    h.step_errors_at_last = node.step_errors;
+    h.stall_max_ns = 0;
+    h.last_ns = now;
+    status
 }

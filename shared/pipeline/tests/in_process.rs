@@ -56,9 +56,10 @@ fn in_process_replay_is_lossless_and_repeatable() {
             s,
             PublishOptions::default(),
             &mut log,
+            &|| false,
         )
         .expect("run");
-        eprintln!("{:?}\n{:?}", report.scheduler, report.received);
+        eprintln!("{:?}\n{:?}\n{:?}", report.scheduler, report.received, report.boundary);
         assert_eq!(
             stats.iter().map(|s| s.frames).collect::<Vec<_>>(),
             published

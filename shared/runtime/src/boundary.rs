@@ -15,9 +15,12 @@
 //!    on: identity comes from the service, the header must agree ([`DropReason::SensorId`]);
 //! 4. the stamp is not before the sensor's last accepted stamp (equal is allowed)
 //!    ([`DropReason::StampBackwards`]);
-//! 5. the stamp is at most [`BoundaryConfig::max_future_ns`] beyond the sensor's newest
+//! 5. the stamp is at most [`BoundaryConfig::max_future_ns`] (in real time: plus the wall time
+//!    elapsed since, times the pace, see [`BoundaryConfig::pace`]) beyond the sensor's newest
 //!    accepted stamp, or, for a sensor's first frame, beyond the newest accepted stamp of any
-//!    sensor (the very first frame is accepted) ([`DropReason::StampFuture`]).
+//!    sensor (the very first frame is accepted; a replay turns this cross-sensor check off with
+//!    [`BoundaryConfig::first_frame_vs_others`], as it would depend on the arrival
+//!    interleaving) ([`DropReason::StampFuture`]).
 //!
 //! A pure end-of-stream marker (the flag and no detections) passes checks 4 and 5 whatever its
 //! stamp: it carries no sample, and drivers stamp it loosely.
@@ -106,7 +109,7 @@ impl DropReason {
 }
 
 /// Settings of an [`InputGuard`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoundaryConfig {
     /// How far a stamp may be ahead of the newest accepted stamp, ns (default 2 s).
     pub max_future_ns: i64,
@@ -118,6 +121,16 @@ pub struct BoundaryConfig {
     pub resync_after: u32,
     /// At most one warning per sensor and reason per this interval, ns (default 10 s).
     pub log_interval_ns: i64,
+    /// Real-time pacing, sample ns per wall ns (`Some` in real-time mode): the future bound then
+    /// grows with the wall time elapsed since the reference frame was received, so a sensor
+    /// back after a silence is not refused. `None` (replay): the bound is fixed.
+    pub pace: Option<f64>,
+    /// Whether a sensor's first frame is checked against the newest stamp of the other sensors
+    /// (default true: live, where every sensor is on the same wall-paced time base). A replay
+    /// sets it false: there a sensor may start long after another (a vehicle entering the
+    /// site), and how far the others have been read depends on the arrival interleaving, so the
+    /// check would make the replay's output depend on it.
+    pub first_frame_vs_others: bool,
 }
 
 impl Default for BoundaryConfig {
@@ -127,6 +140,8 @@ impl Default for BoundaryConfig {
             site_radius_m: 2_000.0,
             resync_after: 50,
             log_interval_ns: 10_000_000_000,
+            first_frame_vs_others: true,
+            pace: None,
         }
     }
 }
@@ -154,6 +169,11 @@ impl BoundaryConfig {
                 "site_radius_m must be finite and > 0, got {}",
                 self.site_radius_m
             ));
+        }
+        if let Some(p) = self.pace
+            && (!p.is_finite() || p <= 0.0)
+        {
+            problems.push(format!("pace must be finite and > 0, got {p}"));
         }
         if self.log_interval_ns < 0 {
             problems.push(format!(
@@ -255,6 +275,8 @@ impl SensorBoundaryStats {
 #[derive(Debug, Clone, Copy, Default)]
 struct SensorGuard {
     last_stamp_ns: Option<i64>,
+    /// When the frame of `last_stamp_ns` was received.
+    last_recv_ns: i64,
     /// Consecutive consistent stamp rejections, and the stamp of the newest of them.
     streak: u32,
     streak_stamp_ns: i64,
@@ -354,7 +376,7 @@ impl InputGuard {
         let marker = h.flags & FLAG_END_OF_STREAM != 0 && h.count == 0;
         let mut resynced = false;
         if !marker {
-            match self.stamp_check(input_index, h.stamp_ns) {
+            match self.stamp_check(input_index, h.stamp_ns, recv_mono_ns) {
                 Ok(r) => resynced = r,
                 Err(reason) => {
                     return self.drop(input_index, reason, "stamp_ns", h.stamp_ns as f64);
@@ -421,15 +443,30 @@ impl InputGuard {
     }
 
     /// The stamp checks; `Ok(true)` when this frame starts a new time base.
-    fn stamp_check(&mut self, i: usize, stamp_ns: i64) -> Result<bool, DropReason> {
+    fn stamp_check(&mut self, i: usize, stamp_ns: i64, recv_ns: i64) -> Result<bool, DropReason> {
         let max_future = i128::from(self.cfg.max_future_ns);
-        let newest_any = self.sensors.iter().filter_map(|s| s.last_stamp_ns).max();
+        let newest_any = if self.cfg.first_frame_vs_others {
+            self.sensors
+                .iter()
+                .filter_map(|s| s.last_stamp_ns.map(|t| (t, s.last_recv_ns)))
+                .max()
+        } else {
+            None
+        };
+        let pace = self.cfg.pace;
         let resync_after = self.cfg.resync_after;
         let s = &mut self.sensors[i];
-        let reference = s.last_stamp_ns.or(newest_any);
+        let reference = s.last_stamp_ns.map(|t| (t, s.last_recv_ns)).or(newest_any);
+        // Real time: the reference's clock has moved on by the wall time elapsed since.
+        let allowance = |(_, ref_recv): (i64, i64)| -> i128 {
+            let elapsed = pace.map_or(0.0, |p| {
+                (recv_ns.saturating_sub(ref_recv)).max(0) as f64 * p
+            });
+            max_future + elapsed.min(1e30) as i128
+        };
         let verdict = match (s.last_stamp_ns, reference) {
             (Some(last), _) if stamp_ns < last => Err(DropReason::StampBackwards),
-            (_, Some(r)) if i128::from(stamp_ns) > i128::from(r) + max_future => {
+            (_, Some(r)) if i128::from(stamp_ns) > i128::from(r.0) + allowance(r) => {
                 Err(DropReason::StampFuture)
             }
             _ => Ok(()),
@@ -437,6 +474,7 @@ impl InputGuard {
         match verdict {
             Ok(()) => {
                 s.last_stamp_ns = Some(stamp_ns);
+                s.last_recv_ns = recv_ns;
                 s.streak = 0;
                 Ok(false)
             }
@@ -446,6 +484,7 @@ impl InputGuard {
                     && i128::from(stamp_ns) <= i128::from(s.streak_stamp_ns) + max_future;
                 if consistent && resync_after > 0 && s.streak >= resync_after {
                     s.last_stamp_ns = Some(stamp_ns);
+                    s.last_recv_ns = recv_ns;
                     s.streak = 0;
                     return Ok(true);
                 }
@@ -513,9 +552,11 @@ mod tests {
             site_radius_m: f64::NAN,
             resync_after: 3,
             log_interval_ns: -1,
+            first_frame_vs_others: true,
+            pace: None,
         };
         let e = InputGuard::new(cfg, &[1]).expect_err("invalid");
-        assert_eq!(e.problems.len(), 3, "{e}");
+        assert_eq!(e.problems.len(), 4, "{e}");
         let text = e.to_string();
         assert!(text.contains("max_future_ns") && text.contains("site_radius_m"));
         assert!(text.contains("log_interval_ns"));
@@ -592,6 +633,29 @@ mod tests {
             }
         ));
         assert_eq!(g.last_stamp_ns(0), Some(S + 100_000_000));
+    }
+
+    #[test]
+    fn in_real_time_the_bound_grows_with_the_wall_time_elapsed() {
+        let cfg = BoundaryConfig {
+            pace: Some(1.0),
+            ..BoundaryConfig::default()
+        };
+        let mut g = InputGuard::new(cfg, &[1]).expect("valid");
+        assert!(matches!(
+            g.check(0, &frame(1, 10 * S, &[]), 0),
+            Verdict::Accept { .. }
+        ));
+        // Silent for 60 s of wall time, then back at +60 s: accepted.
+        assert!(matches!(
+            g.check(0, &frame(1, 70 * S, &[]), 60 * S),
+            Verdict::Accept { .. }
+        ));
+        // But not 3 s further ahead than the wall time allows.
+        assert_eq!(
+            g.check(0, &frame(1, 70 * S + 4 * S, &[]), 61 * S),
+            Verdict::Drop(DropReason::StampFuture)
+        );
     }
 
     #[test]

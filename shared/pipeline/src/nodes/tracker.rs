@@ -2,14 +2,24 @@
 //! deterministic fixed-step scheduler and `Tracker::step`, publishes a `TrackFrame` per step on
 //! `roadfuse/<site>/tracks`, writes the confirmed tracks to a CSV track log, and on exit prints
 //! the latency table and writes `.hgrm` files and HdrHistogram V2 logs.
+//!
+//! Input boundary options (until they move to a configuration file): `--max-future-ms`
+//! (default 2000: how far a frame's stamp may be ahead of its sensor's newest accepted stamp)
+//! and `--site-radius-m` (default 2000: detections farther from the radar are dropped). Both
+//! must be finite and > 0. Every `--health-interval-s` (default 5; 0: off) the node logs one
+//! health line (`tracing` info, warnings as warn) and replaces `status_<run>.json` in `--out`;
+//! a last snapshot is written at exit. The track log is flushed every `--flush-interval-ms`
+//! (default 1000) in whole lines.
 
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use crate::health::{Status, status_path, write_status};
 use crate::process::{IpcArgs, MeasureArgs, RtArgs};
 use crate::tracker_node::{Input, NodeOptions, TrackerReport, run_tracker, track_log_path};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::{Method, MethodsFile, SensorsFile, TrackerFile, resolve};
+use roadfuse_runtime::boundary::{BoundaryConfig, DropReason};
 use roadfuse_runtime::clock::MonotonicClock;
 use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
 use roadfuse_runtime::transport::{WaitMode, Wake};
@@ -41,6 +51,19 @@ pub struct Args {
     /// Scheduler step, ms.
     #[arg(long, default_value_t = 100.0)]
     pub step_ms: f64,
+    /// Input boundary: how far a frame's stamp may be ahead of its sensor's newest accepted
+    /// stamp (or, for a sensor's first frame, of any sensor's), ms.
+    #[arg(long, default_value_t = 2000.0)]
+    pub max_future_ms: f64,
+    /// Input boundary: detections farther than this from the radar (the origin) are dropped, m.
+    #[arg(long, default_value_t = 2000.0)]
+    pub site_radius_m: f64,
+    /// Period of the health line and the status file, s (0: off).
+    #[arg(long, default_value_t = 5.0)]
+    pub health_interval_s: f64,
+    /// The track log is flushed at least this often, ms.
+    #[arg(long, default_value_t = 1000.0)]
+    pub flush_interval_ms: f64,
     /// What the latency histograms record and keep.
     #[command(flatten)]
     pub measure: MeasureArgs,
@@ -56,6 +79,50 @@ fn read(dir: &Path, name: &str) -> Result<(String, String)> {
     let p = dir.join(name);
     let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
     Ok((text, p.display().to_string()))
+}
+
+/// The input boundary and node timing options, checked: every problem is listed at once.
+fn boundary_options(args: &Args) -> Result<(BoundaryConfig, i64, i64)> {
+    let mut problems = Vec::new();
+    let positive = |name: &str, v: f64, problems: &mut Vec<String>| {
+        if !v.is_finite() || v <= 0.0 {
+            problems.push(format!("{name} must be finite and > 0, got {v}"));
+        }
+    };
+    positive("--max-future-ms", args.max_future_ms, &mut problems);
+    positive("--site-radius-m", args.site_radius_m, &mut problems);
+    positive("--flush-interval-ms", args.flush_interval_ms, &mut problems);
+    if !args.health_interval_s.is_finite() || args.health_interval_s < 0.0 {
+        problems.push(format!(
+            "--health-interval-s must be finite and >= 0, got {}",
+            args.health_interval_s
+        ));
+    }
+    if !problems.is_empty() {
+        bail!("tracker options: {}", problems.join("; "));
+    }
+    let boundary = BoundaryConfig {
+        max_future_ns: (args.max_future_ms * 1e6).max(1.0) as i64,
+        site_radius_m: args.site_radius_m,
+        ..BoundaryConfig::default()
+    };
+    boundary.validate()?;
+    Ok((
+        boundary,
+        (args.flush_interval_ms * 1e6).max(1.0) as i64,
+        (args.health_interval_s * 1e9) as i64,
+    ))
+}
+
+/// Logs a health snapshot and replaces the status file (a failure is a warning).
+fn report_health(status: &Status, path: &Path) {
+    tracing::info!("{status}");
+    for w in &status.warnings {
+        tracing::warn!("{w}");
+    }
+    if let Err(e) = write_status(path, status) {
+        tracing::warn!("status file not written: {e}");
+    }
 }
 
 /// Writes the counters the orchestrator and the tests read back: `key = value` lines.
@@ -77,12 +144,27 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
         s.push_str(&format!("accepted.{name} = {}\n", c.accepted));
         s.push_str(&format!("late.{name} = {}\n", c.late));
         s.push_str(&format!("overflow.{name} = {}\n", c.overflow));
+        s.push_str(&format!("restarts.{name} = {}\n", c.restarts));
     }
+    for (b, (name, _)) in r.boundary.iter().zip(&r.received) {
+        for reason in DropReason::ALL {
+            s.push_str(&format!(
+                "invalid.{name}.{} = {}\n",
+                reason.name(),
+                b.count(reason)
+            ));
+        }
+        s.push_str(&format!("clock_resyncs.{name} = {}\n", b.clock_resyncs));
+    }
+    s.push_str(&format!("step_errors = {}\n", r.step_errors));
+    s.push_str(&format!("tracker_resets = {}\n", r.tracker_resets));
+    s.push_str(&format!("skipped_steps = {}\n", r.scheduler.skipped_steps));
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
+    let (boundary, flush_interval_ns, health_interval_ns) = boundary_options(args)?;
     let rt = args.rt.apply(&args.config_dir, "tracker")?;
     let Some(method) = Method::parse(&args.method) else {
         bail!(
@@ -145,6 +227,8 @@ pub fn run(args: &Args) -> Result<()> {
         .map_or(0.0, |d| d.as_secs_f64());
     let started = std::time::Instant::now();
     let stop = || node.termination_requested();
+    let status_file = status_path(&args.out, &args.run);
+    let on_health = |status: &Status| report_health(status, &status_file);
     let report = run_tracker(
         cfg,
         sched,
@@ -157,6 +241,12 @@ pub fn run(args: &Args) -> Result<()> {
             wake: wake.as_ref().map(|w| w as &dyn Wake),
             keep_samples: args.measure.keep_samples,
             record_from_ns: args.measure.record_from(),
+            boundary,
+            flush_interval_ns,
+            health_interval_ns,
+            on_health: Some(&on_health),
+            run: &args.run,
+            ..NodeOptions::default()
         },
     )?;
     let lat_dir = args.out.join(format!("latency_{}", args.run));
