@@ -394,14 +394,15 @@ mod tests {
             "fixed-size: no growth per sample"
         );
         assert_eq!(t.0.len(), 1_000_002);
-        // Exact p50 and p99 of the uniform 1..=1000 µs are 500 and 990 µs.
+        // Exact p50 and p99 of the uniform 1..=1000 µs are 500 and 990 µs; the histogram keeps
+        // 3 significant digits (the printed figures have 0.1 µs resolution at most).
         assert!(
-            (t.quantile_us(0.5) - 500.0).abs() <= 1.0,
+            (t.quantile_us(0.5) - 500.0).abs() <= 500.0 * 2e-3,
             "{}",
             t.quantile_us(0.5)
         );
         assert!(
-            (t.quantile_us(0.99) - 990.0).abs() <= 1.0,
+            (t.quantile_us(0.99) - 990.0).abs() <= 990.0 * 2e-3,
             "{}",
             t.quantile_us(0.99)
         );
