@@ -199,6 +199,7 @@ impl Node<'_> {
             Verdict::Accept {
                 invalid,
                 out_of_site,
+                implausible,
                 resynced,
                 ..
             } => {
@@ -207,6 +208,9 @@ impl Node<'_> {
                 }
                 if out_of_site > 0 {
                     self.warn_drop(i, DropReason::OutOfSite, recv);
+                }
+                if implausible > 0 {
+                    self.warn_drop(i, DropReason::Implausible, recv);
                 }
                 if frame.header.stamp_ns >= self.record_from_ns {
                     self.latency

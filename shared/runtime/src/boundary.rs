@@ -29,7 +29,10 @@
 //! caller passes [`Verdict::keep`] to [`crate::scheduler::Scheduler::offer_with`]):
 //! 6. [`Detection::validate`](roadfuse_wire::Detection::validate) ([`DropReason::DetectionInvalid`]);
 //! 7. the position lies within [`BoundaryConfig::site_radius_m`] of the origin (the radar)
-//!    ([`DropReason::OutOfSite`]).
+//!    ([`DropReason::OutOfSite`]);
+//! 8. the reported speed is at most [`BoundaryConfig::max_speed_mps`] and the position
+//!    variances at most the site radius squared ([`DropReason::Implausible`]): finite but absurd
+//!    values would otherwise drive a track's state out of range.
 //!
 //! # Clock resync
 //! A sensor whose clock jumped for good (forwards or backwards) would otherwise be refused
@@ -67,11 +70,14 @@ pub enum DropReason {
     DetectionInvalid,
     /// A detection lies outside the site radius.
     OutOfSite,
+    /// A valid detection with an implausible value: a speed above
+    /// [`BoundaryConfig::max_speed_mps`] or a position variance above the site radius squared.
+    Implausible,
 }
 
 impl DropReason {
     /// Number of reasons (the length of the counter arrays).
-    pub const COUNT: usize = 7;
+    pub const COUNT: usize = 8;
 
     /// Every reason, in counter order.
     pub const ALL: [Self; Self::COUNT] = [
@@ -82,6 +88,7 @@ impl DropReason {
         Self::StampFuture,
         Self::DetectionInvalid,
         Self::OutOfSite,
+        Self::Implausible,
     ];
 
     /// The snake-case name used in counters, status files and log lines.
@@ -94,6 +101,7 @@ impl DropReason {
             Self::StampFuture => "stamp_future",
             Self::DetectionInvalid => "detection_invalid",
             Self::OutOfSite => "out_of_site",
+            Self::Implausible => "implausible",
         }
     }
 
@@ -104,7 +112,10 @@ impl DropReason {
 
     /// Whether the whole frame is dropped (otherwise only the detection).
     pub fn is_frame_level(self) -> bool {
-        !matches!(self, Self::DetectionInvalid | Self::OutOfSite)
+        !matches!(
+            self,
+            Self::DetectionInvalid | Self::OutOfSite | Self::Implausible
+        )
     }
 }
 
@@ -116,6 +127,8 @@ pub struct BoundaryConfig {
     /// Radius around the origin (the radar) inside which detections are accepted, m (default
     /// 2,000 m).
     pub site_radius_m: f64,
+    /// Largest plausible reported speed, m/s (default 150 m/s, 540 km/h).
+    pub max_speed_mps: f64,
     /// Consecutive consistent stamp rejections after which a sensor's new time base is
     /// accepted (default 50; 0 never resyncs).
     pub resync_after: u32,
@@ -138,6 +151,7 @@ impl Default for BoundaryConfig {
         Self {
             max_future_ns: 2_000_000_000,
             site_radius_m: 2_000.0,
+            max_speed_mps: 150.0,
             resync_after: 50,
             log_interval_ns: 10_000_000_000,
             first_frame_vs_others: true,
@@ -170,6 +184,12 @@ impl BoundaryConfig {
                 self.site_radius_m
             ));
         }
+        if !self.max_speed_mps.is_finite() || self.max_speed_mps <= 0.0 {
+            problems.push(format!(
+                "max_speed_mps must be finite and > 0, got {}",
+                self.max_speed_mps
+            ));
+        }
         if let Some(p) = self.pace
             && (!p.is_finite() || p <= 0.0)
         {
@@ -200,6 +220,8 @@ pub enum Verdict {
         invalid: u32,
         /// Detections dropped as outside the site.
         out_of_site: u32,
+        /// Detections dropped as implausible (speed, variance).
+        implausible: u32,
         /// This frame starts a new time base of its sensor (a clock resync).
         resynced: bool,
     },
@@ -383,7 +405,7 @@ impl InputGuard {
                 }
             }
         }
-        let (mut keep, mut invalid, mut out_of_site) = (0u128, 0u32, 0u32);
+        let (mut keep, mut invalid, mut out_of_site, mut implausible) = (0u128, 0u32, 0u32, 0u32);
         let r2 = self.cfg.site_radius_m * self.cfg.site_radius_m;
         for (j, d) in frame.detections().iter().enumerate() {
             match d.validate() {
@@ -401,12 +423,27 @@ impl InputGuard {
                         d.x_m.hypot(d.y_m),
                     );
                 }
+                Ok(()) if d.speed_mps > self.cfg.max_speed_mps => {
+                    implausible += 1;
+                    self.note(
+                        input_index,
+                        DropReason::Implausible,
+                        "speed_mps",
+                        d.speed_mps,
+                    );
+                }
+                Ok(()) if d.cov_xx_m2 > r2 || d.cov_yy_m2 > r2 => {
+                    implausible += 1;
+                    let v = d.cov_xx_m2.max(d.cov_yy_m2);
+                    self.note(input_index, DropReason::Implausible, "cov_m2", v);
+                }
                 Ok(()) => keep |= 1 << j,
             }
         }
         let s = &mut self.stats[input_index];
         s.dropped[DropReason::DetectionInvalid.index()] += u64::from(invalid);
         s.dropped[DropReason::OutOfSite.index()] += u64::from(out_of_site);
+        s.dropped[DropReason::Implausible.index()] += u64::from(implausible);
         s.accepted += 1;
         if resynced {
             s.clock_resyncs += 1;
@@ -415,6 +452,7 @@ impl InputGuard {
             keep,
             invalid,
             out_of_site,
+            implausible,
             resynced,
         }
     }
@@ -550,10 +588,11 @@ mod tests {
         let cfg = BoundaryConfig {
             max_future_ns: 0,
             site_radius_m: f64::NAN,
+            max_speed_mps: 150.0,
             resync_after: 3,
             log_interval_ns: -1,
             first_frame_vs_others: true,
-            pace: None,
+            pace: Some(0.0),
         };
         let e = InputGuard::new(cfg, &[1]).expect_err("invalid");
         assert_eq!(e.problems.len(), 4, "{e}");
@@ -755,17 +794,19 @@ mod tests {
     #[test]
     fn bad_detections_are_dropped_one_by_one() {
         let mut g = guard(&[1]);
-        let mut f = frame(1, S, &[1.0, 2.0, 3.0, 4.0]);
+        let mut f = frame(1, S, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
         f.detections[1].x_m = f64::NAN;
         f.detections[2].x_m = 2_500.0;
         f.detections[3].confidence = 2.0;
+        f.detections[4] = Detection::at(5.0, 0.0).with_motion(1e300, 0.0);
         let v = g.check(0, &f, 0);
         assert_eq!(
             v,
             Verdict::Accept {
-                keep: 0b0001,
+                keep: 0b10_0001,
                 invalid: 2,
                 out_of_site: 1,
+                implausible: 1,
                 resynced: false
             }
         );
@@ -773,6 +814,7 @@ mod tests {
         let st = g.stats(0).expect("input");
         assert_eq!(st.count(DropReason::DetectionInvalid), 2);
         assert_eq!(st.count(DropReason::OutOfSite), 1);
+        assert_eq!(st.count(DropReason::Implausible), 1);
         assert_eq!(st.accepted, 1);
         assert_eq!(
             g.last_fault(0, DropReason::DetectionInvalid)

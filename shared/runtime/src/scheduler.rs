@@ -31,7 +31,23 @@
 //!   if it carries any, are accepted first like any frame (an end-of-stream frame with no
 //!   detections is a pure marker and produces no batch). Once every sensor has ended or is
 //!   absent (and at least one has ended), the remaining steps up to the newest pending stamp
-//!   fire and then [`Scheduler::is_done`] is true.
+//!   fire and then [`Scheduler::is_done`] is true. End-of-stream ends only a replay: in
+//!   [`Mode::RealTime`] a later frame of an ended sensor revives it (a restarted driver, whose
+//!   sequence starts at 0 again, which is not checked), counted in
+//!   [`SensorCounters::restarts`] (as is a frame of an absent sensor). The node still ends when
+//!   every sensor has ended at the same time.
+//! - Deadline firing can be held back: [`Scheduler::poll_due`] with `deadline_ok = false` fires
+//!   only on watermarks, for a caller that still has unread frames queued (after a stall);
+//!   `now` should be taken before the caller drained its inputs.
+//! - Bounded work: [`Scheduler::poll`] returns one step per call and the caller decides how many
+//!   to fire per round (the tracker node: at most 32, checking its stop flag between them).
+//!   [`Scheduler::skip_idle_steps`] jumps over a long run of due steps holding no frame in O(1)
+//!   (counted in [`SchedulerStats::skipped_steps`]); the caller uses it only when firing those
+//!   steps would not change its output (an empty tracker). [`Scheduler::rebase`] restarts the
+//!   grid for a time base that went back for good.
+//! - Input validation is not the scheduler's: the input boundary
+//!   ([`crate::boundary::InputGuard`]) checks schema, count, identity, stamps and detections
+//!   first; [`Scheduler::offer_with`] keeps only the detections it passed.
 //! - Back-pressure instead of loss: each sensor has [`SchedulerConfig::max_pending_per_sensor`]
 //!   slots. The caller reads a sensor's subscriber only while [`Scheduler::can_accept`] is true.
 //!   A sensor whose slots are all full cannot block a step (it cannot deliver more until a step
@@ -42,14 +58,17 @@
 //! # Allocation
 //! [`Scheduler::new`] allocates every slot (a [`FrameHeader`] copy and a `Vec` of capacity
 //! [`MAX_DETECTIONS`] each) and the selection buffer. [`Scheduler::offer`],
-//! [`Scheduler::poll`], [`Scheduler::with_batches`] and [`Scheduler::finish_step`] allocate
-//! nothing.
+//! [`Scheduler::offer_with`], [`Scheduler::poll`], [`Scheduler::poll_due`],
+//! [`Scheduler::skip_idle_steps`], [`Scheduler::with_batches`] and [`Scheduler::finish_step`]
+//! allocate nothing.
 //!
 //! # Use
 //! ```text
 //! loop {
-//!     for each sensor i with sched.can_accept(i): read a frame, sched.offer(&frame, now)
-//!     while let Some(step) = sched.poll(now) {
+//!     now = clock()
+//!     for each sensor i with sched.can_accept(i): read a frame, guard.check, sched.offer_with
+//!     if the tracker is empty: sched.skip_idle_steps(now, drained, 32)
+//!     up to 32 times, while !stop() and let Some(step) = sched.poll_due(now, drained) {
 //!         sched.with_batches(|batches, meta| tracker.step(step.t_k_ns, batches));
 //!         sched.finish_step();
 //!     }
@@ -1426,6 +1445,73 @@ mod tests {
     fn with_batches_without_a_step_is_empty() {
         let s = replay(&[1]);
         assert_eq!(s.with_batches(|b, m| (b.len(), m.len())), (0, 0));
+    }
+
+    #[test]
+    fn realtime_end_of_stream_is_revived_and_counted_as_a_restart() {
+        let mut s = realtime(&[1, 2], 0);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        s.offer(&eos(1, 1, 0), 0);
+        assert_eq!(s.sensor_view(0).map(|v| v.presence), Some(Presence::Ended));
+        assert_eq!(s.offer(&frame(1, 0, 200 * MS, &[2.0]), 0), Offer::Accepted);
+        let c = &s.stats().sensors[0];
+        assert_eq!((c.restarts, c.end_of_stream, c.accepted), (1, false, 3));
+        // Replay keeps its end-of-stream for good.
+        let mut r = replay(&[1]);
+        r.offer(&eos(1, 0, 0), 0);
+        assert_eq!(
+            r.offer(&frame(1, 1, MS, &[1.0]), 0),
+            Offer::AfterEndOfStream
+        );
+        assert_eq!(r.stats().sensors[0].restarts, 0);
+    }
+
+    #[test]
+    fn deadline_steps_wait_until_the_caller_drained_its_inputs() {
+        let mut s = realtime(&[1, 2], 0);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        assert_eq!(
+            s.poll_due(10_000 * MS, false),
+            None,
+            "deadline due, but held back"
+        );
+        let st = s.poll_due(10_000 * MS, true).expect("deadline");
+        assert_eq!(st.trigger, Trigger::Deadline);
+    }
+
+    #[test]
+    fn a_long_empty_gap_is_skipped_in_one_go_and_filtered_offers_keep_good_detections() {
+        let mut s = replay(&[1]);
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        s.offer_with(&frame(1, 1, 100_000 * MS, &[2.0, 3.0, 4.0]), 0, |j, _| {
+            j != 1
+        });
+        assert_eq!(take(&mut s, 0).map(|(st, _)| st.k), Some(0));
+        let n = s.skip_idle_steps(0, true, 32);
+        assert_eq!(n, 998, "steps 0.2 s .. 99.9 s skipped");
+        assert_eq!(s.stats().skipped_steps, 998);
+        let (st, out) = take(&mut s, 0).expect("the frame's step");
+        assert_eq!(
+            (st.t_k_ns, out.1),
+            (100_000 * MS, vec![(1, 100_000 * MS, vec![2.0, 4.0])])
+        );
+        // A short gap is fired step by step.
+        assert_eq!(s.skip_idle_steps(0, true, 32), 0);
+    }
+
+    #[test]
+    fn rebase_restarts_the_grid_for_an_earlier_time_base() {
+        let mut s = replay(&[1]);
+        s.offer(&frame(1, 0, 1_000 * MS, &[1.0]), 0);
+        s.offer(&frame(1, 1, 1_100 * MS, &[1.0]), 0);
+        take(&mut s, 0).expect("step");
+        assert_eq!(s.offer(&frame(1, 2, 100 * MS, &[2.0]), 0), Offer::Late);
+        s.rebase();
+        assert_eq!((s.stats().rebases, s.stats().rebase_dropped), (1, 1));
+        assert_eq!(s.offer(&frame(1, 2, 100 * MS, &[2.0]), 0), Offer::Accepted);
+        s.offer(&eos(1, 3, 0), 0);
+        let steps = drain(&mut s, 0);
+        assert_eq!(steps[0].1, (100 * MS, vec![(1, 100 * MS, vec![2.0])]));
     }
 
     #[test]
