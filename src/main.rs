@@ -14,6 +14,8 @@ mod experiment;
 mod replay;
 mod report;
 mod run;
+mod serve;
+mod soak;
 mod status;
 mod tune;
 
@@ -47,6 +49,12 @@ enum Command {
     /// Replay dataset runs through the tracker and driver processes over iceoryx2 (the default
     /// job).
     Run(run::RunArgs),
+    /// The live deployment, supervised: the tracker and one live driver per sensor, restarted
+    /// with back-off when they die, until SIGTERM/Ctrl-C.
+    Serve(serve::ServeArgs),
+    /// `serve`'s deployment with faults injected on a schedule; a row of RSS, latency,
+    /// restarts and counters per interval, and a JSON summary.
+    Soak(soak::SoakArgs),
     /// Replay a dataset through the tracker in-process with every method and score it.
     Replay(replay::ReplayArgs),
     /// The paper's overall and by-segment tables on a dataset (sticky evaluator).
@@ -239,6 +247,8 @@ fn main() -> Result<()> {
     match cli.command {
         None => run::run(&cli.config_dir, &run::RunArgs::default_job()),
         Some(Command::Run(args)) => run::run(&cli.config_dir, &args),
+        Some(Command::Serve(args)) => serve::serve(&cli.config_dir, &args),
+        Some(Command::Soak(args)) => soak::soak(&cli.config_dir, &args),
         Some(Command::Replay(args)) => replay::replay(&cli.config_dir, &args),
         Some(Command::Eval(args)) => eval::eval(&cli.config_dir, &args),
         Some(Command::Calibrate(args)) => calibrate::run(&args),

@@ -4,10 +4,26 @@
 //! root folder of its own, waits for them, forwards Ctrl-C/SIGTERM for a clean shutdown (track
 //! log and histograms are still flushed), reports a failing child with its exit status and the
 //! last lines of its log, and removes the run's iceoryx2 files afterwards.
+//!
+//! Everything is checked before anything is spawned: the method, the options, the dataset and
+//! its runs, the calibration file, the iceoryx2 configuration, and the driver of every sensor
+//! of the method (a sensor this tool cannot drive is refused with its name, and nothing runs).
+//!
+//! The children run under the [`roadfuse_launcher::Supervisor`]: each in a process group of its
+//! own and killed by the kernel if `run` dies (SIGKILL of `run` leaves no child behind), each
+//! exit followed by the removal of dead nodes' iceoryx2 resources.
+//!
+//! **Why a failed child ends the run (and is not restarted).** A replay is a batch job whose
+//! output must be complete: a restarted driver would replay its recording from the start into a
+//! tracker that has moved on, and a restarted tracker would write a track log missing the steps
+//! before its crash. Either would give a result that looks finished but is not. So in replay the
+//! restart policy is "never", and the first child that fails ends that run cleanly: every other
+//! child is terminated (SIGTERM, then SIGKILL after a grace period), the run's iceoryx2
+//! resources are removed, and the failure is reported with its exit status and log tail. A live
+//! deployment, which must keep running, is `roadfuse serve` (restart with back-off instead).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -16,6 +32,7 @@ use anyhow::{Context, Result, bail};
 use roadfuse_data::manifest::{Manifest, Split};
 use roadfuse_data::sim::ensure_default_scenario;
 use roadfuse_fusion::config::{Method, SensorKind};
+use roadfuse_launcher::{ChildSpec, EventKind, Exit, RestartPolicy, Supervisor, last_lines};
 use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config, remove_prefix_files};
 
 use crate::{Loaded, load};
@@ -49,9 +66,9 @@ pub struct RunArgs {
     /// Output folder: track logs, latency files, process logs.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
-    /// The iceoryx2 configuration file.
-    #[arg(long, default_value = "config/iceoryx2.toml")]
-    pub iceoryx2_config: PathBuf,
+    /// The iceoryx2 configuration file (default: `<config-dir>/iceoryx2.toml`).
+    #[arg(long)]
+    pub iceoryx2_config: Option<PathBuf>,
     /// Fault injection: extra delay of every LiDAR frame in real time, ms.
     #[arg(long, default_value_t = 0.0, hide = true)]
     pub lidar_delay_ms: f64,
@@ -69,71 +86,40 @@ impl RunArgs {
             realtime: None,
             calibration: None,
             out: PathBuf::from("out"),
-            iceoryx2_config: PathBuf::from("config/iceoryx2.toml"),
+            iceoryx2_config: None,
             lidar_delay_ms: 0.0,
         }
     }
 }
 
-/// One child process of a run (also of `roadfuse bench pipeline`).
-pub(crate) struct Proc {
-    pub(crate) name: String,
-    pub(crate) child: Child,
-    pub(crate) log: PathBuf,
-}
+/// How long children get between SIGTERM and SIGKILL when a run stops.
+pub(crate) const GRACE: Duration = Duration::from_secs(5);
 
-/// The last `n` lines of a child's log, starting at its `Error:` line when it has one.
-pub(crate) fn last_lines(path: &Path, n: usize) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().collect();
-    let from = lines
-        .iter()
-        .rposition(|l| l.starts_with("Error:"))
-        .unwrap_or(lines.len().saturating_sub(n));
-    lines[from..lines.len().min(from + n)].join("\n")
-}
-
-pub(crate) fn terminate(procs: &mut [Proc]) {
-    for p in procs.iter_mut() {
-        if let Ok(None) = p.child.try_wait() {
-            // SAFETY: plain kill(2) on our own child's pid.
-            unsafe {
-                libc::kill(p.child.id() as i32, libc::SIGTERM);
-            }
-        }
-    }
-    let deadline = Instant::now() + Duration::from_secs(5);
-    for p in procs.iter_mut() {
-        while matches!(p.child.try_wait(), Ok(None)) && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        if matches!(p.child.try_wait(), Ok(None)) {
-            let _ = p.child.kill();
-            let _ = p.child.wait();
-        }
-    }
-}
-
-pub(crate) fn spawn(exe: &Path, name: &str, args: &[String], logs: &Path) -> Result<Proc> {
-    let log = logs.join(format!("{name}.log"));
-    let out = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-    let err = out.try_clone().context("log file handle")?;
-    let child = Command::new(exe)
+/// A child of this binary: `roadfuse <args>`, logging to `<logs>/<name>.log`, with `RUST_LOG`
+/// passed on (default info).
+pub(crate) fn child(exe: &Path, name: &str, args: &[String], logs: &Path) -> ChildSpec {
+    ChildSpec::new(name, exe, logs.join(format!("{name}.log")))
         .args(args)
         .env(
             "RUST_LOG",
             std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()),
         )
-        .stdin(Stdio::null())
-        .stdout(out)
-        .stderr(err)
-        .spawn()
-        .with_context(|| format!("starting {name} ({})", exe.display()))?;
-    Ok(Proc {
-        name: name.to_owned(),
-        child,
-        log,
-    })
+}
+
+/// The exit hook of every child of a deployment: remove the iceoryx2 resources of dead nodes
+/// (the exited child's, if it could not remove them itself), before any restart.
+pub(crate) fn cleanup_hook(cfg: iceoryx2::config::Config) -> impl FnMut(&str, &Exit) + 'static {
+    move |name, exit| {
+        let n = cleanup_dead_nodes(&cfg);
+        if n > 0 {
+            tracing::info!(
+                child = name,
+                pid = exit.pid,
+                nodes = n,
+                "removed the iceoryx2 resources of dead nodes"
+            );
+        }
+    }
 }
 
 /// Removes every file this run's prefix left in /dev/shm and the run's iceoryx2 root folder.
@@ -190,6 +176,31 @@ fn first_stamp_ns(
     Ok(if first == i64::MAX { 0 } else { first })
 }
 
+/// A sensor's driver process: the subcommand and its sensor-specific arguments.
+fn driver_of(
+    s: &roadfuse_fusion::config::SensorConfig,
+    theta: Option<&Path>,
+    lidar_delay_ms: f64,
+) -> Result<(&'static str, Vec<String>), String> {
+    match s.kind {
+        SensorKind::Radar => Ok((
+            "radar-driver",
+            theta
+                .iter()
+                .flat_map(|p| ["--calibration".to_owned(), p.display().to_string()])
+                .collect(),
+        )),
+        SensorKind::Lidar => Ok((
+            "cv-bridge",
+            vec!["--extra-delay-ms".to_owned(), lidar_delay_ms.to_string()],
+        )),
+        SensorKind::Other => Err(format!(
+            "sensor {:?} (id {}) is of kind \"other\": roadfuse run has no driver for it (disable it in sensors.toml or use a method without it)",
+            s.name, s.id
+        )),
+    }
+}
+
 /// Runs `roadfuse run`.
 pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     let loaded: Loaded = load(config_dir)?;
@@ -201,10 +212,36 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         );
     };
     let cfg = loaded.resolve(method, &args.tune)?;
+    let mut problems = Vec::new();
     if let Some(s) = args.realtime
         && !(s.is_finite() && s > 0.0)
     {
-        bail!("--realtime {s}: the speed factor must be > 0");
+        problems.push(format!("--realtime {s}: the speed factor must be > 0"));
+    }
+    if !(args.lidar_delay_ms.is_finite() && args.lidar_delay_ms >= 0.0) {
+        problems.push(format!(
+            "--lidar-delay-ms {}: must be finite and ≥ 0",
+            args.lidar_delay_ms
+        ));
+    }
+    // Every sensor's driver, before anything is started.
+    for s in cfg.sensors.iter().filter(|s| s.enabled) {
+        if let Err(e) = driver_of(s, None, args.lidar_delay_ms) {
+            problems.push(e);
+        }
+    }
+    let ipc_path = args
+        .iceoryx2_config
+        .clone()
+        .unwrap_or_else(|| config_dir.join("iceoryx2.toml"));
+    if let Err(e) = ipc_config(&ipc_path, None, None) {
+        problems.push(format!("--iceoryx2-config: {e}"));
+    }
+    if !problems.is_empty() {
+        bail!(
+            "roadfuse run: nothing was started:\n  - {}",
+            problems.join("\n  - ")
+        );
     }
     let dataset = match &args.dataset {
         Some(d) => d.clone(),
@@ -242,6 +279,25 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             .collect(),
     };
     let theta = crate::experiment::find_calibration(&dataset, args.calibration.as_deref());
+    if let Some(t) = &theta {
+        crate::experiment::read_calibration(t).context("--calibration")?;
+    }
+    // The drivers again, now with the calibration file found for the dataset.
+    let drivers: Vec<(String, (&str, Vec<String>))> = cfg
+        .sensors
+        .iter()
+        .filter(|s| s.enabled)
+        .map(|s| driver_of(s, theta.as_deref(), args.lidar_delay_ms).map(|d| (s.name.clone(), d)))
+        .collect::<Result<_, String>>()
+        .map_err(anyhow::Error::msg)?;
+    // Real time: the run's first stamps, read before any process starts.
+    let firsts: Vec<i64> = match args.realtime {
+        Some(_) => runs
+            .iter()
+            .map(|r| first_stamp_ns(&dataset, r, &cfg, theta.as_deref()))
+            .collect::<Result<_>>()?,
+        None => vec![0; runs.len()],
+    };
     let exe = std::env::current_exe().context("locating the roadfuse binary")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -279,9 +335,11 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     for (i, run_name) in runs.iter().enumerate() {
         let prefix = format!("rf{}r{i}_", std::process::id());
         let root = std::env::temp_dir().join(format!("roadfuse-iox-{}-{i}", std::process::id()));
+        let ipc = ipc_config(&ipc_path, Some(&prefix), Some(&root))
+            .with_context(|| format!("iceoryx2 configuration for {run_name}"))?;
         let mut common = vec![
             "--iceoryx2-config".to_owned(),
-            args.iceoryx2_config.display().to_string(),
+            ipc_path.display().to_string(),
             "--iceoryx2-prefix".to_owned(),
             prefix.clone(),
             "--iceoryx2-root".to_owned(),
@@ -300,13 +358,12 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         // now (time for every process to start and connect).
         let anchor: Vec<String> = match args.realtime {
             Some(_) => {
-                let first = first_stamp_ns(&dataset, run_name, &cfg, theta.as_deref())?;
                 let mono = roadfuse_runtime::clock::monotonic_ns() + 1_000_000_000;
                 vec![
                     "--anchor-mono-ns".to_owned(),
                     mono.to_string(),
                     "--anchor-stamp-ns".to_owned(),
-                    first.to_string(),
+                    firsts[i].to_string(),
                 ]
             }
             None => Vec::new(),
@@ -316,7 +373,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             root.display()
         );
         let started = Instant::now();
-        let mut procs = Vec::new();
+        let mut specs = Vec::new();
         let mut targs = vec![
             "tracker".to_owned(),
             "--out".to_owned(),
@@ -329,83 +386,29 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             args.tune.clone(),
         ];
         targs.extend(common.iter().cloned());
-        procs.push(spawn(&exe, &format!("{run_name}-tracker"), &targs, &logs)?);
-        for s in cfg.sensors.iter().filter(|s| s.enabled) {
-            let (sub, extra): (&str, Vec<String>) = match s.kind {
-                SensorKind::Radar => (
-                    "radar-driver",
-                    theta
-                        .iter()
-                        .flat_map(|p| ["--calibration".to_owned(), p.display().to_string()])
-                        .collect(),
-                ),
-                SensorKind::Lidar => (
-                    "cv-bridge",
-                    vec![
-                        "--extra-delay-ms".to_owned(),
-                        args.lidar_delay_ms.to_string(),
-                    ],
-                ),
-                SensorKind::Other => bail!(
-                    "sensor {:?} of kind other has no driver in this tool",
-                    s.name
-                ),
-            };
+        specs.push(child(&exe, &format!("{run_name}-tracker"), &targs, &logs));
+        for (sensor, (sub, extra)) in &drivers {
             let mut dargs = vec![
-                sub.to_owned(),
+                (*sub).to_owned(),
                 "--dataset".to_owned(),
                 dataset.display().to_string(),
                 "--run".to_owned(),
                 run_name.clone(),
                 "--sensor".to_owned(),
-                s.name.clone(),
+                sensor.clone(),
             ];
-            dargs.extend(extra);
+            dargs.extend(extra.iter().cloned());
             dargs.extend(anchor.iter().cloned());
             dargs.extend(common.iter().cloned());
-            procs.push(spawn(
+            specs.push(child(
                 &exe,
-                &format!("{run_name}-{sub}-{}", s.name),
+                &format!("{run_name}-{sub}-{sensor}"),
                 &dargs,
                 &logs,
-            )?);
+            ));
         }
-        // Wait for all; a failing child stops the run.
-        let mut failure: Option<String> = None;
-        let mut interrupted = false;
-        loop {
-            if stop.load(Ordering::SeqCst) && !interrupted {
-                interrupted = true;
-                eprintln!(
-                    "roadfuse run: stopping (signal received); the tracker flushes its outputs"
-                );
-                terminate(&mut procs);
-            }
-            let mut running = 0;
-            for p in procs.iter_mut() {
-                match p.child.try_wait() {
-                    Ok(None) => running += 1,
-                    Ok(Some(st)) if !st.success() && failure.is_none() && !interrupted => {
-                        failure = Some(format!(
-                            "{} failed with {st}; last lines of {}:\n{}",
-                            p.name,
-                            p.log.display(),
-                            last_lines(&p.log, 15)
-                        ));
-                    }
-                    _ => {}
-                }
-            }
-            if failure.is_some() {
-                terminate(&mut procs);
-                break;
-            }
-            if running == 0 {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let left = cleanup(&prefix, &root, &args.iceoryx2_config);
+        let (failure, interrupted) = supervise_batch(specs, &ipc, &stop);
+        let left = cleanup(&prefix, &root, &ipc_path);
         if let Some(f) = failure {
             bail!("run {run_name}: {f}");
         }
@@ -454,4 +457,69 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Starts `specs` under a supervisor (never restarted, dead nodes' resources removed after
+/// each exit) and waits for all of them. The first failure, or `stop`, terminates the others.
+/// Returns the failure (name, status, log tail) and whether `stop` ended the run.
+fn supervise_batch(
+    specs: Vec<ChildSpec>,
+    ipc: &iceoryx2::config::Config,
+    stop: &AtomicBool,
+) -> (Option<String>, bool) {
+    let mut sup = Supervisor::new();
+    sup.set_drop_grace(GRACE);
+    let mut failure: Option<String> = None;
+    for spec in specs {
+        let spec = spec
+            .policy(RestartPolicy::never())
+            .on_exit(cleanup_hook(ipc.clone()));
+        if let Err(e) = sup.spawn(spec) {
+            failure = Some(format!("{e}"));
+            break;
+        }
+    }
+    let mut interrupted = false;
+    while failure.is_none() {
+        if stop.load(Ordering::SeqCst) {
+            interrupted = true;
+            eprintln!("roadfuse run: stopping (signal received); the tracker flushes its outputs");
+            break;
+        }
+        let events = sup.poll();
+        note_failure(events, &mut failure, interrupted, &sup);
+        if sup.settled() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let events = sup.terminate_all(GRACE);
+    note_failure(events, &mut failure, interrupted, &sup);
+    (failure, interrupted)
+}
+
+/// Keeps the first failed exit among `events` (unless a stop was requested) in `failure`.
+fn note_failure(
+    events: Vec<roadfuse_launcher::Event>,
+    failure: &mut Option<String>,
+    interrupted: bool,
+    sup: &Supervisor,
+) {
+    for ev in events {
+        tracing::debug!("{ev}");
+        if let EventKind::Exited(x) = &ev.kind
+            && !x.status.success()
+            && failure.is_none()
+            && !interrupted
+        {
+            let log = sup.log_path(ev.child).unwrap_or(Path::new("?"));
+            *failure = Some(format!(
+                "{} failed with {}; last lines of {}:\n{}",
+                ev.name,
+                x.status,
+                log.display(),
+                last_lines(log, 15)
+            ));
+        }
+    }
 }

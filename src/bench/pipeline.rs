@@ -29,7 +29,9 @@ use roadfuse_runtime::rt::RuntimeFile;
 use roadfuse_runtime::transport::WaitMode;
 use serde::Serialize;
 
-use crate::run::{Proc, cleanup, last_lines, read_counters, spawn, terminate};
+use roadfuse_launcher::{ChildSpec, EventKind, RestartPolicy, Supervisor, last_lines};
+
+use crate::run::{GRACE, child, cleanup, cleanup_hook, read_counters};
 
 /// Options of `roadfuse bench pipeline`.
 #[derive(clap::Args, Debug, Clone)]
@@ -239,21 +241,6 @@ fn check(args: &Args) -> Result<Vec<Option<WaitMode>>> {
     }
 }
 
-/// Reaps `child` if it has exited: `(success, user_s, sys_s)`.
-fn reap(child: &std::process::Child) -> Option<(bool, f64, f64)> {
-    let mut status = 0;
-    // SAFETY: `rusage` is plain data; wait4 on our own child's pid.
-    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
-    // SAFETY: as above.
-    let r = unsafe { libc::wait4(child.id() as i32, &mut status, libc::WNOHANG, &mut ru) };
-    if r != child.id() as i32 {
-        return None;
-    }
-    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    let ok = libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0;
-    Some((ok, secs(ru.ru_utime), secs(ru.ru_stime)))
-}
-
 /// Runs `roadfuse bench pipeline`.
 pub fn run(config_dir: &Path, args: &Args) -> Result<()> {
     let waits = check(args)?;
@@ -346,7 +333,10 @@ fn run_once(
     // Frames are stamped from one period on; the first measured one is the first at or after
     // the warm-up.
     let record_from_ns = ((args.warmup * 1e9) as i64).to_string();
-    let mut procs: Vec<Proc> = Vec::new();
+    let ipc =
+        roadfuse_runtime::transport::ipc_config(&args.iceoryx2_config, Some(&prefix), Some(&root))?;
+    let mut sup = Supervisor::new();
+    sup.set_drop_grace(GRACE);
     let mut names_rt: Vec<(String, String)> = Vec::new();
     let resolved = |role: &str| {
         let mut r = rt_file.resolve(role);
@@ -357,6 +347,12 @@ fn run_once(
     };
     let started = Instant::now();
     let result = (|| -> Result<Vec<(String, f64, f64)>> {
+        let mut spawn = |spec: ChildSpec| {
+            sup.spawn(
+                spec.policy(RestartPolicy::never())
+                    .on_exit(cleanup_hook(ipc.clone())),
+            )
+        };
         let mut t_args = vec![
             "tracker".to_owned(),
             "--method".into(),
@@ -383,7 +379,7 @@ fn run_once(
             ]);
         }
         t_args.extend(common.iter().cloned());
-        procs.push(spawn(exe, "tracker", &t_args, &logs)?);
+        spawn(child(exe, "tracker", &t_args, &logs))?;
         names_rt.push(("tracker".into(), resolved("tracker")));
         let mut p_args = vec![
             "probe".to_owned(),
@@ -395,7 +391,7 @@ fn run_once(
             record_from_ns.clone(),
         ];
         p_args.extend(common.iter().cloned());
-        procs.push(spawn(exe, "probe", &p_args, &logs)?);
+        spawn(child(exe, "probe", &p_args, &logs))?;
         names_rt.push(("probe".into(), resolved("probe")));
         // The probe subscribes before the first track frame; the drivers wait for the tracker.
         std::thread::sleep(Duration::from_millis(300));
@@ -429,7 +425,7 @@ fn run_once(
             }
             d_args.extend(common.iter().cloned());
             let pname = format!("synth-driver-{name}");
-            procs.push(spawn(exe, &pname, &d_args, &logs)?);
+            spawn(child(exe, &pname, &d_args, &logs))?;
             names_rt.push((pname, resolved("synth-driver")));
         }
         // Wait for every process, reaping each with its resource usage.
@@ -438,7 +434,8 @@ fn run_once(
         } else {
             (args.warmup + args.duration).max(60.0) * 10.0
         });
-        let mut cpu: Vec<Option<(f64, f64)>> = vec![None; procs.len()];
+        let names: Vec<String> = names_rt.iter().map(|(n, _)| n.clone()).collect();
+        let mut cpu: Vec<Option<(f64, f64)>> = vec![None; names.len()];
         while cpu.iter().any(Option::is_none) {
             if started.elapsed() > budget {
                 bail!(
@@ -447,37 +444,37 @@ fn run_once(
                     logs.display()
                 );
             }
-            for (i, p) in procs.iter().enumerate() {
-                if cpu[i].is_some() {
-                    continue;
-                }
-                if let Some((ok, user, sys)) = reap(&p.child) {
-                    if !ok {
+            for ev in sup.poll() {
+                if let EventKind::Exited(x) = ev.kind {
+                    if !x.status.success() {
+                        let log = logs.join(format!("{}.log", ev.name));
                         bail!(
-                            "{} failed; its log ({}):\n{}",
-                            p.name,
-                            p.log.display(),
-                            last_lines(&p.log, 20)
+                            "{} failed with {}; its log ({}):\n{}",
+                            ev.name,
+                            x.status,
+                            log.display(),
+                            last_lines(&log, 20)
                         );
                     }
-                    cpu[i] = Some((user, sys));
+                    if let Some(c) = cpu.get_mut(ev.child.0) {
+                        *c = Some((x.user_s, x.sys_s));
+                    }
                 }
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        Ok(procs
-            .iter()
+        Ok(names
+            .into_iter()
             .zip(cpu)
-            .map(|(p, c)| {
+            .map(|(name, c)| {
                 let (u, s) = c.unwrap_or_default();
-                (p.name.clone(), u, s)
+                (name, u, s)
             })
             .collect())
     })();
     let wall_s = started.elapsed().as_secs_f64();
-    if result.is_err() {
-        terminate(&mut procs);
-    }
+    // Nothing runs after a success; after a failure the rest are stopped.
+    sup.terminate_all(GRACE);
     let left = cleanup(&prefix, &root, &args.iceoryx2_config);
     if !left.is_empty() {
         tracing::warn!(?left, "iceoryx2 files were left behind and removed");

@@ -1,0 +1,429 @@
+//! Supervision of the real processes (issue 11, defect 7 and "Must show"): `roadfuse serve`
+//! restarts what dies while the others keep running, track output resumes, nothing is left in
+//! /dev/shm or the root folder afterwards; neither `serve` nor `run` killed with SIGKILL leaves
+//! a child; and `run` checks every sensor before it starts anything.
+//!
+//! Every test has its own output folder, iceoryx2 root and prefix, and a guard that kills what
+//! it started even when an assertion fails. Nothing waits by sleeping: each wait polls its
+//! condition against a generous watchdog that only fails the test if the condition never comes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use roadfuse_launcher::pid_alive;
+use roadfuse_pipeline::health::{Status, read_status, status_path};
+
+const WATCHDOG: Duration = Duration::from_secs(60);
+
+fn temp(tag: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("supervise-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn prefix(tag: &str) -> String {
+    format!("rfsv{tag}{}_", std::process::id())
+}
+
+fn shm_files(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Waits until `f` returns `Some`, polling every 5 ms; fails with `what` after the watchdog.
+fn wait_for<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(start.elapsed() < WATCHDOG, "watchdog: {what}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A child of the test that is killed, with everything it started, on drop.
+struct Guard {
+    child: Option<Child>,
+    out: PathBuf,
+    prefix: String,
+    root: PathBuf,
+}
+
+impl Guard {
+    /// Pids of the deployment's children (from `children.json`), by name.
+    fn children(&self) -> Vec<(String, Option<u32>)> {
+        let Ok(text) = std::fs::read_to_string(self.out.join("children.json")) else {
+            return Vec::new();
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+            return Vec::new();
+        };
+        v["children"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .map(|c| {
+                        (
+                            c["name"].as_str().unwrap_or("?").to_owned(),
+                            c["pid"].as_u64().map(|p| p as u32),
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    fn pid_of(&self, name: &str) -> Option<u32> {
+        self.children()
+            .into_iter()
+            .find(|(n, _)| n == name)
+            .and_then(|(_, p)| p)
+    }
+
+    fn status(&self) -> Option<Status> {
+        read_status(&status_path(&self.out, "live")).ok()
+    }
+
+    fn pid(&self) -> i32 {
+        self.child.as_ref().map_or(0, |c| c.id() as i32)
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let pids: Vec<u32> = self.children().into_iter().filter_map(|(_, p)| p).collect();
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        for p in pids {
+            if pid_alive(p) {
+                // SAFETY: kill(2) of a process this test's deployment started.
+                unsafe {
+                    libc::kill(p as i32, libc::SIGKILL);
+                }
+            }
+        }
+        let _ = roadfuse_runtime::transport::remove_prefix_files(&self.prefix);
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+}
+
+fn serve(tag: &str, extra: &[&str]) -> Guard {
+    let out = temp(tag);
+    let root = temp(&format!("{tag}-root"));
+    let prefix = prefix(tag);
+    let child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "serve",
+            "--sensors",
+            "2",
+            "--targets",
+            "8",
+            "--rate",
+            "10",
+            "--health-interval-s",
+            "0.2",
+            "--status-every",
+            "1",
+            "--restart-initial-ms",
+            "20",
+            "--iceoryx2-prefix",
+            &prefix,
+        ])
+        .arg("--iceoryx2-root")
+        .arg(&root)
+        .arg("--out")
+        .arg(&out)
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("roadfuse serve starts");
+    Guard {
+        child: Some(child),
+        out,
+        prefix,
+        root,
+    }
+}
+
+/// The newest `live: first frame stamp_ns N` line of a driver's log (the current instance's).
+fn first_stamp(log: &Path) -> Option<i64> {
+    let text = std::fs::read_to_string(log).ok()?;
+    text.lines()
+        .rev()
+        .find_map(|l| l.strip_prefix("live: first frame stamp_ns "))
+        .and_then(|n| n.trim().parse().ok())
+}
+
+fn sensor<'a>(st: &'a Status, name: &str) -> &'a roadfuse_pipeline::health::SensorStatus {
+    st.sensors
+        .iter()
+        .find(|s| s.name == name)
+        .unwrap_or_else(|| panic!("no sensor {name} in the status"))
+}
+
+#[test]
+fn kill_9_of_each_process_restarts_only_it_and_track_output_resumes() {
+    let g = serve("kill9", &[]);
+    let names = ["tracker", "synth-driver-radar0", "synth-driver-lidar1"];
+    // Everything up, and every sensor fused.
+    wait_for("the deployment runs and fuses both sensors", || {
+        let st = g.status()?;
+        (names.iter().all(|n| g.pid_of(n).is_some())
+            && st.steps > 0
+            && st.sensors.iter().all(|s| s.accepted > 0))
+        .then_some(())
+    });
+    let mut restart_ms = Vec::new();
+    for victim in names {
+        let before: Vec<(&str, u32)> = names
+            .iter()
+            .map(|n| (*n, g.pid_of(n).expect("running")))
+            .collect();
+        let old = g.pid_of(victim).expect("running");
+        let st0 = g.status().expect("status");
+        // SAFETY: kill(2) of a child of the deployment under test.
+        assert_eq!(unsafe { libc::kill(old as i32, libc::SIGKILL) }, 0);
+        let killed = Instant::now();
+        let new = wait_for(&format!("{victim} restarted"), || {
+            g.pid_of(victim).filter(|p| *p != old && pid_alive(*p))
+        });
+        restart_ms.push((victim, killed.elapsed().as_secs_f64() * 1e3));
+        assert!(!pid_alive(old), "the killed {victim} is gone");
+        for (n, p) in &before {
+            if *n != victim {
+                assert_eq!(g.pid_of(n), Some(*p), "{n} kept running with the same pid");
+                assert!(pid_alive(*p), "{n} alive");
+            }
+        }
+        if victim == "tracker" {
+            // The new tracker picks up the running drivers: its own status, steps, both
+            // sensors accepted.
+            wait_for("the restarted tracker fuses both running drivers", || {
+                let st = g.status()?;
+                (st.pid == new && st.steps > 0 && st.sensors.iter().all(|s| s.accepted > 0))
+                    .then_some(())
+            });
+        } else {
+            let sensor_name = victim.trim_start_matches("synth-driver-");
+            let log = g.out.join("logs").join(format!("{victim}.log"));
+            // The restarted driver's first stamp (printed after the restart marker).
+            let first = wait_for("the restarted driver's first stamp", || {
+                let text = std::fs::read_to_string(&log).ok()?;
+                let after = text.rsplit("roadfuse-launcher: restart").next()?;
+                after
+                    .contains("live: first frame stamp_ns")
+                    .then(|| first_stamp(&log))?
+            });
+            let before_sensor = sensor(&st0, sensor_name).clone();
+            assert!(
+                before_sensor.newest_stamp_ns.is_some_and(|s| s < first),
+                "the restarted driver continues after its last stamp, never before"
+            );
+            // Its first frame was fused by the step that covers it: accepted (not late, not
+            // invalid), and the tracker's newest stamp of that sensor reached it.
+            let st = wait_for("the restarted driver's frames are fused", || {
+                let st = g.status()?;
+                (st.pid == st0.pid
+                    && sensor(&st, sensor_name)
+                        .newest_stamp_ns
+                        .is_some_and(|s| s >= first))
+                .then_some(st)
+            });
+            let s = sensor(&st, sensor_name);
+            assert!(s.accepted > before_sensor.accepted, "accepted again");
+            assert_eq!(
+                s.late, before_sensor.late,
+                "no frame of the restarted driver came too late for its step"
+            );
+            assert_eq!(
+                s.invalid_total(),
+                before_sensor.invalid_total(),
+                "nothing of the restarted driver was refused"
+            );
+            assert!(st.steps > st0.steps, "track output resumed");
+        }
+    }
+    eprintln!("measured restart times (kill -9 to the new pid seen), ms: {restart_ms:?}");
+    // Stop: SIGTERM to serve, which terminates its children and removes the iceoryx2 files.
+    let pids: Vec<u32> = g.children().into_iter().filter_map(|(_, p)| p).collect();
+    // SAFETY: kill(2) of our own child.
+    unsafe {
+        libc::kill(g.pid(), libc::SIGTERM);
+    }
+    let mut g = g;
+    let status = g.child.take().expect("serve").wait().expect("serve exits");
+    assert!(status.success(), "serve stops cleanly: {status}");
+    for p in pids {
+        assert!(!pid_alive(p), "child {p} stopped with serve");
+    }
+    assert_eq!(
+        shm_files(&g.prefix),
+        Vec::<String>::new(),
+        "nothing left in /dev/shm"
+    );
+    assert!(
+        std::fs::read_dir(&g.root).map_or(true, |mut d| d.next().is_none()),
+        "nothing left in the root folder {}",
+        g.root.display()
+    );
+}
+
+#[test]
+fn killing_serve_with_sigkill_leaves_no_child() {
+    let mut g = serve("sigkill", &[]);
+    let pids: Vec<u32> = wait_for("all children running", || {
+        let c = g.children();
+        (c.len() == 3 && c.iter().all(|(_, p)| p.is_some()))
+            .then(|| c.into_iter().filter_map(|(_, p)| p).collect())
+    });
+    let mut serve = g.child.take().expect("serve");
+    serve.kill().expect("SIGKILL serve");
+    serve.wait().expect("reaped");
+    for p in pids {
+        wait_for(&format!("child {p} dies with serve"), || {
+            (!pid_alive(p)).then_some(())
+        });
+    }
+}
+
+/// A one-run simulated dataset.
+fn dataset(tag: &str) -> PathBuf {
+    let d = temp(&format!("ds-{tag}"));
+    let opts = roadfuse_data::sim::SimOptions {
+        runs: 1,
+        calibration_runs: 0,
+        seed: 21,
+    };
+    roadfuse_data::sim::generate(
+        &roadfuse_data::sim::SimConfig::default(),
+        &d,
+        &opts,
+        1,
+        &mut |_, _| {},
+    )
+    .expect("dataset");
+    d
+}
+
+/// Children of `pid` (from /proc).
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+            continue;
+        };
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, r)| r.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u32>().ok());
+        if ppid == Some(pid) && pid_alive(p) {
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[test]
+fn killing_run_with_sigkill_leaves_no_child() {
+    let ds = dataset("run-kill");
+    let out = temp("run-kill-out");
+    let run = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--run", "run01", "--realtime", "--dataset"])
+        .arg(&ds)
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("run starts");
+    let run_pid = run.id();
+    // `run`'s own prefix and root for its first run (see src/run.rs).
+    let mut g = Guard {
+        child: Some(run),
+        out: out.clone(),
+        prefix: format!("rf{run_pid}r0_"),
+        root: std::env::temp_dir().join(format!("roadfuse-iox-{run_pid}-0")),
+    };
+    let kids = wait_for("run's tracker and two drivers", || {
+        let k = children_of(run_pid);
+        (k.len() == 3).then_some(k)
+    });
+    let mut run = g.child.take().expect("run");
+    run.kill().expect("SIGKILL run");
+    run.wait().expect("reaped");
+    for p in &kids {
+        wait_for(&format!("child {p} dies with run"), || {
+            (!pid_alive(*p)).then_some(())
+        });
+    }
+    let _ = std::fs::remove_dir_all(&ds);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn run_refuses_a_sensor_it_cannot_drive_before_starting_anything() {
+    let ds = dataset("other");
+    let out = temp("other-out");
+    let cfg = temp("other-cfg");
+    std::fs::create_dir_all(&cfg).expect("config dir");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    for f in [
+        "tracker.toml",
+        "methods.toml",
+        "runtime.toml",
+        "iceoryx2.toml",
+    ] {
+        std::fs::copy(src.join(f), cfg.join(f)).expect("copy config");
+    }
+    let mut sensors = std::fs::read_to_string(src.join("sensors.toml")).expect("sensors");
+    sensors.push_str(
+        "\n[[sensor]]\nname = \"thermal\"\nid = 7\nkind = \"other\"\norder = 2\nsigma_m = 2.0\n",
+    );
+    std::fs::write(cfg.join("sensors.toml"), sensors).expect("write sensors");
+    let o = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .arg("--config-dir")
+        .arg(&cfg)
+        .args(["run", "--run", "run01", "--method", "aekf", "--dataset"])
+        .arg(&ds)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        stderr.contains("\"thermal\"") && stderr.contains("nothing was started"),
+        "{stderr}"
+    );
+    // No process was started: no log of any child exists.
+    let logs: Vec<String> = std::fs::read_dir(out.join("logs"))
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(logs.is_empty(), "children were started: {logs:?}");
+    let _ = std::fs::remove_dir_all(&ds);
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&cfg);
+}
