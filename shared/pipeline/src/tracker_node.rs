@@ -218,14 +218,17 @@ impl Node<'_> {
                         .record(recv - frame.header.publish_mono_ns);
                 }
                 let keep = |j: usize, _: &roadfuse_wire::Detection| verdict.keep(j);
-                let mut offer = self.scheduler.offer_with(frame, recv, keep);
                 if resynced {
                     tracing::warn!(
                         sensor = %self.names[i],
                         stamp_ns = frame.header.stamp_ns,
                         "clock resync: the sensor's time base jumped for good; accepting the new one"
                     );
-                    if offer == Offer::Late {
+                    if self
+                        .scheduler
+                        .closed_ns()
+                        .is_some_and(|t| frame.header.stamp_ns <= t)
+                    {
                         // The new time base is behind the steps already fired: restart the grid
                         // and the tracker, whose tracks live on the old time base.
                         tracing::warn!(
@@ -238,9 +241,9 @@ impl Node<'_> {
                             Err(e) => tracing::error!("tracker restart refused: {e}"),
                         }
                         self.tracker_resets += 1;
-                        offer = self.scheduler.offer_with(frame, recv, keep);
                     }
                 }
+                let offer = self.scheduler.offer_with(frame, recv, keep);
                 if offer == Offer::UnknownSensor {
                     // Cannot happen after the boundary's identity check; counted all the same.
                     self.warn_drop(i, DropReason::SensorId, recv);
@@ -349,7 +352,7 @@ pub fn run_tracker(
     let mut seen = vec![0u64; 64];
     let mut confirmed_ids = 0u64;
     // One step's lines, written to the log in one call so the log only ever holds whole lines.
-    let mut lines = String::with_capacity(64 * 1024);
+    let mut lines = String::with_capacity(256 * 1024);
     writeln!(log, "{TRACK_LOG_HEADER}").map_err(PipelineError::io("track log"))?;
     let mut interrupted = false;
     let mut last_publish_ns = 0i64;

@@ -462,3 +462,155 @@ fn a_stalled_node_reads_its_queued_frames_before_closing_windows_by_deadline() {
     assert_eq!(r.accepted, 42);
     assert_eq!(report.scheduler.steps, 41, "steps 0 .. 4.0 s");
 }
+
+/// A track log that remembers, at every flush, whether what was written so far ends a line.
+struct FlushProbe {
+    bytes: Vec<u8>,
+    flushes_at_line_end: usize,
+    flushes_mid_line: usize,
+}
+
+impl std::io::Write for FlushProbe {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.bytes.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.bytes.is_empty() || self.bytes.ends_with(b"\n") {
+            self.flushes_at_line_end += 1;
+        } else {
+            self.flushes_mid_line += 1;
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn health_snapshots_ticks_and_whole_line_flushes() {
+    let clock = Arc::new(SimClock::new(0));
+    // One radar frame per 100 ms of wall time; the clock is moved by the source itself, one
+    // frame's worth per frame read, so the run covers 6 s of wall time.
+    struct Paced {
+        inner: Scripted,
+    }
+    impl DetectionSource for Paced {
+        fn try_recv(
+            &mut self,
+            read: &mut dyn FnMut(&DetectionFrame),
+        ) -> Result<bool, TransportError> {
+            let got = self.inner.try_recv(read)?;
+            if got {
+                self.inner.clock.advance(100 * MS);
+            }
+            Ok(got)
+        }
+        fn is_disconnected(&self) -> bool {
+            false
+        }
+    }
+    let mut frames: Vec<(i64, Box<DetectionFrame>)> = (0..60)
+        .map(|k| (0, frame(RADAR, k, (k as i64 + 1) * 100 * MS, k as f64)))
+        .collect();
+    frames.push((0, eos(RADAR, 60, 0)));
+    let source = Paced {
+        inner: Scripted {
+            frames: frames.into(),
+            clock: Arc::clone(&clock),
+            delivered: Arc::new(AtomicUsize::new(0)),
+        },
+    };
+    let cfg = bundled::tracker_config(Method::Radar, "full").expect("config");
+    let (mut tracks, _rx) = track_channel_pair("tracks", 16);
+    let mut log = FlushProbe {
+        bytes: Vec::new(),
+        flushes_at_line_end: 0,
+        flushes_mid_line: 0,
+    };
+    let snapshots = std::sync::Mutex::new(Vec::new());
+    let ticks = AtomicUsize::new(0);
+    let on_health = |s: &roadfuse_pipeline::health::Status| {
+        snapshots.lock().expect("lock").push(s.clone());
+    };
+    let tick = |_now: i64| {
+        ticks.fetch_add(1, Ordering::SeqCst);
+    };
+    let report = run_tracker(
+        cfg,
+        SchedulerConfig::default(),
+        vec![input(RADAR, Box::new(source))],
+        &mut tracks,
+        &mut log,
+        clock.as_ref(),
+        &|| false,
+        &NodeOptions {
+            health_interval_ns: S,
+            flush_interval_ns: 500 * MS,
+            on_health: Some(&on_health),
+            tick: Some(&tick),
+            run: "t",
+            ..NodeOptions::default()
+        },
+    )
+    .expect("run");
+    let snaps = snapshots.into_inner().expect("lock");
+    // 6 s of wall time (1.6 s per loop iteration: 16 frames read) at 1 s per snapshot, plus
+    // the final one.
+    assert!(snaps.len() >= 3, "{} snapshots", snaps.len());
+    let last = snaps.last().expect("final snapshot");
+    assert_eq!(last.run, "t");
+    assert_eq!(last.steps, report.scheduler.steps);
+    assert_eq!(last.sensors.len(), 1);
+    assert_eq!(last.sensors[0].name, "radar");
+    assert_eq!(last.sensors[0].accepted, 61);
+    assert_eq!(
+        last.sensors[0].state,
+        roadfuse_pipeline::health::SensorState::Ended
+    );
+    let mid = &snaps[0];
+    assert!(
+        mid.steps_interval > 0 && mid.sensors[0].rate_hz > 0.0,
+        "{mid:?}"
+    );
+    assert!(ticks.load(Ordering::SeqCst) > 0);
+    assert!(
+        log.flushes_at_line_end >= 3,
+        "flushed while running, not only at the end: {}",
+        log.flushes_at_line_end
+    );
+    assert_eq!(log.flushes_mid_line, 0, "never a flush mid-line");
+}
+
+#[test]
+fn a_time_base_that_went_back_for_good_restarts_the_grid_and_the_tracker() {
+    let clock = Arc::new(SimClock::new(0));
+    // 10 s of frames, then the driver's clock starts over at 0.1 s for good.
+    let mut frames: Vec<(i64, Box<DetectionFrame>)> = (0..100)
+        .map(|k| (0, frame(RADAR, k, (k as i64 + 1) * 100 * MS, 10.0)))
+        .collect();
+    frames.extend((0..100).map(|k| (0, frame(RADAR, k, (k as i64 + 1) * 100 * MS, 10.0))));
+    frames.push((0, eos(RADAR, 100, 0)));
+    let c = Arc::clone(&clock);
+    let (report, log) = run_node(
+        SchedulerConfig::default(),
+        BoundaryConfig::default(),
+        clock,
+        Arc::new(AtomicBool::new(false)),
+        move || vec![input(RADAR, scripted(&c, frames))],
+    );
+    let b = &report.boundary[0];
+    assert_eq!(b.count(DropReason::StampBackwards), 50, "{b:?}");
+    assert_eq!(b.clock_resyncs, 1);
+    assert_eq!(report.tracker_resets, 1);
+    assert_eq!(report.scheduler.rebases, 1);
+    assert_eq!(report.step_errors, 0);
+    // 100 + the 50 frames from the resync on (5.1 s .. 10.0 s) + eos.
+    assert_eq!(report.scheduler.sensors[0].accepted, 151);
+    assert_eq!(report.scheduler.sensors[0].late, 0);
+    let text = String::from_utf8(log).expect("utf-8");
+    assert!(
+        text.lines()
+            .any(|l| l.split(',').nth(1) == Some("5100000000")),
+        "tracks again on the new time base"
+    );
+}
