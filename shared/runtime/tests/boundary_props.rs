@@ -210,3 +210,93 @@ proptest! {
         let _ = (STEP_NS, MAX_DETECTIONS, DropReason::ALL);
     }
 }
+
+/// Runs a stream through scheduler and tracker, skipping empty gaps on an empty tracker when
+/// `skip` is set; returns (stamp, id, x, y) of every confirmed track of every step.
+fn fused(frames: &[(usize, i64, Vec<f64>)], skip: bool) -> (Vec<(i64, u64, u64, u64)>, u64) {
+    let cfg = bundled::tracker_config(Method::Aekf, "full").expect("config");
+    let mut tracker = Tracker::new(cfg).expect("tracker");
+    let mut sched = Scheduler::new(SchedulerConfig::default(), &IDS).expect("scheduler");
+    let mut out = Vec::new();
+    let mut seq = [0u64; 2];
+    let drain = |sched: &mut Scheduler, tracker: &mut Tracker, out: &mut Vec<_>| loop {
+        if skip && tracker.all_tracks().is_empty() {
+            sched.skip_idle_steps(0, true, 32);
+        }
+        let Some(step) = sched.poll(0) else { break };
+        sched.with_batches(|b, _| {
+            let tracks = tracker.step(step.t_k_ns, b).expect("step");
+            for t in tracks {
+                out.push((
+                    step.t_k_ns,
+                    t.id,
+                    t.estimate.x[0].to_bits(),
+                    t.estimate.x[1].to_bits(),
+                ));
+            }
+        });
+        sched.finish_step();
+    };
+    for (input, stamp, xs) in frames {
+        let mut f = DetectionFrame::boxed(IDS[*input], seq[*input], *stamp);
+        seq[*input] += 1;
+        for &x in xs {
+            f.push(Detection::at(x, 3.0)).expect("valid");
+        }
+        sched.offer(&f, 0);
+        drain(&mut sched, &mut tracker, &mut out);
+    }
+    for (i, id) in IDS.iter().enumerate() {
+        let mut e = DetectionFrame::boxed(*id, seq[i], 0);
+        e.header.flags |= FLAG_END_OF_STREAM;
+        sched.offer(&e, 0);
+    }
+    drain(&mut sched, &mut tracker, &mut out);
+    (out, sched.stats().skipped_steps)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    /// Skipping empty gaps on an empty tracker changes no track of any step: the output equals
+    /// firing every step.
+    #[test]
+    fn skipping_empty_gaps_on_an_empty_tracker_changes_no_track(
+        raw in prop::collection::vec(
+            (0..2usize, prop_oneof![8 => 1..150_000_000i64, 1 => 3_000_000_000..30_000_000_000i64],
+             prop::collection::vec(-50.0..50.0f64, 0..3)),
+            1..80,
+        ),
+    ) {
+        let mut stamps = [0i64; 2];
+        let frames: Vec<(usize, i64, Vec<f64>)> = raw
+            .into_iter()
+            .map(|(i, d, xs)| {
+                stamps[i] += d;
+                (i, stamps[i], xs)
+            })
+            .collect();
+        prop_assert_eq!(fused(&frames, true).0, fused(&frames, false).0);
+    }
+}
+
+#[test]
+fn a_long_gap_is_skipped_with_the_same_tracks() {
+    let mut frames = Vec::new();
+    for k in 0..20i64 {
+        frames.push((0, (k + 1) * STEP_NS, vec![k as f64 * 0.5]));
+        frames.push((1, (k + 1) * STEP_NS + 1, vec![k as f64 * 0.5 + 0.1]));
+    }
+    // A minute without data, then the target again.
+    for k in 0..20i64 {
+        let t = 60_000_000_000 + (k + 1) * STEP_NS;
+        frames.push((0, t, vec![k as f64 * 0.5]));
+        frames.push((1, t + 1, vec![k as f64 * 0.5 + 0.1]));
+    }
+    let (with, skipped) = fused(&frames, true);
+    let (without, none) = fused(&frames, false);
+    assert!(skipped > 500, "the gap was skipped: {skipped}");
+    assert_eq!(none, 0);
+    assert_eq!(with, without);
+    assert!(!with.is_empty());
+}

@@ -276,3 +276,39 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(tracker = ?report.tracker, scheduler = ?report.scheduler, "tracker done");
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    #[test]
+    fn boundary_options_default_and_every_bad_value_is_listed() {
+        let ok = Cli::parse_from(["tracker", "--out", "o"]).args;
+        let (b, flush_ns, health_ns) = boundary_options(&ok).expect("defaults are valid");
+        assert_eq!(b.max_future_ns, 2_000_000_000);
+        assert_eq!(b.site_radius_m, 2_000.0);
+        assert_eq!((flush_ns, health_ns), (1_000_000_000, 5_000_000_000));
+        let bad = Cli::parse_from([
+            "tracker",
+            "--out",
+            "o",
+            "--max-future-ms=-5",
+            "--site-radius-m",
+            "inf",
+            "--flush-interval-ms",
+            "0",
+        ])
+        .args;
+        let e = boundary_options(&bad).expect_err("refused").to_string();
+        for name in ["--max-future-ms", "--site-radius-m", "--flush-interval-ms"] {
+            assert!(e.contains(name), "{e}");
+        }
+    }
+}
