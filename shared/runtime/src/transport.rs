@@ -428,12 +428,16 @@ impl Ipc {
         crate::secure::restrict_prefix_files(&String::from_utf8_lossy(
             cfg.global.prefix.as_bytes(),
         ));
-        Ok(Self {
+        let ipc = Self {
             node,
             site: site.to_owned(),
             last_check_ns: core::cell::Cell::new(i64::MIN),
             terminated: core::cell::Cell::new(false),
-        })
+        };
+        // iceoryx2 installs its SIGINT/SIGTERM capture on the first wait: do it now, so that a
+        // termination request right after start-up is a clean stop, not death by signal.
+        ipc.termination_requested();
+        Ok(ipc)
     }
 
     /// Whether SIGINT or SIGTERM arrived. Asks iceoryx2 (a system call) at most every 2 ms, so
