@@ -112,7 +112,7 @@ pub(crate) fn cleanup_hook(cfg: iceoryx2::config::Config) -> impl FnMut(&str, &E
     move |name, exit| {
         let n = cleanup_dead_nodes(&cfg);
         if n > 0 {
-            tracing::info!(
+            tracing::debug!(
                 child = name,
                 pid = exit.pid,
                 nodes = n,

@@ -153,6 +153,9 @@ pub struct Report {
     pub all_running_at_end: bool,
     /// The rows.
     pub rows: Vec<Row>,
+    /// Update-loop p99.9 over the whole life of the last tracker instance (its latency log,
+    /// written when it was stopped at the end), µs.
+    pub last_tracker_update_p999_us: Option<f64>,
     /// The command line.
     pub command: String,
 }
@@ -289,8 +292,22 @@ pub fn soak(config_dir: &Path, args: &SoakArgs) -> Result<()> {
         bail!("nothing was started:\n  - {}", problems.join("\n  - "));
     }
     let report_every = args.report_every.unwrap_or(args.fault_every);
+    // The supervisor counts restarts in wall time, the schedule is in simulated time: at high
+    // speed the injected faults alone would look like a crash loop (and be given up, with
+    // back-off growing to its maximum). Restarts are therefore counted per fault interval of
+    // wall time (at most one injected kill per child per interval), so a child that crash-loops
+    // by itself is still given up.
+    let mut deploy = args.deploy.clone();
+    let interval_wall_s = args.fault_every / deploy.speed;
+    if interval_wall_s < deploy.restart_window_s {
+        println!(
+            "roadfuse soak: restart window {} s → {interval_wall_s:.3} s (one fault interval of wall time)",
+            deploy.restart_window_s
+        );
+        deploy.restart_window_s = interval_wall_s;
+    }
     let stop = stop_flag()?;
-    let mut dep = Deployment::start(config_dir, &args.deploy)?;
+    let mut dep = Deployment::start(config_dir, &deploy)?;
     let reader_sensor = dep.drivers[0].0.clone();
     let reader_out = dep.out.join("reader");
     let reader = dep.add_child(
@@ -446,10 +463,15 @@ pub fn soak(config_dir: &Path, args: &SoakArgs) -> Result<()> {
         .json
         .clone()
         .unwrap_or_else(|| dep.out.join("soak.json"));
+    let hlog = dep.out.join("latency_live").join("update_loop.hlog");
     let (events, left) = dep.stop();
     for ev in events {
         tracing::debug!("{ev}");
     }
+    let last_tracker_update_p999_us = roadfuse_runtime::latency::read_v2_log_total(&hlog)
+        .ok()
+        .filter(|(_, h)| !h.is_empty())
+        .map(|(_, h)| h.value_at_quantile(0.999) as f64 / 1000.0);
     let report = Report {
         duration_s: args.duration,
         fault_every_s: args.fault_every,
@@ -461,6 +483,7 @@ pub fn soak(config_dir: &Path, args: &SoakArgs) -> Result<()> {
         given_up,
         all_running_at_end: all_running,
         rows,
+        last_tracker_update_p999_us,
         command: std::env::args().collect::<Vec<_>>().join(" "),
     };
     std::fs::write(
@@ -508,6 +531,10 @@ pub fn soak(config_dir: &Path, args: &SoakArgs) -> Result<()> {
         us(end.update_p99_us),
         us(first.update_max_us),
         us(end.update_max_us)
+    );
+    println!(
+        "  update loop p99.9 over the last tracker's life: {}",
+        us(report.last_tracker_update_p999_us)
     );
     println!(
         "  frames (current tracker): received {}, accepted {}, late {}, invalid {}",
