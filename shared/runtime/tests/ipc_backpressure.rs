@@ -271,10 +271,16 @@ fn a_reader_that_stops_reading_costs_one_timeout_and_is_counted() {
     let (batch, sent, created, driver) = publisher(&scope);
     watch(&created, "publisher creation");
     let _out = scope.spawn_reader("stuck", "");
+    let t0 = Instant::now();
     batch.send(n).expect("publisher thread");
     let s = watch(
         &sent,
         "publishing 300 frames past a reader that never reads",
+    );
+    // A figure for the record, not an assertion: about one send timeout.
+    eprintln!(
+        "published {n} frames past a stuck reader in {:?} (send timeout {SEND_TIMEOUT_MS} ms)",
+        t0.elapsed()
     );
     assert_in_order(&watch(&seqs_rx, "tracker side"), n as usize);
     // The stuck reader's queue took the first `queue` frames; every later one was dropped for
