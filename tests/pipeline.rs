@@ -19,7 +19,7 @@ use roadfuse_data::sim::{SimConfig, SimOptions, generate};
 use roadfuse_fusion::config::{Method, bundled};
 use roadfuse_pipeline::driver::{CvOptions, cv_frames, radar_frames};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
-use roadfuse_runtime::latency::{read_hgrm, read_v2_log};
+use roadfuse_runtime::latency::{read_hgrm, read_v2_log_total};
 use roadfuse_runtime::scheduler::SchedulerConfig;
 
 fn temp(tag: &str) -> PathBuf {
@@ -262,9 +262,9 @@ fn latency_files_read_back_and_match_the_printed_table() {
             .map(String::from)
             .collect();
         // metric count p50 p90 p99 p99.9 max (µs, 1 decimal)
-        let hist = read_v2_log(&lat.join(format!("{metric}.hlog"))).expect("V2 log");
-        assert_eq!(hist.len(), 1);
-        let h = &hist[0].1;
+        // One interval per health period; the table is over the whole run, their sum.
+        let (_, h) = read_v2_log_total(&lat.join(format!("{metric}.hlog"))).expect("V2 log");
+        let h = &h;
         assert_eq!(row[1], h.len().to_string(), "{metric} count");
         for (col, q) in [(2, 0.5), (3, 0.9), (4, 0.99), (5, 0.999)] {
             let want = format!("{:.1}", h.value_at_quantile(q) as f64 / 1000.0);

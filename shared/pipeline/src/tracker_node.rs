@@ -130,6 +130,12 @@ pub struct NodeOptions<'a> {
     pub on_health: Option<&'a dyn Fn(&Status)>,
     /// Run name written into the health snapshot.
     pub run: &'a str,
+    /// Whether the node writes [`TRACK_LOG_HEADER`] first (false when the writer adds it itself,
+    /// as [`crate::track_log::RotatingFile`] does at the top of every file).
+    pub log_header: bool,
+    /// Write each latency metric's V2 log (`<dir>/<metric>.hlog`) with one interval per health
+    /// period, flushed at each period, instead of one interval per run at the end.
+    pub latency_interval_dir: Option<&'a std::path::Path>,
 }
 
 impl Default for NodeOptions<'_> {
@@ -144,6 +150,8 @@ impl Default for NodeOptions<'_> {
             health_interval_ns: 5_000_000_000,
             on_health: None,
             run: "",
+            log_header: true,
+            latency_interval_dir: None,
         }
     }
 }
@@ -353,7 +361,14 @@ pub fn run_tracker(
     let mut confirmed_ids = 0u64;
     // One step's lines, written to the log in one call so the log only ever holds whole lines.
     let mut lines = String::with_capacity(256 * 1024);
-    writeln!(log, "{TRACK_LOG_HEADER}").map_err(PipelineError::io("track log"))?;
+    if opts.log_header {
+        writeln!(log, "{TRACK_LOG_HEADER}").map_err(PipelineError::io("track log"))?;
+    }
+    if let Some(dir) = opts.latency_interval_dir {
+        node.latency
+            .start_interval_logs(dir, unix_now_s())
+            .map_err(PipelineError::io("latency interval logs"))?;
+    }
     let mut interrupted = false;
     let mut last_publish_ns = 0i64;
     let start_ns = clock.now_ns();
@@ -559,6 +574,11 @@ pub fn run_tracker(
             if let Some(f) = opts.on_health {
                 f(&status);
             }
+            if opts.latency_interval_dir.is_some()
+                && let Err(e) = node.latency.close_interval(unix_now_s())
+            {
+                tracing::warn!("latency interval logs: {e}");
+            }
         }
         if node.scheduler.is_done() {
             break;
@@ -592,6 +612,11 @@ pub fn run_tracker(
         }
     }
     log.flush().map_err(PipelineError::io("track log"))?;
+    if opts.latency_interval_dir.is_some()
+        && let Err(e) = node.latency.finish_interval_logs(unix_now_s())
+    {
+        tracing::warn!("latency interval logs: {e}");
+    }
     if let Some(f) = opts.on_health {
         let now = clock.now_ns();
         f(&snapshot(&node, &inputs, &mut health, now, opts));
@@ -615,6 +640,13 @@ pub fn run_tracker(
             .first_recv_ns
             .map_or(0, |f| (last_publish_ns - f).max(0)),
     })
+}
+
+/// Wall time, Unix seconds (the V2 logs' time base; never used for sample time).
+fn unix_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Builds the health snapshot of the interval ending at `now` and starts the next interval.

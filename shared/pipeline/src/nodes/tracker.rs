@@ -9,19 +9,28 @@
 //! must be finite and > 0. Every `--health-interval-s` (default 5; 0: off) the node logs one
 //! health line (`tracing` info, warnings as warn) and replaces `status_<run>.json` in `--out`;
 //! a last snapshot is written at exit. The track log is flushed every `--flush-interval-ms`
-//! (default 1000) in whole lines.
+//! (default 1000) in whole lines, into a [`RotatingFile`]: rotated by size (`--log-max-mb`,
+//! default 256) or age (`--log-max-age-s`, default off), `--log-keep` (default 8) old files kept.
+//! The latency V2 logs get one interval per health period.
+//!
+//! Under systemd (`Type=notify`) the process says READY=1 once its services are open, sends
+//! WATCHDOG=1 from its loop (so a stuck loop is restarted by `WatchdogSec=`), and STOPPING=1.
 
-use std::io::BufWriter;
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 
 use crate::health::{Status, status_path, write_status};
 use crate::process::{IpcArgs, MeasureArgs, RtArgs};
-use crate::tracker_node::{Input, NodeOptions, TrackerReport, run_tracker, track_log_path};
+use crate::track_log::{RotatingFile, RotationSettings};
+use crate::tracker_node::{
+    Input, NodeOptions, TRACK_LOG_HEADER, TrackerReport, run_tracker, track_log_path,
+};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::{Method, MethodsFile, SensorsFile, TrackerFile, resolve};
 use roadfuse_runtime::boundary::{BoundaryConfig, DropReason};
 use roadfuse_runtime::clock::MonotonicClock;
 use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
+use roadfuse_runtime::sdnotify::Notifier;
 use roadfuse_runtime::transport::{WaitMode, Wake};
 
 /// The process's options.
@@ -64,6 +73,15 @@ pub struct Args {
     /// The track log is flushed at least this often, ms.
     #[arg(long, default_value_t = 1000.0)]
     pub flush_interval_ms: f64,
+    /// The track log is rotated when it exceeds this size, MiB (0: never by size).
+    #[arg(long, default_value_t = 256)]
+    pub log_max_mb: u64,
+    /// The track log is rotated when it is this old, s (0: never by age).
+    #[arg(long, default_value_t = 0.0)]
+    pub log_max_age_s: f64,
+    /// Rotated track-log files kept (`tracks_<run>.csv.1` … `.N`); older ones are removed.
+    #[arg(long, default_value_t = 8)]
+    pub log_keep: usize,
     /// What the latency histograms record and keep.
     #[command(flatten)]
     pub measure: MeasureArgs,
@@ -112,6 +130,25 @@ fn boundary_options(args: &Args) -> Result<(BoundaryConfig, i64, i64)> {
         (args.flush_interval_ms * 1e6).max(1.0) as i64,
         (args.health_interval_s * 1e9) as i64,
     ))
+}
+
+/// The track log's rotation settings from the command line, checked (every problem at once).
+fn rotation_settings(args: &Args) -> Result<RotationSettings> {
+    let s = RotationSettings {
+        max_bytes: args.log_max_mb.saturating_mul(1024 * 1024),
+        max_age_s: args.log_max_age_s,
+        keep: args.log_keep,
+        flush_interval_ms: args.flush_interval_ms.clamp(1.0, u64::MAX as f64) as u64,
+        ..RotationSettings::default()
+    };
+    let problems = s.problems("");
+    if !problems.is_empty() {
+        bail!(
+            "track log options (--log-max-mb, --log-max-age-s, --log-keep, --flush-interval-ms): {}",
+            problems.join("; ")
+        );
+    }
+    Ok(s)
 }
 
 /// Logs a health snapshot and replaces the status file (a failure is a warning).
@@ -165,6 +202,8 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
     let (boundary, flush_interval_ns, health_interval_ns) = boundary_options(args)?;
+    let rotation = rotation_settings(args)?;
+    let notifier = RefCell::new(Notifier::from_env().context("systemd notification socket")?);
     let rt = args.rt.apply(&args.config_dir, "tracker")?;
     let Some(method) = Method::parse(&args.method) else {
         bail!(
@@ -219,16 +258,25 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let mut tracks = node.track_publisher()?;
     let log_path = track_log_path(&args.out, &args.run);
-    let file = std::fs::File::create(&log_path)
-        .with_context(|| format!("creating {}", log_path.display()))?;
-    let mut log = BufWriter::with_capacity(1 << 20, file);
+    let mut log = RotatingFile::create(&log_path, TRACK_LOG_HEADER, rotation)
+        .with_context(|| format!("creating the track log {}", log_path.display()))?;
+    let lat_dir = args.out.join(format!("latency_{}", args.run));
     let start_unix_s = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     let started = std::time::Instant::now();
     let stop = || node.termination_requested();
     let status_file = status_path(&args.out, &args.run);
-    let on_health = |status: &Status| report_health(status, &status_file);
+    let on_health = |status: &Status| {
+        report_health(status, &status_file);
+        let _ = notifier.borrow_mut().status(&status.to_string());
+    };
+    let tick = |now_mono_ns: i64| {
+        notifier.borrow_mut().tick(now_mono_ns);
+    };
+    if let Err(e) = notifier.borrow_mut().ready() {
+        tracing::warn!("systemd readiness not sent: {e}");
+    }
     let report = run_tracker(
         cfg,
         sched,
@@ -245,11 +293,14 @@ pub fn run(args: &Args) -> Result<()> {
             flush_interval_ns,
             health_interval_ns,
             on_health: Some(&on_health),
+            tick: Some(&tick),
             run: &args.run,
-            ..NodeOptions::default()
+            log_header: false,
+            latency_interval_dir: Some(&lat_dir),
         },
-    )?;
-    let lat_dir = args.out.join(format!("latency_{}", args.run));
+    );
+    let _ = notifier.borrow_mut().stopping();
+    let report = report?;
     std::fs::create_dir_all(&lat_dir).with_context(|| format!("creating {}", lat_dir.display()))?;
     report
         .latency
