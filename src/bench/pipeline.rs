@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use roadfuse_runtime::clock::monotonic_ns;
-use roadfuse_runtime::latency::{Summary, read_v2_log};
+use roadfuse_runtime::latency::{Summary, read_v2_log_total};
 use roadfuse_runtime::rt::RuntimeFile;
 use roadfuse_runtime::transport::WaitMode;
 use serde::Serialize;
@@ -498,10 +498,9 @@ fn collect(
     let mut histograms = Vec::new();
     let mut rows = Vec::new();
     let mut read = |path: PathBuf, metric: &str, by: &str| -> Result<()> {
-        let logs = read_v2_log(&path).with_context(|| format!("reading {}", path.display()))?;
-        let Some((_, h)) = logs.into_iter().next() else {
-            bail!("{}: no histogram", path.display());
-        };
+        // The tracker writes one interval per health period: the run is their sum.
+        let (_, h) =
+            read_v2_log_total(&path).with_context(|| format!("reading {}", path.display()))?;
         let samples = path.with_extension("samples");
         rows.push(Row {
             metric: metric.to_owned(),
