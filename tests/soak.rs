@@ -6,10 +6,11 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::{Duration, Instant};
 
 fn temp(tag: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("soak-{tag}-{}", std::process::id()));
+    let d =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("soak-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
 }
@@ -36,7 +37,9 @@ fn a_short_soak_sees_every_fault_and_ends_with_every_process_back() {
         prefix: prefix.clone(),
         root: root.clone(),
     };
-    let o = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+    std::fs::create_dir_all(&out).expect("out");
+    let (so, se) = (out.join("soak.stdout"), out.join("soak.stderr"));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .args([
             "soak",
@@ -65,11 +68,26 @@ fn a_short_soak_sees_every_fault_and_ends_with_every_process_back() {
         .arg(&root)
         .arg("--out")
         .arg(&out)
-        .output()
-        .expect("soak runs");
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{stdout}\n{stderr}");
+        .stdout(std::fs::File::create(&so).expect("stdout file"))
+        .stderr(std::fs::File::create(&se).expect("stderr file"))
+        .spawn()
+        .expect("soak starts");
+    // A watchdog, not a bound: 65 simulated s at 20× take a few seconds of wall time.
+    let start = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().expect("wait") {
+            break st;
+        }
+        if start.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("watchdog: the soak did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let stdout = std::fs::read_to_string(&so).unwrap_or_default();
+    let stderr = std::fs::read_to_string(&se).unwrap_or_default();
+    assert!(status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("soak summary"), "{stdout}");
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("soak.json")).expect("soak.json"))
@@ -96,7 +114,10 @@ fn a_short_soak_sees_every_fault_and_ends_with_every_process_back() {
     let restarts = report["restarts_total"].as_u64().expect("restarts");
     // Tracker, both drivers, the hostile-frame and the clock-jump restarts.
     assert_eq!(kills, 5, "{report}");
-    assert!(restarts >= kills, "every kill was restarted: {restarts} < {kills}");
+    assert!(
+        restarts >= kills,
+        "every kill was restarted: {restarts} < {kills}"
+    );
     assert_eq!(report["all_running_at_end"], true, "{report}");
     assert_eq!(
         report["given_up"].as_array().map(Vec::len),
@@ -104,7 +125,11 @@ fn a_short_soak_sees_every_fault_and_ends_with_every_process_back() {
         "nothing given up"
     );
     let rows = report["rows"].as_array().expect("rows");
-    assert!(rows.len() >= 10, "a row every 5 simulated s: {}", rows.len());
+    assert!(
+        rows.len() >= 10,
+        "a row every 5 simulated s: {}",
+        rows.len()
+    );
     let last = rows.last().expect("a last row");
     for (name, rss) in last["rss_kb"]
         .as_array()
