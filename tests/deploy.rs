@@ -296,3 +296,98 @@ fn systemd_analyze_verify_accepts_the_units() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The processes speak systemd's notify protocol (`Type=notify`, `WatchdogSec=` in the units):
+/// a real tracker sends READY=1 once its services are open, WATCHDOG=1 from its loop while it
+/// waits for input, and STOPPING=1 on SIGTERM, then exits 0. Without this the units would be
+/// failed at start (no READY) or killed by the watchdog.
+#[test]
+fn the_tracker_reports_ready_watchdog_and_stopping_to_systemd() {
+    use std::os::unix::net::UnixDatagram;
+    use std::time::{Duration, Instant};
+    let dir = std::env::temp_dir().join(format!("rf-deploy-notify-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let sock_path = dir.join("notify.sock");
+    let sock = UnixDatagram::bind(&sock_path).expect("notify socket");
+    sock.set_read_timeout(Some(Duration::from_millis(200)))
+        .expect("timeout");
+    let prefix = format!("rfnotify{}_", std::process::id());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env_remove("ROADFUSE_CONFIG_DIR")
+        .env("NOTIFY_SOCKET", &sock_path)
+        // 200 ms: a ping at least every 100 ms.
+        .env("WATCHDOG_USEC", "200000")
+        .args(["tracker", "--out"])
+        .arg(dir.join("out"))
+        .arg("--iceoryx2-root")
+        .arg(dir.join("root"))
+        .args(["--iceoryx2-prefix", &prefix])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("tracker");
+    struct Kill<'a>(&'a mut std::process::Child);
+    impl Drop for Kill<'_> {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let pid = child.id() as i32;
+    let guard = Kill(&mut child);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut got: Vec<String> = Vec::new();
+    // Reads one datagram (or times out after 200 ms) into `got`.
+    let recv = |got: &mut Vec<String>| {
+        let mut buf = [0u8; 4096];
+        if let Ok(n) = sock.recv(&mut buf) {
+            got.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+        }
+    };
+    let count =
+        |got: &[String], what: &str| got.iter().filter(|m| m.lines().any(|l| l == what)).count();
+    while count(&got, "READY=1") == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "watchdog: no READY=1; got {got:?}"
+        );
+        recv(&mut got);
+    }
+    let ready_at = got.len();
+    // Two pings after readiness: the loop keeps the watchdog fed while idle.
+    while count(&got[ready_at..], "WATCHDOG=1") < 2 {
+        assert!(
+            Instant::now() < deadline,
+            "watchdog: fewer than two WATCHDOG=1 after READY=1; got {got:?}"
+        );
+        recv(&mut got);
+    }
+    // SAFETY: plain kill(2) on our own child.
+    unsafe {
+        libc::kill(pid, libc::SIGTERM);
+    }
+    while count(&got, "STOPPING=1") == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "watchdog: no STOPPING=1; got {got:?}"
+        );
+        recv(&mut got);
+    }
+    let status = loop {
+        if let Ok(Some(st)) = guard.0.try_wait() {
+            break st;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "watchdog: the tracker did not exit"
+        );
+        std::thread::yield_now();
+    };
+    assert!(status.success(), "tracker exit: {status:?}");
+    drop(guard);
+    roadfuse_runtime::transport::remove_prefix_files(&prefix);
+    let _ = std::fs::remove_dir_all(&dir);
+}

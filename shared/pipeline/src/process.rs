@@ -203,11 +203,25 @@ pub fn serve_frames(
         send_timeout_ms = policy.send_timeout.as_millis() as u64,
         "{role}: publishing"
     );
-    let stop = || node.termination_requested();
+    // Under systemd (`Type=notify`): READY=1 once the publisher exists, WATCHDOG=1 from every
+    // loop of the driver (they all poll `stop`), STOPPING=1 at the end.
+    let notifier = std::cell::RefCell::new(
+        roadfuse_runtime::sdnotify::Notifier::from_env().context("systemd notification socket")?,
+    );
+    if let Err(e) = notifier.borrow_mut().ready() {
+        tracing::warn!("systemd readiness not sent: {e}");
+    }
+    let stop = || {
+        notifier
+            .borrow_mut()
+            .tick(roadfuse_runtime::clock::monotonic_ns());
+        node.termination_requested()
+    };
     let result = publish_from(sensor.id, frames, &mut publisher, opts, &stop);
     if result.is_ok() {
         linger(&publisher, 60_000, &stop);
     }
+    let _ = notifier.borrow_mut().stopping();
     let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
     tracing::info!(?stats, "{role} done");
     println!(
