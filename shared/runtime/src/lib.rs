@@ -16,6 +16,6 @@ pub mod clock;
 pub mod latency;
 pub mod rt;
 pub mod scheduler;
-pub mod secure;
 pub mod sdnotify;
+pub mod secure;
 pub mod transport;
