@@ -38,7 +38,12 @@ use roadfuse_runtime::rt::RuntimeFile;
 )]
 struct Cli {
     /// Folder holding sensors.toml, tracker.toml and methods.toml.
-    #[arg(long, global = true, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
+    #[arg(
+        long,
+        global = true,
+        default_value = "config",
+        env = "ROADFUSE_CONFIG_DIR"
+    )]
     config_dir: PathBuf,
     #[command(subcommand)]
     command: Option<Command>,

@@ -59,7 +59,10 @@ fn in_process_replay_is_lossless_and_repeatable() {
             &|| false,
         )
         .expect("run");
-        eprintln!("{:?}\n{:?}\n{:?}", report.scheduler, report.received, report.boundary);
+        eprintln!(
+            "{:?}\n{:?}\n{:?}",
+            report.scheduler, report.received, report.boundary
+        );
         assert_eq!(
             stats.iter().map(|s| s.frames).collect::<Vec<_>>(),
             published
