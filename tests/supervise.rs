@@ -175,6 +175,46 @@ fn sensor<'a>(st: &'a Status, name: &str) -> &'a roadfuse_pipeline::health::Sens
         .unwrap_or_else(|| panic!("no sensor {name} in the status"))
 }
 
+/// The track log of a tracker killed with SIGKILL (rotated to `.1` by its successor) holds
+/// only whole rows, and reaches to within the flush interval (1 s; 2 s allowed) of the newest
+/// sample the killed tracker had reported in its last status (issue 11, defect 6: the log sat in
+/// a 1 MiB buffer flushed at exit, so a SIGKILL lost ~200 steps and left a torn line).
+fn killed_tracker_log_is_whole_and_recent(out: &Path, before_kill: &Status) {
+    let log = std::fs::read_dir(out)
+        .expect("output folder")
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("tracks_") && n.ends_with(".csv.1"))
+        })
+        .expect("the killed tracker's track log, rotated to .1");
+    let text = std::fs::read_to_string(&log).expect("track log");
+    assert!(text.ends_with('\n'), "{}: torn last line", log.display());
+    let mut lines = text.lines();
+    let header = lines.next().expect("header");
+    let columns = header.split(',').count();
+    let mut last_stamp_ns = i64::MIN;
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        assert_eq!(f.len(), columns, "{}: torn row {l:?}", log.display());
+        last_stamp_ns = f[1].parse().expect("stamp_ns");
+    }
+    let newest = before_kill
+        .sensors
+        .iter()
+        .filter_map(|s| s.newest_stamp_ns)
+        .max()
+        .expect("the killed tracker had fused frames");
+    assert!(
+        last_stamp_ns >= newest - 2_000_000_000,
+        "{}: the log ends at stamp {last_stamp_ns}, more than the flush interval before the \
+         newest sample reported before the kill ({newest})",
+        log.display()
+    );
+}
+
 #[test]
 fn kill_9_of_each_process_restarts_only_it_and_track_output_resumes() {
     let g = serve("kill9", &[]);
@@ -217,6 +257,7 @@ fn kill_9_of_each_process_restarts_only_it_and_track_output_resumes() {
                 (st.pid == new && st.steps > 0 && st.sensors.iter().all(|s| s.accepted > 0))
                     .then_some(())
             });
+            killed_tracker_log_is_whole_and_recent(&g.out, &st0);
         } else {
             let sensor_name = victim.trim_start_matches("synth-driver-");
             let log = g.out.join("logs").join(format!("{victim}.log"));

@@ -327,3 +327,77 @@ fn iceoryx2_publish_loop_past_a_stuck_reader_allocates_nothing_more() {
         "the handler path adds no allocation to iceoryx2's own ({total} vs raw {raw_total} for 205 frames)"
     );
 }
+
+/// The live driver's loop (`synth-driver --live`: paced on the deployment's clock, publishing
+/// until stopped) allocates nothing per frame either: 500 live frames of 64 targets, counted after
+/// a warm-up run, at 1000× real time so that the test takes well under a second of pacing.
+#[test]
+fn live_publish_loop_allocates_nothing() {
+    use roadfuse_pipeline::synth::{
+        LiveClock, LiveOptions, LiveSource, SynthOptions, publish_live,
+    };
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let synth = SynthOptions {
+        targets: 64,
+        rate_hz: 10.0,
+        frames: 0,
+        sigma_m: 0.5,
+        reports_motion: true,
+        seed: 3,
+    };
+    let clock = LiveClock::now(1000.0);
+    let src = LiveSource::new(synth, clock.anchor_stamp_ns);
+    let (mut tx, mut rx) = channel_pair("radar", 64);
+    let received = Arc::new(AtomicUsize::new(0));
+    let eos = Arc::new(AtomicUsize::new(0));
+    let consumer = {
+        let (received, eos) = (Arc::clone(&received), Arc::clone(&eos));
+        std::thread::spawn(move || {
+            while eos.load(Ordering::Relaxed) < 2 {
+                let got = rx
+                    .try_recv(&mut |f| {
+                        if f.is_end_of_stream() {
+                            eos.fetch_add(1, Ordering::Relaxed);
+                        } else {
+                            received.fetch_add(1, Ordering::Relaxed);
+                        }
+                    })
+                    .expect("receive");
+                if !got {
+                    std::thread::yield_now();
+                }
+            }
+        })
+    };
+    let opts = LiveOptions {
+        clock,
+        stamp_offset_ns: 0,
+        hostile_frames: 0,
+        first_frame: None,
+    };
+    let warm_until = 100;
+    publish_live(1, &src, &opts, &mut tx, &|| {
+        received.load(Ordering::Relaxed) >= warm_until
+    })
+    .expect("warm-up");
+    // At most a channel (64 frames) of the warm-up is still queued when it stops.
+    let until = warm_until + 600;
+    let (allocs, stats) = counted(|| {
+        publish_live(1, &src, &opts, &mut tx, &|| {
+            received.load(Ordering::Relaxed) >= until
+        })
+        .expect("publish")
+    });
+    assert!(
+        stats.frames >= 500,
+        "{} live frames published",
+        stats.frames
+    );
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations publishing {} live frames",
+        stats.frames
+    );
+    consumer.join().expect("consumer");
+}
