@@ -33,6 +33,7 @@ use roadfuse_data::manifest::{Manifest, Split};
 use roadfuse_data::sim::ensure_default_scenario;
 use roadfuse_fusion::config::{Method, SensorKind};
 use roadfuse_launcher::{ChildSpec, EventKind, Exit, RestartPolicy, Supervisor, last_lines};
+use roadfuse_runtime::secure;
 use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config, remove_prefix_files};
 
 use crate::{Loaded, load};
@@ -333,8 +334,13 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     );
     let site = "rf";
     for (i, run_name) in runs.iter().enumerate() {
-        let prefix = format!("rf{}r{i}_", std::process::id());
-        let root = std::env::temp_dir().join(format!("roadfuse-iox-{}-{i}", std::process::id()));
+        // A root of the run's own inside this user's checked default root (never a folder
+        // another user could have planted), and a random prefix stored in it.
+        let root = secure::job_root(&format!("run-{}-{i}", std::process::id()))
+            .with_context(|| format!("the iceoryx2 root of {run_name}"))?;
+        secure::prepare_root(&root).with_context(|| format!("the iceoryx2 root of {run_name}"))?;
+        let prefix = secure::deployment_prefix(&root, None)
+            .with_context(|| format!("the iceoryx2 prefix of {run_name}"))?;
         let ipc = ipc_config(&ipc_path, Some(&prefix), Some(&root))
             .with_context(|| format!("iceoryx2 configuration for {run_name}"))?;
         let mut common = vec![
