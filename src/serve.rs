@@ -107,7 +107,8 @@ pub struct ServeArgs {
     pub status_every: f64,
 }
 
-/// Sensor names and kinds of an N-sensor synthetic deployment: radar0, lidar1, radar2, …
+/// Sensor names and kinds of an N-sensor synthetic deployment (also `bench pipeline`'s): radar0,
+/// lidar1, radar2, …
 pub(crate) fn sensor_names(n: usize) -> Vec<(String, &'static str)> {
     (0..n)
         .map(|i| {
@@ -117,10 +118,10 @@ pub(crate) fn sensor_names(n: usize) -> Vec<(String, &'static str)> {
         .collect()
 }
 
-fn sensors_toml(n: usize) -> String {
-    let mut s = String::from(
-        "# Written by roadfuse serve: synthetic live sensors, alternately radar- and LiDAR-kind.\n",
-    );
+/// The `sensors.toml` of `n` synthetic sensors ([`sensor_names`]), its comment naming `writer`.
+pub(crate) fn sensors_toml(n: usize, writer: &str) -> String {
+    let mut s =
+        format!("# Written by {writer}: synthetic sensors, alternately radar- and LiDAR-kind.\n");
     for (i, (name, kind)) in sensor_names(n).iter().enumerate() {
         s.push_str(&format!(
             "\n[[sensor]]\nname = \"{name}\"\nid = {}\nkind = \"{kind}\"\norder = {i}\nsigma_m = {}\ncan_start_tracks = true\n",
@@ -272,7 +273,7 @@ impl Deployment {
             Some(n) => {
                 let d = out.join("config");
                 std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
-                std::fs::write(d.join("sensors.toml"), sensors_toml(n))
+                std::fs::write(d.join("sensors.toml"), sensors_toml(n, "roadfuse serve"))
                     .context("writing the deployment's sensors.toml")?;
                 for f in [
                     "tracker.toml",

@@ -32,6 +32,7 @@ use serde::Serialize;
 use roadfuse_launcher::{ChildSpec, EventKind, RestartPolicy, Supervisor, last_lines};
 
 use crate::run::{GRACE, child, cleanup, cleanup_hook, read_counters};
+use crate::serve::{sensor_names, sensors_toml};
 
 /// Options of `roadfuse bench pipeline`.
 #[derive(clap::Args, Debug, Clone)]
@@ -158,34 +159,6 @@ pub struct Report {
     pub runs: Vec<RunReport>,
 }
 
-/// Sensor names and kinds of an N-sensor bench: radar0, lidar1, radar2, …
-fn sensor_names(n: usize) -> Vec<(String, &'static str)> {
-    (0..n)
-        .map(|i| {
-            let kind = if i % 2 == 0 { "radar" } else { "lidar" };
-            (format!("{kind}{i}"), kind)
-        })
-        .collect()
-}
-
-/// The `sensors.toml` of an N-sensor bench.
-fn sensors_toml(n: usize) -> String {
-    let mut s = String::from(
-        "# Written by roadfuse bench pipeline: synthetic sensors, alternately radar- and LiDAR-kind.\n",
-    );
-    for (i, (name, kind)) in sensor_names(n).iter().enumerate() {
-        s.push_str(&format!(
-            "\n[[sensor]]\nname = \"{name}\"\nid = {}\nkind = \"{kind}\"\norder = {i}\nsigma_m = {}\ncan_start_tracks = true\n",
-            i + 1,
-            if *kind == "radar" { 1.0 } else { 0.5 }
-        ));
-        if *kind == "radar" {
-            s.push_str("valid_speed_mps = [0.5, 30.0]\n");
-        }
-    }
-    s
-}
-
 fn check(args: &Args) -> Result<Vec<Option<WaitMode>>> {
     let mut problems = Vec::new();
     if !(1..=8).contains(&args.sensors) {
@@ -247,8 +220,11 @@ pub fn run(config_dir: &Path, args: &Args) -> Result<()> {
     let exe = std::env::current_exe().context("locating the roadfuse binary")?;
     let cfg_dir = args.out.join("config");
     std::fs::create_dir_all(&cfg_dir).with_context(|| format!("creating {}", cfg_dir.display()))?;
-    std::fs::write(cfg_dir.join("sensors.toml"), sensors_toml(args.sensors))
-        .context("writing the bench's sensors.toml")?;
+    std::fs::write(
+        cfg_dir.join("sensors.toml"),
+        sensors_toml(args.sensors, "roadfuse bench pipeline"),
+    )
+    .context("writing the bench's sensors.toml")?;
     for f in ["tracker.toml", "methods.toml", "runtime.toml"] {
         let from = config_dir.join(f);
         if from.is_file() {
