@@ -194,3 +194,70 @@ fn bad_options_fail_naming_the_option() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Issue 11, defect 9: `bench transport` with its defaults aborted once on a loaded machine
+/// ("nothing arrived … within 5000 ms" in the raw-iceoryx2 poll row). A lost echo is injected
+/// (the first raw peer does not answer one ping; `--timeout-ms` short so the test is quick): the
+/// measurement is run again with a fresh peer, every frame is still counted, the retry is in
+/// the JSON and the table says so. With `--retries 0` the same fault ends the bench with an
+/// error naming the transport and the retry count.
+#[test]
+fn a_lost_echo_reruns_the_measurement_instead_of_ending_the_bench() {
+    let out = out_dir("retry");
+    let out_s = out.display().to_string();
+    let common = [
+        "bench",
+        "transport",
+        "--transports",
+        "raw",
+        "--wait",
+        "poll",
+        "--frames",
+        "100",
+        "--warmup",
+        "10",
+        "--rounds",
+        "1",
+        "--timeout-ms",
+        "300",
+        "--fault-drop-ping",
+        "30",
+        "--out",
+        &out_s,
+    ];
+    let run = roadfuse(&[&common[..], &["--json"]].concat());
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "failed:\n{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("running the measurement again (retry 1 of 2)"),
+        "{stderr}"
+    );
+    let report: Value = serde_json::from_str(&stdout).expect("JSON");
+    let m = report["measurements"].as_array().expect("measurements");
+    assert_eq!(m.len(), 1, "{report}");
+    assert_eq!(m[0]["retries"], 1, "{report}");
+    assert_eq!(
+        report["rows"][0]["count"], 100,
+        "every frame of the rerun counted"
+    );
+    let table = roadfuse(&common);
+    assert!(table.status.success());
+    assert!(
+        String::from_utf8_lossy(&table.stdout)
+            .contains("measurements run again after a failure (--retries): raw poll round 1 ×1"),
+        "{}",
+        String::from_utf8_lossy(&table.stdout)
+    );
+    let refused = roadfuse(&[&common[..], &["--retries", "0"]].concat());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success(),
+        "a lost echo without retries must fail"
+    );
+    assert!(
+        err.contains("measuring raw iceoryx2 in poll mode") && err.contains("--retries 0"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

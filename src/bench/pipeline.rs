@@ -730,7 +730,7 @@ mod tests {
 
     #[test]
     fn sensors_alternate_kinds_and_the_file_resolves() {
-        let text = sensors_toml(3);
+        let text = sensors_toml(3, "roadfuse bench pipeline");
         let f = roadfuse_fusion::config::SensorsFile::from_toml(&text, "bench").expect("valid");
         let names: Vec<(&str, u16)> = f.sensor.iter().map(|s| (s.name.as_str(), s.id)).collect();
         assert_eq!(names, [("radar0", 1), ("lidar1", 2), ("radar2", 3)]);

@@ -172,6 +172,15 @@ pub struct Args {
     /// Longest wait for one echo (and for a peer to start or to exit), ms.
     #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
     pub timeout_ms: u64,
+    /// A measurement that fails (an echo lost or not back within --timeout-ms, a peer that
+    /// died) is run again with a fresh peer up to this many times, each retry reported; the
+    /// bench stops only when a measurement fails every time (or on Ctrl-C).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(0..=10))]
+    pub retries: u32,
+    /// Fault injection for tests: the first raw-iceoryx2 peer does not answer its ping number N
+    /// (0-based, warm-up included).
+    #[arg(long, hide = true)]
+    pub fault_drop_ping: Option<u64>,
     /// The iceoryx2 configuration (the prefix and root folder are overridden per measurement).
     #[arg(long, default_value = "config/iceoryx2.toml")]
     pub iceoryx2_config: PathBuf,
@@ -211,6 +220,9 @@ pub struct PeerArgs {
     /// The measuring side's UDP port on 127.0.0.1 (udp).
     #[arg(long)]
     pub udp_port: Option<u16>,
+    /// Fault injection for tests (raw): do not answer ping number N (0-based).
+    #[arg(long, hide = true)]
+    pub drop_ping: Option<u64>,
 }
 
 // ---------------------------------------------------------------- frames
@@ -702,6 +714,8 @@ struct Ctx {
     counter: Cell<u32>,
     prefixes: RefCell<Vec<String>>,
     roots: RefCell<Vec<PathBuf>>,
+    /// `--fault-drop-ping`, handed to the first raw peer only.
+    drop_ping: Cell<Option<u64>>,
 }
 
 impl Ctx {
@@ -754,6 +768,11 @@ impl Ctx {
         }
         if let Some(p) = udp_port {
             cmd.args(["--udp-port", &p.to_string()]);
+        }
+        if transport == Transport::Raw
+            && let Some(k) = self.drop_ping.take()
+        {
+            cmd.args(["--drop-ping", &k.to_string()]);
         }
         let what = format!("bench-peer --transport {} --wait {wait}", transport.name());
         let child = cmd
@@ -1035,8 +1054,11 @@ fn peer_raw(args: &PeerArgs) -> Result<()> {
     }
     std::thread::sleep(RAW_SETTLE);
     let inp = RawIn::open(&node, PING_SENSOR, args.wait)?;
-    for _ in 0..args.frames {
+    for k in 0..args.frames {
         inp.recv(monotonic_ns() + timeout_ns, args.timeout_ms, |ping, t| {
+            if args.drop_ping == Some(k) {
+                return Ok(());
+            }
             out.send(|e| fill_echo(ping, e, t))
         })?;
     }
@@ -1667,6 +1689,8 @@ struct Measurement {
     one_way_p99_us: f64,
     /// Wall time of the measurement, set-up and warm-up included.
     seconds: f64,
+    /// Times the measurement was run again after a failure (`--retries`).
+    retries: u32,
 }
 
 fn dedup<T: PartialEq + Copy>(v: &[T]) -> Vec<T> {
@@ -1738,6 +1762,7 @@ pub fn run(args: &Args) -> Result<()> {
         counter: Cell::new(0),
         prefixes: RefCell::new(Vec::new()),
         roots: RefCell::new(Vec::new()),
+        drop_ping: Cell::new(args.fault_drop_ping),
     };
 
     // Rows: wait modes outer, transports inner; two metrics per row.
@@ -1807,13 +1832,36 @@ pub fn run(args: &Args) -> Result<()> {
             args.warmup
         );
         let started = std::time::Instant::now();
-        let samples = match transport {
-            Transport::Raw => measure_raw(&ctx, wait, frames),
-            Transport::Roadfuse => measure_layer(&ctx, wait, frames),
-            Transport::Crossbeam => measure_crossbeam(&ctx, wait, frames),
-            Transport::Udp => measure_udp(&ctx, wait, frames),
-        }
-        .with_context(|| format!("measuring {} in {wait} mode", transport.label()))?;
+        // A loaded machine can lose an echo or starve a peer past --timeout-ms; one such
+        // measurement is run again (fresh peer, fresh services) instead of ending the bench.
+        let mut retries = 0;
+        let samples = loop {
+            let result = match transport {
+                Transport::Raw => measure_raw(&ctx, wait, frames),
+                Transport::Roadfuse => measure_layer(&ctx, wait, frames),
+                Transport::Crossbeam => measure_crossbeam(&ctx, wait, frames),
+                Transport::Udp => measure_udp(&ctx, wait, frames),
+            }
+            .with_context(|| format!("measuring {} in {wait} mode", transport.label()));
+            match result {
+                Ok(samples) => break samples,
+                Err(e) if retries < args.retries && !ctx.interrupt.raised.get() => {
+                    retries += 1;
+                    eprintln!(
+                        "bench transport: warning: {e:#}; running the measurement again \
+                         (retry {retries} of {})",
+                        args.retries
+                    );
+                }
+                Err(e) => {
+                    return Err(e.context(format!(
+                        "the measurement failed {} time(s) (--retries {})",
+                        retries + 1,
+                        args.retries
+                    )));
+                }
+            }
+        };
         for s in &samples {
             set.metric_mut(2 * r).record(s.one_way_ns);
             set.metric_mut(2 * r + 1).record(s.round_trip_ns);
@@ -1828,6 +1876,7 @@ pub fn run(args: &Args) -> Result<()> {
             one_way_p50_us: quantile_us(&ow, 0.5),
             one_way_p99_us: quantile_us(&ow, 0.99),
             seconds: started.elapsed().as_secs_f64(),
+            retries,
         };
         eprintln!(
             "bench transport:        one-way p50 {:.2} µs, p99 {:.2} µs ({:.1} s)",
@@ -1948,6 +1997,23 @@ fn table(r: &Report) -> String {
          {} round(s)\n",
         r.detections, r.frame_bytes, r.udp_ping_bytes, r.warmup, r.gap_us, r.rounds
     );
+    let retried: Vec<String> = r
+        .measurements
+        .iter()
+        .filter(|m| m.retries > 0)
+        .map(|m| {
+            format!(
+                "{} {} round {} ×{}",
+                m.transport, m.wait, m.round, m.retries
+            )
+        })
+        .collect();
+    if !retried.is_empty() {
+        out.push_str(&format!(
+            "measurements run again after a failure (--retries): {}\n",
+            retried.join(", ")
+        ));
+    }
     out.push_str(&format!(
         "{:<20} {:<5} {:>7} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} {:>8} | {:>10}\n",
         "transport",
