@@ -272,6 +272,22 @@ mod tests {
     }
 
     #[test]
+    fn times_round_trip_bit_exactly_through_json() {
+        // serde_json's default float parser may be 1 ULP off; the status file needs its
+        // `float_roundtrip` feature (workspace Cargo.toml) for a reader to see what was written.
+        let mut x = 0x9E37_79B9_7F4A_7C15_u64;
+        for _ in 0..10_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let t = 1.7e9 + (x >> 11) as f64 / (1u64 << 53) as f64 * 1e8;
+            let back: f64 =
+                serde_json::from_str(&serde_json::to_string(&t).expect("ser")).expect("de");
+            assert_eq!(back.to_bits(), t.to_bits(), "{t}");
+        }
+    }
+
+    #[test]
     fn log_line_names_every_sensor_and_the_invalid_total() {
         let line = sample().to_string();
         assert_eq!(
