@@ -45,7 +45,7 @@ impl IpcArgs {
     /// The node `name` of this process, in its private deployment: the root folder is
     /// resolved, created 0700 and checked, the prefix read from it (or given), the
     /// configuration file checked for unknown keys, the prefix's shared memory checked for
-    /// tampering, and node creation bounded ([`secure::open_node`]).
+    /// tampering, and node creation bounded ([`roadfuse_runtime::transport::open_node`]).
     pub fn node(&self, config_dir: &Path, name: &str) -> Result<Ipc> {
         let path = self.config_path(config_dir);
         let dep = Deployment::prepare(
@@ -64,8 +64,13 @@ impl IpcArgs {
             ipc_config(&path, prefix, root)
                 .with_context(|| format!("loading {}", path.display()))?
         };
-        let ipc = secure::open_node(&cfg, name, &self.site, secure::NODE_CREATION_BOUND)
-            .with_context(|| format!("creating iceoryx2 node {name}"))?;
+        let ipc = roadfuse_runtime::transport::open_node(
+            &cfg,
+            name,
+            &self.site,
+            secure::NODE_CREATION_BOUND,
+        )
+        .with_context(|| format!("creating iceoryx2 node {name}"))?;
         tracing::info!(root = %dep.root.path.display(), prefix = %dep.prefix, config = %path.display(), "{name}: iceoryx2 node created");
         Ok(ipc)
     }

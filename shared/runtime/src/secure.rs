@@ -15,7 +15,7 @@
 //!   segment, or truncates it to 0 bytes, stops (or hangs: iceoryx2 retries a zero-size segment
 //!   forever) every later node creation of the prefix.
 //!
-//! What this module does about it, before every node ([`open_node`], used by every process):
+//! What this module does about it, before every node ([`crate::transport::open_node`], used by every process):
 //!
 //! 1. [`prepare_root`]: the root is `--iceoryx2-root`, else `$RUNTIME_DIRECTORY` (systemd's
 //!    `RuntimeDirectory=`), else `$XDG_RUNTIME_DIR/roadfuse`, else `<temp>/roadfuse-<uid>`
@@ -45,15 +45,13 @@ use std::path::{Path, PathBuf};
 use iceoryx2::prelude::{Config, SemanticString};
 use thiserror::Error;
 
-use crate::transport::{Ipc, TransportError};
-
 /// Where POSIX shared memory lives on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
 
 /// The name of the file in the root that holds the deployment's prefix.
 pub const PREFIX_FILE: &str = "prefix";
 
-/// Longest wait for iceoryx2 to create a node before [`open_node`] gives up.
+/// Longest wait for iceoryx2 to create a node before [`crate::transport::open_node`] gives up.
 pub const NODE_CREATION_BOUND: core::time::Duration = core::time::Duration::from_secs(10);
 
 /// The iceoryx2 version whose `global_mgmt` layout [`precreate_global_mgmt`] writes.
@@ -163,9 +161,9 @@ pub enum SecureError {
         /// `name (uid, mode, size)` of every file of the prefix.
         files: String,
     },
-    /// iceoryx2 refused to create the node.
-    #[error(transparent)]
-    Node(#[from] TransportError),
+    /// iceoryx2 refused to create the node (the transport's error, rendered).
+    #[error("{0}")]
+    Node(String),
     /// A file-system operation failed.
     #[error("{what} {path}: {source}")]
     Io {
@@ -178,7 +176,10 @@ pub enum SecureError {
     },
 }
 
-fn io<'a>(what: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> SecureError + 'a {
+pub(crate) fn io<'a>(
+    what: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(std::io::Error) -> SecureError + 'a {
     move |source| SecureError::Io {
         what,
         path: path.display().to_string(),
@@ -558,7 +559,7 @@ impl Deployment {
     }
 }
 
-fn describe(files: &[ShmFile]) -> String {
+pub(crate) fn describe(files: &[ShmFile]) -> String {
     if files.is_empty() {
         return "none".into();
     }
@@ -575,42 +576,4 @@ fn describe(files: &[ShmFile]) -> String {
         })
         .collect::<Vec<_>>()
         .join(", ")
-}
-
-/// Creates the node `name` of `site` with `cfg` (whose prefix and root come from a
-/// [`Deployment`]) the safe way: refuses tampered files ([`check_shm`]), creates the
-/// `global_mgmt` segment privately ([`precreate_global_mgmt`]), waits for iceoryx2 at most
-/// `bound`, and tightens any file of the prefix left readable by others.
-pub fn open_node(
-    cfg: &Config,
-    name: &str,
-    site: &str,
-    bound: core::time::Duration,
-) -> Result<Ipc, SecureError> {
-    let prefix = String::from_utf8_lossy(cfg.global.prefix.as_bytes()).into_owned();
-    let root = String::from_utf8_lossy(cfg.global.root_path().as_bytes()).into_owned();
-    let prefix_file = Path::new(&root).join(PREFIX_FILE);
-    check_shm(&prefix, &prefix_file)?;
-    let (tx, rx) = std::sync::mpsc::channel();
-    let (c, n, s) = (cfg.clone(), name.to_owned(), site.to_owned());
-    std::thread::Builder::new()
-        .name("iceoryx2-node".into())
-        .spawn(move || {
-            let _ = tx.send(Ipc::new(&c, &n, &s));
-        })
-        .map_err(io("starting the node thread for", Path::new(&root)))?;
-    let ipc = match rx.recv_timeout(bound) {
-        Ok(r) => r?,
-        Err(_) => {
-            return Err(SecureError::NodeCreationHangs {
-                name: name.to_owned(),
-                prefix: prefix.clone(),
-                root,
-                bound_s: bound.as_secs(),
-                files: describe(&prefix_files(&prefix)),
-            });
-        }
-    };
-    restrict_prefix_files(&prefix);
-    Ok(ipc)
 }

@@ -51,6 +51,7 @@ use roadfuse_wire::{DetectionFrame, TrackFrame, services};
 use thiserror::Error;
 
 use crate::clock::monotonic_ns;
+use crate::secure;
 
 /// A transport failure, naming the service or channel.
 #[derive(Debug, Error)]
@@ -395,6 +396,44 @@ pub fn remove_prefix_files(prefix: &str) -> Vec<String> {
     removed
 }
 
+/// Creates the node `name` of `site` with `cfg` (whose prefix and root come from a
+/// [`crate::secure::Deployment`]) the safe way: refuses tampered files ([`secure::check_shm`]), creates the
+/// `global_mgmt` segment privately ([`secure::precreate_global_mgmt`]), waits for iceoryx2 at most
+/// `bound`, and tightens any file of the prefix left readable by others.
+pub fn open_node(
+    cfg: &Config,
+    name: &str,
+    site: &str,
+    bound: core::time::Duration,
+) -> Result<Ipc, secure::SecureError> {
+    let prefix = String::from_utf8_lossy(cfg.global.prefix.as_bytes()).into_owned();
+    let root = String::from_utf8_lossy(cfg.global.root_path().as_bytes()).into_owned();
+    let prefix_file = Path::new(&root).join(secure::PREFIX_FILE);
+    secure::check_shm(&prefix, &prefix_file)?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (c, n, s) = (cfg.clone(), name.to_owned(), site.to_owned());
+    std::thread::Builder::new()
+        .name("iceoryx2-node".into())
+        .spawn(move || {
+            let _ = tx.send(Ipc::new(&c, &n, &s));
+        })
+        .map_err(secure::io("starting the node thread for", Path::new(&root)))?;
+    let ipc = match rx.recv_timeout(bound) {
+        Ok(r) => r.map_err(|e| secure::SecureError::Node(e.to_string()))?,
+        Err(_) => {
+            return Err(secure::SecureError::NodeCreationHangs {
+                name: name.to_owned(),
+                prefix: prefix.clone(),
+                root,
+                bound_s: bound.as_secs(),
+                files: secure::describe(&secure::prefix_files(&prefix)),
+            });
+        }
+    };
+    secure::restrict_prefix_files(&prefix);
+    Ok(ipc)
+}
+
 /// An iceoryx2 node of one roadfuse process.
 pub struct Ipc {
     node: Node<ipc::Service>,
@@ -415,7 +454,7 @@ impl Ipc {
     /// handling; [`Self::termination_requested`] reports it. The prefix's `global_mgmt`
     /// segment is created private (0600) first, where iceoryx2 would make it world-writable
     /// ([`crate::secure::precreate_global_mgmt`]). A process of a deployment uses
-    /// [`crate::secure::open_node`], which also checks for tampering and bounds the wait.
+    /// [`open_node`], which also checks for tampering and bounds the wait.
     pub fn new(cfg: &Config, name: &str, site: &str) -> Result<Self, TransportError> {
         let node_name = NodeName::new(name).map_err(|e| setup(format!("node name {name:?}"), e))?;
         crate::secure::precreate_global_mgmt(cfg)

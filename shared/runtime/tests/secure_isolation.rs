@@ -87,7 +87,7 @@ fn within_watchdog<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send +
 
 fn open(dep: &Deployment, name: &str) -> Result<Ipc, SecureError> {
     let cfg = ipc_config(&shipped(), Some(&dep.prefix), Some(&dep.root.path)).expect("config");
-    secure::open_node(&cfg, name, "sec", NODE_CREATION_BOUND)
+    roadfuse_runtime::transport::open_node(&cfg, name, "sec", NODE_CREATION_BOUND)
 }
 
 fn mode_of(p: &Path) -> u32 {
