@@ -73,32 +73,65 @@ pub struct PublishStats {
 /// Shortest interval between two "reader stuck" warnings of one publish loop, ns.
 const STUCK_WARN_INTERVAL_NS: i64 = 10_000_000_000;
 
-/// The transport's delivery counters since `base`, into `stats`; warns (at most every
-/// [`STUCK_WARN_INTERVAL_NS`]) when a reader was newly given up on.
-fn note_delivery(
-    sensor_id: u16,
-    sink: &dyn DetectionSink,
+/// A publish loop's view of the transport's delivery counters (undelivered, given up,
+/// reached none) since the loop started, and the rate limit of its stuck-reader warning. Both
+/// publish loops ([`publish_from`], [`crate::synth::publish_live`]) note it after every send.
+pub(crate) struct Delivery {
     base: (u64, u64, u64),
-    stats: &mut PublishStats,
-    last_warn_ns: &mut i64,
-) {
-    let given_up = sink.given_up() - base.1;
-    if given_up > stats.given_up {
-        let now = monotonic_ns();
-        if now.saturating_sub(*last_warn_ns) >= STUCK_WARN_INTERVAL_NS {
-            *last_warn_ns = now;
-            tracing::warn!(
-                sensor_id,
-                episodes = given_up,
-                undelivered = sink.undelivered() - base.0,
-                stuck_now = sink.stuck_readers(),
-                "a reader of sensor {sensor_id}'s detections stopped reading: its frames are dropped (counted) until it reads again; the other readers get every frame"
-            );
+    last_warn_ns: i64,
+}
+
+impl Delivery {
+    /// Starts counting from `sink`'s counters now.
+    pub(crate) fn new(sink: &dyn DetectionSink) -> Self {
+        Self {
+            base: (sink.undelivered(), sink.given_up(), sink.reached_none()),
+            last_warn_ns: i64::MIN,
         }
     }
-    stats.undelivered = sink.undelivered() - base.0;
-    stats.given_up = given_up;
-    stats.reached_none = sink.reached_none() - base.2;
+
+    /// The counters since the start, into `stats`; warns (at most every
+    /// [`STUCK_WARN_INTERVAL_NS`]) when a reader was newly given up on.
+    pub(crate) fn note(
+        &mut self,
+        sensor_id: u16,
+        sink: &dyn DetectionSink,
+        stats: &mut PublishStats,
+    ) {
+        let base = self.base;
+        let given_up = sink.given_up() - base.1;
+        if given_up > stats.given_up {
+            let now = monotonic_ns();
+            if now.saturating_sub(self.last_warn_ns) >= STUCK_WARN_INTERVAL_NS {
+                self.last_warn_ns = now;
+                tracing::warn!(
+                    sensor_id,
+                    episodes = given_up,
+                    undelivered = sink.undelivered() - base.0,
+                    stuck_now = sink.stuck_readers(),
+                    "a reader of sensor {sensor_id}'s detections stopped reading: its frames are dropped (counted) until it reads again; the other readers get every frame"
+                );
+            }
+        }
+        stats.undelivered = sink.undelivered() - base.0;
+        stats.given_up = given_up;
+        stats.reached_none = sink.reached_none() - base.2;
+    }
+}
+
+/// Sends the end-of-stream marker (no detections) as frame `sequence`, stamped `stamp_ns`.
+pub(crate) fn send_end_of_stream(
+    sink: &mut dyn DetectionSink,
+    sensor_id: u16,
+    sequence: u64,
+    stamp_ns: i64,
+) -> Result<(), TransportError> {
+    sink.send(&mut |frame| {
+        frame.header.sensor_id = sensor_id;
+        frame.header.sequence = sequence;
+        frame.header.stamp_ns = stamp_ns;
+        frame.header.flags = FLAG_END_OF_STREAM;
+    })
 }
 
 /// Sleeps until monotonic time `t_ns` (coarse sleep, then a short spin).
@@ -182,8 +215,7 @@ pub fn publish_from(
         .anchor
         .or_else(|| first_stamp.map(|s| (monotonic_ns(), s)));
     let mut last_stamp = first_stamp.unwrap_or(0);
-    let base = (sink.undelivered(), sink.given_up(), sink.reached_none());
-    let mut last_warn_ns = i64::MIN;
+    let mut delivery = Delivery::new(sink);
     for seq in 0..n_frames {
         if stop() {
             stats.interrupted = true;
@@ -206,17 +238,11 @@ pub fn publish_from(
         stats.frames += 1;
         stats.detections += count as u64;
         last_stamp = stamp_ns;
-        note_delivery(sensor_id, sink, base, &mut stats, &mut last_warn_ns);
+        delivery.note(sensor_id, sink, &mut stats);
     }
-    let seq = stats.frames;
-    sink.send(&mut |frame| {
-        frame.header.sensor_id = sensor_id;
-        frame.header.sequence = seq;
-        frame.header.stamp_ns = last_stamp;
-        frame.header.flags = FLAG_END_OF_STREAM;
-    })?;
+    send_end_of_stream(sink, sensor_id, stats.frames, last_stamp)?;
     stats.frames += 1;
-    note_delivery(sensor_id, sink, base, &mut stats, &mut last_warn_ns);
+    delivery.note(sensor_id, sink, &mut stats);
     Ok(stats)
 }
 

@@ -15,9 +15,9 @@ use std::time::Duration;
 use roadfuse_fusion::synthetic::{Scene, SceneConfig, SensorModel, SplitMix64};
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::{DetectionSink, TransportError};
-use roadfuse_wire::{Detection, FLAG_END_OF_STREAM, MAX_DETECTIONS};
+use roadfuse_wire::{Detection, MAX_DETECTIONS};
 
-use crate::driver::{FrameSource, PublishStats};
+use crate::driver::{Delivery, FrameSource, PublishStats, send_end_of_stream};
 
 /// What a synthetic sensor produces.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -308,6 +308,7 @@ pub fn publish_live(
     let mut seq = 0u64;
     let mut hostile_left = opts.hostile_frames;
     let mut last_stamp = src.stamp_of(k).saturating_add(opts.stamp_offset_ns);
+    let mut delivery = Delivery::new(sink);
     'frames: loop {
         let due = opts.clock.mono_at(src.stamp_of(k));
         loop {
@@ -342,6 +343,7 @@ pub fn publish_live(
             })?;
             seq += 1;
             stats.frames += 1;
+            delivery.note(sensor_id, sink, &mut stats);
         }
         let mut count = 0;
         sink.send(&mut |frame| {
@@ -357,20 +359,18 @@ pub fn publish_live(
         stats.detections += count as u64;
         last_stamp = stamp_ns;
         k += 1;
+        delivery.note(sensor_id, sink, &mut stats);
     }
-    sink.send(&mut |frame| {
-        frame.header.sensor_id = sensor_id;
-        frame.header.sequence = seq;
-        frame.header.stamp_ns = last_stamp;
-        frame.header.flags = FLAG_END_OF_STREAM;
-    })?;
+    send_end_of_stream(sink, sensor_id, seq, last_stamp)?;
     stats.frames += 1;
+    delivery.note(sensor_id, sink, &mut stats);
     Ok(stats)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use roadfuse_wire::FLAG_END_OF_STREAM;
 
     fn opts(reports_motion: bool) -> SynthOptions {
         SynthOptions {
