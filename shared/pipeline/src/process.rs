@@ -9,7 +9,9 @@ use anyhow::{Context, Result};
 use roadfuse_fusion::config::{SensorSpec, SensorsFile};
 use roadfuse_runtime::rt::{self, Realtime, RuntimeFile};
 use roadfuse_runtime::secure::{self, Deployment};
-use roadfuse_runtime::transport::{Ipc, SendPolicy, WaitMode, ipc_config, ipc_default_config};
+use roadfuse_runtime::transport::{
+    Ipc, IpcDetectionPublisher, SendPolicy, WaitMode, ipc_config, ipc_default_config,
+};
 
 use crate::driver::{FrameSource, PublishOptions, PublishStats, linger, publish_from};
 
@@ -185,6 +187,43 @@ pub fn find_sensor(config_dir: &std::path::Path, name: &str) -> Result<SensorSpe
         .with_context(|| format!("no sensor {name:?} in {}", path.display()))
 }
 
+/// A driver's node (`<role>-<sensor>`) and detection publisher, with the send policy of `role`
+/// from `<config_dir>/runtime.toml` (`live`: the real-time default timeout).
+pub fn open_publisher(
+    ipc: &IpcArgs,
+    config_dir: &Path,
+    role: &str,
+    sensor: &SensorSpec,
+    live: bool,
+) -> Result<(Ipc, IpcDetectionPublisher, SendPolicy)> {
+    let rt = RuntimeFile::load(config_dir)?
+        .unwrap_or_default()
+        .resolve(role);
+    let policy = SendPolicy::resolve(rt.send_timeout_ms, live);
+    let node = ipc.node(config_dir, &format!("{role}-{}", sensor.name))?;
+    let publisher = node.detection_publisher_with(&sensor.name, policy)?;
+    tracing::info!(
+        service = publisher.service_name(),
+        send_timeout_ms = policy.send_timeout.as_millis() as u64,
+        "{role}: publishing"
+    );
+    Ok((node, publisher, policy))
+}
+
+/// A driver's last line: frames and detections published, and what the transport could not
+/// deliver (tests and `roadfuse run` read the `published N frames` start).
+pub fn print_published(stats: &PublishStats, policy: &SendPolicy) {
+    println!(
+        "published {} frames ({} detections); undelivered {} (frame × reader, {} stuck-reader episodes, send timeout {} ms), reached no reader {}",
+        stats.frames,
+        stats.detections,
+        stats.undelivered,
+        stats.given_up,
+        policy.send_timeout.as_millis(),
+        stats.reached_none,
+    );
+}
+
 /// A driver process's life after conversion: create its node (`<role>-<sensor>`) and publisher
 /// (its send timeout from `<config_dir>/runtime.toml`, else the default of replay or real
 /// time), publish the frames, stay until the tracker has read the stream, print what was
@@ -197,17 +236,8 @@ pub fn serve_frames(
     frames: &mut dyn FrameSource,
     opts: &PublishOptions,
 ) -> Result<PublishStats> {
-    let rt = RuntimeFile::load(config_dir)?
-        .unwrap_or_default()
-        .resolve(role);
-    let policy = SendPolicy::resolve(rt.send_timeout_ms, opts.realtime_speed.is_some());
-    let node = ipc.node(config_dir, &format!("{role}-{}", sensor.name))?;
-    let mut publisher = node.detection_publisher_with(&sensor.name, policy)?;
-    tracing::info!(
-        service = publisher.service_name(),
-        send_timeout_ms = policy.send_timeout.as_millis() as u64,
-        "{role}: publishing"
-    );
+    let (node, mut publisher, policy) =
+        open_publisher(ipc, config_dir, role, sensor, opts.realtime_speed.is_some())?;
     // Under systemd (`Type=notify`): READY=1 once the publisher exists, WATCHDOG=1 from every
     // loop of the driver (they all poll `stop`), STOPPING=1 at the end.
     let notifier = std::cell::RefCell::new(
@@ -229,14 +259,6 @@ pub fn serve_frames(
     let _ = notifier.borrow_mut().stopping();
     let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
     tracing::info!(?stats, "{role} done");
-    println!(
-        "published {} frames ({} detections); undelivered {} (frame × reader, {} stuck-reader episodes, send timeout {} ms), reached no reader {}",
-        stats.frames,
-        stats.detections,
-        stats.undelivered,
-        stats.given_up,
-        policy.send_timeout.as_millis(),
-        stats.reached_none,
-    );
+    print_published(&stats, &policy);
     Ok(stats)
 }

@@ -12,7 +12,9 @@
 
 use std::path::PathBuf;
 
-use crate::process::{IpcArgs, PaceArgs, RtArgs, find_sensor, serve_frames};
+use crate::process::{
+    IpcArgs, PaceArgs, RtArgs, find_sensor, open_publisher, print_published, serve_frames,
+};
 use crate::synth::{LiveClock, LiveOptions, LiveSource, SynthOptions, SynthSource, publish_live};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::SensorKind;
@@ -164,15 +166,9 @@ fn run_live(args: &Args, sensor: &roadfuse_fusion::config::SensorSpec) -> Result
         first_frame: Some(first_frame),
     };
     tracing::info!(sensor = %sensor.name, id = sensor.id, ?opts, ?live, "synth-driver live configuration");
-    let node = args
-        .ipc
-        .node(&args.config_dir, &format!("synth-driver-{}", sensor.name))?;
     // A live sensor never waits long for a reader (the transport's back-pressure policy).
-    let rt = roadfuse_runtime::rt::RuntimeFile::load(&args.config_dir)?
-        .unwrap_or_default()
-        .resolve("synth-driver");
-    let policy = roadfuse_runtime::transport::SendPolicy::resolve(rt.send_timeout_ms, true);
-    let mut publisher = node.detection_publisher_with(&sensor.name, policy)?;
+    let (node, mut publisher, policy) =
+        open_publisher(&args.ipc, &args.config_dir, "synth-driver", sensor, true)?;
     // The line tests and `roadfuse soak` read: the first stamp this instance publishes.
     println!(
         "live: first frame stamp_ns {}",
@@ -183,9 +179,6 @@ fn run_live(args: &Args, sensor: &roadfuse_fusion::config::SensorSpec) -> Result
     let stats = publish_live(sensor.id, &src, &live, &mut publisher, &stop)
         .with_context(|| format!("publishing {}", sensor.name))?;
     tracing::info!(?stats, "synth-driver live done");
-    println!(
-        "published {} frames ({} detections)",
-        stats.frames, stats.detections
-    );
+    print_published(&stats, &policy);
     write_counters(args, &stats)
 }
