@@ -1,6 +1,7 @@
 //! The durable, bounded track log (issue 11, "Durable, bounded outputs"): [`RotatingFile`], a
-//! `std::io::Write` that buffers in memory, writes the buffer out at each `flush()` (the tracker
-//! node flushes after whole lines, at least once per [`RotationSettings::flush_interval_ms`]), and
+//! `std::io::Write` that buffers in memory, writes the buffer out at each `flush()` (the writer
+//! owns the cadence: the tracker node flushes after whole lines, at least once per its
+//! `flush_interval_ns`, at most [`MAX_FLUSH_INTERVAL_MS`]), and
 //! rotates at a flush when the live file exceeds [`RotationSettings::max_bytes`] or is older than
 //! [`RotationSettings::max_age_s`]: `tracks_<run>.csv` → `.csv.1` → `.csv.2` …, keeping the
 //! newest [`RotationSettings::keep`] rotated files. Every file starts with the CSV header.
@@ -25,7 +26,8 @@ use serde::Deserialize;
 pub const MIN_MAX_BYTES: u64 = 64 * 1024;
 /// Smallest accepted [`RotationSettings::buffer_bytes`]: 4 KiB.
 pub const MIN_BUFFER_BYTES: usize = 4 * 1024;
-/// Largest accepted [`RotationSettings::flush_interval_ms`]: 60 s.
+/// Longest flush interval a writer of this log may use (what a SIGKILL can lose): 60 s; the
+/// tracker checks its `--flush-interval-ms` against it.
 pub const MAX_FLUSH_INTERVAL_MS: u64 = 60_000;
 /// Smallest accepted non-zero [`RotationSettings::max_age_s`]: 1 s.
 pub const MIN_MAX_AGE_S: f64 = 1.0;
@@ -45,9 +47,6 @@ pub struct RotationSettings {
     pub keep: usize,
     /// In-memory buffer, bytes, allocated once (at least [`MIN_BUFFER_BYTES`]).
     pub buffer_bytes: usize,
-    /// The writer flushes at least this often, ms (1 ..= [`MAX_FLUSH_INTERVAL_MS`]): what a
-    /// SIGKILL can lose. See [`RotatingFile::flush_due`].
-    pub flush_interval_ms: u64,
     /// Also `fsync` the data at every flush (survives a power loss; costs a disk round trip).
     pub sync_on_flush: bool,
 }
@@ -59,7 +58,6 @@ impl Default for RotationSettings {
             max_age_s: 0.0,
             keep: 8,
             buffer_bytes: 1024 * 1024,
-            flush_interval_ms: 1_000,
             sync_on_flush: false,
         }
     }
@@ -95,12 +93,6 @@ impl RotationSettings {
             out.push(format!(
                 "{where_}buffer_bytes = {}: must be at least {MIN_BUFFER_BYTES}",
                 self.buffer_bytes
-            ));
-        }
-        if !(1..=MAX_FLUSH_INTERVAL_MS).contains(&self.flush_interval_ms) {
-            out.push(format!(
-                "{where_}flush_interval_ms = {}: must be 1 ..= {MAX_FLUSH_INTERVAL_MS}",
-                self.flush_interval_ms
             ));
         }
         out
@@ -146,8 +138,6 @@ pub struct RotatingFile {
     data_bytes: u64,
     /// When the live file was opened, CLOCK_MONOTONIC ns.
     opened_mono_ns: i64,
-    /// When the buffer was last written out, CLOCK_MONOTONIC ns.
-    flushed_mono_ns: i64,
     /// Pending bytes; capacity `settings.buffer_bytes`, never grown.
     buf: Vec<u8>,
     rotations: u64,
@@ -188,7 +178,6 @@ impl RotatingFile {
             file_bytes,
             data_bytes: 0,
             opened_mono_ns: now,
-            flushed_mono_ns: now,
             rotations: 0,
         })
     }
@@ -218,15 +207,6 @@ impl RotatingFile {
         &self.settings
     }
 
-    /// Whether [`RotationSettings::flush_interval_ms`] has passed since the last flush at
-    /// `now_mono_ns` (CLOCK_MONOTONIC ns) with bytes waiting. The writer calls it after whole
-    /// lines (e.g. after each step) and then flushes.
-    pub fn flush_due(&self, now_mono_ns: i64) -> bool {
-        !self.buf.is_empty()
-            && now_mono_ns.saturating_sub(self.flushed_mono_ns)
-                >= (self.settings.flush_interval_ms as i64).saturating_mul(1_000_000)
-    }
-
     /// [`Write::flush`] with the time given (CLOCK_MONOTONIC ns; `flush` uses the clock): writes
     /// the buffer out, then rotates if the live file is over [`RotationSettings::max_bytes`] or
     /// older than [`RotationSettings::max_age_s`] (and holds at least one line).
@@ -242,7 +222,6 @@ impl RotatingFile {
         if self.settings.sync_on_flush {
             self.file.sync_data().map_err(|e| self.named(e))?;
         }
-        self.flushed_mono_ns = now_mono_ns;
         let by_size = self.settings.max_bytes > 0 && self.file_bytes > self.settings.max_bytes;
         let by_age = self.settings.max_age_s > 0.0
             && (now_mono_ns.saturating_sub(self.opened_mono_ns) as f64)
@@ -523,7 +502,7 @@ mod tests {
     }
 
     #[test]
-    fn rotation_by_age_and_the_flush_interval() {
+    fn rotation_by_age() {
         let dir = temp_dir("age");
         let path = dir.join("tracks_a.csv");
         let settings = RotationSettings {
@@ -534,10 +513,7 @@ mod tests {
         };
         let mut f = RotatingFile::create(&path, HEADER, settings).expect("create");
         let t0 = f.opened_mono_ns;
-        assert!(!f.flush_due(t0 + 5_000_000_000), "nothing buffered");
         f.write_all(b"1\n").expect("write");
-        assert!(!f.flush_due(t0 + 999_000_000));
-        assert!(f.flush_due(t0 + 1_000_000_000));
         f.flush_at(t0 + 9_000_000_000).expect("flush");
         assert_eq!(f.rotations(), 0, "younger than 10 s");
         f.write_all(b"2\n").expect("write");
@@ -577,18 +553,11 @@ mod tests {
             max_age_s: f64::NAN,
             keep: 0,
             buffer_bytes: 16,
-            flush_interval_ms: 0,
             sync_on_flush: false,
         };
         let problems = bad.problems("f.toml: [track_log] ");
-        assert_eq!(problems.len(), 5, "{problems:?}");
-        for field in [
-            "max_bytes",
-            "max_age_s",
-            "keep",
-            "buffer_bytes",
-            "flush_interval_ms",
-        ] {
+        assert_eq!(problems.len(), 4, "{problems:?}");
+        for field in ["max_bytes", "max_age_s", "keep", "buffer_bytes"] {
             assert!(
                 problems
                     .iter()
@@ -599,7 +568,7 @@ mod tests {
         let dir = temp_dir("bad-settings");
         let err = RotatingFile::create(&dir.join("t.csv"), HEADER, bad).expect_err("accepted");
         assert!(
-            matches!(err, TrackLogError::Settings(ref p) if p.len() == 5),
+            matches!(err, TrackLogError::Settings(ref p) if p.len() == 4),
             "{err}"
         );
         assert!(!dir.join("t.csv").exists(), "nothing created");
@@ -612,10 +581,7 @@ mod tests {
         assert!(zero.problems("").is_empty(), "0 turns rotation off");
         let parsed: RotationSettings =
             serde_json::from_str(r#"{"max_bytes": 1048576, "keep": 2}"#).expect("parse");
-        assert_eq!(
-            (parsed.max_bytes, parsed.keep, parsed.flush_interval_ms),
-            (1 << 20, 2, 1000)
-        );
+        assert_eq!((parsed.max_bytes, parsed.keep), (1 << 20, 2));
         assert!(serde_json::from_str::<RotationSettings>(r#"{"keep": 2, "retain": 3}"#).is_err());
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 use crate::health::{Status, status_path, write_status};
 use crate::process::{IpcArgs, MeasureArgs, RtArgs};
-use crate::track_log::{RotatingFile, RotationSettings};
+use crate::track_log::{MAX_FLUSH_INTERVAL_MS, RotatingFile, RotationSettings};
 use crate::tracker_node::{
     Input, NodeOptions, TRACK_LOG_HEADER, TrackerReport, run_tracker, track_log_path,
 };
@@ -110,6 +110,12 @@ fn boundary_options(args: &Args) -> Result<(BoundaryConfig, i64, i64)> {
     positive("--max-future-ms", args.max_future_ms, &mut problems);
     positive("--site-radius-m", args.site_radius_m, &mut problems);
     positive("--flush-interval-ms", args.flush_interval_ms, &mut problems);
+    if args.flush_interval_ms > MAX_FLUSH_INTERVAL_MS as f64 {
+        problems.push(format!(
+            "--flush-interval-ms must be at most {MAX_FLUSH_INTERVAL_MS} (what a SIGKILL may lose), got {}",
+            args.flush_interval_ms
+        ));
+    }
     if !args.health_interval_s.is_finite() || args.health_interval_s < 0.0 {
         problems.push(format!(
             "--health-interval-s must be finite and >= 0, got {}",
@@ -138,13 +144,12 @@ fn rotation_settings(args: &Args) -> Result<RotationSettings> {
         max_bytes: args.log_max_mb.saturating_mul(1024 * 1024),
         max_age_s: args.log_max_age_s,
         keep: args.log_keep,
-        flush_interval_ms: args.flush_interval_ms.clamp(1.0, u64::MAX as f64) as u64,
         ..RotationSettings::default()
     };
     let problems = s.problems("");
     if !problems.is_empty() {
         bail!(
-            "track log options (--log-max-mb, --log-max-age-s, --log-keep, --flush-interval-ms): {}",
+            "track log options (--log-max-mb, --log-max-age-s, --log-keep): {}",
             problems.join("; ")
         );
     }
@@ -361,5 +366,14 @@ mod tests {
         for name in ["--max-future-ms", "--site-radius-m", "--flush-interval-ms"] {
             assert!(e.contains(name), "{e}");
         }
+        // The flush interval bounds what a SIGKILL loses: at most 60 s.
+        let slow = Cli::parse_from(["tracker", "--out", "o", "--flush-interval-ms", "60001"]).args;
+        let e = boundary_options(&slow).expect_err("refused").to_string();
+        assert!(
+            e.contains("--flush-interval-ms must be at most 60000"),
+            "{e}"
+        );
+        let edge = Cli::parse_from(["tracker", "--out", "o", "--flush-interval-ms", "60000"]).args;
+        assert!(boundary_options(&edge).is_ok());
     }
 }
