@@ -69,6 +69,40 @@ fn frames(n: usize, sensor_id: u16) -> Vec<SensorFrame> {
         .collect()
 }
 
+/// Allocations of 5 counted passes of 41 loans and sends on a raw iceoryx2 publisher of
+/// `site`'s detections service under `cfg` (after one uncounted pass): the reference the
+/// roadfuse publish loops are held to.
+fn raw_iceoryx2_allocations(cfg: &iceoryx2::prelude::Config, site: &str) -> usize {
+    let raw_node = iceoryx2::prelude::NodeBuilder::new()
+        .config(cfg)
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .expect("raw node");
+    let factory =
+        roadfuse_wire::services::open_detections(&raw_node, site, "raw").expect("service");
+    let raw_pub = factory.publisher_builder().create().expect("raw publisher");
+    let raw_sub = factory
+        .subscriber_builder()
+        .create()
+        .expect("raw subscriber");
+    let raw_pass = || {
+        for i in 0..41u64 {
+            let mut s = raw_pub.loan_uninit().expect("loan");
+            roadfuse_wire::DetectionFrame::init_in_place(s.payload_mut(), 1, i, 0);
+            // SAFETY: init_in_place initialised the payload.
+            unsafe { s.assume_init() }.send().expect("send");
+        }
+    };
+    let raw_drain = || while raw_sub.receive().expect("receive").is_some() {};
+    raw_pass();
+    raw_drain();
+    let mut raw_total = 0;
+    for _ in 0..5 {
+        raw_total += counted(raw_pass).0;
+        raw_drain();
+    }
+    raw_total
+}
+
 #[test]
 fn the_counter_counts() {
     let (n, v) = counted(|| vec![0u8; 32]);
@@ -200,36 +234,8 @@ fn iceoryx2_publish_loop_allocates_nothing() {
     );
 
     // The same number of loans and sends on a raw iceoryx2 publisher, after the same warm-up.
-    let raw_node = iceoryx2::prelude::NodeBuilder::new()
-        .config(&cfg)
-        .create::<iceoryx2::prelude::ipc::Service>()
-        .expect("raw node");
-    let factory =
-        roadfuse_wire::services::open_detections(&raw_node, "pa", "raw").expect("service");
-    let raw_pub = factory.publisher_builder().create().expect("raw publisher");
-    let raw_sub = factory
-        .subscriber_builder()
-        .create()
-        .expect("raw subscriber");
-    let raw_pass = || {
-        for i in 0..41u64 {
-            let mut s = raw_pub.loan_uninit().expect("loan");
-            roadfuse_wire::DetectionFrame::init_in_place(s.payload_mut(), 1, i, 0);
-            // SAFETY: init_in_place initialised the payload.
-            unsafe { s.assume_init() }.send().expect("send");
-        }
-    };
-    let raw_drain = || while raw_sub.receive().expect("receive").is_some() {};
-    raw_pass();
-    raw_drain();
-    let mut raw_total = 0;
-    for _ in 0..5 {
-        raw_total += counted(raw_pass).0;
-        raw_drain();
-    }
-    drop((
-        raw_sub, raw_pub, factory, raw_node, sub, publ, wake, rx_node, tx_node,
-    ));
+    let raw_total = raw_iceoryx2_allocations(&cfg, "pa");
+    drop((sub, publ, wake, rx_node, tx_node));
     remove_prefix_files(&prefix);
     assert!(
         raw_total > 0,
@@ -291,36 +297,8 @@ fn iceoryx2_publish_loop_past_a_stuck_reader_allocates_nothing_more() {
     assert_eq!(publ.undelivered() - undelivered_before, 5 * 41);
 
     // The same number of loans and sends on a raw iceoryx2 publisher (no stuck reader).
-    let raw_node = iceoryx2::prelude::NodeBuilder::new()
-        .config(&cfg)
-        .create::<iceoryx2::prelude::ipc::Service>()
-        .expect("raw node");
-    let factory =
-        roadfuse_wire::services::open_detections(&raw_node, "ps", "raw").expect("service");
-    let raw_pub = factory.publisher_builder().create().expect("raw publisher");
-    let raw_sub = factory
-        .subscriber_builder()
-        .create()
-        .expect("raw subscriber");
-    let raw_pass = || {
-        for i in 0..41u64 {
-            let mut s = raw_pub.loan_uninit().expect("loan");
-            roadfuse_wire::DetectionFrame::init_in_place(s.payload_mut(), 1, i, 0);
-            // SAFETY: init_in_place initialised the payload.
-            unsafe { s.assume_init() }.send().expect("send");
-        }
-    };
-    let raw_drain = || while raw_sub.receive().expect("receive").is_some() {};
-    raw_pass();
-    raw_drain();
-    let mut raw_total = 0;
-    for _ in 0..5 {
-        raw_total += counted(raw_pass).0;
-        raw_drain();
-    }
-    drop((
-        raw_sub, raw_pub, factory, raw_node, sub, stuck, publ, rx_node, tx_node,
-    ));
+    let raw_total = raw_iceoryx2_allocations(&cfg, "ps");
+    drop((sub, stuck, publ, rx_node, tx_node));
     remove_prefix_files(&prefix);
     assert_eq!(
         total, raw_total,
