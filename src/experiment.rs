@@ -311,7 +311,7 @@ impl Experiment {
 
     /// The tracker configuration of a method and tune.
     pub fn config(&self, method: Method, tune: &str) -> Result<TrackerConfig> {
-        self.loaded.resolve(method, tune)
+        Ok(self.loaded.resolve(method, tune)?)
     }
 
     /// Runs one job and scores every segment of its run.

@@ -25,10 +25,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use roadfuse_data::sim::{SimConfig, SimOptions, Summary, generate};
-use roadfuse_fusion::config::{self, Method, MethodsFile, SensorsFile, TrackerFile};
+use roadfuse_fusion::config::Method;
 use roadfuse_fusion::synthetic::{Scene, SceneConfig, Truth};
-use roadfuse_fusion::{SensorBatch, Track, Tracker, TrackerConfig};
-use roadfuse_runtime::rt::RuntimeFile;
+use roadfuse_fusion::{SensorBatch, Track, Tracker};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -150,58 +149,13 @@ impl Default for DemoArgs {
     }
 }
 
-/// The three configuration documents as loaded from a folder.
-pub struct Loaded {
-    sensors: SensorsFile,
-    tracker: TrackerFile,
-    methods: MethodsFile,
-    methods_origin: String,
-}
+/// The configuration set of a folder (every command and process loads it the same way).
+pub use roadfuse_runtime::config_set::ConfigSet as Loaded;
 
-fn read(dir: &Path, name: &str) -> Result<(String, String)> {
-    let path = dir.join(name);
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("reading configuration file {}", path.display()))?;
-    Ok((text, path.display().to_string()))
-}
-
-/// Loads and validates all three files, reporting the problems of every file together.
+/// Loads and validates every configuration file of `dir`, reporting the problems of all of
+/// them together.
 fn load(dir: &Path) -> Result<Loaded> {
-    let (s_text, s_origin) = read(dir, "sensors.toml")?;
-    let (t_text, t_origin) = read(dir, "tracker.toml")?;
-    let (m_text, m_origin) = read(dir, "methods.toml")?;
-    let sensors = SensorsFile::from_toml(&s_text, &s_origin);
-    let tracker = TrackerFile::from_toml(&t_text, &t_origin);
-    let methods = MethodsFile::from_toml(&m_text, &m_origin);
-    match (sensors, tracker, methods) {
-        (Ok(sensors), Ok(tracker), Ok(methods)) => Ok(Loaded {
-            sensors,
-            tracker,
-            methods,
-            methods_origin: m_origin,
-        }),
-        (s, t, m) => {
-            let mut all = Vec::new();
-            for e in [s.err(), t.err(), m.err()].into_iter().flatten() {
-                all.extend(e.0);
-            }
-            Err(config::ConfigErrors(all).into())
-        }
-    }
-}
-
-impl Loaded {
-    /// The tracker configuration of a method with a tune.
-    pub fn resolve(&self, method: Method, tune: &str) -> Result<TrackerConfig> {
-        Ok(config::resolve(
-            &self.sensors,
-            &self.tracker,
-            &self.methods,
-            &self.methods_origin,
-            method,
-            tune,
-        )?)
-    }
+    Ok(Loaded::load(Some(dir))?)
 }
 
 fn main() -> Result<()> {
@@ -353,62 +307,25 @@ fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
     );
 }
 
-/// The problems of `<dir>/runtime.toml` (none when it is absent: processes then use defaults)
-/// and its number of process blocks.
-fn runtime_problems(dir: &Path) -> (Vec<String>, usize) {
-    match RuntimeFile::load(dir) {
-        Ok(f) => (Vec::new(), f.map_or(0, |f| f.process.len())),
-        Err(e) => (e.0, 0),
-    }
-}
-
 fn validate(dir: &Path) -> Result<()> {
-    let (mut rt_problems, rt_blocks) = runtime_problems(dir);
-    if dir.join("iceoryx2.toml").exists() {
-        let ipc = roadfuse_runtime::transport::check_ipc_config_file(&dir.join("iceoryx2.toml"));
-        rt_problems.extend(ipc);
-    }
-    let loaded = match load(dir) {
-        Ok(l) if rt_problems.is_empty() => l,
-        other => {
-            let mut all: Vec<String> = match other {
-                Ok(_) => Vec::new(),
-                Err(e) => match e.downcast_ref::<config::ConfigErrors>() {
-                    Some(c) => c.0.iter().map(ToString::to_string).collect(),
-                    None if rt_problems.is_empty() => return Err(e),
-                    None => vec![format!("{e:#}")],
-                },
-            };
-            all.extend(rt_problems);
-            let n = all.len();
-            bail!(
-                "{n} configuration error{}:\n  - {}",
-                if n == 1 { "" } else { "s" },
-                all.join("\n  - ")
-            );
-        }
-    };
+    let loaded = load(dir)?;
     let mut resolved = 0;
     let mut problems = Vec::new();
-    for tune in loaded.methods.tune.keys() {
-        for method in Method::ALL {
-            if !loaded.methods.tune[tune].contains_key(method.name()) {
-                continue;
-            }
-            match loaded.resolve(method, tune) {
-                Ok(_) => resolved += 1,
-                Err(e) => problems.push(format!("{tune}.{method}: {e:#}")),
-            }
+    for (tune, method, r) in loaded.resolve_all() {
+        match r {
+            Ok(_) => resolved += 1,
+            Err(e) => problems.push(format!("{tune}.{method}: {e:#}")),
         }
     }
     if !problems.is_empty() {
         bail!("{}", problems.join("\n"));
     }
     println!(
-        "{}: {} sensors, {} method tables resolve, runtime.toml has {rt_blocks} process blocks; configuration is valid",
+        "{}: {} sensors, {} method tables resolve, runtime.toml has {} process blocks; configuration is valid",
         dir.display(),
         loaded.sensors.sensor.len(),
-        resolved
+        resolved,
+        loaded.runtime_blocks()
     );
     Ok(())
 }
@@ -462,12 +379,7 @@ fn demo(dir: &Path, args: &DemoArgs) -> Result<()> {
     );
     let mut last_tracks = Vec::new();
     for method in Method::ALL {
-        if !loaded
-            .methods
-            .tune
-            .get(&args.tune)
-            .is_some_and(|t| t.contains_key(method.name()))
-        {
+        if !loaded.has_table(method, &args.tune) {
             println!(
                 "{:<6} {:<5} (no parameters in this tune)",
                 method.name(),

@@ -3,6 +3,7 @@
 //!
 //! - [`clock`]: CLOCK_MONOTONIC nanoseconds (system-wide, so stamps of different processes
 //!   compare) behind a `Clock` trait with a simulated implementation for tests;
+//! - [`config_set`]: the one configuration loader (sensors, tracker, methods, runtime, iceoryx2);
 //! - [`boundary`]: the input boundary, checking every received frame before the scheduler;
 //! - [`scheduler`]: the deterministic fixed-step scheduler (DESIGN §5);
 //! - [`latency`]: allocation-free latency histograms and their reports;
@@ -13,6 +14,7 @@
 
 pub mod boundary;
 pub mod clock;
+pub mod config_set;
 pub mod latency;
 pub mod rt;
 pub mod scheduler;

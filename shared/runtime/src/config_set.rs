@@ -1,0 +1,308 @@
+//! The one configuration loader: [`ConfigSet`] holds every document a roadfuse process or
+//! command reads from its configuration folder — `sensors.toml`, `tracker.toml`,
+//! `methods.toml`, `runtime.toml` and `iceoryx2.toml` — loaded and checked together, so every
+//! problem of every file is reported at once, each naming its file and key.
+//!
+//! [`ConfigSet::load`] with no folder gives the configuration compiled into the binary (the
+//! repository's `config/` as shipped, [`roadfuse_fusion::config::bundled`]), so tests, benches
+//! and library users share one source of truth with the deployed files.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use roadfuse_fusion::TrackerConfig;
+use roadfuse_fusion::config::{
+    self, ConfigErrors, Method, MethodsFile, SensorSpec, SensorsFile, TrackerFile, bundled,
+};
+
+use crate::rt::{Realtime, RuntimeFile};
+use crate::transport::check_ipc_config_file;
+
+/// Every problem found while loading a configuration set, in file order, each starting with the
+/// file it is in.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub struct ConfigSetErrors(pub Vec<String>);
+
+impl fmt::Display for ConfigSetErrors {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let n = self.0.len();
+        write!(
+            f,
+            "{n} configuration error{}:",
+            if n == 1 { "" } else { "s" }
+        )?;
+        for e in &self.0 {
+            write!(f, "\n  - {e}")?;
+        }
+        Ok(())
+    }
+}
+
+impl From<ConfigErrors> for ConfigSetErrors {
+    fn from(e: ConfigErrors) -> Self {
+        Self(e.0.iter().map(ToString::to_string).collect())
+    }
+}
+
+/// A method/tune pair that cannot be turned into a tracker configuration, or a sensor that is
+/// not configured.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ResolveError {
+    /// The method tables do not resolve (every problem listed).
+    #[error(transparent)]
+    Config(#[from] ConfigErrors),
+    /// No sensor of that name in `sensors.toml`.
+    #[error("no sensor {name:?} in {origin}")]
+    NoSensor {
+        /// The name asked for.
+        name: String,
+        /// The sensors document.
+        origin: String,
+    },
+}
+
+/// The configuration documents of one folder (or the compiled-in ones), checked.
+#[derive(Debug, Clone)]
+pub struct ConfigSet {
+    /// The folder they came from; `None` for the compiled-in configuration.
+    pub dir: Option<PathBuf>,
+    /// `sensors.toml`: the input channels.
+    pub sensors: SensorsFile,
+    /// Where `sensors.toml` came from (for messages).
+    pub sensors_origin: String,
+    /// `tracker.toml`: association, limits, initiation priors.
+    pub tracker: TrackerFile,
+    /// `methods.toml`: the tuned parameter tables.
+    pub methods: MethodsFile,
+    /// Where `methods.toml` came from (for messages).
+    pub methods_origin: String,
+    /// `runtime.toml`; `None` when the folder has none (the processes then use defaults).
+    pub runtime: Option<RuntimeFile>,
+    /// `iceoryx2.toml` when the folder has one (checked for unknown keys); `None`: iceoryx2's
+    /// defaults.
+    pub ipc_config: Option<PathBuf>,
+}
+
+/// Reads `<dir>/<name>`; a missing or unreadable file is a problem naming it.
+fn read(dir: &Path, name: &str, problems: &mut Vec<String>) -> Option<(String, String)> {
+    let path = dir.join(name);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => Some((text, path.display().to_string())),
+        Err(e) => {
+            problems.push(format!("{}: cannot read it: {e}", path.display()));
+            None
+        }
+    }
+}
+
+/// Parses one document, recording its problems; `None` when it has any.
+fn parse<T>(
+    doc: Option<&(String, String)>,
+    from_toml: impl Fn(&str, &str) -> Result<T, ConfigErrors>,
+    problems: &mut Vec<String>,
+) -> Option<T> {
+    let (text, origin) = doc?;
+    match from_toml(text, origin) {
+        Ok(v) => Some(v),
+        Err(e) => {
+            problems.extend(e.0.iter().map(ToString::to_string));
+            None
+        }
+    }
+}
+
+impl ConfigSet {
+    /// Loads and checks every document of `dir` (`None`: the compiled-in configuration),
+    /// reporting the problems of all files together.
+    pub fn load(dir: Option<&Path>) -> Result<Self, ConfigSetErrors> {
+        let Some(dir) = dir else {
+            return Self::bundled();
+        };
+        let mut problems = Vec::new();
+        let s = read(dir, "sensors.toml", &mut problems);
+        let t = read(dir, "tracker.toml", &mut problems);
+        let m = read(dir, "methods.toml", &mut problems);
+        let sensors = parse(s.as_ref(), SensorsFile::from_toml, &mut problems);
+        let tracker = parse(t.as_ref(), TrackerFile::from_toml, &mut problems);
+        let methods = parse(m.as_ref(), MethodsFile::from_toml, &mut problems);
+        let runtime = match RuntimeFile::load(dir) {
+            Ok(r) => r,
+            Err(e) => {
+                problems.extend(e.0);
+                None
+            }
+        };
+        let ipc = dir.join("iceoryx2.toml");
+        let ipc_config = if ipc.exists() {
+            problems.extend(check_ipc_config_file(&ipc));
+            Some(ipc)
+        } else {
+            None
+        };
+        match (sensors, tracker, methods) {
+            (Some(sensors), Some(tracker), Some(methods)) if problems.is_empty() => Ok(Self {
+                dir: Some(dir.to_path_buf()),
+                sensors,
+                sensors_origin: s.map(|(_, o)| o).unwrap_or_default(),
+                tracker,
+                methods,
+                methods_origin: m.map(|(_, o)| o).unwrap_or_default(),
+                runtime,
+                ipc_config,
+            }),
+            _ => Err(ConfigSetErrors(problems)),
+        }
+    }
+
+    /// The configuration compiled into the binary (the repository's `config/` as shipped);
+    /// no `runtime.toml` and iceoryx2's defaults.
+    pub fn bundled() -> Result<Self, ConfigSetErrors> {
+        let origin = |name: &str| format!("config/{name} (compiled in)");
+        Ok(Self {
+            dir: None,
+            sensors: SensorsFile::from_toml(bundled::SENSORS_TOML, &origin("sensors.toml"))?,
+            sensors_origin: origin("sensors.toml"),
+            tracker: TrackerFile::from_toml(bundled::TRACKER_TOML, &origin("tracker.toml"))?,
+            methods: MethodsFile::from_toml(bundled::METHODS_TOML, &origin("methods.toml"))?,
+            methods_origin: origin("methods.toml"),
+            runtime: None,
+            ipc_config: None,
+        })
+    }
+
+    /// The tracker configuration of `method` with the parameter tune `tune`.
+    pub fn resolve(&self, method: Method, tune: &str) -> Result<TrackerConfig, ConfigErrors> {
+        config::resolve(
+            &self.sensors,
+            &self.tracker,
+            &self.methods,
+            &self.methods_origin,
+            method,
+            tune,
+        )
+    }
+
+    /// Every (tune, method) pair that has a table in `methods.toml`, in tune order then
+    /// [`Method::ALL`] order, with its resolution.
+    pub fn resolve_all(&self) -> Vec<(String, Method, Result<TrackerConfig, ConfigErrors>)> {
+        let mut out = Vec::new();
+        for (tune, tables) in &self.methods.tune {
+            for method in Method::ALL {
+                if tables.contains_key(method.name()) {
+                    out.push((tune.clone(), method, self.resolve(method, tune)));
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether `tune` has a table for `method`.
+    pub fn has_table(&self, method: Method, tune: &str) -> bool {
+        self.methods
+            .tune
+            .get(tune)
+            .is_some_and(|t| t.contains_key(method.name()))
+    }
+
+    /// The sensor named `name`.
+    pub fn sensor(&self, name: &str) -> Result<&SensorSpec, ResolveError> {
+        self.sensors
+            .sensor
+            .iter()
+            .find(|s| s.name == name)
+            .ok_or_else(|| ResolveError::NoSensor {
+                name: name.to_owned(),
+                origin: self.sensors_origin.clone(),
+            })
+    }
+
+    /// The real-time options of the process `role` (its `runtime.toml` block over
+    /// `[default]`; the defaults when there is no `runtime.toml`).
+    pub fn realtime(&self, role: &str) -> Realtime {
+        self.runtime.clone().unwrap_or_default().resolve(role)
+    }
+
+    /// The number of `[process.<role>]` blocks of `runtime.toml`.
+    pub fn runtime_blocks(&self) -> usize {
+        self.runtime.as_ref().map_or(0, |r| r.process.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn folder(name: &str, files: &[(&str, &str)]) -> PathBuf {
+        let d =
+            std::env::temp_dir().join(format!("roadfuse-config-set-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("temp folder");
+        for (f, text) in files {
+            std::fs::write(d.join(f), text).expect("write");
+        }
+        d
+    }
+
+    fn shipped() -> Vec<(&'static str, &'static str)> {
+        vec![
+            ("sensors.toml", bundled::SENSORS_TOML),
+            ("tracker.toml", bundled::TRACKER_TOML),
+            ("methods.toml", bundled::METHODS_TOML),
+        ]
+    }
+
+    #[test]
+    fn no_folder_gives_the_compiled_in_files_and_a_folder_of_them_resolves_the_same() {
+        let compiled = ConfigSet::load(None).expect("compiled in");
+        assert!(compiled.dir.is_none() && compiled.runtime.is_none());
+        let d = folder("same", &shipped());
+        let from_dir = ConfigSet::load(Some(&d)).expect("shipped files load");
+        assert_eq!(from_dir.sensors.sensor.len(), compiled.sensors.sensor.len());
+        let a = compiled.resolve(Method::Aekf, "full").expect("aekf full");
+        let b = from_dir.resolve(Method::Aekf, "full").expect("aekf full");
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        assert_eq!(
+            compiled.resolve_all().len(),
+            from_dir.resolve_all().len(),
+            "the same tables"
+        );
+        assert!(compiled.resolve_all().iter().all(|(_, _, r)| r.is_ok()));
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn every_problem_of_every_file_is_listed_at_once() {
+        let mut files = shipped();
+        // A missing tracker.toml, a bad key in sensors.toml, a bad runtime.toml.
+        files.retain(|(f, _)| *f != "tracker.toml");
+        let bad_sensors = format!("{}\nbogus_key = 1\n", bundled::SENSORS_TOML);
+        files.retain(|(f, _)| *f != "sensors.toml");
+        let d = folder("bad", &files);
+        std::fs::write(d.join("sensors.toml"), bad_sensors).expect("write");
+        std::fs::write(d.join("runtime.toml"), "[default]\nwait = \"sometimes\"\n").expect("w");
+        std::fs::write(d.join("iceoryx2.toml"), "[global]\nnot_a_key = 1\n").expect("w");
+        let e = ConfigSet::load(Some(&d)).expect_err("problems");
+        let text = e.to_string();
+        for needle in [
+            "tracker.toml: cannot read it",
+            "sensors.toml",
+            "bogus_key",
+            "runtime.toml",
+            "iceoryx2.toml",
+            "not_a_key",
+        ] {
+            assert!(text.contains(needle), "{needle:?} missing from:\n{text}");
+        }
+        assert!(e.0.len() >= 4, "{text}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn an_unknown_sensor_is_named() {
+        let c = ConfigSet::bundled().expect("compiled in");
+        let first = &c.sensors.sensor[0].name;
+        assert_eq!(&c.sensor(first).expect("configured").name, first);
+        let e = c.sensor("no-such-sensor").expect_err("unknown");
+        assert!(e.to_string().contains("no-such-sensor"), "{e}");
+    }
+}
