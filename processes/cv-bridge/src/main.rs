@@ -1,16 +1,9 @@
 //! The `cv-bridge` process binary: see [`roadfuse_pipeline::nodes::cv_bridge`].
 
-use anyhow::Result;
-use clap::Parser;
-
-#[derive(Parser, Debug)]
-#[command(name = "cv-bridge", version)]
-struct Cli {
-    #[command(flatten)]
-    args: roadfuse_pipeline::nodes::cv_bridge::Args,
-}
-
-fn main() -> Result<()> {
-    roadfuse_pipeline::process::init_logging();
-    roadfuse_pipeline::nodes::cv_bridge::run(&Cli::parse().args)
+fn main() -> anyhow::Result<()> {
+    roadfuse_pipeline::process::process_main(
+        "cv-bridge",
+        "The roadfuse CV bridge: replays a run's CV LiDAR detections as detection frames",
+        roadfuse_pipeline::nodes::cv_bridge::run,
+    )
 }

@@ -1,16 +1,9 @@
 //! The `radar-driver` process binary: see [`roadfuse_pipeline::nodes::radar_driver`].
 
-use anyhow::Result;
-use clap::Parser;
-
-#[derive(Parser, Debug)]
-#[command(name = "radar-driver", version)]
-struct Cli {
-    #[command(flatten)]
-    args: roadfuse_pipeline::nodes::radar_driver::Args,
-}
-
-fn main() -> Result<()> {
-    roadfuse_pipeline::process::init_logging();
-    roadfuse_pipeline::nodes::radar_driver::run(&Cli::parse().args)
+fn main() -> anyhow::Result<()> {
+    roadfuse_pipeline::process::process_main(
+        "radar-driver",
+        "The roadfuse radar driver: replays a run's radar objects as detection frames",
+        roadfuse_pipeline::nodes::radar_driver::run,
+    )
 }

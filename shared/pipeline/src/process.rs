@@ -1,13 +1,16 @@
-//! What every roadfuse process binary shares: the iceoryx2 options (config file, prefix, root,
-//! site) and the private, checked deployment they open ([`IpcArgs::node`]), the real-time
-//! options (`<config-dir>/runtime.toml`, `--wait`), logging set-up, and the
-//! resolved-configuration log line.
+//! What every roadfuse process binary shares: [`ProcessArgs`] (the configuration folder, the
+//! iceoryx2 options and the private, checked deployment they open ([`IpcArgs::node`]), the
+//! real-time options of `runtime.toml` and `--wait`), [`ProcessArgs::start`], which loads the
+//! one [`ConfigSet`] and applies the real-time options, the driver's publish life
+//! ([`Started::serve_frames`]), logging set-up, and [`process_main`], the whole `main` of a
+//! process binary.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use roadfuse_fusion::config::{SensorSpec, SensorsFile};
-use roadfuse_runtime::rt::{self, Realtime, RuntimeFile};
+use roadfuse_fusion::config::SensorSpec;
+use roadfuse_runtime::config_set::ConfigSet;
+use roadfuse_runtime::rt::{self, Realtime};
 use roadfuse_runtime::secure::{self, Deployment};
 use roadfuse_runtime::transport::{
     Ipc, IpcDetectionPublisher, SendPolicy, WaitMode, ipc_config, ipc_default_config,
@@ -92,15 +95,14 @@ fn parse_wait(s: &str) -> Result<WaitMode, String> {
 }
 
 impl RtArgs {
-    /// Reads `<config_dir>/runtime.toml` (absent: the defaults), resolves the options of `role`,
-    /// applies `--wait`, and applies pinning and SCHED_FIFO to the calling thread. Call it first
-    /// thing in a process. A refused option is an error, never a silent fallback.
-    pub fn apply(&self, config_dir: &std::path::Path, role: &str) -> Result<Realtime> {
-        let file = RuntimeFile::load(config_dir)?.unwrap_or_else(|| {
-            tracing::info!(dir = %config_dir.display(), "no runtime.toml: real-time defaults");
-            RuntimeFile::default()
-        });
-        let mut rt = file.resolve(role);
+    /// Resolves the options of `role` from the configuration set (`runtime.toml`, else the
+    /// defaults), applies `--wait`, and applies pinning and SCHED_FIFO to the calling thread.
+    /// A refused option is an error, never a silent fallback.
+    pub fn apply(&self, config: &ConfigSet, role: &str) -> Result<Realtime> {
+        if config.runtime.is_none() {
+            tracing::info!("no runtime.toml: real-time defaults");
+        }
+        let mut rt = config.realtime(role);
         if let Some(w) = self.wait {
             rt.wait = w;
         }
@@ -108,6 +110,118 @@ impl RtArgs {
         let (policy, prio) = rt::current_scheduler();
         tracing::info!(%rt, policy, prio, cpus = ?rt::available_cpus().unwrap_or_default(), "{role}: real-time options applied");
         Ok(rt)
+    }
+}
+
+/// What every roadfuse process takes: its configuration folder, iceoryx2 options and real-time
+/// options. [`ProcessArgs::start`] is the first thing a process body does.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ProcessArgs {
+    /// Configuration folder: sensors.toml, tracker.toml, methods.toml, runtime.toml,
+    /// iceoryx2.toml.
+    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
+    pub config_dir: PathBuf,
+    /// iceoryx2 options.
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+    /// Real-time options.
+    #[command(flatten)]
+    pub rt: RtArgs,
+}
+
+/// A process that has started: its configuration set loaded and checked (every problem of
+/// every file listed at once), its real-time options applied.
+pub struct Started<'a> {
+    /// The process role (`tracker`, `radar-driver`, …): its `runtime.toml` block and node name.
+    pub role: &'a str,
+    /// The checked configuration of `--config-dir`.
+    pub config: ConfigSet,
+    /// The real-time options in force.
+    pub rt: Realtime,
+    args: &'a ProcessArgs,
+}
+
+impl ProcessArgs {
+    /// Loads the configuration set of `--config-dir` and applies the real-time options of
+    /// `role`.
+    pub fn start<'a>(&'a self, role: &'a str) -> Result<Started<'a>> {
+        let config = ConfigSet::load(Some(&self.config_dir))
+            .with_context(|| format!("{role}: configuration"))?;
+        let rt = self.rt.apply(&config, role)?;
+        Ok(Started {
+            role,
+            config,
+            rt,
+            args: self,
+        })
+    }
+}
+
+impl Started<'_> {
+    /// The iceoryx2 node `name` of this process ([`IpcArgs::node`]).
+    pub fn node(&self, name: &str) -> Result<Ipc> {
+        self.args.ipc.node(&self.args.config_dir, name)
+    }
+
+    /// The sensor named `name` in `sensors.toml`.
+    pub fn sensor(&self, name: &str) -> Result<SensorSpec> {
+        Ok(self.config.sensor(name)?.clone())
+    }
+
+    /// A driver's node (`<role>-<sensor>`) and detection publisher, with the send policy of
+    /// this role (`live`: the real-time default timeout when `runtime.toml` sets none).
+    pub fn open_publisher(
+        &self,
+        sensor: &SensorSpec,
+        live: bool,
+    ) -> Result<(Ipc, IpcDetectionPublisher, SendPolicy)> {
+        let policy = SendPolicy::resolve(self.rt.send_timeout_ms, live);
+        let node = self.node(&format!("{}-{}", self.role, sensor.name))?;
+        let publisher = node.detection_publisher_with(&sensor.name, policy)?;
+        tracing::info!(
+            service = publisher.service_name(),
+            send_timeout_ms = policy.send_timeout.as_millis() as u64,
+            "{}: publishing",
+            self.role
+        );
+        Ok((node, publisher, policy))
+    }
+
+    /// A driver process's life after conversion: open its publisher ([`Self::open_publisher`]),
+    /// publish the frames, stay until the tracker has read the stream, print what was
+    /// published and what readers did not take.
+    pub fn serve_frames(
+        &self,
+        sensor: &SensorSpec,
+        frames: &mut dyn FrameSource,
+        opts: &PublishOptions,
+    ) -> Result<PublishStats> {
+        let (node, mut publisher, policy) =
+            self.open_publisher(sensor, opts.realtime_speed.is_some())?;
+        // Under systemd (`Type=notify`): READY=1 once the publisher exists, WATCHDOG=1 from
+        // every loop of the driver (they all poll `stop`), STOPPING=1 at the end.
+        let notifier = std::cell::RefCell::new(
+            roadfuse_runtime::sdnotify::Notifier::from_env()
+                .context("systemd notification socket")?,
+        );
+        if let Err(e) = notifier.borrow_mut().ready() {
+            tracing::warn!("systemd readiness not sent: {e}");
+        }
+        let stop = || {
+            notifier
+                .borrow_mut()
+                .tick(roadfuse_runtime::clock::monotonic_ns());
+            node.termination_requested()
+        };
+        let result = publish_from(sensor.id, frames, &mut publisher, opts, &stop);
+        if result.is_ok() {
+            linger(&publisher, 60_000, &stop);
+        }
+        let _ = notifier.borrow_mut().stopping();
+        let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
+        tracing::info!(?stats, "{} done", self.role);
+        print_published(&stats, &policy);
+        Ok(stats)
     }
 }
 
@@ -161,6 +275,33 @@ impl PaceArgs {
     }
 }
 
+// The command line of a process binary: its body's options and nothing else (a `//` comment:
+// clap would print a doc comment as every binary's description).
+#[derive(clap::Parser, Debug)]
+struct ProcessCli<A: clap::Args> {
+    #[command(flatten)]
+    args: A,
+}
+
+/// The whole `main` of a process binary (`processes/*`): logging set up, the options `A`
+/// parsed under the binary's `name` and `about` line (clap prints help or the error and exits),
+/// then `run`.
+pub fn process_main<A: clap::Args>(
+    name: &'static str,
+    about: &'static str,
+    run: fn(&A) -> Result<()>,
+) -> Result<()> {
+    use clap::{CommandFactory, FromArgMatches};
+    init_logging();
+    let matches = ProcessCli::<A>::command()
+        .name(name)
+        .about(about)
+        .version(env!("CARGO_PKG_VERSION"))
+        .get_matches();
+    let cli = ProcessCli::<A>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    run(&cli.args)
+}
+
 /// Logs to stderr at `RUST_LOG` (default info), without colours (the orchestrator keeps these
 /// lines in log files).
 pub fn init_logging() {
@@ -172,42 +313,6 @@ pub fn init_logging() {
         .with_ansi(false)
         .with_writer(std::io::stderr)
         .try_init();
-}
-
-/// The sensor named `name` in `<config_dir>/sensors.toml`.
-pub fn find_sensor(config_dir: &std::path::Path, name: &str) -> Result<SensorSpec> {
-    let path = config_dir.join("sensors.toml");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let sensors = SensorsFile::from_toml(&text, &path.display().to_string())?;
-    sensors
-        .sensor
-        .into_iter()
-        .find(|s| s.name == name)
-        .with_context(|| format!("no sensor {name:?} in {}", path.display()))
-}
-
-/// A driver's node (`<role>-<sensor>`) and detection publisher, with the send policy of `role`
-/// from `<config_dir>/runtime.toml` (`live`: the real-time default timeout).
-pub fn open_publisher(
-    ipc: &IpcArgs,
-    config_dir: &Path,
-    role: &str,
-    sensor: &SensorSpec,
-    live: bool,
-) -> Result<(Ipc, IpcDetectionPublisher, SendPolicy)> {
-    let rt = RuntimeFile::load(config_dir)?
-        .unwrap_or_default()
-        .resolve(role);
-    let policy = SendPolicy::resolve(rt.send_timeout_ms, live);
-    let node = ipc.node(config_dir, &format!("{role}-{}", sensor.name))?;
-    let publisher = node.detection_publisher_with(&sensor.name, policy)?;
-    tracing::info!(
-        service = publisher.service_name(),
-        send_timeout_ms = policy.send_timeout.as_millis() as u64,
-        "{role}: publishing"
-    );
-    Ok((node, publisher, policy))
 }
 
 /// A driver's last line: frames and detections published, and what the transport could not
@@ -222,43 +327,4 @@ pub fn print_published(stats: &PublishStats, policy: &SendPolicy) {
         policy.send_timeout.as_millis(),
         stats.reached_none,
     );
-}
-
-/// A driver process's life after conversion: create its node (`<role>-<sensor>`) and publisher
-/// (its send timeout from `<config_dir>/runtime.toml`, else the default of replay or real
-/// time), publish the frames, stay until the tracker has read the stream, print what was
-/// published and what readers did not take.
-pub fn serve_frames(
-    ipc: &IpcArgs,
-    config_dir: &Path,
-    role: &str,
-    sensor: &SensorSpec,
-    frames: &mut dyn FrameSource,
-    opts: &PublishOptions,
-) -> Result<PublishStats> {
-    let (node, mut publisher, policy) =
-        open_publisher(ipc, config_dir, role, sensor, opts.realtime_speed.is_some())?;
-    // Under systemd (`Type=notify`): READY=1 once the publisher exists, WATCHDOG=1 from every
-    // loop of the driver (they all poll `stop`), STOPPING=1 at the end.
-    let notifier = std::cell::RefCell::new(
-        roadfuse_runtime::sdnotify::Notifier::from_env().context("systemd notification socket")?,
-    );
-    if let Err(e) = notifier.borrow_mut().ready() {
-        tracing::warn!("systemd readiness not sent: {e}");
-    }
-    let stop = || {
-        notifier
-            .borrow_mut()
-            .tick(roadfuse_runtime::clock::monotonic_ns());
-        node.termination_requested()
-    };
-    let result = publish_from(sensor.id, frames, &mut publisher, opts, &stop);
-    if result.is_ok() {
-        linger(&publisher, 60_000, &stop);
-    }
-    let _ = notifier.borrow_mut().stopping();
-    let stats = result.with_context(|| format!("publishing {}", sensor.name))?;
-    tracing::info!(?stats, "{role} done");
-    print_published(&stats, &policy);
-    Ok(stats)
 }

@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use crate::driver::{CvOptions, Occlusion, cv_frames};
-use crate::process::{IpcArgs, PaceArgs, RtArgs, find_sensor, serve_frames};
+use crate::process::{PaceArgs, ProcessArgs};
 use anyhow::{Context, Result, bail};
 
 /// The process's options.
@@ -22,9 +22,6 @@ pub struct Args {
     /// Sensor name in sensors.toml.
     #[arg(long, default_value = "lidar")]
     pub sensor: String,
-    /// Folder with sensors.toml.
-    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
-    pub config_dir: PathBuf,
     /// Confidence threshold.
     #[arg(long, default_value_t = 0.2)]
     pub min_confidence: f64,
@@ -41,12 +38,9 @@ pub struct Args {
     /// Pacing options.
     #[command(flatten)]
     pub pace: PaceArgs,
-    /// iceoryx2 options.
+    /// Configuration folder, iceoryx2 and real-time options.
     #[command(flatten)]
-    pub ipc: IpcArgs,
-    /// Real-time options.
-    #[command(flatten)]
-    pub rt: RtArgs,
+    pub process: ProcessArgs,
 }
 
 fn parse_window(s: &str, radius_m: f64) -> Result<Occlusion> {
@@ -73,8 +67,8 @@ fn parse_window(s: &str, radius_m: f64) -> Result<Occlusion> {
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
-    args.rt.apply(&args.config_dir, "cv-bridge")?;
-    let sensor = &find_sensor(&args.config_dir, &args.sensor)?;
+    let started = args.process.start("cv-bridge")?;
+    let sensor = &started.sensor(&args.sensor)?;
     if let Some(hz) = args.rate_hz
         && !(hz.is_finite() && hz > 0.0 && hz <= 10.0)
     {
@@ -94,13 +88,6 @@ pub fn run(args: &Args) -> Result<()> {
     let (frames, stats) = cv_frames(&args.dataset, &args.run, &opts, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
     let publish_opts = args.pace.publish_options();
-    serve_frames(
-        &args.ipc,
-        &args.config_dir,
-        "cv-bridge",
-        sensor,
-        &mut frames.as_slice(),
-        &publish_opts,
-    )?;
+    started.serve_frames(sensor, &mut frames.as_slice(), &publish_opts)?;
     Ok(())
 }

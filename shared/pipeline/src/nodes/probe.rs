@@ -12,7 +12,7 @@
 
 use std::path::PathBuf;
 
-use crate::process::{IpcArgs, MeasureArgs, RtArgs};
+use crate::process::{MeasureArgs, ProcessArgs, Started};
 use anyhow::{Context, Result, bail};
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::latency::LatencySet;
@@ -24,9 +24,6 @@ pub struct Args {
     /// Output folder: `end_to_end.*`, `tracks_transport.*`, `probe_counters.txt`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Folder with runtime.toml.
-    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
-    pub config_dir: PathBuf,
     /// Read this sensor's detections service instead of the tracks (until SIGTERM).
     #[arg(long)]
     pub detections: Option<String>,
@@ -37,21 +34,19 @@ pub struct Args {
     /// counted).
     #[command(flatten)]
     pub measure: MeasureArgs,
-    /// iceoryx2 options.
+    /// Configuration folder, iceoryx2 and real-time options.
     #[command(flatten)]
-    pub ipc: IpcArgs,
-    /// Real-time options.
-    #[command(flatten)]
-    pub rt: RtArgs,
+    pub process: ProcessArgs,
 }
 
 /// Runs the process with `args` until the tracker has gone or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
-    let rt = args.rt.apply(&args.config_dir, "probe")?;
+    let started = args.process.start("probe")?;
+    let rt = &started.rt;
     if let Some(sensor) = &args.detections {
-        return read_detections(args, sensor, rt.wait);
+        return read_detections(args, &started, sensor);
     }
-    let node = args.ipc.node(&args.config_dir, "probe")?;
+    let node = started.node("probe")?;
     let wake = match rt.wait {
         WaitMode::Event => Some(node.track_wake()?),
         WaitMode::Poll => None,
@@ -136,12 +131,10 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 /// `--detections`: read a sensor's detections until a termination request.
-fn read_detections(args: &Args, sensor: &str, wait: WaitMode) -> Result<()> {
+fn read_detections(args: &Args, started: &Started<'_>, sensor: &str) -> Result<()> {
     use roadfuse_runtime::transport::DetectionSource;
-    let node = args
-        .ipc
-        .node(&args.config_dir, &format!("reader-{sensor}"))?;
-    let wake = match wait {
+    let node = started.node(&format!("reader-{sensor}"))?;
+    let wake = match started.rt.wait {
         WaitMode::Event => Some(node.detection_wake()?),
         WaitMode::Poll => None,
     };

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use crate::driver::radar_frames;
-use crate::process::{IpcArgs, PaceArgs, RtArgs, find_sensor, serve_frames};
+use crate::process::{PaceArgs, ProcessArgs};
 use anyhow::{Context, Result};
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
 
@@ -22,27 +22,21 @@ pub struct Args {
     /// Sensor name in sensors.toml.
     #[arg(long, default_value = "radar")]
     pub sensor: String,
-    /// Folder with sensors.toml.
-    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
-    pub config_dir: PathBuf,
     /// Radar calibration θ (calibration.toml format); default: identity.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
     /// Pacing options.
     #[command(flatten)]
     pub pace: PaceArgs,
-    /// iceoryx2 options.
+    /// Configuration folder, iceoryx2 and real-time options.
     #[command(flatten)]
-    pub ipc: IpcArgs,
-    /// Real-time options.
-    #[command(flatten)]
-    pub rt: RtArgs,
+    pub process: ProcessArgs,
 }
 
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
-    args.rt.apply(&args.config_dir, "radar-driver")?;
-    let sensor = &find_sensor(&args.config_dir, &args.sensor)?;
+    let started = args.process.start("radar-driver")?;
+    let sensor = &started.sensor(&args.sensor)?;
     let theta = match &args.calibration {
         Some(p) => {
             let text =
@@ -60,13 +54,6 @@ pub fn run(args: &Args) -> Result<()> {
     let (frames, stats) = radar_frames(&args.dataset, &args.run, theta, sensor.id)?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
     let opts = args.pace.publish_options();
-    serve_frames(
-        &args.ipc,
-        &args.config_dir,
-        "radar-driver",
-        sensor,
-        &mut frames.as_slice(),
-        &opts,
-    )?;
+    started.serve_frames(sensor, &mut frames.as_slice(), &opts)?;
     Ok(())
 }

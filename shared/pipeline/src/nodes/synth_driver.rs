@@ -12,9 +12,7 @@
 
 use std::path::PathBuf;
 
-use crate::process::{
-    IpcArgs, PaceArgs, RtArgs, find_sensor, open_publisher, print_published, serve_frames,
-};
+use crate::process::{PaceArgs, ProcessArgs, Started, print_published};
 use crate::synth::{LiveClock, LiveOptions, LiveSource, SynthOptions, SynthSource, publish_live};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::SensorKind;
@@ -25,9 +23,6 @@ pub struct Args {
     /// Sensor name in sensors.toml (its id and kind are used; radar-kind sensors report motion).
     #[arg(long)]
     pub sensor: String,
-    /// Folder with sensors.toml and runtime.toml.
-    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
-    pub config_dir: PathBuf,
     /// Moving targets in every frame (1..=128).
     #[arg(long, default_value_t = 32)]
     pub targets: usize,
@@ -66,20 +61,17 @@ pub struct Args {
     /// Pacing options (`--realtime 1` paces frames by their stamps; default: flood).
     #[command(flatten)]
     pub pace: PaceArgs,
-    /// iceoryx2 options.
+    /// Configuration folder, iceoryx2 and real-time options.
     #[command(flatten)]
-    pub ipc: IpcArgs,
-    /// Real-time options.
-    #[command(flatten)]
-    pub rt: RtArgs,
+    pub process: ProcessArgs,
 }
 
 /// Runs the process with `args` until its frames are published or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
-    args.rt.apply(&args.config_dir, "synth-driver")?;
-    let sensor = find_sensor(&args.config_dir, &args.sensor)?;
+    let started = args.process.start("synth-driver")?;
+    let sensor = started.sensor(&args.sensor)?;
     if args.live {
-        return run_live(args, &sensor);
+        return run_live(args, &started, &sensor);
     }
     if !(args.duration_s.is_finite() && args.duration_s > 0.0) {
         bail!("--duration-s {}: must be > 0", args.duration_s);
@@ -98,14 +90,7 @@ pub fn run(args: &Args) -> Result<()> {
     }
     tracing::info!(sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.pace.realtime, "synth-driver configuration");
     let mut src = SynthSource::new(opts);
-    let stats = serve_frames(
-        &args.ipc,
-        &args.config_dir,
-        "synth-driver",
-        &sensor,
-        &mut src,
-        &args.pace.publish_options(),
-    )?;
+    let stats = started.serve_frames(&sensor, &mut src, &args.pace.publish_options())?;
     write_counters(args, &stats)
 }
 
@@ -124,7 +109,11 @@ fn write_counters(args: &Args, stats: &crate::PublishStats) -> Result<()> {
 }
 
 /// `--live`: publish on the deployment's clock until a termination request.
-fn run_live(args: &Args, sensor: &roadfuse_fusion::config::SensorSpec) -> Result<()> {
+fn run_live(
+    args: &Args,
+    started: &Started<'_>,
+    sensor: &roadfuse_fusion::config::SensorSpec,
+) -> Result<()> {
     let speed = args.pace.realtime.unwrap_or(1.0);
     let mut problems = Vec::new();
     if !(speed.is_finite() && speed > 0.0) {
@@ -167,8 +156,7 @@ fn run_live(args: &Args, sensor: &roadfuse_fusion::config::SensorSpec) -> Result
     };
     tracing::info!(sensor = %sensor.name, id = sensor.id, ?opts, ?live, "synth-driver live configuration");
     // A live sensor never waits long for a reader (the transport's back-pressure policy).
-    let (node, mut publisher, policy) =
-        open_publisher(&args.ipc, &args.config_dir, "synth-driver", sensor, true)?;
+    let (node, mut publisher, policy) = started.open_publisher(sensor, true)?;
     // The line tests and `roadfuse soak` read: the first stamp this instance publishes.
     println!(
         "live: first frame stamp_ns {}",

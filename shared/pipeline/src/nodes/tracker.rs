@@ -20,13 +20,13 @@ use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 
 use crate::health::{Status, status_path, write_status};
-use crate::process::{IpcArgs, MeasureArgs, RtArgs};
+use crate::process::{MeasureArgs, ProcessArgs};
 use crate::track_log::{MAX_FLUSH_INTERVAL_MS, RotatingFile, RotationSettings};
 use crate::tracker_node::{
     Input, NodeOptions, TRACK_LOG_HEADER, TrackerReport, run_tracker, track_log_path,
 };
 use anyhow::{Context, Result, bail};
-use roadfuse_fusion::config::{Method, MethodsFile, SensorsFile, TrackerFile, resolve};
+use roadfuse_fusion::config::Method;
 use roadfuse_runtime::boundary::{BoundaryConfig, DropReason};
 use roadfuse_runtime::clock::MonotonicClock;
 use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
@@ -36,9 +36,6 @@ use roadfuse_runtime::transport::{WaitMode, Wake};
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
-    /// Folder with sensors.toml, tracker.toml, methods.toml.
-    #[arg(long, default_value = "config", env = "ROADFUSE_CONFIG_DIR")]
-    pub config_dir: PathBuf,
     /// Method preset: lidar, radar, sekf, aekf.
     #[arg(long, default_value = "aekf")]
     pub method: String,
@@ -85,18 +82,9 @@ pub struct Args {
     /// What the latency histograms record and keep.
     #[command(flatten)]
     pub measure: MeasureArgs,
-    /// iceoryx2 options.
+    /// Configuration folder, iceoryx2 and real-time options.
     #[command(flatten)]
-    pub ipc: IpcArgs,
-    /// Real-time options.
-    #[command(flatten)]
-    pub rt: RtArgs,
-}
-
-fn read(dir: &Path, name: &str) -> Result<(String, String)> {
-    let p = dir.join(name);
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    Ok((text, p.display().to_string()))
+    pub process: ProcessArgs,
 }
 
 /// The input boundary and node timing options, checked: every problem is listed at once.
@@ -209,7 +197,8 @@ pub fn run(args: &Args) -> Result<()> {
     let (boundary, flush_interval_ns, health_interval_ns) = boundary_options(args)?;
     let rotation = rotation_settings(args)?;
     let notifier = RefCell::new(Notifier::from_env().context("systemd notification socket")?);
-    let rt = args.rt.apply(&args.config_dir, "tracker")?;
+    let started = args.process.start("tracker")?;
+    let rt = &started.rt;
     let Some(method) = Method::parse(&args.method) else {
         bail!(
             "--method {:?}: expected one of {}",
@@ -217,20 +206,7 @@ pub fn run(args: &Args) -> Result<()> {
             Method::NAMES
         );
     };
-    let (s_text, s_origin) = read(&args.config_dir, "sensors.toml")?;
-    let (t_text, t_origin) = read(&args.config_dir, "tracker.toml")?;
-    let (m_text, m_origin) = read(&args.config_dir, "methods.toml")?;
-    let sensors = SensorsFile::from_toml(&s_text, &s_origin)?;
-    let tracker_file = TrackerFile::from_toml(&t_text, &t_origin)?;
-    let methods = MethodsFile::from_toml(&m_text, &m_origin)?;
-    let cfg = resolve(
-        &sensors,
-        &tracker_file,
-        &methods,
-        &m_origin,
-        method,
-        &args.tune,
-    )?;
+    let cfg = started.config.resolve(method, &args.tune)?;
     let mode = match args.realtime {
         Some(speed) => Mode::RealTime {
             speed,
@@ -247,7 +223,7 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(?cfg, ?sched, "tracker configuration");
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let node = args.ipc.node(&args.config_dir, "tracker")?;
+    let node = started.node("tracker")?;
     // The listener exists before the subscribers, so no first frame's notification is missed.
     let wake = match rt.wait {
         WaitMode::Event => Some(node.detection_wake()?),
