@@ -7,40 +7,29 @@
 //! repository's `config/` as shipped, [`roadfuse_fusion::config::bundled`]), so tests, benches
 //! and library users share one source of truth with the deployed files.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use roadfuse_fusion::TrackerConfig;
 use roadfuse_fusion::config::{
-    self, ConfigErrors, Method, MethodsFile, SensorSpec, SensorsFile, TrackerFile, bundled,
+    self, ConfigError, ConfigErrors, Method, MethodsFile, SensorSpec, SensorsFile, TrackerFile,
+    bundled,
 };
 
 use crate::rt::{Realtime, RuntimeFile};
 use crate::transport::check_ipc_config_file;
 
-/// Every problem found while loading a configuration set, in file order, each starting with the
-/// file it is in.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub struct ConfigSetErrors(pub Vec<String>);
-
-impl fmt::Display for ConfigSetErrors {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let n = self.0.len();
-        write!(
-            f,
-            "{n} configuration error{}:",
-            if n == 1 { "" } else { "s" }
-        )?;
-        for e in &self.0 {
-            write!(f, "\n  - {e}")?;
-        }
-        Ok(())
-    }
-}
-
-impl From<ConfigErrors> for ConfigSetErrors {
-    fn from(e: ConfigErrors) -> Self {
-        Self(e.0.iter().map(ToString::to_string).collect())
+/// A problem of a file that is not one of the fusion documents (`runtime.toml`,
+/// `iceoryx2.toml`), reported as `"<file>: <message>"`, as a [`ConfigError`] of that file.
+fn file_problem(path: &Path, problem: String) -> ConfigError {
+    let origin = path.display().to_string();
+    let message = match problem.strip_prefix(&format!("{origin}: ")) {
+        Some(rest) => rest.to_owned(),
+        None => problem,
+    };
+    ConfigError {
+        origin,
+        key: String::new(),
+        message,
     }
 }
 
@@ -84,12 +73,12 @@ pub struct ConfigSet {
 }
 
 /// Reads `<dir>/<name>`; a missing or unreadable file is a problem naming it.
-fn read(dir: &Path, name: &str, problems: &mut Vec<String>) -> Option<(String, String)> {
+fn read(dir: &Path, name: &str, problems: &mut Vec<ConfigError>) -> Option<(String, String)> {
     let path = dir.join(name);
     match std::fs::read_to_string(&path) {
         Ok(text) => Some((text, path.display().to_string())),
         Err(e) => {
-            problems.push(format!("{}: cannot read it: {e}", path.display()));
+            problems.push(file_problem(&path, format!("cannot read it: {e}")));
             None
         }
     }
@@ -99,13 +88,13 @@ fn read(dir: &Path, name: &str, problems: &mut Vec<String>) -> Option<(String, S
 fn parse<T>(
     doc: Option<&(String, String)>,
     from_toml: impl Fn(&str, &str) -> Result<T, ConfigErrors>,
-    problems: &mut Vec<String>,
+    problems: &mut Vec<ConfigError>,
 ) -> Option<T> {
     let (text, origin) = doc?;
     match from_toml(text, origin) {
         Ok(v) => Some(v),
         Err(e) => {
-            problems.extend(e.0.iter().map(ToString::to_string));
+            problems.extend(e.0);
             None
         }
     }
@@ -114,7 +103,7 @@ fn parse<T>(
 impl ConfigSet {
     /// Loads and checks every document of `dir` (`None`: the compiled-in configuration),
     /// reporting the problems of all files together.
-    pub fn load(dir: Option<&Path>) -> Result<Self, ConfigSetErrors> {
+    pub fn load(dir: Option<&Path>) -> Result<Self, ConfigErrors> {
         let Some(dir) = dir else {
             return Self::bundled();
         };
@@ -128,13 +117,15 @@ impl ConfigSet {
         let runtime = match RuntimeFile::load(dir) {
             Ok(r) => r,
             Err(e) => {
-                problems.extend(e.0);
+                let path = dir.join("runtime.toml");
+                problems.extend(e.0.into_iter().map(|p| file_problem(&path, p)));
                 None
             }
         };
         let ipc = dir.join("iceoryx2.toml");
         let ipc_config = if ipc.exists() {
-            problems.extend(check_ipc_config_file(&ipc));
+            let found = check_ipc_config_file(&ipc);
+            problems.extend(found.into_iter().map(|p| file_problem(&ipc, p)));
             Some(ipc)
         } else {
             None
@@ -150,13 +141,13 @@ impl ConfigSet {
                 runtime,
                 ipc_config,
             }),
-            _ => Err(ConfigSetErrors(problems)),
+            _ => Err(ConfigErrors(problems)),
         }
     }
 
     /// The configuration compiled into the binary (the repository's `config/` as shipped);
     /// no `runtime.toml` and iceoryx2's defaults.
-    pub fn bundled() -> Result<Self, ConfigSetErrors> {
+    pub fn bundled() -> Result<Self, ConfigErrors> {
         let origin = |name: &str| format!("config/{name} (compiled in)");
         Ok(Self {
             dir: None,
