@@ -1,0 +1,526 @@
+//! A batch of dataset runs through the real pipeline (`roadfuse run`). For every run it starts
+//! the tracker and the drivers of the method's sensors as child processes (the `tracker`,
+//! `radar-driver` and `cv-bridge` subcommands of the binary), over iceoryx2 with a prefix and
+//! root folder of its own, waits for them, stops them cleanly when asked (track log and
+//! histograms are still flushed), reports a failing child with its exit status and the last
+//! lines of its log, and removes the run's iceoryx2 files afterwards.
+//!
+//! Everything is checked before anything is spawned ([`check`], [`Replay::plan`]): the method,
+//! the options, the iceoryx2 configuration, the runs of the dataset, and the driver of every
+//! sensor of the method (a sensor this tool cannot drive is refused with its name, and nothing
+//! runs).
+//!
+//! **Why a failed child ends the run (and is not restarted).** A replay is a batch job whose
+//! output must be complete: a restarted driver would replay its recording from the start into a
+//! tracker that has moved on, and a restarted tracker would write a track log missing the steps
+//! before its crash. Either would give a result that looks finished but is not. So in replay the
+//! restart policy is "never", and the first child that fails ends that run cleanly: every other
+//! child is terminated (SIGTERM, then SIGKILL after a grace period), the run's iceoryx2
+//! resources are removed, and the failure is reported with its exit status and log tail. A live
+//! deployment, which must keep running, is [`crate::live`] (restart with back-off instead).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use roadfuse_data::manifest::{Manifest, Split};
+use roadfuse_data::transform::RadarCalibration;
+use roadfuse_fusion::TrackerConfig;
+use roadfuse_fusion::config::{Method, SensorConfig, SensorKind};
+use roadfuse_runtime::config_set::ConfigSet;
+use roadfuse_runtime::secure;
+use roadfuse_runtime::transport::ipc_config;
+
+use crate::children::{GRACE, child, cleanup, cleanup_hook, read_counters};
+use crate::{ChildSpec, Event, EventKind, LaunchError, RestartPolicy, Supervisor, last_lines};
+
+/// Options of a replay.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    /// Method preset: lidar, radar, sekf, aekf.
+    pub method: String,
+    /// Parameter tune from methods.toml.
+    pub tune: String,
+    /// Real-time speed factor (`None`: replay as fast as the tracker takes frames).
+    pub realtime: Option<f64>,
+    /// Fault injection: extra delay of every LiDAR frame in real time, ms.
+    pub lidar_delay_ms: f64,
+    /// The iceoryx2 configuration file.
+    pub iceoryx2_config: PathBuf,
+}
+
+/// The checked method and its tracker configuration.
+#[derive(Debug, Clone)]
+pub struct Checked {
+    /// The method.
+    pub method: Method,
+    /// Its configuration (the sensors the drivers are for).
+    pub cfg: TrackerConfig,
+}
+
+/// Checks the method (refused on its own, as nothing else can be checked without it), then every
+/// other problem of the options at once ([`LaunchError::Refused`]).
+pub fn check(set: &ConfigSet, opts: &ReplayOptions) -> Result<Checked> {
+    let Some(method) = Method::parse(&opts.method) else {
+        bail!(
+            "--method {:?}: expected one of {}",
+            opts.method,
+            Method::NAMES
+        );
+    };
+    let cfg = set.resolve(method, &opts.tune)?;
+    let mut problems = Vec::new();
+    if let Some(s) = opts.realtime
+        && !(s.is_finite() && s > 0.0)
+    {
+        problems.push(format!("--realtime {s}: the speed factor must be > 0"));
+    }
+    if !(opts.lidar_delay_ms.is_finite() && opts.lidar_delay_ms >= 0.0) {
+        problems.push(format!(
+            "--lidar-delay-ms {}: must be finite and ≥ 0",
+            opts.lidar_delay_ms
+        ));
+    }
+    // Every sensor's driver, before anything is started.
+    for s in cfg.sensors.iter().filter(|s| s.enabled) {
+        if let Err(e) = driver_of(s, None, opts.lidar_delay_ms) {
+            problems.push(e);
+        }
+    }
+    if let Err(e) = ipc_config(&opts.iceoryx2_config, None, None) {
+        problems.push(format!("--iceoryx2-config: {e}"));
+    }
+    if !problems.is_empty() {
+        return Err(LaunchError::Refused(problems).into());
+    }
+    Ok(Checked { method, cfg })
+}
+
+/// The runs of `dataset` to replay: `run` alone (it must exist), else every run with `all`,
+/// else the evaluation runs.
+pub fn select_runs(dataset: &Path, run: Option<&str>, all: bool) -> Result<Vec<String>> {
+    let manifest =
+        Manifest::load(dataset).with_context(|| format!("loading {}", dataset.display()))?;
+    Ok(match run {
+        Some(r) => {
+            if !manifest.runs.iter().any(|x| x.name == r) {
+                bail!("no run {r:?} in {}", dataset.display());
+            }
+            vec![r.to_owned()]
+        }
+        None => manifest
+            .runs
+            .iter()
+            .filter(|r| all || r.split == Split::Evaluation)
+            .map(|r| r.name.clone())
+            .collect(),
+    })
+}
+
+/// A sensor's driver process: the subcommand and its sensor-specific arguments.
+fn driver_of(
+    s: &SensorConfig,
+    theta: Option<&Path>,
+    lidar_delay_ms: f64,
+) -> Result<(&'static str, Vec<String>), String> {
+    match s.kind {
+        SensorKind::Radar => Ok((
+            "radar-driver",
+            theta
+                .iter()
+                .flat_map(|p| ["--calibration".to_owned(), p.display().to_string()])
+                .collect(),
+        )),
+        SensorKind::Lidar => Ok((
+            "cv-bridge",
+            vec!["--extra-delay-ms".to_owned(), lidar_delay_ms.to_string()],
+        )),
+        SensorKind::Other => Err(format!(
+            "sensor {:?} (id {}) is of kind \"other\": roadfuse run has no driver for it (disable it in sensors.toml or use a method without it)",
+            s.name, s.id
+        )),
+    }
+}
+
+/// The earliest frame stamp of a run over the method's sensors (after calibration), for the
+/// shared real-time anchor.
+fn first_stamp_ns(
+    dataset: &Path,
+    run: &str,
+    cfg: &TrackerConfig,
+    theta: RadarCalibration,
+) -> Result<i64> {
+    let mut first = i64::MAX;
+    for s in cfg.sensors.iter().filter(|s| s.enabled) {
+        let frames = match s.kind {
+            SensorKind::Radar => {
+                roadfuse_pipeline::driver::radar_frames(dataset, run, theta, s.id)?.0
+            }
+            _ => roadfuse_pipeline::driver::cv_frames(dataset, run, &Default::default(), s.id)?.0,
+        };
+        if let Some(f) = frames.first() {
+            first = first.min(f.stamp_ns);
+        }
+    }
+    Ok(if first == i64::MAX { 0 } else { first })
+}
+
+/// A checked replay of some runs of a dataset.
+#[derive(Debug)]
+pub struct Replay {
+    /// The method and its configuration.
+    pub checked: Checked,
+    /// The options.
+    pub opts: ReplayOptions,
+    /// The dataset.
+    pub dataset: PathBuf,
+    /// The runs, in order.
+    pub runs: Vec<String>,
+    /// Each enabled sensor's name, driver subcommand and driver arguments.
+    drivers: Vec<(String, (&'static str, Vec<String>))>,
+    /// Each run's first frame stamp (real time), else 0.
+    firsts: Vec<i64>,
+    /// The output folder (absolute).
+    pub out: PathBuf,
+    /// The log folder.
+    pub logs: PathBuf,
+    /// The binary.
+    exe: PathBuf,
+    /// The configuration folder the children read.
+    config_dir: PathBuf,
+}
+
+/// One run's iceoryx2 scope and children, ready to start.
+#[derive(Debug)]
+pub struct RunScope {
+    /// The run.
+    pub name: String,
+    /// Its iceoryx2 prefix.
+    pub prefix: String,
+    /// Its iceoryx2 root folder.
+    pub root: PathBuf,
+    ipc: iceoryx2::config::Config,
+    specs: Vec<ChildSpec>,
+    started: Instant,
+}
+
+/// How one run ended (a failed child is an error of [`Replay::execute`]).
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// The tracker's counters (`counters_<run>.txt`).
+    pub counters: BTreeMap<String, String>,
+    /// Wall time of the run, s.
+    pub wall_s: f64,
+    /// iceoryx2 files the run left (removed).
+    pub left: Vec<String>,
+    /// Whether the stop hook ended it.
+    pub interrupted: bool,
+}
+
+impl Replay {
+    /// Plans the replay of `runs` of `dataset` with the calibration file `theta` (its path and
+    /// θ): every driver, the real-time anchors (reading the runs' first stamps), the output and
+    /// log folders. The children are `exe` reading `config_dir`.
+    pub fn plan(
+        checked: Checked,
+        opts: ReplayOptions,
+        dataset: PathBuf,
+        runs: Vec<String>,
+        theta: Option<(PathBuf, RadarCalibration)>,
+        out: &Path,
+        paths: (PathBuf, PathBuf),
+    ) -> Result<Self> {
+        let (exe, config_dir) = paths;
+        let theta_path = theta.as_ref().map(|(p, _)| p.as_path());
+        // The drivers again, now with the calibration file found for the dataset.
+        let drivers: Vec<(String, (&str, Vec<String>))> = checked
+            .cfg
+            .sensors
+            .iter()
+            .filter(|s| s.enabled)
+            .map(|s| driver_of(s, theta_path, opts.lidar_delay_ms).map(|d| (s.name.clone(), d)))
+            .collect::<Result<_, String>>()
+            .map_err(anyhow::Error::msg)?;
+        // Real time: the run's first stamps, read before any process starts.
+        let theta_value = theta.as_ref().map(|(_, t)| *t).unwrap_or_default();
+        let firsts: Vec<i64> = match opts.realtime {
+            Some(_) => runs
+                .iter()
+                .map(|r| first_stamp_ns(&dataset, r, &checked.cfg, theta_value))
+                .collect::<Result<_>>()?,
+            None => vec![0; runs.len()],
+        };
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let out = out.canonicalize().context("output folder")?;
+        let logs = out.join("logs");
+        std::fs::create_dir_all(&logs).context("creating the log folder")?;
+        Ok(Self {
+            checked,
+            opts,
+            dataset,
+            runs,
+            drivers,
+            firsts,
+            out,
+            logs,
+            exe,
+            config_dir,
+        })
+    }
+
+    /// Run `i`'s iceoryx2 scope (a root of its own inside this user's checked default root,
+    /// never a folder another user could have planted, and a random prefix stored in it) and
+    /// its children's specs.
+    pub fn prepare(&self, i: usize, site: &str) -> Result<RunScope> {
+        let run_name = &self.runs[i];
+        let ipc_path = &self.opts.iceoryx2_config;
+        let root = secure::job_root(&format!("run-{}-{i}", std::process::id()))
+            .with_context(|| format!("the iceoryx2 root of {run_name}"))?;
+        secure::prepare_root(&root).with_context(|| format!("the iceoryx2 root of {run_name}"))?;
+        let prefix = secure::deployment_prefix(&root, None)
+            .with_context(|| format!("the iceoryx2 prefix of {run_name}"))?;
+        let ipc = ipc_config(ipc_path, Some(&prefix), Some(&root))
+            .with_context(|| format!("iceoryx2 configuration for {run_name}"))?;
+        let mut common = vec![
+            "--iceoryx2-config".to_owned(),
+            ipc_path.display().to_string(),
+            "--iceoryx2-prefix".to_owned(),
+            prefix.clone(),
+            "--iceoryx2-root".to_owned(),
+            root.display().to_string(),
+            "--site".to_owned(),
+            site.to_owned(),
+            "--config-dir".to_owned(),
+            self.config_dir.display().to_string(),
+        ];
+        if let Some(s) = self.opts.realtime {
+            common.extend(["--realtime".to_owned(), s.to_string()]);
+        }
+        // Real time: one pacing anchor for all drivers, the run's earliest frame due 1 s from
+        // now (time for every process to start and connect).
+        let anchor: Vec<String> = match self.opts.realtime {
+            Some(_) => {
+                let mono = roadfuse_runtime::clock::monotonic_ns() + 1_000_000_000;
+                vec![
+                    "--anchor-mono-ns".to_owned(),
+                    mono.to_string(),
+                    "--anchor-stamp-ns".to_owned(),
+                    self.firsts[i].to_string(),
+                ]
+            }
+            None => Vec::new(),
+        };
+        let started = Instant::now();
+        let mut targs = vec![
+            "tracker".to_owned(),
+            "--out".to_owned(),
+            self.out.display().to_string(),
+            "--run".to_owned(),
+            run_name.clone(),
+            "--method".to_owned(),
+            self.checked.method.name().to_owned(),
+            "--tune".to_owned(),
+            self.opts.tune.clone(),
+        ];
+        targs.extend(common.iter().cloned());
+        let mut specs = vec![child(
+            &self.exe,
+            &format!("{run_name}-tracker"),
+            &targs,
+            &self.logs,
+        )];
+        for (sensor, (sub, extra)) in &self.drivers {
+            let mut dargs = vec![
+                (*sub).to_owned(),
+                "--dataset".to_owned(),
+                self.dataset.display().to_string(),
+                "--run".to_owned(),
+                run_name.clone(),
+                "--sensor".to_owned(),
+                sensor.clone(),
+            ];
+            dargs.extend(extra.iter().cloned());
+            dargs.extend(anchor.iter().cloned());
+            dargs.extend(common.iter().cloned());
+            specs.push(child(
+                &self.exe,
+                &format!("{run_name}-{sub}-{sensor}"),
+                &dargs,
+                &self.logs,
+            ));
+        }
+        Ok(RunScope {
+            name: run_name.clone(),
+            prefix,
+            root,
+            ipc,
+            specs,
+            started,
+        })
+    }
+
+    /// Starts a run's children, waits for all of them, removes the run's iceoryx2 files and
+    /// reads the tracker's counters. The first failure, or `stop` (`on_stop` is called then),
+    /// terminates the others; a failure is the error, with the child's status and log tail.
+    pub fn execute(
+        &self,
+        scope: RunScope,
+        stop: &dyn Fn() -> bool,
+        on_stop: &mut dyn FnMut(),
+    ) -> Result<RunOutcome> {
+        let RunScope {
+            name,
+            prefix,
+            root,
+            ipc,
+            specs,
+            started,
+        } = scope;
+        let (failure, interrupted) = supervise_batch(specs, &ipc, stop, on_stop);
+        let left = cleanup(&prefix, &root, &self.opts.iceoryx2_config);
+        if let Some(f) = failure {
+            bail!("run {name}: {f}");
+        }
+        let counters = read_counters(&self.out.join(format!("counters_{name}.txt")))?;
+        Ok(RunOutcome {
+            counters,
+            wall_s: started.elapsed().as_secs_f64(),
+            left,
+            interrupted,
+        })
+    }
+}
+
+/// Starts `specs` under a supervisor (never restarted, dead nodes' resources removed after
+/// each exit) and waits for all of them. The first failure, or `stop`, terminates the others.
+/// Returns the failure (name, status, log tail) and whether `stop` ended the run.
+fn supervise_batch(
+    specs: Vec<ChildSpec>,
+    ipc: &iceoryx2::config::Config,
+    stop: &dyn Fn() -> bool,
+    on_stop: &mut dyn FnMut(),
+) -> (Option<String>, bool) {
+    let mut sup = Supervisor::new();
+    sup.set_drop_grace(GRACE);
+    let mut failure: Option<String> = None;
+    for spec in specs {
+        let spec = spec
+            .policy(RestartPolicy::never())
+            .on_exit(cleanup_hook(ipc.clone()));
+        if let Err(e) = sup.spawn(spec) {
+            failure = Some(format!("{e}"));
+            break;
+        }
+    }
+    let mut interrupted = false;
+    while failure.is_none() {
+        if stop() {
+            interrupted = true;
+            on_stop();
+            break;
+        }
+        let events = sup.poll();
+        note_failure(events, &mut failure, interrupted, &sup);
+        if sup.settled() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let events = sup.terminate_all(GRACE);
+    note_failure(events, &mut failure, interrupted, &sup);
+    (failure, interrupted)
+}
+
+/// Keeps the first failed exit among `events` (unless a stop was requested) in `failure`.
+fn note_failure(
+    events: Vec<Event>,
+    failure: &mut Option<String>,
+    interrupted: bool,
+    sup: &Supervisor,
+) {
+    for ev in events {
+        tracing::debug!("{ev}");
+        if let EventKind::Exited(x) = &ev.kind
+            && !x.status.success()
+            && failure.is_none()
+            && !interrupted
+        {
+            let log = sup.log_path(ev.child).unwrap_or(Path::new("?"));
+            *failure = Some(format!(
+                "{} failed with {}; last lines of {}:\n{}",
+                ev.name,
+                x.status,
+                log.display(),
+                last_lines(log, 15)
+            ));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options() -> ReplayOptions {
+        ReplayOptions {
+            method: "aekf".into(),
+            tune: "full".into(),
+            realtime: None,
+            lidar_delay_ms: 0.0,
+            iceoryx2_config: PathBuf::from("/nonexistent/iceoryx2.toml"),
+        }
+    }
+
+    #[test]
+    fn a_bad_replay_is_refused_with_every_problem() {
+        let set = ConfigSet::bundled().expect("compiled in");
+        let bad = ReplayOptions {
+            realtime: Some(0.0),
+            lidar_delay_ms: f64::NAN,
+            ..options()
+        };
+        let e = check(&set, &bad).expect_err("refused");
+        let Some(LaunchError::Refused(p)) = e.downcast_ref::<LaunchError>() else {
+            panic!("not a refusal: {e:#}");
+        };
+        assert_eq!(p.len(), 3, "{p:?}");
+        assert!(p[0].starts_with("--realtime 0:"), "{p:?}");
+        assert!(p[1].starts_with("--lidar-delay-ms NaN:"), "{p:?}");
+        assert!(p[2].starts_with("--iceoryx2-config:"), "{p:?}");
+        let unknown = check(
+            &set,
+            &ReplayOptions {
+                method: "ukf".into(),
+                ..options()
+            },
+        );
+        assert!(
+            unknown
+                .expect_err("unknown")
+                .to_string()
+                .contains("--method \"ukf\"")
+        );
+    }
+
+    #[test]
+    fn a_sensor_without_a_driver_is_named() {
+        let set = ConfigSet::bundled().expect("compiled in");
+        let mut cfg = set.resolve(Method::Aekf, "full").expect("aekf");
+        cfg.sensors[0].kind = SensorKind::Other;
+        let e = driver_of(&cfg.sensors[0], None, 0.0).expect_err("no driver");
+        assert!(e.contains(&format!("{:?}", cfg.sensors[0].name)) && e.contains("\"other\""));
+        let radar = SensorConfig {
+            kind: SensorKind::Radar,
+            ..cfg.sensors[0].clone()
+        };
+        let (sub, args) = driver_of(&radar, Some(Path::new("c.toml")), 0.0).expect("radar");
+        assert_eq!(
+            (sub, args),
+            (
+                "radar-driver",
+                vec!["--calibration".into(), "c.toml".into()]
+            )
+        );
+    }
+}

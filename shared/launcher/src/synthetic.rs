@@ -1,0 +1,86 @@
+//! The configuration of an N-sensor synthetic deployment (`roadfuse serve --sensors N`, `roadfuse
+//! bench pipeline`): the sensor names and kinds (radar0, lidar1, radar2, …), their
+//! `sensors.toml`, and the configuration folder the children read (that file, and copies of the
+//! user's other files).
+
+use std::path::Path;
+
+use crate::LaunchError;
+
+/// Sensor names and kinds of an N-sensor synthetic deployment: radar0, lidar1, radar2, …
+pub fn sensor_names(n: usize) -> Vec<(String, &'static str)> {
+    (0..n)
+        .map(|i| {
+            let kind = if i % 2 == 0 { "radar" } else { "lidar" };
+            (format!("{kind}{i}"), kind)
+        })
+        .collect()
+}
+
+/// The `sensors.toml` of `n` synthetic sensors ([`sensor_names`]), its comment naming `writer`.
+pub fn sensors_toml(n: usize, writer: &str) -> String {
+    let mut s =
+        format!("# Written by {writer}: synthetic sensors, alternately radar- and LiDAR-kind.\n");
+    for (i, (name, kind)) in sensor_names(n).iter().enumerate() {
+        s.push_str(&format!(
+            "\n[[sensor]]\nname = \"{name}\"\nid = {}\nkind = \"{kind}\"\norder = {i}\nsigma_m = {}\ncan_start_tracks = true\n",
+            i + 1,
+            if *kind == "radar" { 1.0 } else { 0.5 }
+        ));
+        if *kind == "radar" {
+            s.push_str("valid_speed_mps = [0.5, 30.0]\n");
+        }
+    }
+    s
+}
+
+/// Writes the configuration folder `dir` of an `n`-sensor synthetic deployment: its
+/// `sensors.toml` (the comment naming `writer`) and a copy of each of `copy` from `from`; a file
+/// `from` lacks is removed from `dir`, so that no stale copy of an earlier run stands in for it.
+pub fn write_config(
+    dir: &Path,
+    from: &Path,
+    n: usize,
+    writer: &str,
+    copy: &[&str],
+) -> Result<(), LaunchError> {
+    std::fs::create_dir_all(dir).map_err(LaunchError::file("creating", dir))?;
+    let sensors = dir.join("sensors.toml");
+    std::fs::write(&sensors, sensors_toml(n, writer))
+        .map_err(LaunchError::file("writing", &sensors))?;
+    for f in copy {
+        let src = from.join(f);
+        if src.is_file() {
+            std::fs::copy(&src, dir.join(f)).map_err(LaunchError::file("copying", &src))?;
+        } else {
+            let _ = std::fs::remove_file(dir.join(f));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_written_folder_has_the_sensors_and_no_stale_copies() {
+        let base = std::env::temp_dir().join(format!("launcher-synth-{}", std::process::id()));
+        let (from, dir) = (base.join("from"), base.join("to"));
+        std::fs::create_dir_all(&from).expect("dir");
+        std::fs::create_dir_all(&dir).expect("dir");
+        std::fs::write(from.join("tracker.toml"), "# t\n").expect("write");
+        std::fs::write(dir.join("methods.toml"), "# stale\n").expect("write");
+        write_config(&dir, &from, 3, "a test", &["tracker.toml", "methods.toml"]).expect("ok");
+        let s = std::fs::read_to_string(dir.join("sensors.toml")).expect("sensors");
+        assert!(s.starts_with("# Written by a test:"));
+        assert_eq!(s.matches("[[sensor]]").count(), 3);
+        assert!(s.contains("name = \"lidar1\"\nid = 2\nkind = \"lidar\""));
+        assert_eq!(
+            std::fs::read_to_string(dir.join("tracker.toml")).expect("copied"),
+            "# t\n"
+        );
+        assert!(!dir.join("methods.toml").exists(), "the stale copy is gone");
+        let _ = std::fs::remove_dir_all(&base);
+    }
+}
