@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail, ensure};
 use hdrhistogram::Histogram;
 use roadfuse_launcher::children::{GRACE, child, cleanup, cleanup_hook, read_counters};
-use roadfuse_launcher::synthetic::{sensor_names, write_config};
+use roadfuse_launcher::synthetic::{Traffic, sensor_names, write_config};
 use roadfuse_launcher::{ChildSpec, EventKind, RestartPolicy, Supervisor, last_lines};
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::config_set::ConfigSet;
@@ -144,20 +144,14 @@ pub struct Report {
 
 /// The wait modes to run, or every problem of the options at once.
 pub fn check(args: &Options) -> Result<Vec<Option<WaitMode>>> {
-    let mut problems = Vec::new();
-    if !(1..=8).contains(&args.sensors) {
-        problems.push(format!("--sensors {}: must be in 1..=8", args.sensors));
+    let mut problems = Traffic {
+        sensors: Some(args.sensors),
+        targets: args.targets,
+        rate: args.rate,
+        method: &args.method,
+        slack_ms: args.slack_ms,
     }
-    if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 1000.0) {
-        problems.push(format!("--rate {}: must be in (0, 1000] Hz", args.rate));
-    }
-    if !(1..=roadfuse_wire::MAX_DETECTIONS).contains(&args.targets) {
-        problems.push(format!(
-            "--targets {}: must be in 1..={} (one frame's capacity)",
-            args.targets,
-            roadfuse_wire::MAX_DETECTIONS
-        ));
-    }
+    .problems();
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 86_400.0) {
         problems.push(format!(
             "--duration {}: must be in (0, 86400] s",
@@ -166,16 +160,6 @@ pub fn check(args: &Options) -> Result<Vec<Option<WaitMode>>> {
     }
     if !(args.warmup.is_finite() && args.warmup >= 0.0 && args.warmup <= 3600.0) {
         problems.push(format!("--warmup {}: must be in [0, 3600] s", args.warmup));
-    }
-    if !(args.slack_ms.is_finite() && args.slack_ms >= 0.0) {
-        problems.push(format!("--slack-ms {}: must be ≥ 0", args.slack_ms));
-    }
-    if roadfuse_fusion::config::Method::parse(&args.method).is_none() {
-        problems.push(format!(
-            "--method {:?}: expected one of {}",
-            args.method,
-            roadfuse_fusion::config::Method::NAMES
-        ));
     }
     let mut waits = Vec::new();
     for w in &args.wait {

@@ -28,7 +28,7 @@ use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config};
 use serde::Serialize;
 
 use crate::children::{GRACE, child, cleanup_hook, remove_prefix_leftovers};
-use crate::synthetic::write_config;
+use crate::synthetic::{Traffic, write_config};
 use crate::{ChildId, Event, EventKind, LaunchError, Restart, RestartPolicy, Supervisor};
 
 /// The options of a live deployment (`roadfuse serve`, `roadfuse soak`); the messages of a bad
@@ -78,40 +78,22 @@ pub struct DeployOptions {
 impl DeployOptions {
     /// Every problem of the options, each naming its flag.
     pub fn problems(&self) -> Vec<String> {
-        let mut p = Vec::new();
-        if let Some(n) = self.sensors
-            && !(1..=8).contains(&n)
-        {
-            p.push(format!("--sensors {n}: must be in 1..=8"));
+        let mut p = Traffic {
+            sensors: self.sensors,
+            targets: self.targets,
+            rate: self.rate,
+            method: &self.method,
+            slack_ms: self.slack_ms,
         }
-        if !(1..=roadfuse_wire::MAX_DETECTIONS).contains(&self.targets) {
-            p.push(format!(
-                "--targets {}: must be in 1..={}",
-                self.targets,
-                roadfuse_wire::MAX_DETECTIONS
-            ));
-        }
-        if !(self.rate.is_finite() && self.rate > 0.0 && self.rate <= 1000.0) {
-            p.push(format!("--rate {}: must be in (0, 1000] Hz", self.rate));
-        }
+        .problems();
         if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 10_000.0) {
             p.push(format!("--speed {}: must be in (0, 10000]", self.speed));
-        }
-        if Method::parse(&self.method).is_none() {
-            p.push(format!(
-                "--method {:?}: expected one of {}",
-                self.method,
-                Method::NAMES
-            ));
         }
         if !(self.health_interval_s.is_finite() && self.health_interval_s > 0.0) {
             p.push(format!(
                 "--health-interval-s {}: must be > 0",
                 self.health_interval_s
             ));
-        }
-        if !(self.slack_ms.is_finite() && self.slack_ms >= 0.0) {
-            p.push(format!("--slack-ms {}: must be ≥ 0", self.slack_ms));
         }
         if self.restart_initial_ms == 0 || self.restart_max_ms < self.restart_initial_ms {
             p.push(format!(

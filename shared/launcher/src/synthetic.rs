@@ -5,7 +5,58 @@
 
 use std::path::Path;
 
+use roadfuse_fusion::config::Method;
+
 use crate::LaunchError;
+
+/// The synthetic traffic of a deployment or benchmark, as its flags give it.
+#[derive(Debug, Clone, Copy)]
+pub struct Traffic<'a> {
+    /// Synthetic sensors (`None`: the configured ones).
+    pub sensors: Option<usize>,
+    /// Moving targets per sensor frame.
+    pub targets: usize,
+    /// Frame rate of every sensor, Hz.
+    pub rate: f64,
+    /// Method preset.
+    pub method: &'a str,
+    /// How long after its deadline a step waits for a late sensor, ms.
+    pub slack_ms: f64,
+}
+
+impl Traffic<'_> {
+    /// Every problem, each naming its flag: 1..=8 sensors, 1..=one frame's capacity targets, a
+    /// rate in (0, 1000] Hz, a known method, a slack ≥ 0.
+    pub fn problems(&self) -> Vec<String> {
+        let mut p = Vec::new();
+        if let Some(n) = self.sensors
+            && !(1..=8).contains(&n)
+        {
+            p.push(format!("--sensors {n}: must be in 1..=8"));
+        }
+        if !(1..=roadfuse_wire::MAX_DETECTIONS).contains(&self.targets) {
+            p.push(format!(
+                "--targets {}: must be in 1..={} (one frame's capacity)",
+                self.targets,
+                roadfuse_wire::MAX_DETECTIONS
+            ));
+        }
+        if !(self.rate.is_finite() && self.rate > 0.0 && self.rate <= 1000.0) {
+            p.push(format!("--rate {}: must be in (0, 1000] Hz", self.rate));
+        }
+        if Method::parse(self.method).is_none() {
+            p.push(format!(
+                "--method {:?}: expected one of {}",
+                self.method,
+                Method::NAMES
+            ));
+        }
+        if !(self.slack_ms.is_finite() && self.slack_ms >= 0.0) {
+            p.push(format!("--slack-ms {}: must be ≥ 0", self.slack_ms));
+        }
+        p
+    }
+}
 
 /// Sensor names and kinds of an N-sensor synthetic deployment: radar0, lidar1, radar2, …
 pub fn sensor_names(n: usize) -> Vec<(String, &'static str)> {

@@ -196,6 +196,18 @@ impl Ctx<'_> {
         })
     }
 
+    /// Starts the peer of an iceoryx2 transport in `scope`, to answer the warm-up and `frames`
+    /// measured pings.
+    pub(super) fn spawn_ipc_peer(
+        &self,
+        transport: Transport,
+        wait: WaitMode,
+        frames: u64,
+        scope: &IpcScope,
+    ) -> Result<PeerGuard> {
+        self.spawn_peer(transport, wait, self.warmup + frames, Some(scope), None)
+    }
+
     /// Polls `ready` every millisecond until it holds; fails on timeout, interrupt or a peer that
     /// exited.
     pub(super) fn await_peer(

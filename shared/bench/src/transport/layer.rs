@@ -146,13 +146,7 @@ pub(super) fn measure_layer(ctx: &Ctx, wait: WaitMode, frames: u64) -> Result<Ve
         WaitMode::Event => Some(echo_node.detection_wake()?),
     };
     let mut subscriber = echo_node.detection_subscriber(ECHO_SENSOR)?;
-    let mut peer = ctx.spawn_peer(
-        Transport::Roadfuse,
-        wait,
-        ctx.warmup + frames,
-        Some(&scope),
-        None,
-    )?;
+    let mut peer = ctx.spawn_ipc_peer(Transport::Roadfuse, wait, frames, &scope)?;
     let result = (|| {
         let unexpected = |s: &mut dyn DetectionSource| -> Result<()> {
             ensure!(

@@ -254,13 +254,7 @@ pub(super) fn measure_raw(ctx: &Ctx, wait: WaitMode, frames: u64) -> Result<Vec<
     let node = raw_node(&scope.cfg, "bt-raw-measure")?;
     let out = RawOut::open(&node, PING_SENSOR, wait)?;
     let inp = RawIn::open(&node, ECHO_SENSOR, wait)?;
-    let mut peer = ctx.spawn_peer(
-        Transport::Raw,
-        wait,
-        ctx.warmup + frames,
-        Some(&scope),
-        None,
-    )?;
+    let mut peer = ctx.spawn_ipc_peer(Transport::Raw, wait, frames, &scope)?;
     let result = (|| {
         // The peer's echo publisher connects to `inp` on its receives; the peer's subscriber shows
         // up once it is ready for pings, and then gets the settle time to connect.
