@@ -518,7 +518,7 @@ pub(crate) mod tests {
             out: base.join("out"),
             ..options()
         };
-        let e = Deployment::start(&base, &o).err().expect("refused");
+        let e = Deployment::start(&base, &o).expect_err("refused");
         let text = e.to_string();
         for flag in [
             "--sensors 9",
