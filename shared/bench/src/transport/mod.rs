@@ -128,9 +128,9 @@ impl Transport {
 /// Options of the transport benchmark (the defaults are `roadfuse bench transport`'s).
 #[derive(Debug, Clone)]
 pub struct Options {
-    /// Transports (duplicates ignored).
+    /// Transports (one listed twice runs once).
     pub transports: Vec<Transport>,
-    /// Wait modes (duplicates ignored).
+    /// Wait modes (one listed twice runs once).
     pub wait: Vec<WaitMode>,
     /// Measured frames per row, all rounds together (split evenly over the rounds).
     pub frames: u64,
