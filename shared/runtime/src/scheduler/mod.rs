@@ -8,6 +8,12 @@
 //! It is a pure library: it never reads a clock. The caller passes the monotonic "now" (ns, the
 //! same clock as the `recv_mono_ns` it gives to [`Scheduler::offer`]) to [`Scheduler::poll`].
 //!
+//! Files: this one holds the [`Scheduler`], its pending-frame slots and the step cycle (offer,
+//! poll, batches, finish); `config.rs` its settings and their validation; `outputs.rs` what it
+//! reports (offers, steps, frame metadata, counters, sensor views); `grid.rs` the step grid and
+//! the firing rule (`t_0`, deadlines, watermarks, skipping idle steps, rebasing);
+//! `presence.rs` the per-sensor liveness bookkeeping (absent, ended).
+//!
 //! # Contract
 //! - Steps are `t_k = t_0 + k·Δ` on **sample** time (Δ = [`SchedulerConfig::step_ns`]). Step `k`
 //!   takes the frames with `t_{k−1} < stamp ≤ t_k` (a frame exactly at `t_k` belongs to step
@@ -83,244 +89,21 @@ use std::fmt;
 
 use roadfuse_fusion::SensorBatch;
 use roadfuse_wire::{Detection, DetectionFrame, FLAG_END_OF_STREAM, FrameHeader, MAX_DETECTIONS};
-use thiserror::Error;
 
-/// Upper bound of [`SchedulerConfig::max_batches_per_step`]: [`Scheduler::with_batches`] builds
-/// a step's batches in a stack array of this size.
-pub const MAX_BATCHES_PER_STEP_LIMIT: usize = 128;
+mod config;
+mod grid;
+mod outputs;
+mod presence;
 
-/// Upper bound of [`SchedulerConfig::max_pending_per_sensor`] (each slot holds one full frame,
-/// about 8 KiB).
-pub const MAX_PENDING_PER_SENSOR_LIMIT: usize = 4096;
+pub use config::{
+    MAX_BATCHES_PER_STEP_LIMIT, MAX_PENDING_PER_SENSOR_LIMIT, Mode, SchedulerConfig, SchedulerError,
+};
+pub use outputs::{
+    FrameMeta, Offer, Presence, SchedulerStats, SensorCounters, SensorView, Step, Trigger,
+};
 
-/// When steps fire.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Mode {
-    /// On watermarks only: offline replay, bit-identical output.
-    Replay,
-    /// On watermarks, or at each step's wall deadline at the latest.
-    RealTime {
-        /// Sample-time nanoseconds per wall nanosecond (1.0 = real time, 2.0 = twice as fast).
-        speed: f64,
-        /// How long past a step's wall time it waits for lagging sensors, ns.
-        slack_ns: i64,
-    },
-}
-
-/// Settings of a [`Scheduler`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct SchedulerConfig {
-    /// Δ, the step period on sample time, ns (default 100 ms, the radar rate).
-    pub step_ns: i64,
-    /// Replay or real-time firing.
-    pub mode: Mode,
-    /// Wall-time silence after which a sensor is absent, ns (default 10 s).
-    pub sensor_timeout_ns: i64,
-    /// Pending-frame slots per sensor (default 64).
-    pub max_pending_per_sensor: usize,
-    /// Most frames handed to one step (default 32, at most [`MAX_BATCHES_PER_STEP_LIMIT`]);
-    /// frames beyond it are dropped and counted as overflow of their sensor.
-    pub max_batches_per_step: usize,
-}
-
-impl Default for SchedulerConfig {
-    fn default() -> Self {
-        Self {
-            step_ns: 100_000_000,
-            mode: Mode::Replay,
-            sensor_timeout_ns: 10_000_000_000,
-            max_pending_per_sensor: 64,
-            max_batches_per_step: 32,
-        }
-    }
-}
-
-impl SchedulerConfig {
-    /// Checks every setting; the error names the first problem found.
-    pub fn validate(&self) -> Result<(), SchedulerError> {
-        if self.step_ns <= 0 {
-            return Err(SchedulerError::StepNotPositive(self.step_ns));
-        }
-        if let Mode::RealTime { speed, slack_ns } = self.mode {
-            if !speed.is_finite() || speed <= 0.0 {
-                return Err(SchedulerError::InvalidSpeed(speed));
-            }
-            if slack_ns < 0 {
-                return Err(SchedulerError::NegativeSlack(slack_ns));
-            }
-        }
-        if self.sensor_timeout_ns <= 0 {
-            return Err(SchedulerError::TimeoutNotPositive(self.sensor_timeout_ns));
-        }
-        if !(1..=MAX_PENDING_PER_SENSOR_LIMIT).contains(&self.max_pending_per_sensor) {
-            return Err(SchedulerError::PendingOutOfRange(
-                self.max_pending_per_sensor,
-            ));
-        }
-        if !(1..=MAX_BATCHES_PER_STEP_LIMIT).contains(&self.max_batches_per_step) {
-            return Err(SchedulerError::BatchesOutOfRange(self.max_batches_per_step));
-        }
-        Ok(())
-    }
-}
-
-/// A configuration [`Scheduler::new`] refused.
-#[derive(Debug, Error, PartialEq)]
-pub enum SchedulerError {
-    /// `step_ns` is zero or negative.
-    #[error("invalid scheduler config: step_ns must be > 0, got {0}")]
-    StepNotPositive(i64),
-    /// The real-time speed is zero, negative or not finite.
-    #[error("invalid scheduler config: real-time speed must be finite and > 0, got {0}")]
-    InvalidSpeed(f64),
-    /// The real-time slack is negative.
-    #[error("invalid scheduler config: real-time slack_ns must be >= 0, got {0}")]
-    NegativeSlack(i64),
-    /// `sensor_timeout_ns` is zero or negative.
-    #[error("invalid scheduler config: sensor_timeout_ns must be > 0, got {0}")]
-    TimeoutNotPositive(i64),
-    /// `max_pending_per_sensor` is outside `1..=MAX_PENDING_PER_SENSOR_LIMIT`.
-    #[error(
-        "invalid scheduler config: max_pending_per_sensor must be in 1..={MAX_PENDING_PER_SENSOR_LIMIT}, got {0}"
-    )]
-    PendingOutOfRange(usize),
-    /// `max_batches_per_step` is outside `1..=MAX_BATCHES_PER_STEP_LIMIT`.
-    #[error(
-        "invalid scheduler config: max_batches_per_step must be in 1..={MAX_BATCHES_PER_STEP_LIMIT}, got {0}"
-    )]
-    BatchesOutOfRange(usize),
-    /// The sensor list is empty.
-    #[error("invalid scheduler config: no sensors configured")]
-    NoSensors,
-    /// A sensor id appears twice in the sensor list.
-    #[error("invalid scheduler config: sensor id {0} is configured twice")]
-    DuplicateSensor(u16),
-}
-
-/// What [`Scheduler::offer`] did with a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Offer {
-    /// Stored for its step (or, for an end-of-stream marker without detections, noted).
-    Accepted,
-    /// Its window is already closed: counted and dropped (an end-of-stream flag still counts).
-    Late,
-    /// The sensor's slots are full: counted and dropped (the caller should have checked
-    /// [`Scheduler::can_accept`]; an end-of-stream flag still counts).
-    Overflow,
-    /// The sensor id is not configured: dropped.
-    UnknownSensor,
-    /// The sensor already sent its end-of-stream frame: dropped.
-    AfterEndOfStream,
-}
-
-/// Why a step fired.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Trigger {
-    /// Every live sensor's watermark reached the step.
-    Watermark,
-    /// Its wall deadline passed (real-time mode).
-    Deadline,
-    /// Every sensor has ended or is absent; pending frames are being flushed.
-    EndOfStream,
-}
-
-/// A step that is due.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Step {
-    /// Step index, 0 at `t_0`.
-    pub k: u64,
-    /// `t_k`, sample time, ns: the stamp to pass to the tracker.
-    pub t_k_ns: i64,
-    /// Why it fired.
-    pub trigger: Trigger,
-    /// Frames handed to the step (the length of the [`Scheduler::with_batches`] slices).
-    pub n_frames: usize,
-}
-
-/// Per-frame metadata handed with the batches (for latency measurement).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FrameMeta {
-    /// Configured id of the sensor.
-    pub sensor_id: u16,
-    /// The frame's per-sensor sequence number.
-    pub sequence: u64,
-    /// The frame's sample time, ns.
-    pub stamp_ns: i64,
-    /// CLOCK_MONOTONIC when the driver published it, ns.
-    pub publish_mono_ns: i64,
-    /// CLOCK_MONOTONIC when it was offered to the scheduler, ns.
-    pub recv_mono_ns: i64,
-}
-
-/// Counters of one sensor since construction.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct SensorCounters {
-    /// Configured id of the sensor.
-    pub sensor_id: u16,
-    /// Frames accepted (stored, or end-of-stream markers noted).
-    pub accepted: u64,
-    /// Frames dropped because their window was closed.
-    pub late: u64,
-    /// Frames dropped because the sensor's slots were full, or beyond
-    /// [`SchedulerConfig::max_batches_per_step`] in a step.
-    pub overflow: u64,
-    /// Times the sensor went from live to absent.
-    pub absent_transitions: u64,
-    /// Whether its end-of-stream frame was received (in real-time mode: and it has not sent
-    /// again since).
-    pub end_of_stream: bool,
-    /// Times the sensor came back: a frame after its end-of-stream in real-time mode (a
-    /// restarted driver), or a frame after it had been declared absent.
-    pub restarts: u64,
-}
-
-/// Counters since construction.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct SchedulerStats {
-    /// Steps fired.
-    pub steps: u64,
-    /// Steps fired on watermarks.
-    pub watermark_steps: u64,
-    /// Steps fired at their deadline.
-    pub deadline_steps: u64,
-    /// Steps fired while flushing after end of stream.
-    pub eos_steps: u64,
-    /// Due steps without any frame skipped by [`Scheduler::skip_idle_steps`] (not fired, not
-    /// in `steps`).
-    pub skipped_steps: u64,
-    /// Times the step grid was restarted by [`Scheduler::rebase`].
-    pub rebases: u64,
-    /// Pending frames dropped by [`Scheduler::rebase`].
-    pub rebase_dropped: u64,
-    /// Per sensor, in configured order.
-    pub sensors: Vec<SensorCounters>,
-}
-
-/// Where a sensor stands (see [`Scheduler::sensor_view`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Presence {
-    /// No frame received yet.
-    Waiting,
-    /// Sending.
-    Live,
-    /// Silent past [`SchedulerConfig::sensor_timeout_ns`].
-    Absent,
-    /// Sent its end-of-stream frame.
-    Ended,
-}
-
-/// A sensor as the scheduler sees it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct SensorView {
-    /// Where it stands.
-    pub presence: Presence,
-    /// Newest stamp received, ns.
-    pub watermark_ns: Option<i64>,
-    /// When its last frame was received (CLOCK_MONOTONIC, ns).
-    pub last_heard_mono_ns: Option<i64>,
-    /// Frames waiting for their step.
-    pub pending: usize,
-}
+use grid::{Anchor, ceil_grid};
+use presence::SensorState;
 
 /// One pending frame.
 struct Slot {
@@ -329,26 +112,6 @@ struct Slot {
     detections: Vec<Detection>,
     recv_mono_ns: i64,
     arrival: u64,
-}
-
-/// The scheduler's view of one sensor.
-#[derive(Debug, Clone, Copy)]
-struct SensorState {
-    id: u16,
-    first_stamp_ns: Option<i64>,
-    /// Newest stamp received.
-    watermark_ns: Option<i64>,
-    eos: bool,
-    absent: bool,
-    last_heard_mono_ns: Option<i64>,
-    pending: usize,
-}
-
-/// The real-time wall anchor: the first frame received.
-#[derive(Debug, Clone, Copy)]
-struct Anchor {
-    stamp_ns: i64,
-    mono_ns: i64,
 }
 
 /// A frame selected for the current step; the derived order is the contract order.
@@ -367,13 +130,6 @@ const EMPTY_META: FrameMeta = FrameMeta {
     publish_mono_ns: 0,
     recv_mono_ns: 0,
 };
-
-/// The smallest multiple of `step_ns` (> 0) that is ≥ `stamp_ns`, saturated to `i64`.
-fn ceil_grid(stamp_ns: i64, step_ns: i64) -> i64 {
-    let (s, d) = (i128::from(stamp_ns), i128::from(step_ns));
-    let c = -((-s).div_euclid(d)) * d;
-    i64::try_from(c).unwrap_or(i64::MAX)
-}
 
 /// The deterministic fixed-step scheduler; see the [module documentation](self).
 pub struct Scheduler {
@@ -714,16 +470,6 @@ impl Scheduler {
         self.next_k = step.k + 1;
     }
 
-    /// Wall time (CLOCK_MONOTONIC, ns) at which the next step fires by deadline in real-time
-    /// mode, for the caller to sleep until; `None` in replay, before the first frame, and once
-    /// done.
-    pub fn next_deadline_mono_ns(&self) -> Option<i64> {
-        if self.is_done() {
-            return None;
-        }
-        self.deadline(self.next_k)
-    }
-
     /// Whether the run is over: every sensor has ended or is absent, at least one has ended,
     /// and no frame is pending.
     pub fn is_done(&self) -> bool {
@@ -738,265 +484,6 @@ impl Scheduler {
     /// Counters since construction.
     pub fn stats(&self) -> &SchedulerStats {
         &self.stats
-    }
-
-    fn set_t0(&mut self, t0_ns: i64) {
-        self.t0_ns = Some(t0_ns);
-        self.closed_ns = Some(t0_ns.saturating_sub(self.cfg.step_ns));
-    }
-
-    /// `t_k`, saturated to `i64`.
-    fn t_of(&self, k: u64) -> i64 {
-        let t0 = i128::from(self.t0_ns.unwrap_or(0));
-        let t = t0 + i128::from(k) * i128::from(self.cfg.step_ns);
-        i64::try_from(t).unwrap_or(i64::MAX)
-    }
-
-    /// Deadline of step `k` in real-time mode, once anchored.
-    fn deadline(&self, k: u64) -> Option<i64> {
-        let Mode::RealTime { speed, slack_ns } = self.cfg.mode else {
-            return None;
-        };
-        let anchor = self.anchor?;
-        self.t0_ns?;
-        let ahead_ns = (i128::from(self.t_of(k)) - i128::from(anchor.stamp_ns)) as f64 / speed;
-        // `as` saturates a float outside the i64 range.
-        Some(
-            anchor
-                .mono_ns
-                .saturating_add(ahead_ns.round() as i64)
-                .saturating_add(slack_ns),
-        )
-    }
-
-    /// Marks silent sensors absent. A full sensor is held back by the caller, not silent.
-    fn update_presence(&mut self, now_mono_ns: i64) {
-        let first_poll = *self.first_poll_mono_ns.get_or_insert(now_mono_ns);
-        let p = self.cfg.max_pending_per_sensor;
-        for (s, c) in self.sensors.iter_mut().zip(&mut self.stats.sensors) {
-            if s.eos || s.absent {
-                continue;
-            }
-            if s.pending >= p {
-                s.last_heard_mono_ns = Some(
-                    s.last_heard_mono_ns
-                        .map_or(now_mono_ns, |t| t.max(now_mono_ns)),
-                );
-                continue;
-            }
-            let since = s.last_heard_mono_ns.unwrap_or(first_poll);
-            if now_mono_ns.saturating_sub(since) > self.cfg.sensor_timeout_ns {
-                s.absent = true;
-                c.absent_transitions += 1;
-            }
-        }
-    }
-
-    /// Replay: fixes `t_0` once every live sensor has a first stamp or has ended.
-    fn fix_t0_replay(&mut self) {
-        if self.t0_ns.is_some() {
-            return;
-        }
-        let ready = self
-            .sensors
-            .iter()
-            .all(|s| s.eos || s.absent || s.first_stamp_ns.is_some());
-        if !ready {
-            return;
-        }
-        if let Some(first) = self.sensors.iter().filter_map(|s| s.first_stamp_ns).min() {
-            self.set_t0(ceil_grid(first, self.cfg.step_ns));
-        }
-    }
-
-    /// The newest sample time every live sensor vouches for; `None` when no sensor is live.
-    fn frontier(&self) -> Option<i64> {
-        let p = self.cfg.max_pending_per_sensor;
-        let mut frontier: Option<i64> = None;
-        for s in &self.sensors {
-            if s.eos || s.absent {
-                continue;
-            }
-            let reach = if s.pending >= p {
-                // Full: it cannot deliver more before a step fires, so it blocks nothing
-                // beyond the window of its newest frame.
-                s.watermark_ns
-                    .map_or(i64::MIN, |w| ceil_grid(w, self.cfg.step_ns))
-            } else {
-                s.watermark_ns.unwrap_or(i64::MIN)
-            };
-            frontier = Some(frontier.map_or(reach, |f| f.min(reach)));
-        }
-        frontier
-    }
-
-    /// Why step `k` at `t_k` is due now, if it is.
-    fn due(&self, t_k: i64, now_mono_ns: i64, deadline_ok: bool) -> Option<Trigger> {
-        match self.frontier() {
-            Some(f) if t_k <= f => return Some(Trigger::Watermark),
-            None if self.sensors.iter().any(|s| s.pending > 0) => {
-                return Some(Trigger::EndOfStream);
-            }
-            _ => {}
-        }
-        if !deadline_ok {
-            return None;
-        }
-        let deadline = self.deadline(self.next_k)?;
-        (now_mono_ns >= deadline).then_some(Trigger::Deadline)
-    }
-
-    /// The index of the last step due at `now_mono_ns` (by watermark, end of stream, or, when
-    /// `deadline_ok`, deadline), `u64::MAX` when every step up to the pending frames is due
-    /// (end of stream), `None` when none is.
-    fn due_horizon(&self, now_mono_ns: i64, deadline_ok: bool) -> Option<u64> {
-        let t0 = i128::from(self.t0_ns?);
-        let d = i128::from(self.cfg.step_ns);
-        let k_of = |t: i128| -> Option<u64> {
-            // Largest k with t0 + k·Δ ≤ t.
-            (t >= t0).then(|| u64::try_from((t - t0).div_euclid(d)).unwrap_or(u64::MAX))
-        };
-        let mut horizon = match self.frontier() {
-            Some(f) => k_of(i128::from(f)),
-            None if self.sensors.iter().any(|s| s.pending > 0) => return Some(u64::MAX),
-            None => None,
-        };
-        if deadline_ok
-            && let (Mode::RealTime { speed, slack_ns }, Some(a)) = (self.cfg.mode, self.anchor)
-        {
-            // Invert deadline(k) ≤ now, then correct the float rounding on the exact test.
-            let ahead = (now_mono_ns as f64 - slack_ns as f64 - a.mono_ns as f64) * speed;
-            if ahead.is_finite() {
-                let t_max = i128::from(a.stamp_ns) + ahead.floor() as i128;
-                if let Some(mut k) = k_of(t_max.clamp(i128::from(i64::MIN), i128::from(i64::MAX))) {
-                    for _ in 0..4 {
-                        if self
-                            .deadline(k.saturating_add(1))
-                            .is_some_and(|t| t <= now_mono_ns)
-                        {
-                            k = k.saturating_add(1);
-                        }
-                    }
-                    let mut ok = true;
-                    while self.deadline(k).is_some_and(|t| t > now_mono_ns) {
-                        if k == 0 {
-                            ok = false;
-                            break;
-                        }
-                        k -= 1;
-                    }
-                    if ok && self.deadline(k).is_some() {
-                        horizon = Some(horizon.map_or(k, |h| h.max(k)));
-                    }
-                }
-            }
-        }
-        horizon
-    }
-
-    /// Skips a long run of due steps that no frame falls in, so that a gap in the data (a
-    /// clock jump, a sensor back after a long silence, a stall) costs O(1) work instead of one
-    /// step per Δ. Only jumps when more than `min_steps` steps would be skipped; the step at
-    /// the end of the run (the first one holding a pending frame, or the last due one) is left
-    /// to [`Self::poll`]. Returns how many steps were skipped (counted in
-    /// [`SchedulerStats::skipped_steps`]).
-    ///
-    /// The caller decides whether skipping is harmless: the tracker node skips only while the
-    /// tracker holds no track, because an empty step on an empty tracker changes nothing but
-    /// its stamp, so the track log is the same as if every step had fired.
-    pub fn skip_idle_steps(&mut self, now_mono_ns: i64, deadline_ok: bool, min_steps: u64) -> u64 {
-        if self.current.is_some() {
-            return 0;
-        }
-        self.update_presence(now_mono_ns);
-        if self.is_done() {
-            return 0;
-        }
-        self.fix_t0_replay();
-        let Some(t0) = self.t0_ns else {
-            return 0;
-        };
-        let Some(horizon) = self.due_horizon(now_mono_ns, deadline_ok) else {
-            return 0;
-        };
-        let d = i128::from(self.cfg.step_ns);
-        // The step whose window holds the oldest pending frame: smallest k with t_k ≥ stamp.
-        let first_pending = self
-            .slots
-            .iter()
-            .filter(|s| s.in_use)
-            .map(|s| s.header.stamp_ns)
-            .min()
-            .map(|s| {
-                let off = i128::from(s) - i128::from(t0);
-                let k = -((-off).div_euclid(d));
-                u64::try_from(k.max(0)).unwrap_or(u64::MAX)
-            });
-        let target = first_pending.map_or(horizon, |k| k.min(horizon));
-        if target == u64::MAX || target <= self.next_k.saturating_add(min_steps) {
-            return 0;
-        }
-        let n = target - self.next_k;
-        self.next_k = target;
-        self.closed_ns = Some(
-            self.t_of(target - 1)
-                .max(self.closed_ns.unwrap_or(i64::MIN)),
-        );
-        self.stats.skipped_steps += n;
-        n
-    }
-
-    /// Restarts the step grid: every pending frame is dropped (counted in
-    /// [`SchedulerStats::rebase_dropped`]), and `t_0` (and in real-time mode the wall anchor)
-    /// is fixed again from the next frames, as at construction. Sensors keep their
-    /// end-of-stream and absence state and their counters.
-    ///
-    /// For a time base that went back for good (see the input boundary's clock resync): the
-    /// frames on the new time base would all be late for the old grid. The caller must also
-    /// restart its tracker (its tracks live on the old time base).
-    pub fn rebase(&mut self) {
-        for slot in &mut self.slots {
-            if slot.in_use {
-                slot.in_use = false;
-                self.stats.rebase_dropped += 1;
-            }
-        }
-        for s in &mut self.sensors {
-            s.pending = 0;
-            s.first_stamp_ns = None;
-            s.watermark_ns = None;
-        }
-        self.picks.clear();
-        self.current = None;
-        self.t0_ns = None;
-        self.next_k = 0;
-        self.closed_ns = None;
-        self.anchor = None;
-        self.stats.rebases += 1;
-    }
-
-    /// Where the sensor at `sensor_index` stands, for health reports; `None` out of range.
-    pub fn sensor_view(&self, sensor_index: usize) -> Option<SensorView> {
-        let s = self.sensors.get(sensor_index)?;
-        Some(SensorView {
-            presence: if s.eos {
-                Presence::Ended
-            } else if s.absent {
-                Presence::Absent
-            } else if s.last_heard_mono_ns.is_none() {
-                Presence::Waiting
-            } else {
-                Presence::Live
-            },
-            watermark_ns: s.watermark_ns,
-            last_heard_mono_ns: s.last_heard_mono_ns,
-            pending: s.pending,
-        })
-    }
-
-    /// The sample time every step up to which has been closed (`None` before `t_0`).
-    pub fn closed_ns(&self) -> Option<i64> {
-        self.closed_ns
     }
 }
 
@@ -1062,20 +549,6 @@ mod tests {
             ..SchedulerConfig::default()
         };
         Scheduler::new(cfg, ids).expect("valid config")
-    }
-
-    #[test]
-    fn ceil_grid_rounds_up_to_multiples() {
-        let d = 100 * MS;
-        assert_eq!(ceil_grid(0, d), 0);
-        assert_eq!(ceil_grid(1, d), d);
-        assert_eq!(ceil_grid(d, d), d);
-        assert_eq!(ceil_grid(d + 1, d), 2 * d);
-        assert_eq!(ceil_grid(-1, d), 0);
-        assert_eq!(ceil_grid(-d, d), -d);
-        assert_eq!(ceil_grid(-d - 1, d), -d);
-        assert_eq!(ceil_grid(i64::MAX, d), i64::MAX);
-        assert_eq!(ceil_grid(i64::MIN, 3), i64::MIN + 2);
     }
 
     #[test]
@@ -1512,69 +985,5 @@ mod tests {
         s.offer(&eos(1, 3, 0), 0);
         let steps = drain(&mut s, 0);
         assert_eq!(steps[0].1, (100 * MS, vec![(1, 100 * MS, vec![2.0])]));
-    }
-
-    #[test]
-    fn config_validation() {
-        let ok = SchedulerConfig::default();
-        assert_eq!(ok.validate(), Ok(()));
-        let bad = |f: fn(&mut SchedulerConfig)| {
-            let mut c = SchedulerConfig::default();
-            f(&mut c);
-            Scheduler::new(c, &[1]).expect_err("invalid")
-        };
-        assert_eq!(bad(|c| c.step_ns = 0), SchedulerError::StepNotPositive(0));
-        assert_eq!(bad(|c| c.step_ns = -5), SchedulerError::StepNotPositive(-5));
-        for speed in [0.0, -1.0, f64::INFINITY] {
-            let c = SchedulerConfig {
-                mode: Mode::RealTime { speed, slack_ns: 0 },
-                ..SchedulerConfig::default()
-            };
-            assert_eq!(
-                Scheduler::new(c, &[1]).expect_err("invalid"),
-                SchedulerError::InvalidSpeed(speed)
-            );
-        }
-        let c = SchedulerConfig {
-            mode: Mode::RealTime {
-                speed: f64::NAN,
-                slack_ns: 0,
-            },
-            ..SchedulerConfig::default()
-        };
-        assert!(matches!(
-            Scheduler::new(c, &[1]),
-            Err(SchedulerError::InvalidSpeed(v)) if v.is_nan()
-        ));
-        assert_eq!(
-            bad(|c| c.mode = Mode::RealTime {
-                speed: 1.0,
-                slack_ns: -1
-            }),
-            SchedulerError::NegativeSlack(-1)
-        );
-        assert_eq!(
-            bad(|c| c.sensor_timeout_ns = 0),
-            SchedulerError::TimeoutNotPositive(0)
-        );
-        assert_eq!(
-            bad(|c| c.max_pending_per_sensor = 0),
-            SchedulerError::PendingOutOfRange(0)
-        );
-        assert_eq!(
-            bad(|c| c.max_batches_per_step = 0),
-            SchedulerError::BatchesOutOfRange(0)
-        );
-        assert_eq!(
-            bad(|c| c.max_batches_per_step = MAX_BATCHES_PER_STEP_LIMIT + 1),
-            SchedulerError::BatchesOutOfRange(MAX_BATCHES_PER_STEP_LIMIT + 1)
-        );
-        assert_eq!(
-            Scheduler::new(ok.clone(), &[]).expect_err("invalid"),
-            SchedulerError::NoSensors
-        );
-        let e = Scheduler::new(ok, &[3, 4, 3]).expect_err("invalid");
-        assert_eq!(e, SchedulerError::DuplicateSensor(3));
-        assert!(e.to_string().contains("sensor id 3"), "{e}");
     }
 }
