@@ -3,8 +3,6 @@
 //! reference-counted state per `loan_uninit`, measured on a raw iceoryx2 publisher in the same
 //! test), wake-up notifications included; the reader's event-mode wait allocates nothing. Counted by a global allocator armed on the publishing thread only.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::path::Path;
 
 use roadfuse_data::replay::SensorFrame;
@@ -12,52 +10,11 @@ use roadfuse_pipeline::driver::{PublishOptions, publish};
 use roadfuse_runtime::transport::{
     DetectionSource, Ipc, Wake, channel_pair, ipc_config, remove_prefix_files,
 };
+use roadfuse_testkit::alloc::{CountingAllocator, allocations_in as counted};
 use roadfuse_wire::Detection;
 
-struct Counting;
-
-fn note() {
-    let _ = ARMED.try_with(|a| {
-        if a.get() {
-            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-        }
-    });
-}
-// Both the flag and the count are per thread: tests run in parallel threads, and a shared
-// count would let one test's allocations leak into another's figure.
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn counted<R>(f: impl FnOnce() -> R) -> (usize, R) {
-    ALLOCATIONS.with(|n| n.set(0));
-    ARMED.with(|a| a.set(true));
-    let r = f();
-    ARMED.with(|a| a.set(false));
-    (ALLOCATIONS.with(Cell::get), r)
-}
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 fn frames(n: usize, sensor_id: u16) -> Vec<SensorFrame> {
     (0..n)
@@ -72,7 +29,7 @@ fn frames(n: usize, sensor_id: u16) -> Vec<SensorFrame> {
 /// Allocations of 5 counted passes of 41 loans and sends on a raw iceoryx2 publisher of
 /// `site`'s detections service under `cfg` (after one uncounted pass): the reference the
 /// roadfuse publish loops are held to.
-fn raw_iceoryx2_allocations(cfg: &iceoryx2::prelude::Config, site: &str) -> usize {
+fn raw_iceoryx2_allocations(cfg: &iceoryx2::prelude::Config, site: &str) -> u64 {
     let raw_node = iceoryx2::prelude::NodeBuilder::new()
         .config(cfg)
         .create::<iceoryx2::prelude::ipc::Service>()

@@ -3,8 +3,6 @@
 //! the zero-allocation guarantee of `Metric::record`, with and without per-period intervals
 //! (checked with a counting global allocator armed on the current thread only).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::io;
 use std::path::PathBuf;
 
@@ -12,65 +10,18 @@ use hdrhistogram::Histogram;
 use roadfuse_runtime::latency::{
     HIGHEST_NS, LOWEST_NS, LatencySet, Metric, SIGFIG, read_hgrm, read_v2_log, read_v2_log_total,
 };
+use roadfuse_testkit::alloc::CountingAllocator;
 
 // ---------------------------------------------------------------------------------------------
 // Counting allocator
 // ---------------------------------------------------------------------------------------------
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-/// Counts allocations (alloc, alloc_zeroed, realloc) made on a thread while it is armed.
-struct CountingAllocator;
-
-fn note_allocation() {
-    // `try_with`: the allocator may run while thread-locals are being torn down.
-    let _ = ARMED.try_with(|armed| {
-        if armed.get() {
-            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-        }
-    });
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator; the bookkeeping only touches
-// const-initialised `Cell` thread-locals, which neither allocate nor register destructors.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Number of allocations `f` makes on the current thread.
 fn allocations_in(f: impl FnOnce()) -> u64 {
-    ALLOCATIONS.with(|n| n.set(0));
-    ARMED.with(|a| a.set(true));
-    f();
-    ARMED.with(|a| a.set(false));
-    ALLOCATIONS.with(|n| n.get())
+    roadfuse_testkit::alloc::allocations_in(f).0
 }
 
 #[test]

@@ -2,59 +2,14 @@
 //! arrival interleaving and equals an independently computed grouping; the hot path allocates
 //! nothing.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use proptest::prelude::*;
 use roadfuse_runtime::scheduler::{Mode, Offer, Scheduler, SchedulerConfig};
+use roadfuse_testkit::alloc::{CountingAllocator, allocations_in};
 use roadfuse_wire::{Detection, DetectionFrame, FLAG_END_OF_STREAM};
 
-// ---------------------------------------------------------------------------------------------
-// Counting allocator: counts only while `ARMED` is set on the current thread.
-
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note() {
-    if ARMED.try_with(Cell::get).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: every call is forwarded unchanged to `System`.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded with the caller's guarantees.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
+// Counting allocator: counts only on the current thread, inside `allocations_in`.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 // ---------------------------------------------------------------------------------------------
 // Streams.
@@ -406,13 +361,11 @@ fn offer_poll_batches_finish_allocate_nothing() {
     for c in 0..100 {
         cycle(c, &mut checksum);
     }
-    ALLOCATIONS.store(0, Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
-    for c in 100..2_100 {
-        cycle(c, &mut checksum);
-    }
-    ARMED.with(|a| a.set(false));
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed);
+    let (allocations, ()) = allocations_in(|| {
+        for c in 100..2_100 {
+            cycle(c, &mut checksum);
+        }
+    });
 
     assert_eq!(allocations, 0, "allocations in the hot path");
     assert!(checksum > 0.0);
