@@ -249,22 +249,12 @@ fn sim_config_errors_name_the_file_and_every_key() {
 
 #[test]
 fn eval_prints_the_overall_and_by_segment_tables_and_json() {
-    let ds = temp("eval-ds");
-    let out = roadfuse()
-        .args([
-            "sim",
-            "--runs",
-            "2",
-            "--calibration-runs",
-            "1",
-            "--seed",
-            "4",
-            "--out",
-        ])
-        .arg(&ds)
-        .output()
-        .expect("sim");
-    assert!(out.status.success());
+    // Two runs, one of them for calibration (`roadfuse sim --runs 2 --calibration-runs 1
+    // --seed 4`), generated once for this binary.
+    let ds = roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
+    );
     let o = roadfuse()
         .args(["eval", "--dataset"])
         .arg(&ds)
@@ -318,5 +308,4 @@ fn eval_prints_the_overall_and_by_segment_tables_and_json() {
         .expect("runs");
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown method \"kalman\""));
-    std::fs::remove_dir_all(&ds).ok();
 }

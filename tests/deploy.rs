@@ -313,31 +313,22 @@ fn the_tracker_reports_ready_watchdog_and_stopping_to_systemd() {
     sock.set_read_timeout(Some(Duration::from_millis(200)))
         .expect("timeout");
     let prefix = format!("rfnotify{}_", std::process::id());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env_remove("ROADFUSE_CONFIG_DIR")
-        .env("NOTIFY_SOCKET", &sock_path)
-        // 200 ms: a ping at least every 100 ms.
-        .env("WATCHDOG_USEC", "200000")
-        .args(["tracker", "--out"])
-        .arg(dir.join("out"))
-        .arg("--iceoryx2-root")
-        .arg(dir.join("root"))
-        .args(["--iceoryx2-prefix", &prefix])
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("tracker");
-    struct Kill<'a>(&'a mut std::process::Child);
-    impl Drop for Kill<'_> {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-    let pid = child.id() as i32;
-    let guard = Kill(&mut child);
+    let mut guard = roadfuse_testkit::watchdog::ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .env_remove("ROADFUSE_CONFIG_DIR")
+            .env("NOTIFY_SOCKET", &sock_path)
+            // 200 ms: a ping at least every 100 ms.
+            .env("WATCHDOG_USEC", "200000")
+            .args(["tracker", "--out"])
+            .arg(dir.join("out"))
+            .arg("--iceoryx2-root")
+            .arg(dir.join("root"))
+            .args(["--iceoryx2-prefix", &prefix])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null()),
+    );
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut got: Vec<String> = Vec::new();
     // Reads one datagram (or times out after 200 ms) into `got`.
@@ -365,10 +356,7 @@ fn the_tracker_reports_ready_watchdog_and_stopping_to_systemd() {
         );
         recv(&mut got);
     }
-    // SAFETY: plain kill(2) on our own child.
-    unsafe {
-        libc::kill(pid, libc::SIGTERM);
-    }
+    guard.signal(libc::SIGTERM);
     while count(&got, "STOPPING=1") == 0 {
         assert!(
             Instant::now() < deadline,
@@ -376,18 +364,9 @@ fn the_tracker_reports_ready_watchdog_and_stopping_to_systemd() {
         );
         recv(&mut got);
     }
-    let status = loop {
-        if let Ok(Some(st)) = guard.0.try_wait() {
-            break st;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "watchdog: the tracker did not exit"
-        );
-        std::thread::yield_now();
-    };
+    let left = deadline.saturating_duration_since(Instant::now());
+    let status = guard.wait_with_deadline("the tracker exits after STOPPING=1", left);
     assert!(status.success(), "tracker exit: {status:?}");
-    drop(guard);
     roadfuse_runtime::transport::remove_prefix_files(&prefix);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -14,8 +14,8 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
+use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG, catches_signal, wait_for};
 use serde_json::Value;
 
 fn roadfuse() -> Command {
@@ -35,27 +35,13 @@ fn run_ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-/// 7 runs (2 calibration, 5 evaluation: 10 evaluation segments), generated once per test binary.
-fn dataset() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        // Inside the target folder, replaced on every run: nothing is left in the temp folder.
-        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiments-dataset");
-        let _ = std::fs::remove_dir_all(&d);
-        let s = d.to_str().expect("utf-8 temp path");
-        run_ok(&[
-            "sim",
-            "--out",
-            s,
-            "--runs",
-            "7",
-            "--calibration-runs",
-            "2",
-            "--seed",
-            "7",
-        ]);
-        d
-    })
+/// 7 runs (2 calibration, 5 evaluation: 10 evaluation segments), generated once per test binary
+/// (as `roadfuse sim --runs 7 --calibration-runs 2 --seed 7` writes it).
+fn dataset() -> PathBuf {
+    roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(7, 2, 7),
+    )
 }
 
 fn json(args: &[&str]) -> Value {
@@ -74,7 +60,8 @@ fn num(v: &Value, path: &[&str]) -> f64 {
 
 #[test]
 fn overall_table_has_the_papers_shape() {
-    let ds = dataset().to_str().expect("utf-8");
+    let ds = dataset();
+    let ds = ds.to_str().expect("utf-8");
     let v = json(&["eval", "--dataset", ds, "--tune", "sim", "--json"]);
     let rows = v.as_array().expect("one row per method");
     let get = |m: &str| {
@@ -122,7 +109,8 @@ fn overall_table_has_the_papers_shape() {
 
 #[test]
 fn rmse_rises_as_the_lidar_rate_falls() {
-    let ds = dataset().to_str().expect("utf-8");
+    let ds = dataset();
+    let ds = ds.to_str().expect("utf-8");
     let v = json(&[
         "ablate",
         "rate",
@@ -165,7 +153,8 @@ fn rmse_rises_as_the_lidar_rate_falls() {
 
 #[test]
 fn occlusion_windows_raise_the_rmse_inside_them() {
-    let ds = dataset().to_str().expect("utf-8");
+    let ds = dataset();
+    let ds = ds.to_str().expect("utf-8");
     let v = json(&[
         "ablate",
         "occlusion",
@@ -199,7 +188,8 @@ fn occlusion_windows_raise_the_rmse_inside_them() {
 
 #[test]
 fn report_writes_tables_json_and_figures() {
-    let ds = dataset().to_str().expect("utf-8");
+    let ds = dataset();
+    let ds = ds.to_str().expect("utf-8");
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiments-report");
     let _ = std::fs::remove_dir_all(&out);
     let o = out.to_str().expect("utf-8");
@@ -237,7 +227,13 @@ fn report_writes_tables_json_and_figures() {
 #[test]
 fn calibrate_writes_a_theta_the_radar_driver_reads() {
     let ds = dataset();
-    let out = ds.join("estimated-calibration.toml");
+    // Written beside, not into, the shared dataset.
+    let out_dir = roadfuse_testkit::fresh_dir(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        "experiments-calibrate",
+    );
+    std::fs::create_dir_all(&out_dir).expect("output folder");
+    let out = out_dir.join("estimated-calibration.toml");
     let v = json(&[
         "calibrate",
         "--dataset",
@@ -275,29 +271,30 @@ fn calibrate_writes_a_theta_the_radar_driver_reads() {
 
 #[test]
 fn ctrl_c_stops_a_long_experiment_cleanly() {
-    let ds = dataset().to_str().expect("utf-8");
-    let child = roadfuse()
-        .args([
-            "ablate",
-            "occlusion",
-            "--dataset",
-            ds,
-            "--tune",
-            "sim",
-            "--json",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("starts");
-    // Let it load the dataset and start its jobs, then interrupt it as a terminal would.
-    std::thread::sleep(std::time::Duration::from_millis(1500));
-    let pid = libc::pid_t::try_from(child.id()).expect("pid fits");
-    // SAFETY: sending a signal to a child process we started and still own.
-    let rc = unsafe { libc::kill(pid, libc::SIGINT) };
-    assert_eq!(rc, 0, "SIGINT delivered");
-    let started = std::time::Instant::now();
-    let out = child.wait_with_output().expect("exits");
+    let ds = dataset();
+    let ds = ds.to_str().expect("utf-8");
+    let child = ChildGuard::spawn(
+        roadfuse()
+            .args([
+                "ablate",
+                "occlusion",
+                "--dataset",
+                ds,
+                "--tune",
+                "sim",
+                "--json",
+            ])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped()),
+    );
+    // Interrupt it as a terminal would, once it catches SIGINT (its stop handler is installed
+    // before the experiment starts its jobs).
+    let pid = child.id();
+    wait_for("ablate installs its SIGINT handler", WATCHDOG, || {
+        catches_signal(pid, libc::SIGINT).then_some(())
+    });
+    child.signal(libc::SIGINT);
+    let out = child.output_with_deadline("the interrupted experiment exits", WATCHDOG);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success(),
@@ -310,9 +307,5 @@ fn ctrl_c_stops_a_long_experiment_cleanly() {
     assert!(
         out.stdout.is_empty(),
         "no partial table is printed as if complete"
-    );
-    assert!(
-        started.elapsed() < std::time::Duration::from_secs(30),
-        "stops after the jobs in flight, not after the whole experiment"
     );
 }

@@ -8,10 +8,9 @@
 use std::os::unix::fs::MetadataExt;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output, Stdio};
 
-const WATCHDOG: Duration = Duration::from_secs(60);
+use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG, wait_for};
 
 fn roadfuse() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_roadfuse"));
@@ -25,7 +24,7 @@ fn roadfuse() -> Command {
 /// the shared memory of `prefixes` removed.
 struct Scope {
     dir: PathBuf,
-    children: Vec<Child>,
+    children: Vec<ChildGuard>,
     prefixes: Vec<String>,
 }
 
@@ -60,10 +59,8 @@ impl Scope {
 
 impl Drop for Scope {
     fn drop(&mut self) {
-        for c in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+        // Each child is killed and reaped by its guard.
+        self.children.clear();
         for p in &self.prefixes {
             roadfuse_runtime::transport::remove_prefix_files(p);
         }
@@ -72,16 +69,8 @@ impl Drop for Scope {
 }
 
 /// Waits for `child` to exit (killing it at the watchdog) and returns its output.
-fn finish(mut child: Child) -> Output {
-    let deadline = Instant::now() + WATCHDOG;
-    while matches!(child.try_wait(), Ok(None)) {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("watchdog: the process did not exit within {WATCHDOG:?}");
-        }
-        std::thread::yield_now();
-    }
-    child.wait_with_output().expect("output")
+fn finish(child: ChildGuard) -> Output {
+    child.output_with_deadline("the process exits", WATCHDOG)
 }
 
 fn unknown_key(text: String) -> String {
@@ -113,17 +102,17 @@ fn the_config_dir_reaches_iceoryx2_toml_and_its_unknown_keys_are_refused() {
     assert!(stderr.contains("2 configuration errors"), "{stderr}");
     // The tracker, through --config-dir, refuses to start on it (it used to load
     // config/iceoryx2.toml whatever --config-dir said, and iceoryx2 ignored the keys).
-    let child = roadfuse()
-        .args(["tracker", "--config-dir"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(scope.dir.join("out"))
-        .arg("--iceoryx2-root")
-        .arg(scope.dir.join("root"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("tracker");
+    let child = ChildGuard::spawn(
+        roadfuse()
+            .args(["tracker", "--config-dir"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(scope.dir.join("out"))
+            .arg("--iceoryx2-root")
+            .arg(scope.dir.join("root"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped()),
+    );
     let out = finish(child);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
@@ -138,32 +127,22 @@ fn a_tracker_creates_a_private_deployment_with_a_random_prefix() {
     let mut scope = Scope::new("priv");
     let cfg = scope.config(|t| t);
     let root = scope.dir.join("root");
-    let child = roadfuse()
-        .args(["tracker", "--out"])
-        .arg(scope.dir.join("out"))
-        .arg("--iceoryx2-root")
-        .arg(&root)
-        .env("ROADFUSE_CONFIG_DIR", &cfg)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("tracker");
-    let pid = child.id() as i32;
+    let child = ChildGuard::spawn(
+        roadfuse()
+            .args(["tracker", "--out"])
+            .arg(scope.dir.join("out"))
+            .arg("--iceoryx2-root")
+            .arg(&root)
+            .env("ROADFUSE_CONFIG_DIR", &cfg)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+    );
     scope.children.push(child);
     // The tracker is up when its services exist: the prefix file, then its /dev/shm files.
-    let deadline = Instant::now() + WATCHDOG;
-    let prefix = loop {
-        if let Ok(p) = std::fs::read_to_string(root.join("prefix"))
-            && roadfuse_runtime::secure::prefix_files(p.trim()).len() >= 3
-        {
-            break p.trim().to_owned();
-        }
-        assert!(
-            Instant::now() < deadline,
-            "watchdog: the tracker never came up"
-        );
-        std::thread::yield_now();
-    };
+    let prefix = wait_for("the tracker comes up", WATCHDOG, || {
+        let p = std::fs::read_to_string(root.join("prefix")).ok()?;
+        (roadfuse_runtime::secure::prefix_files(p.trim()).len() >= 3).then(|| p.trim().to_owned())
+    });
     scope.prefixes.push(prefix.clone());
     assert_eq!(
         std::fs::metadata(&root).expect("root").mode() & 0o777,
@@ -173,11 +152,8 @@ fn a_tracker_creates_a_private_deployment_with_a_random_prefix() {
     for f in roadfuse_runtime::secure::prefix_files(&prefix) {
         assert_eq!(f.mode & 0o077, 0, "{} is private", f.path.display());
     }
-    // SAFETY: plain kill(2) on our own child.
-    unsafe {
-        libc::kill(pid, libc::SIGTERM);
-    }
     let child = scope.children.pop().expect("child");
+    child.signal(libc::SIGTERM);
     let out = finish(child);
     assert!(out.status.success(), "tracker exit: {:?}", out.status);
 }
@@ -199,15 +175,15 @@ fn a_root_planted_by_another_user_stops_the_tracker_with_a_clear_error() {
         .status()
         .expect("mkdir as nobody");
     assert!(st.success());
-    let child = roadfuse()
-        .args(["tracker", "--out"])
-        .arg(scope.dir.join("out"))
-        .arg("--iceoryx2-root")
-        .arg(&planted)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("tracker");
+    let child = ChildGuard::spawn(
+        roadfuse()
+            .args(["tracker", "--out"])
+            .arg(scope.dir.join("out"))
+            .arg("--iceoryx2-root")
+            .arg(&planted)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped()),
+    );
     let out = finish(child);
     let _ = std::fs::remove_dir_all(&planted);
     let stderr = String::from_utf8_lossy(&out.stderr);

@@ -1,7 +1,8 @@
 //! The real pipeline: `roadfuse run` starts the tracker, the radar driver and the CV bridge as
-//! separate processes over iceoryx2 on a simulated run. Every test uses its own dataset folder,
-//! output folder, and (through `roadfuse run`) its own iceoryx2 prefix and root, and the
-//! orchestrator kills what it starts.
+//! separate processes over iceoryx2 on a simulated run. The tests share one simulated dataset
+//! (generated once per test binary; the test that corrupts it takes a private copy); every test
+//! uses its own output folder and (through `roadfuse run`) its own iceoryx2 prefix and root, and
+//! the orchestrator kills what it starts.
 //!
 //! - every published detection frame is received (counts equal), nothing is late or dropped;
 //! - three repeated runs give bit-identical track logs, equal to the in-process (crossbeam)
@@ -15,29 +16,25 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use roadfuse_data::sim::{SimConfig, SimOptions, generate};
+use roadfuse_data::sim::SimConfig;
 use roadfuse_fusion::config::{Method, bundled};
 use roadfuse_pipeline::driver::{CvOptions, cv_frames, radar_frames};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
 use roadfuse_runtime::latency::{read_hgrm, read_v2_log_total};
 use roadfuse_runtime::scheduler::SchedulerConfig;
+use roadfuse_testkit::dataset::{Spec, private_copy, shared};
+use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG, wait_for};
 
 fn temp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("roadfuse-pipe-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    roadfuse_testkit::fresh_dir(
+        &std::env::temp_dir(),
+        &format!("roadfuse-pipe-{tag}-{}", std::process::id()),
+    )
 }
 
-/// A one-run simulated dataset (evaluation split).
-fn dataset(tag: &str) -> PathBuf {
-    let d = temp(&format!("ds-{tag}"));
-    let opts = SimOptions {
-        runs: 1,
-        calibration_runs: 0,
-        seed: 21,
-    };
-    generate(&SimConfig::default(), &d, &opts, 1, &mut |_, _| {}).expect("dataset");
-    d
+/// A one-run simulated dataset (evaluation split), shared by the tests of this binary: read-only.
+fn dataset() -> PathBuf {
+    shared(Path::new(env!("CARGO_TARGET_TMPDIR")), Spec::new(1, 0, 21))
 }
 
 fn roadfuse(args: &[&str]) -> Output {
@@ -84,20 +81,13 @@ fn prefix_of(stdout: &str) -> String {
 }
 
 fn no_shm_left(prefix_hint: &str) {
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(prefix_hint))
-                .collect()
-        })
-        .unwrap_or_default();
+    let left = roadfuse_testkit::shm_files(prefix_hint);
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }
 
 #[test]
 fn processes_lose_nothing_repeat_bit_identically_and_match_in_process() {
-    let ds = dataset("replay");
+    let ds = dataset();
     let ds_s = ds.to_str().expect("utf-8");
     let mut logs = Vec::new();
     for i in 0..3 {
@@ -184,12 +174,11 @@ fn processes_lose_nothing_repeat_bit_identically_and_match_in_process() {
         log == logs[0],
         "in-process track log equals the processes' track log"
     );
-    let _ = std::fs::remove_dir_all(&ds);
 }
 
 #[test]
 fn realtime_with_a_delayed_sensor_fires_on_time_and_counts_late_frames() {
-    let ds = dataset("rt");
+    let ds = dataset();
     let out = temp("rt-out");
     let (ds_s, out_s) = (ds.to_str().expect("utf-8"), out.to_str().expect("utf-8"));
     // 50× real time: a step every 2 ms of wall time, 50 ms slack; every LiDAR frame is held
@@ -226,12 +215,11 @@ fn realtime_with_a_delayed_sensor_fires_on_time_and_counts_late_frames() {
     assert!(steps > 2000, "the run completed: {steps} steps");
     assert_eq!(c["interrupted"], "false");
     let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&ds);
 }
 
 #[test]
 fn latency_files_read_back_and_match_the_printed_table() {
-    let ds = dataset("lat");
+    let ds = dataset();
     let out = temp("lat-out");
     let (ds_s, out_s) = (ds.to_str().expect("utf-8"), out.to_str().expect("utf-8"));
     let o = roadfuse(&[
@@ -280,12 +268,11 @@ fn latency_files_read_back_and_match_the_printed_table() {
         assert!((hgrm.max_us - h.max() as f64 / 1000.0).abs() < 1e-3 * hgrm.max_us.max(1.0));
     }
     let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&ds);
 }
 
 #[test]
 fn a_failing_child_is_reported_with_its_status_and_log() {
-    let ds = dataset("fail");
+    let ds = private_copy(&dataset(), &temp("ds-fail"));
     let out = temp("fail-out");
     // Break the LiDAR recording after the dataset was written: the CV bridge fails to read it.
     std::fs::write(ds.join("run01").join("lidar.csv"), "not,a,lidar,header\n").expect("corrupt");
@@ -316,40 +303,33 @@ fn a_failing_child_is_reported_with_its_status_and_log() {
 
 #[test]
 fn sigterm_stops_the_run_cleanly_with_outputs_flushed() {
-    let ds = dataset("term");
+    let ds = dataset();
     let out = temp("term-out");
-    // Real time at 1×: the run would take minutes; stop it after a moment.
-    let child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "run",
-            "--dataset",
-            ds.to_str().expect("utf-8"),
-            "--run",
-            "run01",
-            "--realtime",
-            "--out",
-        ])
-        .arg(&out)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("starts");
-    // Wait until the tracker has published something (its track log has rows), at most 20 s.
+    // Real time at 1×: the run would take minutes; stop it once the tracker has written track
+    // rows (its log is flushed every second).
+    let child = ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "run",
+                "--dataset",
+                ds.to_str().expect("utf-8"),
+                "--run",
+                "run01",
+                "--realtime",
+                "--out",
+            ])
+            .arg(&out)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped()),
+    );
     let log = out.join("tracks_run01.csv");
-    let start = std::time::Instant::now();
-    while start.elapsed() < std::time::Duration::from_secs(20)
-        && std::fs::metadata(out.join("logs").join("run01-tracker.log"))
-            .map_or(true, |m| m.len() == 0)
-    {
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
-    std::thread::sleep(std::time::Duration::from_millis(2500));
-    // SAFETY: kill(2) on our own child.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGTERM);
-    }
-    let o = child.wait_with_output().expect("exits");
+    wait_for("the tracker writes track rows", WATCHDOG, || {
+        let text = std::fs::read_to_string(&log).ok()?;
+        (text.lines().count() > 1).then_some(())
+    });
+    child.signal(libc::SIGTERM);
+    let o = child.output_with_deadline("the interrupted run exits", WATCHDOG);
     let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "an interrupted run is not a success");
@@ -371,5 +351,4 @@ fn sigterm_stops_the_run_cleanly_with_outputs_flushed() {
     );
     no_shm_left(&prefix_of(&stdout));
     let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&ds);
 }

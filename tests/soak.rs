@@ -6,13 +6,15 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use roadfuse_testkit::watchdog::ChildGuard;
 
 fn temp(tag: &str) -> PathBuf {
-    let d =
-        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("soak-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    roadfuse_testkit::fresh_dir(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        &format!("soak-{tag}-{}", std::process::id()),
+    )
 }
 
 /// Removes the test's iceoryx2 files even when an assertion fails.
@@ -39,52 +41,41 @@ fn a_short_soak_sees_every_fault_and_ends_with_every_process_back() {
     };
     std::fs::create_dir_all(&out).expect("out");
     let (so, se) = (out.join("soak.stdout"), out.join("soak.stderr"));
-    let mut child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "soak",
-            "--sensors",
-            "2",
-            "--targets",
-            "8",
-            "--rate",
-            "10",
-            "--speed",
-            "20",
-            "--duration",
-            "65",
-            "--fault-every",
-            "10",
-            "--report-every",
-            "5",
-            "--health-interval-s",
-            "0.1",
-            "--restart-initial-ms",
-            "20",
-            "--iceoryx2-prefix",
-            &prefix,
-        ])
-        .arg("--iceoryx2-root")
-        .arg(&root)
-        .arg("--out")
-        .arg(&out)
-        .stdout(std::fs::File::create(&so).expect("stdout file"))
-        .stderr(std::fs::File::create(&se).expect("stderr file"))
-        .spawn()
-        .expect("soak starts");
+    let mut child = ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "soak",
+                "--sensors",
+                "2",
+                "--targets",
+                "8",
+                "--rate",
+                "10",
+                "--speed",
+                "20",
+                "--duration",
+                "65",
+                "--fault-every",
+                "10",
+                "--report-every",
+                "5",
+                "--health-interval-s",
+                "0.1",
+                "--restart-initial-ms",
+                "20",
+                "--iceoryx2-prefix",
+                &prefix,
+            ])
+            .arg("--iceoryx2-root")
+            .arg(&root)
+            .arg("--out")
+            .arg(&out)
+            .stdout(std::fs::File::create(&so).expect("stdout file"))
+            .stderr(std::fs::File::create(&se).expect("stderr file")),
+    );
     // A watchdog, not a bound: 65 simulated s at 20× take a few seconds of wall time.
-    let start = Instant::now();
-    let status = loop {
-        if let Some(st) = child.try_wait().expect("wait") {
-            break st;
-        }
-        if start.elapsed() > Duration::from_secs(120) {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("watchdog: the soak did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = child.wait_with_deadline("the soak finishes", Duration::from_secs(120));
     let stdout = std::fs::read_to_string(&so).unwrap_or_default();
     let stderr = std::fs::read_to_string(&se).unwrap_or_default();
     assert!(status.success(), "{stdout}\n{stderr}");

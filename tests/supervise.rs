@@ -4,17 +4,18 @@
 //! a child; and `run` checks every sensor before it starts anything.
 //!
 //! Every test has its own output folder, iceoryx2 root and prefix, and a guard that kills what
-//! it started even when an assertion fails. Nothing waits by sleeping: each wait polls its
-//! condition against a generous watchdog that only fails the test if the condition never comes.
+//! it started even when an assertion fails. Nothing waits by sleeping: a child's exit is waited
+//! for as an event, other conditions are polled against a generous watchdog that only fails the
+//! test if the condition never comes.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Instant;
 
 use roadfuse_launcher::pid_alive;
 use roadfuse_pipeline::health::{Status, read_status, status_path};
-
-const WATCHDOG: Duration = Duration::from_secs(60);
+use roadfuse_testkit::shm_files;
+use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG};
 
 fn temp(tag: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
@@ -27,32 +28,14 @@ fn prefix(tag: &str) -> String {
     format!("rfsv{tag}{}_", std::process::id())
 }
 
-fn shm_files(prefix: &str) -> Vec<String> {
-    std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(prefix))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-/// Waits until `f` returns `Some`, polling every 5 ms; fails with `what` after the watchdog.
-fn wait_for<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> T {
-    let start = Instant::now();
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        assert!(start.elapsed() < WATCHDOG, "watchdog: {what}");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+/// Waits until `f` returns `Some` (polled; see the testkit's `wait_for`).
+fn wait_for<T>(what: &str, f: impl FnMut() -> Option<T>) -> T {
+    roadfuse_testkit::watchdog::wait_for(what, WATCHDOG, f)
 }
 
 /// A child of the test that is killed, with everything it started, on drop.
 struct Guard {
-    child: Option<Child>,
+    child: Option<ChildGuard>,
     out: PathBuf,
     prefix: String,
     root: PathBuf,
@@ -92,19 +75,13 @@ impl Guard {
     fn status(&self) -> Option<Status> {
         read_status(&status_path(&self.out, "live")).ok()
     }
-
-    fn pid(&self) -> i32 {
-        self.child.as_ref().map_or(0, |c| c.id() as i32)
-    }
 }
 
 impl Drop for Guard {
     fn drop(&mut self) {
         let pids: Vec<u32> = self.children().into_iter().filter_map(|(_, p)| p).collect();
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+        // SIGKILL and reaped by its own guard.
+        drop(self.child.take());
         for p in pids {
             if pid_alive(p) {
                 // SAFETY: kill(2) of a process this test's deployment started.
@@ -122,35 +99,35 @@ fn serve(tag: &str, extra: &[&str]) -> Guard {
     let out = temp(tag);
     let root = temp(&format!("{tag}-root"));
     let prefix = prefix(tag);
-    let child = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "serve",
-            "--sensors",
-            "2",
-            "--targets",
-            "8",
-            "--rate",
-            "10",
-            "--health-interval-s",
-            "0.2",
-            "--status-every",
-            "1",
-            "--restart-initial-ms",
-            "20",
-            "--iceoryx2-prefix",
-            &prefix,
-        ])
-        .arg("--iceoryx2-root")
-        .arg(&root)
-        .arg("--out")
-        .arg(&out)
-        .args(extra)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("roadfuse serve starts");
+    let child = ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "serve",
+                "--sensors",
+                "2",
+                "--targets",
+                "8",
+                "--rate",
+                "10",
+                "--health-interval-s",
+                "0.2",
+                "--status-every",
+                "1",
+                "--restart-initial-ms",
+                "20",
+                "--iceoryx2-prefix",
+                &prefix,
+            ])
+            .arg("--iceoryx2-root")
+            .arg(&root)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+    );
     Guard {
         child: Some(child),
         out,
@@ -237,6 +214,7 @@ fn kill_9_of_each_process_restarts_only_it_and_track_output_resumes() {
         let st0 = g.status().expect("status");
         // SAFETY: kill(2) of a child of the deployment under test.
         assert_eq!(unsafe { libc::kill(old as i32, libc::SIGKILL) }, 0);
+        // Measured for the log line below only: no bound is asserted on it.
         let killed = Instant::now();
         let new = wait_for(&format!("{victim} restarted"), || {
             g.pid_of(victim).filter(|p| *p != old && pid_alive(*p))
@@ -301,12 +279,13 @@ fn kill_9_of_each_process_restarts_only_it_and_track_output_resumes() {
     eprintln!("measured restart times (kill -9 to the new pid seen), ms: {restart_ms:?}");
     // Stop: SIGTERM to serve, which terminates its children and removes the iceoryx2 files.
     let pids: Vec<u32> = g.children().into_iter().filter_map(|(_, p)| p).collect();
-    // SAFETY: kill(2) of our own child.
-    unsafe {
-        libc::kill(g.pid(), libc::SIGTERM);
-    }
+    g.child.as_ref().expect("serve").signal(libc::SIGTERM);
     let mut g = g;
-    let status = g.child.take().expect("serve").wait().expect("serve exits");
+    let status = g
+        .child
+        .take()
+        .expect("serve")
+        .wait_with_deadline("serve stops on SIGTERM", WATCHDOG);
     assert!(status.success(), "serve stops cleanly: {status}");
     for p in pids {
         assert!(!pid_alive(p), "child {p} stopped with serve");
@@ -331,9 +310,8 @@ fn killing_serve_with_sigkill_leaves_no_child() {
         (c.len() == 3 && c.iter().all(|(_, p)| p.is_some()))
             .then(|| c.into_iter().filter_map(|(_, p)| p).collect())
     });
-    let mut serve = g.child.take().expect("serve");
-    serve.kill().expect("SIGKILL serve");
-    serve.wait().expect("reaped");
+    // SIGKILL and reaped by its guard.
+    drop(g.child.take());
     for p in pids {
         wait_for(&format!("child {p} dies with serve"), || {
             (!pid_alive(p)).then_some(())
@@ -341,23 +319,12 @@ fn killing_serve_with_sigkill_leaves_no_child() {
     }
 }
 
-/// A one-run simulated dataset.
-fn dataset(tag: &str) -> PathBuf {
-    let d = temp(&format!("ds-{tag}"));
-    let opts = roadfuse_data::sim::SimOptions {
-        runs: 1,
-        calibration_runs: 0,
-        seed: 21,
-    };
-    roadfuse_data::sim::generate(
-        &roadfuse_data::sim::SimConfig::default(),
-        &d,
-        &opts,
-        1,
-        &mut |_, _| {},
+/// A one-run simulated dataset, shared by the tests of this binary: read-only.
+fn dataset() -> PathBuf {
+    roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(1, 0, 21),
     )
-    .expect("dataset");
-    d
 }
 
 /// Children of `pid` (from /proc).
@@ -383,18 +350,18 @@ fn children_of(pid: u32) -> Vec<u32> {
 
 #[test]
 fn killing_run_with_sigkill_leaves_no_child() {
-    let ds = dataset("run-kill");
+    let ds = dataset();
     let out = temp("run-kill-out");
-    let run = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["run", "--run", "run01", "--realtime", "--dataset"])
-        .arg(&ds)
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("run starts");
+    let run = ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["run", "--run", "run01", "--realtime", "--dataset"])
+            .arg(&ds)
+            .arg("--out")
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+    );
     let run_pid = run.id();
     // `run`'s own prefix and root for its first run (see src/run.rs).
     let mut g = Guard {
@@ -407,21 +374,19 @@ fn killing_run_with_sigkill_leaves_no_child() {
         let k = children_of(run_pid);
         (k.len() == 3).then_some(k)
     });
-    let mut run = g.child.take().expect("run");
-    run.kill().expect("SIGKILL run");
-    run.wait().expect("reaped");
+    // SIGKILL and reaped by its guard.
+    drop(g.child.take());
     for p in &kids {
         wait_for(&format!("child {p} dies with run"), || {
             (!pid_alive(*p)).then_some(())
         });
     }
-    let _ = std::fs::remove_dir_all(&ds);
     let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
 fn run_refuses_a_sensor_it_cannot_drive_before_starting_anything() {
-    let ds = dataset("other");
+    let ds = dataset();
     let out = temp("other-out");
     let cfg = temp("other-cfg");
     std::fs::create_dir_all(&cfg).expect("config dir");
@@ -464,7 +429,6 @@ fn run_refuses_a_sensor_it_cannot_drive_before_starting_anything() {
         })
         .unwrap_or_default();
     assert!(logs.is_empty(), "children were started: {logs:?}");
-    let _ = std::fs::remove_dir_all(&ds);
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&cfg);
 }

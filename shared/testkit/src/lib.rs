@@ -6,12 +6,35 @@
 //! - [`dataset`] (feature `datasets`): small simulated datasets generated once per test binary
 //!   and shared by its tests;
 //! - [`watchdog`]: child processes killed and reaped on drop, waited for on their exit event
-//!   with a deadline, and bounded waits for conditions that have no event.
+//!   with a deadline, and bounded waits for conditions that have no event;
+//! - [`shm_files`] and [`fresh_dir`]: the small file helpers every process test repeats.
 
 pub mod alloc;
 #[cfg(feature = "datasets")]
 pub mod dataset;
 pub mod watchdog;
+
+use std::path::{Path, PathBuf};
+
+/// The names of the files in `/dev/shm` that start with `prefix` (what an iceoryx2 deployment
+/// with that prefix left behind).
+pub fn shm_files(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// `parent/name`, emptied: removed if it existed (not created).
+pub fn fresh_dir(parent: &Path, name: &str) -> PathBuf {
+    let d = parent.join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
 
 /// This crate's own unit tests count with the allocator they test.
 #[cfg(test)]

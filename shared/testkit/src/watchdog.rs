@@ -216,6 +216,21 @@ fn exit_event(pid: libc::pid_t) -> mpsc::Receiver<()> {
     rx
 }
 
+/// Whether process `pid` has a handler installed for `signal` (its `SigCgt` mask in
+/// `/proc/<pid>/status`): the condition to wait for before signalling a child that must catch
+/// the signal, rather than a pause that hopes it got that far.
+pub fn catches_signal(pid: u32, signal: libc::c_int) -> bool {
+    let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) else {
+        return false;
+    };
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigCgt:"))
+        .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
+        .zip(u32::try_from(signal - 1).ok())
+        .is_some_and(|(mask, bit)| bit < 64 && mask & (1 << bit) != 0)
+}
+
 /// Calls `f` until it returns `Some`, at most `limit`, pacing the polls by a few ms; fails the
 /// test with `what` at the deadline. For conditions without an event to wait on (a file's
 /// content, a pid in a status file); a child's exit has one, see
@@ -308,6 +323,22 @@ mod tests {
             (!alive(grandchild)).then_some(())
         });
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_trap_shows_as_a_caught_signal() {
+        // The shell idles in `sleep 1` (a trap runs between commands), not to pace the test.
+        let g = ChildGuard::spawn(
+            sh("trap 'exit 0' USR1; while :; do sleep 1; done").stdout(Stdio::piped()),
+        );
+        let pid = g.id();
+        wait_for("sh traps SIGUSR1", WATCHDOG, || {
+            catches_signal(pid, libc::SIGUSR1).then_some(())
+        });
+        assert!(!catches_signal(std::process::id(), libc::SIGUSR1));
+        g.signal(libc::SIGUSR1);
+        let o = g.output_with_deadline("sh exits on SIGUSR1", WATCHDOG);
+        assert!(o.status.success(), "{o:?}");
     }
 
     #[test]
