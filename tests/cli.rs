@@ -10,6 +10,13 @@ fn roadfuse() -> Command {
     c
 }
 
+/// Runs `cmd`, which must fail, and returns its stderr.
+fn failing_stderr(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("runs");
+    assert!(!out.status.success(), "{cmd:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 #[test]
 fn shipped_configuration_validates() {
     let out = roadfuse().arg("validate").output().expect("runs");
@@ -44,16 +51,11 @@ fn broken_configuration_lists_every_error_with_its_file() {
         "[process.tracker]\nfifo_priority = 100\n",
     )
     .expect("write");
-    let out = roadfuse()
-        .args([
-            "--config-dir",
-            dir.to_str().expect("utf-8 path"),
-            "validate",
-        ])
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let stderr = failing_stderr(roadfuse().args([
+        "--config-dir",
+        dir.to_str().expect("utf-8 path"),
+        "validate",
+    ]));
     assert!(stderr.contains("3 configuration errors"), "{stderr}");
     assert!(
         stderr.contains("runtime.toml: process.tracker.fifo_priority: 100 is outside 1..=99"),
@@ -73,12 +75,11 @@ fn broken_configuration_lists_every_error_with_its_file() {
 
 #[test]
 fn missing_configuration_folder_is_named() {
-    let out = roadfuse()
-        .args(["--config-dir", "/nonexistent/roadfuse-config", "validate"])
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let stderr = failing_stderr(roadfuse().args([
+        "--config-dir",
+        "/nonexistent/roadfuse-config",
+        "validate",
+    ]));
     assert!(
         stderr.contains("/nonexistent/roadfuse-config/sensors.toml"),
         "{stderr}"
@@ -215,15 +216,13 @@ fn sim_config_errors_name_the_file_and_every_key() {
     std::fs::create_dir_all(&dir).expect("dir");
     let cfg = dir.join("sim.toml");
     std::fs::write(&cfg, "[radar]\nsigma_m = -1.0\ndetection_prob = 1.5\n").expect("write");
-    let out = roadfuse()
-        .args(["sim", "--runs", "1", "--out"])
-        .arg(dir.join("out"))
-        .arg("--config")
-        .arg(&cfg)
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let stderr = failing_stderr(
+        roadfuse()
+            .args(["sim", "--runs", "1", "--out"])
+            .arg(dir.join("out"))
+            .arg("--config")
+            .arg(&cfg),
+    );
     assert!(stderr.contains("sim.toml"), "{stderr}");
     assert!(
         stderr.contains("radar.sigma_m: must be > 0, got -1"),
@@ -234,15 +233,13 @@ fn sim_config_errors_name_the_file_and_every_key() {
         "{stderr}"
     );
     std::fs::write(&cfg, "[radar]\nsigma = 1.0\n").expect("write");
-    let out = roadfuse()
-        .args(["sim", "--runs", "1", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.join("out"))
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let stderr = failing_stderr(
+        roadfuse()
+            .args(["sim", "--runs", "1", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(dir.join("out")),
+    );
     assert!(stderr.contains("unknown field `sigma`"), "{stderr}");
     std::fs::remove_dir_all(&dir).ok();
 }

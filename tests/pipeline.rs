@@ -52,6 +52,23 @@ fn roadfuse(args: &[&str]) -> Output {
     out
 }
 
+/// `roadfuse run` of run01 of `ds` with `method` into `out`, plus `extra` options.
+fn run01(ds: &str, method: &str, out: &str, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "run",
+        "--dataset",
+        ds,
+        "--run",
+        "run01",
+        "--method",
+        method,
+        "--out",
+        out,
+    ];
+    args.extend_from_slice(extra);
+    roadfuse(&args)
+}
+
 fn counters(out: &Path) -> BTreeMap<String, String> {
     let text = std::fs::read_to_string(out.join("counters_run01.txt")).expect("counters");
     text.lines()
@@ -93,17 +110,7 @@ fn processes_lose_nothing_repeat_bit_identically_and_match_in_process() {
     for i in 0..3 {
         let out = temp(&format!("out{i}"));
         let out_s = out.to_str().expect("utf-8");
-        let o = roadfuse(&[
-            "run",
-            "--dataset",
-            ds_s,
-            "--run",
-            "run01",
-            "--method",
-            "aekf",
-            "--out",
-            out_s,
-        ]);
+        let o = run01(ds_s, "aekf", out_s, &[]);
         let stdout = String::from_utf8_lossy(&o.stdout);
         assert!(stdout.contains("confirmed tracks"), "{stdout}");
         let c = counters(&out);
@@ -183,20 +190,12 @@ fn realtime_with_a_delayed_sensor_fires_on_time_and_counts_late_frames() {
     let (ds_s, out_s) = (ds.to_str().expect("utf-8"), out.to_str().expect("utf-8"));
     // 50× real time: a step every 2 ms of wall time, 50 ms slack; every LiDAR frame is held
     // back 200 ms of wall time, far past its step's deadline.
-    roadfuse(&[
-        "run",
-        "--dataset",
+    run01(
         ds_s,
-        "--run",
-        "run01",
-        "--method",
         "aekf",
-        "--realtime=50",
-        "--lidar-delay-ms",
-        "200",
-        "--out",
         out_s,
-    ]);
+        &["--realtime=50", "--lidar-delay-ms", "200"],
+    );
     let c = counters(&out);
     let deadline_steps: u64 = c["deadline_steps"].parse().expect("number");
     let late: u64 = c["late.lidar"].parse().expect("number");
@@ -222,17 +221,7 @@ fn latency_files_read_back_and_match_the_printed_table() {
     let ds = dataset();
     let out = temp("lat-out");
     let (ds_s, out_s) = (ds.to_str().expect("utf-8"), out.to_str().expect("utf-8"));
-    let o = roadfuse(&[
-        "run",
-        "--dataset",
-        ds_s,
-        "--run",
-        "run01",
-        "--method",
-        "sekf",
-        "--out",
-        out_s,
-    ]);
+    let o = run01(ds_s, "sekf", out_s, &[]);
     let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
     let lat = out.join("latency_run01");
     for metric in [

@@ -2,16 +2,17 @@
 //! back-off and a limit, hooks before restarts, termination with a grace period, and no orphan
 //! when the supervisor itself is killed with SIGKILL (this test binary re-runs itself as the
 //! supervisor process). No test sleeps to synchronise: each waits for its condition with a
-//! generous watchdog.
+//! generous watchdog (the supervisor's own poll is non-blocking, so conditions are polled).
 
 use std::cell::RefCell;
 use std::path::PathBuf;
 use std::rc::Rc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use roadfuse_launcher::{
     ChildSpec, EventKind, ExitStatus, Restart, RestartPolicy, State, Supervisor, pid_alive,
 };
+use roadfuse_testkit::watchdog::{ChildGuard, wait_for};
 
 const WATCHDOG: Duration = Duration::from_secs(30);
 
@@ -26,25 +27,31 @@ fn sh(name: &str, dir: &std::path::Path, script: &str) -> ChildSpec {
     ChildSpec::new(name, "/bin/sh", dir.join(format!("{name}.log"))).args(["-c", script])
 }
 
-/// Polls until `done` says so (collecting the events), failing after the watchdog.
+/// Polls until `done` says so (collecting the events), failing after the watchdog with the
+/// events seen.
 fn poll_until(
     sup: &mut Supervisor,
     events: &mut Vec<roadfuse_launcher::Event>,
     what: &str,
     mut done: impl FnMut(&Supervisor, &[roadfuse_launcher::Event]) -> bool,
 ) {
-    let start = Instant::now();
-    loop {
-        events.extend(sup.poll());
-        if done(sup, events) {
-            return;
-        }
-        assert!(
-            start.elapsed() < WATCHDOG,
-            "watchdog: {what}; events {events:#?}"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let settled = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        wait_for(what, WATCHDOG, || {
+            events.extend(sup.poll());
+            done(sup, events).then_some(())
+        })
+    }));
+    assert!(settled.is_ok(), "watchdog: {what}; events {events:#?}");
+}
+
+/// Waits until the log `path` contains `needle`.
+fn wait_for_log(path: &std::path::Path, needle: &str, what: &str) {
+    wait_for(what, WATCHDOG, || {
+        std::fs::read_to_string(path)
+            .unwrap_or_default()
+            .contains(needle)
+            .then_some(())
+    });
 }
 
 fn pgrp(pid: u32) -> i32 {
@@ -70,14 +77,7 @@ fn a_child_runs_in_its_own_group_and_logs_stdout_and_stderr() {
     // SAFETY: getpgrp(2) has no preconditions.
     assert_ne!(pgrp(pid), unsafe { libc::getpgrp() });
     let log = dir.join("c.log");
-    let start = Instant::now();
-    while !std::fs::read_to_string(&log)
-        .unwrap_or_default()
-        .contains("to-err")
-    {
-        assert!(start.elapsed() < WATCHDOG, "nothing logged");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_for_log(&log, "to-err", "nothing logged");
     let text = std::fs::read_to_string(&log).expect("log");
     assert!(text.contains("to-out") && text.contains("to-err"), "{text}");
     let events = sup.terminate_all(Duration::from_secs(5));
@@ -251,15 +251,11 @@ fn terminate_all_escalates_to_sigkill_after_the_grace_and_cancels_restarts() {
             .policy(RestartPolicy::always()),
         )
         .expect("spawn");
-    let log = dir.join("stubborn.log");
-    let start = Instant::now();
-    while !std::fs::read_to_string(&log)
-        .unwrap_or_default()
-        .contains("ready")
-    {
-        assert!(start.elapsed() < WATCHDOG, "stubborn never got ready");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_for_log(
+        &dir.join("stubborn.log"),
+        "ready",
+        "stubborn never got ready",
+    );
     let pids = (
         sup.pid(polite).expect("pid"),
         sup.pid(stubborn).expect("pid"),
@@ -303,18 +299,11 @@ fn set_args_applies_at_the_next_start() {
     poll_until(&mut sup, &mut events, "restarted", |sup, _| {
         sup.pid(id).is_some_and(|p| p != first)
     });
-    let log = dir.join("a.log");
-    let start = Instant::now();
-    while !std::fs::read_to_string(&log)
-        .unwrap_or_default()
-        .contains("second")
-    {
-        assert!(
-            start.elapsed() < WATCHDOG,
-            "the new arguments were not used"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_for_log(
+        &dir.join("a.log"),
+        "second",
+        "the new arguments were not used",
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -328,6 +317,7 @@ fn supervisor_process(dir: &str) -> ! {
     let pid = sup.pid(id).expect("pid");
     std::fs::write(dir.join("child.pid.tmp"), pid.to_string()).expect("write");
     std::fs::rename(dir.join("child.pid.tmp"), dir.join("child.pid")).expect("rename");
+    // The supervisor process's own loop, paced (not a synchronisation): the test kills it.
     loop {
         sup.poll();
         std::thread::sleep(Duration::from_millis(10));
@@ -340,41 +330,28 @@ fn a_supervisor_killed_with_sigkill_leaves_no_child() {
         supervisor_process(&dir);
     }
     let dir = temp("orphan");
-    let mut me = std::process::Command::new(std::env::current_exe().expect("exe"))
-        .args([
-            "--exact",
-            "a_supervisor_killed_with_sigkill_leaves_no_child",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .env("LAUNCHER_TEST_SUPERVISOR_DIR", &dir)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .expect("supervisor process");
+    let me = ChildGuard::spawn(
+        std::process::Command::new(std::env::current_exe().expect("exe"))
+            .args([
+                "--exact",
+                "a_supervisor_killed_with_sigkill_leaves_no_child",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env("LAUNCHER_TEST_SUPERVISOR_DIR", &dir)
+            .stdout(std::process::Stdio::null()),
+    );
     let pid_file = dir.join("child.pid");
-    let start = Instant::now();
-    while !pid_file.is_file() {
-        assert!(
-            start.elapsed() < WATCHDOG,
-            "the supervisor process never started its child"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let child: u32 = std::fs::read_to_string(&pid_file)
-        .expect("pid")
-        .trim()
-        .parse()
-        .expect("number");
+    let child: u32 = wait_for("the supervisor process starts its child", WATCHDOG, || {
+        std::fs::read_to_string(&pid_file).ok()?.trim().parse().ok()
+    });
     assert!(pid_alive(child));
-    me.kill().expect("SIGKILL the supervisor");
-    me.wait().expect("reaped");
-    let start = Instant::now();
-    while pid_alive(child) {
-        assert!(
-            start.elapsed() < WATCHDOG,
-            "child {child} outlived its supervisor"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    // SIGKILL the supervisor and reap it.
+    drop(me);
+    wait_for(
+        &format!("child {child} dies with its supervisor"),
+        WATCHDOG,
+        || (!pid_alive(child)).then_some(()),
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

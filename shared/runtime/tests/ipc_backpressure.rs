@@ -12,13 +12,14 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, Stdio};
+use std::process::{ChildStdout, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use roadfuse_runtime::transport::{
     DetectionSink, DetectionSource, Ipc, SendPolicy, ipc_config, remove_prefix_files,
 };
+use roadfuse_testkit::watchdog::{ChildGuard, wait_for};
 use roadfuse_wire::services::DETECTIONS;
 
 const SITE: &str = "bp";
@@ -36,7 +37,7 @@ fn shipped() -> PathBuf {
 struct Scope {
     prefix: String,
     root: PathBuf,
-    child: Option<Child>,
+    child: Option<ChildGuard>,
 }
 
 impl Scope {
@@ -52,17 +53,18 @@ impl Scope {
 
     /// Starts the reader child (`child_reader` below) and waits for its `READY` line.
     fn spawn_reader(&mut self, mode: &str, report_at: &str) -> BufReader<ChildStdout> {
-        let mut child = Command::new(std::env::current_exe().expect("exe"))
-            .args(["--exact", "child_reader", "--nocapture", "--test-threads=1"])
-            .env("RF_BP_PREFIX", &self.prefix)
-            .env("RF_BP_ROOT", &self.root)
-            .env("RF_BP_MODE", mode)
-            .env("RF_BP_REPORT_AT", report_at)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .spawn()
-            .expect("spawn reader");
-        let mut out = BufReader::new(child.stdout.take().expect("stdout"));
+        let mut child = ChildGuard::spawn(
+            Command::new(std::env::current_exe().expect("exe"))
+                .args(["--exact", "child_reader", "--nocapture", "--test-threads=1"])
+                .env("RF_BP_PREFIX", &self.prefix)
+                .env("RF_BP_ROOT", &self.root)
+                .env("RF_BP_MODE", mode)
+                .env("RF_BP_REPORT_AT", report_at)
+                .stdin(Stdio::piped())
+                .stdout(Stdio::piped()),
+        );
+        let stdout = child.child_mut().and_then(|c| c.stdout.take());
+        let mut out = BufReader::new(stdout.expect("stdout"));
         self.child = Some(child);
         wait_line(&mut out, "READY");
         out
@@ -71,14 +73,16 @@ impl Scope {
     fn pid(&self) -> i32 {
         self.child.as_ref().expect("child").id() as i32
     }
+
+    /// SIGKILLs the reader child and reaps it.
+    fn kill_reader(&mut self) {
+        drop(self.child.take());
+    }
 }
 
 impl Drop for Scope {
     fn drop(&mut self) {
-        if let Some(c) = self.child.as_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+        self.kill_reader();
         remove_prefix_files(&self.prefix);
         let _ = std::fs::remove_dir_all(&self.root);
     }
@@ -247,18 +251,13 @@ fn assert_in_order(seqs: &[u64], n: usize) {
 
 /// Waits until the process `pid` is in the stopped state (`T` in /proc/<pid>/stat).
 fn wait_stopped(pid: i32) {
-    let deadline = Instant::now() + WATCHDOG;
-    loop {
+    wait_for(&format!("{pid} stops"), WATCHDOG, || {
         let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
         let state = stat
             .rsplit_once(')')
             .and_then(|(_, rest)| rest.trim_start().chars().next());
-        if state == Some('T') {
-            return;
-        }
-        assert!(Instant::now() < deadline, "watchdog: {pid} never stopped");
-        std::thread::yield_now();
-    }
+        (state == Some('T')).then_some(())
+    });
 }
 
 #[test]
@@ -271,6 +270,7 @@ fn a_reader_that_stops_reading_costs_one_timeout_and_is_counted() {
     let (batch, sent, created, driver) = publisher(&scope);
     watch(&created, "publisher creation");
     let _out = scope.spawn_reader("stuck", "");
+    // Measured for the log line below only: no bound is asserted on it.
     let t0 = Instant::now();
     batch.send(n).expect("publisher thread");
     let s = watch(
@@ -336,11 +336,7 @@ fn a_killed_reader_is_cleaned_up_and_no_longer_waited_for() {
     let (batch, sent, created, driver) = publisher(&scope);
     watch(&created, "publisher creation");
     let _out = scope.spawn_reader("stuck", "");
-    {
-        let child = scope.child.as_mut().expect("child");
-        child.kill().expect("kill -9");
-        child.wait().expect("reap");
-    }
+    scope.kill_reader();
     batch.send(n).expect("publisher thread");
     let s = watch(&sent, "publishing past a killed reader");
     assert_in_order(&watch(&seqs_rx, "tracker side"), n as usize);

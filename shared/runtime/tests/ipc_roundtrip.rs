@@ -7,6 +7,7 @@ use std::path::Path;
 use roadfuse_runtime::transport::{
     DetectionSink, DetectionSource, Ipc, ipc_config, remove_prefix_files,
 };
+use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG, wait_for};
 use roadfuse_wire::Detection;
 
 #[test]
@@ -79,9 +80,9 @@ fn child_publisher() {
         })
         .expect("send");
     }
-    while publ.subscribers() > 0 {
-        std::thread::sleep(std::time::Duration::from_millis(1));
-    }
+    wait_for("the parent unsubscribes", WATCHDOG, || {
+        (publ.subscribers() == 0).then_some(())
+    });
 }
 
 #[test]
@@ -91,20 +92,22 @@ fn frames_cross_between_processes_without_loss() {
     let cfg = ipc_config(&shipped, Some(&prefix), None).expect("config");
     let node = Ipc::new(&cfg, "parent", "itp").expect("node");
     let mut sub = node.detection_subscriber("radar").expect("subscriber");
-    let mut child = std::process::Command::new(std::env::current_exe().expect("exe"))
-        .args(["--exact", "child_publisher", "--nocapture"])
-        .env("RF_CHILD_PREFIX", &prefix)
-        .spawn()
-        .expect("spawn");
+    let mut child = ChildGuard::spawn(
+        std::process::Command::new(std::env::current_exe().expect("exe"))
+            .args(["--exact", "child_publisher", "--nocapture"])
+            .env("RF_CHILD_PREFIX", &prefix),
+    );
     let mut seqs = Vec::new();
-    let start = std::time::Instant::now();
-    while seqs.len() < 1000 && start.elapsed() < std::time::Duration::from_secs(20) {
-        let _ = sub
+    wait_for("1,000 frames from the child", WATCHDOG, || {
+        while sub
             .try_recv(&mut |f| seqs.push(f.header.sequence))
-            .expect("receive");
-    }
+            .expect("receive")
+        {}
+        (seqs.len() >= 1000).then_some(())
+    });
     drop((sub, node));
-    let _ = child.wait();
+    let status = child.wait_with_deadline("the child publisher exits", WATCHDOG);
+    assert!(status.success(), "child publisher: {status:?}");
     remove_prefix_files(&prefix);
     assert_eq!(seqs.len(), 1000, "received {} of 1000", seqs.len());
     assert!(seqs.iter().enumerate().all(|(i, s)| *s == i as u64));

@@ -87,6 +87,19 @@ fn sample_set() -> LatencySet {
     set
 }
 
+/// The file names of `paths`.
+fn file_names(paths: &[PathBuf]) -> Vec<String> {
+    paths
+        .iter()
+        .map(|p| {
+            p.file_name()
+                .expect("file name")
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect()
+}
+
 fn us3(ns: u64) -> String {
     format!("{:.3}", ns as f64 / 1000.0)
 }
@@ -98,15 +111,7 @@ fn v2_logs_round_trip() {
     let paths = set
         .write_v2_logs(&dir, 1_700_000_000.25, 12.5)
         .expect("write logs");
-    let names: Vec<String> = paths
-        .iter()
-        .map(|p| {
-            p.file_name()
-                .expect("file name")
-                .to_string_lossy()
-                .into_owned()
-        })
-        .collect();
+    let names = file_names(&paths);
     assert_eq!(
         names,
         ["update_loop.hlog", "transport_radar_1.hlog", "empty.hlog"]
@@ -172,15 +177,7 @@ fn hgrm_rows_footer_and_p99() {
     let dir = temp_dir("hgrm");
     let set = sample_set();
     let paths = set.write_hgrm(&dir).expect("write hgrm");
-    let names: Vec<String> = paths
-        .iter()
-        .map(|p| {
-            p.file_name()
-                .expect("file name")
-                .to_string_lossy()
-                .into_owned()
-        })
-        .collect();
+    let names = file_names(&paths);
     assert_eq!(
         names,
         ["update_loop.hgrm", "transport_radar_1.hgrm", "empty.hgrm"]
