@@ -60,6 +60,14 @@ fn raw_iceoryx2_allocations(cfg: &iceoryx2::prelude::Config, site: &str) -> u64 
     raw_total
 }
 
+/// Frames of channel capacity for the channel tests: more than the frames any of them
+/// publishes, so the publishing thread never waits for the consumer. A wait would go through
+/// crossbeam's blocking path, which allocates lazily the first times a side blocks (its thread
+/// context and waker lists) — at a moment set by the scheduler of a loaded machine, not by our
+/// loop. The back-pressure path of the production transport is counted by the iceoryx2 tests
+/// below.
+const NEVER_FULL: usize = 4200;
+
 #[test]
 fn the_counter_counts() {
     let (n, v) = counted(|| vec![0u8; 32]);
@@ -70,7 +78,7 @@ fn the_counter_counts() {
 #[test]
 fn channel_publish_loop_allocates_nothing() {
     let data = frames(2000, 2);
-    let (mut tx, mut rx) = channel_pair("lidar", 64);
+    let (mut tx, mut rx) = channel_pair("lidar", NEVER_FULL);
     let consumer = std::thread::spawn(move || {
         let mut n = 0;
         let mut eos = 0;
@@ -89,8 +97,7 @@ fn channel_publish_loop_allocates_nothing() {
         n
     });
     let opts = PublishOptions::default();
-    // Warm-up pass (crossbeam's waker lists grow the first times a side blocks), then the
-    // counted pass.
+    // Warm-up pass, then the counted pass.
     publish(2, &data, &mut tx, &opts, &|| false).expect("warm-up");
     let (allocs, stats) =
         counted(|| publish(2, &data, &mut tx, &opts, &|| false).expect("publish"));
@@ -111,7 +118,7 @@ fn synthetic_driver_loop_allocates_nothing() {
         reports_motion: true,
         seed: 1,
     };
-    let (mut tx, mut rx) = channel_pair("radar", 64);
+    let (mut tx, mut rx) = channel_pair("radar", NEVER_FULL);
     let consumer = std::thread::spawn(move || {
         let (mut n, mut eos, mut detections) = (0, 0, 0);
         while eos < 2 {
@@ -283,7 +290,7 @@ fn live_publish_loop_allocates_nothing() {
     };
     let clock = LiveClock::now(1000.0);
     let src = LiveSource::new(synth, clock.anchor_stamp_ns);
-    let (mut tx, mut rx) = channel_pair("radar", 64);
+    let (mut tx, mut rx) = channel_pair("radar", NEVER_FULL);
     let received = Arc::new(AtomicUsize::new(0));
     let eos = Arc::new(AtomicUsize::new(0));
     let consumer = {
@@ -312,12 +319,12 @@ fn live_publish_loop_allocates_nothing() {
         first_frame: None,
     };
     let warm_until = 100;
-    publish_live(1, &src, &opts, &mut tx, &|| {
+    let warm = publish_live(1, &src, &opts, &mut tx, &|| {
         received.load(Ordering::Relaxed) >= warm_until
     })
     .expect("warm-up");
-    // At most a channel (64 frames) of the warm-up is still queued when it stops.
-    let until = warm_until + 600;
+    // The counted run stops once the consumer has every warm-up frame and 600 of its own.
+    let until = warm.frames as usize + 600;
     let (allocs, stats) = counted(|| {
         publish_live(1, &src, &opts, &mut tx, &|| {
             received.load(Ordering::Relaxed) >= until
