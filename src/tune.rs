@@ -135,6 +135,7 @@ impl Grid {
                                 sigma_radar_m,
                                 sigma_lidar_m,
                                 source: None,
+                                motion: Default::default(),
                             });
                         }
                     }

@@ -1,12 +1,16 @@
-//! The extended Kalman filter on the CTRV state: prediction, the position-only update in Joseph
-//! form, and the innovation statistics used by the gate (paper, Methods, "State Estimation and
-//! Motion Model", "Measurement Model", "Sequential EKF Update", and "Measurement-to-Track
-//! Association" for `ν`, `S`, `d²`).
+//! The extended Kalman filter, the paper's estimator and the [`Estimator`] the tracker uses:
+//! prediction through a [`MotionModel`] (`x ← f(x)`, `P ← F P Fᵀ + Q`), the position-only update
+//! in Joseph form, and the innovation statistics used by the gate (paper, Methods, "State
+//! Estimation and Motion Model", "Measurement Model", "Sequential EKF Update", and
+//! "Measurement-to-Track Association" for `ν`, `S`, `d²`).
 
 use nalgebra::{Matrix2, Matrix2x5, Matrix5x2, Vector2};
+use roadfuse_wire::TrackState;
 use thiserror::Error;
 
-use crate::ctrv::{self, Mat5, ProcessNoise, State, YAW};
+use crate::estimator::Estimator;
+use crate::motion::ctrv::Ctrv;
+use crate::motion::{Mat5, MotionModel, ProcessNoise, State, V, YAW, position_block, wrap_angle};
 
 /// Why an update was not applied; the estimate is left as it was.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
@@ -19,7 +23,7 @@ pub enum UpdateError {
     NonFinite,
 }
 
-/// A Gaussian estimate of the CTRV state.
+/// A Gaussian estimate of the state `[px, py, v, ψ, ψ̇]` (see [`crate::motion`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
     /// State mean `[px, py, v, ψ, ψ̇]`.
@@ -64,16 +68,16 @@ pub fn symmetrize(p: &mut Mat5) {
 
 /// Keeps the speed non-negative. A track started without a known heading (ψ = 0) that drives
 /// west converges to v < 0 rather than turning ψ by π; `(v, ψ)` and `(−v, ψ + π)` give the same
-/// CTRV motion (f is invariant under the swap, see [`crate::ctrv`]), so the swap is exact. Its
+/// motion under every registered model (f is invariant under the swap, see
+/// [`crate::motion::MotionModel`]), so the swap is exact. Its
 /// Jacobian `J = diag(1, 1, −1, 1, 1)` is constant, so `P ← J P J` transforms the covariance
 /// exactly: the sign of every cross term with v flips.
 pub fn canonicalize(x: &mut State, p: &mut Mat5) {
-    use crate::ctrv::V;
     if x[V] >= 0.0 {
         return;
     }
     x[V] = -x[V];
-    x[YAW] = ctrv::wrap_angle(x[YAW] + core::f64::consts::PI);
+    x[YAW] = wrap_angle(x[YAW] + core::f64::consts::PI);
     for i in 0..5 {
         if i != V {
             p[(i, V)] = -p[(i, V)];
@@ -83,16 +87,10 @@ pub fn canonicalize(x: &mut State, p: &mut Mat5) {
 }
 
 impl Estimate {
-    /// Propagates the estimate by `dt_s` with the CTRV model: `x ← f(x)`, `P ← F P Fᵀ + Q`.
+    /// Propagates the estimate by `dt_s` with the paper's CTRV model and process noise `noise`
+    /// (shorthand for [`Estimator::predict_by`] with [`Ctrv`]).
     pub fn predict(&mut self, dt_s: f64, noise: ProcessNoise) {
-        if dt_s == 0.0 {
-            return;
-        }
-        let f = ctrv::jacobian(&self.x, dt_s);
-        let q = ctrv::process_noise(&self.x, dt_s, noise);
-        self.x = ctrv::predict_state(&self.x, dt_s);
-        self.p = f * self.p * f.transpose() + q;
-        symmetrize(&mut self.p);
+        self.predict_by(&Ctrv::new(noise), dt_s);
     }
 
     /// The innovation of position measurement `z` with covariance `r`.
@@ -102,7 +100,7 @@ impl Estimate {
         r: &Matrix2<f64>,
     ) -> Result<Innovation, UpdateError> {
         let nu = z - self.x.fixed_rows::<2>(0);
-        let s = ctrv::position_block(&self.p) + r;
+        let s = position_block(&self.p) + r;
         let s_inv = s.try_inverse().ok_or(UpdateError::SingularInnovation)?;
         Ok(Innovation { nu, s, s_inv })
     }
@@ -121,7 +119,7 @@ impl Estimate {
         let pht: Matrix5x2<f64> = self.p.fixed_columns::<2>(0).into_owned();
         let k = pht * inn.s_inv;
         let mut x = self.x + k * inn.nu;
-        x[YAW] = ctrv::wrap_angle(x[YAW]);
+        x[YAW] = wrap_angle(x[YAW]);
         let i_kh = Mat5::identity() - k * h();
         let mut p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
         symmetrize(&mut p);
@@ -132,6 +130,53 @@ impl Estimate {
         self.x = x;
         self.p = p;
         Ok(())
+    }
+}
+
+impl Estimator for Estimate {
+    /// `x ← f(x)`, `P ← F P Fᵀ + Q` (`F`, `Q` at the prior), `P` kept exactly symmetric.
+    fn predict_by<M: MotionModel>(&mut self, model: &M, dt_s: f64) {
+        if dt_s == 0.0 {
+            return;
+        }
+        let f = model.jacobian(&self.x, dt_s);
+        let q = model.process_noise(&self.x, dt_s);
+        self.x = model.transition(&self.x, dt_s);
+        self.p = f * self.p * f.transpose() + q;
+        symmetrize(&mut self.p);
+    }
+
+    #[inline]
+    fn position(&self) -> Vector2<f64> {
+        self.x.fixed_rows::<2>(0).into_owned()
+    }
+
+    #[inline]
+    fn position_cov(&self) -> Matrix2<f64> {
+        position_block(&self.p)
+    }
+
+    fn update(&mut self, z: &Vector2<f64>, r: &Matrix2<f64>) -> Result<(), UpdateError> {
+        Estimate::update(self, z, r)
+    }
+
+    fn to_wire(&self) -> ([f64; 5], [f64; 15]) {
+        let mut p_upper = [0.0; 15];
+        let mut k = 0;
+        for r in 0..5 {
+            for c in r..5 {
+                p_upper[k] = self.p[(r, c)];
+                k += 1;
+            }
+        }
+        (self.x.into(), p_upper)
+    }
+
+    fn from_wire(state: &TrackState) -> Self {
+        Self {
+            x: State::from(state.x),
+            p: Mat5::from_fn(|r, c| state.p(r, c)),
+        }
     }
 }
 
@@ -209,7 +254,7 @@ mod tests {
 
     #[test]
     fn negative_speed_is_swapped_for_the_opposite_heading() {
-        use crate::ctrv::predict_state;
+        use crate::motion::ctrv::predict_state;
         let mut x = State::new(1.0, 2.0, -5.0, 0.3, 0.1);
         let mut p = Mat5::identity();
         p[(0, 2)] = 0.4;
@@ -244,5 +289,63 @@ mod tests {
             Err(UpdateError::SingularInnovation)
         );
         assert_eq!(e, before);
+    }
+
+    #[test]
+    fn wire_form_round_trips_bit_for_bit() {
+        let mut p = Mat5::zeros();
+        for r in 0..5 {
+            for c in 0..5 {
+                p[(r, c)] = 0.1 * (1 + r.min(c)) as f64 + 0.01 * r.max(c) as f64;
+            }
+        }
+        let e = Estimate {
+            x: State::new(1.5, -2.25, 8.0, 0.4, -0.03),
+            p,
+        };
+        let (x, p_upper) = e.to_wire();
+        let wire = TrackState {
+            id: 1,
+            status: 1,
+            hits: 1,
+            misses: 0,
+            reserved: 0,
+            x,
+            p_upper,
+        };
+        assert_eq!(Estimate::from_wire(&wire), e);
+        let want_cov = Matrix2::new(p[(0, 0)], p[(0, 1)], p[(1, 0)], p[(1, 1)]);
+        assert_eq!(
+            (e.position(), e.position_cov()),
+            (Vector2::new(1.5, -2.25), want_cov)
+        );
+    }
+
+    #[test]
+    fn predict_through_the_model_matches_the_ctrv_functions() {
+        use crate::motion::ctrv;
+        let noise = ProcessNoise {
+            sigma_a_mps2: 3.0,
+            sigma_yaw_rate_radps: 0.7,
+        };
+        let before = Estimate {
+            x: State::new(1.0, 2.0, 9.0, 0.5, 0.2),
+            p: Mat5::identity() * 0.5,
+        };
+        let mut e = before;
+        e.predict(0.1, noise);
+        let f = ctrv::jacobian(&before.x, 0.1);
+        let mut p = f * before.p * f.transpose() + ctrv::process_noise(&before.x, 0.1, noise);
+        symmetrize(&mut p);
+        assert_eq!(e.x, ctrv::predict_state(&before.x, 0.1));
+        assert_eq!(e.p, p);
+        let mut g = before;
+        g.predict_to(&Ctrv::new(noise), 200_000_000, 300_000_000);
+        let mut h = before;
+        h.predict_by(
+            &Ctrv::new(noise),
+            (300_000_000_i64 - 200_000_000) as f64 * 1e-9,
+        );
+        assert_eq!(g, h);
     }
 }

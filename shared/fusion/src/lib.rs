@@ -1,12 +1,23 @@
-//! The fusion core of roadfuse: the paper's estimator, with no I/O and no clock.
+//! The fusion core of roadfuse: the paper's estimator, with no I/O and no clock, as named parts
+//! (in the vocabulary of the Stone Soup tracking framework) that [`Tracker`] composes with static
+//! dispatch:
 //!
-//! - [`ctrv`]: the CTRV motion model, its Jacobian and process noise;
-//! - [`ekf`]: prediction and the Joseph-form position update;
+//! - [`motion`]: the [`MotionModel`] trait, the shared state layout and the model registry:
+//!   [`motion::ctrv`] (the paper's CTRV, the default) and [`motion::cv`] (constant velocity),
+//!   selected per method by `motion = "ctrv" | "cv"`;
+//! - [`estimator`]: the [`Estimator`] trait (predict with a model, position and its covariance,
+//!   update with `z` and `R`, to and from the wire state);
+//! - [`ekf`]: [`Estimate`], the EKF: prediction through the model and the Joseph-form position
+//!   update;
+//! - [`hypothesiser`]: the measurement `(z, R)` of a detection, the Mahalanobis gate and the
+//!   assignment cost;
+//! - [`associator`]: greedy one-to-one assignment of the gated pairs (brute force or spatial);
 //! - [`policy`]: sequential (SEKF) and averaged (AEKF) multi-sensor fusion;
-//! - [`association`]: the Mahalanobis gate and greedy one-to-one assignment;
-//! - [`track`]: tracks and the track initiator;
-//! - [`tracker`]: [`Tracker::step`], which composes all of the above;
-//! - [`config`]: sensors, limits, method tables, validation;
+//! - [`initiator`]: births, ids and the initial estimate;
+//! - [`deleter`]: hits, misses, confirmation and deletion;
+//! - [`track`]: a track and its wire form;
+//! - [`tracker`]: [`Tracker::step`], the order of a step, composing all of the above;
+//! - [`config`]: sensors, limits, method tables, validation, one file per document;
 //! - [`synthetic`]: a seeded synthetic scene shared by tests, benches and the demo.
 //!
 //! ```
@@ -28,16 +39,28 @@
 //! Paper references are to Pippuri, Jayawickrama, Ojala, "Multi-Observer Vehicle Localization
 //! Case Study with Roadside Radar and Connected Vehicle Sensing" (`../shared/seed/`).
 
-pub mod association;
+pub mod associator;
 pub mod config;
-pub mod ctrv;
+pub mod deleter;
 pub mod ekf;
+pub mod estimator;
+pub mod hypothesiser;
+pub mod initiator;
+pub mod motion;
 pub mod policy;
 pub mod synthetic;
 pub mod track;
 pub mod tracker;
 
+/// The associator under its former module name (transitional; use [`associator`]).
+pub use associator as association;
+/// The CTRV model under its former top-level path (transitional; use [`motion::ctrv`]).
+pub use motion::ctrv;
+
 pub use config::{Method, TrackerConfig};
+pub use ekf::Estimate;
+pub use estimator::Estimator;
+pub use motion::{Motion, MotionKind, MotionModel};
 pub use policy::FusionPolicy;
 pub use track::Track;
 pub use tracker::{SensorBatch, StepError, Tracker, TrackerStats};

@@ -1,8 +1,13 @@
 //! The tracker: one scheduler step of the paper's framework (Methods, "Tracking and Fusion
-//! Framework", figure "Proposed tracking and fusion framework").
+//! Framework", figure "Proposed tracking and fusion framework"), composed of the parts, each
+//! chosen statically (no `dyn`, no allocation): the estimator ([`crate::ekf`]) predicted with
+//! the configured motion model ([`crate::motion`]), the [`Hypothesiser`] (gate and cost), the
+//! [`Associator`] (one-to-one assignment), the fusion policy ([`crate::policy`]), the
+//! [`Initiator`] (births) and the [`Deleter`] (confirmation and deletion). It owns the order of
+//! the step and the per-step buffers.
 //!
 //! A step, at stamp t_k:
-//! 1. **predict** every track to t_k with the CTRV EKF and count a miss;
+//! 1. **predict** every track to t_k with the motion model (paper: CTRV) and count a miss;
 //! 2. **associate and update**, per the fusion policy:
 //!    - *sequential* (SEKF, and the single-sensor EKFs): batches in configured sensor order; each
 //!      batch is gated and assigned against the current estimates, assigned tracks get one EKF
@@ -22,17 +27,20 @@
 //! batch stamp, position in the input slice), never in arrival order.
 //!
 //! [`Tracker::new`] allocates every buffer; [`Tracker::step`] allocates nothing once the
-//! association pair buffer has reached its peak (see [`crate::association`]).
+//! association pair buffer has reached its peak (see [`crate::associator`]).
 
-use nalgebra::{Matrix2, Vector2};
 use roadfuse_wire::{Detection, TrackStatus};
 use thiserror::Error;
 
-use crate::association::Associator;
-use crate::config::{AssociationCost, ConfigErrors, TrackerConfig};
-use crate::ekf::Estimate;
+use crate::associator::Associator;
+use crate::config::{ConfigErrors, TrackerConfig};
+use crate::deleter::Deleter;
+use crate::estimator::Estimator;
+use crate::hypothesiser::{Candidate, Hypothesiser};
+use crate::initiator::{Initiator, Refused};
+use crate::motion::Motion;
 use crate::policy::{FusionPolicy, InfoSum};
-use crate::track::{Track, initial_estimate, measurement_cov};
+use crate::track::Track;
 
 /// The detections of one sensor frame handed to a step.
 #[derive(Debug, Clone, Copy)]
@@ -120,8 +128,11 @@ pub struct Tracker {
     pending: Vec<(usize, Candidate)>,
     /// The usable detections of the batch being processed.
     cand: Vec<Candidate>,
+    motion: Motion,
+    hypothesiser: Hypothesiser,
     assoc: Associator,
-    next_id: u64,
+    initiator: Initiator,
+    deleter: Deleter,
     last_stamp_ns: Option<i64>,
     stats: TrackerStats,
 }
@@ -140,8 +151,11 @@ impl Tracker {
             order: Vec::with_capacity(l.max_batches_per_step),
             pending: Vec::with_capacity(l.max_batches_per_step * max_dets),
             cand: Vec::with_capacity(max_dets),
+            motion: Motion::new(cfg.motion, cfg.noise),
+            hypothesiser: Hypothesiser::new(cfg.gate, cfg.association),
             assoc: Associator::with_capacity(l.max_tracks, max_dets),
-            next_id: 1,
+            initiator: Initiator::new(cfg.init, l.max_tracks),
+            deleter: Deleter::new(&l),
             last_stamp_ns: None,
             stats: TrackerStats::default(),
             cfg,
@@ -219,8 +233,8 @@ impl Tracker {
             .last_stamp_ns
             .map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
         for t in &mut self.tracks {
-            t.estimate.predict(dt_s, self.cfg.noise);
-            t.misses = t.misses.saturating_add(1);
+            t.estimate.predict_by(&self.motion, dt_s);
+            self.deleter.missed(t);
         }
         self.slots[..self.tracks.len()].fill(Slot::default());
 
@@ -238,20 +252,12 @@ impl Tracker {
         }
 
         // 3. Manage.
-        let confirm = self.cfg.limits.confirm_hits;
         for (t, slot) in self.tracks.iter_mut().zip(&self.slots) {
             if slot.updated {
-                t.hits = t.hits.saturating_add(1);
-                t.misses = 0;
-                if t.hits >= confirm {
-                    t.status = TrackStatus::Confirmed;
-                }
+                self.deleter.hit(t);
             }
         }
-        let max_misses = self.cfg.limits.max_misses;
-        let before = self.tracks.len();
-        self.tracks.retain(|t| t.misses <= max_misses);
-        self.stats.deletions += (before - self.tracks.len()) as u64;
+        self.stats.deletions += self.deleter.sweep(&mut self.tracks) as u64;
 
         // 4. Output. When every track is confirmed (always, with the paper's `confirm_hits` = 1)
         //    the output is the track table itself, and nothing is copied.
@@ -296,16 +302,16 @@ impl Tracker {
     /// for the AEKF birth pass), then starts tracks from the unassigned candidates.
     fn sequential_pass(&mut self, stamp_ns: i64, rank: usize, first_track: usize) {
         let Self {
-            cfg,
             tracks,
             slots,
             cand,
+            hypothesiser,
             assoc,
             stats,
             ..
         } = self;
         let live = &tracks[first_track..];
-        let assigned = gated_assign(assoc, live, cand, cfg);
+        let assigned = hypothesiser.assign(assoc, live, cand);
         for a in assigned {
             let ti = first_track + a.track as usize;
             let c = &cand[a.det as usize];
@@ -334,16 +340,16 @@ impl Tracker {
             let (rank, _, index) = self.order[k];
             self.candidates(rank, batches[index].detections);
             let Self {
-                cfg,
                 tracks,
                 slots,
                 cand,
+                hypothesiser,
                 assoc,
                 pending,
                 stats,
                 ..
             } = self;
-            let assigned = gated_assign(assoc, &tracks[..n_existing], cand, cfg);
+            let assigned = hypothesiser.assign(assoc, &tracks[..n_existing], cand);
             for a in assigned {
                 let c = &cand[a.det as usize];
                 if slots[a.track as usize].info.add(&c.z, &c.r).is_err() {
@@ -384,328 +390,23 @@ impl Tracker {
     /// Starts a tentative track from `det` if the sensor may and the table has room.
     fn birth(&mut self, stamp_ns: i64, rank: usize, det: &Detection) {
         let sensor = &self.cfg.sensors[rank];
-        if !sensor.can_start_tracks {
-            return;
-        }
-        if self.tracks.len() >= self.cfg.limits.max_tracks {
-            self.stats.births_dropped += 1;
-            return;
-        }
-        let i = self.tracks.len();
-        self.tracks.push(Track {
-            id: self.next_id,
-            status: TrackStatus::Tentative,
-            hits: 0,
-            misses: 0,
-            estimate: initial_estimate(det, sensor, &self.cfg.init),
-            born_sensor: sensor.id,
-            born_ns: stamp_ns,
-        });
-        // The birth detection is this step's association: hits becomes 1 in the manage phase.
-        self.slots[i] = Slot {
-            updated: true,
-            info: InfoSum::default(),
-        };
-        self.next_id += 1;
-        self.stats.births += 1;
-    }
-}
-
-/// A usable detection with its measurement.
-#[derive(Debug, Clone, Copy)]
-struct Candidate {
-    det: Detection,
-    z: Vector2<f64>,
-    r: Matrix2<f64>,
-}
-
-impl Candidate {
-    fn new(det: Detection, sigma_m: f64) -> Self {
-        Self {
-            z: Vector2::new(det.x_m, det.y_m),
-            r: measurement_cov(&det, sigma_m),
-            det,
-        }
-    }
-}
-
-/// Gates and assigns `cand` against `tracks` (paper, "Measurement-to-Track Association"): by
-/// brute force for small problems, with spatial gating (identical assignments, see
-/// [`crate::association`]) once tracks × detections reaches `association.spatial_min_pairs`.
-fn gated_assign<'a>(
-    assoc: &'a mut Associator,
-    tracks: &[Track],
-    cand: &[Candidate],
-    cfg: &TrackerConfig,
-) -> &'a [crate::association::Assignment] {
-    // Usually every detection of a batch has the sensor's R; then S depends on the track only.
-    if cand.windows(2).all(|w| same_bits(&w[0].r, &w[1].r)) {
-        gated_assign_with::<true>(assoc, tracks, cand, cfg)
-    } else {
-        gated_assign_with::<false>(assoc, tracks, cand, cfg)
-    }
-}
-
-/// [`gated_assign`], with `SHARED_R` telling whether all of `cand` have the same `R`, bit for bit.
-fn gated_assign_with<'a, const SHARED_R: bool>(
-    assoc: &'a mut Associator,
-    tracks: &[Track],
-    cand: &[Candidate],
-    cfg: &TrackerConfig,
-) -> &'a [crate::association::Assignment] {
-    let cost = cfg.association.cost;
-    let mut memo = GateMemo::<SHARED_R>::new();
-    let d2 = |i: usize, j: usize| memo.cost(i, &tracks[i].estimate, &cand[j], cost);
-    if tracks.len().saturating_mul(cand.len()) < cfg.association.spatial_min_pairs {
-        return assoc.assign(tracks.len(), |i| tracks[i].id, cand.len(), cfg.gate, d2);
-    }
-    let r_max = cand
-        .iter()
-        .map(|c| lambda_max_2x2(c.r[(0, 0)], c.r[(0, 1)], c.r[(1, 1)]))
-        .fold(0.0, f64::max);
-    assoc.assign_spatial(
-        tracks.len(),
-        |i| tracks[i].id,
-        |i| {
-            let e = &tracks[i].estimate;
-            (
-                e.x[0],
-                e.x[1],
-                lambda_max_2x2(e.p[(0, 0)], e.p[(0, 1)], e.p[(1, 1)]),
-            )
-        },
-        cand.len(),
-        |j| (cand[j].z[0], cand[j].z[1]),
-        r_max,
-        cfg.gate,
-        d2,
-    )
-}
-
-/// Whether two matrices are equal bit for bit.
-fn same_bits(a: &Matrix2<f64>, b: &Matrix2<f64>) -> bool {
-    a.iter()
-        .zip(b.iter())
-        .all(|(x, y)| x.to_bits() == y.to_bits())
-}
-
-/// Largest eigenvalue of the symmetric 2×2 matrix `[[a, b], [b, d]]`.
-fn lambda_max_2x2(a: f64, b: f64, d: f64) -> f64 {
-    0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
-}
-
-/// `d² = νᵀS⁻¹ν` of a candidate against a track estimate, with the 2×2 inverse written out
-/// (`S = [[a, b], [b, d]]`, `S⁻¹ = [[d, −b], [−b, a]] / det`), and `det S`; `None` if `S` is
-/// not positive-definite. The reference for [`GateMemo`].
-#[cfg(test)]
-fn gate_d2_det(e: &Estimate, c: &Candidate) -> Option<(f64, f64)> {
-    let (nx, ny) = (c.z[0] - e.x[0], c.z[1] - e.x[1]);
-    let a = e.p[(0, 0)] + c.r[(0, 0)];
-    let b = e.p[(0, 1)] + c.r[(0, 1)];
-    let d = e.p[(1, 1)] + c.r[(1, 1)];
-    let det = a * d - b * b;
-    (det > 0.0 && a > 0.0).then(|| ((d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det, det))
-}
-
-/// `(d², assignment cost)` for the association loop, which visits the detections of one track
-/// in turn. `S = HP⁻Hᵀ + R`, its determinant and `ln det S` depend only on the track's `P` and
-/// the detection's `R`, and one sensor's detections share `R` unless they carry their own
-/// covariance, so they are computed once per track (and per `R`, compared bit for bit, unless
-/// `SHARED_R` says the whole batch has one `R`) instead of once per pair: the same operations on
-/// the same values as `gate_d2_det` (the tests' reference), so the same results, bit for bit. Per pair only `ν` and
-/// `νᵀS⁻¹ν` remain. This is the innermost loop of the association.
-struct GateMemo<const SHARED_R: bool> {
-    /// The track (and, per-detection `R`, the `R`) the memo holds.
-    track: usize,
-    r: Matrix2<f64>,
-    /// `(a, b, d, det S)` of `S = [[a, b], [b, d]]`, or `None` if `S` is not positive-definite
-    /// (with `SHARED_R` only).
-    s: Option<(f64, f64, f64, f64)>,
-    /// `ln det S` (for the likelihood cost).
-    ln_det: f64,
-}
-
-impl<const SHARED_R: bool> GateMemo<SHARED_R> {
-    fn new() -> Self {
-        Self {
-            track: usize::MAX,
-            r: Matrix2::zeros(),
-            s: None,
-            ln_det: 0.0,
-        }
-    }
-
-    #[inline(always)]
-    fn cost(
-        &mut self,
-        track: usize,
-        e: &Estimate,
-        c: &Candidate,
-        cost: AssociationCost,
-    ) -> Option<(f64, f64)> {
-        let likelihood = cost == AssociationCost::Likelihood;
-        let s_of = |e: &Estimate| {
-            let a = e.p[(0, 0)] + c.r[(0, 0)];
-            let b = e.p[(0, 1)] + c.r[(0, 1)];
-            let d = e.p[(1, 1)] + c.r[(1, 1)];
-            let det = a * d - b * b;
-            (det > 0.0 && a > 0.0).then_some((a, b, d, det))
-        };
-        let (a, b, d, det) = if SHARED_R {
-            // One R for the whole batch: S once per track.
-            if self.track != track {
-                self.track = track;
-                self.s = s_of(e);
-                if let (Some((_, _, _, det)), true) = (self.s, likelihood) {
-                    self.ln_det = det.ln();
-                }
-            }
-            self.s?
-        } else {
-            // Per-detection R: S per pair, the logarithm once per track and R.
-            let s = s_of(e)?;
-            if likelihood && (self.track != track || self.r != c.r) {
-                self.track = track;
-                self.r = c.r;
-                self.ln_det = s.3.ln();
-            }
-            s
-        };
-        let (nx, ny) = (c.z[0] - e.x[0], c.z[1] - e.x[1]);
-        let d2 = (d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det;
-        Some(if likelihood {
-            (d2, d2 + self.ln_det)
-        } else {
-            (d2, d2)
-        })
-    }
-}
-
-/// `(d², assignment cost)` of a candidate against a track estimate (the reference for
-/// [`GateMemo`]).
-#[cfg(test)]
-fn gate_cost(e: &Estimate, c: &Candidate, cost: AssociationCost) -> Option<(f64, f64)> {
-    gate_d2_det(e, c).map(|(d2, det)| match cost {
-        AssociationCost::Mahalanobis => (d2, d2),
-        AssociationCost::Likelihood => (d2, d2 + det.ln()),
-    })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::ctrv::{Mat5, State};
-
-    #[test]
-    fn closed_form_gate_matches_the_ekf_innovation() {
-        let mut p = Mat5::identity();
-        p[(0, 0)] = 2.0;
-        p[(1, 1)] = 0.7;
-        p[(0, 1)] = 0.3;
-        p[(1, 0)] = 0.3;
-        let e = Estimate {
-            x: State::new(1.0, -2.0, 3.0, 0.2, 0.0),
-            p,
-        };
-        for det in [
-            Detection::at(2.5, -1.0),
-            Detection::at(-4.0, 3.0).with_covariance(0.5, -0.2, 0.9),
-        ] {
-            let c = Candidate::new(det, 0.8);
-            let inn = e.innovation(&c.z, &c.r).expect("regular");
-            let (d2, det) = gate_d2_det(&e, &c).expect("regular");
-            assert!(
-                (d2 - inn.d2()).abs() < 1e-12 * inn.d2().max(1.0),
-                "{d2} vs {}",
-                inn.d2()
-            );
-            let s = e.p.fixed_view::<2, 2>(0, 0) + c.r;
-            assert!((det - s.determinant()).abs() < 1e-12 * det.abs());
-            let (_, mahalanobis) =
-                gate_cost(&e, &c, AssociationCost::Mahalanobis).expect("regular");
-            let (_, likelihood) = gate_cost(&e, &c, AssociationCost::Likelihood).expect("regular");
-            assert_eq!(mahalanobis, d2);
-            assert!((likelihood - (d2 + s.determinant().ln())).abs() < 1e-12);
-            // The memo gives the same values, bit for bit, however it is reused.
-            let mut memo = GateMemo::<false>::new();
-            for _ in 0..2 {
-                assert_eq!(
-                    memo.cost(3, &e, &c, AssociationCost::Likelihood),
-                    Some((d2, likelihood))
-                );
-            }
-            assert_eq!(
-                memo.cost(4, &e, &c, AssociationCost::Mahalanobis),
-                Some((d2, d2))
-            );
-        }
-        let singular = Estimate {
-            x: e.x,
-            p: Mat5::zeros(),
-        };
-        let c = Candidate {
-            r: Matrix2::zeros(),
-            ..Candidate::new(Detection::at(0.0, 0.0), 1.0)
-        };
-        assert_eq!(gate_d2_det(&singular, &c), None);
-    }
-
-    /// The memo, as the association loop drives it (the detections of one track after another),
-    /// gives the reference values bit for bit: with one R for the batch, and with per-detection
-    /// R, some shared, for both costs; and `None` for a track whose S is singular.
-    #[test]
-    fn gate_memo_is_bit_identical_to_the_reference() {
-        let mut rng = crate::synthetic::SplitMix64::new(17);
-        let mut estimates = Vec::new();
-        for k in 0..6 {
-            let mut p = Mat5::identity() * (0.1 + 5.0 * rng.uniform());
-            p[(0, 1)] = 0.3 * rng.uniform();
-            p[(1, 0)] = p[(0, 1)];
-            if k == 4 {
-                // Not positive-definite with a zero R.
-                p = Mat5::zeros();
-            }
-            let x = State::new(10.0 * rng.uniform(), 10.0 * rng.uniform(), 3.0, 0.2, 0.0);
-            estimates.push(Estimate { x, p });
-        }
-        let at = |rng: &mut crate::synthetic::SplitMix64| {
-            Detection::at(10.0 * rng.uniform(), 10.0 * rng.uniform())
-        };
-        let shared: Vec<_> = (0..8)
-            .map(|_| Candidate {
-                r: Matrix2::zeros(),
-                ..Candidate::new(at(&mut rng), 1.0)
-            })
-            .collect();
-        let own: Vec<_> = (0..8)
-            .map(|k| {
-                let d = at(&mut rng);
-                let d = if k % 3 == 0 {
-                    d
-                } else {
-                    d.with_covariance(0.2 + (k % 2) as f64, 0.05, 0.4)
+        match self
+            .initiator
+            .initiate(stamp_ns, sensor, det, self.tracks.len())
+        {
+            Ok(track) => {
+                let i = self.tracks.len();
+                self.tracks.push(track);
+                // The birth detection is this step's association: hits becomes 1 in the manage
+                // phase.
+                self.slots[i] = Slot {
+                    updated: true,
+                    info: InfoSum::default(),
                 };
-                Candidate::new(d, 0.7)
-            })
-            .collect();
-        for cost in [AssociationCost::Likelihood, AssociationCost::Mahalanobis] {
-            let mut memo_shared = GateMemo::<true>::new();
-            let mut memo_own = GateMemo::<false>::new();
-            for (i, e) in estimates.iter().enumerate() {
-                for c in &shared {
-                    let (got, want) = (memo_shared.cost(i, e, c, cost), gate_cost(e, c, cost));
-                    assert_eq!(got.map(bits), want.map(bits), "{cost:?} track {i}");
-                    assert_eq!(got.is_none(), i == 4);
-                }
-                for c in &own {
-                    let (got, want) = (memo_own.cost(i, e, c, cost), gate_cost(e, c, cost));
-                    assert_eq!(got.map(bits), want.map(bits), "{cost:?} track {i}");
-                }
+                self.stats.births += 1;
             }
+            Err(Refused::TableFull) => self.stats.births_dropped += 1,
+            Err(Refused::NotAllowed) => {}
         }
-    }
-
-    fn bits((a, b): (f64, f64)) -> (u64, u64) {
-        (a.to_bits(), b.to_bits())
     }
 }

@@ -460,3 +460,68 @@ fn spatial_gating_tracks_bit_identically_to_brute_force() {
         assert!(brute.confirmed().len() >= 80, "the scene is busy");
     }
 }
+
+/// The motion model is the method table's: a `cv` track coasts with the constant velocity model
+/// (explicit `predict_by` with `Cv`, bit for bit), a `full` track with CTRV.
+#[test]
+fn the_configured_motion_model_predicts_the_tracks() {
+    use roadfuse_fusion::Estimator;
+    use roadfuse_fusion::motion::{MotionKind, cv::Cv};
+    let c = bundled::tracker_config(Method::Lidar, "cv").expect("shipped cv tune");
+    assert_eq!(c.motion, MotionKind::Cv);
+    let mut t = Tracker::new(c.clone()).expect("valid");
+    let mut stamp = 0;
+    // A few updates so that the speed and heading are no longer zero.
+    for k in 0..5 {
+        let d = [Detection::at(1.2 * k as f64, 0.4 * k as f64)];
+        t.step(stamp, &[batch(LIDAR, stamp, &d)]).expect("step");
+        stamp += DT_NS;
+    }
+    let mut e = t.all_tracks()[0].estimate;
+    assert!(e.x[V] > 1.0, "moving: {}", e.x);
+    t.step(stamp, &[]).expect("coast");
+    e.predict_by(&Cv::new(c.noise), 0.1);
+    assert_eq!(t.all_tracks()[0].estimate, e);
+    let mut ctrv = e;
+    ctrv.predict(0.1, c.noise);
+    let mut cv = e;
+    cv.predict_by(&Cv::new(c.noise), 0.1);
+    assert_ne!(ctrv, cv, "the models differ");
+}
+
+/// A vehicle on a circle (radius 25 m, 10 m/s, so ψ̇ = 0.4 rad/s) seen by a noise-free LiDAR
+/// every 0.1 s: CTRV, which models the turn, predicts the next position closer than CV, which
+/// does not; both follow the vehicle.
+#[test]
+fn ctrv_predicts_a_turn_better_than_cv() {
+    let (radius_m, speed_mps) = (25.0_f64, 10.0_f64);
+    let omega = speed_mps / radius_m;
+    let at = |k: usize| {
+        let a = omega * 0.1 * k as f64;
+        (radius_m * a.sin(), radius_m * (1.0 - a.cos()))
+    };
+    let mut err = Vec::new();
+    for tune in ["full", "cv"] {
+        let mut t = Tracker::new(bundled::tracker_config(Method::Lidar, tune).expect("tune"))
+            .expect("valid");
+        let mut total = 0.0;
+        for k in 0..120 {
+            let stamp = k as i64 * DT_NS;
+            let (x, y) = at(k);
+            if k >= 60 {
+                // One-step prediction error of the track, before this step's update.
+                let mut probe = t.clone();
+                probe.step(stamp, &[]).expect("coast");
+                let e = probe.all_tracks()[0].estimate.x;
+                total += ((e[PX] - x).powi(2) + (e[PY] - y).powi(2)).sqrt();
+            }
+            t.step(stamp, &[batch(LIDAR, stamp, &[Detection::at(x, y)])])
+                .expect("step");
+            assert_eq!(t.all_tracks().len(), 1, "{tune}: one track at step {k}");
+        }
+        err.push(total / 60.0);
+    }
+    let (ctrv, cv) = (err[0], err[1]);
+    assert!(cv < 1.0, "cv follows the turn, lagging: {cv} m");
+    assert!(ctrv < 0.1 * cv, "ctrv {ctrv} m vs cv {cv} m");
+}

@@ -1,5 +1,6 @@
-//! Gated nearest-neighbour association (paper, Methods, "Measurement-to-Track Association"):
-//! every (track, detection) pair with `d² = νᵀS⁻¹ν ≤ γ` is a candidate; candidates are taken in
+//! The associator: gated nearest-neighbour assignment (paper, Methods, "Measurement-to-Track
+//! Association"). Given the [`crate::hypothesiser`]'s `d²` and cost of each pair, every
+//! (track, detection) pair with `d² = νᵀS⁻¹ν ≤ γ` is a candidate; candidates are taken in
 //! ascending order of a cost (the paper's `d²`, or the negative log-likelihood `d² + ln det S`,
 //! see [`crate::config::AssociationCost`]) and assigned greedily under a one-to-one constraint.
 //! Ties are broken by track id, then detection index: the order `≺` on `(cost, track id,

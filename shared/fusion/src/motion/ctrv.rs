@@ -1,8 +1,8 @@
-//! The constant turn rate and velocity (CTRV) motion model: exact transition, its Jacobian, and
-//! the process noise (paper, Methods, "State Estimation and Motion Model").
+//! The constant turn rate and velocity (CTRV) motion model, the paper's: exact transition, its
+//! Jacobian, and the process noise (paper, Methods, "State Estimation and Motion Model"), as free
+//! functions and as [`Ctrv`], the [`MotionModel`] the tracker uses by default.
 //!
-//! State `x = [px, py, v, ψ, ψ̇]` in the radar-centric ENU frame: metres, metres, m/s, radians
-//! (0 = east, counter-clockwise), rad/s.
+//! State `x = [px, py, v, ψ, ψ̇]` (see [`crate::motion`]).
 //!
 //! # Transition
 //! The textbook CTRV step over `T` is
@@ -54,45 +54,14 @@
 //! standard deviation of the yaw-rate change accumulated over one second (rad/s per second), so
 //! the tuned values are used as they are printed.
 
-use nalgebra::{Matrix2, Matrix5, Vector5};
-
-/// State vector `[px, py, v, ψ, ψ̇]`.
-pub type State = Vector5<f64>;
-/// 5×5 matrix (covariance, Jacobian, process noise).
-pub type Mat5 = Matrix5<f64>;
-
-/// Index of px in the state.
-pub const PX: usize = 0;
-/// Index of py.
-pub const PY: usize = 1;
-/// Index of speed v.
-pub const V: usize = 2;
-/// Index of heading ψ.
-pub const YAW: usize = 3;
-/// Index of yaw rate ψ̇.
-pub const YAW_RATE: usize = 4;
+use super::MotionModel;
+// The state layout, the noise intensities, the angle wrap and `H P Hᵀ` were defined here before
+// there was more than one model; they are re-exported so that `ctrv::…` paths keep working
+// (transitional: new code should name them from `crate::motion`).
+pub use super::{Mat5, PX, PY, ProcessNoise, State, V, YAW, YAW_RATE, position_block, wrap_angle};
 
 /// Below this `|u| = |ψ̇T/2|`, `s(u)` and `s'(u)` come from their Taylor series.
 pub const SERIES_THRESHOLD: f64 = 1e-2;
-
-/// Process-noise intensities (paper Tables "Final parameter values", σ_a and σ_ψ̇).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ProcessNoise {
-    /// Longitudinal acceleration standard deviation σ_a, m/s².
-    pub sigma_a_mps2: f64,
-    /// Yaw acceleration standard deviation σ_ψ̇ (see the module docs), rad/s².
-    pub sigma_yaw_rate_radps: f64,
-}
-
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    use core::f64::consts::{PI, TAU};
-    if a > -PI && a <= PI {
-        return a;
-    }
-    let r = a.rem_euclid(TAU); // [0, 2π)
-    if r > PI { r - TAU } else { r }
-}
 
 /// `s(u) = sin(u)/u` and `s'(u)`.
 fn sinc_and_derivative(u: f64) -> (f64, f64) {
@@ -157,9 +126,33 @@ pub fn process_noise(x: &State, dt_s: f64, noise: ProcessNoise) -> Mat5 {
     Mat5::from_fn(|r, c| qa * ga[r] * ga[c] + qw * gw[r] * gw[c])
 }
 
-/// The position block `H P Hᵀ` of a covariance (H selects px, py; paper eq. for `H`).
-pub fn position_block(p: &Mat5) -> Matrix2<f64> {
-    p.fixed_view::<2, 2>(0, 0).into_owned()
+/// The CTRV model with its process-noise intensities (σ_ψ̇ as yaw acceleration, module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ctrv {
+    /// σ_a and σ_ψ̇.
+    pub noise: ProcessNoise,
+}
+
+impl Ctrv {
+    /// The model with process noise `noise`.
+    pub fn new(noise: ProcessNoise) -> Self {
+        Self { noise }
+    }
+}
+
+impl MotionModel for Ctrv {
+    #[inline]
+    fn transition(&self, x: &State, dt_s: f64) -> State {
+        predict_state(x, dt_s)
+    }
+    #[inline]
+    fn jacobian(&self, x: &State, dt_s: f64) -> Mat5 {
+        jacobian(x, dt_s)
+    }
+    #[inline]
+    fn process_noise(&self, x: &State, dt_s: f64) -> Mat5 {
+        process_noise(x, dt_s, self.noise)
+    }
 }
 
 #[cfg(test)]
@@ -275,15 +268,6 @@ mod tests {
                 assert!(err <= 1e-6, "x={x:?} t={t} err={err}");
             }
         }
-    }
-
-    #[test]
-    fn wrap_angle_range() {
-        assert_eq!(wrap_angle(PI), PI);
-        assert!(close(wrap_angle(-PI), PI, 1e-15));
-        assert!(close(wrap_angle(3.0 * PI / 2.0), -PI / 2.0, 1e-15));
-        assert!(close(wrap_angle(-7.0), -7.0 + 2.0 * PI, 1e-15));
-        assert_eq!(wrap_angle(0.25), 0.25);
     }
 
     #[test]

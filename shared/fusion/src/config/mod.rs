@@ -1,0 +1,35 @@
+//! Configuration of the fusion core: sensors, tracker limits and priors, and the method tables
+//! (paper, Methods, "Evaluation Procedure", Tables "Final parameter values selected after tuning"
+//! and "... with LiDAR at 1 Hz"), one file per document:
+//!
+//! - [`sensors`]: the sensors document (`config/sensors.toml`), one `[[sensor]]` block per input
+//!   channel;
+//! - [`tracker`]: the tracker document (`config/tracker.toml`), `[limits]`, `[init]` and
+//!   `[association]`;
+//! - [`methods`]: the methods document (`config/methods.toml`), `[tune.<tune>.<method>]`
+//!   parameter sets (gate, process noise, σ per sensor kind, motion model), and the presets;
+//! - [`resolve`](mod@resolve): the three combined with a preset and a tune into the
+//!   [`TrackerConfig`] that [`crate::Tracker::new`] takes;
+//! - [`errors`]: [`ConfigError`], [`ConfigErrors`] and the checks;
+//! - [`bundled`]: the shipped files, compiled in.
+//!
+//! Each document is parsed from text (this crate reads no files). Unknown keys are refused by
+//! serde; every value is then range-checked and *all* problems are reported at once, each naming
+//! its file and key ([`ConfigErrors`]).
+
+pub mod bundled;
+pub mod errors;
+pub mod methods;
+pub mod resolve;
+pub mod sensors;
+pub mod tracker;
+
+pub use errors::{ConfigError, ConfigErrors};
+pub use methods::{Method, MethodParams, MethodsFile};
+pub use resolve::{SensorConfig, TrackerConfig, resolve};
+pub use sensors::{SensorKind, SensorSpec, SensorsFile};
+pub use tracker::{
+    AssociationCost, AssociationOptions, InitPriors, Limits, MAX_BATCHES_PER_STEP, TrackerFile,
+};
+
+pub use crate::motion::MotionKind;
