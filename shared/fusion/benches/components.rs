@@ -1,8 +1,8 @@
 //! Criterion benches of the pieces of a `Tracker::step`, on states and detections taken from the
 //! shared synthetic scene (a tracker warmed up on it with the paper's full-rate SEKF tune):
 //!
-//! - `ekf`: one CTRV prediction of a converged estimate (straight and turning), one Joseph-form
-//!   position update, and the two together;
+//! - `ekf`: one CTRV prediction of a converged estimate (straight and turning), one constant
+//!   velocity prediction, one Joseph-form position update, and the two together;
 //! - `association`: [`Associator::assign`] (brute force) and [`Associator::assign_spatial`]
 //!   (spatial gating; the same assignments, checked before timing) at 32×32 and 512×512
 //!   tracks × detections, for a LiDAR batch (σ_l = 0.4 m, tight gates) and a radar batch
@@ -12,19 +12,21 @@
 //!   256 tracks (`Track::to_wire`, `init_in_place`, push).
 //!
 //! Each group warms up for 1 s and measures for 2 s; the whole file runs in about a minute.
-//! Run: `cargo bench --bench components`.
+//! Run: `cargo bench -p roadfuse-fusion --bench components`.
 
 use std::hint::black_box;
 use std::mem::MaybeUninit;
 use std::time::Duration;
 
 use criterion::{BenchmarkGroup, BenchmarkId, Criterion, criterion_group, criterion_main};
-use roadfuse_fusion::association::Associator;
+use roadfuse_fusion::Estimator;
+use roadfuse_fusion::associator::Associator;
 use roadfuse_fusion::config::{Method, TrackerConfig, bundled};
-use roadfuse_fusion::ctrv::YAW_RATE;
 use roadfuse_fusion::ekf::Estimate;
+use roadfuse_fusion::hypothesiser::measurement_cov;
+use roadfuse_fusion::motion::YAW_RATE;
+use roadfuse_fusion::motion::cv::Cv;
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
-use roadfuse_fusion::track::measurement_cov;
 use roadfuse_fusion::{SensorBatch, Track, Tracker};
 use roadfuse_wire::{Detection, DetectionFrame, TrackFrame};
 
@@ -124,6 +126,19 @@ fn bench_ekf(c: &mut Criterion) {
             });
         });
     }
+    // The same prediction with the constant velocity model (`motion = "cv"`).
+    let cv = Cv::new(noise);
+    group.bench_with_input(
+        BenchmarkId::new("predict_cv", "straight"),
+        &straight,
+        |b, e0| {
+            b.iter(|| {
+                let mut e = black_box(*e0);
+                e.predict_by(&cv, black_box(DT_S));
+                e
+            });
+        },
+    );
     group.bench_function("update", |b| {
         b.iter(|| {
             let mut e = black_box(straight);

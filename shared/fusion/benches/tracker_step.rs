@@ -6,7 +6,7 @@
 //! cloned (untimed) and then stepped through the following frames (timed), so every timed step
 //! is a steady-state step with `n` live tracks and `n` detections from each sensor.
 //!
-//! Run: `cargo bench --bench tracker_step`.
+//! Run: `cargo bench -p roadfuse-fusion --bench tracker_step`.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
