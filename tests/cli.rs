@@ -26,9 +26,10 @@ fn shipped_configuration_validates() {
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // 4 full-rate tables + 3 at 1 Hz, for the paper and for the simulator.
+    // 4 full-rate tables + 3 at 1 Hz, for the paper and for the simulator, and the 4
+    // constant-velocity tables of the `cv` tune.
     assert!(
-        stdout.contains("2 sensors, 14 method tables resolve, runtime.toml has 2 process blocks"),
+        stdout.contains("2 sensors, 18 method tables resolve, runtime.toml has 2 process blocks"),
         "{stdout}"
     );
 }
