@@ -2,12 +2,12 @@
 //! read once and indexed for the objective (paper, Methods, "Temporal and Spatial Calibration":
 //! "the five calibration runs", approach and depart segments).
 //!
-//! This module owns loading ([`load_calibration_data`], through the drivers' own conversions in
-//! `roadfuse_pipeline::driver` so the calibration sees exactly what the deployed drivers publish)
-//! and everything that does not depend on θ: radar scans sorted by radar time, their objects
-//! sorted by object id and linked to the same object in the next scan, each object's face-offset
-//! direction, and the LiDAR frames of each segment (only frames inside a segment, only non-empty
-//! ones).
+//! This module owns loading ([`load_calibration_data`], through the drivers' own recording
+//! functions in `roadfuse_data::recording`, so the calibration sees exactly what the deployed
+//! drivers publish) and everything that does not depend on θ: radar scans sorted by radar time,
+//! their objects sorted by object id and linked to the same object in the next scan, each
+//! object's face-offset direction, and the LiDAR frames of each segment (only frames inside a
+//! segment, only non-empty ones).
 //!
 //! Radar frames must come from the radar driver with θ = identity, i.e. positions in the
 //! radar's own (uncalibrated) ENU frame and stamps on the radar clock.
@@ -16,9 +16,9 @@ use std::path::Path;
 
 use rayon::prelude::*;
 use roadfuse_data::manifest::{Manifest, Segment, SegmentKind, Split};
-use roadfuse_data::replay::{DEFAULT_MIN_CONFIDENCE, SensorFrame};
+use roadfuse_data::recording::{CvOptions, RecordingError, cv_frames, radar_frames};
+use roadfuse_data::convert::{DEFAULT_MIN_CONFIDENCE, SensorFrame};
 use roadfuse_data::transform::RadarCalibration;
-use roadfuse_pipeline::driver::{CvOptions, cv_frames, radar_frames};
 use serde::Serialize;
 
 use crate::error::CalibError;
@@ -204,7 +204,7 @@ pub fn load_calibration_data(
             if run.radar_path().is_none() {
                 return Ok(Err(format!("{}: no radar recording", run.name)));
             }
-            let err = |e: roadfuse_pipeline::PipelineError| CalibError::Run {
+            let err = |e: RecordingError| CalibError::Run {
                 run: run.name.clone(),
                 message: e.to_string(),
             };

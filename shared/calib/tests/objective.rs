@@ -9,7 +9,7 @@ use roadfuse_calib::{
     objective,
 };
 use roadfuse_data::manifest::{Segment, SegmentKind};
-use roadfuse_data::replay::SensorFrame;
+use roadfuse_data::convert::SensorFrame;
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_wire::Detection;
 

@@ -1,20 +1,30 @@
 //! roadfuse datasets (paper, Methods, "Experiment Design", "System Configuration", "Data
 //! Preprocessing"): the on-disk format documented in `docs/dataset-format.md`, the geodesy and
-//! frame transforms the sensor drivers apply, and a simulator of the paper's intersection that
-//! writes the same format.
+//! frame transforms the sensor drivers apply, a run's recordings as sensor frames, the tracker's
+//! track-log record, and a simulator of the paper's intersection that writes the same format.
 //!
 //! - [`records`]: one row type per CSV file, in the sensors' native frames;
 //! - [`csvio`]: strict and lenient CSV readers and the writer;
 //! - [`manifest`]: `dataset.toml` (site, time base, runs, splits, segments) and loading a dataset;
 //! - [`geodesy`]: WGS84 geodetic ↔ ECEF ↔ local ENU;
 //! - [`transform`]: CV body → ENU with an interpolated pose, radar calibration θ;
-//! - [`replay`]: the drivers' conversions as functions, and grouping frames into steps;
+//! - [`convert`]: the drivers' conversions of rows into sensor frames, the target's reference
+//!   track, decimation, and grouping frames into steps;
+//! - [`recording`]: a run of a dataset read from disk as the drivers' sensor frames (θ,
+//!   decimation, occlusion injection);
 //! - [`sim`]: the deterministic intersection simulator.
 
+pub mod convert;
 pub mod csvio;
 pub mod geodesy;
 pub mod manifest;
+pub mod recording;
 pub mod records;
-pub mod replay;
 pub mod sim;
 pub mod transform;
+
+/// Transitional alias of [`convert`] (its old name) while call sites outside this crate move to
+/// the new path.
+pub mod replay {
+    pub use crate::convert::*;
+}

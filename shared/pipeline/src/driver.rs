@@ -1,29 +1,43 @@
-//! The sensor drivers' work, over any [`DetectionSink`]: what `radar-driver` and `cv-bridge`
-//! publish, and how (paper, "Data Preprocessing").
+//! The sensor drivers' publish loops, over any [`DetectionSink`]: how `radar-driver`,
+//! `cv-bridge` and the synthetic driver publish (paper, "Data Preprocessing").
 //!
-//! A driver first reads and converts its whole recording ([`radar_frames`], [`cv_frames`]: the
-//! conversions of [`roadfuse_data::replay`]), then runs the publish loop [`publish`], which
-//! allocates nothing per frame: each frame is built in the transport's slot. Replay publishes as
-//! fast as the tracker takes frames (the transport's back-pressure paces it); real time paces
-//! frames by their stamps on the wall clock with a speed factor. The last frame carries
-//! end-of-stream.
+//! A driver first reads and converts its whole recording (`roadfuse_data::recording`), then
+//! runs the publish loop [`publish`], which allocates nothing per frame: each frame is built in
+//! the transport's slot. Replay publishes as fast as the tracker takes frames (the transport's
+//! back-pressure paces it); real time paces frames by their stamps on the wall clock with a
+//! speed factor. The last frame carries end-of-stream. [`linger`] keeps an exiting driver's
+//! samples alive until its readers are done.
 
-use std::path::Path;
 use std::time::Duration;
 
-use roadfuse_data::csvio::{Mode, read_records};
-use roadfuse_data::manifest::{Manifest, ManifestError, Run};
-use roadfuse_data::records::{CvPose, LidarDetection, RadarObject, TargetFix};
-use roadfuse_data::replay::{
-    ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, decimate,
-    reference_at, reference_track,
-};
-use roadfuse_data::transform::RadarCalibration;
+use roadfuse_data::convert::SensorFrame;
+use roadfuse_data::manifest::ManifestError;
+use roadfuse_data::recording::RecordingError;
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::{DetectionSink, TransportError};
 use roadfuse_wire::{Detection, FLAG_END_OF_STREAM};
 
 use crate::PipelineError;
+
+/// Transitional: the recording functions moved to `roadfuse_data::recording`; these re-exports
+/// keep the old `roadfuse_pipeline::driver::…` paths compiling until every call site uses the
+/// new path.
+pub use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, find_run, occlude, radar_frames};
+
+/// A recording error as a pipeline error, with the same message as when the recording
+/// functions returned pipeline errors: a missing run or unusable CV poses are bad input, a
+/// manifest or CSV failure a dataset error.
+impl From<RecordingError> for PipelineError {
+    fn from(e: RecordingError) -> Self {
+        match e {
+            RecordingError::Manifest(m) => Self::Dataset(m),
+            RecordingError::Csv(c) => Self::Dataset(ManifestError::from(c)),
+            e @ (RecordingError::NoRun(_) | RecordingError::CvPoses { .. }) => {
+                Self::Input(e.to_string())
+            }
+        }
+    }
+}
 
 /// How a driver publishes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -254,137 +268,4 @@ pub fn linger(sink: &dyn DetectionSink, timeout_ms: u64, stop: &dyn Fn() -> bool
     while sink.subscribers() > sink.stuck_readers() && monotonic_ns() < deadline && !stop() {
         std::thread::sleep(Duration::from_millis(2));
     }
-}
-
-/// Finds a run by name.
-pub fn find_run<'a>(manifest: &'a Manifest, name: &str) -> Result<&'a Run, PipelineError> {
-    manifest
-        .runs
-        .iter()
-        .find(|r| r.name == name)
-        .ok_or_else(|| PipelineError::Input(format!("no run {name:?} in the dataset")))
-}
-
-/// The radar driver's frames of one run: WGS84 → ENU, θ applied, one frame per scan. A run
-/// without a radar recording gives no frames.
-pub fn radar_frames(
-    dataset: &Path,
-    run_name: &str,
-    theta: RadarCalibration,
-    sensor_id: u16,
-) -> Result<(Vec<SensorFrame>, ConversionStats), PipelineError> {
-    let manifest = Manifest::load(dataset)?;
-    let run = find_run(&manifest, run_name)?;
-    let mut stats = ConversionStats::default();
-    let frames = match run.radar_path() {
-        Some(path) => {
-            let (objects, _) = read_records::<RadarObject>(&dataset.join(path), Mode::Strict)
-                .map_err(ManifestError::from)?;
-            RadarConverter::new(&manifest.site, theta, sensor_id).frames(&objects, &mut stats)
-        }
-        None => Vec::new(),
-    };
-    Ok((frames, stats))
-}
-
-/// Occlusion injection for the paper's occlusion experiment: LiDAR detections within
-/// `radius_m` of the target reference are removed during `[start_ns, end_ns]`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Occlusion {
-    /// Window start, ns (common time base).
-    pub start_ns: i64,
-    /// Window end, ns.
-    pub end_ns: i64,
-    /// Radius around the target reference, m (paper: 2.5 m).
-    pub radius_m: f64,
-}
-
-/// Options of the CV bridge.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CvOptions {
-    /// Detections below this confidence are dropped (paper: 0.2).
-    pub min_confidence: f64,
-    /// Publish LiDAR at this rate instead of every frame (the refresh-rate ablation).
-    pub rate_hz: Option<f64>,
-    /// Occlusion windows to inject.
-    pub occlusions: Vec<Occlusion>,
-    /// CV poses further apart than this are not interpolated across, ns.
-    pub max_pose_gap_ns: i64,
-}
-
-impl Default for CvOptions {
-    fn default() -> Self {
-        Self {
-            min_confidence: DEFAULT_MIN_CONFIDENCE,
-            rate_hz: None,
-            occlusions: Vec::new(),
-            max_pose_gap_ns: 100_000_000,
-        }
-    }
-}
-
-/// Removes the detections within each window's radius of the target reference (`(t_ns, east_m,
-/// north_m)`, see [`reference_track`]) from the frames stamped inside the window.
-pub fn occlude(
-    frames: &mut [SensorFrame],
-    occlusions: &[Occlusion],
-    reference: &[(i64, f64, f64)],
-) {
-    for f in frames {
-        let Some(o) = occlusions
-            .iter()
-            .find(|o| (o.start_ns..=o.end_ns).contains(&f.stamp_ns))
-        else {
-            continue;
-        };
-        let Some((re, rn)) = reference_at(reference, f.stamp_ns, 100_000_000) else {
-            continue;
-        };
-        f.detections
-            .retain(|d| (d.x_m - re).hypot(d.y_m - rn) > o.radius_m);
-    }
-}
-
-/// The CV bridge's frames of one run: confidence filter, pose interpolation, body → ENU, one
-/// frame per LiDAR frame, optionally decimated and with occlusions injected.
-pub fn cv_frames(
-    dataset: &Path,
-    run_name: &str,
-    opts: &CvOptions,
-    sensor_id: u16,
-) -> Result<(Vec<SensorFrame>, ConversionStats), PipelineError> {
-    let manifest = Manifest::load(dataset)?;
-    let run = find_run(&manifest, run_name)?;
-    let read = |path: String| dataset.join(path);
-    let (lidar, _) = read_records::<LidarDetection>(&read(run.lidar_path()), Mode::Strict)
-        .map_err(ManifestError::from)?;
-    let (cv_gnss, _) = read_records::<CvPose>(&read(run.cv_gnss_path()), Mode::Strict)
-        .map_err(ManifestError::from)?;
-    let mut stats = ConversionStats::default();
-    if cv_gnss.is_empty() {
-        return Ok((Vec::new(), stats));
-    }
-    let cv = CvConverter::new(
-        &manifest.site,
-        &cv_gnss,
-        opts.min_confidence,
-        opts.max_pose_gap_ns,
-        sensor_id,
-    )
-    .map_err(|e| PipelineError::Input(format!("run {run_name}: CV GNSS: {e}")))?;
-    let mut frames = cv.frames(&lidar, &mut stats);
-    if let Some(hz) = opts.rate_hz {
-        frames = decimate(frames, hz, 100_000_000);
-    }
-    if !opts.occlusions.is_empty() {
-        // The target reference is read only for this experiment option.
-        let (target, _) = read_records::<TargetFix>(&read(run.target_gnss_path()), Mode::Strict)
-            .map_err(ManifestError::from)?;
-        occlude(
-            &mut frames,
-            &opts.occlusions,
-            &reference_track(&manifest.site, &target),
-        );
-    }
-    Ok((frames, stats))
 }

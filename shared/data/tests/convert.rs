@@ -6,7 +6,7 @@ use std::path::Path;
 
 use roadfuse_data::csvio::Mode;
 use roadfuse_data::manifest::{Manifest, load_run};
-use roadfuse_data::replay::{
+use roadfuse_data::convert::{
     ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, steps,
 };
 use roadfuse_data::sim::{LidarLabel, RadarLabel, SimConfig, SimOptions, generate};
@@ -20,7 +20,7 @@ fn read_plain<T: for<'de> serde::Deserialize<'de>>(path: &Path) -> Vec<T> {
 #[test]
 fn conversions_recover_the_truth() {
     let cfg = SimConfig::default();
-    let dir = std::env::temp_dir().join(format!("roadfuse-replay-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("roadfuse-convert-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let opts = SimOptions {
         runs: 1,

@@ -1,8 +1,8 @@
-//! Driver logic as pure functions: what `radar-driver` and `cv-bridge` do to a recording
-//! before publishing (paper, "Data Preprocessing", figures "Connected vehicle preprocessing
-//! pipeline" and "Roadside radar preprocessing pipeline"), plus a replay that groups the
-//! resulting sensor frames into fixed steps on sample time. The in-process default job uses it;
-//! the driver processes wrap the same conversions.
+//! The drivers' conversions as pure functions: what `radar-driver` and `cv-bridge` do to a
+//! recording's rows before publishing (paper, "Data Preprocessing", figures "Connected vehicle
+//! preprocessing pipeline" and "Roadside radar preprocessing pipeline"), the target's reference
+//! track, LiDAR decimation, and grouping sensor frames into fixed steps on sample time. Reading a
+//! run's files and applying these lives in [`crate::recording`].
 //!
 //! - Radar: WGS84 → radar-centric ENU, calibration θ (position, heading, clock) applied,
 //!   speed and heading kept for radar-born tracks; one frame per scan.

@@ -1,0 +1,174 @@
+//! A dataset run as sensor frames: what `radar-driver` and `cv-bridge` publish and what the
+//! experiments and the calibration read (paper, "Data Preprocessing"). This module owns finding
+//! a run ([`find_run`]), reading its CSV files strictly, and turning them into
+//! [`SensorFrame`]s with the conversions of [`crate::convert`]: the radar's with a calibration θ
+//! ([`radar_frames`]), the CV LiDAR's with the confidence filter, optional decimation (the
+//! refresh-rate ablation) and optional occlusion injection (the occlusion experiment)
+//! ([`cv_frames`], [`CvOptions`], [`Occlusion`], [`occlude`]).
+//!
+//! Errors are [`RecordingError`]s naming the dataset file, the run or the CSV line concerned.
+
+use std::path::Path;
+
+use crate::convert::{
+    ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, decimate,
+    reference_at, reference_track,
+};
+use crate::csvio::{CsvError, Mode, read_records};
+use crate::manifest::{Manifest, ManifestError, Run};
+use crate::records::{CvPose, LidarDetection, RadarObject, TargetFix};
+use crate::transform::{RadarCalibration, TransformError};
+
+/// Why a run could not be turned into sensor frames.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// The dataset has no run of that name.
+    #[error("no run {0:?} in the dataset")]
+    NoRun(String),
+    /// The dataset's manifest could not be read (names the file).
+    #[error(transparent)]
+    Manifest(#[from] ManifestError),
+    /// A run's CSV file could not be read (names the file and line).
+    #[error(transparent)]
+    Csv(#[from] CsvError),
+    /// The run's CV GNSS/INS poses cannot be interpolated (empty, unsorted or non-finite).
+    #[error("run {run}: CV GNSS: {source}")]
+    CvPoses {
+        /// Run name.
+        run: String,
+        /// What is wrong with the poses.
+        source: TransformError,
+    },
+}
+
+/// Finds a run by name.
+pub fn find_run<'a>(manifest: &'a Manifest, name: &str) -> Result<&'a Run, RecordingError> {
+    manifest
+        .runs
+        .iter()
+        .find(|r| r.name == name)
+        .ok_or_else(|| RecordingError::NoRun(name.to_owned()))
+}
+
+/// The radar driver's frames of one run: WGS84 → ENU, θ applied, one frame per scan. A run
+/// without a radar recording gives no frames.
+pub fn radar_frames(
+    dataset: &Path,
+    run_name: &str,
+    theta: RadarCalibration,
+    sensor_id: u16,
+) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
+    let manifest = Manifest::load(dataset)?;
+    let run = find_run(&manifest, run_name)?;
+    let mut stats = ConversionStats::default();
+    let frames = match run.radar_path() {
+        Some(path) => {
+            let (objects, _) = read_records::<RadarObject>(&dataset.join(path), Mode::Strict)?;
+            RadarConverter::new(&manifest.site, theta, sensor_id).frames(&objects, &mut stats)
+        }
+        None => Vec::new(),
+    };
+    Ok((frames, stats))
+}
+
+/// Occlusion injection for the paper's occlusion experiment: LiDAR detections within
+/// `radius_m` of the target reference are removed during `[start_ns, end_ns]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Occlusion {
+    /// Window start, ns (common time base).
+    pub start_ns: i64,
+    /// Window end, ns.
+    pub end_ns: i64,
+    /// Radius around the target reference, m (paper: 2.5 m).
+    pub radius_m: f64,
+}
+
+/// Options of the CV bridge.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CvOptions {
+    /// Detections below this confidence are dropped (paper: 0.2).
+    pub min_confidence: f64,
+    /// Publish LiDAR at this rate instead of every frame (the refresh-rate ablation).
+    pub rate_hz: Option<f64>,
+    /// Occlusion windows to inject.
+    pub occlusions: Vec<Occlusion>,
+    /// CV poses further apart than this are not interpolated across, ns.
+    pub max_pose_gap_ns: i64,
+}
+
+impl Default for CvOptions {
+    fn default() -> Self {
+        Self {
+            min_confidence: DEFAULT_MIN_CONFIDENCE,
+            rate_hz: None,
+            occlusions: Vec::new(),
+            max_pose_gap_ns: 100_000_000,
+        }
+    }
+}
+
+/// Removes the detections within each window's radius of the target reference (`(t_ns, east_m,
+/// north_m)`, see [`reference_track`]) from the frames stamped inside the window.
+pub fn occlude(
+    frames: &mut [SensorFrame],
+    occlusions: &[Occlusion],
+    reference: &[(i64, f64, f64)],
+) {
+    for f in frames {
+        let Some(o) = occlusions
+            .iter()
+            .find(|o| (o.start_ns..=o.end_ns).contains(&f.stamp_ns))
+        else {
+            continue;
+        };
+        let Some((re, rn)) = reference_at(reference, f.stamp_ns, 100_000_000) else {
+            continue;
+        };
+        f.detections
+            .retain(|d| (d.x_m - re).hypot(d.y_m - rn) > o.radius_m);
+    }
+}
+
+/// The CV bridge's frames of one run: confidence filter, pose interpolation, body → ENU, one
+/// frame per LiDAR frame, optionally decimated and with occlusions injected.
+pub fn cv_frames(
+    dataset: &Path,
+    run_name: &str,
+    opts: &CvOptions,
+    sensor_id: u16,
+) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
+    let manifest = Manifest::load(dataset)?;
+    let run = find_run(&manifest, run_name)?;
+    let read = |path: String| dataset.join(path);
+    let (lidar, _) = read_records::<LidarDetection>(&read(run.lidar_path()), Mode::Strict)?;
+    let (cv_gnss, _) = read_records::<CvPose>(&read(run.cv_gnss_path()), Mode::Strict)?;
+    let mut stats = ConversionStats::default();
+    if cv_gnss.is_empty() {
+        return Ok((Vec::new(), stats));
+    }
+    let cv = CvConverter::new(
+        &manifest.site,
+        &cv_gnss,
+        opts.min_confidence,
+        opts.max_pose_gap_ns,
+        sensor_id,
+    )
+    .map_err(|source| RecordingError::CvPoses {
+        run: run_name.to_owned(),
+        source,
+    })?;
+    let mut frames = cv.frames(&lidar, &mut stats);
+    if let Some(hz) = opts.rate_hz {
+        frames = decimate(frames, hz, 100_000_000);
+    }
+    if !opts.occlusions.is_empty() {
+        // The target reference is read only for this experiment option.
+        let (target, _) = read_records::<TargetFix>(&read(run.target_gnss_path()), Mode::Strict)?;
+        occlude(
+            &mut frames,
+            &opts.occlusions,
+            &reference_track(&manifest.site, &target),
+        );
+    }
+    Ok((frames, stats))
+}
