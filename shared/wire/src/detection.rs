@@ -2,6 +2,7 @@
 
 use core::mem::{MaybeUninit, align_of, size_of};
 
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{SCHEMA_VERSION, WireError};
@@ -17,7 +18,8 @@ pub const MAX_DETECTIONS: usize = 128;
 /// Equality is bitwise, so two absent (NaN) values compare equal: "same bits" is what the
 /// determinism contract promises.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 pub struct Detection {
     /// East position, metres.
     pub x_m: f64,
@@ -177,7 +179,8 @@ fn optional(field: &'static str, value: f64) -> Result<(), WireError> {
 
 /// Header of a [`DetectionFrame`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 pub struct FrameHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -201,8 +204,8 @@ const _: () = assert!(size_of::<FrameHeader>() == 40);
 
 /// One scan of one sensor: a header and up to [`MAX_DETECTIONS`] detections.
 #[repr(C)]
-#[derive(Debug, Clone, ZeroCopySend)]
-#[type_name("roadfuse.DetectionFrame.v1")]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("roadfuse.DetectionFrame.v1"))]
 pub struct DetectionFrame {
     /// Who, when, how many.
     pub header: FrameHeader,
@@ -329,6 +332,7 @@ pub struct FrameError {
 mod tests {
     use super::*;
 
+    #[cfg(feature = "ipc")]
     #[test]
     fn type_name_is_versioned() {
         // SAFETY: `type_name` is only unsafe because implementors must keep it unique.

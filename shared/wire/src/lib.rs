@@ -7,6 +7,10 @@
 //! the ones it was created with: defining them once here is what keeps publisher and subscriber
 //! in agreement.
 //!
+//! The iceoryx2 side (the zero-copy derives and opening services) is behind the `ipc` feature,
+//! which the runtime turns on; offline users (datasets, the estimator, calibration) get the
+//! plain sample types and names without iceoryx2.
+//!
 //! Samples hold no pointers and no heap data; every field is plain old data for which the
 //! all-zero bit pattern is valid, which is what makes [`DetectionFrame::init_in_place`] sound.
 //!

@@ -6,12 +6,17 @@
 //! send; the tracker listens) and `roadfuse/<site>/tracks/ready` (the track publisher notifies,
 //! probes and viewers listen). Settings are constants here and applied by [`open_detections`] and
 //! [`open_tracks`]; iceoryx2 refuses to open an existing service with incompatible settings, so
-//! both sides must come through these functions.
+//! both sides must come through these functions. The names and settings are plain data; the
+//! `open_*` functions need the `ipc` feature (iceoryx2).
 
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::*;
+#[cfg(feature = "ipc")]
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
-use crate::{DetectionFrame, TrackFrame, WireError};
+use crate::WireError;
+#[cfg(feature = "ipc")]
+use crate::{DetectionFrame, TrackFrame};
 
 /// The publish/subscribe settings of one service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -119,6 +124,7 @@ pub fn tracks_ready_name(site: &str) -> Result<String, WireError> {
     Ok(format!("roadfuse/{site}/tracks/ready"))
 }
 
+#[cfg(feature = "ipc")]
 /// Opens (or creates) the event service `name` with the [`WAKE`] settings.
 pub fn open_wake<S: Service>(
     node: &Node<S>,
@@ -140,6 +146,7 @@ pub fn open_wake<S: Service>(
         })
 }
 
+#[cfg(feature = "ipc")]
 fn open<S: Service, T: core::fmt::Debug + ZeroCopySend>(
     node: &Node<S>,
     name: String,
@@ -164,6 +171,7 @@ fn open<S: Service, T: core::fmt::Debug + ZeroCopySend>(
         })
 }
 
+#[cfg(feature = "ipc")]
 /// Opens (or creates) a sensor's detections service with the [`DETECTIONS`] settings.
 pub fn open_detections<S: Service>(
     node: &Node<S>,
@@ -173,6 +181,7 @@ pub fn open_detections<S: Service>(
     open(node, detections_name(site, sensor)?, DETECTIONS)
 }
 
+#[cfg(feature = "ipc")]
 /// Opens (or creates) the site's tracks service with the [`TRACKS`] settings.
 pub fn open_tracks<S: Service>(
     node: &Node<S>,
@@ -213,6 +222,7 @@ mod tests {
         assert!(check_segment("sensor", &"x".repeat(65)).is_err());
     }
 
+    #[cfg(feature = "ipc")]
     #[test]
     fn both_sides_open_the_same_service_in_process() {
         // A process-local service type: no shared memory files, nothing left behind.

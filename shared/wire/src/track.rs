@@ -2,6 +2,7 @@
 
 use core::mem::{MaybeUninit, align_of, size_of};
 
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{SCHEMA_VERSION, WireError, detection::finite};
@@ -33,7 +34,8 @@ impl TrackStatus {
 
 /// One track's CTRV state `x = [px, py, v, ψ, ψ̇]` (m, m, m/s, rad, rad/s) and covariance.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 pub struct TrackState {
     /// Track id, unique for the lifetime of a tracker, starting at 1.
     pub id: u64,
@@ -88,7 +90,8 @@ impl TrackState {
 
 /// Header of a [`TrackFrame`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 pub struct TrackFrameHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -110,8 +113,8 @@ pub struct TrackFrameHeader {
 
 /// The confirmed tracks after one step.
 #[repr(C)]
-#[derive(Debug, Clone, ZeroCopySend)]
-#[type_name("roadfuse.TrackFrame.v1")]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("roadfuse.TrackFrame.v1"))]
 pub struct TrackFrame {
     /// Which step, how many.
     pub header: TrackFrameHeader,
@@ -218,6 +221,7 @@ mod tests {
         assert_eq!(g.header.count, 0);
     }
 
+    #[cfg(feature = "ipc")]
     #[test]
     fn type_name_is_versioned() {
         // SAFETY: reading the type name has no preconditions.
