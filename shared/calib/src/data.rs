@@ -15,9 +15,9 @@
 use std::path::Path;
 
 use rayon::prelude::*;
+use roadfuse_data::convert::{DEFAULT_MIN_CONFIDENCE, SensorFrame};
 use roadfuse_data::manifest::{Manifest, Segment, SegmentKind, Split};
 use roadfuse_data::recording::{CvOptions, RecordingError, cv_frames, radar_frames};
-use roadfuse_data::convert::{DEFAULT_MIN_CONFIDENCE, SensorFrame};
 use roadfuse_data::transform::RadarCalibration;
 use serde::Serialize;
 

@@ -8,8 +8,8 @@ use roadfuse_calib::{
     CalibError, CalibrationData, CalibrationOptions, Progress, RunFrames, calibrate, evaluate,
     objective,
 };
-use roadfuse_data::manifest::{Segment, SegmentKind};
 use roadfuse_data::convert::SensorFrame;
+use roadfuse_data::manifest::{Segment, SegmentKind};
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_wire::Detection;
 

@@ -4,11 +4,11 @@
 
 use std::path::Path;
 
-use roadfuse_data::csvio::Mode;
-use roadfuse_data::manifest::{Manifest, load_run};
 use roadfuse_data::convert::{
     ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, steps,
 };
+use roadfuse_data::csvio::Mode;
+use roadfuse_data::manifest::{Manifest, load_run};
 use roadfuse_data::sim::{LidarLabel, RadarLabel, SimConfig, SimOptions, generate};
 use roadfuse_data::transform::RadarCalibration;
 

@@ -205,7 +205,11 @@ const _: () = assert!(size_of::<FrameHeader>() == 40);
 /// One scan of one sensor: a header and up to [`MAX_DETECTIONS`] detections.
 #[repr(C)]
 #[derive(Debug, Clone)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("roadfuse.DetectionFrame.v1"))]
+#[cfg_attr(
+    feature = "ipc",
+    derive(ZeroCopySend),
+    type_name("roadfuse.DetectionFrame.v1")
+)]
 pub struct DetectionFrame {
     /// Who, when, how many.
     pub header: FrameHeader,

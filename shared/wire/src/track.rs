@@ -114,7 +114,11 @@ pub struct TrackFrameHeader {
 /// The confirmed tracks after one step.
 #[repr(C)]
 #[derive(Debug, Clone)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("roadfuse.TrackFrame.v1"))]
+#[cfg_attr(
+    feature = "ipc",
+    derive(ZeroCopySend),
+    type_name("roadfuse.TrackFrame.v1")
+)]
 pub struct TrackFrame {
     /// Which step, how many.
     pub header: TrackFrameHeader,
