@@ -12,6 +12,8 @@
 //!   track, decimation, and grouping frames into steps;
 //! - [`recording`]: a run of a dataset read from disk as the drivers' sensor frames (θ,
 //!   decimation, occlusion injection);
+//! - [`track_record`]: the tracker's CSV track log, one typed row per track and step: its
+//!   header, writer and reader;
 //! - [`sim`]: the deterministic intersection simulator.
 
 pub mod convert;
@@ -21,6 +23,7 @@ pub mod manifest;
 pub mod recording;
 pub mod records;
 pub mod sim;
+pub mod track_record;
 pub mod transform;
 
 /// Transitional alias of [`convert`] (its old name) while call sites outside this crate move to

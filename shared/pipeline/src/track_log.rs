@@ -4,7 +4,9 @@
 //! `flush_interval_ns`, at most [`MAX_FLUSH_INTERVAL_MS`]), and
 //! rotates at a flush when the live file exceeds [`RotationSettings::max_bytes`] or is older than
 //! [`RotationSettings::max_age_s`]: `tracks_<run>.csv` → `.csv.1` → `.csv.2` …, keeping the
-//! newest [`RotationSettings::keep`] rotated files. Every file starts with the CSV header.
+//! newest [`RotationSettings::keep`] rotated files. Every file starts with the CSV header. The
+//! lines themselves (header, columns, number format) and their reader are
+//! `roadfuse_data::track_record`'s; this file only stores them.
 //!
 //! What a crash loses: a SIGKILL loses what was written since the last flush (at most one flush
 //! interval), never a line already flushed, and leaves no torn line as long as the writer

@@ -33,11 +33,11 @@
 //!   [`NodeOptions::on_health`] receives a [`Status`] snapshot every
 //!   [`NodeOptions::health_interval_ns`] and once at exit.
 
-use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use roadfuse_data::track_record::TrackRecord;
 use roadfuse_fusion::{Tracker, TrackerConfig, TrackerStats};
 use roadfuse_runtime::boundary::{
     BoundaryConfig, DropReason, InputGuard, SensorBoundaryStats, Verdict,
@@ -48,7 +48,7 @@ use roadfuse_runtime::scheduler::{
     Mode, Offer, Presence, Scheduler, SchedulerConfig, SchedulerStats,
 };
 use roadfuse_runtime::transport::{DetectionSource, MAX_WAIT, TrackSink, Wake, idle};
-use roadfuse_wire::{DetectionFrame, MAX_TRACKS, TrackStatus};
+use roadfuse_wire::{DetectionFrame, MAX_TRACKS};
 
 use crate::PipelineError;
 use crate::health::{STATUS_VERSION, SensorState, SensorStatus, Status};
@@ -156,8 +156,8 @@ impl Default for NodeOptions<'_> {
     }
 }
 
-/// Header of the CSV track log.
-pub const TRACK_LOG_HEADER: &str = "step,stamp_ns,id,x_m,y_m,v_mps,yaw_rad,yaw_rate_radps,status,hits,misses,p_xx_m2,p_xy_m2,p_yy_m2";
+/// Header of the CSV track log (defined with its record in `roadfuse_data::track_record`).
+pub use roadfuse_data::track_record::TRACK_LOG_HEADER;
 
 /// The track log file of a run inside `out`.
 pub fn track_log_path(out: &Path, run: &str) -> PathBuf {
@@ -503,30 +503,8 @@ pub fn run_tracker(
                 .map_err(PipelineError::Transport)?;
                 lines.clear();
                 for t in tracks {
-                    let (x, p) = (&t.estimate.x, &t.estimate.p);
                     // Writing into a String cannot fail.
-                    let _ = writeln!(
-                        lines,
-                        "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                        step.k,
-                        step.t_k_ns,
-                        t.id,
-                        x[0],
-                        x[1],
-                        x[2],
-                        x[3],
-                        x[4],
-                        if t.status == TrackStatus::Confirmed {
-                            "confirmed"
-                        } else {
-                            "tentative"
-                        },
-                        t.hits,
-                        t.misses,
-                        p[(0, 0)],
-                        p[(0, 1)],
-                        p[(1, 1)]
-                    );
+                    let _ = TrackRecord::of_track(step.k, step.t_k_ns, t).write_line(&mut lines);
                     track_rows += 1;
                     let (word, bit) = ((t.id / 64) as usize, t.id % 64);
                     if word >= seen.len() {
