@@ -4,9 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
+use roadfuse_data::recording::{CvOptions, cv_frames, radar_frames};
 use roadfuse_data::sim::{SimConfig, SimOptions, generate};
 use roadfuse_fusion::config::{Method, bundled};
-use roadfuse_pipeline::driver::{CvOptions, cv_frames, radar_frames};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
 use roadfuse_runtime::scheduler::SchedulerConfig;
 
