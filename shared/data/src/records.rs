@@ -95,103 +95,98 @@ pub trait Record: Serialize + for<'de> Deserialize<'de> + Copy {
     fn floats(&self) -> Vec<(&'static str, f64)>;
 }
 
-impl Record for RadarObject {
-    const FILE: &'static str = "radar.csv";
-    const COLUMNS: &'static [&'static str] = &[
-        "t_radar_ns",
-        "object_id",
-        "lat_deg",
-        "lon_deg",
-        "speed_mps",
-        "heading_deg",
-    ];
-    const TIME_COLUMN: &'static str = "t_radar_ns";
-    fn time_ns(&self) -> i64 {
-        self.t_radar_ns
-    }
-    fn floats(&self) -> Vec<(&'static str, f64)> {
-        vec![
-            ("lat_deg", self.lat_deg),
-            ("lon_deg", self.lon_deg),
-            ("speed_mps", self.speed_mps),
-            ("heading_deg", self.heading_deg),
-        ]
-    }
+/// Implements [`Record`] from the one list of a row type's columns, in file and struct order:
+/// the time column, the other integer columns, then the floating-point ones (which are the
+/// finiteness-checked [`Record::floats`]).
+macro_rules! record {
+    ($row:ty, $file:literal, time: $time:ident, ints: [$($int:ident),*], floats: [$($float:ident),+]) => {
+        impl Record for $row {
+            const FILE: &'static str = $file;
+            const COLUMNS: &'static [&'static str] =
+                &[stringify!($time), $(stringify!($int),)* $(stringify!($float)),+];
+            const TIME_COLUMN: &'static str = stringify!($time);
+            fn time_ns(&self) -> i64 {
+                self.$time
+            }
+            fn floats(&self) -> Vec<(&'static str, f64)> {
+                vec![$((stringify!($float), self.$float)),+]
+            }
+        }
+    };
 }
 
-impl Record for LidarDetection {
-    const FILE: &'static str = "lidar.csv";
-    const COLUMNS: &'static [&'static str] = &[
-        "t_ns",
-        "x_m",
-        "y_m",
-        "yaw_rad",
-        "length_m",
-        "width_m",
-        "confidence",
-    ];
-    const TIME_COLUMN: &'static str = "t_ns";
-    fn time_ns(&self) -> i64 {
-        self.t_ns
-    }
-    fn floats(&self) -> Vec<(&'static str, f64)> {
-        vec![
-            ("x_m", self.x_m),
-            ("y_m", self.y_m),
-            ("yaw_rad", self.yaw_rad),
-            ("length_m", self.length_m),
-            ("width_m", self.width_m),
-            ("confidence", self.confidence),
-        ]
-    }
-}
+record!(RadarObject, "radar.csv", time: t_radar_ns, ints: [object_id],
+    floats: [lat_deg, lon_deg, speed_mps, heading_deg]);
+record!(LidarDetection, "lidar.csv", time: t_ns, ints: [],
+    floats: [x_m, y_m, yaw_rad, length_m, width_m, confidence]);
+record!(CvPose, "cv_gnss.csv", time: t_ns, ints: [],
+    floats: [lat_deg, lon_deg, alt_m, heading_deg, speed_mps]);
+record!(TargetFix, "target_gnss.csv", time: t_ns, ints: [],
+    floats: [lat_deg, lon_deg, alt_m, vel_east_mps, vel_north_mps]);
 
-impl Record for CvPose {
-    const FILE: &'static str = "cv_gnss.csv";
-    const COLUMNS: &'static [&'static str] = &[
-        "t_ns",
-        "lat_deg",
-        "lon_deg",
-        "alt_m",
-        "heading_deg",
-        "speed_mps",
-    ];
-    const TIME_COLUMN: &'static str = "t_ns";
-    fn time_ns(&self) -> i64 {
-        self.t_ns
-    }
-    fn floats(&self) -> Vec<(&'static str, f64)> {
-        vec![
-            ("lat_deg", self.lat_deg),
-            ("lon_deg", self.lon_deg),
-            ("alt_m", self.alt_m),
-            ("heading_deg", self.heading_deg),
-            ("speed_mps", self.speed_mps),
-        ]
-    }
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-impl Record for TargetFix {
-    const FILE: &'static str = "target_gnss.csv";
-    const COLUMNS: &'static [&'static str] = &[
-        "t_ns",
-        "lat_deg",
-        "lon_deg",
-        "alt_m",
-        "vel_east_mps",
-        "vel_north_mps",
-    ];
-    const TIME_COLUMN: &'static str = "t_ns";
-    fn time_ns(&self) -> i64 {
-        self.t_ns
+    /// The header the CSV writer derives from the struct's fields, split.
+    fn serde_columns<R: Record>(row: R) -> Vec<String> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.serialize(row).expect("serialize");
+        let bytes = w.into_inner().expect("flush");
+        let text = String::from_utf8(bytes).expect("utf-8");
+        let header = text.lines().next().unwrap_or("");
+        header.split(',').map(str::to_owned).collect()
     }
-    fn floats(&self) -> Vec<(&'static str, f64)> {
-        vec![
-            ("lat_deg", self.lat_deg),
-            ("lon_deg", self.lon_deg),
-            ("alt_m", self.alt_m),
-            ("vel_east_mps", self.vel_east_mps),
-            ("vel_north_mps", self.vel_north_mps),
-        ]
+
+    fn check<R: Record>(row: R, non_floats: usize) {
+        assert_eq!(serde_columns(row), R::COLUMNS, "{}", R::FILE);
+        assert_eq!(R::COLUMNS[0], R::TIME_COLUMN);
+        let floats: Vec<&str> = row.floats().iter().map(|(c, _)| *c).collect();
+        assert_eq!(floats, R::COLUMNS[non_floats..], "{}", R::FILE);
+    }
+
+    #[test]
+    fn columns_are_the_struct_fields_in_order_and_the_floats_their_tail() {
+        check(
+            RadarObject {
+                t_radar_ns: 1,
+                object_id: 2,
+                lat_deg: 3.0,
+                lon_deg: 4.0,
+                speed_mps: 5.0,
+                heading_deg: 6.0,
+            },
+            2,
+        );
+        check(
+            LidarDetection {
+                t_ns: 1,
+                x_m: 2.0,
+                y_m: 3.0,
+                yaw_rad: 4.0,
+                length_m: 5.0,
+                width_m: 6.0,
+                confidence: 0.5,
+            },
+            1,
+        );
+        let pose = CvPose {
+            t_ns: 1,
+            lat_deg: 2.0,
+            lon_deg: 3.0,
+            alt_m: 4.0,
+            heading_deg: 5.0,
+            speed_mps: 6.0,
+        };
+        check(pose, 1);
+        let fix = TargetFix {
+            t_ns: 1,
+            lat_deg: 2.0,
+            lon_deg: 3.0,
+            alt_m: 4.0,
+            vel_east_mps: 5.0,
+            vel_north_mps: 6.0,
+        };
+        check(fix, 1);
     }
 }

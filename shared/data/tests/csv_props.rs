@@ -191,73 +191,52 @@ fn radar_rows() -> impl Strategy<Value = Vec<RadarObject>> {
     })
 }
 
-fn lidar_rows() -> impl Strategy<Value = Vec<LidarDetection>> {
-    (0usize..40).prop_flat_map(|n| {
+/// Up to 39 rows on non-decreasing times, each built by `row` from its time and `floats` finite
+/// values (the row types whose other columns are all floating-point).
+fn rows_of<R: std::fmt::Debug>(
+    floats: usize,
+    row: fn(i64, &[f64]) -> R,
+) -> impl Strategy<Value = Vec<R>> {
+    (0usize..40).prop_flat_map(move |n| {
         (
             times(n),
-            proptest::collection::vec(
-                (finite(), finite(), finite(), finite(), finite(), finite()),
-                n,
-            ),
+            proptest::collection::vec(proptest::collection::vec(finite(), floats), n),
         )
-            .prop_map(|(ts, vals)| {
-                ts.into_iter()
-                    .zip(vals)
-                    .map(|(t, (a, b, c, d, e, f))| LidarDetection {
-                        t_ns: t,
-                        x_m: a,
-                        y_m: b,
-                        yaw_rad: c,
-                        length_m: d,
-                        width_m: e,
-                        confidence: f,
-                    })
-                    .collect()
-            })
+            .prop_map(move |(ts, vals)| ts.into_iter().zip(vals).map(|(t, v)| row(t, &v)).collect())
+    })
+}
+
+fn lidar_rows() -> impl Strategy<Value = Vec<LidarDetection>> {
+    rows_of(6, |t, v| LidarDetection {
+        t_ns: t,
+        x_m: v[0],
+        y_m: v[1],
+        yaw_rad: v[2],
+        length_m: v[3],
+        width_m: v[4],
+        confidence: v[5],
     })
 }
 
 fn cv_rows() -> impl Strategy<Value = Vec<CvPose>> {
-    (0usize..40).prop_flat_map(|n| {
-        (
-            times(n),
-            proptest::collection::vec((finite(), finite(), finite(), finite(), finite()), n),
-        )
-            .prop_map(|(ts, vals)| {
-                ts.into_iter()
-                    .zip(vals)
-                    .map(|(t, (a, b, c, d, e))| CvPose {
-                        t_ns: t,
-                        lat_deg: a,
-                        lon_deg: b,
-                        alt_m: c,
-                        heading_deg: d,
-                        speed_mps: e,
-                    })
-                    .collect()
-            })
+    rows_of(5, |t, v| CvPose {
+        t_ns: t,
+        lat_deg: v[0],
+        lon_deg: v[1],
+        alt_m: v[2],
+        heading_deg: v[3],
+        speed_mps: v[4],
     })
 }
 
 fn target_rows() -> impl Strategy<Value = Vec<TargetFix>> {
-    (0usize..40).prop_flat_map(|n| {
-        (
-            times(n),
-            proptest::collection::vec((finite(), finite(), finite(), finite(), finite()), n),
-        )
-            .prop_map(|(ts, vals)| {
-                ts.into_iter()
-                    .zip(vals)
-                    .map(|(t, (a, b, c, d, e))| TargetFix {
-                        t_ns: t,
-                        lat_deg: a,
-                        lon_deg: b,
-                        alt_m: c,
-                        vel_east_mps: d,
-                        vel_north_mps: e,
-                    })
-                    .collect()
-            })
+    rows_of(5, |t, v| TargetFix {
+        t_ns: t,
+        lat_deg: v[0],
+        lon_deg: v[1],
+        alt_m: v[2],
+        vel_east_mps: v[3],
+        vel_north_mps: v[4],
     })
 }
 

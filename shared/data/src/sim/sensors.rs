@@ -113,6 +113,32 @@ pub struct Opportunity {
     pub detected: bool,
 }
 
+/// Draws whether vehicle `v`, in a sensor's coverage at `range_m`, is detected: with probability
+/// `p_detect`, times `occluded_factor` when its line of sight is `blocked`. Records the
+/// opportunity and returns whether it was detected.
+fn draw(
+    rng: &mut SplitMix64,
+    v: &Placed,
+    range_m: f64,
+    blocked: bool,
+    mut p_detect: f64,
+    occluded_factor: f64,
+    opportunities: &mut Vec<Opportunity>,
+) -> bool {
+    if blocked {
+        p_detect *= occluded_factor;
+    }
+    let detected = rng.uniform() < p_detect;
+    opportunities.push(Opportunity {
+        vehicle_id: v.vehicle.id,
+        range_m,
+        occluded: blocked,
+        p_detect,
+        detected,
+    });
+    detected
+}
+
 /// Bearing of `(e, n)` from the origin relative to the boresight, rad.
 fn off_boresight(e: f64, n: f64, boresight_yaw: f64) -> f64 {
     wrap_angle(n.atan2(e) - boresight_yaw).abs()
@@ -143,18 +169,7 @@ pub fn radar_scan(
             p *= m.receding_factor;
         }
         let blocked = occluded((0.0, 0.0), v, all, None);
-        if blocked {
-            p *= m.occluded_factor;
-        }
-        let detected = rng.uniform() < p;
-        opportunities.push(Opportunity {
-            vehicle_id: v.vehicle.id,
-            range_m: range,
-            occluded: blocked,
-            p_detect: p,
-            detected,
-        });
-        if !detected {
+        if !draw(rng, v, range, blocked, p, m.occluded_factor, opportunities) {
             continue;
         }
         // The radar sees the face of the vehicle that points toward it.
@@ -231,19 +246,8 @@ pub fn lidar_frame(
             continue;
         }
         let blocked = occluded(eye, v, all, Some(cv.vehicle.id));
-        let mut p = m.detection_prob * (1.0 - (range / m.max_range_m).powi(4));
-        if blocked {
-            p *= m.occluded_factor;
-        }
-        let detected = rng.uniform() < p;
-        opportunities.push(Opportunity {
-            vehicle_id: v.vehicle.id,
-            range_m: range,
-            occluded: blocked,
-            p_detect: p,
-            detected,
-        });
-        if !detected {
+        let p = m.detection_prob * (1.0 - (range / m.max_range_m).powi(4));
+        if !draw(rng, v, range, blocked, p, m.occluded_factor, opportunities) {
             continue;
         }
         let confidence =
