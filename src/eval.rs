@@ -1,21 +1,14 @@
 //! `roadfuse eval`: the paper's "overall" and "by segment" tables (Results, tables
-//! `tab:main_results` and `tab:segment_results`) on a dataset, every run of the split through
-//! the in-process pipeline for each method (see [`crate::experiment`]).
+//! `tab:main_results` and `tab:segment_results`) on a dataset, printed as text or JSON (the
+//! engine is [`roadfuse_experiment::eval`]).
 
-use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::atomic::AtomicBool;
 
 use anyhow::Result;
-use roadfuse_data::manifest::SegmentKind;
-use roadfuse_eval::{Aggregate, aggregate, segment_metrics};
-use roadfuse_fusion::config::Method;
-use serde::Serialize;
+use roadfuse_experiment::eval::{MethodResult, evaluate};
+use roadfuse_experiment::{parse_methods, parse_split};
 
-use crate::experiment::{
-    Experiment, Job, JobOutput, SegmentResult, Variant, kind_name, parse_methods, parse_split,
-    stop_flag,
-};
+use crate::experiment::with_hooks;
 
 /// Options of `roadfuse eval`.
 #[derive(clap::Args, Debug, Clone)]
@@ -37,72 +30,8 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-/// One method's results.
-#[derive(Debug, Clone, Serialize)]
-pub struct MethodResult {
-    /// Method name.
-    pub method: String,
-    /// Tune name.
-    pub tune: String,
-    /// Averaged over all segments.
-    pub overall: Aggregate,
-    /// Averaged over the approach and over the depart segments.
-    pub by_segment: BTreeMap<String, Aggregate>,
-}
-
-/// Aggregates one method's segments into the overall and by-segment figures.
-pub fn summarize(method: Method, tune: &str, segs: &[SegmentResult]) -> MethodResult {
-    let metrics = |filter: &dyn Fn(SegmentKind) -> bool| {
-        let these: Vec<_> = segs
-            .iter()
-            .filter(|s| filter(s.kind))
-            .map(|s| (segment_metrics(&s.label, &s.matches), s.matches.as_slice()))
-            .collect();
-        aggregate(&these)
-    };
-    let mut by_segment = BTreeMap::new();
-    for kind in [SegmentKind::Approach, SegmentKind::Depart] {
-        by_segment.insert(kind_name(kind).to_owned(), metrics(&|k| k == kind));
-    }
-    MethodResult {
-        method: method.name().to_owned(),
-        tune: tune.to_owned(),
-        overall: metrics(&|_| true),
-        by_segment,
-    }
-}
-
-/// Runs every method over `runs` and returns each method's segments (method order kept).
-pub fn run_methods(
-    exp: &Experiment,
-    methods: &[Method],
-    tune: &str,
-    runs: &[usize],
-    variant: &Variant,
-    stop: &AtomicBool,
-) -> Result<Vec<Vec<SegmentResult>>> {
-    let mut jobs = Vec::new();
-    for m in methods {
-        let cfg = exp.config(*m, tune)?;
-        for &run in runs {
-            jobs.push(Job {
-                run,
-                cfg: cfg.clone(),
-                variant: variant.clone(),
-            });
-        }
-    }
-    let out = exp.run_jobs("eval", &jobs, stop)?;
-    let mut per_method = vec![Vec::new(); methods.len()];
-    for (k, o) in out.into_iter().enumerate() {
-        let JobOutput { segments, .. } = o;
-        per_method[k / runs.len()].extend(segments);
-    }
-    Ok(per_method)
-}
-
 /// Prints the overall and by-segment tables.
-pub fn print_tables(results: &[MethodResult], gate_m: f64) {
+fn print_tables(results: &[MethodResult], gate_m: f64) {
     println!("\nOverall (averaged over segments; gate {gate_m} m, sticky matching)");
     println!(
         "{:<6} {:>5} {:>16} {:>8} {:>8} {:>8}",
@@ -148,13 +77,7 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
     let methods = parse_methods(&args.methods)?;
     let exp = args.data.open(config_dir, &[split])?;
     let runs = exp.runs_of(split);
-    let stop = stop_flag();
-    let per_method = run_methods(&exp, &methods, &args.tune, &runs, &Variant::default(), stop)?;
-    let results: Vec<MethodResult> = methods
-        .iter()
-        .zip(&per_method)
-        .map(|(m, segs)| summarize(*m, &args.tune, segs))
-        .collect();
+    let results = with_hooks(|hooks| evaluate(&exp, split, &methods, &args.tune, hooks))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
         return Ok(());

@@ -5,10 +5,15 @@
 //! separate processes over iceoryx2, and it prints the track count, the latency table and where
 //! the outputs are. The process bodies are subcommands of this same binary (`tracker`,
 //! `radar-driver`, `cv-bridge`), so `cargo run` builds everything the pipeline needs.
+//!
+//! This file holds the clap tree, the dispatch, the logging set-up, `sim` and `validate`; each
+//! other command's arguments and printing are in its own file, and the work is done by the
+//! libraries (the experiments by `roadfuse-experiment`).
 
 mod ablate;
 mod bench;
 mod calibrate;
+mod demo;
 mod eval;
 mod experiment;
 mod replay;
@@ -25,9 +30,6 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use roadfuse_data::sim::{SimConfig, SimOptions, Summary, generate};
-use roadfuse_fusion::config::Method;
-use roadfuse_fusion::synthetic::{Scene, SceneConfig, Truth};
-use roadfuse_fusion::{SensorBatch, Track, Tracker};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -78,7 +80,7 @@ enum Command {
     /// The CV bridge process (normally started by `roadfuse run`).
     CvBridge(roadfuse_pipeline::nodes::cv_bridge::Args),
     /// Run every method on a seeded synthetic lane scene (a load generator, no dataset).
-    Demo(DemoArgs),
+    Demo(demo::DemoArgs),
     /// Check the configuration files and list every problem at once.
     Validate,
     /// Print the live status of running processes (their status_<run>.json snapshots); exit 1
@@ -120,33 +122,6 @@ struct SimArgs {
     /// Worker threads (default: available cores).
     #[arg(long)]
     threads: Option<usize>,
-}
-
-#[derive(clap::Args, Debug, Clone)]
-struct DemoArgs {
-    /// Number of synthetic targets.
-    #[arg(long, default_value_t = 16)]
-    targets: usize,
-    /// Steps of 100 ms to run.
-    #[arg(long, default_value_t = 600)]
-    steps: usize,
-    /// Seed of the scene.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Parameter tune from methods.toml.
-    #[arg(long, default_value = "full")]
-    tune: String,
-}
-
-impl Default for DemoArgs {
-    fn default() -> Self {
-        Self {
-            targets: 16,
-            steps: 600,
-            seed: 1,
-            tune: "full".into(),
-        }
-    }
 }
 
 /// The configuration set of a folder (every command and process loads it the same way).
@@ -222,7 +197,7 @@ fn main() -> Result<()> {
             | Command::SynthDriver(_)
             | Command::Probe(_),
         ) => Ok(()),
-        Some(Command::Demo(args)) => demo(&cli.config_dir, &args),
+        Some(Command::Demo(args)) => demo::demo(&cli.config_dir, &args),
         Some(Command::Validate) => validate(&cli.config_dir),
         Some(Command::Status(args)) => status::status(&args),
         Some(Command::Sim(args)) => sim(&args),
@@ -327,142 +302,6 @@ fn validate(dir: &Path) -> Result<()> {
         resolved,
         loaded.runtime_blocks()
     );
-    Ok(())
-}
-
-/// Position error statistics against the synthetic truth.
-#[derive(Default)]
-struct Score {
-    sq_sum: f64,
-    matched: usize,
-    samples: usize,
-}
-
-/// For each target, the nearest confirmed track within `gate_m`, after both are at the same
-/// time. This is a demo score, not the paper's sticky evaluator.
-fn score(score: &mut Score, truth: &[Truth], tracks: &[Track], gate_m: f64) {
-    for t in truth {
-        score.samples += 1;
-        let best = tracks
-            .iter()
-            .map(|k| (k.estimate.x[0] - t.x_m).hypot(k.estimate.x[1] - t.y_m))
-            .fold(f64::INFINITY, f64::min);
-        if best <= gate_m {
-            score.matched += 1;
-            score.sq_sum += best * best;
-        }
-    }
-}
-
-fn demo(dir: &Path, args: &DemoArgs) -> Result<()> {
-    let loaded = load(dir)?;
-    let scene_cfg = SceneConfig::paper_like(args.targets, args.seed);
-    println!(
-        "roadfuse demo: synthetic scene, {} targets, {} steps at 10 Hz, seed {}",
-        args.targets, args.steps, args.seed
-    );
-    println!(
-        "  radar σ {} m, detection {:.0} %, {} clutter/frame; LiDAR σ {} m, detection {:.0} %",
-        scene_cfg.radar.sigma_m,
-        scene_cfg.radar.detection_prob * 100.0,
-        scene_cfg.radar.clutter_per_frame,
-        scene_cfg.lidar.sigma_m,
-        scene_cfg.lidar.detection_prob * 100.0
-    );
-    println!(
-        "  the fusion core runs in-process with {} (a load generator: `roadfuse run` is the process pipeline)\n",
-        dir.join("methods.toml").display()
-    );
-    println!(
-        "{:<6} {:<5} {:>9} {:>7} {:>8} {:>10} {:>8} {:>11}",
-        "method", "tune", "confirmed", "births", "deleted", "RMSE [m]", "matched", "step [µs]"
-    );
-    let mut last_tracks = Vec::new();
-    for method in Method::ALL {
-        if !loaded.has_table(method, &args.tune) {
-            println!(
-                "{:<6} {:<5} (no parameters in this tune)",
-                method.name(),
-                args.tune
-            );
-            continue;
-        }
-        let cfg = loaded.resolve(method, &args.tune)?;
-        tracing::debug!(?cfg, "resolved tracker configuration");
-        let mut tracker = Tracker::new(cfg)?;
-        let mut scene = Scene::new(scene_cfg);
-        let (mut radar, mut lidar) = (Vec::new(), Vec::new());
-        let mut s = Score::default();
-        let mut step_s = 0.0;
-        for k in 0..args.steps {
-            let truth = scene.truth().to_vec();
-            let stamp = scene.observe_and_advance(&mut radar, &mut lidar);
-            let batches = [
-                SensorBatch {
-                    sensor_id: scene_cfg.radar.sensor_id,
-                    stamp_ns: stamp,
-                    detections: &radar,
-                },
-                SensorBatch {
-                    sensor_id: scene_cfg.lidar.sensor_id,
-                    stamp_ns: stamp,
-                    detections: &lidar,
-                },
-            ];
-            let start = Instant::now();
-            let tracks = tracker.step(stamp, &batches)?;
-            step_s += start.elapsed().as_secs_f64();
-            if k >= 20 {
-                score(&mut s, &truth, tracks, 5.0);
-            }
-        }
-        let st = tracker.stats();
-        let rmse = if s.matched > 0 {
-            (s.sq_sum / s.matched as f64).sqrt()
-        } else {
-            f64::NAN
-        };
-        println!(
-            "{:<6} {:<5} {:>9} {:>7} {:>8} {:>10.3} {:>7.1}% {:>11.1}",
-            method.name(),
-            args.tune,
-            tracker.confirmed().len(),
-            st.births,
-            st.deletions,
-            rmse,
-            100.0 * s.matched as f64 / s.samples.max(1) as f64,
-            1e6 * step_s / args.steps.max(1) as f64,
-        );
-        if method == Method::Sekf {
-            last_tracks = tracker.confirmed().to_vec();
-        }
-    }
-    println!("\nRMSE and matched: each target against its nearest confirmed track within 5 m,");
-    println!(
-        "steps 20 and later (a demo score; the paper's evaluator comes with `roadfuse eval`)."
-    );
-    if !last_tracks.is_empty() {
-        println!("\nSEKF confirmed tracks after the last step (first 10):");
-        println!(
-            "{:>5} {:>10} {:>10} {:>7} {:>8} {:>7} {:>7} {:>5} {:>6}",
-            "id", "x [m]", "y [m]", "v [m/s]", "ψ [rad]", "σx [m]", "σy [m]", "hits", "misses"
-        );
-        for t in last_tracks.iter().take(10) {
-            let (x, p) = (&t.estimate.x, &t.estimate.p);
-            println!(
-                "{:>5} {:>10.2} {:>10.2} {:>7.2} {:>8.3} {:>7.2} {:>7.2} {:>5} {:>6}",
-                t.id,
-                x[0],
-                x[1],
-                x[2],
-                x[3],
-                p[(0, 0)].sqrt(),
-                p[(1, 1)].sqrt(),
-                t.hits,
-                t.misses
-            );
-        }
-    }
     Ok(())
 }
 

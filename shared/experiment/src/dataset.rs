@@ -1,0 +1,463 @@
+//! A dataset loaded once for the experiments (every run's radar and CV-bridge frames at full
+//! rate, the target reference), jobs of (run, tracker configuration, LiDAR variant) run in
+//! parallel over the cores through the in-process pipeline (the driver and tracker code of the
+//! processes over crossbeam channels; the root `tests/pipeline.rs` proves the track logs
+//! identical to the processes'), and the sticky evaluator of `roadfuse-eval` applied to every
+//! segment.
+//!
+//! LiDAR variants reproduce the paper's ablations on the CV bridge's output: decimation to a
+//! refresh rate ("LiDAR Sparsity Analysis") and target-specific occlusion windows ("Simulated
+//! LiDAR Occlusions"), with the same functions the `cv-bridge` process applies for `--rate-hz`
+//! and `--occlude`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+use roadfuse_data::csvio::{Mode, read_records};
+use roadfuse_data::manifest::{Manifest, Segment, SegmentKind, Split};
+use roadfuse_data::records::TargetFix;
+use roadfuse_data::replay::{SensorFrame, decimate, reference_at, reference_track};
+use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
+use roadfuse_eval::{EvalConfig, Match, RefSample, TrackPoint, match_segment};
+use roadfuse_fusion::config::{Method, SensorKind, SensorSpec, TrackerConfig};
+use roadfuse_pipeline::driver::{CvOptions, Occlusion, cv_frames, occlude, radar_frames};
+use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
+use roadfuse_runtime::config_set::ConfigSet;
+use roadfuse_runtime::scheduler::SchedulerConfig;
+
+use crate::error::Context as _;
+use crate::track_log::tracks_by_step;
+use crate::{ExperimentError, Hooks, Progress, Result};
+
+/// The LiDAR frame period of the recordings the decimation assumes, ns (10 Hz).
+const LIDAR_PERIOD_NS: i64 = 100_000_000;
+/// Largest GNSS gap the reference is interpolated across, ns.
+const REFERENCE_MAX_GAP_NS: i64 = 100_000_000;
+
+/// One run of the dataset, loaded once.
+#[derive(Debug)]
+pub struct RunData {
+    /// Run name.
+    pub name: String,
+    /// Its split.
+    pub split: Split,
+    /// Its segments.
+    pub segments: Vec<Segment>,
+    /// The radar driver's frames (calibrated with the experiment's θ).
+    pub radar: Vec<SensorFrame>,
+    /// The CV bridge's frames at full rate.
+    pub lidar: Vec<SensorFrame>,
+    /// The target's GNSS fixes.
+    pub fixes: Vec<TargetFix>,
+    /// The target reference in the ENU frame, `(t_ns, east_m, north_m)`.
+    pub reference: Vec<(i64, f64, f64)>,
+}
+
+/// How the LiDAR stream of a job is altered.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Variant {
+    /// Keep one LiDAR frame per `1/rate_hz`.
+    pub rate_hz: Option<f64>,
+    /// Occlusion windows around the target.
+    pub occlusions: Vec<Occlusion>,
+}
+
+/// One pipeline run to score.
+#[derive(Debug, Clone)]
+pub struct Job {
+    /// Index into [`Experiment::runs`].
+    pub run: usize,
+    /// The tracker configuration.
+    pub cfg: TrackerConfig,
+    /// The LiDAR variant.
+    pub variant: Variant,
+}
+
+/// One segment's matches.
+#[derive(Debug, Clone)]
+pub struct SegmentResult {
+    /// Run name.
+    pub run: String,
+    /// `run/kind`.
+    pub label: String,
+    /// Approach or depart.
+    pub kind: SegmentKind,
+    /// The segment.
+    pub segment: Segment,
+    /// Per reference sample.
+    pub matches: Vec<Match>,
+}
+
+/// What one job produced.
+#[derive(Debug, Clone)]
+pub struct JobOutput {
+    /// Per segment of the run.
+    pub segments: Vec<SegmentResult>,
+    /// Confirmed tracks per step stamp (kept only when asked for).
+    pub tracks: Option<BTreeMap<i64, Vec<TrackPoint>>>,
+}
+
+/// A loaded dataset with its configuration.
+pub struct Experiment {
+    /// The dataset folder.
+    pub dataset: PathBuf,
+    /// The configuration.
+    pub loaded: ConfigSet,
+    /// The radar θ in use, and where it came from (`None`: identity).
+    pub theta: (RadarCalibration, Option<PathBuf>),
+    /// Evaluator settings.
+    pub eval: EvalConfig,
+    /// The runs loaded (the selected splits only).
+    pub runs: Vec<RunData>,
+    radar: SensorSpec,
+    lidar: SensorSpec,
+}
+
+/// `run/kind` label of a segment.
+pub fn kind_name(k: SegmentKind) -> &'static str {
+    match k {
+        SegmentKind::Approach => "approach",
+        SegmentKind::Depart => "depart",
+    }
+}
+
+/// The dataset every experiment works on.
+#[derive(Debug, Clone)]
+pub struct DatasetOptions {
+    /// Dataset folder.
+    pub dataset: PathBuf,
+    /// Radar calibration θ (default: `<dataset>/calibration.toml`, else `truth/calibration.toml`).
+    pub calibration: Option<PathBuf>,
+    /// Evaluator settings.
+    pub scoring: ScoringOptions,
+}
+
+impl DatasetOptions {
+    /// Loads the runs of `splits` and θ with the configuration `loaded`, and the evaluator
+    /// settings.
+    pub fn open(&self, loaded: ConfigSet, splits: &[Split]) -> Result<Experiment> {
+        let theta_path = find_calibration(&self.dataset, self.calibration.as_deref());
+        let theta = match &theta_path {
+            Some(p) => read_calibration(p)?,
+            None => Default::default(),
+        };
+        let mut exp = Experiment::load(&self.dataset, loaded, splits, (theta, theta_path))?;
+        exp.eval = self.scoring.config()?;
+        Ok(exp)
+    }
+}
+
+/// The evaluator's settings (paper values by default).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScoringOptions {
+    /// Evaluation gate g_eval, m.
+    pub eval_gate_m: f64,
+    /// Consecutive missed samples after which the evaluator may acquire another track.
+    pub reacquire_after: u32,
+    /// Motion-bin edges on the reference speed, m/s (stationary < a ≤ slow < b ≤ moving).
+    pub bin_edges_mps: Vec<f64>,
+}
+
+impl Default for ScoringOptions {
+    fn default() -> Self {
+        Self {
+            eval_gate_m: 5.0,
+            reacquire_after: 10,
+            bin_edges_mps: vec![0.3, 2.0],
+        }
+    }
+}
+
+impl ScoringOptions {
+    /// The evaluator configuration, every problem listed at once.
+    pub fn config(&self) -> Result<EvalConfig> {
+        if self.bin_edges_mps.len() != 2 {
+            return Err(ExperimentError::Invalid(format!(
+                "--bin-edges-mps: expected two edges (e.g. 0.3,2.0), got {}",
+                self.bin_edges_mps.len()
+            )));
+        }
+        let cfg = EvalConfig {
+            gate_m: self.eval_gate_m,
+            reacquire_after: self.reacquire_after,
+            bin_edges_mps: [
+                self.bin_edges_mps.first().copied().unwrap_or(f64::NAN),
+                self.bin_edges_mps.get(1).copied().unwrap_or(f64::NAN),
+            ],
+        };
+        cfg.validate().map_err(|e| {
+            ExperimentError::Invalid(format!("evaluator options: {}", e.join("; ")))
+        })?;
+        Ok(cfg)
+    }
+}
+
+/// The calibration file to use: the explicit one, else `<dataset>/calibration.toml`, else the
+/// simulator's `truth/calibration.toml`.
+pub fn find_calibration(dataset: &Path, explicit: Option<&Path>) -> Option<PathBuf> {
+    explicit.map(Path::to_path_buf).or_else(|| {
+        [
+            dataset.join("calibration.toml"),
+            dataset.join("truth").join("calibration.toml"),
+        ]
+        .into_iter()
+        .find(|p| p.is_file())
+    })
+}
+
+/// Reads θ from a calibration file.
+pub fn read_calibration(path: &Path) -> Result<RadarCalibration> {
+    let text =
+        std::fs::read_to_string(path).context_with(|| format!("reading {}", path.display()))?;
+    Ok(
+        CalibrationFile::from_toml(&text, &path.display().to_string())
+            .map_err(ExperimentError::Invalid)?
+            .radar,
+    )
+}
+
+/// Parses a method list.
+pub fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
+    names
+        .iter()
+        .map(|m| {
+            Method::parse(m).ok_or_else(|| {
+                ExperimentError::Invalid(format!(
+                    "--methods: unknown method {m:?}; expected {}",
+                    Method::NAMES
+                ))
+            })
+        })
+        .collect()
+}
+
+/// The split of that name (`evaluation` or `calibration`).
+pub fn parse_split(name: &str) -> Result<Split> {
+    match name {
+        "evaluation" => Ok(Split::Evaluation),
+        "calibration" => Ok(Split::Calibration),
+        other => Err(ExperimentError::Invalid(format!(
+            "unknown split {other:?}; expected evaluation or calibration"
+        ))),
+    }
+}
+
+impl Experiment {
+    /// Loads the runs of `splits` with the radar calibrated by `theta`.
+    pub fn load(
+        dataset: &Path,
+        loaded: ConfigSet,
+        splits: &[Split],
+        theta: (RadarCalibration, Option<PathBuf>),
+    ) -> Result<Self> {
+        let manifest =
+            Manifest::load(dataset).context_with(|| format!("loading {}", dataset.display()))?;
+        let sensor = |kind: SensorKind| loaded.sensors.sensor.iter().find(|s| s.kind == kind);
+        let (Some(radar), Some(lidar)) = (sensor(SensorKind::Radar), sensor(SensorKind::Lidar))
+        else {
+            return Err(ExperimentError::Invalid(
+                "the sensors configuration needs a radar and a lidar sensor".into(),
+            ));
+        };
+        let (radar, lidar) = (radar.clone(), lidar.clone());
+        let selected: Vec<_> = manifest
+            .runs
+            .iter()
+            .filter(|r| splits.contains(&r.split))
+            .collect();
+        if selected.is_empty() {
+            return Err(ExperimentError::Invalid(format!(
+                "{} has no runs in the selected split",
+                dataset.display()
+            )));
+        }
+        let runs = selected
+            .par_iter()
+            .map(|run| -> Result<RunData> {
+                let (radar_f, _) = radar_frames(dataset, &run.name, theta.0, radar.id)
+                    .context_with(|| format!("run {}: radar", run.name))?;
+                let (lidar_f, _) = cv_frames(dataset, &run.name, &CvOptions::default(), lidar.id)
+                    .context_with(|| format!("run {}: CV bridge", run.name))?;
+                let path = dataset.join(run.target_gnss_path());
+                let (fixes, _) = read_records::<TargetFix>(&path, Mode::Strict)
+                    .context_with(|| format!("run {}: target GNSS", run.name))?;
+                let reference = reference_track(&manifest.site, &fixes);
+                Ok(RunData {
+                    name: run.name.clone(),
+                    split: run.split,
+                    segments: run.segments.clone(),
+                    radar: radar_f,
+                    lidar: lidar_f,
+                    fixes,
+                    reference,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            dataset: dataset.to_path_buf(),
+            loaded,
+            theta,
+            eval: EvalConfig::default(),
+            runs,
+            radar,
+            lidar,
+        })
+    }
+
+    /// The configured name of the radar or LiDAR sensor.
+    pub fn sensor_name(&self, kind: SensorKind) -> String {
+        if kind == SensorKind::Radar {
+            self.radar.name.clone()
+        } else {
+            self.lidar.name.clone()
+        }
+    }
+
+    /// Indices of the runs of `split`.
+    pub fn runs_of(&self, split: Split) -> Vec<usize> {
+        (0..self.runs.len())
+            .filter(|&i| self.runs[i].split == split)
+            .collect()
+    }
+
+    /// The tracker configuration of a method and tune.
+    pub fn config(&self, method: Method, tune: &str) -> Result<TrackerConfig> {
+        Ok(self.loaded.resolve(method, tune)?)
+    }
+
+    /// Runs one job and scores every segment of its run; `stop` is checked between steps.
+    pub fn run_job(
+        &self,
+        job: &Job,
+        keep_tracks: bool,
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<JobOutput> {
+        let run = &self.runs[job.run];
+        let mut lidar = run.lidar.clone();
+        if let Some(hz) = job.variant.rate_hz {
+            lidar = decimate(lidar, hz, LIDAR_PERIOD_NS);
+        }
+        if !job.variant.occlusions.is_empty() {
+            occlude(&mut lidar, &job.variant.occlusions, &run.reference);
+        }
+        let streams = vec![
+            SensorStream {
+                sensor_id: self.radar.id,
+                name: self.radar.name.clone(),
+                frames: run.radar.clone(),
+            },
+            SensorStream {
+                sensor_id: self.lidar.id,
+                name: self.lidar.name.clone(),
+                frames: lidar,
+            },
+        ];
+        let sched = SchedulerConfig::default();
+        let mut log = Vec::new();
+        let (report, _) = run_in_process(
+            job.cfg.clone(),
+            sched.clone(),
+            streams,
+            PublishOptions::default(),
+            &mut log,
+            stop,
+        )
+        .context_with(|| format!("run {}", run.name))?;
+        if report.interrupted {
+            return Err(ExperimentError::Interrupted);
+        }
+        let tracks = tracks_by_step(&log)?;
+        let first = tracks.keys().next().copied().unwrap_or(0);
+        let step_ns = sched.step_ns;
+        let mut segments = Vec::with_capacity(run.segments.len());
+        let empty: Vec<TrackPoint> = Vec::new();
+        for seg in &run.segments {
+            // Every step time inside the segment (steps with no confirmed track included).
+            let mut t = first + (seg.start_ns - first).div_euclid(step_ns) * step_ns;
+            if t < seg.start_ns {
+                t += step_ns;
+            }
+            let mut samples = Vec::new();
+            while t <= seg.end_ns {
+                if stop() {
+                    return Err(ExperimentError::Interrupted);
+                }
+                if let Some((x, y)) = reference_at(&run.reference, t, REFERENCE_MAX_GAP_NS) {
+                    samples.push(RefSample {
+                        t_ns: t,
+                        x_m: x,
+                        y_m: y,
+                        speed_mps: speed_at(&run.fixes, t),
+                    });
+                }
+                t += step_ns;
+            }
+            let matches = match_segment(
+                &self.eval,
+                samples.iter().map(|r| {
+                    (
+                        *r,
+                        tracks.get(&r.t_ns).map_or(empty.as_slice(), Vec::as_slice),
+                    )
+                }),
+            );
+            segments.push(SegmentResult {
+                run: run.name.clone(),
+                label: format!("{}/{}", run.name, kind_name(seg.kind)),
+                kind: seg.kind,
+                segment: *seg,
+                matches,
+            });
+        }
+        Ok(JobOutput {
+            segments,
+            tracks: keep_tracks.then_some(tracks),
+        })
+    }
+
+    /// Runs jobs in parallel, results in the order of the input, reporting
+    /// [`Progress::Jobs`] labelled `what`. Ends early with [`ExperimentError::Interrupted`] once
+    /// the stop hook is raised (jobs in flight end at their next step).
+    pub fn run_jobs(&self, what: &str, jobs: &[Job], hooks: &Hooks<'_>) -> Result<Vec<JobOutput>> {
+        let total = jobs.len();
+        (hooks.progress)(Progress::Jobs {
+            what,
+            done: 0,
+            total,
+        });
+        // The count and the call under one lock: the hook sees the counts in order.
+        let done = Mutex::new(0usize);
+        let stop = hooks.stop;
+        let progress = hooks.progress;
+        jobs.par_iter()
+            .map(|job| {
+                if stop() {
+                    return Err(ExperimentError::Interrupted);
+                }
+                let r = self.run_job(job, false, stop);
+                let mut d = done
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+                *d += 1;
+                progress(Progress::Jobs {
+                    what,
+                    done: *d,
+                    total,
+                });
+                r
+            })
+            .collect()
+    }
+}
+
+/// The target's speed at `t_ns` from the nearest GNSS fix at or after it.
+fn speed_at(fixes: &[TargetFix], t_ns: i64) -> f64 {
+    let i = fixes
+        .partition_point(|f| f.t_ns < t_ns)
+        .min(fixes.len().saturating_sub(1));
+    fixes
+        .get(i)
+        .map_or(0.0, |f| f.vel_east_mps.hypot(f.vel_north_mps))
+}

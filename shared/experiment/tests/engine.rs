@@ -1,0 +1,359 @@
+//! The experiment engine called directly, on a small simulated dataset generated once for this
+//! test binary (3 runs: 1 calibration, 2 evaluation): the evaluation's shape against the
+//! manifest, the stop and progress hooks, the grid search's choice against independently
+//! evaluated points, the report's files, the replay and demo scores.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Mutex, OnceLock};
+
+use roadfuse_data::manifest::{Manifest, SegmentKind, Split};
+use roadfuse_data::sim::{SimConfig, SimOptions, generate};
+use roadfuse_experiment::eval::evaluate;
+use roadfuse_experiment::replay::Replay;
+use roadfuse_experiment::report::{ReportOptions, Section};
+use roadfuse_experiment::tune::{Grid, grid_search, method_table};
+use roadfuse_experiment::{
+    DatasetOptions, Experiment, ExperimentError, Hooks, Job, Progress, ScoringOptions, Variant,
+    demo, read_calibration, report,
+};
+use roadfuse_fusion::config::{Method, MethodParams, MethodsFile};
+use roadfuse_runtime::config_set::ConfigSet;
+
+/// The tune the tests run (tuned on the default simulated dataset; present for every method).
+const TUNE: &str = "sim";
+
+fn dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiment-engine-dataset");
+        let _ = std::fs::remove_dir_all(&d);
+        let opts = SimOptions {
+            runs: 3,
+            calibration_runs: 1,
+            seed: 3,
+        };
+        generate(&SimConfig::default(), &d, &opts, 2, &mut |_, _| {}).expect("simulated");
+        d
+    })
+}
+
+fn options() -> DatasetOptions {
+    DatasetOptions {
+        dataset: dataset().to_path_buf(),
+        calibration: None,
+        scoring: ScoringOptions::default(),
+    }
+}
+
+fn open(loaded: ConfigSet, splits: &[Split]) -> Experiment {
+    options().open(loaded, splits).expect("dataset opens")
+}
+
+/// Both splits with the compiled-in configuration, loaded once.
+fn experiment() -> &'static Experiment {
+    static EXP: OnceLock<Experiment> = OnceLock::new();
+    EXP.get_or_init(|| {
+        open(
+            ConfigSet::load(None).expect("bundled configuration"),
+            &[Split::Calibration, Split::Evaluation],
+        )
+    })
+}
+
+/// The segments of the evaluation split per kind, from the manifest.
+fn manifest_segments(kind: Option<SegmentKind>) -> usize {
+    let m = Manifest::load(dataset()).expect("manifest");
+    m.runs
+        .iter()
+        .filter(|r| r.split == Split::Evaluation)
+        .flat_map(|r| &r.segments)
+        .filter(|s| kind.is_none_or(|k| s.kind == k))
+        .count()
+}
+
+/// One job per method and evaluation run.
+fn jobs(exp: &Experiment) -> Vec<Job> {
+    let mut jobs = Vec::new();
+    for m in Method::ALL {
+        let cfg = exp.config(m, TUNE).expect("tune resolves");
+        for run in exp.runs_of(Split::Evaluation) {
+            jobs.push(Job {
+                run,
+                cfg: cfg.clone(),
+                variant: Variant::default(),
+            });
+        }
+    }
+    jobs
+}
+
+#[test]
+fn eval_of_every_method_counts_the_manifests_segments() {
+    let exp = experiment();
+    let results =
+        evaluate(exp, Split::Evaluation, &Method::ALL, TUNE, &Hooks::none()).expect("eval runs");
+    let names: Vec<&str> = results.iter().map(|r| r.method.as_str()).collect();
+    assert_eq!(names, ["lidar", "radar", "sekf", "aekf"]);
+    let total = manifest_segments(None);
+    assert!(total >= 2, "two evaluation runs have segments");
+    for r in &results {
+        assert_eq!(r.tune, TUNE);
+        assert_eq!(r.overall.segments, total, "{}", r.method);
+        for (kind, name) in [
+            (SegmentKind::Approach, "approach"),
+            (SegmentKind::Depart, "depart"),
+        ] {
+            assert_eq!(
+                r.by_segment[name].segments,
+                manifest_segments(Some(kind)),
+                "{} {name}",
+                r.method
+            );
+        }
+        assert!(r.overall.pooled.samples > 0, "{}: samples scored", r.method);
+    }
+}
+
+#[test]
+fn a_stop_raised_before_the_start_interrupts_the_run() {
+    let exp = experiment();
+    let finished = AtomicUsize::new(0);
+    let progress = |p: Progress<'_>| {
+        if let Progress::Jobs { done, .. } = p {
+            finished.fetch_max(done, Ordering::Relaxed);
+        }
+    };
+    let hooks = Hooks {
+        stop: &|| true,
+        progress: &progress,
+    };
+    let e = evaluate(exp, Split::Evaluation, &Method::ALL, TUNE, &hooks).expect_err("stopped");
+    assert!(matches!(e, ExperimentError::Interrupted), "{e:?}");
+    assert_eq!(e.to_string(), "interrupted");
+    assert_eq!(finished.load(Ordering::Relaxed), 0, "no job ran");
+}
+
+#[test]
+fn a_stop_raised_after_n_jobs_ends_the_batch_there() {
+    let exp = experiment();
+    let jobs = jobs(exp);
+    const N: usize = 3;
+    assert!(jobs.len() > N);
+    let done = AtomicUsize::new(0);
+    let progress = |p: Progress<'_>| {
+        if let Progress::Jobs { done: d, .. } = p {
+            done.store(d, Ordering::Relaxed);
+        }
+    };
+    let stop = || done.load(Ordering::Relaxed) >= N;
+    let hooks = Hooks {
+        stop: &stop,
+        progress: &progress,
+    };
+    // One worker: the jobs run one after the other, so exactly N finish before the stop.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let e = pool
+        .install(|| exp.run_jobs("stop", &jobs, &hooks))
+        .expect_err("stopped");
+    assert!(matches!(e, ExperimentError::Interrupted), "{e:?}");
+    assert_eq!(done.load(Ordering::Relaxed), N);
+}
+
+#[test]
+fn progress_counts_rise_by_one_to_the_total() {
+    let exp = experiment();
+    let jobs = jobs(exp);
+    let seen = Mutex::new(Vec::new());
+    let progress = |p: Progress<'_>| {
+        if let Progress::Jobs { what, done, total } = p {
+            seen.lock()
+                .expect("lock")
+                .push((what.to_owned(), done, total));
+        }
+    };
+    let hooks = Hooks {
+        stop: &|| false,
+        progress: &progress,
+    };
+    let out = exp.run_jobs("batch", &jobs, &hooks).expect("runs");
+    assert_eq!(out.len(), jobs.len());
+    let seen = seen.into_inner().expect("lock");
+    let expected: Vec<_> = (0..=jobs.len())
+        .map(|d| ("batch".to_owned(), d, jobs.len()))
+        .collect();
+    assert_eq!(seen, expected);
+}
+
+#[test]
+fn grid_search_picks_the_point_with_the_lower_rmse() {
+    let exp = experiment();
+    let grid = Grid {
+        gate: vec![28.0],
+        sigma_a_mps2: vec![4.5],
+        sigma_yaw_rate_radps: vec![0.45],
+        sigma_radar_m: vec![4.0],
+        sigma_lidar_m: vec![0.3, 6.0],
+        // Every point is eligible: the lower RMSE wins.
+        match_tolerance: 1.0,
+    };
+    let result = grid_search(exp, Method::Lidar, &grid, None, &Hooks::none()).expect("grid search");
+    assert_eq!(result.scored.len(), 2);
+    assert_eq!(result.runs, exp.runs_of(Split::Calibration).len());
+    // Each point on its own, as a tune of the configuration, through the evaluation path.
+    let rmse_of = |sigma_lidar_m: f64| {
+        let mut loaded = ConfigSet::load(None).expect("bundled configuration");
+        let params = MethodParams {
+            gate: 28.0,
+            sigma_a_mps2: 4.5,
+            sigma_yaw_rate_radps: 0.45,
+            sigma_radar_m: None,
+            sigma_lidar_m: Some(sigma_lidar_m),
+            source: None,
+        };
+        loaded
+            .methods
+            .tune
+            .entry("point".into())
+            .or_default()
+            .insert("lidar".into(), params.clone());
+        let exp = open(loaded, &[Split::Calibration]);
+        let r = evaluate(
+            &exp,
+            Split::Calibration,
+            &[Method::Lidar],
+            "point",
+            &Hooks::none(),
+        )
+        .expect("eval");
+        (r[0].overall.rmse_mean_m, params)
+    };
+    let (a, b) = (rmse_of(0.3), rmse_of(6.0));
+    assert_ne!(a.0, b.0, "the two points must score differently");
+    let (best, worst) = if a.0 < b.0 { (a, b) } else { (b, a) };
+    assert_eq!(result.scored[0].params, best.1);
+    assert_eq!(result.scored[0].rmse_m, best.0);
+    assert_eq!(result.scored[1].rmse_m, worst.0);
+    // The written table loads and carries the winner.
+    let table = method_table(&result, "picked", dataset()).expect("table");
+    let file = MethodsFile::from_toml(&table, "test").expect("loads");
+    let p = &file.tune["picked"]["lidar"];
+    assert_eq!(p.sigma_lidar_m, best.1.sigma_lidar_m);
+}
+
+#[test]
+fn the_report_writes_markdown_json_and_figures() {
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiment-engine-report");
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = ReportOptions {
+        config_dir: None,
+        data: options(),
+        out: out.clone(),
+        sections: vec![Section::Eval],
+        tunes: vec![TUNE.into(), "sim_1hz".into()],
+    };
+    let stages = Mutex::new(Vec::new());
+    let progress = |p: Progress<'_>| {
+        if let Progress::Stage { name, .. } = p {
+            stages.lock().expect("lock").push(name.to_owned());
+        }
+    };
+    let hooks = Hooks {
+        stop: &|| false,
+        progress: &progress,
+    };
+    let done = report::write(&opts, &hooks).expect("report");
+    assert_eq!(done.path, out.join("report.md"));
+    assert_eq!(
+        stages.into_inner().expect("lock"),
+        [
+            "calibration",
+            "tune",
+            "eval",
+            "ablate rate + motion",
+            "ablate occlusion"
+        ]
+    );
+    let md = std::fs::read_to_string(&done.path).expect("report.md");
+    for needle in [
+        "## Overall",
+        "## By segment",
+        "error_clouds.png",
+        "birdseye.png",
+    ] {
+        assert!(md.contains(needle), "report.md lacks {needle}");
+    }
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("eval.json")).expect("eval.json"))
+            .expect("JSON");
+    let methods: Vec<&str> = eval
+        .as_array()
+        .expect("rows")
+        .iter()
+        .filter_map(|r| r["method"].as_str())
+        .collect();
+    assert_eq!(methods, ["lidar", "radar", "sekf", "aekf"]);
+    let timing: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("timing.json")).expect("timing.json"))
+            .expect("JSON");
+    assert_eq!(timing["stages"].as_array().map(Vec::len), Some(5));
+    for f in ["error_clouds.png", "birdseye.png"] {
+        let bytes = std::fs::read(out.join(f)).expect("figure");
+        assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "{f} is a PNG");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn replay_scores_every_method_over_the_evaluation_segments() {
+    let loaded = ConfigSet::load(None).expect("bundled configuration");
+    let replay = Replay::prepare(&loaded, dataset(), None, None).expect("prepares");
+    assert_eq!(replay.runs(), 2);
+    let rows = replay.run(&loaded, TUNE, &Hooks::none()).expect("replays");
+    let methods: Vec<Method> = rows.iter().map(|r| r.method).collect();
+    assert_eq!(methods, Method::ALL);
+    for r in &rows {
+        assert_eq!(r.segments, manifest_segments(None), "{:?}", r.method);
+        assert!((0.0..=1.0).contains(&r.match_rate_mean));
+    }
+    let stopped = Hooks {
+        stop: &|| true,
+        progress: &|_| {},
+    };
+    let e = replay.run(&loaded, TUNE, &stopped).expect_err("stopped");
+    assert!(matches!(e, ExperimentError::Interrupted), "{e:?}");
+    let e = Replay::prepare(&loaded, dataset(), Some("nope"), None).expect_err("no such run");
+    assert!(e.to_string().contains("no run \"nope\""), "{e}");
+}
+
+#[test]
+fn the_demo_scores_every_target_after_the_warm_up() {
+    let loaded = ConfigSet::load(None).expect("bundled configuration");
+    let opts = demo::DemoOptions {
+        targets: 4,
+        steps: 60,
+        seed: 1,
+        tune: "full".into(),
+    };
+    let mut rows = Vec::new();
+    demo::run(&loaded, &opts, &mut |m, r| rows.push((m, r.cloned()))).expect("demo runs");
+    assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), Method::ALL);
+    for (m, r) in rows {
+        let r = r.unwrap_or_else(|| panic!("{m:?} has a full tune"));
+        // Every target at every step from the warm-up on.
+        assert_eq!(r.score.samples, 4 * (60 - demo::WARM_UP_STEPS), "{m:?}");
+        assert!(r.score.matched <= r.score.samples);
+        assert_eq!(r.confirmed, r.tracks.len());
+    }
+}
+
+#[test]
+fn a_missing_calibration_file_names_the_file() {
+    let p = dataset().join("no-such-calibration.toml");
+    let e = read_calibration(&p).expect_err("missing");
+    assert!(matches!(e, ExperimentError::Io { .. }), "{e:?}");
+    assert_eq!(e.to_string(), format!("reading {}", p.display()));
+}
