@@ -139,28 +139,25 @@ fn print(exp: &Experiment, args: &AblateArgs, methods: &[Method], hooks: &Hooks<
         Which::Rate => {
             let tunes = [args.tune.as_str(), &args.sparse_tune];
             let rows = rate(exp, methods, &tunes, &args.rates, hooks)?;
-            if args.json {
-                println!("{}", serde_json::to_string_pretty(&rows)?);
-            } else {
-                print_rate(&rows);
-            }
+            show(args.json, rows.as_slice(), print_rate)
         }
         Which::Motion => {
             let rows = rate(exp, methods, &[&args.tune], &args.rates, hooks)?;
-            if args.json {
-                println!("{}", serde_json::to_string_pretty(&rows)?);
-            } else {
-                print_motion(&rows, methods);
-            }
+            show(args.json, rows.as_slice(), |r| print_motion(r, methods))
         }
         Which::Occlusion => {
             let rows = occlusion(exp, methods, &args.tune, &args.durations, hooks)?;
-            if args.json {
-                println!("{}", serde_json::to_string_pretty(&rows)?);
-            } else {
-                print_occlusion(&rows);
-            }
+            show(args.json, rows.as_slice(), print_occlusion)
         }
+    }
+}
+
+/// Prints `rows` as JSON, or as text with `text`.
+fn show<T: serde::Serialize + ?Sized>(json: bool, rows: &T, text: impl FnOnce(&T)) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(rows)?);
+    } else {
+        text(rows);
     }
     Ok(())
 }
