@@ -12,7 +12,6 @@ use roadfuse_data::manifest::Split;
 use roadfuse_experiment::{DatasetOptions, Experiment, Hooks, Progress, ScoringOptions};
 
 /// The calibration file lookup and reader (the library's; kept here for the other commands).
-pub use roadfuse_experiment::{find_calibration, read_calibration};
 
 /// The dataset options every experiment command takes.
 #[derive(clap::Args, Debug, Clone)]

@@ -30,6 +30,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use roadfuse_data::sim::{SimConfig, SimOptions, Summary, generate};
+use roadfuse_runtime::config_set::ConfigSet;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -124,13 +125,10 @@ struct SimArgs {
     threads: Option<usize>,
 }
 
-/// The configuration set of a folder (every command and process loads it the same way).
-pub use roadfuse_runtime::config_set::ConfigSet as Loaded;
-
-/// Loads and validates every configuration file of `dir`, reporting the problems of all of
-/// them together.
-fn load(dir: &Path) -> Result<Loaded> {
-    Ok(Loaded::load(Some(dir))?)
+/// Loads and validates every configuration file of `dir` (the one loader, [`ConfigSet`]),
+/// reporting the problems of all of them together.
+fn load(dir: &Path) -> Result<ConfigSet> {
+    Ok(ConfigSet::load(Some(dir))?)
 }
 
 fn main() -> Result<()> {

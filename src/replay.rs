@@ -10,8 +10,6 @@ use anyhow::Result;
 use roadfuse_experiment::replay::{GATE_M, Replay, default_scenario};
 
 /// The cache folder of the default scenario (the library's; kept here for `roadfuse run`).
-pub use roadfuse_experiment::replay::cache_dir;
-
 use crate::experiment::with_hooks;
 use crate::{load, print_sim_summary};
 

@@ -1,4 +1,4 @@
-//! `roadfuse run`: replays dataset runs through the real pipeline ([`roadfuse_launcher::replay`]:
+//! `roadfuse run`: replays dataset runs through the real pipeline ([`roadfuse_launcher::run`]:
 //! the tracker and the drivers as child processes over iceoryx2, checked before anything is
 //! spawned, a failed child ending the run). This file finds the dataset (the bundled default
 //! scenario unless `--dataset`) and the calibration file, forwards Ctrl-C/SIGTERM as the stop,
@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, anyhow, bail};
 use roadfuse_data::sim::ensure_default_scenario;
-use roadfuse_launcher::replay::{self, Replay, ReplayOptions};
+use roadfuse_launcher::run::{self as deploy, RunBatch, RunOptions};
 
 /// Options of `roadfuse run`.
 #[derive(clap::Args, Debug, Clone)]
@@ -70,7 +70,7 @@ impl RunArgs {
 /// Runs `roadfuse run`.
 pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     let set = crate::load(config_dir)?;
-    let opts = ReplayOptions {
+    let opts = RunOptions {
         method: args.method.clone(),
         tune: args.tune.clone(),
         realtime: args.realtime,
@@ -80,11 +80,11 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             .clone()
             .unwrap_or_else(|| config_dir.join("iceoryx2.toml")),
     };
-    let checked = replay::check(&set, &opts).map_err(|e| anyhow!("roadfuse run: {e}"))?;
+    let checked = deploy::check(&set, &opts).map_err(|e| anyhow!("roadfuse run: {e}"))?;
     let dataset = match &args.dataset {
         Some(d) => d.clone(),
         None => {
-            let cache = crate::replay::cache_dir();
+            let cache = roadfuse_experiment::replay::cache_dir();
             let (dir, generated) = ensure_default_scenario(&cache, 2).with_context(|| {
                 format!("preparing the default scenario in {}", cache.display())
             })?;
@@ -97,10 +97,10 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             dir
         }
     };
-    let runs = replay::select_runs(&dataset, args.run.as_deref(), args.all)?;
-    let theta = match crate::experiment::find_calibration(&dataset, args.calibration.as_deref()) {
+    let runs = deploy::select_runs(&dataset, args.run.as_deref(), args.all)?;
+    let theta = match roadfuse_experiment::find_calibration(&dataset, args.calibration.as_deref()) {
         Some(t) => {
-            let value = crate::experiment::read_calibration(&t).context("--calibration")?;
+            let value = roadfuse_experiment::read_calibration(&t).context("--calibration")?;
             Some((t, value))
         }
         None => None,
@@ -108,7 +108,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     let theta_path = theta.as_ref().map(|(p, _)| p.clone());
     let exe = std::env::current_exe().context("locating the roadfuse binary")?;
     let paths = (exe, config_dir.to_path_buf());
-    let replay = Replay::plan(checked, opts, dataset, runs, theta, &args.out, paths)?;
+    let replay = RunBatch::plan(checked, opts, dataset, runs, theta, &args.out, paths)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);
@@ -186,7 +186,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         );
         println!(
             "  outputs: {}, {}/ (.hgrm, .hlog), logs in {}",
-            roadfuse_pipeline::tracker_node::track_log_path(out, &run_name).display(),
+            roadfuse_pipeline::fusion_loop::track_log_path(out, &run_name).display(),
             lat.display(),
             logs.display()
         );

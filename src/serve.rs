@@ -1,4 +1,4 @@
-//! `roadfuse serve`: the live deployment of [`roadfuse_launcher::live`], supervised until
+//! `roadfuse serve`: the live deployment of [`roadfuse_launcher::serve`], supervised until
 //! SIGTERM/Ctrl-C or `--duration`. It prints the supervisor's events and, every
 //! `--status-every` s, the tracker's health line (from its status file); then it terminates
 //! every child and removes the deployment's iceoryx2 files. The flags of the deployment
@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use roadfuse_launcher::live::{DeployOptions, Deployment};
+use roadfuse_launcher::serve::{DeployOptions, Deployment};
 
 /// The deployment options `serve` and `soak` share.
 #[derive(clap::Args, Debug, Clone)]

@@ -16,9 +16,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use roadfuse_data::recording::{CvOptions, cv_frames, radar_frames};
 use roadfuse_data::sim::SimConfig;
 use roadfuse_fusion::config::{Method, bundled};
-use roadfuse_pipeline::driver::{CvOptions, cv_frames, radar_frames};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
 use roadfuse_runtime::latency::{read_hgrm, read_v2_log_total};
 use roadfuse_runtime::scheduler::SchedulerConfig;

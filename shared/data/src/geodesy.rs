@@ -7,7 +7,7 @@
 //! are metres. The inverse ECEF → geodetic conversion iterates Bowring's formula to convergence
 //! and is accurate to well under 0.1 mm from −10 km to 100 km altitude.
 
-use roadfuse_fusion::ctrv::wrap_angle;
+use roadfuse_fusion::motion::wrap_angle;
 
 /// WGS84 semi-major axis a, metres.
 pub const WGS84_A_M: f64 = 6_378_137.0;

@@ -25,9 +25,3 @@ pub mod records;
 pub mod sim;
 pub mod track_record;
 pub mod transform;
-
-/// Transitional alias of [`convert`] (its old name) while call sites outside this crate move to
-/// the new path.
-pub mod replay {
-    pub use crate::convert::*;
-}

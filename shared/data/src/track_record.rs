@@ -13,7 +13,7 @@
 use std::fmt;
 
 use roadfuse_fusion::Track;
-use roadfuse_fusion::ctrv::{PX, PY, V, YAW, YAW_RATE};
+use roadfuse_fusion::motion::{PX, PY, V, YAW, YAW_RATE};
 use roadfuse_wire::TrackStatus;
 
 /// The header line of the track log (without the line terminator): the columns of

@@ -5,7 +5,7 @@
 //!
 //! All angles are ENU yaw in radians (0 = east, counter-clockwise), wrapped to (−π, π] on output.
 
-use roadfuse_fusion::ctrv::wrap_angle;
+use roadfuse_fusion::motion::wrap_angle;
 
 /// A planar pose in the radar ENU frame.
 #[derive(Debug, Clone, Copy, PartialEq)]

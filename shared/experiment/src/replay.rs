@@ -11,11 +11,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use hdrhistogram::Histogram;
-use roadfuse_data::csvio::Mode;
-use roadfuse_data::manifest::{Manifest, Run, Split, load_run};
-use roadfuse_data::replay::{
+use roadfuse_data::convert::{
     CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, reference_at, reference_track,
 };
+use roadfuse_data::csvio::Mode;
+use roadfuse_data::manifest::{Manifest, Run, Split, load_run};
 use roadfuse_data::sim::{Summary, ensure_default_scenario};
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_fusion::config::{Method, SensorKind};

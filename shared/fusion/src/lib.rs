@@ -52,11 +52,6 @@ pub mod synthetic;
 pub mod track;
 pub mod tracker;
 
-/// The associator under its former module name (transitional; use [`associator`]).
-pub use associator as association;
-/// The CTRV model under its former top-level path (transitional; use [`motion::ctrv`]).
-pub use motion::ctrv;
-
 pub use config::{Method, TrackerConfig};
 pub use ekf::Estimate;
 pub use estimator::Estimator;

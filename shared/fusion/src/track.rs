@@ -7,11 +7,6 @@ use roadfuse_wire::{TrackState, TrackStatus};
 use crate::ekf::Estimate;
 use crate::estimator::Estimator;
 
-// Moved to the parts that own them; re-exported so that `track::…` paths keep working
-// (transitional).
-pub use crate::hypothesiser::measurement_cov;
-pub use crate::initiator::initial_estimate;
-
 /// One vehicle hypothesis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Track {

@@ -3,8 +3,8 @@
 
 use nalgebra::{Matrix2, Vector2};
 use proptest::prelude::*;
-use roadfuse_fusion::ctrv::{Mat5, ProcessNoise, State};
 use roadfuse_fusion::ekf::Estimate;
+use roadfuse_fusion::motion::{Mat5, ProcessNoise, State};
 
 #[derive(Debug, Clone)]
 enum Op {

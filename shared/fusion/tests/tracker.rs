@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix2, Vector2};
 use roadfuse_fusion::config::{Method, bundled};
-use roadfuse_fusion::ctrv::{PX, PY, V, YAW};
+use roadfuse_fusion::motion::{PX, PY, V, YAW};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
 use roadfuse_fusion::{SensorBatch, StepError, Tracker, TrackerConfig};
 use roadfuse_wire::{Detection, TrackStatus};
@@ -371,7 +371,7 @@ fn fusion_tracks_the_synthetic_targets() {
                 .confirmed()
                 .iter()
                 .map(|k| {
-                    let x = roadfuse_fusion::ctrv::predict_state(&k.estimate.x, 0.1);
+                    let x = roadfuse_fusion::motion::ctrv::predict_state(&k.estimate.x, 0.1);
                     ((x[0] - truth.x_m).powi(2) + (x[1] - truth.y_m).powi(2)).sqrt()
                 })
                 .fold(f64::INFINITY, f64::min);

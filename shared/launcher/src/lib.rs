@@ -32,10 +32,10 @@
 //!
 //! Beside the supervisor, the deployments of the roadfuse binary as library code: [`children`]
 //! (a child of this binary, the iceoryx2 clean-up around it, its counters), [`synthetic`] (the
-//! configuration of an N-sensor synthetic deployment), [`replay`] (`roadfuse run`: a batch of
-//! dataset runs), [`live`] (`roadfuse serve`: the supervised live deployment), [`soak`] (`roadfuse
+//! configuration of an N-sensor synthetic deployment), [`run`] (`roadfuse run`: a batch of
+//! dataset runs), [`serve`] (`roadfuse serve`: the supervised live deployment), [`soak`] (`roadfuse
 //! soak`: faults on a schedule and a row per interval) and [`status`] (`roadfuse status`:
-//! reading and judging health snapshots).
+//! reading and judging health snapshots); each module is named after the command it serves.
 
 mod error;
 mod event;
@@ -45,8 +45,8 @@ mod spec;
 mod supervisor;
 
 pub mod children;
-pub mod live;
-pub mod replay;
+pub mod run;
+pub mod serve;
 pub mod soak;
 pub mod status;
 pub mod synthetic;

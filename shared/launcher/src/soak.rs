@@ -1,4 +1,4 @@
-//! The soak test (`roadfuse soak`): the live deployment ([`crate::live::Deployment`]) on simulated
+//! The soak test (`roadfuse soak`): the live deployment ([`crate::serve::Deployment`]) on simulated
 //! traffic, with faults injected on a schedule of simulated time, reporting at each interval
 //! what an operator would watch (issue 11, Build item 9).
 //!
@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use serde::Serialize;
 
-use crate::live::{ChildRow, DeployOptions, Deployment};
+use crate::serve::{ChildRow, DeployOptions, Deployment};
 use crate::{ChildId, Event, EventKind, LaunchError};
 
 /// Options of the soak test; the messages of a bad option name its command-line flag.
@@ -656,7 +656,7 @@ mod tests {
 
     fn options() -> SoakOptions {
         SoakOptions {
-            deploy: crate::live::tests::options(),
+            deploy: crate::serve::tests::options(),
             duration: 600.0,
             fault_every: 180.0,
             report_every: None,

@@ -19,13 +19,6 @@ use roadfuse_wire::{Detection, FLAG_END_OF_STREAM};
 
 use crate::PipelineError;
 
-/// Transitional: the recording functions moved to `roadfuse_data::recording`; these re-exports
-/// keep the old `roadfuse_pipeline::driver::…` paths compiling until every call site uses the
-/// new path.
-pub use roadfuse_data::recording::{
-    CvOptions, Occlusion, cv_frames, find_run, occlude, radar_frames,
-};
-
 /// A recording error as a pipeline error, with the same message as when the recording
 /// functions returned pipeline errors: a missing run or unusable CV poses are bad input, a
 /// manifest or CSV failure a dataset error.

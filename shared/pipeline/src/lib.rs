@@ -1,28 +1,28 @@
 //! The roadfuse pipeline nodes, independent of the transport: the sensor drivers
 //! ([`driver`], with the benchmarks' synthetic sensor in [`synth`]), the tracker node
-//! ([`tracker_node`]), and [`run_in_process`], which runs the same
+//! ([`fusion_loop`]), and [`run_in_process`], which runs the same
 //! driver and tracker code as threads over crossbeam channels (the offline evaluation path;
 //! the process binaries run it over iceoryx2).
 
 pub mod driver;
+pub mod fusion_loop;
 pub mod health;
 pub mod nodes;
 pub mod process;
 pub mod synth;
 pub mod track_log;
-pub mod tracker_node;
 
 use std::io::Write;
 use std::sync::atomic::AtomicBool;
 
-use roadfuse_data::replay::SensorFrame;
+use roadfuse_data::convert::SensorFrame;
 use roadfuse_fusion::TrackerConfig;
 use roadfuse_runtime::clock::MonotonicClock;
 use roadfuse_runtime::scheduler::SchedulerConfig;
 use roadfuse_runtime::transport::{TransportError, channel_pair, track_channel_pair};
 
 pub use driver::{PublishOptions, PublishStats};
-pub use tracker_node::{Input, NodeOptions, TrackerReport, run_tracker};
+pub use fusion_loop::{Input, NodeOptions, TrackerReport, run_tracker};
 
 /// A pipeline failure, with what it concerns.
 #[derive(Debug, thiserror::Error)]
@@ -113,9 +113,9 @@ pub fn run_in_process(
             log,
             &MonotonicClock,
             stop_requested,
-            &tracker_node::NodeOptions {
+            &fusion_loop::NodeOptions {
                 health_interval_ns: 0,
-                ..tracker_node::NodeOptions::default()
+                ..fusion_loop::NodeOptions::default()
             },
         );
         if report.as_ref().map_or(true, |r| r.interrupted) {

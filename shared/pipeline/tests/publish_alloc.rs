@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use roadfuse_data::replay::SensorFrame;
+use roadfuse_data::convert::SensorFrame;
 use roadfuse_pipeline::driver::{PublishOptions, publish};
 use roadfuse_runtime::transport::{
     DetectionSource, Ipc, Wake, channel_pair, ipc_config, remove_prefix_files,

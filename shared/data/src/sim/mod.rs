@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 
-use roadfuse_fusion::ctrv::wrap_angle;
+use roadfuse_fusion::motion::wrap_angle;
 use roadfuse_fusion::synthetic::SplitMix64;
 use serde::Serialize;
 

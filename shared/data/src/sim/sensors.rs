@@ -2,7 +2,7 @@
 //! detector, and the GNSS/INS units. Each returns both what the sensor reports (in its native
 //! frame, before any driver transform) and the labels the tests use to check it.
 
-use roadfuse_fusion::ctrv::wrap_angle;
+use roadfuse_fusion::motion::wrap_angle;
 use roadfuse_fusion::synthetic::SplitMix64;
 
 use super::config::{LidarModel, RadarModel};

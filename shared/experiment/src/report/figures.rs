@@ -70,7 +70,7 @@ pub(super) fn birdseye(
     let inside = |t: i64| (t0..=t1).contains(&t);
     const NEAR_M: f64 = 12.0;
     let near_ref = |t: i64, x: f64, y: f64| {
-        roadfuse_data::replay::reference_at(&data.reference, t, 100_000_000)
+        roadfuse_data::convert::reference_at(&data.reference, t, 100_000_000)
             .is_some_and(|(rx, ry)| (x - rx).hypot(y - ry) < NEAR_M)
     };
     let reference: Vec<(f64, f64)> = data
@@ -79,7 +79,7 @@ pub(super) fn birdseye(
         .filter(|r| inside(r.0))
         .map(|r| (r.1, r.2))
         .collect();
-    let near = |frames: &[roadfuse_data::replay::SensorFrame]| -> Vec<(f64, f64)> {
+    let near = |frames: &[roadfuse_data::convert::SensorFrame]| -> Vec<(f64, f64)> {
         frames
             .iter()
             .filter(|f| inside(f.stamp_ns))

@@ -54,11 +54,7 @@
 //! standard deviation of the yaw-rate change accumulated over one second (rad/s per second), so
 //! the tuned values are used as they are printed.
 
-use super::MotionModel;
-// The state layout, the noise intensities, the angle wrap and `H P Hᵀ` were defined here before
-// there was more than one model; they are re-exported so that `ctrv::…` paths keep working
-// (transitional: new code should name them from `crate::motion`).
-pub use super::{Mat5, PX, PY, ProcessNoise, State, V, YAW, YAW_RATE, position_block, wrap_angle};
+use super::{Mat5, MotionModel, PX, PY, ProcessNoise, State, V, YAW, YAW_RATE, wrap_angle};
 
 /// Below this `|u| = |ψ̇T/2|`, `s(u)` and `s'(u)` come from their Taylor series.
 pub const SERIES_THRESHOLD: f64 = 1e-2;

@@ -6,9 +6,9 @@
 
 use std::path::PathBuf;
 
-use crate::driver::{CvOptions, Occlusion, cv_frames};
 use crate::process::{PaceArgs, ProcessArgs};
 use anyhow::{Context, Result, bail};
+use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames};
 
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]

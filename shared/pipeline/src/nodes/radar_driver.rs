@@ -5,9 +5,9 @@
 
 use std::path::PathBuf;
 
-use crate::driver::radar_frames;
 use crate::process::{PaceArgs, ProcessArgs};
 use anyhow::{Context, Result};
+use roadfuse_data::recording::radar_frames;
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
 
 /// The process's options.

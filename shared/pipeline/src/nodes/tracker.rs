@@ -19,12 +19,12 @@
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 
+use crate::fusion_loop::{
+    Input, NodeOptions, TRACK_LOG_HEADER, TrackerReport, run_tracker, track_log_path,
+};
 use crate::health::{Status, status_path, write_status};
 use crate::process::{MeasureArgs, ProcessArgs};
 use crate::track_log::{MAX_FLUSH_INTERVAL_MS, RotatingFile, RotationSettings};
-use crate::tracker_node::{
-    Input, NodeOptions, TRACK_LOG_HEADER, TrackerReport, run_tracker, track_log_path,
-};
 use anyhow::{Context, Result, bail};
 use roadfuse_fusion::config::Method;
 use roadfuse_runtime::boundary::{BoundaryConfig, DropReason};

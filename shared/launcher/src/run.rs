@@ -5,7 +5,7 @@
 //! histograms are still flushed), reports a failing child with its exit status and the last
 //! lines of its log, and removes the run's iceoryx2 files afterwards.
 //!
-//! Everything is checked before anything is spawned ([`check`], [`Replay::plan`]): the method,
+//! Everything is checked before anything is spawned ([`check`], [`RunBatch::plan`]): the method,
 //! the options, the iceoryx2 configuration, the runs of the dataset, and the driver of every
 //! sensor of the method (a sensor this tool cannot drive is refused with its name, and nothing
 //! runs).
@@ -17,7 +17,7 @@
 //! restart policy is "never", and the first child that fails ends that run cleanly: every other
 //! child is terminated (SIGTERM, then SIGKILL after a grace period), the run's iceoryx2
 //! resources are removed, and the failure is reported with its exit status and log tail. A live
-//! deployment, which must keep running, is [`crate::live`] (restart with back-off instead).
+//! deployment, which must keep running, is [`crate::serve`] (restart with back-off instead).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -37,7 +37,7 @@ use crate::{ChildSpec, Event, EventKind, LaunchError, RestartPolicy, Supervisor,
 
 /// Options of a replay.
 #[derive(Debug, Clone)]
-pub struct ReplayOptions {
+pub struct RunOptions {
     /// Method preset: lidar, radar, sekf, aekf.
     pub method: String,
     /// Parameter tune from methods.toml.
@@ -61,7 +61,7 @@ pub struct Checked {
 
 /// Checks the method (refused on its own, as nothing else can be checked without it), then every
 /// other problem of the options at once ([`LaunchError::Refused`]).
-pub fn check(set: &ConfigSet, opts: &ReplayOptions) -> Result<Checked> {
+pub fn check(set: &ConfigSet, opts: &RunOptions) -> Result<Checked> {
     let Some(method) = Method::parse(&opts.method) else {
         bail!(
             "--method {:?}: expected one of {}",
@@ -155,9 +155,9 @@ fn first_stamp_ns(
     for s in cfg.sensors.iter().filter(|s| s.enabled) {
         let frames = match s.kind {
             SensorKind::Radar => {
-                roadfuse_pipeline::driver::radar_frames(dataset, run, theta, s.id)?.0
+                roadfuse_data::recording::radar_frames(dataset, run, theta, s.id)?.0
             }
-            _ => roadfuse_pipeline::driver::cv_frames(dataset, run, &Default::default(), s.id)?.0,
+            _ => roadfuse_data::recording::cv_frames(dataset, run, &Default::default(), s.id)?.0,
         };
         if let Some(f) = frames.first() {
             first = first.min(f.stamp_ns);
@@ -168,11 +168,11 @@ fn first_stamp_ns(
 
 /// A checked replay of some runs of a dataset.
 #[derive(Debug)]
-pub struct Replay {
+pub struct RunBatch {
     /// The method and its configuration.
     pub checked: Checked,
     /// The options.
-    pub opts: ReplayOptions,
+    pub opts: RunOptions,
     /// The dataset.
     pub dataset: PathBuf,
     /// The runs, in order.
@@ -205,7 +205,7 @@ pub struct RunScope {
     started: Instant,
 }
 
-/// How one run ended (a failed child is an error of [`Replay::execute`]).
+/// How one run ended (a failed child is an error of [`RunBatch::execute`]).
 #[derive(Debug, Clone)]
 pub struct RunOutcome {
     /// The tracker's counters (`counters_<run>.txt`).
@@ -218,13 +218,13 @@ pub struct RunOutcome {
     pub interrupted: bool,
 }
 
-impl Replay {
+impl RunBatch {
     /// Plans the replay of `runs` of `dataset` with the calibration file `theta` (its path and
     /// θ): every driver, the real-time anchors (reading the runs' first stamps), the output and
     /// log folders. The children are `exe` reading `config_dir`.
     pub fn plan(
         checked: Checked,
-        opts: ReplayOptions,
+        opts: RunOptions,
         dataset: PathBuf,
         runs: Vec<String>,
         theta: Option<(PathBuf, RadarCalibration)>,
@@ -462,8 +462,8 @@ fn note_failure(
 mod tests {
     use super::*;
 
-    fn options() -> ReplayOptions {
-        ReplayOptions {
+    fn options() -> RunOptions {
+        RunOptions {
             method: "aekf".into(),
             tune: "full".into(),
             realtime: None,
@@ -475,7 +475,7 @@ mod tests {
     #[test]
     fn a_bad_replay_is_refused_with_every_problem() {
         let set = ConfigSet::bundled().expect("compiled in");
-        let bad = ReplayOptions {
+        let bad = RunOptions {
             realtime: Some(0.0),
             lidar_delay_ms: f64::NAN,
             ..options()
@@ -490,7 +490,7 @@ mod tests {
         assert!(p[2].starts_with("--iceoryx2-config:"), "{p:?}");
         let unknown = check(
             &set,
-            &ReplayOptions {
+            &RunOptions {
                 method: "ukf".into(),
                 ..options()
             },

@@ -1,4 +1,4 @@
-//! The tracker node, over any transport: receive detection frames from every sensor of the
+//! The fusion loop of the tracker process, over any transport: receive detection frames from every sensor of the
 //! method, run the deterministic scheduler and `Tracker::step`, publish a `TrackFrame` per step,
 //! write the confirmed tracks to the CSV track log, and record latency histograms (DESIGN §5,
 //! §8).
