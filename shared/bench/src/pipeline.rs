@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail, ensure};
 use hdrhistogram::Histogram;
 use roadfuse_launcher::children::{GRACE, child, cleanup, cleanup_hook, read_counters};
-use roadfuse_launcher::synthetic::{Traffic, sensor_names, write_config};
+use roadfuse_launcher::synthetic::{Traffic, driver_args, sensor_names, write_config};
 use roadfuse_launcher::{ChildSpec, EventKind, RestartPolicy, Supervisor, last_lines};
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::config_set::ConfigSet;
@@ -331,21 +331,12 @@ fn run_once(
         // Real time: every driver gets the same anchor, far enough ahead for all to be ready.
         let anchor = monotonic_ns() + 1_500_000_000;
         for (i, (name, _)) in sensor_names(args.sensors).iter().enumerate() {
-            let mut d_args = vec![
-                "synth-driver".to_owned(),
-                "--sensor".into(),
-                name.clone(),
-                "--targets".into(),
-                args.targets.to_string(),
-                "--rate-hz".into(),
-                args.rate.to_string(),
-                "--duration-s".into(),
+            let counters = out.join(format!("driver_{name}.txt"));
+            let mut d_args = driver_args(name, i, args.targets, args.rate, &counters);
+            d_args.extend([
+                "--duration-s".to_owned(),
                 (args.warmup + args.duration).to_string(),
-                "--seed".into(),
-                (i + 1).to_string(),
-                "--counters".into(),
-                s(&out.join(format!("driver_{name}.txt"))),
-            ];
+            ]);
             if realtime {
                 d_args.extend([
                     "--realtime".to_owned(),

@@ -28,7 +28,7 @@ use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config};
 use serde::Serialize;
 
 use crate::children::{GRACE, child, cleanup_hook, remove_prefix_leftovers};
-use crate::synthetic::{Traffic, write_config};
+use crate::synthetic::{Traffic, driver_args, write_config};
 use crate::{ChildId, Event, EventKind, LaunchError, Restart, RestartPolicy, Supervisor};
 
 /// The options of a live deployment (`roadfuse serve`, `roadfuse soak`); the messages of a bad
@@ -285,26 +285,17 @@ impl Deployment {
             .iter()
             .enumerate()
             .map(|(i, name)| {
-                let mut d = vec![
-                    "synth-driver".to_owned(),
-                    "--live".into(),
-                    "--sensor".into(),
-                    name.clone(),
-                    "--targets".into(),
-                    args.targets.to_string(),
-                    "--rate-hz".into(),
-                    args.rate.to_string(),
-                    "--seed".into(),
-                    (i + 1).to_string(),
+                let counters = out.join(format!("driver_{name}.txt"));
+                let mut d = driver_args(name, i, args.targets, args.rate, &counters);
+                d.extend([
+                    "--live".to_owned(),
                     "--realtime".into(),
                     args.speed.to_string(),
                     "--anchor-mono-ns".into(),
                     anchor.0.to_string(),
                     "--anchor-stamp-ns".into(),
                     anchor.1.to_string(),
-                    "--counters".into(),
-                    s(&out.join(format!("driver_{name}.txt"))),
-                ];
+                ]);
                 d.extend(common.iter().cloned());
                 d
             })

@@ -68,6 +68,31 @@ pub fn sensor_names(n: usize) -> Vec<(String, &'static str)> {
         .collect()
 }
 
+/// The command line every synthetic driver of a deployment starts from: `synth-driver` for
+/// sensor `name` (the `index`-th, 0-based; its noise seed is `index + 1`), `targets` per frame
+/// at `rate_hz`, writing its counters to `counters`. Callers add their pacing flags.
+pub fn driver_args(
+    name: &str,
+    index: usize,
+    targets: usize,
+    rate_hz: f64,
+    counters: &Path,
+) -> Vec<String> {
+    vec![
+        "synth-driver".to_owned(),
+        "--sensor".into(),
+        name.to_owned(),
+        "--targets".into(),
+        targets.to_string(),
+        "--rate-hz".into(),
+        rate_hz.to_string(),
+        "--seed".into(),
+        (index + 1).to_string(),
+        "--counters".into(),
+        counters.display().to_string(),
+    ]
+}
+
 /// The `sensors.toml` of `n` synthetic sensors ([`sensor_names`]), its comment naming `writer`.
 pub fn sensors_toml(n: usize, writer: &str) -> String {
     let mut s =

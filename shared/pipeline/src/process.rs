@@ -225,6 +225,17 @@ impl Started<'_> {
     }
 }
 
+/// Which recording a replaying driver process publishes (`radar-driver`, `cv-bridge`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct RecordingArgs {
+    /// Dataset folder (docs/dataset-format.md).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Run name.
+    #[arg(long)]
+    pub run: String,
+}
+
 /// What a measuring process's latency histograms record and keep (tracker, probe).
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct MeasureArgs {

@@ -4,21 +4,16 @@
 //! detections are transformed from the body frame to the radar-centric ENU frame; one frame per
 //! LiDAR frame. Experiment options: a reduced LiDAR rate and occlusion injection.
 
-use std::path::PathBuf;
-
-use crate::process::{PaceArgs, ProcessArgs};
+use crate::process::{PaceArgs, ProcessArgs, RecordingArgs};
 use anyhow::{Context, Result, bail};
 use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames};
 
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
-    /// Dataset folder (docs/dataset-format.md).
-    #[arg(long)]
-    pub dataset: PathBuf,
-    /// Run name.
-    #[arg(long)]
-    pub run: String,
+    /// The dataset run to publish.
+    #[command(flatten)]
+    pub recording: RecordingArgs,
     /// Sensor name in sensors.toml.
     #[arg(long, default_value = "lidar")]
     pub sensor: String,
@@ -84,8 +79,13 @@ pub fn run(args: &Args) -> Result<()> {
             .collect::<Result<_>>()?,
         ..CvOptions::default()
     };
-    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.pace.realtime, "cv-bridge configuration");
-    let (frames, stats) = cv_frames(&args.dataset, &args.run, &opts, sensor.id)?;
+    tracing::info!(dataset = %args.recording.dataset.display(), run = %args.recording.run, sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.pace.realtime, "cv-bridge configuration");
+    let (frames, stats) = cv_frames(
+        &args.recording.dataset,
+        &args.recording.run,
+        &opts,
+        sensor.id,
+    )?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
     let publish_opts = args.pace.publish_options();
     started.serve_frames(sensor, &mut frames.as_slice(), &publish_opts)?;

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use crate::process::{PaceArgs, ProcessArgs};
+use crate::process::{PaceArgs, ProcessArgs, RecordingArgs};
 use anyhow::{Context, Result};
 use roadfuse_data::recording::radar_frames;
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
@@ -13,12 +13,9 @@ use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
-    /// Dataset folder (docs/dataset-format.md).
-    #[arg(long)]
-    pub dataset: PathBuf,
-    /// Run name.
-    #[arg(long)]
-    pub run: String,
+    /// The dataset run to publish.
+    #[command(flatten)]
+    pub recording: RecordingArgs,
     /// Sensor name in sensors.toml.
     #[arg(long, default_value = "radar")]
     pub sensor: String,
@@ -50,8 +47,13 @@ pub fn run(args: &Args) -> Result<()> {
             RadarCalibration::default()
         }
     };
-    tracing::info!(dataset = %args.dataset.display(), run = %args.run, sensor = %sensor.name, id = sensor.id, ?theta, realtime = ?args.pace.realtime, "radar-driver configuration");
-    let (frames, stats) = radar_frames(&args.dataset, &args.run, theta, sensor.id)?;
+    tracing::info!(dataset = %args.recording.dataset.display(), run = %args.recording.run, sensor = %sensor.name, id = sensor.id, ?theta, realtime = ?args.pace.realtime, "radar-driver configuration");
+    let (frames, stats) = radar_frames(
+        &args.recording.dataset,
+        &args.recording.run,
+        theta,
+        sensor.id,
+    )?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
     let opts = args.pace.publish_options();
     started.serve_frames(sensor, &mut frames.as_slice(), &opts)?;
