@@ -11,8 +11,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use roadfuse_data::manifest::Split;
 use roadfuse_experiment::{DatasetOptions, Experiment, Hooks, Progress, ScoringOptions};
 
-/// The calibration file lookup and reader (the library's; kept here for the other commands).
-
 /// The dataset options every experiment command takes.
 #[derive(clap::Args, Debug, Clone)]
 pub struct DatasetArgs {

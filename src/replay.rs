@@ -9,7 +9,6 @@ use std::time::Instant;
 use anyhow::Result;
 use roadfuse_experiment::replay::{GATE_M, Replay, default_scenario};
 
-/// The cache folder of the default scenario (the library's; kept here for `roadfuse run`).
 use crate::experiment::with_hooks;
 use crate::{load, print_sim_summary};
 

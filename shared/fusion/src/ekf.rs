@@ -6,22 +6,10 @@
 
 use nalgebra::{Matrix2, Matrix2x5, Matrix5x2, Vector2};
 use roadfuse_wire::TrackState;
-use thiserror::Error;
 
-use crate::estimator::Estimator;
+use crate::estimator::{Estimator, UpdateError};
 use crate::motion::ctrv::Ctrv;
 use crate::motion::{Mat5, MotionModel, ProcessNoise, State, V, YAW, position_block, wrap_angle};
-
-/// Why an update was not applied; the estimate is left as it was.
-#[derive(Debug, Clone, Copy, PartialEq, Error)]
-pub enum UpdateError {
-    /// The innovation covariance `S = HPHᵀ + R` could not be inverted.
-    #[error("innovation covariance is singular")]
-    SingularInnovation,
-    /// The update produced a non-finite state or covariance.
-    #[error("update produced a non-finite estimate")]
-    NonFinite,
-}
 
 /// A Gaussian estimate of the state `[px, py, v, ψ, ψ̇]` (see [`crate::motion`]).
 #[derive(Debug, Clone, Copy, PartialEq)]

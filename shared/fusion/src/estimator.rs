@@ -6,8 +6,18 @@
 use nalgebra::{Matrix2, Vector2};
 use roadfuse_wire::TrackState;
 
-use crate::ekf::UpdateError;
 use crate::motion::MotionModel;
+
+/// Why an update was not applied; the estimate is left as it was.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum UpdateError {
+    /// The innovation covariance `S = HPHᵀ + R` could not be inverted.
+    #[error("innovation covariance is singular")]
+    SingularInnovation,
+    /// The update produced a non-finite state or covariance.
+    #[error("update produced a non-finite estimate")]
+    NonFinite,
+}
 
 /// A state estimate that can be predicted with a motion model and corrected with a position
 /// measurement.

@@ -5,7 +5,7 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::ekf::UpdateError;
+use crate::estimator::UpdateError;
 
 /// How the measurements assigned to one track in one step are combined.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -15,7 +15,7 @@ use roadfuse_wire::DetectionFrame;
 
 use super::frames::{check_echo, fill_echo, fill_ping};
 use super::harness::{Ctx, EchoTimes, Pinger, Sample, Spin, left, linger, timed_out};
-use super::peer::peer_config;
+use super::peer_options::peer_config;
 use super::{ECHO_SENSOR, PING_SENSOR, PeerOptions, Transport};
 
 /// Site of the roadfuse-layer ping direction (its own wake service).

@@ -57,12 +57,14 @@ pub mod frames;
 pub mod harness;
 pub mod layer;
 pub mod peer;
+pub mod peer_options;
 pub mod raw;
 pub mod report;
 pub mod udp;
 
 use harness::{Ctx, Interrupt};
-pub use peer::{PeerOptions, peer};
+pub use peer::peer;
+pub use peer_options::PeerOptions;
 pub use report::table;
 use report::{IpcNames, Measurement, Report, build_report};
 pub use udp::{UDP_DETECTION_BYTES, UDP_HEADER_BYTES, UDP_MAX_BYTES, decode, encode};
