@@ -9,8 +9,8 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use hdrhistogram::Histogram;
+use hdrhistogram::serialization::V2DeflateSerializer;
 
-use super::v2_log::IntervalLogs;
 use super::{HIGHEST_NS, LOWEST_NS, SIGFIG};
 
 /// One named latency metric.
@@ -349,6 +349,33 @@ impl LatencySet {
         }
         self.write_samples(dir)?;
         Ok(())
+    }
+}
+
+/// The open per-period V2 interval logs of a [`LatencySet`], one per metric (written by
+/// [`super::v2_log`]).
+pub(super) struct IntervalLogs {
+    /// Path and writer per metric, in metric order.
+    pub(super) files: Vec<(PathBuf, BufWriter<File>)>,
+    /// The logs' `StartTime`/`BaseTime`, Unix seconds.
+    pub(super) base_unix_s: f64,
+    /// When the current interval started, Unix seconds.
+    pub(super) interval_start_unix_s: f64,
+    pub(super) serializer: V2DeflateSerializer,
+    /// One interval line as the hdrhistogram writer formats it (reused).
+    pub(super) scratch: Vec<u8>,
+}
+
+impl std::fmt::Debug for IntervalLogs {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IntervalLogs")
+            .field(
+                "files",
+                &self.files.iter().map(|(p, _)| p).collect::<Vec<_>>(),
+            )
+            .field("base_unix_s", &self.base_unix_s)
+            .field("interval_start_unix_s", &self.interval_start_unix_s)
+            .finish_non_exhaustive()
     }
 }
 

@@ -19,7 +19,7 @@ use hdrhistogram::serialization::interval_log::{
 };
 use hdrhistogram::serialization::{Deserializer, V2DeflateSerializeError, V2DeflateSerializer};
 
-use super::recorder::file_stems_of;
+use super::recorder::{IntervalLogs, file_stems_of};
 use super::{LatencySet, NS_PER_MS, invalid_data};
 
 /// Standard-alphabet base64 with the `=` padding canonical when present (what the writers
@@ -42,32 +42,6 @@ fn decode_histogram_base64(encoded: &[u8]) -> Result<Vec<u8>, base64::DecodeErro
         PADDED.decode(encoded)
     } else {
         UNPADDED.decode(encoded)
-    }
-}
-
-/// The open per-period V2 interval logs of a [`LatencySet`], one per metric.
-pub(super) struct IntervalLogs {
-    /// Path and writer per metric, in metric order.
-    files: Vec<(PathBuf, BufWriter<File>)>,
-    /// The logs' `StartTime`/`BaseTime`, Unix seconds.
-    base_unix_s: f64,
-    /// When the current interval started, Unix seconds.
-    interval_start_unix_s: f64,
-    serializer: V2DeflateSerializer,
-    /// One interval line as the hdrhistogram writer formats it (reused).
-    scratch: Vec<u8>,
-}
-
-impl std::fmt::Debug for IntervalLogs {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("IntervalLogs")
-            .field(
-                "files",
-                &self.files.iter().map(|(p, _)| p).collect::<Vec<_>>(),
-            )
-            .field("base_unix_s", &self.base_unix_s)
-            .field("interval_start_unix_s", &self.interval_start_unix_s)
-            .finish_non_exhaustive()
     }
 }
 
