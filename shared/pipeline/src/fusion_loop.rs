@@ -48,7 +48,7 @@ use roadfuse_runtime::scheduler::{
     Mode, Offer, Presence, Scheduler, SchedulerConfig, SchedulerStats,
 };
 use roadfuse_runtime::transport::{DetectionSource, MAX_WAIT, TrackSink, Wake, idle};
-use roadfuse_wire::{DetectionFrame, MAX_TRACKS};
+use roadfuse_wire::{DetectionFrame, FLAG_END_OF_STREAM, MAX_TRACKS};
 
 use crate::PipelineError;
 use crate::health::{STATUS_VERSION, SensorState, SensorStatus, Status};
@@ -105,6 +105,10 @@ pub struct TrackerReport {
     pub interrupted: bool,
     /// From the first frame received to the last step published, ns (0 without input).
     pub active_ns: i64,
+    /// Per sensor, in input order: replay only, whether its publisher left without its
+    /// end-of-stream frame (a driver that died, or whose end of stream a stuck tracker was not
+    /// given): the sensor was then ended, so that the run finishes instead of waiting forever.
+    pub publisher_gone: Vec<(String, bool)>,
 }
 
 /// How the node waits, what it keeps, and its hooks.
@@ -193,11 +197,38 @@ struct Node<'c> {
     step_errors: u64,
     tracker_resets: u64,
     last_step_warn_ns: Option<i64>,
+    /// Replay: sensors ended because their publisher left without an end-of-stream frame.
+    publisher_gone: Vec<bool>,
+    /// The end-of-stream frame offered for such a sensor (allocated once, here).
+    eos_scratch: Box<DetectionFrame>,
     first_recv_ns: Option<i64>,
 }
 
 impl Node<'_> {
     /// Checks one received frame at the boundary and offers it to the scheduler.
+    /// Replay: sensor `i`'s publisher has left and nothing of it is left to read, but its
+    /// end-of-stream frame never came. A replay waits for every sensor's end of stream, so the
+    /// sensor is ended here (at its newest stamp), reported and logged: the run finishes with
+    /// what arrived, and says why, instead of waiting for the sensor timeout.
+    fn end_departed_sensor(&mut self, i: usize, sensor_id: u16) {
+        let Some(view) = self.scheduler.sensor_view(i) else {
+            return;
+        };
+        if self.publisher_gone[i] || view.presence == Presence::Ended {
+            return;
+        }
+        self.eos_scratch
+            .reset(sensor_id, 0, view.watermark_ns.unwrap_or(0));
+        self.eos_scratch.header.flags = FLAG_END_OF_STREAM;
+        let offered = self.scheduler.offer(&self.eos_scratch, self.clock.now_ns());
+        self.publisher_gone[i] = true;
+        tracing::warn!(
+            sensor = %self.names[i],
+            ?offered,
+            "the sensor's publisher left without its end-of-stream frame: ending the sensor"
+        );
+    }
+
     fn receive(&mut self, i: usize, frame: &DetectionFrame) {
         let recv = self.clock.now_ns();
         self.first_recv_ns.get_or_insert(recv);
@@ -349,6 +380,8 @@ pub fn run_tracker(
         record_from_ns: opts.record_from_ns,
         names: inputs.iter().map(|i| i.name.clone()).collect(),
         received: vec![0u64; n_inputs],
+        publisher_gone: vec![false; n_inputs],
+        eos_scratch: DetectionFrame::boxed(0, 0, 0),
         step_errors: 0,
         tracker_resets: 0,
         last_step_warn_ns: None,
@@ -433,6 +466,9 @@ pub fn run_tracker(
                     .try_recv(&mut |frame| node.receive(i, frame))
                     .map_err(PipelineError::Transport)?;
                 if !got {
+                    if !realtime && node.received[i] > 0 && input.source.is_disconnected() {
+                        node.end_departed_sensor(i, input.sensor_id);
+                    }
                     break;
                 }
                 node.received[i] += 1;
@@ -617,6 +653,11 @@ pub fn run_tracker(
         active_ns: node
             .first_recv_ns
             .map_or(0, |f| (last_publish_ns - f).max(0)),
+        publisher_gone: inputs
+            .iter()
+            .map(|i| i.name.clone())
+            .zip(node.publisher_gone.iter().copied())
+            .collect(),
     })
 }
 

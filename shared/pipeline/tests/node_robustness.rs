@@ -614,3 +614,71 @@ fn a_time_base_that_went_back_for_good_restarts_the_grid_and_the_tracker() {
         "tracks again on the new time base"
     );
 }
+
+/// A replay waits for every sensor's end of stream. A driver that leaves without sending it
+/// (it died, or a stuck tracker was not given it) is not waited for: once the sensor's
+/// publisher is gone and its queue is empty, the sensor is ended at its newest stamp and
+/// reported (`publisher_gone`), instead of being waited for until the scheduler's sensor
+/// timeout calls it absent; the run finishes with everything that arrived fused.
+#[test]
+fn a_replay_sensor_whose_publisher_leaves_without_end_of_stream_is_ended() {
+    let (mut radar_tx, radar_rx) = channel_pair("radar", 8);
+    let (mut lidar_tx, lidar_rx) = channel_pair("lidar", 8);
+    let n = 30u64;
+    let driver = std::thread::spawn(move || {
+        for k in 0..n {
+            let stamp = (k as i64 + 1) * 100 * MS;
+            let x = k as f64;
+            radar_tx
+                .send(&mut |f| {
+                    f.reset(RADAR, k, stamp);
+                    f.push(Detection::at(x, 5.0)).expect("valid");
+                })
+                .expect("send radar");
+            // The LiDAR driver publishes its first 10 frames, then goes away.
+            if k < 10 {
+                lidar_tx
+                    .send(&mut |f| {
+                        f.reset(LIDAR, k, stamp + 10 * MS);
+                        f.push(Detection::at(x + 0.1, 5.0)).expect("valid");
+                    })
+                    .expect("send lidar");
+            }
+        }
+        drop(lidar_tx);
+        radar_tx
+            .send(&mut |f| {
+                f.reset(RADAR, n + 1, 0);
+                f.header.flags |= FLAG_END_OF_STREAM;
+            })
+            .expect("send eos");
+    });
+    let (report, _log) = run_node(
+        SchedulerConfig::default(),
+        BoundaryConfig::default(),
+        Arc::new(MonotonicClock),
+        Arc::new(AtomicBool::new(false)),
+        move || {
+            vec![
+                input(RADAR, Box::new(radar_rx)),
+                input(LIDAR, Box::new(lidar_rx)),
+            ]
+        },
+    );
+    driver.join().expect("driver");
+    assert!(!report.interrupted);
+    assert_eq!(
+        report.publisher_gone,
+        vec![("radar".to_owned(), false), ("lidar".to_owned(), true)]
+    );
+    assert_eq!(report.received[1].1, 10, "every LiDAR frame that was sent");
+    assert_eq!(
+        report.scheduler.sensors[1].accepted,
+        10 + 1,
+        "10 frames and the end"
+    );
+    assert_eq!(report.scheduler.sensors[0].accepted, n + 1);
+    // Every radar frame still gets its step: 30 frames, 100 ms apart.
+    assert_eq!(report.scheduler.steps, n);
+    assert!(report.track_rows > 0, "tracks were fused");
+}

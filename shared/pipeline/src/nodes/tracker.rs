@@ -170,6 +170,9 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
     for (name, n) in &r.received {
         s.push_str(&format!("received.{name} = {n}\n"));
     }
+    for (name, gone) in &r.publisher_gone {
+        s.push_str(&format!("publisher_gone.{name} = {}\n", u8::from(*gone)));
+    }
     for (c, (name, _)) in r.scheduler.sensors.iter().zip(&r.received) {
         s.push_str(&format!("accepted.{name} = {}\n", c.accepted));
         s.push_str(&format!("late.{name} = {}\n", c.late));
