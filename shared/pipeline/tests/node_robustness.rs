@@ -13,7 +13,8 @@ use roadfuse_runtime::boundary::{BoundaryConfig, DropReason};
 use roadfuse_runtime::clock::{Clock, MonotonicClock, SimClock};
 use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
 use roadfuse_runtime::transport::{
-    DetectionSink, DetectionSource, TrackSource, TransportError, channel_pair, track_channel_pair,
+    ChannelDetectionReceiver, DetectionSink, DetectionSource, TrackSource, TransportError,
+    channel_pair, track_channel_pair,
 };
 use roadfuse_wire::{Detection, DetectionFrame, FLAG_END_OF_STREAM};
 
@@ -125,6 +126,25 @@ where
         .expect("run_tracker ended without error")
 }
 
+/// [`run_node`] in replay with the default boundary on a radar and a LiDAR channel.
+fn replay_radar_and_lidar(
+    radar_rx: ChannelDetectionReceiver,
+    lidar_rx: ChannelDetectionReceiver,
+) -> (TrackerReport, Vec<u8>) {
+    run_node(
+        SchedulerConfig::default(),
+        BoundaryConfig::default(),
+        Arc::new(MonotonicClock),
+        Arc::new(AtomicBool::new(false)),
+        move || {
+            vec![
+                input(RADAR, Box::new(radar_rx)),
+                input(LIDAR, Box::new(lidar_rx)),
+            ]
+        },
+    )
+}
+
 #[test]
 fn a_far_future_frame_is_dropped_and_every_good_frame_is_fused() {
     let (mut radar_tx, radar_rx) = channel_pair("radar", 8);
@@ -164,18 +184,7 @@ fn a_far_future_frame_is_dropped_and_every_good_frame_is_fused() {
             .expect("send eos");
         }
     });
-    let (report, log) = run_node(
-        SchedulerConfig::default(),
-        BoundaryConfig::default(),
-        Arc::new(MonotonicClock),
-        Arc::new(AtomicBool::new(false)),
-        move || {
-            vec![
-                input(RADAR, Box::new(radar_rx)),
-                input(LIDAR, Box::new(lidar_rx)),
-            ]
-        },
-    );
+    let (report, log) = replay_radar_and_lidar(radar_rx, lidar_rx);
     driver.join().expect("driver");
     assert!(!report.interrupted);
     assert_eq!(report.received[0].1, n + 2, "50 good + 1 bad + eos");
@@ -653,18 +662,7 @@ fn a_replay_sensor_whose_publisher_leaves_without_end_of_stream_is_ended() {
             })
             .expect("send eos");
     });
-    let (report, _log) = run_node(
-        SchedulerConfig::default(),
-        BoundaryConfig::default(),
-        Arc::new(MonotonicClock),
-        Arc::new(AtomicBool::new(false)),
-        move || {
-            vec![
-                input(RADAR, Box::new(radar_rx)),
-                input(LIDAR, Box::new(lidar_rx)),
-            ]
-        },
-    );
+    let (report, _log) = replay_radar_and_lidar(radar_rx, lidar_rx);
     driver.join().expect("driver");
     assert!(!report.interrupted);
     assert_eq!(
