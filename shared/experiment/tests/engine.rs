@@ -8,7 +8,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock};
 
 use roadfuse_data::manifest::{Manifest, SegmentKind, Split};
-use roadfuse_data::sim::{SimConfig, SimOptions, generate};
 use roadfuse_experiment::eval::evaluate;
 use roadfuse_experiment::replay::Replay;
 use roadfuse_experiment::report::{ReportOptions, Section};
@@ -19,23 +18,14 @@ use roadfuse_experiment::{
 };
 use roadfuse_fusion::config::{Method, MethodParams, MethodsFile};
 use roadfuse_runtime::config_set::ConfigSet;
+use roadfuse_testkit::dataset::{Spec, shared};
 
 /// The tune the tests run (tuned on the default simulated dataset; present for every method).
 const TUNE: &str = "sim";
 
 fn dataset() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiment-engine-dataset");
-        let _ = std::fs::remove_dir_all(&d);
-        let opts = SimOptions {
-            runs: 3,
-            calibration_runs: 1,
-            seed: 3,
-        };
-        generate(&SimConfig::default(), &d, &opts, 2, &mut |_, _| {}).expect("simulated");
-        d
-    })
+    DIR.get_or_init(|| shared(Path::new(env!("CARGO_TARGET_TMPDIR")), Spec::new(3, 1, 3)))
 }
 
 fn options() -> DatasetOptions {
