@@ -1,7 +1,7 @@
-//! The fusion loop of the tracker process, over any transport: receive detection frames from every sensor of the
-//! method, run the deterministic scheduler and `Tracker::step`, publish a `TrackFrame` per step,
-//! write the confirmed tracks to the CSV track log, and record latency histograms (DESIGN §5,
-//! §8).
+//! The fusion loop of the tracker process, over any transport: receive detection frames from
+//! every sensor of the method, run the deterministic scheduler and `Tracker::step`, publish a
+//! `TrackFrame` per step, write the confirmed tracks to the CSV track log, and record latency
+//! histograms (DESIGN §5, §8).
 //!
 //! Latency metrics, all CLOCK_MONOTONIC ns, recorded into preallocated histograms:
 //! - `transport_<sensor>`: frame received − frame published, per sensor;
@@ -214,7 +214,7 @@ impl Node<'_> {
         let Some(view) = self.scheduler.sensor_view(i) else {
             return;
         };
-        if self.publisher_gone[i] || view.presence == Presence::Ended {
+        if view.presence == Presence::Ended {
             return;
         }
         self.eos_scratch

@@ -210,7 +210,10 @@ impl ConfigSet {
     /// The real-time options of the process `role` (its `runtime.toml` block over
     /// `[default]`; the defaults when there is no `runtime.toml`).
     pub fn realtime(&self, role: &str) -> Realtime {
-        self.runtime.clone().unwrap_or_default().resolve(role)
+        match &self.runtime {
+            Some(file) => file.resolve(role),
+            None => RuntimeFile::default().resolve(role),
+        }
     }
 
     /// The number of `[process.<role>]` blocks of `runtime.toml`.
