@@ -37,7 +37,7 @@ use roadfuse_data::recording::{CvOptions, cv_frames, radar_frames};
 use roadfuse_data::sim::SimConfig;
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_experiment::{Experiment, Job, Variant, tracks_by_step};
-use roadfuse_fusion::config::{Method, SensorKind, SensorSpec};
+use roadfuse_fusion::config::{Method, SensorSpec};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
 use roadfuse_runtime::config_set::ConfigSet;
 use roadfuse_runtime::scheduler::SchedulerConfig;
@@ -66,16 +66,16 @@ impl Fixture {
         let manifest = Manifest::load(&dataset).expect("the simulated manifest");
         let run = manifest.runs.first().expect("one run").name.clone();
         let loaded = ConfigSet::load(None).expect("the bundled configuration");
-        let sensor = |kind: SensorKind| {
+        let sensor = |group: &str| {
             loaded
                 .sensors
                 .sensor
                 .iter()
-                .find(|s| s.kind == kind)
+                .find(|s| s.group == group)
                 .cloned()
                 .expect("the bundled sensors have a radar and a lidar")
         };
-        let (radar, lidar) = (sensor(SensorKind::Radar), sensor(SensorKind::Lidar));
+        let (radar, lidar) = (sensor("radar"), sensor("lidar"));
         let theta = SimConfig::default().true_calibration;
         let (radar_frames, _) = radar_frames(&dataset, &run, theta, radar.id).expect("radar");
         let (lidar_frames, _) =

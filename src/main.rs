@@ -290,11 +290,13 @@ fn validate(dir: &Path) -> Result<()> {
             Err(e) => problems.push(format!("{tune}.{method}: {e:#}")),
         }
     }
+    // Every sensor must have a driver that can be started, before anything is.
+    problems.extend(loaded.driver_problems().iter().map(|e| e.to_string()));
     if !problems.is_empty() {
         bail!("{}", problems.join("\n"));
     }
     println!(
-        "{}: {} sensors, {} method tables resolve, runtime.toml has {} process blocks; configuration is valid",
+        "{}: {} sensors (each with a driver), {} method tables resolve, runtime.toml has {} process blocks; configuration is valid",
         dir.display(),
         loaded.sensors.sensor.len(),
         resolved,

@@ -29,7 +29,7 @@ fn shipped_configuration_validates() {
     // 4 full-rate tables + 3 at 1 Hz, for the paper and for the simulator, and the 4
     // constant-velocity tables of the `cv` tune.
     assert!(
-        stdout.contains("2 sensors, 18 method tables resolve, runtime.toml has 2 process blocks"),
+        stdout.contains("2 sensors (each with a driver), 18 method tables resolve, runtime.toml has 2 process blocks"),
         "{stdout}"
     );
 }

@@ -683,7 +683,7 @@ mod tests {
         let f = roadfuse_fusion::config::SensorsFile::from_toml(&text, "bench").expect("valid");
         let names: Vec<(&str, u16)> = f.sensor.iter().map(|s| (s.name.as_str(), s.id)).collect();
         assert_eq!(names, [("radar0", 1), ("lidar1", 2), ("radar2", 3)]);
-        assert_eq!(f.sensor[1].kind, roadfuse_fusion::config::SensorKind::Lidar);
+        assert_eq!(f.sensor[1].group, "lidar");
     }
 
     #[test]

@@ -26,7 +26,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
-use roadfuse_fusion::config::{self, Method, SensorKind, SensorSpec, SensorsFile, TrackerConfig};
+use roadfuse_fusion::config::{
+    self, DriverSpec, Method, SensorFrame, SensorSpec, SensorsFile, TrackerConfig,
+};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig, SensorModel};
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_plot::{LineChart, Series, line_chart};
@@ -339,12 +341,12 @@ fn plan(args: &Options) -> Result<Plan> {
     })
 }
 
-/// Kind of the bench's sensor `i` (0-based; id `i + 1`): radar, LiDAR, radar, …
-fn kind_of(i: usize) -> SensorKind {
+/// Noise group of the bench's sensor `i` (0-based; id `i + 1`): radar, LiDAR, radar, …
+fn kind_of(i: usize) -> &'static str {
     if i.is_multiple_of(2) {
-        SensorKind::Radar
+        "radar"
     } else {
-        SensorKind::Lidar
+        "lidar"
     }
 }
 
@@ -356,26 +358,41 @@ fn sensors_file(count: usize) -> SensorsFile {
         .map(|i| {
             let kind = kind_of(i);
             let k = i / 2; // index among the sensors of its kind
-            let (base, order, sigma_m, valid_speed_mps) = match kind {
-                SensorKind::Radar => ("radar", k, 1.0, Some([0.5, 30.0])),
-                _ => ("lidar", radars + k, 0.5, None),
+            let radar = kind == "radar";
+            let (order, sigma_m, valid_speed_mps) = match radar {
+                true => (k, 1.0, Some([0.5, 30.0])),
+                false => (radars + k, 0.5, None),
             };
             SensorSpec {
                 name: if k == 0 {
-                    base.to_owned()
+                    kind.to_owned()
                 } else {
-                    format!("{base}-{}", k + 1)
+                    format!("{kind}-{}", k + 1)
                 },
                 id: (i + 1) as u16,
-                kind,
+                group: kind.to_owned(),
                 order: order as u32,
                 sigma_m,
+                noise: Default::default(),
                 can_start_tracks: true,
                 valid_speed_mps,
+                // As the shipped pair declares them (the bench publishes synthetic frames).
+                frame: if radar {
+                    SensorFrame::Wgs84
+                } else {
+                    SensorFrame::Body
+                },
+                pose_source: (!radar).then(|| "cv_gnss".to_owned()),
+                rate_hz: 10.0,
+                liveness_timeout_ms: None,
+                driver: Some(DriverSpec {
+                    command: if radar { "radar-driver" } else { "cv-bridge" }.to_owned(),
+                    args: Vec::new(),
+                }),
             }
         })
         .collect();
-    SensorsFile { sensor }
+    SensorsFile { site: None, sensor }
 }
 
 /// The tracker configuration of one measurement, capacities raised to fit `n` targets.
@@ -423,7 +440,7 @@ impl Load {
             .map(|i| SensorModel {
                 sensor_id: (i + 1) as u16,
                 ..match kind_of(i) {
-                    SensorKind::Radar => cfg.radar,
+                    "radar" => cfg.radar,
                     _ => cfg.lidar,
                 }
             })
@@ -874,15 +891,15 @@ mod tests {
         let got: Vec<_> = f
             .sensor
             .iter()
-            .map(|s| (s.name.as_str(), s.id, s.kind, s.order))
+            .map(|s| (s.name.as_str(), s.id, s.group.as_str(), s.order))
             .collect();
         assert_eq!(
             got,
             [
-                ("radar", 1, SensorKind::Radar, 0),
-                ("lidar", 2, SensorKind::Lidar, 2),
-                ("radar-2", 3, SensorKind::Radar, 1),
-                ("lidar-2", 4, SensorKind::Lidar, 3),
+                ("radar", 1, "radar", 0),
+                ("lidar", 2, "lidar", 2),
+                ("radar-2", 3, "radar", 1),
+                ("lidar-2", 4, "lidar", 3),
             ]
         );
         // Two sensors are the shipped pair.

@@ -22,7 +22,7 @@ use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, occlude, radar_f
 use roadfuse_data::records::TargetFix;
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
 use roadfuse_eval::{EvalConfig, Match, RefSample, TrackPoint, match_segment};
-use roadfuse_fusion::config::{Method, SensorKind, SensorSpec, TrackerConfig};
+use roadfuse_fusion::config::{Method, SensorSpec, TrackerConfig};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
 use roadfuse_runtime::config_set::ConfigSet;
 use roadfuse_runtime::scheduler::SchedulerConfig;
@@ -254,9 +254,8 @@ impl Experiment {
     ) -> Result<Self> {
         let manifest =
             Manifest::load(dataset).context_with(|| format!("loading {}", dataset.display()))?;
-        let sensor = |kind: SensorKind| loaded.sensors.sensor.iter().find(|s| s.kind == kind);
-        let (Some(radar), Some(lidar)) = (sensor(SensorKind::Radar), sensor(SensorKind::Lidar))
-        else {
+        let sensor = |group: &str| loaded.sensors.sensor.iter().find(|s| s.group == group);
+        let (Some(radar), Some(lidar)) = (sensor("radar"), sensor("lidar")) else {
             return Err(ExperimentError::Invalid(
                 "the sensors configuration needs a radar and a lidar sensor".into(),
             ));
@@ -307,8 +306,8 @@ impl Experiment {
     }
 
     /// The configured name of the radar or LiDAR sensor.
-    pub fn sensor_name(&self, kind: SensorKind) -> String {
-        if kind == SensorKind::Radar {
+    pub fn sensor_name(&self, group: &str) -> String {
+        if group == "radar" {
             self.radar.name.clone()
         } else {
             self.lidar.name.clone()

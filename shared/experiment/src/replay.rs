@@ -18,7 +18,7 @@ use roadfuse_data::csvio::Mode;
 use roadfuse_data::manifest::{Manifest, Run, Split, load_run};
 use roadfuse_data::sim::{Summary, ensure_default_scenario};
 use roadfuse_data::transform::RadarCalibration;
-use roadfuse_fusion::config::{Method, SensorKind};
+use roadfuse_fusion::config::Method;
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_runtime::config_set::ConfigSet;
 
@@ -261,17 +261,15 @@ impl Replay {
         let manifest = Manifest::load(dataset)
             .context_with(|| format!("loading dataset {}", dataset.display()))?;
         let (calibration_origin, theta) = calibration(dataset, calibration_file)?;
-        let sensor_id = |kind: SensorKind| {
+        let sensor_id = |group: &str| {
             loaded
                 .sensors
                 .sensor
                 .iter()
-                .find(|s| s.kind == kind)
+                .find(|s| s.group == group)
                 .map(|s| s.id)
         };
-        let (Some(radar_id), Some(lidar_id)) =
-            (sensor_id(SensorKind::Radar), sensor_id(SensorKind::Lidar))
-        else {
+        let (Some(radar_id), Some(lidar_id)) = (sensor_id("radar"), sensor_id("lidar")) else {
             return Err(ExperimentError::Invalid(
                 "the sensors configuration needs a radar and a lidar sensor for replay".into(),
             ));

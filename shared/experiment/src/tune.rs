@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use roadfuse_data::manifest::Split;
-use roadfuse_fusion::config::{Method, MethodParams, MethodsFile, SensorKind};
+use roadfuse_fusion::config::{Method, MethodParams, MethodsFile};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Context as _;
@@ -93,12 +93,12 @@ impl Grid {
 
     /// Every parameter combination the method uses (σ of a sensor it does not use is omitted).
     pub fn points(&self, method: Method) -> Vec<MethodParams> {
-        let radar: Vec<Option<f64>> = if method.uses(SensorKind::Radar) {
+        let radar: Vec<Option<f64>> = if method.uses("radar") {
             self.sigma_radar_m.iter().map(|v| Some(*v)).collect()
         } else {
             vec![None]
         };
-        let lidar: Vec<Option<f64>> = if method.uses(SensorKind::Lidar) {
+        let lidar: Vec<Option<f64>> = if method.uses("lidar") {
             self.sigma_lidar_m.iter().map(|v| Some(*v)).collect()
         } else {
             vec![None]
@@ -117,6 +117,8 @@ impl Grid {
                                 sigma_lidar_m,
                                 source: None,
                                 motion: Default::default(),
+                                sigma_m: Default::default(),
+                                groups: None,
                             });
                         }
                     }

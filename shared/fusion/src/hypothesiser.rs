@@ -42,6 +42,16 @@ impl Candidate {
             det,
         }
     }
+
+    /// The detection with `R = σ² I` whatever covariance it carries (a sensor whose noise model
+    /// is `sigma`).
+    pub fn with_sigma(det: Detection, sigma_m: f64) -> Self {
+        Self {
+            z: Vector2::new(det.x_m, det.y_m),
+            r: Matrix2::identity() * (sigma_m * sigma_m),
+            det,
+        }
+    }
 }
 
 /// The gate `γ` and the cost of a method, and when spatial gating takes over.

@@ -110,14 +110,14 @@ impl Initiator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::SensorKind;
 
     fn radar() -> SensorConfig {
         SensorConfig {
             name: "radar".into(),
             id: 1,
-            kind: SensorKind::Radar,
+            group: "radar".into(),
             sigma_m: 2.0,
+            detection_covariance: true,
             can_start_tracks: true,
             valid_speed_mps: Some([0.5, 30.0]),
             enabled: true,

@@ -286,11 +286,18 @@ impl Tracker {
         if dets.len() > cap {
             self.stats.detections_over_capacity += (dets.len() - cap) as u64;
         }
-        let sigma_m = self.cfg.sensors[rank].sigma_m;
+        let (sigma_m, own_cov) = {
+            let s = &self.cfg.sensors[rank];
+            (s.sigma_m, s.detection_covariance)
+        };
         self.cand.clear();
         for d in dets.iter().take(cap) {
             if d.validate().is_ok() {
-                self.cand.push(Candidate::new(*d, sigma_m));
+                self.cand.push(if own_cov {
+                    Candidate::new(*d, sigma_m)
+                } else {
+                    Candidate::with_sigma(*d, sigma_m)
+                });
             } else {
                 self.stats.detections_invalid += 1;
             }

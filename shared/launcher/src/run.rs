@@ -27,7 +27,7 @@ use anyhow::{Context, Result, bail};
 use roadfuse_data::manifest::{Manifest, Split};
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_fusion::TrackerConfig;
-use roadfuse_fusion::config::{Method, SensorConfig, SensorKind};
+use roadfuse_fusion::config::{Method, SensorSpec};
 use roadfuse_runtime::config_set::ConfigSet;
 use roadfuse_runtime::secure;
 use roadfuse_runtime::transport::ipc_config;
@@ -57,6 +57,8 @@ pub struct Checked {
     pub method: Method,
     /// Its configuration (the sensors the drivers are for).
     pub cfg: TrackerConfig,
+    /// The configuration set it was checked against (the sensors' drivers).
+    pub set: ConfigSet,
 }
 
 /// Checks the method (refused on its own, as nothing else can be checked without it), then every
@@ -84,7 +86,11 @@ pub fn check(set: &ConfigSet, opts: &RunOptions) -> Result<Checked> {
     }
     // Every sensor's driver, before anything is started.
     for s in cfg.sensors.iter().filter(|s| s.enabled) {
-        if let Err(e) = driver_of(s, None, opts.lidar_delay_ms) {
+        if let Err(e) = set
+            .sensor(&s.name)
+            .map_err(|e| e.to_string())
+            .and_then(|spec| driver_of(set, spec, None, opts.lidar_delay_ms))
+        {
             problems.push(e);
         }
     }
@@ -94,7 +100,11 @@ pub fn check(set: &ConfigSet, opts: &RunOptions) -> Result<Checked> {
     if !problems.is_empty() {
         return Err(LaunchError::Refused(problems).into());
     }
-    Ok(Checked { method, cfg })
+    Ok(Checked {
+        method,
+        cfg,
+        set: set.clone(),
+    })
 }
 
 /// The runs of `dataset` to replay: `run` alone (it must exist), else every run with `all`,
@@ -118,46 +128,87 @@ pub fn select_runs(dataset: &Path, run: Option<&str>, all: bool) -> Result<Vec<S
     })
 }
 
-/// A sensor's driver process: the subcommand and its sensor-specific arguments.
-fn driver_of(
-    s: &SensorConfig,
-    theta: Option<&Path>,
-    lidar_delay_ms: f64,
-) -> Result<(&'static str, Vec<String>), String> {
-    match s.kind {
-        SensorKind::Radar => Ok((
-            "radar-driver",
-            theta
-                .iter()
-                .flat_map(|p| ["--calibration".to_owned(), p.display().to_string()])
-                .collect(),
-        )),
-        SensorKind::Lidar => Ok((
-            "cv-bridge",
-            vec!["--extra-delay-ms".to_owned(), lidar_delay_ms.to_string()],
-        )),
-        SensorKind::Other => Err(format!(
-            "sensor {:?} (id {}) is of kind \"other\": roadfuse run has no driver for it (disable it in sensors.toml or use a method without it)",
-            s.name, s.id
-        )),
-    }
+/// How `roadfuse run` starts one sensor's driver.
+#[derive(Debug, Clone, PartialEq)]
+struct Driver {
+    /// The sensor it feeds.
+    sensor: String,
+    /// `None`: a built-in driver, a subcommand of the `roadfuse` binary (the first of `args`);
+    /// `Some`: an integrator's executable.
+    program: Option<PathBuf>,
+    /// The driver's name in child names and logs (the subcommand, or the file name).
+    label: String,
+    /// Its own arguments: for a built-in the subcommand, the recording and sensor options; for
+    /// an executable the sensor's `[sensor.driver] args` (the launcher adds `--sensor` and the
+    /// process options, docs/sensor-driver.md).
+    args: Vec<String>,
 }
 
-/// The earliest frame stamp of a run over the method's sensors (after calibration), for the
-/// shared real-time anchor.
+/// The driver of sensor `s` as `roadfuse run` starts it (a replay of the dataset's recordings),
+/// or why it cannot: no driver, an executable that is not there, or a live-only driver.
+fn driver_of(
+    set: &ConfigSet,
+    s: &SensorSpec,
+    theta: Option<&Path>,
+    lidar_delay_ms: f64,
+) -> Result<Driver, String> {
+    let program = set.driver_program(s).map_err(|e| e.to_string())?;
+    let Some(spec) = s.driver() else {
+        return Err(format!("sensor {:?}: no driver", s.name));
+    };
+    if let Some(path) = program {
+        let label = path
+            .file_name()
+            .map_or_else(|| "driver".to_owned(), |n| n.to_string_lossy().into_owned());
+        return Ok(Driver {
+            sensor: s.name.clone(),
+            program: Some(path),
+            label,
+            args: spec.args,
+        });
+    }
+    let extra: Vec<String> = match spec.command.as_str() {
+        "radar-driver" => theta
+            .iter()
+            .flat_map(|p| ["--calibration".to_owned(), p.display().to_string()])
+            .collect(),
+        "cv-bridge" => vec!["--extra-delay-ms".to_owned(), lidar_delay_ms.to_string()],
+        live => {
+            return Err(format!(
+                "sensor {:?} (id {}): its driver {live:?} is a live input and `roadfuse run` replays the dataset's recordings (use `roadfuse serve`, or feed it with `roadfuse stream`; or use a method without this sensor)",
+                s.name, s.id
+            ));
+        }
+    };
+    let mut args = vec![spec.command.clone()];
+    args.extend(extra);
+    args.extend(spec.args);
+    Ok(Driver {
+        sensor: s.name.clone(),
+        program: None,
+        label: spec.command,
+        args,
+    })
+}
+
+/// The earliest frame stamp of a run over the method's sensors whose recordings this tool reads
+/// (after calibration), for the shared real-time anchor.
 fn first_stamp_ns(
     dataset: &Path,
     run: &str,
-    cfg: &TrackerConfig,
+    drivers: &[Driver],
+    set: &ConfigSet,
     theta: RadarCalibration,
 ) -> Result<i64> {
     let mut first = i64::MAX;
-    for s in cfg.sensors.iter().filter(|s| s.enabled) {
-        let frames = match s.kind {
-            SensorKind::Radar => {
-                roadfuse_data::recording::radar_frames(dataset, run, theta, s.id)?.0
+    for d in drivers.iter().filter(|d| d.program.is_none()) {
+        let id = set.sensor(&d.sensor)?.id;
+        let frames = match d.label.as_str() {
+            "radar-driver" => roadfuse_data::recording::radar_frames(dataset, run, theta, id)?.0,
+            "cv-bridge" => {
+                roadfuse_data::recording::cv_frames(dataset, run, &Default::default(), id)?.0
             }
-            _ => roadfuse_data::recording::cv_frames(dataset, run, &Default::default(), s.id)?.0,
+            _ => continue,
         };
         if let Some(f) = frames.first() {
             first = first.min(f.stamp_ns);
@@ -177,8 +228,8 @@ pub struct RunBatch {
     pub dataset: PathBuf,
     /// The runs, in order.
     pub runs: Vec<String>,
-    /// Each enabled sensor's name, driver subcommand and driver arguments.
-    drivers: Vec<(String, (&'static str, Vec<String>))>,
+    /// Each enabled sensor's driver.
+    drivers: Vec<Driver>,
     /// Each run's first frame stamp (real time), else 0.
     firsts: Vec<i64>,
     /// The output folder (absolute).
@@ -233,13 +284,17 @@ impl RunBatch {
     ) -> Result<Self> {
         let (exe, config_dir) = paths;
         let theta_path = theta.as_ref().map(|(p, _)| p.as_path());
+        let set = &checked.set;
         // The drivers again, now with the calibration file found for the dataset.
-        let drivers: Vec<(String, (&str, Vec<String>))> = checked
+        let drivers: Vec<Driver> = checked
             .cfg
             .sensors
             .iter()
             .filter(|s| s.enabled)
-            .map(|s| driver_of(s, theta_path, opts.lidar_delay_ms).map(|d| (s.name.clone(), d)))
+            .map(|s| {
+                let spec = set.sensor(&s.name).map_err(|e| e.to_string())?;
+                driver_of(set, spec, theta_path, opts.lidar_delay_ms)
+            })
             .collect::<Result<_, String>>()
             .map_err(anyhow::Error::msg)?;
         // Real time: the run's first stamps, read before any process starts.
@@ -247,7 +302,7 @@ impl RunBatch {
         let firsts: Vec<i64> = match opts.realtime {
             Some(_) => runs
                 .iter()
-                .map(|r| first_stamp_ns(&dataset, r, &checked.cfg, theta_value))
+                .map(|r| first_stamp_ns(&dataset, r, &drivers, set, theta_value))
                 .collect::<Result<_>>()?,
             None => vec![0; runs.len()],
         };
@@ -294,6 +349,8 @@ impl RunBatch {
             "--config-dir".to_owned(),
             self.config_dir.display().to_string(),
         ];
+        // What every process takes (an integrator's driver takes exactly these and --sensor).
+        let process_args = common.clone();
         if let Some(s) = self.opts.realtime {
             common.extend(["--realtime".to_owned(), s.to_string()]);
         }
@@ -330,25 +387,46 @@ impl RunBatch {
             &targs,
             &self.logs,
         )];
-        for (sensor, (sub, extra)) in &self.drivers {
-            let mut dargs = vec![
-                (*sub).to_owned(),
-                "--dataset".to_owned(),
-                self.dataset.display().to_string(),
-                "--run".to_owned(),
-                run_name.clone(),
-                "--sensor".to_owned(),
-                sensor.clone(),
-            ];
-            dargs.extend(extra.iter().cloned());
-            dargs.extend(anchor.iter().cloned());
-            dargs.extend(common.iter().cloned());
-            specs.push(child(
-                &self.exe,
-                &format!("{run_name}-{sub}-{sensor}"),
-                &dargs,
-                &self.logs,
-            ));
+        for d in &self.drivers {
+            let name = format!("{run_name}-{}-{}", d.label, d.sensor);
+            let spec = match &d.program {
+                None => {
+                    let mut dargs = vec![d.args[0].clone()];
+                    dargs.extend([
+                        "--dataset".to_owned(),
+                        self.dataset.display().to_string(),
+                        "--run".to_owned(),
+                        run_name.clone(),
+                        "--sensor".to_owned(),
+                        d.sensor.clone(),
+                    ]);
+                    dargs.extend(d.args[1..].iter().cloned());
+                    dargs.extend(anchor.iter().cloned());
+                    dargs.extend(common.iter().cloned());
+                    child(&self.exe, &name, &dargs, &self.logs)
+                }
+                // An integrator's driver: `--sensor` and the process options on its command
+                // line (what the SDK's `DriverArgs` parses), then its own arguments; the replay's
+                // context in its environment (docs/sensor-driver.md).
+                Some(program) => {
+                    let mut dargs = vec!["--sensor".to_owned(), d.sensor.clone()];
+                    dargs.extend(process_args.iter().cloned());
+                    dargs.extend(d.args.iter().cloned());
+                    let mut spec = child(program, &name, &dargs, &self.logs)
+                        .env("ROADFUSE_DATASET", &self.dataset)
+                        .env("ROADFUSE_RUN", run_name);
+                    if let Some(speed) = self.opts.realtime {
+                        spec = spec.env("ROADFUSE_REALTIME", speed.to_string());
+                    }
+                    if let [_, mono, _, stamp] = anchor.as_slice() {
+                        spec = spec
+                            .env("ROADFUSE_ANCHOR_MONO_NS", mono)
+                            .env("ROADFUSE_ANCHOR_STAMP_NS", stamp);
+                    }
+                    spec
+                }
+            };
+            specs.push(spec);
         }
         Ok(RunScope {
             name: run_name.clone(),
@@ -504,22 +582,59 @@ mod tests {
     }
 
     #[test]
-    fn a_sensor_without_a_driver_is_named() {
-        let set = ConfigSet::bundled().expect("compiled in");
-        let mut cfg = set.resolve(Method::Aekf, "full").expect("aekf");
-        cfg.sensors[0].kind = SensorKind::Other;
-        let e = driver_of(&cfg.sensors[0], None, 0.0).expect_err("no driver");
-        assert!(e.contains(&format!("{:?}", cfg.sensors[0].name)) && e.contains("\"other\""));
-        let radar = SensorConfig {
-            kind: SensorKind::Radar,
-            ..cfg.sensors[0].clone()
-        };
-        let (sub, args) = driver_of(&radar, Some(Path::new("c.toml")), 0.0).expect("radar");
+    fn each_sensor_is_driven_as_its_config_says() {
+        let mut set = ConfigSet::bundled().expect("compiled in");
+        // The shipped sensors: the built-in driver of their group, with its options.
+        let radar = set.sensor("radar").expect("radar").clone();
+        let d = driver_of(&set, &radar, Some(Path::new("c.toml")), 0.0).expect("radar");
+        assert_eq!(d.program, None);
+        assert_eq!(d.args, ["radar-driver", "--calibration", "c.toml"]);
+        let lidar = set.sensor("lidar").expect("lidar").clone();
+        let d = driver_of(&set, &lidar, None, 7.5).expect("lidar");
+        assert_eq!(d.args, ["cv-bridge", "--extra-delay-ms", "7.5"]);
+        // A declared driver wins over the group's, with its extra arguments.
+        let mut second = radar.clone();
+        second.name = "radar2".into();
+        assert!(radar.driver.is_some(), "the shipped file names its drivers");
+        second.driver = Some(roadfuse_fusion::config::DriverSpec {
+            command: "radar-driver".into(),
+            args: vec!["--recording".into(), "radar2".into()],
+        });
+        let d = driver_of(&set, &second, None, 0.0).expect("radar2");
+        assert_eq!(d.args, ["radar-driver", "--recording", "radar2"]);
+        // A group without a built-in driver, a missing executable and a live-only driver are
+        // refused with the sensor's name.
+        let mut other = radar.clone();
+        other.name = "gate".into();
+        other.group = "loops".into();
+        other.driver = None;
+        set.sensors.sensor.push(other.clone());
+        let e = driver_of(&set, &other, None, 0.0).expect_err("no driver");
+        assert!(e.contains("\"gate\"") && e.contains("driver"), "{e}");
+        other.driver = Some(roadfuse_fusion::config::DriverSpec {
+            command: "/nonexistent/gate-driver".into(),
+            args: Vec::new(),
+        });
+        let e = driver_of(&set, &other, None, 0.0).expect_err("missing");
+        assert!(e.contains("/nonexistent/gate-driver"), "{e}");
+        other.driver = Some(roadfuse_fusion::config::DriverSpec {
+            command: "udp-ingest".into(),
+            args: Vec::new(),
+        });
+        let e = driver_of(&set, &other, None, 0.0).expect_err("live");
+        assert!(e.contains("live input"), "{e}");
+        // An executable: run as it is, with its own arguments.
+        other.driver = Some(roadfuse_fusion::config::DriverSpec {
+            command: "/bin/true".into(),
+            args: vec!["--rate".into(), "5".into()],
+        });
+        let d = driver_of(&set, &other, None, 0.0).expect("executable");
         assert_eq!(
-            (sub, args),
+            (d.program, d.label, d.args),
             (
-                "radar-driver",
-                vec!["--calibration".into(), "c.toml".into()]
+                Some(PathBuf::from("/bin/true")),
+                "true".to_owned(),
+                vec!["--rate".to_owned(), "5".to_owned()]
             )
         );
     }

@@ -207,6 +207,69 @@ impl ConfigSet {
             })
     }
 
+    /// The program that drives `sensor`: `Ok(None)` for a built-in driver (a subcommand of the
+    /// `roadfuse` binary), `Ok(Some(path))` for an executable (absolute, or relative to the
+    /// configuration folder; it must exist and be executable), an error naming the sensor's key
+    /// when there is none or it cannot be run.
+    pub fn driver_program(&self, sensor: &SensorSpec) -> Result<Option<PathBuf>, ConfigError> {
+        let index = self
+            .sensors
+            .sensor
+            .iter()
+            .position(|s| s.name == sensor.name)
+            .unwrap_or(0);
+        let problem = |key: &str, message: String| ConfigError {
+            origin: self.sensors_origin.clone(),
+            key: format!("sensor[{index}].{key}"),
+            message,
+        };
+        let Some(driver) = sensor.driver() else {
+            return Err(problem(
+                "driver",
+                format!(
+                    "sensor {:?} has no driver: add [sensor.driver] command = ...",
+                    sensor.name
+                ),
+            ));
+        };
+        if driver.is_builtin() {
+            return Ok(None);
+        }
+        let path = Path::new(&driver.command);
+        let path = match (&self.dir, path.is_absolute()) {
+            (Some(dir), false) => dir.join(path),
+            _ => path.to_path_buf(),
+        };
+        match std::fs::metadata(&path) {
+            Ok(m) if m.is_file() && is_executable(&m) => Ok(Some(path)),
+            Ok(_) => Err(problem(
+                "driver.command",
+                format!(
+                    "{} is not an executable file (built-in drivers: {})",
+                    path.display(),
+                    config::BUILTIN_DRIVERS.join(", ")
+                ),
+            )),
+            Err(e) => Err(problem(
+                "driver.command",
+                format!(
+                    "{}: {e} (built-in drivers: {})",
+                    path.display(),
+                    config::BUILTIN_DRIVERS.join(", ")
+                ),
+            )),
+        }
+    }
+
+    /// Every sensor whose driver cannot be started ([`Self::driver_program`]), all at once.
+    pub fn driver_problems(&self) -> Vec<ConfigError> {
+        self.sensors
+            .sensor
+            .iter()
+            .filter_map(|s| self.driver_program(s).err())
+            .collect()
+    }
+
     /// The real-time options of the process `role` (its `runtime.toml` block over
     /// `[default]`; the defaults when there is no `runtime.toml`).
     pub fn realtime(&self, role: &str) -> Realtime {
@@ -220,6 +283,12 @@ impl ConfigSet {
     pub fn runtime_blocks(&self) -> usize {
         self.runtime.as_ref().map_or(0, |r| r.process.len())
     }
+}
+
+/// Whether a file's mode lets someone execute it.
+fn is_executable(m: &std::fs::Metadata) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    m.permissions().mode() & 0o111 != 0
 }
 
 #[cfg(test)]
@@ -298,5 +367,36 @@ mod tests {
         assert_eq!(&c.sensor(first).expect("configured").name, first);
         let e = c.sensor("no-such-sensor").expect_err("unknown");
         assert!(e.to_string().contains("no-such-sensor"), "{e}");
+    }
+
+    #[test]
+    fn a_driver_that_cannot_be_run_is_named_before_anything_starts() {
+        use std::os::unix::fs::PermissionsExt;
+        let extra = "\n[[sensor]]\nname = \"gate\"\nid = 9\ngroup = \"loops\"\norder = 5\nsigma_m = 2.0\n[sensor.driver]\ncommand = \"drivers/gate-driver\"\n";
+        let mut files = shipped();
+        files.retain(|(f, _)| *f != "sensors.toml");
+        let d = folder("drivers", &files);
+        std::fs::write(
+            d.join("sensors.toml"),
+            format!("{}{extra}", bundled::SENSORS_TOML),
+        )
+        .expect("write");
+        let c = ConfigSet::load(Some(&d)).expect("the documents are valid");
+        let p = c.driver_problems();
+        assert_eq!(p.len(), 1, "{p:?}");
+        assert_eq!(p[0].key, "sensor[2].driver.command");
+        assert!(p[0].message.contains("drivers/gate-driver"), "{}", p[0]);
+        // Present but not executable: still refused; executable: its path.
+        std::fs::create_dir_all(d.join("drivers")).expect("mkdir");
+        let exe = d.join("drivers/gate-driver");
+        std::fs::write(&exe, "#!/bin/sh\n").expect("write");
+        assert!(c.driver_problems()[0].message.contains("not an executable"));
+        std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+        assert!(c.driver_problems().is_empty());
+        let gate = c.sensor("gate").expect("configured");
+        assert_eq!(c.driver_program(gate).expect("runs"), Some(exe));
+        let radar = c.sensor("radar").expect("configured");
+        assert_eq!(c.driver_program(radar).expect("built in"), None);
+        let _ = std::fs::remove_dir_all(&d);
     }
 }

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use roadfuse_data::manifest::SegmentKind;
-use roadfuse_fusion::config::{Method, SensorKind};
+use roadfuse_fusion::config::Method;
 use roadfuse_plot::{BirdsEye, LineChart, Series};
 
 use crate::ablate::RateRow;
@@ -91,8 +91,8 @@ pub(super) fn birdseye(
             })
             .collect()
     };
-    let radar_name = exp.sensor_name(SensorKind::Radar);
-    let lidar_name = exp.sensor_name(SensorKind::Lidar);
+    let radar_name = exp.sensor_name("radar");
+    let lidar_name = exp.sensor_name("lidar");
     // Per track: its points near the reference, as one line per stretch of consecutive steps
     // (the plot gives one id one colour), so no segment is drawn across a gap.
     let step_ns = roadfuse_runtime::scheduler::SchedulerConfig::default().step_ns;

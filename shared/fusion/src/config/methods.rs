@@ -8,7 +8,6 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 use super::errors::{Check, ConfigErrors, parse_validated};
-use super::sensors::SensorKind;
 use crate::motion::MotionKind;
 use crate::policy::FusionPolicy;
 
@@ -28,6 +27,15 @@ pub struct MethodParams {
     /// LiDAR position noise σ_l, m (required when the method uses LiDAR sensors).
     #[serde(default)]
     pub sigma_lidar_m: Option<f64>,
+    /// Position noise σ, m, of other noise groups (`sigma_m.<group>`; the groups `radar` and
+    /// `lidar` take `sigma_radar_m` and `sigma_lidar_m`). A group without a σ here uses each
+    /// sensor's own `sigma_m` from the sensors file.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub sigma_m: BTreeMap<String, f64>,
+    /// The noise groups this method fuses, overriding the preset's choice (`lidar`, `radar`: that
+    /// group; `sekf`, `aekf`: every group).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub groups: Option<Vec<String>>,
     /// Where the values come from (table and column), for reports.
     #[serde(default)]
     pub source: Option<String>,
@@ -36,6 +44,26 @@ pub struct MethodParams {
     /// write the same.
     #[serde(default, skip_serializing_if = "MotionKind::is_default")]
     pub motion: MotionKind,
+}
+
+impl MethodParams {
+    /// Whether `method` with these parameters fuses sensors of `group`: the table's `groups`
+    /// when set, else the preset's choice.
+    pub fn uses(&self, method: Method, group: &str) -> bool {
+        match &self.groups {
+            Some(g) => g.iter().any(|x| x == group),
+            None => method.uses(group),
+        }
+    }
+
+    /// The table's σ for noise group `group`, m (`None`: the sensor's own applies).
+    pub fn sigma_of(&self, group: &str) -> Option<f64> {
+        match group {
+            "radar" => self.sigma_radar_m,
+            "lidar" => self.sigma_lidar_m,
+            other => self.sigma_m.get(other).copied(),
+        }
+    }
 }
 
 /// The methods document: `tune.<tune name>.<method name>`.
@@ -72,6 +100,19 @@ impl MethodsFile {
                 }
                 if let Some(v) = p.sigma_lidar_m {
                     c.positive(key("sigma_lidar_m"), v, 1000.0);
+                }
+                for (group, v) in &p.sigma_m {
+                    let k = key(&format!("sigma_m.{group}"));
+                    if group == "radar" || group == "lidar" {
+                        c.fail(k, format!("use sigma_{group}_m for the group {group:?}"));
+                    } else {
+                        c.positive(k, *v, 1000.0);
+                    }
+                }
+                if let Some(g) = &p.groups
+                    && g.is_empty()
+                {
+                    c.fail(key("groups"), "must name at least one noise group");
                 }
             }
         }
@@ -129,11 +170,12 @@ impl Method {
         }
     }
 
-    /// Whether the preset uses sensors of `kind`.
-    pub fn uses(self, kind: SensorKind) -> bool {
+    /// Whether the preset uses sensors of noise group `group` (a method table's `groups`
+    /// overrides this, [`MethodParams::uses`]).
+    pub fn uses(self, group: &str) -> bool {
         match self {
-            Self::Lidar => kind == SensorKind::Lidar,
-            Self::Radar => kind == SensorKind::Radar,
+            Self::Lidar => group == "lidar",
+            Self::Radar => group == "radar",
             Self::Sekf | Self::Aekf => true,
         }
     }
@@ -174,11 +216,12 @@ sigma_yaw_rate_radps = 0.95
                 "tune.full.sekf.gate"
             ]
         );
-        // A valid table that lacks σ_l for a method using LiDAR fails at resolution.
+        // A valid table that lacks σ_l for a method using LiDAR: the LiDAR sensor's own σ
+        // (0.5 m in the shipped sensors file) applies, and the table's σ_r to the radar.
         let text = "[tune.full.sekf]\ngate = 3.0\nsigma_a_mps2 = 1.0\nsigma_yaw_rate_radps = 1.0\nsigma_radar_m = 2.0\n";
         let m = MethodsFile::from_toml(text, "m.toml").expect("valid");
         let s = SensorsFile::from_toml(bundled::SENSORS_TOML, "s").expect("valid");
-        let e = resolve(
+        let cfg = resolve(
             &s,
             &TrackerFile::default(),
             &m,
@@ -186,8 +229,65 @@ sigma_yaw_rate_radps = 0.95
             Method::Sekf,
             "full",
         )
-        .unwrap_err();
-        assert_eq!(e.0[0].key, "tune.full.sekf.sigma_lidar_m");
+        .expect("resolves");
+        let sigmas: Vec<_> = cfg
+            .sensors
+            .iter()
+            .map(|s| (s.name.as_str(), s.sigma_m))
+            .collect();
+        assert_eq!(sigmas, [("radar", 2.0), ("lidar", 0.5)]);
+    }
+
+    #[test]
+    fn other_groups_take_their_sigma_and_tables_can_choose_groups() {
+        let sensors = r#"
+[[sensor]]
+name = "radar"
+id = 1
+group = "radar"
+order = 0
+sigma_m = 1.0
+
+[[sensor]]
+name = "loop"
+id = 7
+group = "loops"
+order = 1
+sigma_m = 3.0
+[sensor.driver]
+command = "udp-ingest"
+"#;
+        let s = SensorsFile::from_toml(sensors, "s.toml").expect("valid");
+        let table = "[tune.t.sekf]\ngate = 3.0\nsigma_a_mps2 = 1.0\nsigma_yaw_rate_radps = 1.0\nsigma_radar_m = 2.0\nsigma_m = { loops = 4.5 }\n[tune.t.radar]\ngate = 3.0\nsigma_a_mps2 = 1.0\nsigma_yaw_rate_radps = 1.0\ngroups = [\"loops\"]\n";
+        let m = MethodsFile::from_toml(table, "m.toml").expect("valid");
+        let t = TrackerFile::default();
+        let sekf = resolve(&s, &t, &m, "m.toml", Method::Sekf, "t").expect("resolves");
+        let got: Vec<_> = sekf
+            .sensors
+            .iter()
+            .map(|s| (s.group.as_str(), s.sigma_m, s.enabled))
+            .collect();
+        assert_eq!(got, [("radar", 2.0, true), ("loops", 4.5, true)]);
+        // The radar preset with `groups = ["loops"]` fuses the loops alone, at their own σ.
+        let radar = resolve(&s, &t, &m, "m.toml", Method::Radar, "t").expect("resolves");
+        let got: Vec<_> = radar
+            .sensors
+            .iter()
+            .map(|s| (s.group.as_str(), s.sigma_m, s.enabled))
+            .collect();
+        assert_eq!(got, [("radar", 1.0, false), ("loops", 3.0, true)]);
+        // σ of the radar and LiDAR groups has its own key; an empty group list is refused.
+        let bad = "[tune.t.sekf]\ngate = 3.0\nsigma_a_mps2 = 1.0\nsigma_yaw_rate_radps = 1.0\nsigma_m = { radar = 1.0, x = -1.0 }\ngroups = []\n";
+        let e = MethodsFile::from_toml(bad, "m.toml").unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "tune.t.sekf.sigma_m.radar",
+                "tune.t.sekf.sigma_m.x",
+                "tune.t.sekf.groups"
+            ]
+        );
     }
 
     const CV_TABLE: &str = "[tune.t.lidar]\ngate = 24.0\nsigma_a_mps2 = 3.5\nsigma_yaw_rate_radps = 0.65\nsigma_lidar_m = 0.5\nmotion = \"cv\"\n";

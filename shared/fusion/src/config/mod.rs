@@ -7,7 +7,7 @@
 //! - [`tracker`]: the tracker document (`config/tracker.toml`), `[limits]`, `[init]` and
 //!   `[association]`;
 //! - [`methods`]: the methods document (`config/methods.toml`), `[tune.<tune>.<method>]`
-//!   parameter sets (gate, process noise, σ per sensor kind, motion model), and the presets;
+//!   parameter sets (gate, process noise, σ per noise group, motion model), and the presets;
 //! - [`resolve`](mod@resolve): the three combined with a preset and a tune into the
 //!   [`TrackerConfig`] that [`crate::Tracker::new`] takes;
 //! - [`errors`]: [`ConfigError`], [`ConfigErrors`] and the checks;
@@ -27,7 +27,9 @@ pub mod tracker;
 pub use errors::{ConfigError, ConfigErrors};
 pub use methods::{Method, MethodParams, MethodsFile};
 pub use resolve::{SensorConfig, TrackerConfig, resolve};
-pub use sensors::{SensorKind, SensorSpec, SensorsFile};
+pub use sensors::{
+    BUILTIN_DRIVERS, DriverSpec, NoiseModel, SensorFrame, SensorSpec, SensorsFile, SiteOrigin,
+};
 pub use tracker::{
     AssociationCost, AssociationOptions, InitPriors, Limits, MAX_BATCHES_PER_STEP, TrackerFile,
 };

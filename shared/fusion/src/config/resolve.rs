@@ -4,7 +4,7 @@
 
 use super::errors::{Check, ConfigErrors};
 use super::methods::{Method, MethodsFile};
-use super::sensors::{SensorKind, SensorSpec, SensorsFile};
+use super::sensors::{NoiseModel, SensorSpec, SensorsFile};
 use super::tracker::{AssociationOptions, InitPriors, Limits, TrackerFile};
 use crate::motion::{MotionKind, ProcessNoise};
 use crate::policy::FusionPolicy;
@@ -16,10 +16,13 @@ pub struct SensorConfig {
     pub name: String,
     /// Id in frame headers.
     pub id: u16,
-    /// Kind.
-    pub kind: SensorKind,
-    /// Effective position σ, m (method table value for its kind, else the sensor's own).
+    /// Noise group.
+    pub group: String,
+    /// Effective position σ, m (the method table's value for its group, else the sensor's own).
     pub sigma_m: f64,
+    /// Whether a covariance carried by a detection is used ([`NoiseModel::Detection`]); else
+    /// `σ² I` always.
+    pub detection_covariance: bool,
     /// May start tracks.
     pub can_start_tracks: bool,
     /// Radar-born kinematics range, m/s.
@@ -117,34 +120,15 @@ pub fn resolve(
     ordered.sort_by_key(|s| s.order);
     let mut out = Vec::with_capacity(ordered.len());
     for s in ordered {
-        let enabled = method.uses(s.kind);
-        let table_sigma = match s.kind {
-            SensorKind::Radar => p.sigma_radar_m,
-            SensorKind::Lidar => p.sigma_lidar_m,
-            SensorKind::Other => None,
-        };
-        if enabled && table_sigma.is_none() && s.kind != SensorKind::Other {
-            let k = if s.kind == SensorKind::Radar {
-                "sigma_radar_m"
-            } else {
-                "sigma_lidar_m"
-            };
-            c.fail(
-                format!("tune.{tune}.{method}.{k}"),
-                format!(
-                    "required: method {method} uses {:?} sensor {:?}",
-                    s.kind, s.name
-                ),
-            );
-        }
         out.push(SensorConfig {
             name: s.name.clone(),
             id: s.id,
-            kind: s.kind,
-            sigma_m: table_sigma.unwrap_or(s.sigma_m),
+            group: s.group.clone(),
+            sigma_m: p.sigma_of(&s.group).unwrap_or(s.sigma_m),
+            detection_covariance: s.noise == NoiseModel::Detection,
             can_start_tracks: s.can_start_tracks,
             valid_speed_mps: s.valid_speed_mps,
-            enabled,
+            enabled: p.uses(method, &s.group),
         });
     }
     if !out.iter().any(|s| s.enabled) {

@@ -1,25 +1,96 @@
 //! The sensors document (`config/sensors.toml`): one `[[sensor]]` block per input channel, with
-//! its kind, update order, default position noise σ (paper eq. `measurement_covariance_Rs`) and
-//! birth rules (paper, Methods, "Track Management").
+//! its noise group, update order, noise model and default position noise σ (paper eq.
+//! `measurement_covariance_Rs`), birth rules (paper, Methods, "Track Management"), the frame its
+//! source reports in, its nominal rate and liveness timeout, and the driver process that feeds
+//! it; and the optional `[site]` origin. Everything a sensor needs is declared here, so adding
+//! one never means rebuilding the tracker.
 
 use serde::{Deserialize, Serialize};
 
 use super::errors::{Check, ConfigErrors, parse_validated};
 
-/// What kind of observer a sensor is; method presets select sensors by kind.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// How a sensor's measurement covariance `R_s` is formed (paper eq. `measurement_covariance_Rs`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum SensorKind {
-    /// A roadside radar (σ_r in the method tables).
-    Radar,
-    /// A LiDAR, e.g. on a connected vehicle (σ_l in the method tables).
-    Lidar,
-    /// Any other position source; uses its own `sigma_m`.
-    Other,
+pub enum NoiseModel {
+    /// The detection's own covariance when it carries one, else `σ² I` with the σ of the method
+    /// table for the sensor's group (else the sensor's `sigma_m`). The default.
+    #[default]
+    Detection,
+    /// Always `σ² I`; a covariance carried by the detection is ignored.
+    Sigma,
+}
+
+/// The coordinate frame a sensor's source reports detections in; its driver converts them to
+/// the site ENU frame that every frame on the wire uses.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorFrame {
+    /// Site ENU (east/north metres from the site origin): no conversion.
+    #[default]
+    Enu,
+    /// WGS84 latitude/longitude: converted with the site origin (the dataset's `[site]` for a
+    /// recording, the sensors file's `[site]` for a live input).
+    Wgs84,
+    /// The body frame of a moving platform (forward/left metres): converted with the platform's
+    /// pose, from `pose_source`.
+    Body,
+}
+
+impl SensorFrame {
+    /// The name used in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Enu => "enu",
+            Self::Wgs84 => "wgs84",
+            Self::Body => "body",
+        }
+    }
+}
+
+/// The process the launcher starts for a sensor (`[sensor.driver]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriverSpec {
+    /// A built-in driver (`radar-driver`, `cv-bridge`, `udp-ingest`, `synth-driver`: a
+    /// subcommand of the `roadfuse` binary) or the path of an executable (absolute, or relative
+    /// to the configuration folder).
+    pub command: String,
+    /// Extra arguments, after the ones the launcher passes (`docs/sensor-driver.md`).
+    #[serde(default)]
+    pub args: Vec<String>,
+}
+
+/// The drivers built into the `roadfuse` binary.
+pub const BUILTIN_DRIVERS: [&str; 4] = ["radar-driver", "cv-bridge", "udp-ingest", "synth-driver"];
+
+impl DriverSpec {
+    /// Whether `command` names a built-in driver.
+    pub fn is_builtin(&self) -> bool {
+        BUILTIN_DRIVERS.contains(&self.command.as_str())
+    }
+}
+
+/// The site the sensors are placed at (`[site]`): the origin of the site ENU frame, needed by
+/// drivers of WGS84 sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteOrigin {
+    /// WGS84 latitude of the ENU origin, degrees.
+    pub origin_lat_deg: f64,
+    /// WGS84 longitude of the ENU origin, degrees.
+    pub origin_lon_deg: f64,
+    /// Ellipsoidal height of the ENU origin, m.
+    #[serde(default)]
+    pub origin_alt_m: f64,
 }
 
 fn yes() -> bool {
     true
+}
+
+fn ten_hz() -> f64 {
+    10.0
 }
 
 /// One input channel (`[[sensor]]` in the sensors file).
@@ -30,13 +101,20 @@ pub struct SensorSpec {
     pub name: String,
     /// Unique id carried in every frame header.
     pub id: u16,
-    /// Observer kind.
-    pub kind: SensorKind,
+    /// Noise group (`[A-Za-z0-9_-]`): method tables give σ per group (`sigma_radar_m` is the
+    /// group `radar`, `sigma_lidar_m` the group `lidar`, `sigma_m.<group>` any other), and the
+    /// presets select sensors by group (`lidar`, `radar`: that group; `sekf`, `aekf`: all).
+    /// Files written before groups existed call it `kind`.
+    #[serde(alias = "kind")]
+    pub group: String,
     /// Position in the SEKF update sequence (lower first; paper: radar, then LiDAR).
     pub order: u32,
-    /// Default position noise σ, metres, used when a method table does not set it for this kind
-    /// and the detection carries no covariance (paper eq. `R_s = diag(σ_s², σ_s²)`).
+    /// Default position noise σ, metres, used when the method table sets none for this sensor's
+    /// group and the detection carries no covariance (paper eq. `R_s = diag(σ_s², σ_s²)`).
     pub sigma_m: f64,
+    /// How the measurement covariance is formed.
+    #[serde(default)]
+    pub noise: NoiseModel,
     /// Whether unassigned detections of this sensor start tentative tracks.
     #[serde(default = "yes")]
     pub can_start_tracks: bool,
@@ -44,12 +122,51 @@ pub struct SensorSpec {
     /// the speed lies in this range (paper, "Track Management"). Absent: never.
     #[serde(default)]
     pub valid_speed_mps: Option<[f64; 2]>,
+    /// The frame the sensor's source reports in (its driver converts to site ENU).
+    #[serde(default)]
+    pub frame: SensorFrame,
+    /// For `frame = "body"`: where the platform's pose comes from (e.g. `"cv_gnss"`: the
+    /// dataset's CV GNSS/INS; `"datagram"`: carried in each UDP datagram).
+    #[serde(default)]
+    pub pose_source: Option<String>,
+    /// Nominal frame rate, Hz (a live driver sends a heartbeat when it has seen nothing for a
+    /// period).
+    #[serde(default = "ten_hz")]
+    pub rate_hz: f64,
+    /// Wall-time silence after which the tracker counts the sensor absent and steps fire without
+    /// it, ms (absent: the tracker's default, `--sensor-timeout-ms`).
+    #[serde(default)]
+    pub liveness_timeout_ms: Option<u64>,
+    /// The driver process the launcher starts for this sensor. Absent: the built-in driver of
+    /// the group (`radar` → `radar-driver`, `lidar` → `cv-bridge`); any other group must name one.
+    #[serde(default)]
+    pub driver: Option<DriverSpec>,
+}
+
+impl SensorSpec {
+    /// The driver the launcher starts: `driver`, else the built-in one of the group.
+    pub fn driver(&self) -> Option<DriverSpec> {
+        self.driver.clone().or_else(|| {
+            let command = match self.group.as_str() {
+                "radar" => "radar-driver",
+                "lidar" => "cv-bridge",
+                _ => return None,
+            };
+            Some(DriverSpec {
+                command: command.to_owned(),
+                args: Vec::new(),
+            })
+        })
+    }
 }
 
 /// The sensors document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorsFile {
+    /// The site (needed by WGS84 sensors' drivers).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site: Option<SiteOrigin>,
     /// The input channels.
     pub sensor: Vec<SensorSpec>,
 }
@@ -91,7 +208,51 @@ impl SensorsFile {
                     );
                 }
             }
+            if roadfuse_wire::services::check_segment("group", &s.group).is_err() {
+                c.fail(
+                    key("group"),
+                    format!("{:?}: use 1-64 characters of [A-Za-z0-9_-]", s.group),
+                );
+            }
             c.positive(key("sigma_m"), s.sigma_m, 1000.0);
+            c.positive(key("rate_hz"), s.rate_hz, 10_000.0);
+            if let Some(t) = s.liveness_timeout_ms
+                && !(1..=3_600_000).contains(&t)
+            {
+                c.fail(
+                    key("liveness_timeout_ms"),
+                    format!("must be in [1, 3600000], got {t}"),
+                );
+            }
+            match (s.frame, &s.pose_source) {
+                (SensorFrame::Body, None) => c.fail(
+                    key("pose_source"),
+                    "required for frame = \"body\": where the platform pose comes from",
+                ),
+                (SensorFrame::Body, Some(p)) if p.trim().is_empty() => {
+                    c.fail(key("pose_source"), "must not be empty")
+                }
+                (f @ (SensorFrame::Enu | SensorFrame::Wgs84), Some(_)) => c.fail(
+                    key("pose_source"),
+                    format!("only for frame = \"body\", not {:?}", f.name()),
+                ),
+                _ => {}
+            }
+            match &s.driver {
+                Some(d) if d.command.trim().is_empty() => {
+                    c.fail(key("driver.command"), "must not be empty")
+                }
+                Some(_) => {}
+                None if s.driver().is_none() => c.fail(
+                    key("driver"),
+                    format!(
+                        "group {:?} has no built-in driver: add [sensor.driver] command = ... (one of {} or an executable)",
+                        s.group,
+                        BUILTIN_DRIVERS.join(", ")
+                    ),
+                ),
+                None => {}
+            }
             if let Some([lo, hi]) = s.valid_speed_mps
                 && !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 200.0)
             {
@@ -101,7 +262,29 @@ impl SensorsFile {
                 );
             }
         }
+        if let Some(o) = &self.site {
+            if !(o.origin_lat_deg.is_finite() && o.origin_lat_deg.abs() <= 90.0) {
+                c.fail(
+                    "site.origin_lat_deg",
+                    format!("must be in [-90, 90], got {}", o.origin_lat_deg),
+                );
+            }
+            if !(o.origin_lon_deg.is_finite() && o.origin_lon_deg.abs() <= 180.0) {
+                c.fail(
+                    "site.origin_lon_deg",
+                    format!("must be in [-180, 180], got {}", o.origin_lon_deg),
+                );
+            }
+            if !o.origin_alt_m.is_finite() {
+                c.fail("site.origin_alt_m", "must be finite");
+            }
+        }
         c.finish()
+    }
+
+    /// The sensor named `name`.
+    pub fn get(&self, name: &str) -> Option<&SensorSpec> {
+        self.sensor.iter().find(|s| s.name == name)
     }
 }
 
@@ -142,5 +325,91 @@ sigma_m = 0.5
         let shown = e.to_string();
         assert!(shown.starts_with("5 configuration errors:"), "{shown}");
         assert!(shown.contains("sensors.toml: sensor[0].sigma_m: must be in (0, 1000], got -1"));
+    }
+
+    #[test]
+    fn driver_frame_rate_and_liveness_are_declared_and_checked() {
+        let text = r#"
+[site]
+origin_lat_deg = 60.0
+origin_lon_deg = 24.9
+
+[[sensor]]
+name = "north-radar"
+id = 3
+group = "radar"
+order = 2
+sigma_m = 1.5
+frame = "wgs84"
+rate_hz = 20.0
+liveness_timeout_ms = 300
+[sensor.driver]
+command = "udp-ingest"
+args = ["--listen", "127.0.0.1:7001"]
+
+[[sensor]]
+name = "lidar"
+id = 2
+kind = "lidar"
+order = 1
+sigma_m = 0.5
+frame = "body"
+pose_source = "cv_gnss"
+noise = "sigma"
+"#;
+        let f = SensorsFile::from_toml(text, "s.toml").expect("valid");
+        let radar = f.get("north-radar").expect("declared");
+        assert_eq!(radar.frame, SensorFrame::Wgs84);
+        assert_eq!(
+            (radar.rate_hz, radar.liveness_timeout_ms),
+            (20.0, Some(300))
+        );
+        let d = radar.driver().expect("declared driver");
+        assert_eq!(d.command, "udp-ingest");
+        assert!(d.is_builtin());
+        let lidar = f.get("lidar").expect("declared");
+        assert_eq!(lidar.group, "lidar", "`kind` is read as the group");
+        assert_eq!(lidar.noise, NoiseModel::Sigma);
+        assert_eq!(lidar.driver().map(|d| d.command), Some("cv-bridge".into()));
+        assert_eq!(lidar.rate_hz, 10.0, "default nominal rate");
+
+        let bad = r#"
+[[sensor]]
+name = "a"
+id = 1
+group = "other"
+order = 0
+sigma_m = 1.0
+frame = "wgs84"
+rate_hz = 0.0
+liveness_timeout_ms = 0
+
+[[sensor]]
+name = "b"
+id = 2
+group = "lidar"
+order = 1
+sigma_m = 1.0
+frame = "body"
+[sensor.driver]
+command = " "
+"#;
+        let e = SensorsFile::from_toml(bad, "s.toml").unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "sensor[0].rate_hz",
+                "sensor[0].liveness_timeout_ms",
+                "sensor[0].driver",
+                "sensor[1].pose_source",
+                "sensor[1].driver.command",
+            ]
+        );
+        assert!(
+            e.to_string()
+                .contains("group \"other\" has no built-in driver"),
+            "{e}"
+        );
     }
 }

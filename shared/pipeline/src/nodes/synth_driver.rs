@@ -15,7 +15,6 @@ use std::path::PathBuf;
 use crate::process::{PaceArgs, ProcessArgs, Started, print_published};
 use crate::synth::{LiveClock, LiveOptions, LiveSource, SynthOptions, SynthSource, publish_live};
 use anyhow::{Context, Result, bail};
-use roadfuse_fusion::config::SensorKind;
 
 /// The process's options.
 #[derive(clap::Args, Debug, Clone)]
@@ -81,7 +80,8 @@ pub fn run(args: &Args) -> Result<()> {
         rate_hz: args.rate_hz,
         frames: (args.duration_s * args.rate_hz).round().max(1.0) as usize,
         sigma_m: args.sigma_m.unwrap_or(sensor.sigma_m),
-        reports_motion: sensor.kind == SensorKind::Radar,
+        // Speed and heading for a sensor whose kinematics the tracker uses.
+        reports_motion: sensor.valid_speed_mps.is_some(),
         seed: args.seed,
     };
     let problems = opts.problems();
@@ -130,7 +130,7 @@ fn run_live(
         rate_hz: args.rate_hz,
         frames: 0,
         sigma_m: args.sigma_m.unwrap_or(sensor.sigma_m),
-        reports_motion: sensor.kind == SensorKind::Radar,
+        reports_motion: sensor.valid_speed_mps.is_some(),
         seed: args.seed,
     };
     problems.extend(opts.problems());

@@ -54,6 +54,10 @@ pub struct Args {
     /// Real-time mode: how long after its wall time a step may wait for late sensors, ms.
     #[arg(long, default_value_t = 50.0)]
     pub slack_ms: f64,
+    /// Wall-time silence after which a sensor is absent (steps fire without it until it sends
+    /// again), ms; a sensor's `liveness_timeout_ms` in sensors.toml overrides it.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
+    pub sensor_timeout_ms: u64,
     /// Scheduler step, ms.
     #[arg(long, default_value_t = 100.0)]
     pub step_ms: f64,
@@ -217,9 +221,18 @@ pub fn run(args: &Args) -> Result<()> {
         },
         None => Mode::Replay,
     };
+    // Each sensor's own liveness timeout, from its [[sensor]] block.
+    let mut sensor_timeouts_ns = Vec::new();
+    for s in cfg.sensors.iter().filter(|s| s.enabled) {
+        if let Some(ms) = started.config.sensor(&s.name)?.liveness_timeout_ms {
+            sensor_timeouts_ns.push((s.id, ms as i64 * 1_000_000));
+        }
+    }
     let sched = SchedulerConfig {
         step_ns: (args.step_ms * 1e6) as i64,
         mode,
+        sensor_timeout_ns: args.sensor_timeout_ms as i64 * 1_000_000,
+        sensor_timeouts_ns,
         max_batches_per_step: cfg.limits.max_batches_per_step,
         ..SchedulerConfig::default()
     };

@@ -38,6 +38,9 @@ pub struct SchedulerConfig {
     pub mode: Mode,
     /// Wall-time silence after which a sensor is absent, ns (default 10 s).
     pub sensor_timeout_ns: i64,
+    /// Per-sensor overrides of `sensor_timeout_ns`: `(sensor id, ns)` (a sensor's
+    /// `liveness_timeout_ms` in sensors.toml); the others use `sensor_timeout_ns`.
+    pub sensor_timeouts_ns: Vec<(u16, i64)>,
     /// Pending-frame slots per sensor (default 64).
     pub max_pending_per_sensor: usize,
     /// Most frames handed to one step (default 32, at most [`MAX_BATCHES_PER_STEP_LIMIT`]);
@@ -51,6 +54,7 @@ impl Default for SchedulerConfig {
             step_ns: 100_000_000,
             mode: Mode::Replay,
             sensor_timeout_ns: 10_000_000_000,
+            sensor_timeouts_ns: Vec::new(),
             max_pending_per_sensor: 64,
             max_batches_per_step: 32,
         }
@@ -73,6 +77,9 @@ impl SchedulerConfig {
         }
         if self.sensor_timeout_ns <= 0 {
             return Err(SchedulerError::TimeoutNotPositive(self.sensor_timeout_ns));
+        }
+        if let Some(&(_, t)) = self.sensor_timeouts_ns.iter().find(|(_, t)| *t <= 0) {
+            return Err(SchedulerError::TimeoutNotPositive(t));
         }
         if !(1..=MAX_PENDING_PER_SENSOR_LIMIT).contains(&self.max_pending_per_sensor) {
             return Err(SchedulerError::PendingOutOfRange(
@@ -114,6 +121,9 @@ pub enum SchedulerError {
     /// The sensor list is empty.
     #[error("invalid scheduler config: no sensors configured")]
     NoSensors,
+    /// A per-sensor timeout names a sensor that is not in the sensor list.
+    #[error("invalid scheduler config: a sensor timeout is set for unknown sensor id {0}")]
+    UnknownTimeoutSensor(u16),
     /// A sensor id appears twice in the sensor list.
     #[error("invalid scheduler config: sensor id {0} is configured twice")]
     DuplicateSensor(u16),

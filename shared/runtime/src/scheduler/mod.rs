@@ -179,6 +179,13 @@ impl Scheduler {
                 return Err(SchedulerError::DuplicateSensor(*id));
             }
         }
+        if let Some(&(id, _)) = cfg
+            .sensor_timeouts_ns
+            .iter()
+            .find(|(id, _)| !sensor_ids.contains(id))
+        {
+            return Err(SchedulerError::UnknownTimeoutSensor(id));
+        }
         let n_slots = sensor_ids.len() * cfg.max_pending_per_sensor;
         let slots = (0..n_slots)
             .map(|_| Slot {
@@ -202,6 +209,11 @@ impl Scheduler {
             .iter()
             .map(|&id| SensorState {
                 id,
+                timeout_ns: cfg
+                    .sensor_timeouts_ns
+                    .iter()
+                    .find(|(i, _)| *i == id)
+                    .map_or(cfg.sensor_timeout_ns, |&(_, t)| t),
                 first_stamp_ns: None,
                 watermark_ns: None,
                 eos: false,
@@ -799,6 +811,45 @@ mod tests {
         assert_eq!(s.next_deadline_mono_ns(), Some(1_000));
         take(&mut s, 1_000).expect("deadline of t0 = 0");
         assert_eq!(s.next_deadline_mono_ns(), Some(1_000 + 25 * MS));
+    }
+
+    #[test]
+    fn each_sensor_goes_absent_after_its_own_timeout() {
+        let cfg = SchedulerConfig {
+            sensor_timeout_ns: 1_000 * MS,
+            sensor_timeouts_ns: vec![(3, 200 * MS)],
+            ..SchedulerConfig::default()
+        };
+        let mut s = Scheduler::new(cfg.clone(), &[1, 2, 3]).expect("valid");
+        for id in [1, 2, 3] {
+            s.offer(&frame(id, 0, 100 * MS, &[1.0]), 0);
+        }
+        // Sensor 3 (200 ms) silent past its timeout, 2 (the 1 s default) not yet.
+        s.offer(&frame(1, 1, 200 * MS, &[2.0]), 250 * MS);
+        s.offer(&frame(2, 1, 200 * MS, &[2.0]), 250 * MS);
+        let _ = drain(&mut s, 201 * MS);
+        let absent: Vec<_> = s
+            .stats()
+            .sensors
+            .iter()
+            .map(|c| c.absent_transitions)
+            .collect();
+        assert_eq!(absent, [0, 0, 1]);
+        assert_eq!(s.sensor_view(2).map(|v| v.presence), Some(Presence::Absent));
+        assert_eq!(s.sensor_view(1).map(|v| v.presence), Some(Presence::Live));
+        // A timeout for a sensor that is not configured, or not positive, is refused.
+        assert_eq!(
+            Scheduler::new(cfg.clone(), &[1, 2]).err(),
+            Some(SchedulerError::UnknownTimeoutSensor(3))
+        );
+        let zero = SchedulerConfig {
+            sensor_timeouts_ns: vec![(1, 0)],
+            ..cfg
+        };
+        assert_eq!(
+            Scheduler::new(zero, &[1]).err(),
+            Some(SchedulerError::TimeoutNotPositive(0))
+        );
     }
 
     #[test]

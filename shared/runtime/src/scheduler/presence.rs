@@ -1,6 +1,7 @@
 //! Per-sensor liveness in the [`Scheduler`]: the state kept per sensor (first stamp,
 //! watermark, ended, absent, last heard, pending frames), marking silent sensors absent
-//! ([`SchedulerConfig::sensor_timeout_ns`](super::SchedulerConfig::sensor_timeout_ns)) and the
+//! ([`SchedulerConfig::sensor_timeout_ns`](super::SchedulerConfig::sensor_timeout_ns), or the
+//! sensor's own from `sensor_timeouts_ns`) and the
 //! view of a sensor for health reports ([`Scheduler::sensor_view`]). A frame of an ended or
 //! absent sensor revives it in [`Scheduler::offer_with`].
 
@@ -10,6 +11,8 @@ use super::{Presence, Scheduler, SensorView};
 #[derive(Debug, Clone, Copy)]
 pub(super) struct SensorState {
     pub(super) id: u16,
+    /// Silence after which it is absent, ns of wall time.
+    pub(super) timeout_ns: i64,
     pub(super) first_stamp_ns: Option<i64>,
     /// Newest stamp received.
     pub(super) watermark_ns: Option<i64>,
@@ -36,7 +39,7 @@ impl Scheduler {
                 continue;
             }
             let since = s.last_heard_mono_ns.unwrap_or(first_poll);
-            if now_mono_ns.saturating_sub(since) > self.cfg.sensor_timeout_ns {
+            if now_mono_ns.saturating_sub(since) > s.timeout_ns {
                 s.absent = true;
                 c.absent_transitions += 1;
             }
