@@ -1,9 +1,16 @@
 //! The sensor drivers' publish loops, over any [`DetectionSink`]: how `radar-driver`,
-//! `cv-bridge` and the synthetic driver publish (paper, "Data Preprocessing").
+//! `cv-bridge` and the synthetic driver publish (paper, "Data Preprocessing"), and the frame
+//! sources they publish from.
 //!
-//! A driver first reads and converts its whole recording (`roadfuse_data::recording`), then
-//! runs the publish loop [`publish`], which allocates nothing per frame: each frame is built in
-//! the transport's slot. Replay publishes as fast as the tracker takes frames (the transport's
+//! [`FrameSource`] is a streaming source: asked for its next frame it writes the detections
+//! into the caller's buffer and returns [`Next::Frame`] with the stamp, [`Next::Idle`] when
+//! there is nothing now (a live sensor that sees nothing), or [`Next::End`]. It fits a recording
+//! converted up front (`roadfuse_data::recording`, a `&[SensorFrame]`), a generator
+//! ([`crate::synth::SynthSource`]) and an unbounded live source alike; the driver SDK
+//! (`roadfuse-sdk`) runs live sources, with heartbeats, on the same trait.
+//!
+//! [`publish`] / [`publish_from`] is the replay loop of the shipped drivers; it allocates
+//! nothing per frame. Replay publishes as fast as the tracker takes frames (the transport's
 //! back-pressure paces it); real time paces frames by their stamps on the wall clock with a
 //! speed factor. The last frame carries end-of-stream. [`linger`] keeps an exiting driver's
 //! samples alive until its readers are done.
@@ -15,7 +22,7 @@ use roadfuse_data::manifest::ManifestError;
 use roadfuse_data::recording::RecordingError;
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::{DetectionSink, TransportError};
-use roadfuse_wire::{Detection, FLAG_END_OF_STREAM};
+use roadfuse_wire::{Detection, FLAG_END_OF_STREAM, MAX_DETECTIONS};
 
 use crate::PipelineError;
 
@@ -83,16 +90,17 @@ pub struct PublishStats {
 const STUCK_WARN_INTERVAL_NS: i64 = 10_000_000_000;
 
 /// A publish loop's view of the transport's delivery counters (undelivered, given up,
-/// reached none) since the loop started, and the rate limit of its stuck-reader warning. Both
-/// publish loops ([`publish_from`], [`crate::synth::publish_live`]) note it after every send.
-pub(crate) struct Delivery {
+/// reached none) since the loop started, and the rate limit of its stuck-reader warning. Every
+/// publish loop ([`publish_from`], [`crate::synth::publish_live`], the SDK's) notes it after
+/// every send.
+pub struct Delivery {
     base: (u64, u64, u64),
     last_warn_ns: i64,
 }
 
 impl Delivery {
     /// Starts counting from `sink`'s counters now.
-    pub(crate) fn new(sink: &dyn DetectionSink) -> Self {
+    pub fn new(sink: &dyn DetectionSink) -> Self {
         Self {
             base: (sink.undelivered(), sink.given_up(), sink.reached_none()),
             last_warn_ns: i64::MIN,
@@ -101,12 +109,7 @@ impl Delivery {
 
     /// The counters since the start, into `stats`; warns (at most every
     /// [`STUCK_WARN_INTERVAL_NS`]) when a reader was newly given up on.
-    pub(crate) fn note(
-        &mut self,
-        sensor_id: u16,
-        sink: &dyn DetectionSink,
-        stats: &mut PublishStats,
-    ) {
+    pub fn note(&mut self, sensor_id: u16, sink: &dyn DetectionSink, stats: &mut PublishStats) {
         let base = self.base;
         let given_up = sink.given_up() - base.1;
         if given_up > stats.given_up {
@@ -129,7 +132,7 @@ impl Delivery {
 }
 
 /// Sends the end-of-stream marker (no detections) as frame `sequence`, stamped `stamp_ns`.
-pub(crate) fn send_end_of_stream(
+pub fn send_end_of_stream(
     sink: &mut dyn DetectionSink,
     sensor_id: u16,
     sequence: u64,
@@ -159,30 +162,55 @@ fn sleep_until(t_ns: i64) {
     }
 }
 
-/// What a driver publishes, frame by frame, without allocating: a recording converted up front
-/// ([`SensorFrame`] slices) or a generator ([`crate::synth::SynthSource`]).
-pub trait FrameSource {
-    /// Number of frames.
-    fn frames(&self) -> usize;
-    /// Sample time of frame `i`, ns (non-decreasing in `i`).
-    fn stamp_ns(&self, i: usize) -> i64;
-    /// Writes frame `i`'s detections into `out` and returns how many. Called once per frame, in
-    /// order.
-    fn fill(&mut self, i: usize, out: &mut [Detection]) -> usize;
+/// What a [`FrameSource`] produced when asked for its next frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Next {
+    /// A frame: its sample time on the common time base, ns, and how many detections were
+    /// written to the front of the caller's buffer.
+    Frame {
+        /// Sample time of the frame, ns (a source's stamps never go backwards).
+        stamp_ns: i64,
+        /// Detections written, at most the buffer's length.
+        count: usize,
+    },
+    /// Nothing now: a live sensor that sees nothing, or whose next scan is not there yet. The
+    /// caller asks again (a live loop may first send a heartbeat, an empty frame that says the
+    /// sensor is alive). A source returning `Idle` should first wait a little for its input
+    /// (a socket read timeout, say, of a few milliseconds to a few tens), so that the caller
+    /// does not spin and still checks its stop flag often.
+    Idle,
+    /// The source has ended: no frame follows (a recording's last frame was read, a bounded
+    /// generator is through).
+    End,
 }
 
-impl FrameSource for &[SensorFrame] {
-    fn frames(&self) -> usize {
-        self.len()
-    }
-    fn stamp_ns(&self, i: usize) -> i64 {
-        self[i].stamp_ns
-    }
-    fn fill(&mut self, i: usize, out: &mut [Detection]) -> usize {
-        let d = &self[i].detections;
+/// What a driver publishes, frame by frame, without allocating: a recording converted up front
+/// ([`SensorFrame`] slices), a generator ([`crate::synth::SynthSource`]), or an unbounded live
+/// source (a sensor's socket, which returns [`Next::Idle`] while it sees nothing and never
+/// [`Next::End`]).
+///
+/// The caller owns the detection buffer (a frame's worth, [`MAX_DETECTIONS`]); the source
+/// writes a frame's detections to its front and says how many.
+pub trait FrameSource {
+    /// The next frame, written into `out`, or why there is none.
+    fn next(&mut self, out: &mut [Detection]) -> Next;
+}
+
+/// A recording replays frame by frame: each call takes the first frame off the slice.
+impl<'a> FrameSource for &'a [SensorFrame] {
+    fn next(&mut self, out: &mut [Detection]) -> Next {
+        let frames: &'a [SensorFrame] = self;
+        let Some((first, rest)) = frames.split_first() else {
+            return Next::End;
+        };
+        *self = rest;
+        let d = &first.detections;
         let n = d.len().min(out.len());
         out[..n].copy_from_slice(&d[..n]);
-        n
+        Next::Frame {
+            stamp_ns: first.stamp_ns,
+            count: n,
+        }
     }
 }
 
@@ -199,9 +227,15 @@ pub fn publish(
     publish_from(sensor_id, &mut src, sink, opts, stop)
 }
 
-/// Publishes every frame of `src` and a final end-of-stream frame. Waits for a subscriber
-/// first. `stop()` returning true ends the loop early (the end-of-stream frame is still sent).
-/// Each frame is built in the transport's slot; nothing is allocated per frame.
+/// Publishes every frame of `src` until it ends, then a final end-of-stream frame. Waits for a
+/// subscriber first. `stop()` returning true ends the loop early (the end-of-stream frame is
+/// still sent: a replay that was stopped is over). In real time the first frame anchors the
+/// pacing (unless [`PublishOptions::anchor`] is set). [`Next::Idle`] is asked again (after
+/// checking `stop`); this loop sends no heartbeats, it is the replay loop of the shipped
+/// drivers (a live driver uses the SDK's loop, which does).
+///
+/// The source writes each frame into a frame's worth of detections on this function's stack,
+/// which are copied into the transport's slot; nothing is allocated per frame.
 pub fn publish_from(
     sensor_id: u16,
     src: &mut dyn FrameSource,
@@ -218,32 +252,37 @@ pub fn publish_from(
         });
     }
     let mut stats = PublishStats::default();
-    let n_frames = src.frames();
-    let first_stamp = (n_frames > 0).then(|| src.stamp_ns(0));
-    let anchor = opts
-        .anchor
-        .or_else(|| first_stamp.map(|s| (monotonic_ns(), s)));
-    let mut last_stamp = first_stamp.unwrap_or(0);
+    let mut stage = [Detection::at(0.0, 0.0); MAX_DETECTIONS];
+    let mut anchor = opts.anchor;
+    let mut last_stamp = 0;
+    let mut seq = 0u64;
     let mut delivery = Delivery::new(sink);
-    for seq in 0..n_frames {
+    loop {
         if stop() {
             stats.interrupted = true;
             break;
         }
-        let stamp_ns = src.stamp_ns(seq);
-        if let (Some(speed), Some((m0, s0))) = (opts.realtime_speed, anchor) {
+        let (stamp_ns, count) = match src.next(&mut stage) {
+            Next::Frame { stamp_ns, count } => (stamp_ns, count.min(MAX_DETECTIONS)),
+            Next::Idle => {
+                std::thread::yield_now();
+                continue;
+            }
+            Next::End => break,
+        };
+        let (m0, s0) = *anchor.get_or_insert_with(|| (monotonic_ns(), stamp_ns));
+        if let Some(speed) = opts.realtime_speed {
             let due = m0 + ((stamp_ns - s0) as f64 / speed) as i64 + opts.extra_delay_ns;
             sleep_until(due);
         }
-        let mut count = 0;
         sink.send(&mut |frame| {
             frame.header.sensor_id = sensor_id;
-            frame.header.sequence = seq as u64;
+            frame.header.sequence = seq;
             frame.header.stamp_ns = stamp_ns;
-            let n = src.fill(seq, &mut frame.detections);
-            frame.header.count = n as u32;
-            count = n;
+            frame.detections[..count].copy_from_slice(&stage[..count]);
+            frame.header.count = count as u32;
         })?;
+        seq += 1;
         stats.frames += 1;
         stats.detections += count as u64;
         last_stamp = stamp_ns;

@@ -17,7 +17,7 @@ use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::{DetectionSink, TransportError};
 use roadfuse_wire::{Detection, MAX_DETECTIONS};
 
-use crate::driver::{Delivery, FrameSource, PublishStats, send_end_of_stream};
+use crate::driver::{Delivery, FrameSource, Next, PublishStats, send_end_of_stream};
 
 /// What a synthetic sensor produces.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,23 +101,28 @@ impl SynthSource {
     }
 }
 
-impl FrameSource for SynthSource {
-    fn frames(&self) -> usize {
+impl SynthSource {
+    /// Number of frames the source produces.
+    pub fn frames(&self) -> usize {
         self.opts.frames
     }
 
-    fn stamp_ns(&self, i: usize) -> i64 {
-        // Frame 0 is at one period, so that it falls inside the scheduler's first step window.
+    /// Sample time of frame `i`, ns. Frame 0 is at one period, so that it falls inside the
+    /// scheduler's first step window.
+    pub fn stamp_ns(&self, i: usize) -> i64 {
         (i as i64 + 1) * self.opts.period_ns()
     }
+}
 
-    fn fill(&mut self, i: usize, out: &mut [Detection]) -> usize {
-        // Frames are produced in order; a skipped index advances the scene to it.
-        while self.next <= i {
-            self.scene
-                .observe_and_advance(&mut self.radar, &mut self.lidar);
-            self.next += 1;
+impl FrameSource for SynthSource {
+    fn next(&mut self, out: &mut [Detection]) -> Next {
+        if self.next >= self.opts.frames {
+            return Next::End;
         }
+        let stamp_ns = self.stamp_ns(self.next);
+        self.scene
+            .observe_and_advance(&mut self.radar, &mut self.lidar);
+        self.next += 1;
         let d = if self.opts.reports_motion {
             &self.radar
         } else {
@@ -125,7 +130,7 @@ impl FrameSource for SynthSource {
         };
         let n = d.len().min(out.len());
         out[..n].copy_from_slice(&d[..n]);
-        n
+        Next::Frame { stamp_ns, count: n }
     }
 }
 
@@ -390,18 +395,36 @@ mod tests {
         assert_eq!(src.stamp_ns(0), 50_000_000);
         assert_eq!(src.stamp_ns(4), 250_000_000);
         let mut out = [Detection::at(0.0, 0.0); MAX_DETECTIONS];
-        let n = src.fill(0, &mut out);
-        assert_eq!(n, 12);
+        assert_eq!(
+            src.next(&mut out),
+            Next::Frame {
+                stamp_ns: 50_000_000,
+                count: 12
+            }
+        );
         // σ = 0: the first frame is the scene's initial truth (a 4 × 3 grid, 20 m apart).
         assert_eq!((out[0].x_m, out[0].y_m), (0.0, 0.0));
         assert_eq!((out[5].x_m, out[5].y_m), (20.0, 20.0));
         assert!(out[0].speed_mps > 0.0, "radar kind reports motion");
-        let n = src.fill(1, &mut out);
-        assert_eq!(n, 12);
+        assert_eq!(
+            src.next(&mut out),
+            Next::Frame {
+                stamp_ns: 100_000_000,
+                count: 12
+            }
+        );
         // Lane 0 drives east: after 50 ms at 8–9.5 m/s the first target moved 0.4–0.5 m.
         assert!((0.35..0.5).contains(&out[0].x_m), "{}", out[0].x_m);
+        // Five frames, then the end, for good.
+        for k in 2..5 {
+            assert!(
+                matches!(src.next(&mut out), Next::Frame { stamp_ns, .. } if stamp_ns == src.stamp_ns(k))
+            );
+        }
+        assert_eq!(src.next(&mut out), Next::End);
+        assert_eq!(src.next(&mut out), Next::End);
         let mut lidar = SynthSource::new(opts(false));
-        lidar.fill(0, &mut out);
+        lidar.next(&mut out);
         assert!(
             out[0].speed_mps.is_nan(),
             "LiDAR kind reports positions only"

@@ -154,6 +154,82 @@ fn synthetic_driver_loop_allocates_nothing() {
     );
 }
 
+/// A streaming source that is idle between its frames (as a live sensor seeing nothing is) and
+/// ends after `frames` frames: the streaming loop asks again after an idle answer, copies each
+/// frame from its stack buffer into the slot, and allocates nothing doing so.
+struct Intermittent {
+    frames: u64,
+    calls: u64,
+    sent: u64,
+}
+
+impl roadfuse_pipeline::driver::FrameSource for Intermittent {
+    fn next(&mut self, out: &mut [Detection]) -> roadfuse_pipeline::driver::Next {
+        use roadfuse_pipeline::driver::Next;
+        self.calls += 1;
+        if self.sent == self.frames {
+            return Next::End;
+        }
+        if self.calls % 3 != 0 {
+            return Next::Idle;
+        }
+        let n = (self.sent % 7) as usize;
+        for (i, d) in out[..n].iter_mut().enumerate() {
+            *d = Detection::at(i as f64, self.sent as f64);
+        }
+        self.sent += 1;
+        Next::Frame {
+            stamp_ns: self.sent as i64 * 100_000_000,
+            count: n,
+        }
+    }
+}
+
+#[test]
+fn streaming_source_with_idle_answers_allocates_nothing() {
+    use roadfuse_pipeline::driver::publish_from;
+    let (mut tx, mut rx) = channel_pair("other", NEVER_FULL);
+    let consumer = std::thread::spawn(move || {
+        let (mut n, mut eos, mut detections) = (0, 0, 0);
+        while eos < 2 {
+            if rx
+                .try_recv(&mut |f| {
+                    n += 1;
+                    detections += f.detections().len();
+                    eos += usize::from(f.is_end_of_stream());
+                })
+                .expect("receive")
+            {
+                continue;
+            }
+            std::thread::yield_now();
+        }
+        (n, detections)
+    });
+    let opts = PublishOptions::default();
+    let source = || Intermittent {
+        frames: 1400,
+        calls: 0,
+        sent: 0,
+    };
+    publish_from(3, &mut source(), &mut tx, &opts, &|| false).expect("warm-up");
+    let mut src = source();
+    let (allocs, stats) =
+        counted(|| publish_from(3, &mut src, &mut tx, &opts, &|| false).expect("publish"));
+    // 1,400 frames of 0..=6 detections (200 of each count: 200 × 21), the end-of-stream.
+    assert_eq!((stats.frames, stats.detections), (1401, 200 * 21));
+    assert_eq!(
+        src.calls,
+        3 * 1400 + 1,
+        "two idle answers before each frame, then the end"
+    );
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations publishing a streaming source"
+    );
+    assert_eq!(consumer.join().expect("consumer"), (2 * 1401, 2 * 200 * 21));
+}
+
 #[test]
 fn iceoryx2_publish_loop_allocates_nothing() {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/iceoryx2.toml");
