@@ -107,8 +107,8 @@ impl Delivery {
         }
     }
 
-    /// The counters since the start, into `stats`; warns (at most every
-    /// [`STUCK_WARN_INTERVAL_NS`]) when a reader was newly given up on.
+    /// The counters since the start, into `stats`; warns (at most every 10 s) when a reader
+    /// was newly given up on.
     pub fn note(&mut self, sensor_id: u16, sink: &dyn DetectionSink, stats: &mut PublishStats) {
         let base = self.base;
         let given_up = sink.given_up() - base.1;

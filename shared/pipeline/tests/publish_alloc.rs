@@ -170,7 +170,7 @@ impl roadfuse_pipeline::driver::FrameSource for Intermittent {
         if self.sent == self.frames {
             return Next::End;
         }
-        if self.calls % 3 != 0 {
+        if !self.calls.is_multiple_of(3) {
             return Next::Idle;
         }
         let n = (self.sent % 7) as usize;

@@ -26,7 +26,9 @@
 //!   ([`Driver::finish`]).
 //!
 //! The process-independent part is [`Publisher`], over any [`transport::DetectionSink`]: a
-//! driver's own tests run it over an in-process channel ([`transport::channel_pair`]).
+//! driver's own tests run it over an in-process channel ([`transport::channel_pair`]). Its
+//! documentation says how frames are filled and checked, when heartbeats are due, and why
+//! end-of-stream is sent only when the source ended.
 //!
 //! ```no_run
 //! use clap::Parser;
@@ -38,7 +40,7 @@
 //!     driver: DriverArgs,
 //! }
 //!
-//! fn main() -> anyhow::Result<()> {
+//! fn main() -> Result<(), roadfuse_sdk::SdkError> {
 //!     roadfuse_sdk::init_logging();
 //!     let cli = Cli::parse();
 //!     let mut driver = Driver::open(&cli.driver, &DriverOptions::new("my-driver"))?;

@@ -4,28 +4,7 @@
 //! It is the process-independent part of [`crate::Driver`], and what a driver's own tests run
 //! over an in-process channel (`roadfuse_sdk::transport::channel_pair`).
 //!
-//! # Filling a frame
-//! [`Publisher::publish`] hands the caller a [`Frame`]: the driver's frame buffer (allocated
-//! once, a frame's worth), into which it pushes detections, each checked as it is pushed. Only
-//! a frame whose every detection passed is then written into the transport's loaned slot, in
-//! one copy inside [`DetectionSink::send`]. The buffer is what makes "refused before it leaves
-//! the process" hold: a loaned slot cannot be taken back (a send always sends), so a frame is
-//! checked whole before a slot is loaned. Nothing is allocated per frame.
-//!
-//! # Heartbeats
-//! A live sensor that sees nothing still publishes: [`Publisher::idle`] sends an empty frame
-//! stamped now when no frame was sent for a heartbeat period (the sensor's nominal frame
-//! period), on that period's grid. The tracker's scheduler takes an empty frame as any frame: it advances the sensor's
-//! watermark and is handed to its step as an empty batch, so the steps need not wait for the
-//! sensor and the sensor is never taken for absent (alive but empty, not gone).
-//!
-//! # Ending
-//! End-of-stream ([`Publisher::end`]) says "this sensor's stream is complete". It is sent when
-//! the source ended ([`Next::End`], a bounded replay), and not when a live driver is stopped
-//! (SIGTERM/SIGINT): in real time a frame after end-of-stream revives a sensor, and a tracker
-//! whose every sensor has ended stops, so a stopped live sensor leaves no marker and is simply
-//! silent; the tracker declares it absent after its liveness timeout (logged) and fuses it
-//! again when a restarted driver publishes.
+//! The details are on [`Publisher`].
 
 use roadfuse_pipeline::driver::{Delivery, FrameSource, Next, PublishStats, send_end_of_stream};
 use roadfuse_runtime::boundary::BoundaryConfig;
@@ -115,7 +94,30 @@ impl Frame<'_> {
     }
 }
 
-/// A sensor's publish path over `S`; see the [module documentation](self).
+/// A sensor's publish path over `S`.
+///
+/// # Filling a frame
+/// [`Publisher::publish`] hands the caller a [`Frame`]: the driver's frame buffer (allocated
+/// once, a frame's worth), into which it pushes detections, each checked as it is pushed. Only
+/// a frame whose every detection passed is then written into the transport's loaned slot, in
+/// one copy inside [`DetectionSink::send`]. The buffer is what makes "refused before it leaves
+/// the process" hold: a loaned slot cannot be taken back (a send always sends), so a frame is
+/// checked whole before a slot is loaned. Nothing is allocated per frame.
+///
+/// # Heartbeats
+/// A live sensor that sees nothing still publishes: [`Publisher::idle`] sends an empty frame
+/// stamped now when no frame was sent for a heartbeat period (the sensor's nominal frame
+/// period), on that period's grid. The tracker's scheduler takes an empty frame as any frame: it advances the sensor's
+/// watermark and is handed to its step as an empty batch, so the steps need not wait for the
+/// sensor and the sensor is never taken for absent (alive but empty, not gone).
+///
+/// # Ending
+/// End-of-stream ([`Publisher::end`]) says "this sensor's stream is complete". It is sent when
+/// the source ended ([`Next::End`], a bounded replay), and not when a live driver is stopped
+/// (SIGTERM/SIGINT): in real time a frame after end-of-stream revives a sensor, and a tracker
+/// whose every sensor has ended stops, so a stopped live sensor leaves no marker and is simply
+/// silent; the tracker declares it absent after its liveness timeout (logged) and fuses it
+/// again when a restarted driver publishes.
 pub struct Publisher<S: DetectionSink> {
     sensor_id: u16,
     sink: S,

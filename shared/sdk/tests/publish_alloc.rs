@@ -118,7 +118,7 @@ impl FrameSource for Scans<'_> {
         }
         self.calls += 1;
         self.clock.0.set(self.clock.0.get() + 2 * MS);
-        if self.calls % 5 != 0 {
+        if !self.calls.is_multiple_of(5) {
             return Next::Idle;
         }
         self.scans -= 1;
