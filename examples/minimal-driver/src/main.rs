@@ -10,7 +10,7 @@
 //! 2. `Driver::open` loads and checks the configuration folder, finds the sensor in
 //!    `sensors.toml` (its id goes into every frame), applies the `[process.minimal-driver]`
 //!    real-time options of `runtime.toml` and opens the sensor's publisher in the deployment's
-//!    private iceoryx2 setup. The heartbeat rate is the sensor's nominal rate.
+//!    private iceoryx2 setup. Frames and heartbeats go at the sensor's nominal `rate_hz`.
 //! 3. Frame `k` is due at sample time `start + k·period`: `wait_until` sleeps until then (live)
 //!    or returns at once (replay), and returns false once SIGTERM or SIGINT arrived.
 //! 4. In view, `publish` fills the frame in place through a closure: `push` checks each
@@ -43,9 +43,9 @@ struct Cli {
     /// The sensor sees the vehicle while |x| ≤ this, m.
     #[arg(long, default_value_t = 100.0)]
     view_m: f64,
-    /// Frames per second (also the heartbeat rate).
-    #[arg(long, default_value_t = 10.0)]
-    rate_hz: f64,
+    /// Frames per second (also the heartbeat rate); default: the sensor's `rate_hz`.
+    #[arg(long)]
+    rate_hz: Option<f64>,
     /// Stop after this much sample time, s (default: run until stopped).
     #[arg(long)]
     duration_s: Option<f64>,
@@ -54,11 +54,15 @@ struct Cli {
 fn main() -> anyhow::Result<()> {
     roadfuse_sdk::init_logging();
     let cli = Cli::parse();
-    anyhow::ensure!(cli.rate_hz > 0.0, "--rate-hz must be > 0");
-    let opts = DriverOptions::new("minimal-driver").heartbeat_hz(cli.rate_hz);
+    let mut opts = DriverOptions::new("minimal-driver");
+    if let Some(hz) = cli.rate_hz {
+        anyhow::ensure!(hz.is_finite() && hz > 0.0, "--rate-hz must be > 0");
+        opts = opts.heartbeat_hz(hz);
+    }
     let mut driver = Driver::open(&cli.driver, &opts)?;
-    let (start_ns, period_ns) = (driver.now_ns(), (1e9 / cli.rate_hz) as i64);
-    let frames = cli.duration_s.map(|s| (s * cli.rate_hz).round() as i64);
+    let rate_hz = cli.rate_hz.unwrap_or(driver.sensor().rate_hz);
+    let (start_ns, period_ns) = (driver.now_ns(), (1e9 / rate_hz) as i64);
+    let frames = cli.duration_s.map(|s| (s * rate_hz).round() as i64);
     let mut k = 0;
     let ending = loop {
         if frames.is_some_and(|n| k >= n) {

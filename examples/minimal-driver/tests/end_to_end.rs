@@ -1,7 +1,7 @@
 //! The example driver end to end: the tracker, the two shipped drivers (`radar-driver` and
 //! `cv-bridge`, replaying a small simulated run from the test kit) and `minimal-driver` each run
 //! as their own process over iceoryx2, with a configuration folder whose `sensors.toml` declares
-//! a third sensor (`kind = "other"`) for the example. The example's vehicle drives west along a
+//! a third sensor (noise group `line`, its driver the example's binary) for the example. The example's vehicle drives west along a
 //! line behind the radar and far from the simulated road (y = −150 m, x from 300 m; the lanes
 //! are within 12 m of the radar's east-west axis and the radar looks west), out of view for its
 //! first 5 s (heartbeats), then in view. The test checks that no radar or LiDAR detection of
@@ -150,8 +150,11 @@ fn config_dir(dir: &Path) -> PathBuf {
         std::fs::copy(shipped.join(f), cfg.join(f)).expect("copy a shipped document");
     }
     let sensors = std::fs::read_to_string(shipped.join("sensors.toml")).expect("sensors.toml");
-    let third = "\n[[sensor]]\nname = \"line\"\nid = 3\nkind = \"other\"\norder = 2\nsigma_m = 0.5\ncan_start_tracks = true\n";
-    std::fs::write(cfg.join("sensors.toml"), sensors + third).expect("sensors.toml");
+    let third = format!(
+        "\n[[sensor]]\nname = \"line\"\nid = 3\ngroup = \"line\"\norder = 2\nsigma_m = 0.5\ncan_start_tracks = true\n[sensor.driver]\ncommand = {:?}\n",
+        env!("CARGO_BIN_EXE_minimal-driver")
+    );
+    std::fs::write(cfg.join("sensors.toml"), sensors + &third).expect("sensors.toml");
     cfg
 }
 

@@ -27,7 +27,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
 use roadfuse_fusion::config::{
-    self, DriverSpec, Method, SensorFrame, SensorSpec, SensorsFile, TrackerConfig,
+    self, CoordinateFrame, DriverSpec, Method, SensorSpec, SensorsFile, TrackerConfig,
 };
 use roadfuse_fusion::synthetic::{Scene, SceneConfig, SensorModel};
 use roadfuse_fusion::{SensorBatch, Tracker};
@@ -378,9 +378,9 @@ fn sensors_file(count: usize) -> SensorsFile {
                 valid_speed_mps,
                 // As the shipped pair declares them (the bench publishes synthetic frames).
                 frame: if radar {
-                    SensorFrame::Wgs84
+                    CoordinateFrame::Wgs84
                 } else {
-                    SensorFrame::Body
+                    CoordinateFrame::Body
                 },
                 pose_source: (!radar).then(|| "cv_gnss".to_owned()),
                 rate_hz: 10.0,

@@ -27,17 +27,23 @@ pub struct DriverArgs {
     /// Replay from sample time START_NS: no pacing, frames go as fast as the tracker (in replay
     /// mode) takes them, and the driver waits for the tracker before its first frame. Default:
     /// live.
-    #[arg(long, value_name = "START_NS", allow_negative_numbers = true, conflicts_with_all = ["realtime", "anchor_mono_ns"])]
+    /// `roadfuse run` sets it through `ROADFUSE_REPLAY_NS` when it replays a dataset.
+    #[arg(long, value_name = "START_NS", allow_negative_numbers = true, env = "ROADFUSE_REPLAY_NS", conflicts_with_all = ["realtime", "anchor_mono_ns"])]
     pub replay: Option<i64>,
-    /// Live: sample time runs at this multiple of real time (default 1).
-    #[arg(long)]
+    /// Live: sample time runs at this multiple of real time (default 1; `ROADFUSE_REALTIME`).
+    #[arg(long, env = "ROADFUSE_REALTIME")]
     pub realtime: Option<f64>,
     /// Live: CLOCK_MONOTONIC ns at which sample time `--anchor-stamp-ns` is due (the
     /// deployment's shared anchor; default: now is the wall clock's now).
-    #[arg(long, requires = "anchor_stamp_ns")]
+    #[arg(long, requires = "anchor_stamp_ns", env = "ROADFUSE_ANCHOR_MONO_NS")]
     pub anchor_mono_ns: Option<i64>,
     /// Live: the sample time, ns, that is due at `--anchor-mono-ns`.
-    #[arg(long, requires = "anchor_mono_ns", allow_negative_numbers = true)]
+    #[arg(
+        long,
+        requires = "anchor_mono_ns",
+        allow_negative_numbers = true,
+        env = "ROADFUSE_ANCHOR_STAMP_NS"
+    )]
     pub anchor_stamp_ns: Option<i64>,
     /// Configuration folder, iceoryx2 and real-time options.
     #[command(flatten)]
@@ -50,9 +56,11 @@ pub struct DriverOptions {
     /// The driver's process role: its `[process.<role>]` block in `runtime.toml` and its
     /// iceoryx2 node name (`<role>-<sensor>`). Use the binary's name.
     pub role: String,
-    /// The sensor's nominal frame rate, Hz: heartbeats are sent at this rate while the sensor
-    /// sees nothing ([`Driver::idle`]). `None`: no heartbeats.
+    /// Heartbeats while the sensor sees nothing ([`Driver::idle`]): at this rate, Hz; `None`:
+    /// at the sensor's nominal `rate_hz` from `sensors.toml` (the default).
     pub heartbeat_hz: Option<f64>,
+    /// Whether [`Driver::idle`] sends heartbeats at all (default true).
+    pub heartbeats: bool,
     /// The input-boundary settings detections are checked against (keep them equal to the
     /// tracker's: `--site-radius-m`).
     pub boundary: BoundaryConfig,
@@ -63,21 +71,28 @@ pub struct DriverOptions {
 }
 
 impl DriverOptions {
-    /// The defaults for a driver with process role `role`: heartbeats at 10 Hz, the boundary's
-    /// default settings, 20 s for the tracker to subscribe, 60 s to linger.
+    /// The defaults for a driver with process role `role`: heartbeats at the sensor's nominal
+    /// rate, the boundary's default settings, 20 s for the tracker to subscribe, 60 s to linger.
     pub fn new(role: impl Into<String>) -> Self {
         Self {
             role: role.into(),
-            heartbeat_hz: Some(10.0),
+            heartbeat_hz: None,
+            heartbeats: true,
             boundary: BoundaryConfig::default(),
             subscriber_timeout_ms: 20_000,
             linger_ms: 60_000,
         }
     }
 
-    /// With heartbeats at the sensor's nominal rate `hz`.
+    /// With heartbeats at `hz` instead of the sensor's nominal rate.
     pub fn heartbeat_hz(mut self, hz: f64) -> Self {
         self.heartbeat_hz = Some(hz);
+        self
+    }
+
+    /// Without heartbeats ([`Driver::idle`] sends nothing).
+    pub fn without_heartbeats(mut self) -> Self {
+        self.heartbeats = false;
         self
     }
 }
@@ -176,7 +191,9 @@ impl Driver {
             publisher,
             PublisherOptions {
                 boundary: opts.boundary,
-                heartbeat_hz: opts.heartbeat_hz,
+                heartbeat_hz: opts
+                    .heartbeats
+                    .then(|| opts.heartbeat_hz.unwrap_or(sensor.rate_hz)),
             },
         );
         let notifier = RefCell::new(notifier);

@@ -70,7 +70,9 @@ pub use error::{DetectionProblem, SdkError};
 pub use publisher::{Ending, Frame, Publisher, PublisherOptions};
 
 pub use roadfuse_data::convert::SensorFrame;
-pub use roadfuse_fusion::config::{SensorKind, SensorSpec};
+pub use roadfuse_fusion::config::{
+    CoordinateFrame, DriverSpec, NoiseModel, SensorSpec, SiteOrigin,
+};
 pub use roadfuse_pipeline::driver::{FrameSource, Next, PublishStats};
 pub use roadfuse_pipeline::process::{IpcArgs, ProcessArgs, RtArgs, init_logging};
 pub use roadfuse_runtime::boundary::{BoundaryConfig, DropReason};

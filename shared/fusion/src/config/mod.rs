@@ -28,7 +28,7 @@ pub use errors::{ConfigError, ConfigErrors};
 pub use methods::{Method, MethodParams, MethodsFile};
 pub use resolve::{SensorConfig, TrackerConfig, resolve};
 pub use sensors::{
-    BUILTIN_DRIVERS, DriverSpec, NoiseModel, SensorFrame, SensorSpec, SensorsFile, SiteOrigin,
+    BUILTIN_DRIVERS, CoordinateFrame, DriverSpec, NoiseModel, SensorSpec, SensorsFile, SiteOrigin,
 };
 pub use tracker::{
     AssociationCost, AssociationOptions, InitPriors, Limits, MAX_BATCHES_PER_STEP, TrackerFile,

@@ -25,7 +25,7 @@ pub enum NoiseModel {
 /// the site ENU frame that every frame on the wire uses.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum SensorFrame {
+pub enum CoordinateFrame {
     /// Site ENU (east/north metres from the site origin): no conversion.
     #[default]
     Enu,
@@ -37,7 +37,7 @@ pub enum SensorFrame {
     Body,
 }
 
-impl SensorFrame {
+impl CoordinateFrame {
     /// The name used in the file.
     pub fn name(self) -> &'static str {
         match self {
@@ -124,7 +124,7 @@ pub struct SensorSpec {
     pub valid_speed_mps: Option<[f64; 2]>,
     /// The frame the sensor's source reports in (its driver converts to site ENU).
     #[serde(default)]
-    pub frame: SensorFrame,
+    pub frame: CoordinateFrame,
     /// For `frame = "body"`: where the platform's pose comes from (e.g. `"cv_gnss"`: the
     /// dataset's CV GNSS/INS; `"datagram"`: carried in each UDP datagram).
     #[serde(default)]
@@ -225,14 +225,14 @@ impl SensorsFile {
                 );
             }
             match (s.frame, &s.pose_source) {
-                (SensorFrame::Body, None) => c.fail(
+                (CoordinateFrame::Body, None) => c.fail(
                     key("pose_source"),
                     "required for frame = \"body\": where the platform pose comes from",
                 ),
-                (SensorFrame::Body, Some(p)) if p.trim().is_empty() => {
+                (CoordinateFrame::Body, Some(p)) if p.trim().is_empty() => {
                     c.fail(key("pose_source"), "must not be empty")
                 }
-                (f @ (SensorFrame::Enu | SensorFrame::Wgs84), Some(_)) => c.fail(
+                (f @ (CoordinateFrame::Enu | CoordinateFrame::Wgs84), Some(_)) => c.fail(
                     key("pose_source"),
                     format!("only for frame = \"body\", not {:?}", f.name()),
                 ),
@@ -359,7 +359,7 @@ noise = "sigma"
 "#;
         let f = SensorsFile::from_toml(text, "s.toml").expect("valid");
         let radar = f.get("north-radar").expect("declared");
-        assert_eq!(radar.frame, SensorFrame::Wgs84);
+        assert_eq!(radar.frame, CoordinateFrame::Wgs84);
         assert_eq!(
             (radar.rate_hz, radar.liveness_timeout_ms),
             (20.0, Some(300))
