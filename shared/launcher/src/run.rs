@@ -230,7 +230,7 @@ pub struct RunBatch {
     pub runs: Vec<String>,
     /// Each enabled sensor's driver.
     drivers: Vec<Driver>,
-    /// Each run's first frame stamp (real time), else 0.
+    /// Each run's first frame stamp (real time, or an integrator's driver), else 0.
     firsts: Vec<i64>,
     /// The output folder (absolute).
     pub out: PathBuf,
@@ -299,12 +299,14 @@ impl RunBatch {
             .map_err(anyhow::Error::msg)?;
         // Real time: the run's first stamps, read before any process starts.
         let theta_value = theta.as_ref().map(|(_, t)| *t).unwrap_or_default();
-        let firsts: Vec<i64> = match opts.realtime {
-            Some(_) => runs
-                .iter()
+        // (Also in replay when an integrator's driver needs the start of the run's sample time.)
+        let external = drivers.iter().any(|d| d.program.is_some());
+        let firsts: Vec<i64> = if opts.realtime.is_some() || external {
+            runs.iter()
                 .map(|r| first_stamp_ns(&dataset, r, &drivers, set, theta_value))
-                .collect::<Result<_>>()?,
-            None => vec![0; runs.len()],
+                .collect::<Result<_>>()?
+        } else {
+            vec![0; runs.len()]
         };
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let out = out.canonicalize().context("output folder")?;
@@ -415,8 +417,9 @@ impl RunBatch {
                     let mut spec = child(program, &name, &dargs, &self.logs)
                         .env("ROADFUSE_DATASET", &self.dataset)
                         .env("ROADFUSE_RUN", run_name);
-                    if let Some(speed) = self.opts.realtime {
-                        spec = spec.env("ROADFUSE_REALTIME", speed.to_string());
+                    match self.opts.realtime {
+                        Some(speed) => spec = spec.env("ROADFUSE_REALTIME", speed.to_string()),
+                        None => spec = spec.env("ROADFUSE_REPLAY_NS", self.firsts[i].to_string()),
                     }
                     if let [_, mono, _, stamp] = anchor.as_slice() {
                         spec = spec
