@@ -45,14 +45,47 @@ pub struct RunData {
     pub split: Split,
     /// Its segments.
     pub segments: Vec<Segment>,
-    /// The radar driver's frames (calibrated with the experiment's θ).
-    pub radar: Vec<SensorFrame>,
-    /// The CV bridge's frames at full rate.
-    pub lidar: Vec<SensorFrame>,
+    /// Every configured sensor's frames that the dataset records, in sensors.toml order: what
+    /// its driver would publish (radars calibrated with the experiment's θ, CV-bridge LiDARs at
+    /// full rate).
+    pub streams: Vec<Stream>,
     /// The target's GNSS fixes.
     pub fixes: Vec<TargetFix>,
     /// The target reference in the ENU frame, `(t_ns, east_m, north_m)`.
     pub reference: Vec<(i64, f64, f64)>,
+}
+
+/// How a configured sensor's frames are read from a dataset: as its built-in driver reads them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StreamSource {
+    /// A radar recording (`radar-driver`): WGS84 → ENU with the radar's θ.
+    Radar,
+    /// The CV LiDAR (`cv-bridge`): body → ENU with the CV pose; the LiDAR variants apply.
+    CvLidar,
+}
+
+impl StreamSource {
+    /// How the driver of `sensor` reads the dataset; `None` for a driver that does not read
+    /// recordings (a live input, an integrator's executable): such a sensor has no frames
+    /// offline.
+    pub fn of(sensor: &SensorSpec) -> Option<Self> {
+        match sensor.driver()?.command.as_str() {
+            "radar-driver" => Some(Self::Radar),
+            "cv-bridge" => Some(Self::CvLidar),
+            _ => None,
+        }
+    }
+}
+
+/// One configured sensor's frames in a run.
+#[derive(Debug, Clone)]
+pub struct Stream {
+    /// The sensor, as sensors.toml declares it.
+    pub sensor: SensorSpec,
+    /// How its frames were read.
+    pub source: StreamSource,
+    /// Its frames in time order.
+    pub frames: Vec<SensorFrame>,
 }
 
 /// How the LiDAR stream of a job is altered.
@@ -111,8 +144,8 @@ pub struct Experiment {
     pub eval: EvalConfig,
     /// The runs loaded (the selected splits only).
     pub runs: Vec<RunData>,
-    radar: SensorSpec,
-    lidar: SensorSpec,
+    /// Configured sensors whose drivers do not read recordings (no frames offline).
+    pub offline_less: Vec<String>,
 }
 
 /// `run/kind` label of a segment.
@@ -254,13 +287,23 @@ impl Experiment {
     ) -> Result<Self> {
         let manifest =
             Manifest::load(dataset).context_with(|| format!("loading {}", dataset.display()))?;
-        let sensor = |group: &str| loaded.sensors.sensor.iter().find(|s| s.group == group);
-        let (Some(radar), Some(lidar)) = (sensor("radar"), sensor("lidar")) else {
+        let (readable, offline_less): (Vec<_>, Vec<_>) = loaded
+            .sensors
+            .sensor
+            .iter()
+            .partition(|s| StreamSource::of(s).is_some());
+        let offline_less: Vec<String> = offline_less.iter().map(|s| s.name.clone()).collect();
+        if !offline_less.is_empty() {
+            tracing::warn!(
+                sensors = ?offline_less,
+                "these sensors' drivers do not read recordings: the offline experiments run without them"
+            );
+        }
+        if readable.is_empty() {
             return Err(ExperimentError::Invalid(
-                "the sensors configuration needs a radar and a lidar sensor".into(),
+                "no configured sensor's driver reads recordings (radar-driver, cv-bridge)".into(),
             ));
-        };
-        let (radar, lidar) = (radar.clone(), lidar.clone());
+        }
         let selected: Vec<_> = manifest
             .runs
             .iter()
@@ -275,10 +318,27 @@ impl Experiment {
         let runs = selected
             .par_iter()
             .map(|run| -> Result<RunData> {
-                let (radar_f, _) = radar_frames(dataset, &run.name, theta.0, radar.id)
-                    .context_with(|| format!("run {}: radar", run.name))?;
-                let (lidar_f, _) = cv_frames(dataset, &run.name, &CvOptions::default(), lidar.id)
-                    .context_with(|| format!("run {}: CV bridge", run.name))?;
+                let mut streams = Vec::with_capacity(readable.len());
+                for sensor in &readable {
+                    let source = StreamSource::of(sensor).unwrap_or(StreamSource::CvLidar);
+                    let frames = match source {
+                        StreamSource::Radar => {
+                            radar_frames(dataset, &run.name, theta.0, sensor.id)
+                                .context_with(|| format!("run {}: {}", run.name, sensor.name))?
+                                .0
+                        }
+                        StreamSource::CvLidar => {
+                            cv_frames(dataset, &run.name, &CvOptions::default(), sensor.id)
+                                .context_with(|| format!("run {}: {}", run.name, sensor.name))?
+                                .0
+                        }
+                    };
+                    streams.push(Stream {
+                        sensor: (*sensor).clone(),
+                        source,
+                        frames,
+                    });
+                }
                 let path = dataset.join(run.target_gnss_path());
                 let (fixes, _) = read_records::<TargetFix>(&path, Mode::Strict)
                     .context_with(|| format!("run {}: target GNSS", run.name))?;
@@ -287,8 +347,7 @@ impl Experiment {
                     name: run.name.clone(),
                     split: run.split,
                     segments: run.segments.clone(),
-                    radar: radar_f,
-                    lidar: lidar_f,
+                    streams,
                     fixes,
                     reference,
                 })
@@ -300,18 +359,8 @@ impl Experiment {
             theta,
             eval: EvalConfig::default(),
             runs,
-            radar,
-            lidar,
+            offline_less,
         })
-    }
-
-    /// The configured name of the radar or LiDAR sensor.
-    pub fn sensor_name(&self, group: &str) -> String {
-        if group == "radar" {
-            self.radar.name.clone()
-        } else {
-            self.lidar.name.clone()
-        }
     }
 
     /// Indices of the runs of `split`.
@@ -334,25 +383,28 @@ impl Experiment {
         stop: &(dyn Fn() -> bool + Sync),
     ) -> Result<JobOutput> {
         let run = &self.runs[job.run];
-        let mut lidar = run.lidar.clone();
-        if let Some(hz) = job.variant.rate_hz {
-            lidar = decimate(lidar, hz, LIDAR_PERIOD_NS);
-        }
-        if !job.variant.occlusions.is_empty() {
-            occlude(&mut lidar, &job.variant.occlusions, &run.reference);
-        }
-        let streams = vec![
-            SensorStream {
-                sensor_id: self.radar.id,
-                name: self.radar.name.clone(),
-                frames: run.radar.clone(),
-            },
-            SensorStream {
-                sensor_id: self.lidar.id,
-                name: self.lidar.name.clone(),
-                frames: lidar,
-            },
-        ];
+        let streams = run
+            .streams
+            .iter()
+            // Every stream, as before sensors were configurable: the tracker ignores the
+            // batches of sensors the method does not use, and the step grid stays the same.
+            .map(|s| {
+                let mut frames = s.frames.clone();
+                if s.source == StreamSource::CvLidar {
+                    if let Some(hz) = job.variant.rate_hz {
+                        frames = decimate(frames, hz, LIDAR_PERIOD_NS);
+                    }
+                    if !job.variant.occlusions.is_empty() {
+                        occlude(&mut frames, &job.variant.occlusions, &run.reference);
+                    }
+                }
+                SensorStream {
+                    sensor_id: s.sensor.id,
+                    name: s.sensor.name.clone(),
+                    frames,
+                }
+            })
+            .collect();
         let sched = SchedulerConfig::default();
         let mut log = Vec::new();
         let (report, _) = run_in_process(

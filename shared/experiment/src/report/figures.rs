@@ -91,8 +91,6 @@ pub(super) fn birdseye(
             })
             .collect()
     };
-    let radar_name = exp.sensor_name("radar");
-    let lidar_name = exp.sensor_name("lidar");
     // Per track: its points near the reference, as one line per stretch of consecutive steps
     // (the plot gives one id one colour), so no segment is drawn across a gap.
     let step_ns = roadfuse_runtime::scheduler::SchedulerConfig::default().step_ns;
@@ -122,10 +120,11 @@ pub(super) fn birdseye(
                 kind_name(seg.kind)
             ),
             reference,
-            detections: vec![
-                (radar_name, near(&data.radar)),
-                (lidar_name, near(&data.lidar)),
-            ],
+            detections: data
+                .streams
+                .iter()
+                .map(|s| (s.sensor.name.clone(), near(&s.frames)))
+                .collect(),
             tracks,
         },
     )?;
