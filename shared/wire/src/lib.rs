@@ -27,11 +27,13 @@
 //! # Ok::<(), WireError>(())
 //! ```
 
+pub mod datagram;
 pub mod detection;
 pub mod error;
 pub mod services;
 pub mod track;
 
+pub use datagram::{DatagramError, DatagramHeader, FrameKind, PlatformPose};
 pub use detection::{Detection, DetectionFrame, FrameHeader, MAX_DETECTIONS};
 pub use error::WireError;
 pub use track::{MAX_TRACKS, TrackFrame, TrackFrameHeader, TrackState, TrackStatus};
