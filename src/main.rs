@@ -22,6 +22,7 @@ mod run;
 mod serve;
 mod soak;
 mod status;
+mod stream;
 mod tune;
 
 use std::path::{Path, PathBuf};
@@ -80,6 +81,12 @@ enum Command {
     RadarDriver(roadfuse_pipeline::nodes::radar_driver::Args),
     /// The CV bridge process (normally started by `roadfuse run`).
     CvBridge(roadfuse_pipeline::nodes::cv_bridge::Args),
+    /// A live sensor's driver: receives its detection datagrams over UDP
+    /// (docs/datagram-format.md) and publishes them to the tracker.
+    UdpIngest(roadfuse_pipeline::nodes::udp_ingest::Args),
+    /// Send a sensor's recording of a dataset run as detection datagrams to a UDP address (a
+    /// `udp-ingest`).
+    Stream(stream::StreamArgs),
     /// Run every method on a seeded synthetic lane scene (a load generator, no dataset).
     Demo(demo::DemoArgs),
     /// Check the configuration files and list every problem at once.
@@ -146,6 +153,10 @@ fn main() -> Result<()> {
             roadfuse_pipeline::process::init_logging();
             return roadfuse_pipeline::nodes::cv_bridge::run(a);
         }
+        Some(Command::UdpIngest(a)) => {
+            roadfuse_pipeline::process::init_logging();
+            return roadfuse_pipeline::nodes::udp_ingest::run(a);
+        }
         Some(Command::SynthDriver(a)) => {
             roadfuse_pipeline::process::init_logging();
             return roadfuse_pipeline::nodes::synth_driver::run(a);
@@ -192,9 +203,11 @@ fn main() -> Result<()> {
             Command::Tracker(_)
             | Command::RadarDriver(_)
             | Command::CvBridge(_)
+            | Command::UdpIngest(_)
             | Command::SynthDriver(_)
             | Command::Probe(_),
         ) => Ok(()),
+        Some(Command::Stream(args)) => stream::stream(&cli.config_dir, &args),
         Some(Command::Demo(args)) => demo::demo(&cli.config_dir, &args),
         Some(Command::Validate) => validate(&cli.config_dir),
         Some(Command::Status(args)) => status::status(&args),

@@ -11,6 +11,7 @@ pub mod nodes;
 pub mod process;
 pub mod synth;
 pub mod track_log;
+pub mod udp;
 
 use std::io::Write;
 use std::sync::atomic::AtomicBool;

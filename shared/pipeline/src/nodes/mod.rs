@@ -8,3 +8,4 @@ pub mod probe;
 pub mod radar_driver;
 pub mod synth_driver;
 pub mod tracker;
+pub mod udp_ingest;

@@ -1,0 +1,208 @@
+//! The `udp-ingest` process: a live sensor's driver that receives its detection datagrams
+//! (`docs/datagram-format.md`) on `--listen ADDR` and publishes them, validated and converted to
+//! the site ENU frame, as `DetectionFrame`s on `roadfuse/<site>/sensors/<sensor>/detections`
+//! ([`crate::udp::ingest`]). Bad datagrams are dropped and counted per reason, lost ones counted
+//! from the sequence gaps, and heartbeats published when the sender is silent for one nominal
+//! period (`--rate-hz`). SIGTERM stops it cleanly (an end-of-stream frame ends the open stream);
+//! with `--once` it exits after forwarding the sender's end-of-stream, once the tracker has read
+//! it.
+//!
+//! The declared frame (`--frame`) and the site origin (`--origin`) are command-line options
+//! until sensors.toml carries them.
+//!
+//! The socket's receive buffer is raised (`--recv-buffer-bytes`, default 4 MiB, capped by the
+//! kernel's `net.core.rmem_max`): in replay timing the tracker may read slower than a sender
+//! bursts, and UDP has no back-pressure; the buffer holds the difference.
+
+use std::io::Write;
+use std::net::{SocketAddr, UdpSocket};
+
+use crate::driver::linger;
+use crate::process::ProcessArgs;
+use crate::udp::ingest::{Ingest, IngestConfig, ServeEnd, serve};
+use anyhow::{Context, Result, bail};
+use roadfuse_data::geodesy::Geodetic;
+use roadfuse_runtime::clock::monotonic_ns;
+use roadfuse_runtime::transport::DetectionSink;
+use roadfuse_wire::datagram::FrameKind;
+
+/// The process's options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// UDP address to receive datagrams on, e.g. `0.0.0.0:47000` (port 0: any free port; the
+    /// bound address is printed).
+    #[arg(long)]
+    pub listen: SocketAddr,
+    /// Sensor name in sensors.toml: datagrams must carry its id.
+    #[arg(long)]
+    pub sensor: String,
+    /// The frame the sensor sends: enu (site ENU), wgs84, or body (a moving platform's body
+    /// frame, the pose in each datagram).
+    #[arg(long, default_value = "enu", value_parser = parse_frame)]
+    pub frame: FrameKind,
+    /// The site origin `LAT,LON,ALT` (degrees, degrees, metres above the ellipsoid): needed for
+    /// WGS84 detections or poses.
+    #[arg(long, value_parser = parse_origin)]
+    pub origin: Option<Geodetic>,
+    /// The sensor's nominal rate, Hz: a heartbeat is published after one period without a
+    /// datagram.
+    #[arg(long, default_value_t = 10.0)]
+    pub rate_hz: f64,
+    /// Receive buffer requested for the socket, bytes.
+    #[arg(long, default_value_t = 4 * 1024 * 1024)]
+    pub recv_buffer_bytes: usize,
+    /// The tracker runs in replay timing: wait for it under back-pressure instead of giving up
+    /// on a slow reader after the live send timeout.
+    #[arg(long)]
+    pub replay: bool,
+    /// Exit after forwarding the sender's first end-of-stream datagram.
+    #[arg(long)]
+    pub once: bool,
+    /// How long to wait for the tracker to subscribe before receiving, ms (datagrams that
+    /// arrive meanwhile wait in the socket buffer); afterwards frames are published whether or
+    /// not a reader is there.
+    #[arg(long, default_value_t = 20_000)]
+    pub wait_subscriber_ms: u64,
+    /// Shortest interval between two log lines of one drop reason, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub log_interval_s: f64,
+    /// Configuration folder, iceoryx2 and real-time options.
+    #[command(flatten)]
+    pub process: ProcessArgs,
+}
+
+fn parse_frame(s: &str) -> Result<FrameKind, String> {
+    FrameKind::parse(s).ok_or_else(|| format!("{s:?} is not one of enu, wgs84, body"))
+}
+
+/// `LAT,LON,ALT` → a geodetic origin, range-checked.
+pub fn parse_origin(s: &str) -> Result<Geodetic, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [lat, lon, alt] = parts.as_slice() else {
+        return Err(format!("{s:?}: expected LAT,LON,ALT"));
+    };
+    let num = |what: &str, v: &str| {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("{s:?}: {what} {v:?} is not a finite number"))
+    };
+    let (lat_deg, lon_deg, alt_m) = (num("LAT", lat)?, num("LON", lon)?, num("ALT", alt)?);
+    if lat_deg.abs() > 90.0 || lon_deg.abs() > 180.0 {
+        return Err(format!(
+            "{s:?}: LAT must be in [-90, 90] and LON in [-180, 180]"
+        ));
+    }
+    Ok(Geodetic {
+        lat_deg,
+        lon_deg,
+        alt_m,
+    })
+}
+
+/// Runs the process with `args` until a termination request (or, with `--once`, the sender's
+/// end-of-stream).
+pub fn run(args: &Args) -> Result<()> {
+    if !(args.rate_hz.is_finite() && args.rate_hz > 0.0) {
+        bail!("--rate-hz {}: must be finite and > 0", args.rate_hz);
+    }
+    if !(args.log_interval_s.is_finite() && args.log_interval_s >= 0.0) {
+        bail!(
+            "--log-interval-s {}: must be finite and >= 0",
+            args.log_interval_s
+        );
+    }
+    if args.frame == FrameKind::Wgs84 && args.origin.is_none() {
+        bail!("--frame wgs84 needs the site origin (--origin LAT,LON,ALT)");
+    }
+    let started = args.process.start("udp-ingest")?;
+    let sensor = started.sensor(&args.sensor)?;
+    let socket =
+        UdpSocket::bind(args.listen).with_context(|| format!("binding {}", args.listen))?;
+    let local = socket.local_addr().context("the bound address")?;
+    match crate::udp::set_receive_buffer(&socket, args.recv_buffer_bytes) {
+        Ok(granted) => tracing::info!(
+            requested = args.recv_buffer_bytes,
+            granted,
+            "udp-ingest: socket receive buffer"
+        ),
+        Err(e) => tracing::warn!("udp-ingest: receive buffer not raised: {e}"),
+    }
+    let (node, mut publisher, _policy) = started.open_publisher(&sensor, !args.replay)?;
+    let notifier = std::cell::RefCell::new(
+        roadfuse_runtime::sdnotify::Notifier::from_env().context("systemd notification socket")?,
+    );
+    let stop = || {
+        notifier.borrow_mut().tick(monotonic_ns());
+        node.termination_requested()
+    };
+    if !publisher.wait_for_subscriber(args.wait_subscriber_ms, &stop) {
+        tracing::warn!(
+            "udp-ingest: no reader within {} ms; publishing anyway",
+            args.wait_subscriber_ms
+        );
+    }
+    if let Err(e) = notifier.borrow_mut().ready() {
+        tracing::warn!("systemd readiness not sent: {e}");
+    }
+    tracing::info!(%local, sensor = %sensor.name, id = sensor.id, frame = args.frame.name(), origin = ?args.origin, rate_hz = args.rate_hz, replay = args.replay, "udp-ingest configuration");
+    // The line tests and operators wait for: bound, publisher open, reader connected (or
+    // waited for).
+    println!(
+        "udp-ingest: listening on {local} for sensor {} (id {}), frame {}",
+        sensor.name,
+        sensor.id,
+        args.frame.name()
+    );
+    let _ = std::io::stdout().flush();
+    let mut ingest = Ingest::new(IngestConfig {
+        sensor_id: sensor.id,
+        sensor_name: sensor.name.clone(),
+        frame: args.frame,
+        origin: args.origin,
+        heartbeat_after_ns: (1e9 / args.rate_hz).max(1.0) as i64,
+        log_interval_ns: (args.log_interval_s * 1e9) as i64,
+        once: args.once,
+    });
+    let end = serve(&socket, &mut ingest, &mut publisher, &stop);
+    let end = match end {
+        Ok(ServeEnd::Stopped) => ingest
+            .finish(monotonic_ns(), &mut publisher)
+            .map(|_| ServeEnd::Stopped),
+        other => other,
+    };
+    if let Ok(ServeEnd::EndOfStream) = end {
+        linger(&publisher, 60_000, &stop);
+    }
+    let _ = notifier.borrow_mut().stopping();
+    let stats = *ingest.stats();
+    tracing::info!(
+        ?stats,
+        undelivered = publisher.undelivered(),
+        "udp-ingest done"
+    );
+    println!("{stats}");
+    end.with_context(|| format!("publishing {}", sensor.name))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn origins_are_parsed_and_checked() {
+        let g = parse_origin("42.3, -83.7, 250").expect("valid");
+        assert_eq!((g.lat_deg, g.lon_deg, g.alt_m), (42.3, -83.7, 250.0));
+        for bad in [
+            "42.3,-83.7",
+            "91,0,0",
+            "0,181,0",
+            "a,0,0",
+            "0,0,inf",
+            "1,2,3,4",
+        ] {
+            assert!(parse_origin(bad).is_err(), "{bad}");
+        }
+    }
+}
