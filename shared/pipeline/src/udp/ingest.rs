@@ -5,13 +5,16 @@
 //! over a bound socket. For each datagram, in order:
 //! 1. decode (every [`DatagramError`] is a drop reason);
 //! 2. the sensor id is the configured one ([`Fault::SensorId`]);
-//! 3. the frame kind is the one declared for the sensor ([`Fault::Frame`]);
-//! 4. the records can be placed in the site ENU frame (a WGS84 frame or pose needs the site
-//!    origin, [`Fault::NoOrigin`]);
-//! 5. the sequence: a datagram behind the expected one is a duplicate or reordered and is
+//! 3. the sequence: a datagram behind the expected one is a duplicate or reordered and is
 //!    dropped ([`Fault::OutOfOrder`]), except 0, which is a restarted sender; one ahead means
 //!    datagrams were lost: counted in [`IngestStats::lost`] and flagged on the next frame
-//!    ([`FLAG_INPUT_GAP`]);
+//!    ([`FLAG_INPUT_GAP`]). Every datagram of the sensor that gets this far advances the
+//!    sequence, even if a later check refuses it, so `lost` counts the datagrams that never
+//!    arrived readable (a malformed one counts as dropped and, as its sequence is unknown, as
+//!    lost);
+//! 4. the frame kind is the one declared for the sensor ([`Fault::Frame`]);
+//! 5. the records can be placed in the site ENU frame (a WGS84 frame or pose needs the site
+//!    origin, [`Fault::NoOrigin`]);
 //! 6. every converted detection passes [`Detection::validate`] ([`Fault::Detection`]; one bad
 //!    record drops the datagram: its sender is faulty).
 //!
@@ -27,8 +30,7 @@
 //! frame look older than a heartbeat, and in replay timing it changes no step. There are no
 //! heartbeats before a stream's first datagram (no time base yet) nor after its end-of-stream.
 //!
-//! Allocation: [`Ingest::new`] allocates the conversion buffers, [`serve`] its receive buffer
-//! once; the loop
+//! Allocation: [`Ingest::new`] allocates the receive and conversion buffers; the loop
 //! allocates nothing per datagram (only a rate-limited log line does).
 
 use std::net::{SocketAddr, UdpSocket};
@@ -248,6 +250,9 @@ pub struct Ingest {
     stats: IngestStats,
     decoded: Box<[Detection]>,
     placed: Box<[Detection]>,
+    /// [`serve`]'s receive buffer: one byte longer than the longest datagram, so that a
+    /// datagram that fills it is known to be oversized (the kernel truncated it).
+    recv_buf: Box<[u8]>,
     /// The next expected datagram sequence; `None` before a stream's first datagram.
     expected_seq: Option<u64>,
     /// A gap was seen: flag the next published frame.
@@ -274,6 +279,7 @@ impl Ingest {
             stats: IngestStats::default(),
             decoded: vec![zero; MAX_DETECTIONS].into_boxed_slice(),
             placed: vec![zero; MAX_DETECTIONS].into_boxed_slice(),
+            recv_buf: vec![0u8; MAX_DATAGRAM_LEN + 1].into_boxed_slice(),
             expected_seq: None,
             gap_pending: false,
             last_stamp_ns: None,
@@ -336,17 +342,6 @@ impl Ingest {
             };
             return Ok(self.drop_with(f, from, now_ns));
         }
-        if header.frame != self.cfg.frame {
-            let f = Fault::Frame {
-                found: header.frame.name(),
-                expected: self.cfg.frame.name(),
-            };
-            return Ok(self.drop_with(f, from, now_ns));
-        }
-        let placement = match Placement::of(&header, self.site.as_ref()) {
-            Ok(p) => p,
-            Err(e) => return Ok(self.drop_with(Fault::NoOrigin(e), from, now_ns)),
-        };
         // The sequence: a restart (0), a gap (ahead), or out of order (behind).
         let mut gap = 0;
         let mut restart = false;
@@ -365,15 +360,8 @@ impl Ingest {
                 }
             }
         }
-        for (i, d) in self.decoded[..count].iter().enumerate() {
-            let p = placement.place(d);
-            if let Err(error) = p.validate() {
-                let f = Fault::Detection { index: i, error };
-                return Ok(self.drop_with(f, from, now_ns));
-            }
-            self.placed[i] = p;
-        }
-        // Accepted.
+        // Every readable datagram of this sensor advances the sequence, whether or not it is
+        // then refused: `lost` counts only the datagrams that never arrived readable.
         if restart {
             self.stats.sender_restarts += 1;
             tracing::info!(sensor = %self.cfg.sensor_name, "udp-ingest: the sender restarted (sequence 0)");
@@ -396,6 +384,26 @@ impl Ingest {
                 );
             }
         }
+        self.expected_seq = Some(header.sequence.saturating_add(1));
+        if header.frame != self.cfg.frame {
+            let f = Fault::Frame {
+                found: header.frame.name(),
+                expected: self.cfg.frame.name(),
+            };
+            return Ok(self.drop_with(f, from, now_ns));
+        }
+        let placement = match Placement::of(&header, self.site.as_ref()) {
+            Ok(p) => p,
+            Err(e) => return Ok(self.drop_with(Fault::NoOrigin(e), from, now_ns)),
+        };
+        for (i, d) in self.decoded[..count].iter().enumerate() {
+            let p = placement.place(d);
+            if let Err(error) = p.validate() {
+                let f = Fault::Detection { index: i, error };
+                return Ok(self.drop_with(f, from, now_ns));
+            }
+            self.placed[i] = p;
+        }
         let eos = header.is_end_of_stream();
         let mut flags = 0;
         if eos {
@@ -414,7 +422,6 @@ impl Ingest {
             self.expected_seq = None;
             self.last_stamp_ns = None;
         } else {
-            self.expected_seq = Some(header.sequence.saturating_add(1));
             self.last_stamp_ns = Some(header.stamp_ns);
         }
         Ok(Outcome::Published {
@@ -524,15 +531,28 @@ pub fn serve(
         .map_err(|e| TransportError::Disconnected {
             channel: format!("udp socket: setting the read timeout: {e}"),
         })?;
+    // The receive buffer is taken out of the ingest for the loop (an empty box in its place
+    // allocates nothing) and put back whatever the loop's end.
+    let mut buf = std::mem::take(&mut ingest.recv_buf);
+    let end = receive_loop(socket, ingest, sink, stop, tick_ns, &mut buf);
+    ingest.recv_buf = buf;
+    end
+}
+
+fn receive_loop(
+    socket: &UdpSocket,
+    ingest: &mut Ingest,
+    sink: &mut dyn DetectionSink,
+    stop: &dyn Fn() -> bool,
+    tick_ns: i64,
+    buf: &mut [u8],
+) -> Result<ServeEnd, TransportError> {
     let mut last_error_log_ns = i64::MIN;
-    // One byte longer than the longest datagram: a datagram that fills it is oversized (the
-    // kernel truncated it), never mistaken for a valid one.
-    let mut buf = vec![0u8; MAX_DATAGRAM_LEN + 1];
     loop {
         if stop() {
             return Ok(ServeEnd::Stopped);
         }
-        let received = socket.recv_from(&mut buf);
+        let received = socket.recv_from(buf);
         let now = monotonic_ns();
         match received {
             Ok((n, from)) => {
@@ -642,14 +662,14 @@ mod tests {
             feed(&mut ing, b"hello"),
             Outcome::Dropped(Fault::Decode(DatagramError::Truncated { len: 5 }))
         ));
-        let mut nan = enu(1, 200);
+        let mut nan = enu(2, 200);
         nan[64..72].copy_from_slice(&f64::NAN.to_le_bytes());
         assert!(matches!(
             feed(&mut ing, &nan),
             Outcome::Dropped(Fault::Decode(DatagramError::NonFinite { field: "x_m", .. }))
         ));
         let bad_cov = dg(
-            &DatagramHeader::new(LIDAR, 1, 200, FrameKind::Enu),
+            &DatagramHeader::new(LIDAR, 3, 200, FrameKind::Enu),
             &[Detection::at(0.0, 0.0).with_covariance(1.0, 5.0, 1.0)],
         );
         let Outcome::Dropped(f) = feed(&mut ing, &bad_cov) else {
@@ -659,9 +679,9 @@ mod tests {
             f.to_string().starts_with("record 0: field `cov_xx_m2`"),
             "{f}"
         );
-        // The stream goes on.
+        // The stream goes on; the unreadable datagram (sequence 2) counts as lost.
         assert!(matches!(
-            feed(&mut ing, &enu(1, 200)),
+            feed(&mut ing, &enu(4, 200)),
             Outcome::Published { .. }
         ));
         let s = *ing.stats();
@@ -676,12 +696,13 @@ mod tests {
             assert_eq!(s.dropped_for(reason), n, "{reason}");
         }
         assert_eq!(s.dropped_total(), 5);
+        assert_eq!((s.lost, s.gaps), (1, 1));
         let frames = drain(&mut rx);
         assert_eq!(frames.len(), 2);
         assert_eq!(frames[0].header.sequence, 0);
         assert_eq!(frames[1].header.sequence, 1);
         assert_eq!(frames[1].header.stamp_ns, 200);
-        assert_eq!(frames[1].detections(), &[Detection::at(1.0, 1.0)]);
+        assert_eq!(frames[1].detections(), &[Detection::at(4.0, 1.0)]);
         assert!(
             frames
                 .iter()
