@@ -23,8 +23,9 @@
 //! suppressed). Nothing a sender does can crash, stall or grow the loop: each datagram is one
 //! bounded decode and at most one send.
 //!
-//! Heartbeats: when no datagram has been forwarded for [`IngestConfig::heartbeat_after_ns`]
-//! (one nominal period of the sensor), an empty frame is published, so that a sensor that is
+//! Heartbeats: when the socket is idle and no frame has been published for
+//! [`IngestConfig::heartbeat_after_ns`] (one nominal period of the sensor), an empty frame is
+//! published, so that a sensor that is
 //! alive but sees nothing is not taken for absent. It carries the stamp of the last frame
 //! (nothing new since then): it never advances sample time, so it can never make a later real
 //! frame look older than a heartbeat, and in replay timing it changes no step. There are no
@@ -412,8 +413,17 @@ impl Ingest {
         if self.gap_pending {
             flags |= FLAG_INPUT_GAP;
         }
+        let first_of_stream = self.last_stamp_ns.is_none();
         self.publish(sink, header.stamp_ns, flags, count, now_ns)?;
         self.gap_pending = false;
+        if first_of_stream {
+            tracing::info!(
+                sensor = %self.cfg.sensor_name,
+                sequence = header.sequence,
+                "udp-ingest: stream started, first frame stamp_ns {}",
+                header.stamp_ns
+            );
+        }
         if header.is_heartbeat() {
             self.stats.heartbeats_received += 1;
         }
@@ -572,7 +582,12 @@ fn receive_loop(
                     std::io::ErrorKind::WouldBlock
                         | std::io::ErrorKind::TimedOut
                         | std::io::ErrorKind::Interrupted
-                ) => {}
+                ) =>
+            {
+                // The socket was idle for a tick: a heartbeat may be due. Only then: after a
+                // send that waited under back-pressure, queued datagrams are no silence.
+                ingest.on_idle(monotonic_ns(), sink)?;
+            }
             Err(e) => {
                 // E.g. an ICMP error reported on the socket: counted, logged at most every
                 // 10 s, and paced by one tick so that a persistent error cannot spin.
@@ -584,7 +599,6 @@ fn receive_loop(
                 std::thread::sleep(Duration::from_nanos(tick_ns as u64));
             }
         }
-        ingest.on_idle(monotonic_ns(), sink)?;
     }
 }
 
