@@ -1,6 +1,7 @@
 //! The UDP datagram format of detection frames (version [`DATAGRAM_VERSION`]): how any sensor,
 //! inside or outside roadfuse, sends one scan to `roadfuse udp-ingest`. The byte layout, the
-//! versioning rule and examples are in `docs/datagram-format.md`; this module is the codec.
+//! versioning rule and examples are in `docs/datagram-format.md` (its example is checked by a
+//! test here); this module is the codec.
 //!
 //! A datagram is a 64-byte header followed by `count` fixed-size 64-byte detection records,
 //! little-endian throughout, nothing else: its length is exactly
@@ -777,6 +778,27 @@ mod tests {
         assert_eq!(&r1[16..24], &7.0f64.to_le_bytes());
         assert_eq!(&r1[56..60], &0.75f32.to_le_bytes());
         assert_eq!(&r1[60..64], &99u32.to_le_bytes());
+    }
+
+    /// The example of `docs/datagram-format.md`, byte for byte.
+    #[test]
+    fn the_documented_example_is_what_encode_writes() {
+        let doc = "
+            52 46 44 47 01 00 00 00 02 00 01 00 01 00 00 00
+            07 00 00 00 00 00 00 00 00 2f 68 59 00 00 00 00
+            00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00
+            00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00
+            00 00 00 00 00 00 29 40 00 00 00 00 00 00 08 c0
+            00 00 00 00 00 00 20 40 33 33 33 33 33 33 f3 3f
+            00 00 00 00 00 00 f8 7f 00 00 00 00 00 00 f8 7f
+            00 00 00 00 00 00 f8 7f 00 00 80 3f 00 00 00 00";
+        let want: Vec<u8> = doc
+            .split_whitespace()
+            .map(|h| u8::from_str_radix(h, 16).expect("hex"))
+            .collect();
+        let h = DatagramHeader::new(2, 7, 1_500_000_000, FrameKind::Enu);
+        let got = encoded(&h, &[Detection::at(12.5, -3.0).with_motion(8.0, 1.2)]);
+        assert_eq!(got, want);
     }
 
     #[test]
