@@ -5,7 +5,8 @@
 //!   reading the file (the radar from its file driver), and with both sensors fed over UDP;
 //! - **kill and restart**: in real time, the UDP-fed LiDAR's ingest process is SIGKILLed
 //!   mid-run and started again on the same address; the tracker never stops (same pid, still
-//!   running) and fuses the sensor again (frames stamped after the restart are accepted).
+//!   running) and fuses the sensor again (frames stamped after the restart are accepted); a
+//!   SIGTERM then stops the ingest cleanly and the tracker sees the sensor end.
 //!
 //! Every test has its own folder, configuration folder, iceoryx2 root and prefix; every
 //! process is a `ChildGuard` (killed and reaped at the end, also when an assertion fails).
@@ -17,7 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::sync::mpsc;
 
-use roadfuse_pipeline::health::{SensorStatus, Status, read_status, status_path};
+use roadfuse_pipeline::health::{SensorState, SensorStatus, Status, read_status, status_path};
 use roadfuse_testkit::dataset::{Spec, shared};
 use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG, wait_for};
 
@@ -412,5 +413,22 @@ fn a_killed_udp_ingest_restarts_and_is_fused_again_while_the_tracker_runs_on() {
             .is_none(),
         "the tracker never stopped"
     );
-    drop((stream, ingest, tracker));
+
+    // SIGTERM stops the ingest cleanly: it ends its stream, so the tracker sees the sensor
+    // end rather than fall silent, and it exits with its counters.
+    let pid = ingest.child.id();
+    wait_for("udp-ingest handles SIGTERM", WATCHDOG, || {
+        roadfuse_testkit::watchdog::catches_signal(pid, libc::SIGTERM).then_some(())
+    });
+    ingest.child.signal(libc::SIGTERM);
+    let last = ingest.line_after("published ", "udp-ingest's counters at SIGTERM");
+    let (st, _) = ingest.finish("udp-ingest exits on SIGTERM");
+    assert!(st.success(), "udp-ingest: {}", d.log_text("udp-ingest-2"));
+    assert!(last.ends_with("dropped 0"), "{last}");
+    // (Its only sensor ended, the real-time tracker may now finish on its own: that is
+    // correct, so nothing is asserted about it after this point.)
+    wait_for("the tracker sees the LiDAR end", WATCHDOG, || {
+        lidar_status(&out).filter(|(_, s)| s.state == SensorState::Ended)
+    });
+    drop((stream, tracker));
 }
