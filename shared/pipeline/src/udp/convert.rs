@@ -34,6 +34,9 @@ pub enum PlacementError {
         /// `frame_kind` or `pose_kind`.
         field: &'static str,
     },
+    /// A body frame without the platform pose.
+    #[error("field `pose_kind` is 0 (none) but a body frame needs the platform pose")]
+    NoPose,
 }
 
 impl<'a> Placement<'a> {
@@ -82,16 +85,8 @@ impl<'a> Placement<'a> {
                     },
                 })
             }
-            // The codec refuses a body frame without a pose; treat it as ENU-placed at the
-            // origin rather than panic if a caller builds one by hand.
-            (FrameKind::Body, None) => Ok(Self::Body {
-                pose: Pose2 {
-                    t_ns: header.stamp_ns,
-                    east_m: 0.0,
-                    north_m: 0.0,
-                    yaw_rad: 0.0,
-                },
-            }),
+            // The codec refuses a body frame without a pose; a hand-built header may have one.
+            (FrameKind::Body, None) => Err(PlacementError::NoPose),
         }
     }
 

@@ -87,7 +87,8 @@ pub enum Fault {
         /// The declared frame.
         expected: &'static str,
     },
-    /// WGS84 values without a configured site origin.
+    /// WGS84 values without a configured site origin (or a body frame without its pose, which
+    /// the codec already refuses).
     #[error(transparent)]
     NoOrigin(#[from] PlacementError),
     /// A datagram behind the sender's sequence (duplicate or reordered).
