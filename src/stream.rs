@@ -74,8 +74,8 @@ pub fn stream(config_dir: &Path, args: &StreamArgs) -> Result<()> {
     }
     let set = crate::load(config_dir)?;
     let sensor = set.sensor(&args.sensor)?.clone();
-    let radar = sensor.group == "radar"
-        || sensor.driver().is_some_and(|d| d.command == "radar-driver");
+    let radar =
+        sensor.group == "radar" || sensor.driver().is_some_and(|d| d.command == "radar-driver");
     let theta = match (
         radar,
         find_calibration(&args.dataset, args.calibration.as_deref()),

@@ -60,6 +60,18 @@ impl Deployment {
                 std::fs::copy(&p, config.join(e.file_name())).expect("copy config");
             }
         }
+        // The shipped sensors as this test feeds them over UDP: `roadfuse stream` sends the
+        // frames the file drivers would publish, already in the site ENU frame (the file
+        // drivers themselves ignore the declared frame).
+        let sensors = std::fs::read_to_string(config.join("sensors.toml")).expect("sensors");
+        let sensors = sensors
+            .replace(
+                "frame = \"body\"\npose_source = \"cv_gnss\"",
+                "frame = \"enu\"",
+            )
+            .replace("frame = \"wgs84\"", "frame = \"enu\"");
+        assert_eq!(sensors.matches("frame = \"enu\"").count(), 2, "{sensors}");
+        std::fs::write(config.join("sensors.toml"), sensors).expect("sensors.toml");
         std::fs::create_dir_all(dir.join("logs")).expect("logs");
         Self {
             root: dir.join("ipc"),

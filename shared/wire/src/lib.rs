@@ -47,3 +47,7 @@ pub const SCHEMA_VERSION: u32 = 1;
 pub const FLAG_END_OF_STREAM: u16 = 1 << 0;
 /// Frame flag: the driver detected a gap in its input (dropped scans) before this frame.
 pub const FLAG_INPUT_GAP: u16 = 1 << 1;
+/// Frame flag: a heartbeat, no observation: the sensor is alive but the driver has nothing new
+/// and no newer time to report (its stamp is the last frame's). The tracker notes the sensor
+/// heard and nothing else: no watermark, no step, not late.
+pub const FLAG_HEARTBEAT: u16 = 1 << 2;

@@ -7,8 +7,9 @@
 //! with `--once` it exits after forwarding the sender's end-of-stream, once the tracker has read
 //! it.
 //!
-//! The declared frame (`--frame`) and the site origin (`--origin`) are command-line options
-//! until sensors.toml carries them.
+//! The frame the sensor sends in, the site origin and the nominal rate are the sensor's
+//! declaration in sensors.toml (`frame`, `[site]`, `rate_hz`); `--frame`, `--origin` and
+//! `--rate-hz` override them.
 //!
 //! The socket's receive buffer is raised (`--recv-buffer-bytes`, default 4 MiB, capped by the
 //! kernel's `net.core.rmem_max`): in replay timing the tracker may read slower than a sender
@@ -22,6 +23,7 @@ use crate::process::ProcessArgs;
 use crate::udp::ingest::{Ingest, IngestConfig, ServeEnd, serve};
 use anyhow::{Context, Result, bail};
 use roadfuse_data::geodesy::Geodetic;
+use roadfuse_fusion::config::CoordinateFrame;
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::DetectionSink;
 use roadfuse_wire::datagram::FrameKind;
@@ -37,17 +39,17 @@ pub struct Args {
     #[arg(long)]
     pub sensor: String,
     /// The frame the sensor sends: enu (site ENU), wgs84, or body (a moving platform's body
-    /// frame, the pose in each datagram).
-    #[arg(long, default_value = "enu", value_parser = parse_frame)]
-    pub frame: FrameKind,
+    /// frame, the pose in each datagram). Default: the sensor's `frame` in sensors.toml.
+    #[arg(long, value_parser = parse_frame)]
+    pub frame: Option<FrameKind>,
     /// The site origin `LAT,LON,ALT` (degrees, degrees, metres above the ellipsoid): needed for
-    /// WGS84 detections or poses.
+    /// WGS84 detections or poses. Default: the `[site]` table of sensors.toml.
     #[arg(long, value_parser = parse_origin)]
     pub origin: Option<Geodetic>,
     /// The sensor's nominal rate, Hz: a heartbeat is published after one period without a
-    /// datagram.
-    #[arg(long, default_value_t = 10.0)]
-    pub rate_hz: f64,
+    /// datagram. Default: the sensor's `rate_hz`.
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
     /// Receive buffer requested for the socket, bytes.
     #[arg(long, default_value_t = 4 * 1024 * 1024)]
     pub recv_buffer_bytes: usize,
@@ -103,8 +105,10 @@ pub fn parse_origin(s: &str) -> Result<Geodetic, String> {
 /// Runs the process with `args` until a termination request (or, with `--once`, the sender's
 /// end-of-stream).
 pub fn run(args: &Args) -> Result<()> {
-    if !(args.rate_hz.is_finite() && args.rate_hz > 0.0) {
-        bail!("--rate-hz {}: must be finite and > 0", args.rate_hz);
+    if let Some(hz) = args.rate_hz
+        && !(hz.is_finite() && hz > 0.0)
+    {
+        bail!("--rate-hz {hz}: must be finite and > 0");
     }
     if !(args.log_interval_s.is_finite() && args.log_interval_s >= 0.0) {
         bail!(
@@ -112,11 +116,28 @@ pub fn run(args: &Args) -> Result<()> {
             args.log_interval_s
         );
     }
-    if args.frame == FrameKind::Wgs84 && args.origin.is_none() {
-        bail!("--frame wgs84 needs the site origin (--origin LAT,LON,ALT)");
-    }
     let started = args.process.start("udp-ingest")?;
     let sensor = started.sensor(&args.sensor)?;
+    // The sensor's declaration, with the command line's overrides.
+    let frame = args.frame.unwrap_or(match sensor.frame {
+        CoordinateFrame::Enu => FrameKind::Enu,
+        CoordinateFrame::Wgs84 => FrameKind::Wgs84,
+        CoordinateFrame::Body => FrameKind::Body,
+    });
+    let origin = args.origin.or_else(|| {
+        started.config.sensors.site.map(|o| Geodetic {
+            lat_deg: o.origin_lat_deg,
+            lon_deg: o.origin_lon_deg,
+            alt_m: o.origin_alt_m,
+        })
+    });
+    let rate_hz = args.rate_hz.unwrap_or(sensor.rate_hz);
+    if frame == FrameKind::Wgs84 && origin.is_none() {
+        bail!(
+            "sensor {:?} sends WGS84: the site origin is needed ([site] in sensors.toml, or --origin LAT,LON,ALT)",
+            sensor.name
+        );
+    }
     let socket =
         UdpSocket::bind(args.listen).with_context(|| format!("binding {}", args.listen))?;
     let local = socket.local_addr().context("the bound address")?;
@@ -145,22 +166,22 @@ pub fn run(args: &Args) -> Result<()> {
     if let Err(e) = notifier.borrow_mut().ready() {
         tracing::warn!("systemd readiness not sent: {e}");
     }
-    tracing::info!(%local, sensor = %sensor.name, id = sensor.id, frame = args.frame.name(), origin = ?args.origin, rate_hz = args.rate_hz, replay = args.replay, "udp-ingest configuration");
+    tracing::info!(%local, sensor = %sensor.name, id = sensor.id, frame = frame.name(), origin = ?origin, rate_hz, replay = args.replay, "udp-ingest configuration");
     // The line tests and operators wait for: bound, publisher open, reader connected (or
     // waited for).
     println!(
         "udp-ingest: listening on {local} for sensor {} (id {}), frame {}",
         sensor.name,
         sensor.id,
-        args.frame.name()
+        frame.name()
     );
     let _ = std::io::stdout().flush();
     let mut ingest = Ingest::new(IngestConfig {
         sensor_id: sensor.id,
         sensor_name: sensor.name.clone(),
-        frame: args.frame,
-        origin: args.origin,
-        heartbeat_after_ns: (1e9 / args.rate_hz).max(1.0) as i64,
+        frame,
+        origin,
+        heartbeat_after_ns: (1e9 / rate_hz).max(1.0) as i64,
         log_interval_ns: (args.log_interval_s * 1e9) as i64,
         once: args.once,
     });

@@ -27,8 +27,9 @@
 //! [`IngestConfig::heartbeat_after_ns`] (one nominal period of the sensor), an empty frame is
 //! published, so that a sensor that is
 //! alive but sees nothing is not taken for absent. It carries the stamp of the last frame
-//! (nothing new since then): it never advances sample time, so it can never make a later real
-//! frame look older than a heartbeat, and in replay timing it changes no step. There are no
+//! (nothing new since then) and [`FLAG_HEARTBEAT`]: the tracker notes the sensor heard and
+//! nothing else (no watermark, no step, not counted late), so a heartbeat can never make a later
+//! real frame look old, and in replay timing it changes no step. There are no
 //! heartbeats before a stream's first datagram (no time base yet) nor after its end-of-stream.
 //!
 //! Allocation: [`Ingest::new`] allocates the receive and conversion buffers; the loop
@@ -41,7 +42,9 @@ use roadfuse_data::geodesy::{EnuFrame, Geodetic};
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::{DetectionSink, TransportError};
 use roadfuse_wire::datagram::{self, DatagramError, FrameKind, MAX_DATAGRAM_LEN};
-use roadfuse_wire::{Detection, FLAG_END_OF_STREAM, FLAG_INPUT_GAP, MAX_DETECTIONS, WireError};
+use roadfuse_wire::{
+    Detection, FLAG_END_OF_STREAM, FLAG_HEARTBEAT, FLAG_INPUT_GAP, MAX_DETECTIONS, WireError,
+};
 
 use super::convert::{Placement, PlacementError};
 
@@ -481,8 +484,8 @@ impl Ingest {
     ) -> Result<bool, TransportError> {
         match (self.heartbeat_due_ns(), self.last_stamp_ns) {
             (Some(due), Some(stamp_ns)) if now_ns >= due => {
-                let flags = if self.gap_pending { FLAG_INPUT_GAP } else { 0 };
-                self.publish(sink, stamp_ns, flags, 0, now_ns)?;
+                let gap = if self.gap_pending { FLAG_INPUT_GAP } else { 0 };
+                self.publish(sink, stamp_ns, FLAG_HEARTBEAT | gap, 0, now_ns)?;
                 self.gap_pending = false;
                 self.stats.heartbeats_sent += 1;
                 Ok(true)

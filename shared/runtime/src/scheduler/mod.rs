@@ -88,7 +88,9 @@
 use std::fmt;
 
 use roadfuse_fusion::SensorBatch;
-use roadfuse_wire::{Detection, DetectionFrame, FLAG_END_OF_STREAM, FrameHeader, MAX_DETECTIONS};
+use roadfuse_wire::{
+    Detection, DetectionFrame, FLAG_END_OF_STREAM, FLAG_HEARTBEAT, FrameHeader, MAX_DETECTIONS,
+};
 
 mod config;
 mod grid;
@@ -315,6 +317,10 @@ impl Scheduler {
         }
         if eos && h.count == 0 {
             c.accepted += 1;
+            return Offer::Accepted;
+        }
+        if h.flags & FLAG_HEARTBEAT != 0 && h.count == 0 {
+            c.heartbeats += 1;
             return Offer::Accepted;
         }
         if closed.is_some_and(|t| h.stamp_ns <= t) {
@@ -811,6 +817,36 @@ mod tests {
         assert_eq!(s.next_deadline_mono_ns(), Some(1_000));
         take(&mut s, 1_000).expect("deadline of t0 = 0");
         assert_eq!(s.next_deadline_mono_ns(), Some(1_000 + 25 * MS));
+    }
+
+    #[test]
+    fn a_heartbeat_keeps_a_sensor_present_and_changes_nothing_else() {
+        let cfg = SchedulerConfig {
+            sensor_timeout_ns: 1_000 * MS,
+            ..SchedulerConfig::default()
+        };
+        let mut s = Scheduler::new(cfg, &[1, 2]).expect("valid");
+        s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
+        s.offer(&frame(2, 0, 100 * MS, &[2.0]), 0);
+        s.offer(&frame(1, 1, 200 * MS, &[3.0]), 0);
+        assert_eq!(drain(&mut s, 0).len(), 1, "t=100ms; sensor 2 blocks t=200ms");
+        // Sensor 2's driver has nothing new: heartbeats at its last stamp, for 2 s of wall time.
+        for k in 1..=4 {
+            let mut hb = frame(2, k, 100 * MS, &[]);
+            hb.header.flags |= FLAG_HEARTBEAT;
+            assert_eq!(s.offer(&hb, k as i64 * 500 * MS), Offer::Accepted);
+            assert_eq!(drain(&mut s, k as i64 * 500 * MS).len(), 0, "still blocks");
+        }
+        let c = &s.stats().sensors[1];
+        assert_eq!((c.heartbeats, c.late, c.absent_transitions), (4, 0, 0));
+        assert_eq!(c.accepted, 1, "only the real frame");
+        assert_eq!(
+            s.sensor_view(1).map(|v| (v.presence, v.watermark_ns, v.pending)),
+            Some((Presence::Live, Some(100 * MS), 0))
+        );
+        // Without them, past the timeout, it would have gone absent.
+        let _ = drain(&mut s, 3_100 * MS);
+        assert_eq!(s.stats().sensors[1].absent_transitions, 1);
     }
 
     #[test]

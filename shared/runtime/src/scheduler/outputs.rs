@@ -81,6 +81,8 @@ pub struct SensorCounters {
     /// Times the sensor came back: a frame after its end-of-stream in real-time mode (a
     /// restarted driver), or a frame after it had been declared absent.
     pub restarts: u64,
+    /// Heartbeat frames ([`roadfuse_wire::FLAG_HEARTBEAT`]): the sensor heard, nothing stored.
+    pub heartbeats: u64,
 }
 
 /// Counters since construction.
