@@ -400,8 +400,9 @@ fn run_refuses_a_sensor_it_cannot_drive_before_starting_anything() {
         std::fs::copy(src.join(f), cfg.join(f)).expect("copy config");
     }
     let mut sensors = std::fs::read_to_string(src.join("sensors.toml")).expect("sensors");
+    // A sensor whose declared driver is not there.
     sensors.push_str(
-        "\n[[sensor]]\nname = \"thermal\"\nid = 7\nkind = \"other\"\norder = 2\nsigma_m = 2.0\n",
+        "\n[[sensor]]\nname = \"thermal\"\nid = 7\ngroup = \"thermal\"\norder = 2\nsigma_m = 2.0\n[sensor.driver]\ncommand = \"drivers/thermal-driver\"\n",
     );
     std::fs::write(cfg.join("sensors.toml"), sensors).expect("write sensors");
     let o = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
@@ -429,6 +430,38 @@ fn run_refuses_a_sensor_it_cannot_drive_before_starting_anything() {
         })
         .unwrap_or_default();
     assert!(logs.is_empty(), "children were started: {logs:?}");
+    // `validate` names it too, with its key; and a sensor of a group with no built-in driver
+    // that declares none is refused when the configuration is read.
+    let v = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .arg("--config-dir")
+        .arg(&cfg)
+        .arg("validate")
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&v.stderr);
+    assert!(!v.status.success());
+    assert!(
+        stderr.contains("sensor[2].driver.command") && stderr.contains("thermal-driver"),
+        "{stderr}"
+    );
+    let sensors = std::fs::read_to_string(cfg.join("sensors.toml")).expect("sensors");
+    let undriven = sensors.replace(
+        "[sensor.driver]\ncommand = \"drivers/thermal-driver\"\n",
+        "",
+    );
+    std::fs::write(cfg.join("sensors.toml"), undriven).expect("write sensors");
+    let v = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .arg("--config-dir")
+        .arg(&cfg)
+        .arg("validate")
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&v.stderr);
+    assert!(!v.status.success());
+    assert!(
+        stderr.contains("sensor[2].driver") && stderr.contains("no built-in driver"),
+        "{stderr}"
+    );
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&cfg);
 }

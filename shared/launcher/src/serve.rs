@@ -1,6 +1,8 @@
 //! The live deployment on one host, supervised (`roadfuse serve`, and under faults `roadfuse
-//! soak`): the tracker in real-time live mode and one `synth-driver --live` per configured sensor
-//! (simulated traffic is the only live input this tool has), each a child of a [`Supervisor`]:
+//! soak`): the tracker in real-time live mode and one live driver per configured sensor: the
+//! sensor's declared driver when it is a live input (`udp-ingest`, or an integrator's
+//! executable), else a `synth-driver --live` standing in for a recording's replayer
+//! (`radar-driver`, `cv-bridge`: simulated traffic), each a child of a [`Supervisor`]:
 //! in its own process group, killed by the kernel if the supervisor dies, restarted with
 //! exponential back-off (and given up past a limit) when it dies, after the removal of the dead
 //! node's iceoryx2 resources, while the others keep running. A restarted tracker subscribes again
@@ -179,6 +181,57 @@ pub struct Deployment {
     pub driver_args: Vec<Vec<String>>,
 }
 
+/// The live driver `serve` starts for `sensor` (program, child name, arguments, environment),
+/// `synth` being its simulated stand-in's arguments: the declared driver when it is a live input,
+/// else the stand-in.
+fn live_driver(
+    loaded: &ConfigSet,
+    sensor: &str,
+    exe: &Path,
+    synth: Vec<String>,
+    common: &[String],
+    anchor: (i64, i64, f64),
+) -> Result<(PathBuf, String, Vec<String>, Vec<(String, String)>)> {
+    let spec = loaded.sensor(sensor)?;
+    let program = loaded
+        .driver_program(spec)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let declared = spec.driver().map(|d| (d.command, d.args));
+    Ok(match (program, declared) {
+        (Some(path), Some((_, own))) => {
+            let file = path
+                .file_name()
+                .map_or_else(|| "driver".to_owned(), |n| n.to_string_lossy().into_owned());
+            let mut a = vec!["--sensor".to_owned(), sensor.to_owned()];
+            a.extend(common.iter().cloned());
+            a.extend(own);
+            let env = vec![
+                ("ROADFUSE_REALTIME".to_owned(), anchor.2.to_string()),
+                ("ROADFUSE_ANCHOR_MONO_NS".to_owned(), anchor.0.to_string()),
+                ("ROADFUSE_ANCHOR_STAMP_NS".to_owned(), anchor.1.to_string()),
+            ];
+            (path, format!("{file}-{sensor}"), a, env)
+        }
+        (None, Some((command, own))) if command == "udp-ingest" => {
+            let mut a = vec![command.clone(), "--sensor".to_owned(), sensor.to_owned()];
+            a.extend(own);
+            a.extend(common.iter().cloned());
+            (
+                exe.to_path_buf(),
+                format!("{command}-{sensor}"),
+                a,
+                Vec::new(),
+            )
+        }
+        _ => (
+            exe.to_path_buf(),
+            format!("synth-driver-{sensor}"),
+            synth,
+            Vec::new(),
+        ),
+    })
+}
+
 impl Deployment {
     /// Checks everything, then starts the tracker and the drivers. Nothing is started when a
     /// check fails.
@@ -310,13 +363,22 @@ impl Deployment {
                     .on_exit(cleanup_hook(ipc.clone())),
             )
         };
+        // Every driver is checked before anything starts.
+        let live: Vec<_> = sensors
+            .iter()
+            .zip(&driver_args)
+            .map(|(name, synth)| live_driver(&loaded, name, &exe, synth.clone(), &common, anchor))
+            .collect::<Result<_>>()?;
         let tracker = spawn(&mut sup, "tracker", &t_args)?;
         let mut drivers = Vec::new();
-        for (name, a) in sensors.iter().zip(&driver_args) {
-            drivers.push((
-                name.clone(),
-                spawn(&mut sup, &format!("synth-driver-{name}"), a)?,
-            ));
+        for (name, (program, child_name, a, env)) in sensors.iter().zip(live) {
+            let mut spec = child(&program, &child_name, &a, &logs)
+                .policy(policy)
+                .on_exit(cleanup_hook(ipc.clone()));
+            for (k, v) in env {
+                spec = spec.env(k, v);
+            }
+            drivers.push((name.clone(), sup.spawn(spec)?));
         }
         let d = Self {
             sup,

@@ -245,7 +245,8 @@ impl ConfigSet {
             Ok(_) => Err(problem(
                 "driver.command",
                 format!(
-                    "{} is not an executable file (built-in drivers: {})",
+                    "sensor {:?}: {} is not an executable file (built-in drivers: {})",
+                    sensor.name,
                     path.display(),
                     config::BUILTIN_DRIVERS.join(", ")
                 ),
@@ -253,7 +254,8 @@ impl ConfigSet {
             Err(e) => Err(problem(
                 "driver.command",
                 format!(
-                    "{}: {e} (built-in drivers: {})",
+                    "sensor {:?}: {}: {e} (built-in drivers: {})",
+                    sensor.name,
                     path.display(),
                     config::BUILTIN_DRIVERS.join(", ")
                 ),

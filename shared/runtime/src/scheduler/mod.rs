@@ -829,7 +829,11 @@ mod tests {
         s.offer(&frame(1, 0, 100 * MS, &[1.0]), 0);
         s.offer(&frame(2, 0, 100 * MS, &[2.0]), 0);
         s.offer(&frame(1, 1, 200 * MS, &[3.0]), 0);
-        assert_eq!(drain(&mut s, 0).len(), 1, "t=100ms; sensor 2 blocks t=200ms");
+        assert_eq!(
+            drain(&mut s, 0).len(),
+            1,
+            "t=100ms; sensor 2 blocks t=200ms"
+        );
         // Sensor 2's driver has nothing new: heartbeats at its last stamp, for 2 s of wall time.
         for k in 1..=4 {
             let mut hb = frame(2, k, 100 * MS, &[]);
@@ -841,7 +845,8 @@ mod tests {
         assert_eq!((c.heartbeats, c.late, c.absent_transitions), (4, 0, 0));
         assert_eq!(c.accepted, 1, "only the real frame");
         assert_eq!(
-            s.sensor_view(1).map(|v| (v.presence, v.watermark_ns, v.pending)),
+            s.sensor_view(1)
+                .map(|v| (v.presence, v.watermark_ns, v.pending)),
             Some((Presence::Live, Some(100 * MS), 0))
         );
         // Without them, past the timeout, it would have gone absent.
