@@ -256,6 +256,10 @@ mod tests {
             measurement_cov(&Detection::at(0.0, 0.0), 0.5),
             Matrix2::identity() * 0.25
         );
+        // A sensor whose noise model is `sigma` ignores the detection's own covariance.
+        assert_eq!(Candidate::new(d, 5.0).r, Matrix2::new(0.3, 0.1, 0.1, 0.2));
+        assert_eq!(Candidate::with_sigma(d, 5.0).r, Matrix2::identity() * 25.0);
+        assert_eq!(Candidate::with_sigma(d, 5.0).z, Candidate::new(d, 5.0).z);
     }
 
     #[test]

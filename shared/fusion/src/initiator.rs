@@ -17,7 +17,11 @@ use crate::track::Track;
 /// speed and heading from the detection when the sensor is configured to provide them and the
 /// reported speed lies in its valid range, else zero with the "unknown" variances.
 pub fn initial_estimate(det: &Detection, sensor: &SensorConfig, priors: &InitPriors) -> Estimate {
-    let r = measurement_cov(det, sensor.sigma_m);
+    let r = if sensor.detection_covariance {
+        measurement_cov(det, sensor.sigma_m)
+    } else {
+        nalgebra::Matrix2::identity() * (sensor.sigma_m * sensor.sigma_m)
+    };
     let kinematics = match (sensor.valid_speed_mps, det.motion()) {
         (Some([lo, hi]), Some((speed, heading))) if (lo..=hi).contains(&speed) => {
             Some((speed, wrap_angle(heading)))

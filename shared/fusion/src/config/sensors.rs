@@ -370,6 +370,30 @@ noise = "sigma"
         let lidar = f.get("lidar").expect("declared");
         assert_eq!(lidar.group, "lidar", "`kind` is read as the group");
         assert_eq!(lidar.noise, NoiseModel::Sigma);
+        let methods = super::super::MethodsFile::from_toml(
+            super::super::bundled::METHODS_TOML,
+            "methods.toml",
+        )
+        .expect("shipped tables");
+        let cfg = super::super::resolve(
+            &f,
+            &super::super::TrackerFile::default(),
+            &methods,
+            "methods.toml",
+            super::super::Method::Sekf,
+            "full",
+        )
+        .expect("resolves");
+        let own: Vec<_> = cfg
+            .sensors
+            .iter()
+            .map(|s| (s.name.as_str(), s.detection_covariance))
+            .collect();
+        assert_eq!(
+            own,
+            [("lidar", false), ("north-radar", true)],
+            "in update order"
+        );
         assert_eq!(lidar.driver().map(|d| d.command), Some("cv-bridge".into()));
         assert_eq!(lidar.rate_hz, 10.0, "default nominal rate");
 
