@@ -332,6 +332,13 @@ fn a_killed_udp_ingest_restarts_and_is_fused_again_while_the_tracker_runs_on() {
     let ds = dataset();
     let ds_s = ds.to_str().expect("utf-8");
     let d = Deployment::new("kill");
+    // The LiDAR's own liveness timeout: silent 1 s of wall time, it is absent.
+    let sensors = std::fs::read_to_string(d.config.join("sensors.toml")).expect("sensors");
+    let sensors = sensors.replace(
+        "name = \"lidar\"\n",
+        "name = \"lidar\"\nliveness_timeout_ms = 1000\n",
+    );
+    std::fs::write(d.config.join("sensors.toml"), sensors).expect("sensors.toml");
     let out = d.dir.join("out");
     let out_s = out.to_str().expect("utf-8");
     // Real time at 2×; the LiDAR alone (method lidar); a generous slack for a loaded machine.
@@ -396,6 +403,10 @@ fn a_killed_udp_ingest_restarts_and_is_fused_again_while_the_tracker_runs_on() {
         std::os::unix::process::ExitStatusExt::signal(&st),
         Some(libc::SIGKILL)
     );
+    // Silent past its liveness timeout: absent (the tracker runs on without it).
+    wait_for("the killed sensor goes absent", WATCHDOG, || {
+        lidar_status(&out).filter(|(_, s)| s.state == SensorState::Absent)
+    });
     let (_, before) = lidar_status(&out).expect("a status");
 
     // Started again on the same address; the stream never stopped sending.
@@ -414,6 +425,10 @@ fn a_killed_udp_ingest_restarts_and_is_fused_again_while_the_tracker_runs_on() {
         })
     });
     assert!(after.accepted > before.accepted);
+    // Each transition was logged, by the tracker, as it happened.
+    let log = d.log_text("tracker");
+    assert!(log.contains("sensor lidar is absent"), "{log}");
+    assert!(log.contains("sensor lidar is back"), "{log}");
     // The same tracker all along, still running.
     assert_eq!(status.pid, tracker_pid, "the status is the first tracker's");
     assert!(

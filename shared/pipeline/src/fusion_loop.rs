@@ -53,6 +53,40 @@ use roadfuse_wire::{DetectionFrame, FLAG_END_OF_STREAM, MAX_TRACKS};
 use crate::PipelineError;
 use crate::health::{STATUS_VERSION, SensorState, SensorStatus, Status};
 
+/// Logs each input whose presence changed since `logged` (once per transition): absent (silent
+/// past its liveness timeout: steps fire without it), back (fused again), ended.
+fn log_presence(scheduler: &Scheduler, inputs: &[Input], logged: &mut [Presence]) {
+    for (i, input) in inputs.iter().enumerate() {
+        let Some(view) = scheduler.sensor_view(i) else {
+            continue;
+        };
+        let (was, now) = (logged[i], view.presence);
+        if was == now {
+            continue;
+        }
+        logged[i] = now;
+        let restarts = scheduler.stats().sensors[i].restarts;
+        match (was, now) {
+            (_, Presence::Absent) => tracing::warn!(
+                sensor = %input.name,
+                watermark_ns = ?view.watermark_ns,
+                "sensor {} is absent: silent past its liveness timeout; steps fire without it until it sends again",
+                input.name
+            ),
+            (Presence::Absent | Presence::Ended, Presence::Live) => tracing::info!(
+                sensor = %input.name,
+                restarts,
+                "sensor {} is back: its frames are fused again",
+                input.name
+            ),
+            (_, Presence::Ended) => {
+                tracing::info!(sensor = %input.name, "sensor {} ended its stream", input.name)
+            }
+            _ => {}
+        }
+    }
+}
+
 /// Most steps one loop iteration fires before it receives again and looks at `stop()`.
 pub const MAX_STEPS_PER_ITERATION: usize = 32;
 
@@ -427,6 +461,9 @@ pub fn run_tracker(
         },
         confirmed_last_step: 0,
     };
+    // Each input's presence as last logged: a sensor going absent or coming back is logged once
+    // per transition (the health line repeats it per interval).
+    let mut presence_logged = vec![Presence::Waiting; n_inputs];
     loop {
         if stop() {
             interrupted = true;
@@ -594,6 +631,7 @@ pub fn run_tracker(
                 tracing::warn!("latency interval logs: {e}");
             }
         }
+        log_presence(&node.scheduler, &inputs, &mut presence_logged);
         if node.scheduler.is_done() {
             break;
         }
