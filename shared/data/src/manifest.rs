@@ -2,10 +2,11 @@
 //! loading one run's CSV files.
 //!
 //! This module owns the manifest's schema and its validation (site origin and radar boresight,
-//! time base, runs with their calibration/evaluation split, file paths and time segments), and
-//! the resolution of each run's file paths against the dataset folder. The CSV rules themselves
-//! belong to [`crate::csvio`].
+//! time base, the site's radars with where each reports a vehicle, runs with their
+//! calibration/evaluation split, file paths and time segments), and the resolution of each run's
+//! file paths against the dataset folder. The CSV rules themselves belong to [`crate::csvio`].
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -29,6 +30,10 @@ pub struct Manifest {
     pub site: Site,
     /// What the time columns mean.
     pub time: TimeBase,
+    /// The site's radars (`[[radar]]` tables), in order; empty = one radar named
+    /// [`DEFAULT_RADAR`] that reports box centres (see [`Manifest::radar_decls`]).
+    #[serde(rename = "radar", default, skip_serializing_if = "Vec::is_empty")]
+    pub radars: Vec<RadarDecl>,
     /// The recorded runs (`[[run]]` tables), in order.
     #[serde(rename = "run", default)]
     pub runs: Vec<Run>,
@@ -48,6 +53,101 @@ pub struct Site {
     pub origin_alt_m: f64,
     /// Compass direction the radar faces, degrees (0 = north, clockwise), in [0, 360).
     pub boresight_deg: f64,
+}
+
+/// Name of the one radar of a manifest that declares none, and of the radar the one-radar
+/// functions (`radar_frames`, the legacy `[radar]` calibration table) mean.
+pub const DEFAULT_RADAR: &str = "radar";
+
+/// Where a radar reports a vehicle (the `reports` key of a `[[radar]]` declaration).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reports {
+    /// The vehicle's box centre (what the LiDAR detector reports).
+    Centre,
+    /// The vehicle face toward the radar; the centre lies `face_offset_m` further along the
+    /// reported heading, away from the radar.
+    NearFace,
+}
+
+/// A radar's reference point with its geometry: how far the reported point lies from the box
+/// centre the LiDAR reports.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case", tag = "reports")]
+pub enum ReferencePoint {
+    /// The radar reports box centres.
+    Centre,
+    /// The radar reports the near face; the centre is `offset_m` further along the reported
+    /// heading, away from the radar.
+    NearFace {
+        /// Distance from the reported point to the centre, m.
+        offset_m: f64,
+    },
+}
+
+impl ReferencePoint {
+    /// Distance from the reported point to the box centre, m (0 for [`ReferencePoint::Centre`]).
+    pub fn offset_m(&self) -> f64 {
+        match self {
+            Self::Centre => 0.0,
+            Self::NearFace { offset_m } => *offset_m,
+        }
+    }
+}
+
+/// One radar of the site (`[[radar]]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadarDecl {
+    /// Radar name, unique, made of `[A-Za-z0-9_-]` (it names the radar's file in each run and
+    /// its θ in `calibration.toml`).
+    pub name: String,
+    /// Where the radar reports a vehicle.
+    pub reports: Reports,
+    /// `near_face` only (required there): distance from the reported point to the box centre
+    /// along the reported heading, m, ≥ 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub face_offset_m: Option<f64>,
+    /// Where the radar stands, east of the site origin, m; absent = 0 (the origin).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub east_m: Option<f64>,
+    /// Where the radar stands, north of the site origin, m; absent = 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub north_m: Option<f64>,
+    /// Compass direction the radar faces, degrees, in [0, 360); absent = `site.boresight_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub boresight_deg: Option<f64>,
+}
+
+impl RadarDecl {
+    /// The radar a manifest without declarations has: [`DEFAULT_RADAR`] at the origin,
+    /// reporting box centres (a radar is taken at face value unless declared otherwise).
+    pub fn implicit() -> Self {
+        Self {
+            name: DEFAULT_RADAR.to_owned(),
+            reports: Reports::Centre,
+            face_offset_m: None,
+            east_m: None,
+            north_m: None,
+            boresight_deg: None,
+        }
+    }
+
+    /// The reference point with its offset (a `near_face` radar without `face_offset_m`, which
+    /// validation refuses, counts as offset 0).
+    pub fn reference(&self) -> ReferencePoint {
+        match self.reports {
+            Reports::Centre => ReferencePoint::Centre,
+            Reports::NearFace => ReferencePoint::NearFace {
+                offset_m: self.face_offset_m.unwrap_or(0.0),
+            },
+        }
+    }
+
+    /// Where the radar stands in the site ENU frame, `[east_m, north_m]`.
+    pub fn position_m(&self) -> [f64; 2] {
+        [self.east_m.unwrap_or(0.0), self.north_m.unwrap_or(0.0)]
+    }
 }
 
 /// Description of the time base, free text for the reader of the dataset.
@@ -100,10 +200,15 @@ pub struct Run {
     pub name: String,
     /// Calibration or evaluation.
     pub split: Split,
-    /// Radar file, relative to the dataset folder; absent = `<name>/radar.csv`; `""` = this run
-    /// has no radar recording.
+    /// File of the first declared radar (the only one of a manifest without `[[radar]]`),
+    /// relative to the dataset folder; absent = `<name>/<radar name>.csv`; `""` = this run has
+    /// no recording of that radar.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub radar: Option<String>,
+    /// Files of the other declared radars (`[run.radars]`: radar name = file relative to the
+    /// dataset folder, `""` = not recorded); a radar not listed is at `<name>/<radar name>.csv`.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub radars: BTreeMap<String, String>,
     /// LiDAR file, relative to the dataset folder; absent = `<name>/lidar.csv`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lidar: Option<String>,
@@ -119,8 +224,11 @@ pub struct Run {
 }
 
 impl Run {
-    /// The radar file relative to the dataset folder, or `None` when the manifest says
-    /// `radar = ""` (no radar recording for this run).
+    /// The file of the `radar` key relative to the dataset folder, with the default of a radar
+    /// named [`DEFAULT_RADAR`] (`<name>/radar.csv`), or `None` when the manifest says
+    /// `radar = ""`. It is [`Manifest::radar_path`] of the first radar whenever that radar is
+    /// named `radar` (always so in a manifest without declarations); for any other radar use
+    /// [`Manifest::radar_path`].
     pub fn radar_path(&self) -> Option<String> {
         match self.radar.as_deref() {
             Some("") => None,
@@ -201,9 +309,12 @@ impl Manifest {
     /// Checks the rules the schema cannot express and reports every broken one at once:
     /// `format` is [`FORMAT`]; the site origin is finite with latitude in [-90, 90] and longitude
     /// in [-180, 180]; `boresight_deg` is in [0, 360); there is at least one run; run names are
-    /// unique and made of `[A-Za-z0-9_-]`; file paths are relative and only `radar` may be empty;
-    /// each run has at least one segment, each segment has `start_ns < end_ns`, and the segments
-    /// of a run do not overlap.
+    /// unique and made of `[A-Za-z0-9_-]`; radar names are unique and made of `[A-Za-z0-9_-]`,
+    /// a `near_face` radar has a finite `face_offset_m` ≥ 0 and a `centre` radar none, radar
+    /// positions are finite and boresights in [0, 360); file paths are relative and only radar
+    /// files may be empty; `[run.radars]` names only declared radars other than the first (whose
+    /// file is `radar`); each run has at least one segment, each segment has
+    /// `start_ns < end_ns`, and the segments of a run do not overlap.
     pub fn validate(&self, origin: &str) -> Result<(), ManifestError> {
         let mut problems = Vec::new();
         if self.format != FORMAT {
@@ -238,11 +349,16 @@ impl Manifest {
                 site.boresight_deg
             ));
         }
+        for (i, radar) in self.radars.iter().enumerate() {
+            validate_radar(&mut problems, i, radar, &self.radars[..i]);
+        }
         if self.runs.is_empty() {
             problems.push("run: at least one [[run]] is required".to_owned());
         }
+        let radars = self.radar_decls();
         for (r, run) in self.runs.iter().enumerate() {
             validate_run(&mut problems, r, run, &self.runs[..r]);
+            validate_run_radars(&mut problems, r, run, &radars);
         }
         if problems.is_empty() {
             Ok(())
@@ -260,6 +376,51 @@ impl Manifest {
         // serialisation cannot fail; should it ever, the text is a TOML comment naming the error,
         // which `from_toml` rejects for lacking the required keys.
         toml::to_string(self).unwrap_or_else(|e| format!("# cannot serialise the manifest: {e}\n"))
+    }
+
+    /// The site's radars: the `[[radar]]` declarations, or the one implicit radar
+    /// ([`RadarDecl::implicit`]) when there are none.
+    pub fn radar_decls(&self) -> Vec<RadarDecl> {
+        if self.radars.is_empty() {
+            vec![RadarDecl::implicit()]
+        } else {
+            self.radars.clone()
+        }
+    }
+
+    /// The radar called `name`, if the site has one.
+    pub fn radar_decl(&self, name: &str) -> Option<RadarDecl> {
+        self.radar_decls().into_iter().find(|r| r.name == name)
+    }
+
+    /// The radar the one-radar functions mean: the one named [`DEFAULT_RADAR`] if there is one,
+    /// else the first declared.
+    pub fn primary_radar(&self) -> RadarDecl {
+        let all = self.radar_decls();
+        all.iter()
+            .find(|r| r.name == DEFAULT_RADAR)
+            .or_else(|| all.first())
+            .cloned()
+            .unwrap_or_else(RadarDecl::implicit)
+    }
+
+    /// The file of radar `name` in `run`, relative to the dataset folder: the first radar's is
+    /// the run's `radar` key, the others' their `[run.radars]` entry, by default
+    /// `<run>/<radar name>.csv`. `None` when the run has no recording of it (`""`) or the site
+    /// has no radar of that name.
+    pub fn radar_path(&self, run: &Run, name: &str) -> Option<String> {
+        let all = self.radar_decls();
+        let index = all.iter().position(|r| r.name == name)?;
+        let given = if index == 0 {
+            run.radar.as_deref()
+        } else {
+            run.radars.get(name).map(String::as_str)
+        };
+        match given {
+            Some("") => None,
+            Some(path) => Some(path.to_owned()),
+            None => Some(format!("{}/{name}.csv", run.name)),
+        }
     }
 
     /// Reads and validates `dir/dataset.toml`.
@@ -281,14 +442,84 @@ fn check_range(problems: &mut Vec<String>, key: &str, value: f64, min: f64, max:
     }
 }
 
+/// Whether `name` is non-empty and made of `[A-Za-z0-9_-]` (it names a folder or a file).
+fn is_usable_name(name: &str) -> bool {
+    !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+/// The problems of radar declaration number `i`; `earlier` are the ones before it.
+fn validate_radar(problems: &mut Vec<String>, i: usize, radar: &RadarDecl, earlier: &[RadarDecl]) {
+    if !is_usable_name(&radar.name) {
+        problems.push(format!(
+            "radar[{i}].name: must be non-empty and use only [A-Za-z0-9_-] (it names a file), \
+             got {:?}",
+            radar.name
+        ));
+    }
+    if let Some(first) = earlier.iter().position(|other| other.name == radar.name) {
+        problems.push(format!(
+            "radar[{i}].name: duplicate of radar[{first}].name {:?}",
+            radar.name
+        ));
+    }
+    match (radar.reports, radar.face_offset_m) {
+        (Reports::NearFace, None) => problems.push(format!(
+            "radar[{i}].face_offset_m: required when reports = \"near_face\" (distance from the \
+             reported point to the box centre, m)"
+        )),
+        (Reports::NearFace, Some(v)) if !(v.is_finite() && v >= 0.0) => problems.push(format!(
+            "radar[{i}].face_offset_m: must be finite and ≥ 0, got {v}"
+        )),
+        (Reports::Centre, Some(_)) => problems.push(format!(
+            "radar[{i}].face_offset_m: only for reports = \"near_face\" (a centre-reporting \
+             radar has no offset)"
+        )),
+        _ => {}
+    }
+    for (key, v) in [("east_m", radar.east_m), ("north_m", radar.north_m)] {
+        if let Some(v) = v
+            && !v.is_finite()
+        {
+            problems.push(format!("radar[{i}].{key}: must be finite, got {v}"));
+        }
+    }
+    if let Some(b) = radar.boresight_deg
+        && !(b.is_finite() && (0.0..360.0).contains(&b))
+    {
+        problems.push(format!(
+            "radar[{i}].boresight_deg: must be in [0, 360), got {b}"
+        ));
+    }
+}
+
+/// The problems of run `r`'s `[run.radars]` table against the site's radars.
+fn validate_run_radars(problems: &mut Vec<String>, r: usize, run: &Run, radars: &[RadarDecl]) {
+    for (name, path) in &run.radars {
+        match radars.iter().position(|d| &d.name == name) {
+            None => {
+                let declared: Vec<&str> = radars.iter().map(|d| d.name.as_str()).collect();
+                problems.push(format!(
+                    "run[{r}].radars.{name}: no radar {name:?} is declared (declared: {})",
+                    declared.join(", ")
+                ));
+            }
+            Some(0) => problems.push(format!(
+                "run[{r}].radars.{name}: {name:?} is the first radar; its file is `run[{r}].radar`"
+            )),
+            Some(_) if is_absolute(path) => problems.push(format!(
+                "run[{r}].radars.{name}: must be relative to the dataset folder, got {path:?}"
+            )),
+            Some(_) => {}
+        }
+    }
+}
+
 /// The problems of run number `r`; `earlier` are the runs before it (for duplicate names).
 fn validate_run(problems: &mut Vec<String>, r: usize, run: &Run, earlier: &[Run]) {
-    let usable = !run.name.is_empty()
-        && run
-            .name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-    if !usable {
+    if !is_usable_name(&run.name) {
         problems.push(format!(
             "run[{r}].name: must be non-empty and use only [A-Za-z0-9_-] (it names a folder), \
              got {:?}",
@@ -310,7 +541,7 @@ fn validate_run(problems: &mut Vec<String>, r: usize, run: &Run, earlier: &[Run]
     for (key, path, may_be_empty) in files {
         match path.as_deref() {
             Some("") if !may_be_empty => problems.push(format!(
-                "run[{r}].{key}: must not be empty (only `radar = \"\"` means \"not recorded\")"
+                "run[{r}].{key}: must not be empty (only radar files may be \"\": \"not recorded\")"
             )),
             Some(p) if is_absolute(p) => problems.push(format!(
                 "run[{r}].{key}: must be relative to the dataset folder, got {p:?}"

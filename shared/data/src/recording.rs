@@ -1,8 +1,8 @@
 //! A dataset run as sensor frames: what `radar-driver` and `cv-bridge` publish and what the
 //! experiments and the calibration read (paper, "Data Preprocessing"). This module owns finding
 //! a run ([`find_run`]), reading its CSV files strictly, and turning them into
-//! [`SensorFrame`]s with the conversions of [`crate::convert`]: the radar's with a calibration θ
-//! ([`radar_frames`]), the CV LiDAR's with the confidence filter, optional decimation (the
+//! [`SensorFrame`]s with the conversions of [`crate::convert`]: any declared radar's with its
+//! calibration θ ([`radar_frames_of`]; [`radar_frames`] for the primary radar), the CV LiDAR's with the confidence filter, optional decimation (the
 //! refresh-rate ablation) and optional occlusion injection (the occlusion experiment)
 //! ([`cv_frames`], [`CvOptions`], [`Occlusion`], [`occlude`]).
 //!
@@ -25,6 +25,14 @@ pub enum RecordingError {
     /// The dataset has no run of that name.
     #[error("no run {0:?} in the dataset")]
     NoRun(String),
+    /// The dataset declares no radar of that name.
+    #[error("no radar {name:?} in the dataset (its radars: {})", declared.join(", "))]
+    NoRadar {
+        /// The radar asked for.
+        name: String,
+        /// The radars the dataset has.
+        declared: Vec<String>,
+    },
     /// The dataset's manifest could not be read (names the file).
     #[error(transparent)]
     Manifest(#[from] ManifestError),
@@ -50,8 +58,9 @@ pub fn find_run<'a>(manifest: &'a Manifest, name: &str) -> Result<&'a Run, Recor
         .ok_or_else(|| RecordingError::NoRun(name.to_owned()))
 }
 
-/// The radar driver's frames of one run: WGS84 → ENU, θ applied, one frame per scan. A run
-/// without a radar recording gives no frames.
+/// The radar driver's frames of one run for the primary radar (the one named `radar`, else the
+/// first declared; see [`Manifest::primary_radar`]): WGS84 → ENU, θ applied, one frame per scan.
+/// A run without a recording of it gives no frames.
 pub fn radar_frames(
     dataset: &Path,
     run_name: &str,
@@ -59,9 +68,41 @@ pub fn radar_frames(
     sensor_id: u16,
 ) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
     let manifest = Manifest::load(dataset)?;
-    let run = find_run(&manifest, run_name)?;
+    let radar = manifest.primary_radar();
+    frames_of(dataset, &manifest, run_name, &radar.name, theta, sensor_id)
+}
+
+/// The radar driver's frames of one run for the radar called `radar_name` in the dataset's
+/// manifest: WGS84 → ENU, θ applied, one frame per scan. A run without a recording of that
+/// radar gives no frames; a radar the dataset does not have is an error naming the ones it has.
+pub fn radar_frames_of(
+    dataset: &Path,
+    run_name: &str,
+    radar_name: &str,
+    theta: RadarCalibration,
+    sensor_id: u16,
+) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
+    let manifest = Manifest::load(dataset)?;
+    frames_of(dataset, &manifest, run_name, radar_name, theta, sensor_id)
+}
+
+fn frames_of(
+    dataset: &Path,
+    manifest: &Manifest,
+    run_name: &str,
+    radar_name: &str,
+    theta: RadarCalibration,
+    sensor_id: u16,
+) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
+    let run = find_run(manifest, run_name)?;
+    if manifest.radar_decl(radar_name).is_none() {
+        return Err(RecordingError::NoRadar {
+            name: radar_name.to_owned(),
+            declared: manifest.radar_decls().into_iter().map(|r| r.name).collect(),
+        });
+    }
     let mut stats = ConversionStats::default();
-    let frames = match run.radar_path() {
+    let frames = match manifest.radar_path(run, radar_name) {
         Some(path) => {
             let (objects, _) = read_records::<RadarObject>(&dataset.join(path), Mode::Strict)?;
             RadarConverter::new(&manifest.site, theta, sensor_id).frames(&objects, &mut stats)

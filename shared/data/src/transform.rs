@@ -166,9 +166,12 @@ impl RadarCalibration {
     }
 }
 
-/// The calibration file the radar driver reads (`calibration.toml`): a `[radar]` table holding
-/// θ. `roadfuse calibrate` writes it; the simulator writes the true θ in the same format to
-/// `truth/calibration.toml`.
+/// The one-radar view of a calibration file: θ of the radar named `radar`
+/// ([`crate::manifest::DEFAULT_RADAR`]).
+///
+/// Transitional: [`CalibrationSet`] is the file with a θ per radar. [`CalibrationFile::from_toml`]
+/// reads both shapes (see [`CalibrationSet`]) and refuses a file without a θ for `radar`;
+/// [`CalibrationFile::to_toml`] writes the one-radar `[radar]` table, which every version reads.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationFile {
@@ -177,24 +180,176 @@ pub struct CalibrationFile {
 }
 
 impl CalibrationFile {
-    /// Parses a calibration file; `origin` names it in the error.
+    /// Parses a calibration file of either shape and takes the θ of the radar named `radar`;
+    /// `origin` names the file in the error.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
-        let f: Self =
-            toml::from_str(text).map_err(|e| format!("{origin}: {}", e.to_string().trim_end()))?;
-        let r = f.radar;
-        if ![r.dx_m, r.dy_m, r.yaw_rad].iter().all(|v| v.is_finite()) {
-            return Err(format!(
-                "{origin}: radar: dx_m, dy_m and yaw_rad must be finite"
-            ));
-        }
-        Ok(f)
+        let set = CalibrationSet::from_toml(text, origin)?;
+        let name = crate::manifest::DEFAULT_RADAR;
+        set.theta_of(name)
+            .map(|radar| Self { radar })
+            .ok_or_else(|| {
+                format!(
+                    "{origin}: no θ for radar {name:?} (the file has: {})",
+                    set.names().collect::<Vec<_>>().join(", ")
+                )
+            })
     }
 
-    /// The file's text, with a comment line first.
+    /// The file's text (the one-radar `[radar]` table), with a comment line first.
     pub fn to_toml(&self, comment: &str) -> String {
-        let body = toml::to_string(self).unwrap_or_default();
+        CalibrationSet::from_iter([(crate::manifest::DEFAULT_RADAR.to_owned(), self.radar)])
+            .to_toml(comment)
+    }
+}
+
+/// `calibration.toml` as a whole: a θ per radar, by radar name. `roadfuse calibrate` writes it;
+/// the radar driver reads the θ of the radar it publishes; the simulator writes every simulated
+/// radar's true θ to `truth/calibration.toml`.
+///
+/// Two shapes, told apart by their key:
+/// - one radar: a `[radar]` table holding θ, the θ of the radar named `radar` (the only shape
+///   before several radars; still written whenever the set is exactly that one radar, so older
+///   readers keep reading it);
+/// - any radars: one `[radars.<name>]` table per radar, e.g. `[radars.radar2]`.
+///
+/// A file with both `radar` and `radars`, with neither, with an unknown key or a non-finite θ
+/// is refused. Names are made of `[A-Za-z0-9_-]`, like the dataset's radar names.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CalibrationSet {
+    radars: std::collections::BTreeMap<String, RadarCalibration>,
+}
+
+/// Both shapes as serde sees them.
+#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CalibrationToml {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    radar: Option<RadarCalibration>,
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    radars: std::collections::BTreeMap<String, RadarCalibration>,
+}
+
+impl FromIterator<(String, RadarCalibration)> for CalibrationSet {
+    fn from_iter<I: IntoIterator<Item = (String, RadarCalibration)>>(iter: I) -> Self {
+        Self {
+            radars: iter.into_iter().collect(),
+        }
+    }
+}
+
+impl CalibrationSet {
+    /// An empty set.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Parses a calibration file of either shape; `origin` names it in the error, which lists
+    /// every problem (each naming its key) at once.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, String> {
+        let raw: CalibrationToml =
+            toml::from_str(text).map_err(|e| format!("{origin}: {}", e.to_string().trim_end()))?;
+        let mut problems = Vec::new();
+        let radars = match (raw.radar, raw.radars.is_empty()) {
+            (Some(_), false) => {
+                problems.push(
+                    "radar, radars: a file holds either one [radar] table (the radar named \
+                     \"radar\") or [radars.<name>] tables, not both"
+                        .to_owned(),
+                );
+                raw.radars
+            }
+            (None, true) => {
+                problems.push(
+                    "radars: no θ in the file (expected a [radar] table or [radars.<name>] tables)"
+                        .to_owned(),
+                );
+                raw.radars
+            }
+            (Some(theta), true) => {
+                if !finite(&theta) {
+                    problems.push("radar: dx_m, dy_m and yaw_rad must be finite".to_owned());
+                }
+                std::iter::once((crate::manifest::DEFAULT_RADAR.to_owned(), theta)).collect()
+            }
+            (None, false) => raw.radars,
+        };
+        for (name, theta) in &radars {
+            if !(!name.is_empty()
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-'))
+            {
+                problems.push(format!(
+                    "radars.{name:?}: a radar name is non-empty and uses only [A-Za-z0-9_-]"
+                ));
+            }
+            if !finite(theta) {
+                problems.push(format!(
+                    "radars.{name}: dx_m, dy_m and yaw_rad must be finite"
+                ));
+            }
+        }
+        if problems.is_empty() {
+            Ok(Self { radars })
+        } else {
+            Err(format!("{origin}: {}", problems.join("; ")))
+        }
+    }
+
+    /// θ of radar `name`, if the set has one.
+    pub fn theta_of(&self, name: &str) -> Option<RadarCalibration> {
+        self.radars.get(name).copied()
+    }
+
+    /// Sets θ of radar `name` (replacing any).
+    pub fn insert(&mut self, name: &str, theta: RadarCalibration) {
+        self.radars.insert(name.to_owned(), theta);
+    }
+
+    /// The radar names, sorted.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.radars.keys().map(String::as_str)
+    }
+
+    /// Every `(name, θ)`, sorted by name.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, RadarCalibration)> {
+        self.radars.iter().map(|(n, t)| (n.as_str(), *t))
+    }
+
+    /// How many radars the set holds.
+    pub fn len(&self) -> usize {
+        self.radars.len()
+    }
+
+    /// Whether the set holds no θ.
+    pub fn is_empty(&self) -> bool {
+        self.radars.is_empty()
+    }
+
+    /// The file's text with a comment line first: the one-radar `[radar]` table when the set is
+    /// exactly the radar named `radar`, else one `[radars.<name>]` table per radar.
+    pub fn to_toml(&self, comment: &str) -> String {
+        let name = crate::manifest::DEFAULT_RADAR;
+        let raw = match (self.radars.len(), self.radars.get(name)) {
+            (1, Some(theta)) => CalibrationToml {
+                radar: Some(*theta),
+                radars: Default::default(),
+            },
+            _ => CalibrationToml {
+                radar: None,
+                radars: self.radars.clone(),
+            },
+        };
+        // Numbers and tables only: serialisation cannot fail; should it ever, the body is empty
+        // and `from_toml` refuses the file for holding no θ.
+        let body = toml::to_string(&raw).unwrap_or_default();
         format!("# {comment}\n{body}")
     }
+}
+
+/// Whether θ's floating-point parts are finite.
+fn finite(t: &RadarCalibration) -> bool {
+    [t.dx_m, t.dy_m, t.yaw_rad].iter().all(|v| v.is_finite())
 }
 
 #[cfg(test)]
@@ -456,6 +611,80 @@ mod tests {
         let unknown: Result<RadarCalibration, _> =
             toml::from_str("dx_m = 1.0\ndy_m = 0.0\nyaw_rad = 0.0\ndt_ns = 0\ndz_m = 1.0\n");
         assert!(unknown.is_err());
+    }
+
+    fn theta(dx_m: f64) -> RadarCalibration {
+        RadarCalibration {
+            dx_m,
+            dy_m: -0.5,
+            yaw_rad: 0.01,
+            dt_ns: -20,
+        }
+    }
+
+    #[test]
+    fn old_one_radar_file_reads_as_the_radar_named_radar() {
+        let text = "# written before several radars\n[radar]\ndx_m = 1.5\ndy_m = -0.5\n\
+                    yaw_rad = 0.01\ndt_ns = -20\n";
+        let set = CalibrationSet::from_toml(text, "c.toml").expect("old shape");
+        assert_eq!(set.len(), 1);
+        assert_eq!(set.theta_of("radar"), Some(theta(1.5)));
+        assert_eq!(set.theta_of("radar2"), None);
+        let one = CalibrationFile::from_toml(text, "c.toml").expect("old shape");
+        assert_eq!(one.radar, theta(1.5));
+        // Written back in the same shape, byte for byte apart from the comment.
+        assert_eq!(set.to_toml("written before several radars"), text);
+        assert_eq!(one.to_toml("written before several radars"), text);
+    }
+
+    #[test]
+    fn a_theta_per_radar_round_trips() {
+        let mut set = CalibrationSet::new();
+        set.insert("radar", theta(1.0));
+        set.insert("north-2", theta(-2.0));
+        let text = set.to_toml("two radars");
+        assert!(text.contains("[radars.radar]"), "{text}");
+        assert!(text.contains("[radars.north-2]"), "{text}");
+        assert!(!text.contains("\n[radar]"), "{text}");
+        let back = CalibrationSet::from_toml(&text, "c.toml").expect("re-reads");
+        assert_eq!(back, set);
+        assert_eq!(back.names().collect::<Vec<_>>(), vec!["north-2", "radar"]);
+        // The one-radar view takes the radar named `radar`.
+        let one = CalibrationFile::from_toml(&text, "c.toml").expect("has radar");
+        assert_eq!(one.radar, theta(1.0));
+        // A set without `radar` is written as tables and refused by the one-radar view.
+        let only = CalibrationSet::from_iter([("radar2".to_owned(), theta(3.0))]);
+        let text = only.to_toml("one other radar");
+        assert!(text.contains("[radars.radar2]"), "{text}");
+        let err = CalibrationFile::from_toml(&text, "c.toml").expect_err("no radar");
+        assert!(
+            err.contains("no θ for radar \"radar\"") && err.contains("radar2"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn calibration_file_problems_are_named() {
+        let t = "dx_m = 1.0\ndy_m = 0.0\nyaw_rad = 0.0\ndt_ns = 0\n";
+        let both = format!("[radar]\n{t}[radars.radar2]\n{t}");
+        let err = CalibrationSet::from_toml(&both, "c.toml").expect_err("both shapes");
+        assert!(err.starts_with("c.toml: radar, radars:"), "{err}");
+        let err = CalibrationSet::from_toml("# nothing\n", "c.toml").expect_err("empty");
+        assert!(err.contains("radars: no θ"), "{err}");
+        let nan = "[radars.a]\ndx_m = nan\ndy_m = 0.0\nyaw_rad = 0.0\ndt_ns = 0\n\
+                   [radars.\"b c\"]\ndx_m = 0.0\ndy_m = 0.0\nyaw_rad = 0.0\ndt_ns = 0\n";
+        let err = CalibrationSet::from_toml(nan, "c.toml").expect_err("bad");
+        assert!(err.contains("radars.\"b c\": a radar name"), "{err}");
+        assert!(
+            err.contains("radars.a: dx_m, dy_m and yaw_rad must be finite"),
+            "{err}"
+        );
+        let unknown = format!("[radar]\n{t}[lidar]\n{t}");
+        let err = CalibrationSet::from_toml(&unknown, "c.toml").expect_err("unknown");
+        assert!(err.contains("unknown field `lidar`"), "{err}");
+        let unknown = format!("[radars.r]\n{t}dz_m = 1.0\n");
+        let err = CalibrationSet::from_toml(&unknown, "c.toml").expect_err("unknown");
+        assert!(err.contains("unknown field `dz_m`"), "{err}");
     }
 
     proptest! {

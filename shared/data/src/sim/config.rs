@@ -1,9 +1,10 @@
-//! Simulator parameters: the intersection, the signal, the traffic, the sensor models and the
-//! true radar calibration. Defaults resemble the paper's experiment ("Experiment Design",
+//! Simulator parameters: the intersection, the signal, the traffic, the sensor models, the
+//! true radar calibration and an optional second radar on its own pole. Defaults resemble the paper's experiment ("Experiment Design",
 //! "System Configuration"); every field can be overridden from TOML (`roadfuse sim --config`).
 
 use serde::{Deserialize, Serialize};
 
+use crate::manifest::Reports;
 use crate::transform::RadarCalibration;
 
 /// All simulator parameters.
@@ -26,6 +27,9 @@ pub struct SimConfig {
     pub gnss: GnssModel,
     /// The radar's true miscalibration, which `roadfuse calibrate` must recover.
     pub true_calibration: RadarCalibration,
+    /// A second roadside radar on another pole (`[second_radar]`); absent = none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub second_radar: Option<SecondRadarConfig>,
 }
 
 impl Default for SimConfig {
@@ -43,6 +47,51 @@ impl Default for SimConfig {
                 dy_m: -1.2,
                 yaw_rad: 1.5_f64.to_radians(),
                 dt_ns: 250_000_000,
+            },
+            second_radar: None,
+        }
+    }
+}
+
+/// A second roadside radar: its own pole (position and boresight in the site ENU frame), its
+/// own sensor model, its own miscalibration and clock offset, written as its own recording
+/// (`<run>/<name>.csv`). By default it stands across the road from the first, on the north
+/// kerb 120 m west of it, and looks east toward the intersection: it sees the departing traffic
+/// coming toward it, which the first radar sees receding.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SecondRadarConfig {
+    /// Radar name in the dataset (`[[radar]]`) and in `calibration.toml`; not `radar`.
+    pub name: String,
+    /// Pole position east of the site origin, m.
+    pub east_m: f64,
+    /// Pole position north of the site origin, m.
+    pub north_m: f64,
+    /// Compass direction the radar faces, degrees.
+    pub boresight_deg: f64,
+    /// Its sensor model (`[second_radar.model]`; the same keys as `[radar]`).
+    pub model: RadarModel,
+    /// Its true miscalibration and clock offset (`[second_radar.true_calibration]`).
+    pub true_calibration: RadarCalibration,
+}
+
+impl Default for SecondRadarConfig {
+    fn default() -> Self {
+        Self {
+            name: "radar2".to_owned(),
+            east_m: -120.0,
+            north_m: 15.0,
+            boresight_deg: 90.0,
+            model: RadarModel {
+                // Its own scan phase: the two radars do not scan in step.
+                phase_ns: 70_000_000,
+                ..RadarModel::default()
+            },
+            true_calibration: RadarCalibration {
+                dx_m: -1.1,
+                dy_m: 0.9,
+                yaw_rad: (-0.8_f64).to_radians(),
+                dt_ns: -120_000_000,
             },
         }
     }
@@ -248,6 +297,10 @@ pub struct RadarModel {
     pub heading_sigma_deg: f64,
     /// Mean false objects per scan (Poisson), uniform in the field of view.
     pub clutter_per_scan: f64,
+    /// Where the radar reports a vehicle: `"near_face"` (the face toward the radar, half the
+    /// vehicle's length from its centre) or `"centre"` (the box centre). Written to the dataset
+    /// as the radar's declaration.
+    pub reports: Reports,
 }
 
 impl Default for RadarModel {
@@ -266,6 +319,7 @@ impl Default for RadarModel {
             speed_sigma_mps: 0.3,
             heading_sigma_deg: 4.0,
             clutter_per_scan: 0.6,
+            reports: Reports::NearFace,
         }
     }
 }
@@ -443,6 +497,86 @@ impl SimConfig {
         if self.site.approach_entry_x_m >= self.site.stop_line_x_m {
             p.push("site.approach_entry_x_m: must be west of (less than) stop_line_x_m".into());
         }
+        if let Some(r2) = &self.second_radar {
+            r2.validate(&mut p);
+        }
         if p.is_empty() { Ok(()) } else { Err(p) }
+    }
+}
+
+impl RadarModel {
+    /// The model's problems, each as `<prefix>.key: message`.
+    fn validate(&self, prefix: &str, p: &mut Vec<String>) {
+        for (key, v) in [("max_range_m", self.max_range_m), ("sigma_m", self.sigma_m)] {
+            if !(v.is_finite() && v > 0.0) {
+                p.push(format!("{prefix}.{key}: must be > 0, got {v}"));
+            }
+        }
+        if self.period_ns <= 0 || self.period_ns % super::STEP_NS != 0 {
+            p.push(format!(
+                "{prefix}.period_ns: must be a positive multiple of {} ns, got {}",
+                super::STEP_NS,
+                self.period_ns
+            ));
+        }
+        if self.phase_ns < 0 || self.phase_ns % super::STEP_NS != 0 {
+            p.push(format!(
+                "{prefix}.phase_ns: must be a non-negative multiple of {} ns, got {}",
+                super::STEP_NS,
+                self.phase_ns
+            ));
+        }
+        for (key, v) in [
+            ("detection_prob", self.detection_prob),
+            ("stationary_factor", self.stationary_factor),
+            ("receding_factor", self.receding_factor),
+            ("occluded_factor", self.occluded_factor),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                p.push(format!("{prefix}.{key}: must be in [0, 1], got {v}"));
+            }
+        }
+        if self.noise_dof <= 4 {
+            p.push(format!(
+                "{prefix}.noise_dof: must be > 4 so the noise has a finite kurtosis, got {}",
+                self.noise_dof
+            ));
+        }
+    }
+}
+
+impl SecondRadarConfig {
+    /// The second radar's problems, each as `second_radar.key: message`.
+    fn validate(&self, p: &mut Vec<String>) {
+        let usable = !self.name.is_empty()
+            && self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !usable || self.name == crate::manifest::DEFAULT_RADAR {
+            p.push(format!(
+                "second_radar.name: must use only [A-Za-z0-9_-] and differ from \"radar\" (the \
+                 first radar), got {:?}",
+                self.name
+            ));
+        }
+        for (key, v) in [("east_m", self.east_m), ("north_m", self.north_m)] {
+            if !v.is_finite() {
+                p.push(format!("second_radar.{key}: must be finite, got {v}"));
+            }
+        }
+        if !(self.boresight_deg.is_finite() && (0.0..360.0).contains(&self.boresight_deg)) {
+            p.push(format!(
+                "second_radar.boresight_deg: must be in [0, 360), got {}",
+                self.boresight_deg
+            ));
+        }
+        self.model.validate("second_radar.model", p);
+        let t = &self.true_calibration;
+        if ![t.dx_m, t.dy_m, t.yaw_rad].iter().all(|v| v.is_finite()) {
+            p.push(
+                "second_radar.true_calibration: dx_m, dy_m and yaw_rad must be finite".to_owned(),
+            );
+        }
     }
 }

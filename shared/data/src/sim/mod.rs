@@ -29,9 +29,12 @@ use serde::Serialize;
 
 use crate::csvio::{CsvError, write_records};
 use crate::geodesy::{EnuFrame, Geodetic, compass_deg_to_enu_rad, enu_rad_to_compass_deg};
-use crate::manifest::{FORMAT, Manifest, Run, Segment, SegmentKind, Site, Split, TimeBase};
+use crate::manifest::{
+    DEFAULT_RADAR, FORMAT, Manifest, RadarDecl, Reports, Run, Segment, SegmentKind, Site, Split,
+    TimeBase,
+};
 use crate::records::{CvPose, LidarDetection, RadarObject, TargetFix};
-use crate::transform::{CalibrationFile, Pose2, enu_to_body};
+use crate::transform::{CalibrationSet, Pose2, enu_to_body};
 
 pub use config::SimConfig;
 use sensors::{LidarHit, Opportunity, RadarHit};
@@ -108,6 +111,10 @@ pub struct Summary {
     pub radar_scans: u64,
     /// Radar objects (rows of `radar.csv`), clutter included.
     pub radar_objects: u64,
+    /// Scans of the second radar (0 without one).
+    pub second_radar_scans: u64,
+    /// Objects of the second radar (rows of its CSV file), clutter included.
+    pub second_radar_objects: u64,
     /// LiDAR frames.
     pub lidar_frames: u64,
     /// LiDAR detections (rows of `lidar.csv`), false positives included.
@@ -131,6 +138,8 @@ impl Summary {
         self.vehicles += o.vehicles;
         self.radar_scans += o.radar_scans;
         self.radar_objects += o.radar_objects;
+        self.second_radar_scans += o.second_radar_scans;
+        self.second_radar_objects += o.second_radar_objects;
         self.lidar_frames += o.lidar_frames;
         self.lidar_detections += o.lidar_detections;
         self.lidar_below_0_2 += o.lidar_below_0_2;
@@ -222,17 +231,43 @@ impl OpportunityRow {
     }
 }
 
+/// One radar's recording of a run and what it needs between scans.
+#[derive(Default)]
+struct RadarOutput {
+    /// The rows of its CSV file.
+    objects: Vec<RadarObject>,
+    /// One label per row.
+    labels: Vec<RadarLabel>,
+    /// Every detection opportunity.
+    opp: Vec<OpportunityRow>,
+    /// Scans made.
+    scans: u64,
+    /// Radar object id and last time seen, by true vehicle id.
+    ids: BTreeMap<u32, (u32, i64)>,
+    /// Last object id given.
+    next_id: u32,
+}
+
+/// Where a radar stands and what it is (the first radar's from the site, the second's from its
+/// configuration).
+struct RadarPole<'a> {
+    model: &'a config::RadarModel,
+    pole: (f64, f64),
+    boresight_yaw: f64,
+    theta: crate::transform::RadarCalibration,
+}
+
 /// Everything one run produces.
 #[derive(Default)]
 struct RunOutput {
-    radar: Vec<RadarObject>,
+    radar: RadarOutput,
+    /// The second radar's recording, when the configuration has one.
+    radar2: Option<RadarOutput>,
     lidar: Vec<LidarDetection>,
     cv: Vec<CvPose>,
     target: Vec<TargetFix>,
     truth: Vec<TruthRow>,
-    radar_labels: Vec<RadarLabel>,
     lidar_labels: Vec<LidarLabel>,
-    radar_opp: Vec<OpportunityRow>,
     lidar_opp: Vec<OpportunityRow>,
     segments: Vec<Segment>,
     summary: Summary,
@@ -294,10 +329,10 @@ struct RunSim<'a> {
     frame: EnuFrame,
     boresight_yaw: f64,
     rng: SplitMix64,
+    /// The second radar's own stream, so that the first radar's draws do not depend on it.
+    rng2: SplitMix64,
     world: World,
     out: RunOutput,
-    radar_ids: BTreeMap<u32, (u32, i64)>,
-    next_radar_id: u32,
     scratch_radar: Vec<RadarHit>,
     scratch_lidar: Vec<LidarHit>,
     scratch_opp: Vec<Opportunity>,
@@ -407,6 +442,12 @@ impl<'a> RunSim<'a> {
         if t_ns >= cfg.radar.phase_ns && (t_ns - cfg.radar.phase_ns) % cfg.radar.period_ns == 0 {
             self.radar(t_ns, &placed);
         }
+        if let Some(r2) = &cfg.second_radar
+            && t_ns >= r2.model.phase_ns
+            && (t_ns - r2.model.phase_ns) % r2.model.period_ns == 0
+        {
+            self.radar2(t_ns, &placed, r2);
+        }
     }
 
     fn lidar(&mut self, t_ns: i64, cv: &Placed, placed: &[Placed]) {
@@ -456,65 +497,108 @@ impl<'a> RunSim<'a> {
     }
 
     fn radar(&mut self, t_ns: i64, placed: &[Placed]) {
-        self.scratch_radar.clear();
-        self.scratch_opp.clear();
-        sensors::radar_scan(
-            &self.cfg.radar,
-            self.boresight_yaw,
+        let pole = RadarPole {
+            model: &self.cfg.radar,
+            pole: (0.0, 0.0),
+            boresight_yaw: self.boresight_yaw,
+            theta: self.cfg.true_calibration,
+        };
+        radar_step(
+            &pole,
+            &self.frame,
+            t_ns,
             placed,
             &mut self.rng,
+            &mut self.out.radar,
             &mut self.scratch_radar,
             &mut self.scratch_opp,
         );
-        let theta = self.cfg.true_calibration;
-        for h in &self.scratch_radar {
-            // What an uncalibrated radar reports: its own frame and its own clock.
-            let (t_radar, e, n) = theta.invert(t_ns, h.east_m, h.north_m);
-            let geo = self.geodetic(e, n);
-            let yaw = wrap_angle(h.yaw_rad - theta.yaw_rad);
-            let object_id = if h.vehicle_id == 0 {
-                self.next_radar_id += 1;
-                self.next_radar_id
-            } else {
-                match self.radar_ids.get(&h.vehicle_id) {
-                    Some(&(id, last)) if t_ns - last <= 1_500_000_000 => id,
-                    _ => {
-                        self.next_radar_id += 1;
-                        self.next_radar_id
-                    }
-                }
-            };
-            if h.vehicle_id != 0 {
-                self.radar_ids.insert(h.vehicle_id, (object_id, t_ns));
-            }
-            self.out.radar.push(RadarObject {
-                t_radar_ns: t_radar,
-                object_id,
-                lat_deg: geo.lat_deg,
-                lon_deg: geo.lon_deg,
-                speed_mps: h.speed_mps,
-                heading_deg: enu_rad_to_compass_deg(yaw),
-            });
-            self.out.radar_labels.push(RadarLabel {
-                t_ns,
-                vehicle_id: h.vehicle_id,
-                ref_east_m: h.ref_east_m,
-                ref_north_m: h.ref_north_m,
-            });
-        }
-        self.out.summary.radar_scans += 1;
-        self.out.radar_opp.extend(
-            self.scratch_opp
-                .iter()
-                .map(|o| OpportunityRow::new(t_ns, o)),
+    }
+
+    fn radar2(&mut self, t_ns: i64, placed: &[Placed], r2: &config::SecondRadarConfig) {
+        let pole = RadarPole {
+            model: &r2.model,
+            pole: (r2.east_m, r2.north_m),
+            boresight_yaw: compass_deg_to_enu_rad(r2.boresight_deg),
+            theta: r2.true_calibration,
+        };
+        let out = self.out.radar2.get_or_insert_with(RadarOutput::default);
+        radar_step(
+            &pole,
+            &self.frame,
+            t_ns,
+            placed,
+            &mut self.rng2,
+            out,
+            &mut self.scratch_radar,
+            &mut self.scratch_opp,
         );
     }
+}
+
+/// One scan of the radar `p` at `t_ns`: what it measures, in its own (miscalibrated) frame and
+/// clock, as WGS84 rows of its CSV file, with their labels and opportunities.
+#[allow(clippy::too_many_arguments)]
+fn radar_step(
+    p: &RadarPole<'_>,
+    frame: &EnuFrame,
+    t_ns: i64,
+    placed: &[Placed],
+    rng: &mut SplitMix64,
+    out: &mut RadarOutput,
+    hits: &mut Vec<RadarHit>,
+    opp: &mut Vec<Opportunity>,
+) {
+    hits.clear();
+    opp.clear();
+    sensors::radar_scan(p.model, p.pole, p.boresight_yaw, placed, rng, hits, opp);
+    let theta = p.theta;
+    for h in hits.iter() {
+        // What an uncalibrated radar reports: its own frame and its own clock.
+        let (t_radar, e, n) = theta.invert(t_ns, h.east_m, h.north_m);
+        let geo = frame.from_enu([e, n, ROAD_UP_M]);
+        let yaw = wrap_angle(h.yaw_rad - theta.yaw_rad);
+        let object_id = if h.vehicle_id == 0 {
+            out.next_id += 1;
+            out.next_id
+        } else {
+            match out.ids.get(&h.vehicle_id) {
+                Some(&(id, last)) if t_ns - last <= 1_500_000_000 => id,
+                _ => {
+                    out.next_id += 1;
+                    out.next_id
+                }
+            }
+        };
+        if h.vehicle_id != 0 {
+            out.ids.insert(h.vehicle_id, (object_id, t_ns));
+        }
+        out.objects.push(RadarObject {
+            t_radar_ns: t_radar,
+            object_id,
+            lat_deg: geo.lat_deg,
+            lon_deg: geo.lon_deg,
+            speed_mps: h.speed_mps,
+            heading_deg: enu_rad_to_compass_deg(yaw),
+        });
+        out.labels.push(RadarLabel {
+            t_ns,
+            vehicle_id: h.vehicle_id,
+            ref_east_m: h.ref_east_m,
+            ref_north_m: h.ref_north_m,
+        });
+    }
+    out.scans += 1;
+    out.opp
+        .extend(opp.iter().map(|o| OpportunityRow::new(t_ns, o)));
 }
 
 /// Simulates run `index`.
 fn simulate_run(cfg: &SimConfig, opts: &SimOptions, index: usize) -> Result<RunOutput, SimError> {
     let name = run_name(index);
     let mut rng = SplitMix64::new(run_seed(opts.seed, index));
+    // The second radar's stream: its own seed from the run's, never drawn from `rng`.
+    let rng2 = SplitMix64::new(run_seed(opts.seed, index) ^ 0x5EC0_4D2A_DA12_0002);
     let offset_s = rng.uniform() * cfg.signal.cycle_s();
     let origin = Geodetic {
         lat_deg: cfg.site.origin_lat_deg,
@@ -527,9 +611,11 @@ fn simulate_run(cfg: &SimConfig, opts: &SimOptions, index: usize) -> Result<RunO
         boresight_yaw: compass_deg_to_enu_rad(cfg.site.boresight_deg),
         world: World::new(cfg, offset_s),
         rng,
-        out: RunOutput::default(),
-        radar_ids: BTreeMap::new(),
-        next_radar_id: 0,
+        rng2,
+        out: RunOutput {
+            radar2: cfg.second_radar.as_ref().map(|_| RadarOutput::default()),
+            ..RunOutput::default()
+        },
         scratch_radar: Vec::new(),
         scratch_lidar: Vec::new(),
         scratch_opp: Vec::new(),
@@ -640,7 +726,12 @@ fn simulate_run(cfg: &SimConfig, opts: &SimOptions, index: usize) -> Result<RunO
     s.runs = 1;
     s.segments = sim.out.segments.len();
     s.vehicles = u64::from(sim.world.vehicles.iter().map(|v| v.id).max().unwrap_or(0));
-    s.radar_objects = sim.out.radar.len() as u64;
+    s.radar_scans = sim.out.radar.scans;
+    s.radar_objects = sim.out.radar.objects.len() as u64;
+    if let Some(r2) = &sim.out.radar2 {
+        s.second_radar_scans = r2.scans;
+        s.second_radar_objects = r2.objects.len() as u64;
+    }
     s.lidar_detections = sim.out.lidar.len() as u64;
     s.cv_gnss = sim.out.cv.len() as u64;
     s.target_gnss = sim.out.target.len() as u64;
@@ -692,17 +783,23 @@ fn write_text(path: &Path, text: &str) -> Result<(), SimError> {
     })
 }
 
-fn write_run(out: &Path, name: &str, r: &RunOutput) -> Result<(), SimError> {
+fn write_run(cfg: &SimConfig, out: &Path, name: &str, r: &RunOutput) -> Result<(), SimError> {
     let dir = out.join(name);
-    write_records(&dir.join("radar.csv"), &r.radar)?;
+    write_records(&dir.join("radar.csv"), &r.radar.objects)?;
     write_records(&dir.join("lidar.csv"), &r.lidar)?;
     write_records(&dir.join("cv_gnss.csv"), &r.cv)?;
     write_records(&dir.join("target_gnss.csv"), &r.target)?;
     let truth = out.join("truth").join(name);
     write_plain(&truth.join("vehicles.csv"), &r.truth)?;
-    write_plain(&truth.join("radar_labels.csv"), &r.radar_labels)?;
+    write_plain(&truth.join("radar_labels.csv"), &r.radar.labels)?;
     write_plain(&truth.join("lidar_labels.csv"), &r.lidar_labels)?;
-    write_plain(&truth.join("radar_opportunities.csv"), &r.radar_opp)?;
+    write_plain(&truth.join("radar_opportunities.csv"), &r.radar.opp)?;
+    if let (Some(r2), Some(c2)) = (&r.radar2, &cfg.second_radar) {
+        let n2 = &c2.name;
+        write_records(&dir.join(format!("{n2}.csv")), &r2.objects)?;
+        write_plain(&truth.join(format!("{n2}_labels.csv")), &r2.labels)?;
+        write_plain(&truth.join(format!("{n2}_opportunities.csv")), &r2.opp)?;
+    }
     write_plain(&truth.join("lidar_opportunities.csv"), &r.lidar_opp)?;
     Ok(())
 }
@@ -736,7 +833,7 @@ pub fn generate(
                         break;
                     }
                     let r = simulate_run(cfg, opts, i)
-                        .and_then(|r| write_run(out, &run_name(i), &r).map(|()| r));
+                        .and_then(|r| write_run(cfg, out, &run_name(i), &r).map(|()| r));
                     if tx.send((i, r)).is_err() {
                         break;
                     }
@@ -781,11 +878,13 @@ pub fn generate(
             radar_clock: "radar: own clock in t_radar_ns; the offset is part of the calibration"
                 .to_owned(),
         },
+        radars: radar_decls(cfg),
         runs: (0..opts.runs)
             .map(|i| Run {
                 name: run_name(i),
                 split: split_of(i, opts),
                 radar: None,
+                radars: BTreeMap::new(),
                 lidar: None,
                 cv_gnss: None,
                 target_gnss: None,
@@ -794,13 +893,15 @@ pub fn generate(
             .collect(),
     };
     write_text(&out.join("dataset.toml"), &manifest.to_toml())?;
-    let truth_cal = CalibrationFile {
-        radar: cfg.true_calibration,
-    };
+    let mut truth_cal = CalibrationSet::new();
+    truth_cal.insert(DEFAULT_RADAR, cfg.true_calibration);
+    if let Some(r2) = &cfg.second_radar {
+        truth_cal.insert(&r2.name, r2.true_calibration);
+    }
     write_text(
         &out.join("truth").join("calibration.toml"),
         &truth_cal
-            .to_toml("The radar's true miscalibration theta; roadfuse calibrate must recover it."),
+            .to_toml("The radars' true miscalibration theta; roadfuse calibrate must recover it."),
     )?;
     let sim_text = toml::to_string(cfg).map_err(|e| SimError::Io {
         path: "truth/sim.toml".into(),
@@ -814,6 +915,32 @@ pub fn generate(
         ),
     )?;
     Ok(summary)
+}
+
+/// The `[[radar]]` declarations of a simulated dataset: the first radar (`radar`, at the
+/// origin, facing `site.boresight_deg`) and the second when configured, each with the reference
+/// point its model measures. A near-face radar's offset is half the mean vehicle length (the
+/// simulator measures half of each vehicle's own length).
+fn radar_decls(cfg: &SimConfig) -> Vec<RadarDecl> {
+    let half_length_m = 0.25 * (cfg.traffic.length_m[0] + cfg.traffic.length_m[1]);
+    let decl = |name: &str, m: &config::RadarModel| RadarDecl {
+        name: name.to_owned(),
+        reports: m.reports,
+        face_offset_m: (m.reports == Reports::NearFace).then_some(half_length_m),
+        east_m: None,
+        north_m: None,
+        boresight_deg: None,
+    };
+    let mut out = vec![decl(DEFAULT_RADAR, &cfg.radar)];
+    if let Some(r2) = &cfg.second_radar {
+        out.push(RadarDecl {
+            east_m: Some(r2.east_m),
+            north_m: Some(r2.north_m),
+            boresight_deg: Some(r2.boresight_deg),
+            ..decl(&r2.name, &r2.model)
+        });
+    }
+    out
 }
 
 /// The folder of the bundled default scenario inside `cache_dir`, keyed by the simulator's

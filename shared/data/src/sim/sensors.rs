@@ -7,6 +7,7 @@ use roadfuse_fusion::synthetic::SplitMix64;
 
 use super::config::{LidarModel, RadarModel};
 use super::world::Placed;
+use crate::manifest::Reports;
 
 /// Whether the segment from `a` to `b` crosses the footprint (an oriented rectangle) of `v`.
 pub fn segment_hits_box(a: (f64, f64), b: (f64, f64), v: &Placed) -> bool {
@@ -84,7 +85,7 @@ pub fn poisson(rng: &mut SplitMix64, mean: f64) -> usize {
 pub struct RadarHit {
     /// True vehicle id; 0 for clutter.
     pub vehicle_id: u32,
-    /// The true reflection point (near face), ENU, m.
+    /// The true reflection point (the near face or the centre, as the model reports), ENU, m.
     pub ref_east_m: f64,
     /// The true reflection point, north, m.
     pub ref_north_m: f64,
@@ -144,9 +145,12 @@ fn off_boresight(e: f64, n: f64, boresight_yaw: f64) -> f64 {
     wrap_angle(n.atan2(e) - boresight_yaw).abs()
 }
 
-/// One radar scan. The radar stands at the origin and faces `boresight_yaw` (ENU, rad).
+/// One radar scan. The radar stands at `pole` (site ENU, m; the first radar at the origin) and
+/// faces `boresight_yaw` (ENU, rad); it measures the point `m.reports` says (the near face or
+/// the box centre).
 pub fn radar_scan(
     m: &RadarModel,
+    pole: (f64, f64),
     boresight_yaw: f64,
     all: &[Placed],
     rng: &mut SplitMix64,
@@ -155,29 +159,38 @@ pub fn radar_scan(
 ) {
     let half_fov = m.half_fov_deg.to_radians();
     for v in all {
-        let range = v.east_m.hypot(v.north_m);
-        if range > m.max_range_m || off_boresight(v.east_m, v.north_m, boresight_yaw) > half_fov {
+        // The vehicle relative to the radar (exactly its ENU position for a radar at the origin).
+        let (re, rn) = (v.east_m - pole.0, v.north_m - pole.1);
+        let range = re.hypot(rn);
+        if range > m.max_range_m || off_boresight(re, rn, boresight_yaw) > half_fov {
             continue;
         }
-        let los = v.north_m.atan2(v.east_m);
+        let los = rn.atan2(re);
         let aspect = 0.55 + 0.45 * (los - v.yaw_rad).cos().abs();
         let mut p = m.detection_prob * (1.0 - (range / m.max_range_m).powi(2)) * aspect;
         if v.vehicle.v_mps < 0.3 {
             p *= m.stationary_factor;
-        } else if v.yaw_rad.cos() * v.east_m + v.yaw_rad.sin() * v.north_m > 0.0 {
-            // Heading away from the radar at the origin.
+        } else if v.yaw_rad.cos() * re + v.yaw_rad.sin() * rn > 0.0 {
+            // Heading away from the radar.
             p *= m.receding_factor;
         }
-        let blocked = occluded((0.0, 0.0), v, all, None);
+        let blocked = occluded(pole, v, all, None);
         if !draw(rng, v, range, blocked, p, m.occluded_factor, opportunities) {
             continue;
         }
-        // The radar sees the face of the vehicle that points toward it.
-        let (hs, hc) = v.yaw_rad.sin_cos();
-        let away = hc * v.east_m + hs * v.north_m > 0.0;
-        let sign = if away { -1.0 } else { 1.0 };
-        let ref_e = v.east_m + sign * 0.5 * v.vehicle.length_m * hc;
-        let ref_n = v.north_m + sign * 0.5 * v.vehicle.length_m * hs;
+        let (ref_e, ref_n) = match m.reports {
+            Reports::NearFace => {
+                // The radar sees the face of the vehicle that points toward it.
+                let (hs, hc) = v.yaw_rad.sin_cos();
+                let away = hc * re + hs * rn > 0.0;
+                let sign = if away { -1.0 } else { 1.0 };
+                (
+                    v.east_m + sign * 0.5 * v.vehicle.length_m * hc,
+                    v.north_m + sign * 0.5 * v.vehicle.length_m * hs,
+                )
+            }
+            Reports::Centre => (v.east_m, v.north_m),
+        };
         hits.push(RadarHit {
             vehicle_id: v.vehicle.id,
             ref_east_m: ref_e,
@@ -191,7 +204,7 @@ pub fn radar_scan(
     for _ in 0..poisson(rng, m.clutter_per_scan) {
         let r = m.max_range_m * rng.uniform().sqrt();
         let b = boresight_yaw + half_fov * (2.0 * rng.uniform() - 1.0);
-        let (e, n) = (r * b.cos(), r * b.sin());
+        let (e, n) = (pole.0 + r * b.cos(), pole.1 + r * b.sin());
         hits.push(RadarHit {
             vehicle_id: 0,
             ref_east_m: e,
