@@ -4,7 +4,9 @@
 //!
 //! This module owns loading ([`load_calibration_data`], through the drivers' own recording
 //! functions in `roadfuse_data::recording`, so the calibration sees exactly what the deployed
-//! drivers publish) and everything that does not depend on θ: radar scans sorted by radar time,
+//! drivers publish) of one radar of the dataset ([`LoadOptions::radar`]) with its declared
+//! reference point and pole ([`RadarInfo`]), and everything that does not depend on θ: radar
+//! scans sorted by radar time,
 //! their objects sorted by object id and linked to the same object in the next scan, each
 //! object's face-offset direction, and the LiDAR frames of each segment (only frames inside a
 //! segment, only non-empty ones).
@@ -16,8 +18,8 @@ use std::path::Path;
 
 use rayon::prelude::*;
 use roadfuse_data::convert::{DEFAULT_MIN_CONFIDENCE, SensorFrame};
-use roadfuse_data::manifest::{Manifest, Segment, SegmentKind, Split};
-use roadfuse_data::recording::{CvOptions, RecordingError, cv_frames, radar_frames};
+use roadfuse_data::manifest::{Manifest, RadarDecl, ReferencePoint, Segment, SegmentKind, Split};
+use roadfuse_data::recording::{CvOptions, RecordingError, cv_frames, radar_frames_of};
 use roadfuse_data::transform::RadarCalibration;
 use serde::Serialize;
 
@@ -38,8 +40,8 @@ pub(crate) struct RadarPoint {
     /// Reported velocity north, m/s.
     pub vy_mps: f64,
     /// Unit direction from the reported point (the vehicle's face toward the radar) to the
-    /// vehicle centre: along the reported heading, pointing away from the radar; radial when no
-    /// heading is reported.
+    /// vehicle centre: along the reported heading, pointing away from the radar's pole; radial
+    /// from the pole when no heading is reported.
     pub face_dir: [f64; 2],
     /// Index (into the run's points) of the same object in the next scan, or [`NO_LINK`].
     pub next: u32,
@@ -130,12 +132,43 @@ pub struct RunSummary {
     pub lidar_detections: usize,
 }
 
-/// The calibration runs, read and indexed once; the input of [`calibrate`](crate::calibrate)
-/// and [`objective`](crate::objective()).
+/// The radar calibrated: its name in the dataset, where it reports a vehicle and where it
+/// stands (from its `[[radar]]` declaration).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RadarInfo {
+    /// Radar name.
+    pub name: String,
+    /// Its declared reference point.
+    pub reference: ReferencePoint,
+    /// Its pole in the site ENU frame, `[east_m, north_m]` (the face direction points away
+    /// from it).
+    pub position_m: [f64; 2],
+}
+
+impl Default for RadarInfo {
+    /// The radar of a dataset without declarations: `radar`, at the origin, reporting centres.
+    fn default() -> Self {
+        Self::from(&RadarDecl::implicit())
+    }
+}
+
+impl From<&RadarDecl> for RadarInfo {
+    fn from(d: &RadarDecl) -> Self {
+        Self {
+            name: d.name.clone(),
+            reference: d.reference(),
+            position_m: d.position_m(),
+        }
+    }
+}
+
+/// The calibration runs of one radar, read and indexed once; the input of
+/// [`calibrate`](crate::calibrate) and [`objective`](crate::objective()).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CalibrationData {
     pub(crate) runs: Vec<RunData>,
     skipped: Vec<String>,
+    radar: RadarInfo,
 }
 
 /// How [`load_calibration_data`] reads a dataset.
@@ -147,6 +180,9 @@ pub struct LoadOptions {
     pub max_pose_gap_ns: i64,
     /// Runs to use by name; empty = every run of the calibration split.
     pub runs: Vec<String>,
+    /// The radar to calibrate, by its name in the dataset; `None` = the primary radar (the
+    /// one named `radar`, else the first declared).
+    pub radar: Option<String>,
 }
 
 impl Default for LoadOptions {
@@ -156,15 +192,17 @@ impl Default for LoadOptions {
             min_confidence: DEFAULT_MIN_CONFIDENCE,
             max_pose_gap_ns: cv.max_pose_gap_ns,
             runs: Vec::new(),
+            radar: None,
         }
     }
 }
 
-/// Reads the calibration runs of the dataset at `dataset`: the runs of the calibration split (or
-/// the runs named in `opts.runs`), each through the radar driver's conversion with θ = identity
-/// and the CV bridge's conversion. Runs without a radar recording, without segments or without
-/// LiDAR frames inside their segments are left out (see [`CalibrationData::skipped`]); an error
-/// if none is left.
+/// Reads the calibration runs of the dataset at `dataset` for one radar (`opts.radar`): the
+/// runs of the calibration split (or the runs named in `opts.runs`), each through the radar
+/// driver's conversion with θ = identity and the CV bridge's conversion. Runs without a
+/// recording of that radar, without segments or without LiDAR frames inside their segments are
+/// left out (see [`CalibrationData::skipped`]); an error if none is left, or if the dataset has
+/// no radar of that name.
 pub fn load_calibration_data(
     dataset: &Path,
     opts: &LoadOptions,
@@ -174,6 +212,23 @@ pub fn load_calibration_data(
         path: path.clone(),
         message: e.to_string(),
     })?;
+    let decl = match &opts.radar {
+        None => manifest.primary_radar(),
+        Some(name) => manifest
+            .radar_decl(name)
+            .ok_or_else(|| CalibError::Manifest {
+                path: path.clone(),
+                message: format!(
+                    "no radar {name:?} (its radars: {})",
+                    manifest
+                        .radar_decls()
+                        .iter()
+                        .map(|r| r.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            })?,
+    };
     for name in &opts.runs {
         if !manifest.runs.iter().any(|r| &r.name == name) {
             return Err(CalibError::Manifest {
@@ -201,15 +256,24 @@ pub fn load_calibration_data(
     let loaded: Vec<Result<Result<RunFrames, String>, CalibError>> = chosen
         .par_iter()
         .map(|run| {
-            if run.radar_path().is_none() {
-                return Ok(Err(format!("{}: no radar recording", run.name)));
+            if manifest.radar_path(run, &decl.name).is_none() {
+                return Ok(Err(format!(
+                    "{}: no recording of radar {:?}",
+                    run.name, decl.name
+                )));
             }
             let err = |e: RecordingError| CalibError::Run {
                 run: run.name.clone(),
                 message: e.to_string(),
             };
-            let (radar, _) =
-                radar_frames(dataset, &run.name, RadarCalibration::default(), 0).map_err(err)?;
+            let (radar, _) = radar_frames_of(
+                dataset,
+                &run.name,
+                &decl.name,
+                RadarCalibration::default(),
+                0,
+            )
+            .map_err(err)?;
             let (lidar, _) = cv_frames(dataset, &run.name, &cv_opts, 1).map_err(err)?;
             Ok(Ok(RunFrames {
                 name: run.name.clone(),
@@ -227,13 +291,14 @@ pub fn load_calibration_data(
             Err(reason) => skipped.push(reason),
         }
     }
-    let mut data = CalibrationData::from_frames(runs).map_err(|e| match e {
-        CalibError::NoUsableRuns { reasons, .. } => CalibError::NoUsableRuns {
-            path: path.clone(),
-            reasons: skipped.iter().cloned().chain(reasons).collect(),
-        },
-        other => other,
-    })?;
+    let mut data =
+        CalibrationData::from_frames_of(runs, RadarInfo::from(&decl)).map_err(|e| match e {
+            CalibError::NoUsableRuns { reasons, .. } => CalibError::NoUsableRuns {
+                path: path.clone(),
+                reasons: skipped.iter().cloned().chain(reasons).collect(),
+            },
+            other => other,
+        })?;
     skipped.append(&mut data.skipped);
     data.skipped = skipped;
     Ok(data)
@@ -241,15 +306,22 @@ pub fn load_calibration_data(
 
 impl CalibrationData {
     /// Indexes runs already in memory (e.g. from the drivers' functions, or built by hand in a
-    /// test). Radar frames may come in any order (they are sorted; equal stamps are merged);
-    /// LiDAR frames outside every segment, empty ones and non-finite detections are dropped.
-    /// Runs left with no radar scan or no LiDAR frame inside a segment are skipped; an error if
-    /// none is left, or if a segment ends before it starts.
+    /// test) of a radar at the origin reporting box centres ([`RadarInfo::default`]); see
+    /// [`from_frames_of`](Self::from_frames_of).
     pub fn from_frames(runs: Vec<RunFrames>) -> Result<Self, CalibError> {
+        Self::from_frames_of(runs, RadarInfo::default())
+    }
+
+    /// Indexes runs already in memory of the radar `radar`. Radar frames may come in any order
+    /// (they are sorted; equal stamps are merged); LiDAR frames outside every segment, empty
+    /// ones and non-finite detections are dropped. Runs left with no radar scan or no LiDAR
+    /// frame inside a segment are skipped; an error if none is left, or if a segment ends
+    /// before it starts.
+    pub fn from_frames_of(runs: Vec<RunFrames>, radar: RadarInfo) -> Result<Self, CalibError> {
         let mut out = Vec::new();
         let mut skipped = Vec::new();
         for run in runs {
-            match index_run(run)? {
+            match index_run(run, radar.position_m)? {
                 Ok(r) => out.push(r),
                 Err(reason) => skipped.push(reason),
             }
@@ -260,7 +332,16 @@ impl CalibrationData {
                 reasons: skipped,
             });
         }
-        Ok(Self { runs: out, skipped })
+        Ok(Self {
+            runs: out,
+            skipped,
+            radar,
+        })
+    }
+
+    /// The radar the data is of.
+    pub fn radar(&self) -> &RadarInfo {
+        &self.radar
     }
 
     /// What each usable run holds.
@@ -284,8 +365,10 @@ impl CalibrationData {
     }
 }
 
-/// Direction from a radar point to the vehicle centre (see [`RadarPoint::face_dir`]).
-fn face_dir(x_m: f64, y_m: f64, heading_rad: Option<f64>) -> [f64; 2] {
+/// Direction from a radar point to the vehicle centre (see [`RadarPoint::face_dir`]); `pole`
+/// is where the radar stands.
+fn face_dir(x_m: f64, y_m: f64, heading_rad: Option<f64>, pole: [f64; 2]) -> [f64; 2] {
+    let (x_m, y_m) = (x_m - pole[0], y_m - pole[1]);
     let r = x_m.hypot(y_m);
     match heading_rad {
         Some(h) => {
@@ -302,7 +385,7 @@ fn face_dir(x_m: f64, y_m: f64, heading_rad: Option<f64>) -> [f64; 2] {
 }
 
 /// Indexes one run; `Ok(Err(reason))` when it is unusable.
-fn index_run(run: RunFrames) -> Result<Result<RunData, String>, CalibError> {
+fn index_run(run: RunFrames, pole: [f64; 2]) -> Result<Result<RunData, String>, CalibError> {
     for s in &run.segments {
         if s.start_ns >= s.end_ns {
             return Err(CalibError::Run {
@@ -340,7 +423,7 @@ fn index_run(run: RunFrames) -> Result<Result<RunData, String>, CalibError> {
                     y_m: d.y_m,
                     vx_mps: vx,
                     vy_mps: vy,
-                    face_dir: face_dir(d.x_m, d.y_m, motion.map(|m| m.1)),
+                    face_dir: face_dir(d.x_m, d.y_m, motion.map(|m| m.1), pole),
                     next: NO_LINK,
                     has_prev: false,
                 },

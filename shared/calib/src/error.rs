@@ -22,6 +22,14 @@ pub enum CalibError {
         /// What failed.
         message: String,
     },
+    /// The dataset's `truth/calibration.toml` exists but cannot be read.
+    #[error("{path}: {message}")]
+    Truth {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
     /// The dataset has no run that can be used for calibration.
     #[error("dataset {path}: no usable calibration run ({})", reasons_text(.reasons))]
     NoUsableRuns {

@@ -1,4 +1,4 @@
-//! roadfuse calibration: the radar's spatial and temporal θ = (Δx, Δy, ψ, Δt) estimated from
+//! roadfuse calibration: each radar's spatial and temporal θ = (Δx, Δy, ψ, Δt) estimated from
 //! radar–LiDAR pairs of the calibration runs (paper, Methods, "Temporal and Spatial
 //! Calibration", eqs. calibration_parameter_vector, calibration_residual,
 //! segment_calibration_objective, calibration_objective, calibration_optimization).
@@ -21,6 +21,8 @@
 //!   [`pairs`] for every associated pair (plots, diagnostics).
 //! - [`de`], [`powell`]: the optimisers, generic and reusable.
 //! - [`calibrate`]: differential evolution over Ω, then Powell from its best; the lower wins.
+//! - [`estimate`]: every radar of a dataset in turn ([`estimate_radars`]), with the truth when
+//!   the simulator left one, and the calibration file of the estimates ([`calibration_set`]).
 //!
 //! # Temporal matching
 //! For a LiDAR frame at `t_l` the radar is looked up at `t_r = t_l − Δt` on its own clock. By
@@ -34,13 +36,18 @@
 //! is kept as an option.
 //!
 //! # Reflection point
-//! The radar reports the vehicle face toward it, the LiDAR the box centre. Each radar object is
-//! moved `radar_face_offset_m` (2.3 m) away from the radar along its reported heading before θ
-//! is applied; without it the optimum absorbs the offset into Δx (measured: −2.3 m).
+//! The LiDAR reports the box centre; where a radar reports a vehicle is a declared property of
+//! that radar in the dataset (`[[radar]] reports = "centre" | "near_face"`, with
+//! `face_offset_m` for a near face; an undeclared radar is taken at face value: centres). For a
+//! near-face radar each object is moved `face_offset_m` away from the radar's pole along its
+//! reported heading before θ is applied; without it the optimum absorbs the offset into Δx
+//! (measured on the simulator's near-face radar: −2.3 m). `CalibrationOptions::
+//! radar_face_offset_m` overrides the declaration.
 
 pub mod data;
 pub mod de;
 mod error;
+pub mod estimate;
 pub mod objective;
 pub mod options;
 pub mod powell;
@@ -53,8 +60,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use roadfuse_data::transform::RadarCalibration;
 use serde::Serialize;
 
-pub use data::{CalibrationData, LoadOptions, RunFrames, RunSummary, load_calibration_data};
+pub use data::{
+    CalibrationData, LoadOptions, RadarInfo, RunFrames, RunSummary, load_calibration_data,
+};
 pub use error::CalibError;
+pub use estimate::{EstimateOptions, RadarEstimate, calibration_set, estimate_radars};
 pub use objective::{
     Evaluation, Pair, ResidualStats, RunEvaluation, SegmentEvaluation, evaluate, objective, pairs,
 };

@@ -135,7 +135,7 @@ pub fn pairs(
     opts: &CalibrationOptions,
     theta: &RadarCalibration,
 ) -> Vec<Pair> {
-    let pl = placement(opts, theta);
+    let pl = placement(data, opts, theta);
     let mut sc = Scratch::default();
     let mut out = Vec::new();
     for (ri, run) in data.runs.iter().enumerate() {
@@ -241,7 +241,11 @@ fn segment_terms(
     }
 }
 
-fn placement(opts: &CalibrationOptions, theta: &RadarCalibration) -> Placement {
+fn placement(
+    data: &CalibrationData,
+    opts: &CalibrationOptions,
+    theta: &RadarCalibration,
+) -> Placement {
     let (sin, cos) = theta.yaw_rad.sin_cos();
     Placement {
         dt_ns: theta.dt_ns,
@@ -249,7 +253,7 @@ fn placement(opts: &CalibrationOptions, theta: &RadarCalibration) -> Placement {
         sin,
         dx_m: theta.dx_m,
         dy_m: theta.dy_m,
-        face_offset_m: opts.radar_face_offset_m,
+        face_offset_m: opts.face_offset_m(data),
         window_ns: opts.window_ns,
         max_scan_gap_ns: opts.max_scan_gap_ns,
         mode: opts.temporal,
@@ -263,7 +267,7 @@ pub fn objective(
     opts: &CalibrationOptions,
     theta: &RadarCalibration,
 ) -> f64 {
-    let pl = placement(opts, theta);
+    let pl = placement(data, opts, theta);
     let prior = opts.prior.value(theta);
     let mut sc = Scratch::default();
     let mut total = 0.0;
@@ -285,7 +289,7 @@ pub fn evaluate(
     opts: &CalibrationOptions,
     theta: &RadarCalibration,
 ) -> Evaluation {
-    let pl = placement(opts, theta);
+    let pl = placement(data, opts, theta);
     let prior = opts.prior.value(theta);
     let mut sc = Scratch::default();
     let mut pooled = Vec::new();

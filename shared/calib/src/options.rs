@@ -259,13 +259,16 @@ pub struct CalibrationOptions {
     /// Two consecutive radar scans further apart than this are not interpolated between, ns
     /// (250 ms: a dropped scan is bridged, a recording gap is not).
     pub max_scan_gap_ns: i64,
-    /// Distance from the radar's reported point (the vehicle face toward the radar) to the
-    /// vehicle centre the LiDAR reports, metres; each radar object is moved this far away from
-    /// the radar along its reported heading (radially when it reports none) before θ is
-    /// applied. Default 2.3 m, half of a 4.6 m car (the simulator's lengths are 4.2–5.0 m).
-    /// 0 compares the raw points, as the paper's residual does; the whole offset then ends up
-    /// in Δx (and Δt), since every vehicle in view shows the radar the same face direction.
-    pub radar_face_offset_m: f64,
+    /// Override of the distance from the radar's reported point to the vehicle centre the
+    /// LiDAR reports, metres; absent (the default) = the radar's declared reference point in the
+    /// dataset (`[[radar]] reports`/`face_offset_m`: 0 for a `centre` radar and for a radar
+    /// the dataset does not declare). Each radar object is moved this far away from the radar
+    /// along its reported heading (radially when it reports none) before θ is applied. 0
+    /// compares the raw points, as the paper's residual does; for a near-face radar the whole
+    /// offset then ends up in Δx (and Δt), since every vehicle in view shows the radar the same
+    /// face direction.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub radar_face_offset_m: Option<f64>,
     /// Use every `frame_stride`-th LiDAR frame of each segment (1 = all).
     pub frame_stride: usize,
     /// The search space Ω.
@@ -291,7 +294,7 @@ impl Default for CalibrationOptions {
             window_ns: 60_000_000,
             temporal: TemporalMatching::NearestExtrapolated,
             max_scan_gap_ns: 250_000_000,
-            radar_face_offset_m: 2.3,
+            radar_face_offset_m: None,
             frame_stride: 1,
             bounds: Bounds::default(),
             residuals: ResidualWeights::default(),
@@ -305,6 +308,13 @@ impl Default for CalibrationOptions {
 }
 
 impl CalibrationOptions {
+    /// The face-to-centre offset used on `data`, m: the override, else the reference point
+    /// declared for `data`'s radar.
+    pub fn face_offset_m(&self, data: &crate::CalibrationData) -> f64 {
+        self.radar_face_offset_m
+            .unwrap_or_else(|| data.radar().reference.offset_m())
+    }
+
     /// Checks every value; the error lists every problem, each as `key: message`.
     pub fn validate(&self) -> Result<(), Vec<String>> {
         let mut errors = Vec::new();
@@ -323,7 +333,9 @@ impl CalibrationOptions {
                 errors.push(format!("{key}: must be finite and ≥ 0, got {v}"));
             }
         };
-        non_negative("radar_face_offset_m", self.radar_face_offset_m);
+        if let Some(v) = self.radar_face_offset_m {
+            non_negative("radar_face_offset_m", v);
+        }
         non_negative("residuals.median_weight", self.residuals.median_weight);
         non_negative("residuals.p90_weight", self.residuals.p90_weight);
         non_negative("short.weight_m", self.short.weight_m);

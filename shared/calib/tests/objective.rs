@@ -119,7 +119,7 @@ fn data(runs: Vec<RunFrames>) -> CalibrationData {
 /// Options for exact hand-built points: no face offset.
 fn exact_opts() -> CalibrationOptions {
     CalibrationOptions {
-        radar_face_offset_m: 0.0,
+        radar_face_offset_m: Some(0.0),
         ..CalibrationOptions::default()
     }
 }

@@ -1,6 +1,8 @@
 //! Recovery of the simulator's true θ (paper, Methods, "Temporal and Spatial Calibration"):
 //! a small dataset is generated with `roadfuse_data::sim::generate`, loaded through the
-//! drivers' conversions, and calibrated from the full default search space Ω.
+//! drivers' conversions, and calibrated from the full default search space Ω: the simulator's
+//! near-face radar, a radar that reports box centres with no miscalibration (identity θ), and
+//! both radars of a two-radar site.
 //!
 //! Run with `--nocapture` to see the recovered θ, its error, the evaluations and the wall time.
 //! `calibrates_a_dataset_folder` (ignored by default) does the same on an existing dataset, by
@@ -10,9 +12,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use roadfuse_calib::{
-    CalibError, CalibrationOptions, CalibrationResult, LoadOptions, calibrate,
-    load_calibration_data,
+    CalibError, CalibrationOptions, CalibrationResult, EstimateOptions, LoadOptions, calibrate,
+    calibration_set, estimate_radars, load_calibration_data,
 };
+use roadfuse_data::manifest::{Manifest, ReferencePoint, Reports};
+use roadfuse_data::sim::config::{RadarModel, SecondRadarConfig};
 use roadfuse_data::sim::{SimConfig, SimOptions, generate};
 use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
 
@@ -62,20 +66,37 @@ fn truth_of(dataset: &Path) -> RadarCalibration {
     }
 }
 
+/// The sensor models pinned for two-run recoveries, rather than taken from the defaults, which
+/// are tuned for tracking realism and change: with the radar missing most receding and
+/// stationary vehicles and a LiDAR centre biased toward the CV, two runs no longer hold enough
+/// information to pin θ to these tolerances (see the crate's notes); these tests are about the
+/// calibration, so they fix what it is given.
+fn pin_radar(m: &mut RadarModel) {
+    m.detection_prob = 0.75;
+    m.stationary_factor = 0.35;
+    m.receding_factor = 1.0;
+}
+
+/// The default scene and traffic with the pinned sensor models.
+fn pinned_config() -> SimConfig {
+    let mut cfg = SimConfig::default();
+    pin_radar(&mut cfg.radar);
+    cfg.lidar.sigma_m = 0.4;
+    cfg.lidar.centre_bias_m = 0.0;
+    cfg
+}
+
+const TWO_CALIBRATION_RUNS: SimOptions = SimOptions {
+    runs: 2,
+    calibration_runs: 2,
+    seed: 1,
+};
+
 #[test]
 fn recovers_the_simulators_theta_from_two_calibration_runs() {
     let dir = tempfile::tempdir().expect("temporary folder");
-    // The default scene, traffic and true θ. The sensor models are pinned here rather than
-    // taken from the defaults, which are tuned for tracking realism and change: with the
-    // radar missing most receding and stationary vehicles and a LiDAR centre biased toward
-    // the CV, two runs no longer hold enough information to pin θ to these tolerances (see the
-    // crate's notes); this test is about the calibration, so it fixes what it is given.
-    let mut cfg = SimConfig::default();
-    cfg.radar.detection_prob = 0.75;
-    cfg.radar.stationary_factor = 0.35;
-    cfg.radar.receding_factor = 1.0;
-    cfg.lidar.sigma_m = 0.4;
-    cfg.lidar.centre_bias_m = 0.0;
+    // The default scene, traffic and true θ, the pinned sensor models.
+    let cfg = pinned_config();
     let opts = SimOptions {
         runs: 2,
         calibration_runs: 2,
@@ -113,6 +134,115 @@ fn recovers_the_simulators_theta_from_two_calibration_runs() {
         "J {} vs identity {identity}",
         r.objective
     );
+}
+
+#[test]
+fn recovers_the_identity_on_a_radar_that_reports_box_centres() {
+    // A radar that reports box centres and is perfectly calibrated: the dataset declares it
+    // `centre`, so no near-face shift may be applied and the estimate is the identity (a fixed
+    // 2.3 m shift would give Δx ≈ +2 m here).
+    let dir = tempfile::tempdir().expect("temporary folder");
+    let mut cfg = pinned_config();
+    cfg.radar.reports = Reports::Centre;
+    cfg.true_calibration = RadarCalibration::default();
+    if let Err(e) = generate(&cfg, dir.path(), &TWO_CALIBRATION_RUNS, 2, &mut |_, _| {}) {
+        panic!("simulation failed: {e}");
+    }
+    let manifest = Manifest::load(dir.path()).expect("manifest");
+    assert_eq!(manifest.primary_radar().reference(), ReferencePoint::Centre);
+    assert_eq!(truth_of(dir.path()), RadarCalibration::default());
+    let data = match load_calibration_data(dir.path(), &LoadOptions::default()) {
+        Ok(d) => d,
+        Err(e) => panic!("load failed: {e}"),
+    };
+    let copts = CalibrationOptions::default();
+    assert_eq!(copts.face_offset_m(&data), 0.0);
+    let t1 = Instant::now();
+    let r = match calibrate(&data, &copts, &|_| {}, &|| false) {
+        Ok(r) => r,
+        Err(e) => panic!("calibrate failed: {e}"),
+    };
+    report(
+        "centre radar",
+        &r,
+        &RadarCalibration::default(),
+        t1.elapsed().as_secs_f64(),
+    );
+    assert_close(&r.theta, &RadarCalibration::default());
+    // The old constant shift explains this radar worse at its true θ than no shift.
+    let shifted = CalibrationOptions {
+        radar_face_offset_m: Some(2.3),
+        ..CalibrationOptions::default()
+    };
+    let id = RadarCalibration::default();
+    let (j_declared, j_shifted) = (
+        roadfuse_calib::objective(&data, &copts, &id),
+        roadfuse_calib::objective(&data, &shifted, &id),
+    );
+    assert!(
+        j_declared < j_shifted - 0.3,
+        "J at identity: declared {j_declared}, shifted {j_shifted}"
+    );
+}
+
+#[test]
+fn recovers_both_radars_of_a_two_radar_site() {
+    // The pinned first radar and a second one on its own pole (the default second radar: across
+    // the road, looking east, its own miscalibration and clock offset), also near-face.
+    let dir = tempfile::tempdir().expect("temporary folder");
+    let mut cfg = pinned_config();
+    let mut second = SecondRadarConfig::default();
+    pin_radar(&mut second.model);
+    let truth2 = second.true_calibration;
+    let name2 = second.name.clone();
+    cfg.second_radar = Some(second);
+    if let Err(e) = generate(&cfg, dir.path(), &TWO_CALIBRATION_RUNS, 2, &mut |_, _| {}) {
+        panic!("simulation failed: {e}");
+    }
+    let t1 = Instant::now();
+    let estimates =
+        match estimate_radars(dir.path(), &EstimateOptions::default(), &|_, _| {}, &|| {
+            false
+        }) {
+            Ok(e) => e,
+            Err(e) => panic!("estimate failed: {e}"),
+        };
+    let secs = t1.elapsed().as_secs_f64();
+    let names: Vec<&str> = estimates.iter().map(|e| e.radar.name.as_str()).collect();
+    assert_eq!(names, vec!["radar", name2.as_str()]);
+    for (e, truth) in estimates.iter().zip([cfg.true_calibration, truth2]) {
+        report(&e.radar.name, &e.result, &truth, secs);
+        assert!(!e.result.interrupted);
+        assert_eq!(e.truth, Some(truth), "the truth file holds every radar's θ");
+        assert!(
+            e.face_offset_m > 2.0,
+            "near-face radar: {}",
+            e.face_offset_m
+        );
+        assert_close(&e.result.theta, &truth);
+    }
+    let set = calibration_set(&estimates);
+    assert_eq!(set.len(), 2);
+    assert_eq!(set.theta_of(&name2), Some(estimates[1].result.theta));
+    // Asking for one radar estimates that one only; an unknown radar is refused by name.
+    let only = |names: &[&str]| EstimateOptions {
+        radars: names.iter().map(|n| (*n).to_owned()).collect(),
+        ..EstimateOptions::default()
+    };
+    let err = estimate_radars(dir.path(), &only(&["radar9"]), &|_, _| {}, &|| false).err();
+    assert!(
+        err.as_ref()
+            .is_some_and(|e| e.to_string().contains("radar9") && e.to_string().contains("radar2")),
+        "{err:?}"
+    );
+    // Stopped at once: the first radar's search ends with its best so far, the second is not
+    // started.
+    let stopped = estimate_radars(dir.path(), &EstimateOptions::default(), &|_, _| {}, &|| {
+        true
+    })
+    .expect("stopped estimate");
+    assert_eq!(stopped.len(), 1);
+    assert!(stopped[0].result.interrupted);
 }
 
 #[test]

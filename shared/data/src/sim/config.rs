@@ -84,7 +84,7 @@ impl Default for SecondRadarConfig {
             boresight_deg: 90.0,
             model: RadarModel {
                 // Its own scan phase: the two radars do not scan in step.
-                phase_ns: 70_000_000,
+                phase_ns: 50_000_000,
                 ..RadarModel::default()
             },
             true_calibration: RadarCalibration {
