@@ -120,6 +120,10 @@ struct SimArgs {
     /// Simulator parameters overriding the defaults (TOML; see truth/sim.toml of any dataset).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Also place the second radar on its own pole (the defaults of `[second_radar]` in
+    /// docs/simulator.md, unless `--config` sets that table).
+    #[arg(long)]
+    second_radar: bool,
     /// Worker threads (default: available cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -213,6 +217,10 @@ fn sim(args: &SimArgs) -> Result<()> {
         }
         None => SimConfig::default(),
     };
+    let mut cfg = cfg;
+    if args.second_radar && cfg.second_radar.is_none() {
+        cfg.second_radar = Some(roadfuse_data::sim::config::SecondRadarConfig::default());
+    }
     if args.calibration_runs > args.runs {
         bail!(
             "--calibration-runs {} exceeds --runs {}",
@@ -258,6 +266,14 @@ fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
         s.radar_objects,
         s.radar_objects as f64 / s.radar_scans.max(1) as f64
     );
+    if s.second_radar_scans > 0 {
+        println!(
+            "  second radar: {} scans, {} objects ({:.1} per scan)",
+            s.second_radar_scans,
+            s.second_radar_objects,
+            s.second_radar_objects as f64 / s.second_radar_scans as f64
+        );
+    }
     println!(
         "  LiDAR: {} frames, {} detections ({:.1} per frame), {} below confidence 0.2",
         s.lidar_frames,

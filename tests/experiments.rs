@@ -242,6 +242,10 @@ fn calibrate_writes_a_theta_the_radar_driver_reads() {
         out.to_str().expect("utf-8"),
         "--json",
     ]);
+    // One estimate per radar of the dataset; the simulator's has one, `radar`.
+    assert_eq!(v["radars"].as_array().map(Vec::len), Some(1));
+    let v = v["radars"][0].clone();
+    assert_eq!(v["radar"]["name"], "radar");
     let text = std::fs::read_to_string(&out).expect("calibration file written");
     let file: toml::Value = toml::from_str(&text).expect("TOML");
     for (key, json_key) in [("dx_m", "dx_m"), ("dy_m", "dy_m"), ("yaw_rad", "yaw_rad")] {

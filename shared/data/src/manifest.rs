@@ -293,6 +293,14 @@ pub enum ManifestError {
     /// A run's CSV file could not be read.
     #[error(transparent)]
     Csv(#[from] CsvError),
+    /// The dataset has no radar of that name.
+    #[error("no radar {name:?} in the dataset (its radars: {})", declared.join(", "))]
+    NoRadar {
+        /// The radar asked for.
+        name: String,
+        /// The radars the dataset has.
+        declared: Vec<String>,
+    },
 }
 
 impl Manifest {
@@ -391,6 +399,14 @@ impl Manifest {
     /// The radar called `name`, if the site has one.
     pub fn radar_decl(&self, name: &str) -> Option<RadarDecl> {
         self.radar_decls().into_iter().find(|r| r.name == name)
+    }
+
+    /// The radar called `name`, or [`ManifestError::NoRadar`] naming the site's radars.
+    pub fn require_radar(&self, name: &str) -> Result<RadarDecl, ManifestError> {
+        self.radar_decl(name).ok_or_else(|| ManifestError::NoRadar {
+            name: name.to_owned(),
+            declared: self.radar_decls().into_iter().map(|r| r.name).collect(),
+        })
     }
 
     /// The radar the one-radar functions mean: the one named [`DEFAULT_RADAR`] if there is one,

@@ -25,14 +25,6 @@ pub enum RecordingError {
     /// The dataset has no run of that name.
     #[error("no run {0:?} in the dataset")]
     NoRun(String),
-    /// The dataset declares no radar of that name.
-    #[error("no radar {name:?} in the dataset (its radars: {})", declared.join(", "))]
-    NoRadar {
-        /// The radar asked for.
-        name: String,
-        /// The radars the dataset has.
-        declared: Vec<String>,
-    },
     /// The dataset's manifest could not be read (names the file).
     #[error(transparent)]
     Manifest(#[from] ManifestError),
@@ -95,12 +87,7 @@ fn frames_of(
     sensor_id: u16,
 ) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
     let run = find_run(manifest, run_name)?;
-    if manifest.radar_decl(radar_name).is_none() {
-        return Err(RecordingError::NoRadar {
-            name: radar_name.to_owned(),
-            declared: manifest.radar_decls().into_iter().map(|r| r.name).collect(),
-        });
-    }
+    manifest.require_radar(radar_name)?;
     let mut stats = ConversionStats::default();
     let frames = match manifest.radar_path(run, radar_name) {
         Some(path) => {
