@@ -878,6 +878,178 @@ end_ns = 50
         ));
     }
 
+    /// The example with two radars declared and per-run files for the second.
+    fn two_radar_text() -> String {
+        let decls = r#"
+[[radar]]
+name = "west"
+reports = "near_face"
+face_offset_m = 2.3
+
+[[radar]]
+name = "east-2"
+reports = "centre"
+east_m = -120.0
+north_m = 15.0
+boresight_deg = 90.0
+
+[[run]]"#;
+        EXAMPLE.replacen("\n[[run]]", decls, 1).replacen(
+            "lidar = \"shared/lidar-02.csv\"",
+            "lidar = \"shared/lidar-02.csv\"\n\n[run.radars]\neast-2 = \"shared/e2.csv\"",
+            1,
+        )
+    }
+
+    #[test]
+    fn a_manifest_without_radars_has_one_centre_radar_named_radar() {
+        let m = example();
+        assert!(m.radars.is_empty());
+        let all = m.radar_decls();
+        assert_eq!(all, vec![RadarDecl::implicit()]);
+        assert_eq!(all[0].name, "radar");
+        // Taken at face value: no hidden near-face shift.
+        assert_eq!(all[0].reference(), ReferencePoint::Centre);
+        assert_eq!(all[0].reference().offset_m(), 0.0);
+        assert_eq!(m.primary_radar(), RadarDecl::implicit());
+        let calib = &m.runs[0];
+        assert_eq!(
+            m.radar_path(calib, "radar").as_deref(),
+            Some("calib-01/radar.csv")
+        );
+        assert_eq!(m.radar_path(&m.runs[1], "radar"), None, "radar = \"\"");
+        assert_eq!(m.radar_path(calib, "radar2"), None, "no such radar");
+        assert!(matches!(
+            m.require_radar("radar2"),
+            Err(ManifestError::NoRadar { name, declared }) if name == "radar2" && declared == ["radar"]
+        ));
+        // The legacy path agrees with the manifest's for the radar named `radar`.
+        assert_eq!(calib.radar_path(), m.radar_path(calib, "radar"));
+    }
+
+    #[test]
+    fn declared_radars_parse_with_their_files() {
+        let m = Manifest::from_toml(&two_radar_text(), "d.toml").expect("valid");
+        let names: Vec<String> = m.radar_decls().into_iter().map(|r| r.name).collect();
+        assert_eq!(names, vec!["west", "east-2"]);
+        let west = m.require_radar("west").expect("west");
+        assert_eq!(west.reference(), ReferencePoint::NearFace { offset_m: 2.3 });
+        assert_eq!(west.position_m(), [0.0, 0.0]);
+        let east = m.require_radar("east-2").expect("east");
+        assert_eq!(east.reference(), ReferencePoint::Centre);
+        assert_eq!(east.position_m(), [-120.0, 15.0]);
+        assert_eq!(east.boresight_deg, Some(90.0));
+        // No radar named `radar`: the first declared is the primary.
+        assert_eq!(m.primary_radar().name, "west");
+        // The first radar's file is the run's `radar` key, by default `<run>/<name>.csv`; the
+        // others' their `[run.radars]` entry, by default `<run>/<name>.csv`.
+        let (calib, eval) = (&m.runs[0], &m.runs[1]);
+        assert_eq!(
+            m.radar_path(calib, "west").as_deref(),
+            Some("calib-01/west.csv")
+        );
+        assert_eq!(
+            m.radar_path(calib, "east-2").as_deref(),
+            Some("calib-01/east-2.csv")
+        );
+        assert_eq!(m.radar_path(eval, "west"), None, "radar = \"\"");
+        assert_eq!(
+            m.radar_path(eval, "east-2").as_deref(),
+            Some("shared/e2.csv")
+        );
+        // Round trip.
+        let back = Manifest::from_toml(&m.to_toml(), "round-trip").expect("re-parses");
+        assert_eq!(back, m);
+    }
+
+    #[test]
+    fn every_radar_problem_listed_at_once() {
+        let mut m = Manifest::from_toml(&two_radar_text(), "d.toml").expect("valid");
+        m.radars[0].face_offset_m = None; // near_face needs it
+        m.radars[1].face_offset_m = Some(1.0); // centre must not have one
+        m.radars[1].east_m = Some(f64::NAN);
+        m.radars[1].boresight_deg = Some(360.0);
+        let mut dup = m.radars[0].clone();
+        dup.face_offset_m = Some(-1.0);
+        m.radars.push(dup); // duplicate name, negative offset
+        let mut bad = m.radars[1].clone();
+        bad.name = "a b".to_owned();
+        bad.face_offset_m = None;
+        bad.east_m = None;
+        bad.boresight_deg = None;
+        m.radars.push(bad);
+        m.runs[0]
+            .radars
+            .insert("nope".to_owned(), "x.csv".to_owned()); // unknown radar
+        m.runs[0]
+            .radars
+            .insert("west".to_owned(), "w.csv".to_owned()); // the first radar
+        m.runs[1]
+            .radars
+            .insert("east-2".to_owned(), "/abs/e.csv".to_owned()); // absolute
+        let keys = problem_keys(m.validate("d.toml").expect_err("invalid"));
+        assert_eq!(
+            keys,
+            vec![
+                "radar[0].face_offset_m",
+                "radar[1].face_offset_m",
+                "radar[1].east_m",
+                "radar[1].boresight_deg",
+                "radar[2].name",
+                "radar[2].face_offset_m",
+                "radar[3].name",
+                "run[0].radars.nope",
+                "run[0].radars.west",
+                "run[1].radars.east-2",
+            ]
+        );
+        let err = m.validate("d.toml").expect_err("invalid").to_string();
+        assert!(
+            err.contains(
+                "run[0].radars.nope: no radar \"nope\" is declared (declared: west, east-2"
+            ),
+            "{err}"
+        );
+        assert!(
+            err.contains("radar[2].name: duplicate of radar[0].name \"west\""),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn radar_keys_are_strict() {
+        // An unknown key in a declaration, a bad `reports`, a missing one.
+        let text = two_radar_text();
+        let err = Manifest::from_toml(
+            &text.replacen(
+                "reports = \"centre\"",
+                "reports = \"centre\"\nheight_m = 6",
+                1,
+            ),
+            "d.toml",
+        )
+        .expect_err("unknown key");
+        assert!(
+            err.to_string().contains("unknown field `height_m`"),
+            "{err}"
+        );
+        let err = Manifest::from_toml(&text.replacen("\"centre\"", "\"rear\"", 1), "d.toml")
+            .expect_err("bad reports");
+        assert!(matches!(err, ManifestError::Parse { .. }), "{err}");
+        let err = Manifest::from_toml(&text.replacen("reports = \"centre\"\n", "", 1), "d.toml")
+            .expect_err("missing reports");
+        assert!(err.to_string().contains("reports"), "{err}");
+        // Without declarations, `[run.radars]` can only name the implicit radar, which is the
+        // first: its file is `radar`.
+        let text = EXAMPLE.replacen(
+            "lidar = \"shared/lidar-02.csv\"",
+            "lidar = \"shared/lidar-02.csv\"\n\n[run.radars]\nradar = \"r.csv\"\nradar2 = \"r2.csv\"",
+            1,
+        );
+        let keys = problem_keys(Manifest::from_toml(&text, "d.toml").expect_err("invalid"));
+        assert_eq!(keys, vec!["run[1].radars.radar", "run[1].radars.radar2"]);
+    }
+
     #[test]
     fn load_and_load_run() {
         let dir =
