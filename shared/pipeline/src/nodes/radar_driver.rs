@@ -40,16 +40,17 @@ pub struct Args {
     pub process: ProcessArgs,
 }
 
-/// The dataset radar `args` replays: `--recording`, else the radar named like the sensor, else
-/// (a dataset without declarations only) its one radar.
-pub fn radar_name(args: &Args, manifest: &Manifest) -> String {
-    if let Some(name) = &args.radar {
-        return name.clone();
+/// The dataset radar a driver of `sensor` replays: `recording` (`--recording`) when given, else
+/// the radar named like the sensor, else (a dataset without declarations only) its one radar.
+/// The name is not checked here: reading its frames fails naming the dataset's radars.
+pub fn radar_name(sensor: &str, recording: Option<&str>, manifest: &Manifest) -> String {
+    if let Some(name) = recording {
+        return name.to_owned();
     }
-    if manifest.radars.is_empty() && manifest.radar_decl(&args.sensor).is_none() {
+    if manifest.radars.is_empty() && manifest.radar_decl(sensor).is_none() {
         return manifest.primary_radar().name;
     }
-    args.sensor.clone()
+    sensor.to_owned()
 }
 
 /// θ of radar `name` in the calibration file at `path`.
@@ -72,7 +73,7 @@ pub fn run(args: &Args) -> Result<()> {
     let sensor = &started.sensor(&args.sensor)?;
     let dataset = &args.recording.dataset;
     let manifest = Manifest::load(dataset)?;
-    let radar = radar_name(args, &manifest);
+    let radar = radar_name(&args.sensor, args.radar.as_deref(), &manifest);
     let theta = match &args.calibration {
         Some(p) => read_theta(p, &radar)?,
         None => {
@@ -86,4 +87,88 @@ pub fn run(args: &Args) -> Result<()> {
     let opts = args.pace.publish_options();
     started.serve_frames(sensor, &mut frames.as_slice(), &opts)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ONE_RADAR: &str = r#"
+format = "roadfuse-dataset/1"
+[site]
+name = "s"
+origin_lat_deg = 60.0
+origin_lon_deg = 24.0
+origin_alt_m = 0.0
+boresight_deg = 270.0
+[time]
+base = "b"
+radar_clock = "r"
+[[run]]
+name = "run01"
+split = "evaluation"
+[[run.segment]]
+kind = "depart"
+start_ns = 0
+end_ns = 10
+"#;
+
+    fn two_radars() -> Manifest {
+        let text = ONE_RADAR.replacen(
+            "[[run]]",
+            "[[radar]]\nname = \"radar\"\nreports = \"centre\"\n\
+             [[radar]]\nname = \"radar2\"\nreports = \"centre\"\n[[run]]",
+            1,
+        );
+        Manifest::from_toml(&text, "d.toml").expect("valid")
+    }
+
+    #[test]
+    fn the_radar_replayed_is_named_like_the_sensor_or_the_override() {
+        let m = two_radars();
+        assert_eq!(radar_name("radar2", None, &m), "radar2");
+        assert_eq!(radar_name("radar", None, &m), "radar");
+        assert_eq!(radar_name("radar", Some("radar2"), &m), "radar2");
+        // A declared dataset does not guess: an unknown sensor name is looked up as it is.
+        assert_eq!(radar_name("umrr", None, &m), "umrr");
+        // A dataset without declarations has one radar, which any sensor name replays.
+        let old = Manifest::from_toml(ONE_RADAR, "d.toml").expect("valid");
+        assert_eq!(radar_name("umrr", None, &old), "radar");
+        assert_eq!(radar_name("radar", None, &old), "radar");
+    }
+
+    #[test]
+    fn theta_is_the_one_of_the_radar_replayed() {
+        let dir =
+            std::env::temp_dir().join(format!("roadfuse-radar-driver-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let theta = |dx_m| RadarCalibration {
+            dx_m,
+            ..RadarCalibration::default()
+        };
+        let mut set = CalibrationSet::new();
+        set.insert("radar", theta(1.0));
+        set.insert("radar2", theta(2.0));
+        let both = dir.join("both.toml");
+        std::fs::write(&both, set.to_toml("test")).expect("write");
+        assert_eq!(read_theta(&both, "radar2").expect("radar2"), theta(2.0));
+        assert_eq!(read_theta(&both, "radar").expect("radar"), theta(1.0));
+        let err = read_theta(&both, "radar3")
+            .expect_err("no radar3")
+            .to_string();
+        assert!(
+            err.contains("radar3") && err.contains("radar, radar2"),
+            "{err}"
+        );
+        // An old one-radar file is the θ of `radar`.
+        let old = dir.join("old.toml");
+        std::fs::write(
+            &old,
+            "[radar]\ndx_m = 3.0\ndy_m = 0.0\nyaw_rad = 0.0\ndt_ns = 0\n",
+        )
+        .expect("write");
+        assert_eq!(read_theta(&old, "radar").expect("radar"), theta(3.0));
+        assert!(read_theta(&old, "radar2").is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
