@@ -5,13 +5,15 @@
 //!
 //! - [`records`]: one row type per CSV file, in the sensors' native frames;
 //! - [`csvio`]: strict and lenient CSV readers and the writer;
-//! - [`manifest`]: `dataset.toml` (site, time base, runs, splits, segments) and loading a dataset;
+//! - [`manifest`]: `dataset.toml` (site, time base, the site's radars with their reference
+//!   points, runs with a file per radar, splits, segments) and loading a dataset;
 //! - [`geodesy`]: WGS84 geodetic ↔ ECEF ↔ local ENU;
-//! - [`transform`]: CV body → ENU with an interpolated pose, radar calibration θ;
+//! - [`transform`]: CV body → ENU with an interpolated pose, radar calibration θ and
+//!   `calibration.toml` (a θ per radar);
 //! - [`convert`]: the drivers' conversions of rows into sensor frames, the target's reference
 //!   track, decimation, and grouping frames into steps;
-//! - [`recording`]: a run of a dataset read from disk as the drivers' sensor frames (θ,
-//!   decimation, occlusion injection);
+//! - [`recording`]: a run of a dataset read from disk as the drivers' sensor frames (any radar by
+//!   name with its θ, decimation, occlusion injection);
 //! - [`track_record`]: the tracker's CSV track log, one typed row per track and step: its
 //!   header, writer and reader;
 //! - [`sim`]: the deterministic intersection simulator.

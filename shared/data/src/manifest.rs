@@ -458,8 +458,9 @@ fn check_range(problems: &mut Vec<String>, key: &str, value: f64, min: f64, max:
     }
 }
 
-/// Whether `name` is non-empty and made of `[A-Za-z0-9_-]` (it names a folder or a file).
-fn is_usable_name(name: &str) -> bool {
+/// Whether `name` can name a run or a radar: non-empty and made of `[A-Za-z0-9_-]` (it names a
+/// folder or a file).
+pub fn is_usable_name(name: &str) -> bool {
     !name.is_empty()
         && name
             .chars()

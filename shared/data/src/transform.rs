@@ -274,11 +274,7 @@ impl CalibrationSet {
             (None, false) => raw.radars,
         };
         for (name, theta) in &radars {
-            if !(!name.is_empty()
-                && name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-'))
-            {
+            if !crate::manifest::is_usable_name(name) {
                 problems.push(format!(
                     "radars.{name:?}: a radar name is non-empty and uses only [A-Za-z0-9_-]"
                 ));

@@ -109,7 +109,10 @@ fn a_second_radar_is_its_own_recording_and_leaves_the_first_untouched() {
 
     // truth/sim.toml is a `--config` that gives the same configuration back.
     let sim_toml = String::from_utf8_lossy(&bytes(&two.join("truth/sim.toml"))).into_owned();
-    assert_eq!(SimConfig::from_toml(&sim_toml, "sim.toml").expect("config"), cfg);
+    assert_eq!(
+        SimConfig::from_toml(&sim_toml, "sim.toml").expect("config"),
+        cfg
+    );
     // Both true θ in the truth file.
     let t = truth(&two);
     assert_eq!(t.theta_of("radar"), Some(cfg.true_calibration));

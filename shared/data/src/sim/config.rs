@@ -548,12 +548,9 @@ impl RadarModel {
 impl SecondRadarConfig {
     /// The second radar's problems, each as `second_radar.key: message`.
     fn validate(&self, p: &mut Vec<String>) {
-        let usable = !self.name.is_empty()
-            && self
-                .name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-        if !usable || self.name == crate::manifest::DEFAULT_RADAR {
+        if !crate::manifest::is_usable_name(&self.name)
+            || self.name == crate::manifest::DEFAULT_RADAR
+        {
             p.push(format!(
                 "second_radar.name: must use only [A-Za-z0-9_-] and differ from \"radar\" (the \
                  first radar), got {:?}",

@@ -7,8 +7,11 @@
 //! front, a loop outside the field of view, and an approach segment with the CV in front. The
 //! sensors observe the scene and the result is written in exactly the dataset format of
 //! [`crate::manifest`] and [`crate::records`], in the sensors' native frames, with the radar's
-//! true miscalibration applied. The ground truth and the true calibration go to a separate
-//! `truth/` folder that nothing on the tracking side reads.
+//! true miscalibration applied. An optional second radar on its own pole
+//! ([`config::SecondRadarConfig`]) is written as its own recording, drawn from its own random
+//! stream so that the first radar's files do not change. The dataset declares each radar with
+//! the point it reports (near face or centre). The ground truth and the true calibrations go to
+//! a separate `truth/` folder that nothing on the tracking side reads.
 //!
 //! The same configuration and seed give byte-identical files: every run has its own PRNG
 //! seeded from `(seed, run index)`, no clock or hash-map order is involved, and runs are
