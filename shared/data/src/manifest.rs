@@ -606,7 +606,9 @@ fn is_absolute(path: &str) -> bool {
 /// One run's data in the sensors' native frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunData {
-    /// Radar objects, or `None` when the run has no radar recording (`radar = ""`).
+    /// Objects of the `radar` key's file ([`Run::radar_path`]: the first radar's whenever it is
+    /// named `radar`, as in every manifest without declarations), or `None` when the run has
+    /// none (`radar = ""`). Any radar by name: [`Manifest::load_radar`].
     pub radar: Option<Vec<RadarObject>>,
     /// LiDAR detections on the CV.
     pub lidar: Vec<LidarDetection>,
@@ -618,7 +620,30 @@ pub struct RunData {
     pub reports: Vec<(String, ReadReport)>,
 }
 
-/// Reads the CSV files of `run` from the dataset folder `dir`.
+impl Manifest {
+    /// Reads the recording of radar `name` in `run` from the dataset folder `dir`, with the
+    /// reader's report: `None` when the run has no recording of it; an error when the site has
+    /// no radar of that name or the file cannot be read.
+    pub fn load_radar(
+        &self,
+        dir: &Path,
+        run: &Run,
+        name: &str,
+        mode: Mode,
+    ) -> Result<Option<(Vec<RadarObject>, ReadReport)>, ManifestError> {
+        self.require_radar(name)?;
+        match self.radar_path(run, name) {
+            Some(path) => Ok(Some(csvio::read_records::<RadarObject>(
+                &dir.join(path),
+                mode,
+            )?)),
+            None => Ok(None),
+        }
+    }
+}
+
+/// Reads the CSV files of `run` from the dataset folder `dir` (the radar file of the `radar`
+/// key; see [`RunData::radar`]).
 pub fn load_run(dir: &Path, run: &Run, mode: Mode) -> Result<RunData, ManifestError> {
     let mut reports = Vec::new();
     let radar = match run.radar_path() {
@@ -1133,6 +1158,21 @@ boresight_deg = 90.0
         let data = load_run(&dir, eval, Mode::Lenient).expect("loads run");
         assert_eq!(data.radar, None);
         assert_eq!(data.reports.len(), 3);
+
+        // Any radar by name.
+        let (rows, _) = m
+            .load_radar(&dir, calib, "radar", Mode::Strict)
+            .expect("reads")
+            .expect("recorded");
+        assert_eq!(rows, vec![obj]);
+        assert!(matches!(
+            m.load_radar(&dir, eval, "radar", Mode::Strict),
+            Ok(None)
+        ));
+        assert!(matches!(
+            m.load_radar(&dir, calib, "radar2", Mode::Strict),
+            Err(ManifestError::NoRadar { .. })
+        ));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
