@@ -195,7 +195,7 @@ fn bench(c: &mut Criterion) {
         &fx.dataset,
         fx.loaded.clone(),
         &[Split::Evaluation],
-        (fx.theta, None),
+        ([("radar".to_owned(), fx.theta)].into_iter().collect(), None),
     )
     .expect("the experiment's dataset");
     let job = Job {

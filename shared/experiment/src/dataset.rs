@@ -18,9 +18,9 @@ use rayon::prelude::*;
 use roadfuse_data::convert::{SensorFrame, decimate, reference_at, reference_track};
 use roadfuse_data::csvio::{Mode, read_records};
 use roadfuse_data::manifest::{Manifest, Segment, SegmentKind, Split};
-use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, occlude, radar_frames};
+use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, occlude, radar_frames_of};
 use roadfuse_data::records::TargetFix;
-use roadfuse_data::transform::{CalibrationFile, RadarCalibration};
+use roadfuse_data::transform::{CalibrationFile, CalibrationSet, RadarCalibration};
 use roadfuse_eval::{EvalConfig, Match, RefSample, TrackPoint, match_segment};
 use roadfuse_fusion::config::{Method, SensorSpec, TrackerConfig};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
@@ -138,14 +138,26 @@ pub struct Experiment {
     pub dataset: PathBuf,
     /// The configuration.
     pub loaded: ConfigSet,
-    /// The radar θ in use, and where it came from (`None`: identity).
-    pub theta: (RadarCalibration, Option<PathBuf>),
+    /// Every radar's θ in use, and where it came from (`None`: no file, identity for all).
+    pub theta: (CalibrationSet, Option<PathBuf>),
     /// Evaluator settings.
     pub eval: EvalConfig,
     /// The runs loaded (the selected splits only).
     pub runs: Vec<RunData>,
     /// Configured sensors whose drivers do not read recordings (no frames offline).
     pub offline_less: Vec<String>,
+}
+
+/// θ of radar `name` in `set`: the identity when a file was given without one for it (warned).
+fn theta_for(set: &(CalibrationSet, Option<PathBuf>), name: &str) -> RadarCalibration {
+    match (set.0.theta_of(name), &set.1) {
+        (Some(t), _) => t,
+        (None, Some(path)) => {
+            tracing::warn!(radar = name, file = %path.display(), "no θ for this radar in the calibration file: identity");
+            RadarCalibration::default()
+        }
+        (None, None) => RadarCalibration::default(),
+    }
 }
 
 /// `run/kind` label of a segment.
@@ -173,8 +185,8 @@ impl DatasetOptions {
     pub fn open(&self, loaded: ConfigSet, splits: &[Split]) -> Result<Experiment> {
         let theta_path = find_calibration(&self.dataset, self.calibration.as_deref());
         let theta = match &theta_path {
-            Some(p) => read_calibration(p)?,
-            None => Default::default(),
+            Some(p) => read_calibration_set(p)?,
+            None => CalibrationSet::default(),
         };
         let mut exp = Experiment::load(&self.dataset, loaded, splits, (theta, theta_path))?;
         exp.eval = self.scoring.config()?;
@@ -240,7 +252,27 @@ pub fn find_calibration(dataset: &Path, explicit: Option<&Path>) -> Option<PathB
     })
 }
 
-/// Reads θ from a calibration file.
+/// Reads every radar's θ from a calibration file (either shape, docs/dataset-format.md).
+pub fn read_calibration_set(path: &Path) -> Result<CalibrationSet> {
+    let text =
+        std::fs::read_to_string(path).context_with(|| format!("reading {}", path.display()))?;
+    CalibrationSet::from_toml(&text, &path.display().to_string()).map_err(ExperimentError::Invalid)
+}
+
+/// The dataset radar the `radar-driver` of `sensor` replays: its `--recording NAME` argument in
+/// `[sensor.driver] args`, else as the driver chooses
+/// ([`roadfuse_pipeline::nodes::radar_driver::radar_name`]).
+pub fn radar_of(sensor: &SensorSpec, manifest: &Manifest) -> String {
+    let args = sensor.driver().map(|d| d.args).unwrap_or_default();
+    let recording = args
+        .iter()
+        .position(|a| a == "--recording")
+        .and_then(|i| args.get(i + 1))
+        .map(String::as_str);
+    roadfuse_pipeline::nodes::radar_driver::radar_name(&sensor.name, recording, manifest)
+}
+
+/// Reads θ of the primary radar (the one named `radar`) from a calibration file.
 pub fn read_calibration(path: &Path) -> Result<RadarCalibration> {
     let text =
         std::fs::read_to_string(path).context_with(|| format!("reading {}", path.display()))?;
@@ -278,12 +310,13 @@ pub fn parse_split(name: &str) -> Result<Split> {
 }
 
 impl Experiment {
-    /// Loads the runs of `splits` with the radar calibrated by `theta`.
+    /// Loads the runs of `splits` with each radar calibrated by its θ in `theta` (identity for
+    /// a radar the set has none for, with a warning).
     pub fn load(
         dataset: &Path,
         loaded: ConfigSet,
         splits: &[Split],
-        theta: (RadarCalibration, Option<PathBuf>),
+        theta: (CalibrationSet, Option<PathBuf>),
     ) -> Result<Self> {
         let manifest =
             Manifest::load(dataset).context_with(|| format!("loading {}", dataset.display()))?;
@@ -323,7 +356,9 @@ impl Experiment {
                     let source = StreamSource::of(sensor).unwrap_or(StreamSource::CvLidar);
                     let frames = match source {
                         StreamSource::Radar => {
-                            radar_frames(dataset, &run.name, theta.0, sensor.id)
+                            let radar = radar_of(sensor, &manifest);
+                            let t = theta_for(&theta, &radar);
+                            radar_frames_of(dataset, &run.name, &radar, t, sensor.id)
                                 .context_with(|| format!("run {}: {}", run.name, sensor.name))?
                                 .0
                         }

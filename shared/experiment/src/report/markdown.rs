@@ -7,9 +7,10 @@ use std::path::Path;
 use roadfuse_fusion::config::Method;
 
 use crate::ablate::{OcclusionRow, RATES_HZ, RateRow};
-use crate::calibrate::{CalibrationReport, in_units};
+use crate::calibrate::in_units;
 use crate::eval::MethodResult;
 use crate::tune::TuneResult;
+use roadfuse_calib::estimate::RadarEstimate;
 
 /// The paper's overall table (`tab:main_results`): RMSE, std, MAE, match rate.
 const PAPER_OVERALL: [(&str, f64, f64, f64, f64); 4] = [
@@ -45,51 +46,64 @@ pub(super) fn fmt(v: f64, digits: usize) -> String {
 pub(super) fn section_calibration(
     md: &mut String,
     path: Option<&Path>,
-    r: Option<&CalibrationReport>,
+    estimates: Option<&[RadarEstimate]>,
 ) {
     let _ = writeln!(md, "## Radar calibration θ\n");
-    let (Some(path), Some(r)) = (path, r) else {
+    let (Some(path), Some(estimates)) = (path, estimates) else {
         let _ = match path {
             Some(p) => writeln!(md, "Given: `{}`.\n", p.display()),
-            None => writeln!(md, "None: the radar is used uncalibrated (identity θ).\n"),
+            None => writeln!(md, "None: the radars are used uncalibrated (identity θ).\n"),
         };
         return;
     };
     let _ = writeln!(
         md,
-        "Estimated from the calibration runs (DE + Powell, {:?} won, J = {:.4}, identity J = {:.4}, {} evaluations, {:.1} s); written to `{}`.\n",
-        r.result.winner,
-        r.result.objective,
-        r.identity_objective,
-        r.result.evaluations,
-        r.wall_s,
+        "Estimated from the calibration runs for each radar of the dataset (DE + Powell); written to `{}`.\n",
         path.display()
     );
-    let _ = writeln!(
-        md,
-        "| | Δx [m] | Δy [m] | ψ [°] | Δt [ms] |\n|---|---|---|---|---|"
-    );
-    let row = |md: &mut String, label: &str, [dx, dy, yaw, dt]: [f64; 4], signed: bool| {
-        let _ = if signed {
-            writeln!(
-                md,
-                "| {label} | {dx:+.3} | {dy:+.3} | {yaw:+.3} | {dt:+.1} |"
-            )
-        } else {
-            writeln!(md, "| {label} | {dx:.3} | {dy:.3} | {yaw:.3} | {dt:.1} |")
+    for r in estimates {
+        let _ = writeln!(
+            md,
+            "### Radar `{}` (reports {}, face offset {:.2} m)\n\n{:?} won, J = {:.4}, identity J = {:.4}, {} evaluations, {:.1} s.\n",
+            r.radar.name,
+            if r.face_offset_m > 0.0 {
+                "the near face"
+            } else {
+                "box centres"
+            },
+            r.face_offset_m,
+            r.result.winner,
+            r.result.objective,
+            r.identity_objective,
+            r.result.evaluations,
+            r.wall_s,
+        );
+        let _ = writeln!(
+            md,
+            "| | Δx [m] | Δy [m] | ψ [°] | Δt [ms] |\n|---|---|---|---|---|"
+        );
+        let row = |md: &mut String, label: &str, [dx, dy, yaw, dt]: [f64; 4], signed: bool| {
+            let _ = if signed {
+                writeln!(
+                    md,
+                    "| {label} | {dx:+.3} | {dy:+.3} | {yaw:+.3} | {dt:+.1} |"
+                )
+            } else {
+                writeln!(md, "| {label} | {dx:.3} | {dy:.3} | {yaw:.3} | {dt:.1} |")
+            };
         };
-    };
-    row(md, "estimate", in_units(&r.result.theta), true);
-    if let (Some(tr), Some(e)) = (r.truth, r.error) {
-        row(md, "truth", in_units(&tr), true);
-        row(md, "error", e, false);
+        row(md, "estimate", in_units(&r.result.theta), true);
+        if let (Some(tr), Some(e)) = (r.truth, r.error) {
+            row(md, "truth", in_units(&tr), true);
+            row(md, "error", e, false);
+        }
+        let s = r.result.evaluation.residuals;
+        let _ = writeln!(
+            md,
+            "\nResiduals at θ: {} radar–LiDAR pairs, RMSE {:.3} m, RMSE₉₀ {:.3} m, median {:.3} m, P90 {:.3} m.\n",
+            s.pairs, s.rmse_m, s.rmse_trimmed_m, s.median_m, s.p90_m
+        );
     }
-    let s = r.result.evaluation.residuals;
-    let _ = writeln!(
-        md,
-        "\nResiduals at θ: {} radar–LiDAR pairs, RMSE {:.3} m, RMSE₉₀ {:.3} m, median {:.3} m, P90 {:.3} m.\n",
-        s.pairs, s.rmse_m, s.rmse_trimmed_m, s.median_m, s.p90_m
-    );
 }
 
 fn opt(v: Option<f64>) -> String {

@@ -24,15 +24,16 @@ use roadfuse_runtime::config_set::ConfigSet;
 use serde::Serialize;
 
 use crate::ablate::{self, RATES_HZ, RateRow};
-use crate::calibrate::{CalibrationReport, calibration_toml, estimate};
+use crate::calibrate::{calibration_toml, estimate};
 use crate::error::Context as _;
 use crate::eval::{MethodResult, run_methods, summarize};
 use crate::tune::{Grid, TuneResult, grid_search, method_table};
 use crate::{
     DatasetOptions, Experiment, ExperimentError, Hooks, Progress, Result, Variant,
-    find_calibration, read_calibration,
+    find_calibration, read_calibration_set,
 };
 use markdown::fmt;
+use roadfuse_calib::estimate::RadarEstimate;
 
 /// A part of the report.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -114,7 +115,7 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     let (mut full, mut sparse) = (full.clone(), sparse.clone());
     let has = |s: Section| opts.sections.contains(&s);
     let given = find_calibration(dataset, opts.data.calibration.as_deref());
-    let (theta_path, cal): (Option<PathBuf>, Option<CalibrationReport>) = match given {
+    let (theta_path, cal): (Option<PathBuf>, Option<Vec<RadarEstimate>>) = match given {
         Some(p) if opts.data.calibration.is_some() || !has(Section::Calibrate) => (Some(p), None),
         None if !has(Section::Calibrate) => (None, None),
         _ => {
@@ -127,11 +128,11 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
         }
     };
     stage("calibration", t);
-    markdown::section_calibration(&mut md, theta_path.as_deref(), cal.as_ref());
+    markdown::section_calibration(&mut md, theta_path.as_deref(), cal.as_deref());
 
     let loaded = ConfigSet::load(opts.config_dir.as_deref())?;
     let theta = match &theta_path {
-        Some(p) => read_calibration(p)?,
+        Some(p) => read_calibration_set(p)?,
         None => Default::default(),
     };
     let mut exp = Experiment::load(
