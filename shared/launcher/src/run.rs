@@ -28,6 +28,7 @@ use roadfuse_data::manifest::{Manifest, Split};
 use roadfuse_data::transform::RadarCalibration;
 use roadfuse_fusion::TrackerConfig;
 use roadfuse_fusion::config::{Method, SensorSpec};
+use roadfuse_pipeline::nodes::radar_driver;
 use roadfuse_runtime::config_set::ConfigSet;
 use roadfuse_runtime::secure;
 use roadfuse_runtime::transport::ipc_config;
@@ -192,19 +193,35 @@ fn driver_of(
 }
 
 /// The earliest frame stamp of a run over the method's sensors whose recordings this tool reads
-/// (after calibration), for the shared real-time anchor.
+/// (each radar with its own θ from the calibration file `theta`), for the shared real-time
+/// anchor.
 fn first_stamp_ns(
     dataset: &Path,
     run: &str,
     drivers: &[Driver],
     set: &ConfigSet,
-    theta: RadarCalibration,
+    theta: Option<&Path>,
 ) -> Result<i64> {
+    let manifest =
+        Manifest::load(dataset).with_context(|| format!("loading {}", dataset.display()))?;
     let mut first = i64::MAX;
     for d in drivers.iter().filter(|d| d.program.is_none()) {
         let id = set.sensor(&d.sensor)?.id;
         let frames = match d.label.as_str() {
-            "radar-driver" => roadfuse_data::recording::radar_frames(dataset, run, theta, id)?.0,
+            "radar-driver" => {
+                let recording = d
+                    .args
+                    .iter()
+                    .position(|a| a == "--recording")
+                    .and_then(|i| d.args.get(i + 1))
+                    .map(String::as_str);
+                let radar = radar_driver::radar_name(&d.sensor, recording, &manifest);
+                let t = match theta {
+                    Some(p) => radar_driver::read_theta(p, &radar)?,
+                    None => RadarCalibration::default(),
+                };
+                roadfuse_data::recording::radar_frames_of(dataset, run, &radar, t, id)?.0
+            }
             "cv-bridge" => {
                 roadfuse_data::recording::cv_frames(dataset, run, &Default::default(), id)?.0
             }
@@ -298,12 +315,11 @@ impl RunBatch {
             .collect::<Result<_, String>>()
             .map_err(anyhow::Error::msg)?;
         // Real time: the run's first stamps, read before any process starts.
-        let theta_value = theta.as_ref().map(|(_, t)| *t).unwrap_or_default();
         // (Also in replay when an integrator's driver needs the start of the run's sample time.)
         let external = drivers.iter().any(|d| d.program.is_some());
         let firsts: Vec<i64> = if opts.realtime.is_some() || external {
             runs.iter()
-                .map(|r| first_stamp_ns(&dataset, r, &drivers, set, theta_value))
+                .map(|r| first_stamp_ns(&dataset, r, &drivers, set, theta_path))
                 .collect::<Result<_>>()?
         } else {
             vec![0; runs.len()]
