@@ -32,6 +32,8 @@ pub struct Spec {
     pub calibration_runs: usize,
     /// The simulator seed.
     pub seed: u64,
+    /// Whether the simulator also places its second radar (`radar2`, on its own pole).
+    pub second_radar: bool,
 }
 
 impl Spec {
@@ -41,14 +43,24 @@ impl Spec {
             runs,
             calibration_runs,
             seed,
+            second_radar: false,
         }
+    }
+
+    /// The same with the simulator's second radar (`radar2`) recorded too.
+    pub const fn with_second_radar(mut self) -> Self {
+        self.second_radar = true;
+        self
     }
 
     /// The folder name of the dataset.
     fn dir_name(self) -> String {
         format!(
-            "sim-r{}-c{}-s{}",
-            self.runs, self.calibration_runs, self.seed
+            "sim-r{}-c{}-s{}{}",
+            self.runs,
+            self.calibration_runs,
+            self.seed,
+            if self.second_radar { "-2radars" } else { "" }
         )
     }
 }
@@ -119,7 +131,11 @@ fn generate_locked(target_tmp: &Path, spec: Spec) -> Result<Generated, String> {
         seed: spec.seed,
     };
     let threads = std::thread::available_parallelism().map_or(1, usize::from);
-    generate(&SimConfig::default(), &dir, &opts, threads, &mut |_, _| {})
+    let cfg = SimConfig {
+        second_radar: spec.second_radar.then(Default::default),
+        ..SimConfig::default()
+    };
+    generate(&cfg, &dir, &opts, threads, &mut |_, _| {})
         .map_err(|e| format!("simulating into {}: {e}", dir.display()))?;
     flock(&lock, libc::LOCK_SH).map_err(|e| format!("locking {}: {e}", lock_path.display()))?;
     Ok(Generated { dir, _lock: lock })
