@@ -151,7 +151,7 @@ fn exec_start_flags_exist_in_the_binaries_help() {
     let set: BTreeSet<&str> = binaries.iter().map(String::as_str).collect();
     assert_eq!(
         set,
-        BTreeSet::from(["cv-bridge", "radar-driver", "tracker"]),
+        BTreeSet::from(["cv-bridge", "radar-driver", "tracker", "udp-ingest"]),
         "a unit per process"
     );
 }

@@ -432,36 +432,25 @@ fn run_refuses_a_sensor_it_cannot_drive_before_starting_anything() {
     assert!(logs.is_empty(), "children were started: {logs:?}");
     // `validate` names it too, with its key; and a sensor of a group with no built-in driver
     // that declares none is refused when the configuration is read.
-    let v = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
-        .arg("--config-dir")
-        .arg(&cfg)
-        .arg("validate")
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&v.stderr);
-    assert!(!v.status.success());
-    assert!(
-        stderr.contains("sensor[2].driver.command") && stderr.contains("thermal-driver"),
-        "{stderr}"
-    );
+    let refused = |needles: &[&str]| {
+        let v = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+            .arg("--config-dir")
+            .arg(&cfg)
+            .arg("validate")
+            .output()
+            .expect("runs");
+        let stderr = String::from_utf8_lossy(&v.stderr);
+        assert!(!v.status.success());
+        assert!(needles.iter().all(|n| stderr.contains(n)), "{stderr}");
+    };
+    refused(&["sensor[2].driver.command", "thermal-driver"]);
     let sensors = std::fs::read_to_string(cfg.join("sensors.toml")).expect("sensors");
     let undriven = sensors.replace(
         "[sensor.driver]\ncommand = \"drivers/thermal-driver\"\n",
         "",
     );
     std::fs::write(cfg.join("sensors.toml"), undriven).expect("write sensors");
-    let v = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
-        .arg("--config-dir")
-        .arg(&cfg)
-        .arg("validate")
-        .output()
-        .expect("runs");
-    let stderr = String::from_utf8_lossy(&v.stderr);
-    assert!(!v.status.success());
-    assert!(
-        stderr.contains("sensor[2].driver") && stderr.contains("no built-in driver"),
-        "{stderr}"
-    );
+    refused(&["sensor[2].driver", "no built-in driver"]);
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&cfg);
 }

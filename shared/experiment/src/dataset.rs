@@ -148,6 +148,43 @@ pub struct Experiment {
     pub offline_less: Vec<String>,
 }
 
+/// Every stream of `run` for `sensors` (each with a driver that reads recordings): what each
+/// driver publishes, radars with their own θ from `theta`.
+pub fn load_streams(
+    dataset: &Path,
+    manifest: &Manifest,
+    run: &str,
+    sensors: &[&SensorSpec],
+    theta: &(CalibrationSet, Option<PathBuf>),
+) -> Result<Vec<Stream>> {
+    let mut streams = Vec::with_capacity(sensors.len());
+    for sensor in sensors {
+        let Some(source) = StreamSource::of(sensor) else {
+            continue;
+        };
+        let frames = match source {
+            StreamSource::Radar => {
+                let radar = radar_of(sensor, manifest);
+                let t = theta_for(theta, &radar);
+                radar_frames_of(dataset, run, &radar, t, sensor.id)
+                    .context_with(|| format!("run {run}: {}", sensor.name))?
+                    .0
+            }
+            StreamSource::CvLidar => {
+                cv_frames(dataset, run, &CvOptions::default(), sensor.id)
+                    .context_with(|| format!("run {run}: {}", sensor.name))?
+                    .0
+            }
+        };
+        streams.push(Stream {
+            sensor: (*sensor).clone(),
+            source,
+            frames,
+        });
+    }
+    Ok(streams)
+}
+
 /// θ of radar `name` in `set`: the identity when a file was given without one for it (warned).
 fn theta_for(set: &(CalibrationSet, Option<PathBuf>), name: &str) -> RadarCalibration {
     match (set.0.theta_of(name), &set.1) {
@@ -351,29 +388,7 @@ impl Experiment {
         let runs = selected
             .par_iter()
             .map(|run| -> Result<RunData> {
-                let mut streams = Vec::with_capacity(readable.len());
-                for sensor in &readable {
-                    let source = StreamSource::of(sensor).unwrap_or(StreamSource::CvLidar);
-                    let frames = match source {
-                        StreamSource::Radar => {
-                            let radar = radar_of(sensor, &manifest);
-                            let t = theta_for(&theta, &radar);
-                            radar_frames_of(dataset, &run.name, &radar, t, sensor.id)
-                                .context_with(|| format!("run {}: {}", run.name, sensor.name))?
-                                .0
-                        }
-                        StreamSource::CvLidar => {
-                            cv_frames(dataset, &run.name, &CvOptions::default(), sensor.id)
-                                .context_with(|| format!("run {}: {}", run.name, sensor.name))?
-                                .0
-                        }
-                    };
-                    streams.push(Stream {
-                        sensor: (*sensor).clone(),
-                        source,
-                        frames,
-                    });
-                }
+                let streams = load_streams(dataset, &manifest, &run.name, &readable, &theta)?;
                 let path = dataset.join(run.target_gnss_path());
                 let (fixes, _) = read_records::<TargetFix>(&path, Mode::Strict)
                     .context_with(|| format!("run {}: target GNSS", run.name))?;

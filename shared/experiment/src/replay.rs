@@ -11,19 +11,19 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use hdrhistogram::Histogram;
-use roadfuse_data::convert::{
-    CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, reference_at, reference_track,
-};
-use roadfuse_data::csvio::Mode;
-use roadfuse_data::manifest::{Manifest, Run, Split, load_run};
+use roadfuse_data::convert::{SensorFrame, reference_at, reference_track};
+use roadfuse_data::csvio::{Mode, read_records};
+use roadfuse_data::manifest::{Manifest, Run, Split};
+use roadfuse_data::records::TargetFix;
 use roadfuse_data::sim::{Summary, ensure_default_scenario};
-use roadfuse_data::transform::RadarCalibration;
-use roadfuse_fusion::config::Method;
+use roadfuse_data::transform::CalibrationSet;
+use roadfuse_fusion::config::{Method, SensorSpec};
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_runtime::config_set::ConfigSet;
 
+use crate::dataset::load_streams;
 use crate::error::Context as _;
-use crate::{ExperimentError, Hooks, Result, find_calibration, read_calibration};
+use crate::{ExperimentError, Hooks, Result, StreamSource, find_calibration, read_calibration_set};
 
 /// Step of the replay, ns (the radar rate, DESIGN §5).
 const STEP_NS: i64 = 100_000_000;
@@ -31,8 +31,6 @@ const STEP_NS: i64 = 100_000_000;
 pub const GATE_M: f64 = 5.0;
 /// Reference fixes further apart than this are not interpolated across, ns.
 const MAX_REFERENCE_GAP_NS: i64 = 100_000_000;
-/// CV poses further apart than this are not interpolated across, ns.
-const MAX_POSE_GAP_NS: i64 = 100_000_000;
 
 /// The cache folder of the default scenario: `$ROADFUSE_CACHE_DIR`, else
 /// `$XDG_CACHE_HOME/roadfuse`, else `~/.cache/roadfuse`, else `./.roadfuse-cache`.
@@ -57,13 +55,19 @@ pub fn default_scenario(threads: usize) -> Result<(PathBuf, Option<Summary>)> {
         .context_with(|| format!("preparing the default scenario in {}", cache.display()))
 }
 
-/// Where θ comes from, and θ.
-fn calibration(dataset: &Path, explicit: Option<&Path>) -> Result<(String, RadarCalibration)> {
+/// Where θ comes from, and every radar's θ.
+fn calibration(
+    dataset: &Path,
+    explicit: Option<&Path>,
+) -> Result<(String, (CalibrationSet, Option<PathBuf>))> {
     match find_calibration(dataset, explicit) {
-        Some(p) => Ok((p.display().to_string(), read_calibration(&p)?)),
+        Some(p) => Ok((
+            p.display().to_string(),
+            (read_calibration_set(&p)?, Some(p)),
+        )),
         None => {
             tracing::warn!("no radar calibration found; using the identity");
-            Ok(("none: identity".into(), RadarCalibration::default()))
+            Ok(("none: identity".into(), (CalibrationSet::default(), None)))
         }
     }
 }
@@ -242,9 +246,8 @@ pub struct Replay {
     /// Where θ came from (a path, or `none: identity`).
     pub calibration_origin: String,
     manifest: Manifest,
-    theta: RadarCalibration,
-    radar_id: u16,
-    lidar_id: u16,
+    theta: (CalibrationSet, Option<PathBuf>),
+    sensors: Vec<SensorSpec>,
     order: Vec<u16>,
     runs: Vec<Run>,
 }
@@ -261,19 +264,19 @@ impl Replay {
         let manifest = Manifest::load(dataset)
             .context_with(|| format!("loading dataset {}", dataset.display()))?;
         let (calibration_origin, theta) = calibration(dataset, calibration_file)?;
-        let sensor_id = |group: &str| {
-            loaded
-                .sensors
-                .sensor
-                .iter()
-                .find(|s| s.group == group)
-                .map(|s| s.id)
-        };
-        let (Some(radar_id), Some(lidar_id)) = (sensor_id("radar"), sensor_id("lidar")) else {
+        // Every configured sensor whose driver reads recordings.
+        let sensors: Vec<SensorSpec> = loaded
+            .sensors
+            .sensor
+            .iter()
+            .filter(|s| StreamSource::of(s).is_some())
+            .cloned()
+            .collect();
+        if sensors.is_empty() {
             return Err(ExperimentError::Invalid(
-                "the sensors configuration needs a radar and a lidar sensor for replay".into(),
+                "no configured sensor's driver reads recordings (radar-driver, cv-bridge)".into(),
             ));
-        };
+        }
         let mut order: Vec<_> = loaded.sensors.sensor.iter().collect();
         order.sort_by_key(|s| s.order);
         let order: Vec<u16> = order.iter().map(|s| s.id).collect();
@@ -309,8 +312,7 @@ impl Replay {
             calibration_origin,
             manifest,
             theta,
-            radar_id,
-            lidar_id,
+            sensors,
             order,
             runs,
         })
@@ -327,25 +329,19 @@ impl Replay {
         let site = &self.manifest.site;
         let mut per_method: Vec<(Method, Vec<SegmentScore>, StepTimes, usize)> = Vec::new();
         for run in &self.runs {
-            let data = load_run(&self.dataset, run, Mode::Strict)?;
-            let mut stats = Default::default();
-            let mut frames = match &data.radar {
-                Some(objects) => {
-                    RadarConverter::new(site, self.theta, self.radar_id).frames(objects, &mut stats)
-                }
-                None => Vec::new(),
-            };
-            let cv = CvConverter::new(
-                site,
-                &data.cv_gnss,
-                DEFAULT_MIN_CONFIDENCE,
-                MAX_POSE_GAP_NS,
-                self.lidar_id,
-            )
-            .context_with(|| format!("run {}: CV GNSS", run.name))?;
-            frames.extend(cv.frames(&data.lidar, &mut stats));
-            tracing::debug!(run = %run.name, ?stats, "converted");
-            let reference = reference_track(site, &data.target_gnss);
+            let sensors: Vec<&SensorSpec> = self.sensors.iter().collect();
+            let streams = load_streams(
+                &self.dataset,
+                &self.manifest,
+                &run.name,
+                &sensors,
+                &self.theta,
+            )?;
+            let frames: Vec<SensorFrame> = streams.into_iter().flat_map(|s| s.frames).collect();
+            let path = self.dataset.join(run.target_gnss_path());
+            let (fixes, _) = read_records::<TargetFix>(&path, Mode::Strict)
+                .context_with(|| format!("run {}: target GNSS", run.name))?;
+            let reference = reference_track(site, &fixes);
             for method in Method::ALL {
                 if !loaded
                     .methods

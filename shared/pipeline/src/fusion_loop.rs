@@ -54,7 +54,7 @@ use crate::PipelineError;
 use crate::health::{STATUS_VERSION, SensorState, SensorStatus, Status};
 
 /// Logs each input whose presence changed since `logged` (once per transition): absent (silent
-/// past its liveness timeout: steps fire without it), back (fused again), ended.
+/// past its liveness timeout: steps fire without it), back (fused again), ended (debug).
 fn log_presence(scheduler: &Scheduler, inputs: &[Input], logged: &mut [Presence]) {
     for (i, input) in inputs.iter().enumerate() {
         let Some(view) = scheduler.sensor_view(i) else {
@@ -79,8 +79,9 @@ fn log_presence(scheduler: &Scheduler, inputs: &[Input], logged: &mut [Presence]
                 "sensor {} is back: its frames are fused again",
                 input.name
             ),
+            // Normal at the end of every replay: not worth a line per sensor per run.
             (_, Presence::Ended) => {
-                tracing::info!(sensor = %input.name, "sensor {} ended its stream", input.name)
+                tracing::debug!(sensor = %input.name, "sensor {} ended its stream", input.name)
             }
             _ => {}
         }

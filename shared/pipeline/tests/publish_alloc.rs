@@ -75,6 +75,30 @@ fn the_counter_counts() {
     drop(v);
 }
 
+/// Reads frames off `rx` on a thread until two end-of-stream frames (the warm-up pass and the
+/// counted pass) came; returns (frames, detections).
+fn count_two_streams(
+    mut rx: impl DetectionSource + Send + 'static,
+) -> std::thread::JoinHandle<(usize, usize)> {
+    std::thread::spawn(move || {
+        let (mut n, mut eos, mut detections) = (0, 0, 0);
+        while eos < 2 {
+            if rx
+                .try_recv(&mut |f| {
+                    n += 1;
+                    detections += f.detections().len();
+                    eos += usize::from(f.is_end_of_stream());
+                })
+                .expect("receive")
+            {
+                continue;
+            }
+            std::thread::yield_now();
+        }
+        (n, detections)
+    })
+}
+
 #[test]
 fn channel_publish_loop_allocates_nothing() {
     let data = frames(2000, 2);
@@ -118,24 +142,8 @@ fn synthetic_driver_loop_allocates_nothing() {
         reports_motion: true,
         seed: 1,
     };
-    let (mut tx, mut rx) = channel_pair("radar", NEVER_FULL);
-    let consumer = std::thread::spawn(move || {
-        let (mut n, mut eos, mut detections) = (0, 0, 0);
-        while eos < 2 {
-            if rx
-                .try_recv(&mut |f| {
-                    n += 1;
-                    detections += f.detections().len();
-                    eos += usize::from(f.is_end_of_stream());
-                })
-                .expect("receive")
-            {
-                continue;
-            }
-            std::thread::yield_now();
-        }
-        (n, detections)
-    });
+    let (mut tx, rx) = channel_pair("radar", NEVER_FULL);
+    let consumer = count_two_streams(rx);
     let publish = PublishOptions::default();
     let mut warm = SynthSource::new(opts);
     publish_from(1, &mut warm, &mut tx, &publish, &|| false).expect("warm-up");
@@ -188,24 +196,8 @@ impl roadfuse_pipeline::driver::FrameSource for Intermittent {
 #[test]
 fn streaming_source_with_idle_answers_allocates_nothing() {
     use roadfuse_pipeline::driver::publish_from;
-    let (mut tx, mut rx) = channel_pair("other", NEVER_FULL);
-    let consumer = std::thread::spawn(move || {
-        let (mut n, mut eos, mut detections) = (0, 0, 0);
-        while eos < 2 {
-            if rx
-                .try_recv(&mut |f| {
-                    n += 1;
-                    detections += f.detections().len();
-                    eos += usize::from(f.is_end_of_stream());
-                })
-                .expect("receive")
-            {
-                continue;
-            }
-            std::thread::yield_now();
-        }
-        (n, detections)
-    });
+    let (mut tx, rx) = channel_pair("other", NEVER_FULL);
+    let consumer = count_two_streams(rx);
     let opts = PublishOptions::default();
     let source = || Intermittent {
         frames: 1400,

@@ -32,9 +32,10 @@ use roadfuse_wire::datagram::FrameKind;
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
     /// UDP address to receive datagrams on, e.g. `0.0.0.0:47000` (port 0: any free port; the
-    /// bound address is printed).
+    /// bound address is printed). Default: the `--listen` of the sensor's `[sensor.driver]
+    /// args` in sensors.toml (so a service unit needs only `--sensor`).
     #[arg(long)]
-    pub listen: SocketAddr,
+    pub listen: Option<SocketAddr>,
     /// Sensor name in sensors.toml: datagrams must carry its id.
     #[arg(long)]
     pub sensor: String,
@@ -102,6 +103,27 @@ pub fn parse_origin(s: &str) -> Result<Geodetic, String> {
     })
 }
 
+/// The `--listen ADDR` of the sensor's declared driver arguments.
+fn declared_listen(sensor: &roadfuse_fusion::config::SensorSpec) -> Result<SocketAddr> {
+    let args = sensor.driver().map(|d| d.args).unwrap_or_default();
+    let Some(value) = args
+        .iter()
+        .position(|a| a == "--listen")
+        .and_then(|i| args.get(i + 1))
+    else {
+        bail!(
+            "sensor {:?}: no --listen, and its [sensor.driver] args in sensors.toml name none",
+            sensor.name
+        );
+    };
+    value.parse().with_context(|| {
+        format!(
+            "sensor {:?}: [sensor.driver] args: --listen {value:?} is not an address",
+            sensor.name
+        )
+    })
+}
+
 /// Runs the process with `args` until a termination request (or, with `--once`, the sender's
 /// end-of-stream).
 pub fn run(args: &Args) -> Result<()> {
@@ -132,14 +154,17 @@ pub fn run(args: &Args) -> Result<()> {
         })
     });
     let rate_hz = args.rate_hz.unwrap_or(sensor.rate_hz);
+    let listen = match args.listen {
+        Some(a) => a,
+        None => declared_listen(&sensor)?,
+    };
     if frame == FrameKind::Wgs84 && origin.is_none() {
         bail!(
             "sensor {:?} sends WGS84: the site origin is needed ([site] in sensors.toml, or --origin LAT,LON,ALT)",
             sensor.name
         );
     }
-    let socket =
-        UdpSocket::bind(args.listen).with_context(|| format!("binding {}", args.listen))?;
+    let socket = UdpSocket::bind(listen).with_context(|| format!("binding {listen}"))?;
     let local = socket.local_addr().context("the bound address")?;
     match crate::udp::set_receive_buffer(&socket, args.recv_buffer_bytes) {
         Ok(granted) => tracing::info!(
