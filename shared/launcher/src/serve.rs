@@ -181,9 +181,20 @@ pub struct Deployment {
     pub driver_args: Vec<Vec<String>>,
 }
 
-/// The live driver `serve` starts for `sensor` (program, child name, arguments, environment),
-/// `synth` being its simulated stand-in's arguments: the declared driver when it is a live input,
-/// else the stand-in.
+/// A live driver as `serve` starts it.
+struct LiveDriver {
+    /// The executable (this binary, or an integrator's).
+    program: PathBuf,
+    /// The child's name (`<driver>-<sensor>`).
+    name: String,
+    /// Its arguments.
+    args: Vec<String>,
+    /// Its environment beyond the supervisor's.
+    env: Vec<(String, String)>,
+}
+
+/// The live driver `serve` starts for `sensor`, `synth` being its simulated stand-in's
+/// arguments: the declared driver when it is a live input, else the stand-in.
 fn live_driver(
     loaded: &ConfigSet,
     sensor: &str,
@@ -191,7 +202,7 @@ fn live_driver(
     synth: Vec<String>,
     common: &[String],
     anchor: (i64, i64, f64),
-) -> Result<(PathBuf, String, Vec<String>, Vec<(String, String)>)> {
+) -> Result<LiveDriver> {
     let spec = loaded.sensor(sensor)?;
     let program = loaded
         .driver_program(spec)
@@ -210,25 +221,30 @@ fn live_driver(
                 ("ROADFUSE_ANCHOR_MONO_NS".to_owned(), anchor.0.to_string()),
                 ("ROADFUSE_ANCHOR_STAMP_NS".to_owned(), anchor.1.to_string()),
             ];
-            (path, format!("{file}-{sensor}"), a, env)
+            LiveDriver {
+                program: path,
+                name: format!("{file}-{sensor}"),
+                args: a,
+                env,
+            }
         }
         (None, Some((command, own))) if command == "udp-ingest" => {
             let mut a = vec![command.clone(), "--sensor".to_owned(), sensor.to_owned()];
             a.extend(own);
             a.extend(common.iter().cloned());
-            (
-                exe.to_path_buf(),
-                format!("{command}-{sensor}"),
-                a,
-                Vec::new(),
-            )
+            LiveDriver {
+                program: exe.to_path_buf(),
+                name: format!("{command}-{sensor}"),
+                args: a,
+                env: Vec::new(),
+            }
         }
-        _ => (
-            exe.to_path_buf(),
-            format!("synth-driver-{sensor}"),
-            synth,
-            Vec::new(),
-        ),
+        _ => LiveDriver {
+            program: exe.to_path_buf(),
+            name: format!("synth-driver-{sensor}"),
+            args: synth,
+            env: Vec::new(),
+        },
     })
 }
 
@@ -371,11 +387,11 @@ impl Deployment {
             .collect::<Result<_>>()?;
         let tracker = spawn(&mut sup, "tracker", &t_args)?;
         let mut drivers = Vec::new();
-        for (name, (program, child_name, a, env)) in sensors.iter().zip(live) {
-            let mut spec = child(&program, &child_name, &a, &logs)
+        for (name, d) in sensors.iter().zip(live) {
+            let mut spec = child(&d.program, &d.name, &d.args, &logs)
                 .policy(policy)
                 .on_exit(cleanup_hook(ipc.clone()));
-            for (k, v) in env {
+            for (k, v) in d.env {
                 spec = spec.env(k, v);
             }
             drivers.push((name.clone(), sup.spawn(spec)?));
