@@ -254,7 +254,7 @@ fn systemd_analyze_verify_accepts_the_units() {
     let _ = std::fs::remove_dir_all(&dir);
     let bin = dir.join("bin");
     std::fs::create_dir_all(&bin).expect("dir");
-    for b in ["tracker", "radar-driver", "cv-bridge"] {
+    for b in ["tracker", "radar-driver", "cv-bridge", "udp-ingest"] {
         std::os::unix::fs::symlink(env!("CARGO_BIN_EXE_roadfuse"), bin.join(b)).expect("link");
     }
     let mut files = Vec::new();
