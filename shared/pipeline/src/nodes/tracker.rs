@@ -182,6 +182,7 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
         s.push_str(&format!("late.{name} = {}\n", c.late));
         s.push_str(&format!("overflow.{name} = {}\n", c.overflow));
         s.push_str(&format!("restarts.{name} = {}\n", c.restarts));
+        s.push_str(&format!("heartbeats.{name} = {}\n", c.heartbeats));
     }
     for (b, (name, _)) in r.boundary.iter().zip(&r.received) {
         for reason in DropReason::ALL {
