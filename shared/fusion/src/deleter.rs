@@ -76,6 +76,7 @@ mod tests {
             },
             born_sensor: 1,
             born_ns: 0,
+            estimate_ns: 0,
         }
     }
 

@@ -105,6 +105,7 @@ impl Initiator {
             estimate: initial_estimate(det, sensor, &self.priors),
             born_sensor: sensor.id,
             born_ns: stamp_ns,
+            estimate_ns: stamp_ns,
         };
         self.next_id += 1;
         Ok(track)

@@ -18,12 +18,18 @@ pub struct Track {
     pub hits: u32,
     /// Consecutive steps without an associated detection.
     pub misses: u32,
-    /// The estimate at the last step's stamp.
+    /// The estimate, at `estimate_ns`.
     pub estimate: Estimate,
     /// Id of the sensor whose detection started the track.
     pub born_sensor: u16,
-    /// Step stamp of the birth, ns.
+    /// Stamp of the birth, ns: the step stamp with quantised timing, the birth detection's own
+    /// stamp with exact timing.
     pub born_ns: i64,
+    /// The time the estimate refers to, ns (its time of estimate). Quantised timing: the last
+    /// step's stamp. Exact timing: the stamp of the last batch the track was predicted to (its
+    /// last update, or a later batch it was gated against); a reported track is predicted to
+    /// the step stamp and carries that stamp here.
+    pub estimate_ns: i64,
 }
 
 impl Track {
@@ -66,6 +72,7 @@ mod tests {
             },
             born_sensor: 2,
             born_ns: 0,
+            estimate_ns: 0,
         };
         let w = t.to_wire();
         for r in 0..5 {

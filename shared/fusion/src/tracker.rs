@@ -6,13 +6,17 @@
 //! [`Initiator`] (births) and the [`Deleter`] (confirmation and deletion). It owns the order of
 //! the step and the per-step buffers.
 //!
-//! A step, at stamp t_k:
+//! A step, at stamp t_k, with the configured timing ([`Timing`], `[fusion] timing`):
+//!
+//! **Quantised** (the paper's, the default): all detections of a step are treated as observed
+//! at t_k (the paper predicts to the radar time step and associates there).
 //! 1. **predict** every track to t_k with the motion model (paper: CTRV) and count a miss;
-//! 2. **associate and update**, per the fusion policy:
-//!    - *sequential* (SEKF, and the single-sensor EKFs): batches in configured sensor order; each
-//!      batch is gated and assigned against the current estimates, assigned tracks get one EKF
-//!      update each, and the batch's unassigned detections start tentative tracks that later
-//!      batches of the same step can already update;
+//! 2. **associate and update**, per the fusion policy, batches in the order (configured sensor
+//!    order, batch stamp, position in the input slice), never in arrival order:
+//!    - *sequential* (SEKF, and the single-sensor EKFs): each batch is gated and assigned
+//!      against the current estimates, assigned tracks get one EKF update each, and the batch's
+//!      unassigned detections start tentative tracks that later batches of the same step can
+//!      already update;
 //!    - *averaged* (AEKF): every batch is gated and assigned against the *predicted* estimates;
 //!      each track's assigned measurements are merged (`R̄`, `z̄`) and applied as one update (a
 //!      single measurement is applied as it is). Unassigned detections are then taken batch by
@@ -22,9 +26,27 @@
 //!    `confirm_hits`; a track whose misses exceed `max_misses` is deleted;
 //! 4. **output** the confirmed tracks, in id order.
 //!
-//! All detections of a step are treated as observed at t_k (the paper predicts to the radar
-//! time step and associates there). Batches are taken in the order (configured sensor order,
-//! batch stamp, position in the input slice), never in arrival order.
+//! **Exact**: every batch is fused at its own stamp `s` (a stamp after t_k is taken as t_k).
+//! Each track keeps its own time of estimate ([`Track::estimate_ns`]).
+//! 1. count a miss for every track;
+//! 2. take the batches in the order (stamp, configured sensor order, position in the input
+//!    slice). Before a batch at `s`, every track whose estimate is older than `s` is predicted
+//!    to `s` (a track already past `s`, after a batch of a previous step stamped later, is
+//!    updated where it is: no retrodiction). Then:
+//!    - *sequential*: the batch is gated, assigned and applied as above, at `s`;
+//!    - *averaged*: consecutive batches whose stamps are within `same_instant_ns` of the first
+//!      of them are one instant: the tracks are predicted to the instant's latest stamp, and
+//!      the instant is fused as a quantised AEKF step fuses all its batches. Batches further
+//!      apart are separate instants, i.e. sequential updates in stamp order (paper, "Handling
+//!      of Partial and Missing Observations"). A one-batch instant is exactly the SEKF update.
+//!
+//!    Births take their detection's batch stamp as born and estimate time;
+//! 3. **manage** as above, once per step;
+//! 4. **output** the confirmed tracks, each *predicted* from its time of estimate to t_k in a
+//!    copy: the report is a prediction, the track state stays at its last update.
+//!
+//! With every batch stamped at t_k the two timings give bit-identical outputs (as long as each
+//! step has a batch of a sensor the method uses: an empty exact step predicts nothing).
 //!
 //! [`Tracker::new`] allocates every buffer; [`Tracker::step`] allocates nothing once the
 //! association pair buffer has reached its peak (see [`crate::associator`]).
@@ -33,7 +55,7 @@ use roadfuse_wire::{Detection, TrackStatus};
 use thiserror::Error;
 
 use crate::associator::Associator;
-use crate::config::{ConfigErrors, TrackerConfig};
+use crate::config::{ConfigErrors, Timing, TrackerConfig};
 use crate::deleter::Deleter;
 use crate::estimator::Estimator;
 use crate::hypothesiser::{Candidate, Hypothesiser};
@@ -47,7 +69,8 @@ use crate::track::Track;
 pub struct SensorBatch<'a> {
     /// Configured id of the sensor.
     pub sensor_id: u16,
-    /// The frame's sample time, ns (orders batches of one sensor within a step).
+    /// The frame's sample time, ns. Quantised timing: orders batches of one sensor within a
+    /// step. Exact timing: the time the batch is fused at (at most the step stamp).
     pub stamp_ns: i64,
     /// The detections, in the radar-centric ENU frame.
     pub detections: &'a [Detection],
@@ -122,7 +145,9 @@ pub struct Tracker {
     /// Every track in `tracks` was confirmed after the last step (then `output` is empty).
     output_is_all: bool,
     slots: Vec<Slot>,
-    /// (sensor rank, stamp, slice index) of the batches of this step.
+    /// (sensor rank, stamp, slice index) of the batches of this step, sorted by (rank, stamp,
+    /// index) with quantised timing, by (stamp, rank, index) with exact timing (whose stamps
+    /// are capped at the step stamp).
     order: Vec<(usize, i64, usize)>,
     /// AEKF: unassigned (position in `order`, candidate) pairs awaiting the birth pass.
     pending: Vec<(usize, Candidate)>,
@@ -210,6 +235,7 @@ impl Tracker {
                 max,
             });
         }
+        let exact = self.cfg.fusion.timing == Timing::Exact;
         self.order.clear();
         for (index, b) in batches.iter().enumerate() {
             let Some(rank) = self.cfg.sensors.iter().position(|s| s.id == b.sensor_id) else {
@@ -220,13 +246,68 @@ impl Tracker {
                 });
             };
             if self.cfg.sensors[rank].enabled {
-                self.order.push((rank, b.stamp_ns, index));
+                let s = if exact {
+                    b.stamp_ns.min(stamp_ns)
+                } else {
+                    b.stamp_ns
+                };
+                self.order.push((rank, s, index));
             } else {
                 self.stats.batches_ignored += 1;
             }
         }
-        self.order.sort_unstable();
+        if exact {
+            self.order
+                .sort_unstable_by_key(|&(rank, s, index)| (s, rank, index));
+            self.exact(batches);
+        } else {
+            self.order.sort_unstable();
+            self.quantised(stamp_ns, batches);
+        }
 
+        // 3. Manage.
+        for (t, slot) in self.tracks.iter_mut().zip(&self.slots) {
+            if slot.updated {
+                self.deleter.hit(t);
+            }
+        }
+        self.stats.deletions += self.deleter.sweep(&mut self.tracks) as u64;
+
+        // 4. Output.
+        self.output.clear();
+        if exact {
+            // The report is a prediction to t_k of a copy; the tracks stay where they are.
+            self.output_is_all = false;
+            for t in &self.tracks {
+                if t.status == TrackStatus::Confirmed {
+                    let mut r = *t;
+                    predict_track_to(&mut r, &self.motion, stamp_ns);
+                    self.output.push(r);
+                }
+            }
+        } else {
+            // When every track is confirmed (always, with the paper's `confirm_hits` = 1) the
+            // output is the track table itself, and nothing is copied.
+            self.output_is_all = self
+                .tracks
+                .iter()
+                .all(|t| t.status == TrackStatus::Confirmed);
+            if !self.output_is_all {
+                self.output.extend(
+                    self.tracks
+                        .iter()
+                        .filter(|t| t.status == TrackStatus::Confirmed)
+                        .copied(),
+                );
+            }
+        }
+        self.last_stamp_ns = Some(stamp_ns);
+        self.stats.steps += 1;
+        Ok(self.confirmed())
+    }
+
+    /// Steps 1–2 with quantised timing: everything at `stamp_ns`.
+    fn quantised(&mut self, stamp_ns: i64, batches: &[SensorBatch<'_>]) {
         // 1. Predict (paper: "all existing tracks are first propagated ... and their
         //    missed-observation counters are incremented").
         let dt_s = self
@@ -234,6 +315,7 @@ impl Tracker {
             .map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
         for t in &mut self.tracks {
             t.estimate.predict_by(&self.motion, dt_s);
+            t.estimate_ns = stamp_ns;
             self.deleter.missed(t);
         }
         self.slots[..self.tracks.len()].fill(Slot::default());
@@ -248,35 +330,49 @@ impl Tracker {
                     self.sequential_pass(stamp_ns, rank, 0);
                 }
             }
-            FusionPolicy::Averaged => self.averaged(stamp_ns, batches),
-        }
-
-        // 3. Manage.
-        for (t, slot) in self.tracks.iter_mut().zip(&self.slots) {
-            if slot.updated {
-                self.deleter.hit(t);
+            FusionPolicy::Averaged => {
+                self.averaged(0..self.order.len(), Some(stamp_ns), batches);
             }
         }
-        self.stats.deletions += self.deleter.sweep(&mut self.tracks) as u64;
+    }
 
-        // 4. Output. When every track is confirmed (always, with the paper's `confirm_hits` = 1)
-        //    the output is the track table itself, and nothing is copied.
-        self.output.clear();
-        self.output_is_all = self
-            .tracks
-            .iter()
-            .all(|t| t.status == TrackStatus::Confirmed);
-        if !self.output_is_all {
-            self.output.extend(
-                self.tracks
-                    .iter()
-                    .filter(|t| t.status == TrackStatus::Confirmed)
-                    .copied(),
-            );
+    /// Steps 1–2 with exact timing: every batch at its own stamp, in stamp order.
+    fn exact(&mut self, batches: &[SensorBatch<'_>]) {
+        for t in &mut self.tracks {
+            self.deleter.missed(t);
         }
-        self.last_stamp_ns = Some(stamp_ns);
-        self.stats.steps += 1;
-        Ok(self.confirmed())
+        self.slots[..self.tracks.len()].fill(Slot::default());
+        match self.cfg.policy {
+            FusionPolicy::Sequential => {
+                for k in 0..self.order.len() {
+                    let (rank, s, index) = self.order[k];
+                    self.predict_all_to(s);
+                    self.candidates(rank, batches[index].detections);
+                    self.sequential_pass(s, rank, 0);
+                }
+            }
+            FusionPolicy::Averaged => {
+                let tol = i64::try_from(self.cfg.fusion.same_instant_ns).unwrap_or(i64::MAX);
+                let mut first = 0;
+                while first < self.order.len() {
+                    let s0 = self.order[first].1;
+                    let mut end = first + 1;
+                    while end < self.order.len() && self.order[end].1.saturating_sub(s0) <= tol {
+                        end += 1;
+                    }
+                    self.predict_all_to(self.order[end - 1].1);
+                    self.averaged(first..end, None, batches);
+                    first = end;
+                }
+            }
+        }
+    }
+
+    /// Exact timing: predicts every track whose estimate is older than `s` to `s`.
+    fn predict_all_to(&mut self, s: i64) {
+        for t in &mut self.tracks {
+            predict_track_to(t, &self.motion, s);
+        }
     }
 
     /// The usable detections of a batch: capped at the limit, invalid ones skipped, each with
@@ -338,12 +434,19 @@ impl Tracker {
         }
     }
 
-    /// The AEKF step: associate all batches against the predicted estimates, merge and update,
-    /// then the birth pass.
-    fn averaged(&mut self, stamp_ns: i64, batches: &[SensorBatch<'_>]) {
+    /// The AEKF over the batches `order[range]` (a whole quantised step, or one instant of an
+    /// exact one): associate them all against the estimates as they are, merge and update, then
+    /// the birth pass. Births are stamped `birth_ns`, or (exact timing, `None`) their batch's
+    /// stamp.
+    fn averaged(
+        &mut self,
+        range: std::ops::Range<usize>,
+        birth_ns: Option<i64>,
+        batches: &[SensorBatch<'_>],
+    ) {
         let n_existing = self.tracks.len();
         self.pending.clear();
-        for k in 0..self.order.len() {
+        for k in range {
             let (rank, _, index) = self.order[k];
             self.candidates(rank, batches[index].detections);
             let Self {
@@ -373,6 +476,8 @@ impl Tracker {
             let Some(fused) = slot.info.fused() else {
                 continue;
             };
+            // Consumed: the next instant of an exact step starts a new average.
+            slot.info = InfoSum::default();
             match fused.and_then(|(z, r)| t.estimate.update(&z, &r)) {
                 Ok(()) => {
                     slot.updated = true;
@@ -390,7 +495,8 @@ impl Tracker {
                 self.cand.push(self.pending[p].1);
                 p += 1;
             }
-            self.sequential_pass(stamp_ns, self.order[k].0, n_existing);
+            let (rank, s, _) = self.order[k];
+            self.sequential_pass(birth_ns.unwrap_or(s), rank, n_existing);
         }
     }
 
@@ -415,5 +521,15 @@ impl Tracker {
             Err(Refused::TableFull) => self.stats.births_dropped += 1,
             Err(Refused::NotAllowed) => {}
         }
+    }
+}
+
+/// Predicts `t` from its time of estimate to `to_ns` if that is later (no retrodiction), and
+/// moves its time of estimate there.
+fn predict_track_to(t: &mut Track, motion: &Motion, to_ns: i64) {
+    if to_ns > t.estimate_ns {
+        t.estimate
+            .predict_by(motion, (to_ns - t.estimate_ns) as f64 * 1e-9);
+        t.estimate_ns = to_ns;
     }
 }

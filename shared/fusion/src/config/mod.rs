@@ -5,7 +5,7 @@
 //! - [`sensors`]: the sensors document (`config/sensors.toml`), one `[[sensor]]` block per input
 //!   channel;
 //! - [`tracker`]: the tracker document (`config/tracker.toml`), `[limits]`, `[init]` and
-//!   `[association]`;
+//!   `[association]` and `[fusion]` (timing: quantised or exact);
 //! - [`methods`]: the methods document (`config/methods.toml`), `[tune.<tune>.<method>]`
 //!   parameter sets (gate, process noise, σ per noise group, motion model), and the presets;
 //! - [`resolve`](mod@resolve): the three combined with a preset and a tune into the
@@ -31,7 +31,8 @@ pub use sensors::{
     BUILTIN_DRIVERS, CoordinateFrame, DriverSpec, NoiseModel, SensorSpec, SensorsFile, SiteOrigin,
 };
 pub use tracker::{
-    AssociationCost, AssociationOptions, InitPriors, Limits, MAX_BATCHES_PER_STEP, TrackerFile,
+    AssociationCost, AssociationOptions, FusionOptions, InitPriors, Limits, MAX_BATCHES_PER_STEP,
+    MAX_SAME_INSTANT_NS, Timing, TrackerFile,
 };
 
 pub use crate::motion::MotionKind;

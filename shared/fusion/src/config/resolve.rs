@@ -1,11 +1,12 @@
 //! Resolution: the three documents and a method preset with a tune combined into the
 //! [`TrackerConfig`] that [`crate::Tracker::new`] takes (sensors in update order with their
-//! effective σ, the fusion policy, gate, motion model and process noise, limits and priors).
+//! effective σ, the fusion policy and timing, gate, motion model and process noise, limits and
+//! priors).
 
 use super::errors::{Check, ConfigErrors};
 use super::methods::{Method, MethodsFile};
 use super::sensors::{NoiseModel, SensorSpec, SensorsFile};
-use super::tracker::{AssociationOptions, InitPriors, Limits, TrackerFile};
+use super::tracker::{AssociationOptions, FusionOptions, InitPriors, Limits, TrackerFile};
 use crate::motion::{MotionKind, ProcessNoise};
 use crate::policy::FusionPolicy;
 
@@ -50,6 +51,8 @@ pub struct TrackerConfig {
     pub limits: Limits,
     /// New-track priors.
     pub init: InitPriors,
+    /// Fusion timing (quantised to the step, or exact per batch stamp).
+    pub fusion: FusionOptions,
 }
 
 impl TrackerConfig {
@@ -77,6 +80,7 @@ impl TrackerConfig {
             limits: self.limits,
             init: self.init,
             association: self.association,
+            fusion: self.fusion,
         };
         if let Err(e) = file.validate("tracker config") {
             errors.extend(e.0);
@@ -150,6 +154,7 @@ pub fn resolve(
         },
         limits: tracker.limits,
         init: tracker.init,
+        fusion: tracker.fusion,
     })
 }
 

@@ -1,6 +1,11 @@
-//! The tracker document (`config/tracker.toml`): track-table limits, new-track priors and
-//! association options (paper, Methods, "Track Management", "Measurement-to-Track
-//! Association").
+//! The tracker document (`config/tracker.toml`): track-table limits, new-track priors,
+//! association options and the fusion timing (paper, Methods, "Track Management",
+//! "Measurement-to-Track Association", "Handling of Partial and Missing Observations").
+//!
+//! The timing mode lives here, in `[fusion]`, rather than in the method tables: it is a property
+//! of how the tracker treats measurement stamps, shared by every method and tune (a tune is a
+//! column of the paper's tables and stays exactly that), and one switch reproduces the paper's
+//! quantised behaviour for every method at once.
 
 use serde::{Deserialize, Serialize};
 
@@ -99,6 +104,66 @@ impl Default for AssociationOptions {
     }
 }
 
+/// When the detections of a step are taken to be observed (`[fusion] timing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Timing {
+    /// Every detection of a step is treated as observed at the step stamp t_k: tracks are
+    /// predicted to t_k once and every batch is fused there (the paper predicts to the radar
+    /// time step and associates there). The default, so the paper's tables reproduce.
+    #[default]
+    Quantised,
+    /// Every batch is fused at its own stamp: batches are applied in stamp order, each track
+    /// predicted from its own time of estimate to the batch stamp first; the AEKF averages only
+    /// batches within `same_instant_ns` of each other and otherwise updates sequentially (paper,
+    /// "Handling of Partial and Missing Observations"); tracks are reported at t_k as a
+    /// prediction that leaves the track state at its last update.
+    Exact,
+}
+
+impl Timing {
+    /// The name used in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Quantised => "quantised",
+            Self::Exact => "exact",
+        }
+    }
+}
+
+/// Largest `[fusion] same_instant_ns`: 1 s.
+pub const MAX_SAME_INSTANT_NS: u64 = 1_000_000_000;
+
+/// Fusion timing options (`[fusion]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FusionOptions {
+    /// Quantised to the step (the paper's, the default) or exact per batch stamp.
+    pub timing: Timing,
+    /// Exact timing, AEKF: batches whose stamps are at most this far from the first stamp of
+    /// their group are one instant and are averaged into one update; batches further apart are
+    /// applied sequentially in stamp order. ns, in [0, 1 s]. Unused by quantised timing and by
+    /// the sequential policies.
+    pub same_instant_ns: u64,
+}
+
+impl Default for FusionOptions {
+    fn default() -> Self {
+        Self {
+            timing: Timing::Quantised,
+            same_instant_ns: 1_000_000,
+        }
+    }
+}
+
+impl FusionOptions {
+    /// Whether these are the defaults (then the table is left out when written, so tracker
+    /// documents written before timing was selectable read and write the same).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// Largest `limits.max_batches_per_step` any roadfuse process accepts: the scheduler hands a
 /// step's frames to the tracker from a stack array of this many entries
 /// (`roadfuse_runtime::scheduler::MAX_BATCHES_PER_STEP_LIMIT` is this constant). Defined here so
@@ -115,6 +180,9 @@ pub struct TrackerFile {
     pub init: InitPriors,
     /// Association options.
     pub association: AssociationOptions,
+    /// Fusion timing.
+    #[serde(skip_serializing_if = "FusionOptions::is_default")]
+    pub fusion: FusionOptions,
 }
 
 impl TrackerFile {
@@ -155,6 +223,12 @@ impl TrackerFile {
         );
         c.positive("init.unknown_yaw_var_rad2", p.unknown_yaw_var_rad2, 1e3);
         c.positive("init.yaw_rate_var_rad2ps2", p.yaw_rate_var_rad2ps2, 1e3);
+        c.int_range(
+            "fusion.same_instant_ns",
+            self.fusion.same_instant_ns,
+            0,
+            MAX_SAME_INSTANT_NS,
+        );
         c.finish()
     }
 }
@@ -185,6 +259,35 @@ mod tests {
                 "init.yaw_var_rad2"
             ]
         );
+    }
+
+    #[test]
+    fn fusion_timing_is_read_defaulted_and_checked() {
+        let d = TrackerFile::from_toml("", "t.toml").expect("empty is valid");
+        assert_eq!(d.fusion.timing, Timing::Quantised, "the paper's by default");
+        assert_eq!(d.fusion.same_instant_ns, 1_000_000);
+        let f = TrackerFile::from_toml(
+            "[fusion]\ntiming = \"exact\"\nsame_instant_ns = 5000\n",
+            "t.toml",
+        )
+        .expect("valid");
+        assert_eq!(
+            f.fusion,
+            FusionOptions {
+                timing: Timing::Exact,
+                same_instant_ns: 5000
+            }
+        );
+        // Every problem at once, with the other sections'.
+        let text = "[limits]\nmax_tracks = 0\n[fusion]\nsame_instant_ns = 2000000000\n";
+        let e = TrackerFile::from_toml(text, "t.toml").unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(keys, ["limits.max_tracks", "fusion.same_instant_ns"]);
+        // Unknown keys and modes are refused by name.
+        let e = TrackerFile::from_toml("[fusion]\ntimming = \"exact\"\n", "t.toml").unwrap_err();
+        assert!(e.to_string().contains("timming"), "{e}");
+        let e = TrackerFile::from_toml("[fusion]\ntiming = \"late\"\n", "t.toml").unwrap_err();
+        assert!(e.to_string().contains("quantised"), "{e}");
     }
 
     #[test]
