@@ -8,6 +8,11 @@
 //! and heading, as the paper's radar does. [`Scene::observe_with`] observes the same step with
 //! further sensors (e.g. two radars and two LiDARs). It is not the intersection simulator of the
 //! dataset work; it is a controllable, repeatable load.
+//!
+//! [`LaggedScene`] is the timing counterpart: constant-velocity targets whose true position is
+//! known in closed form at any instant, observed by sensors whose frames are sampled some time
+//! *before* the step stamp they are handed to the tracker with (a scan taken 50–99 ms before
+//! t_k), for the tests and benches of exact timing ([`crate::config::Timing`]).
 
 use roadfuse_wire::Detection;
 
@@ -248,6 +253,125 @@ impl Scene {
     }
 }
 
+/// A target moving at constant velocity: `p(t) = p₀ + v t`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CvTarget {
+    /// East at t = 0, m.
+    pub x_m: f64,
+    /// North at t = 0, m.
+    pub y_m: f64,
+    /// East velocity, m/s.
+    pub vx_mps: f64,
+    /// North velocity, m/s.
+    pub vy_mps: f64,
+}
+
+impl CvTarget {
+    /// The true position at `t_ns`, m (the motion law, closed form).
+    pub fn position_at(&self, t_ns: i64) -> (f64, f64) {
+        let t_s = t_ns as f64 * 1e-9;
+        (self.x_m + self.vx_mps * t_s, self.y_m + self.vy_mps * t_s)
+    }
+
+    /// Speed, m/s.
+    pub fn speed_mps(&self) -> f64 {
+        self.vx_mps.hypot(self.vy_mps)
+    }
+
+    /// Heading, rad.
+    pub fn heading_rad(&self) -> f64 {
+        self.vy_mps.atan2(self.vx_mps)
+    }
+}
+
+/// A sensor whose frames are sampled before the step stamp they are delivered with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaggedSensor {
+    /// Noise, detection rate, clutter and motion reports (clutter is placed around the targets).
+    pub model: SensorModel,
+    /// The lag of a frame's sample time behind the step stamp, drawn uniformly per frame from
+    /// `[lo, hi]`, ns (`[0, 0]`: sampled at the step stamp).
+    pub lag_ns: [i64; 2],
+}
+
+/// Constant-velocity targets observed by [`LaggedSensor`]s.
+#[derive(Debug, Clone)]
+pub struct LaggedScene {
+    targets: Vec<CvTarget>,
+    rng: SplitMix64,
+}
+
+impl LaggedScene {
+    /// The targets (positions at t = 0) and the seed of the noise.
+    pub fn new(targets: Vec<CvTarget>, seed: u64) -> Self {
+        Self {
+            targets,
+            rng: SplitMix64::new(seed),
+        }
+    }
+
+    /// `n` targets side by side in lanes `spacing_m` apart, all driving east at `speed_mps`.
+    pub fn lanes(n: usize, spacing_m: f64, speed_mps: f64, seed: u64) -> Self {
+        let targets = (0..n)
+            .map(|i| CvTarget {
+                x_m: 0.0,
+                y_m: i as f64 * spacing_m,
+                vx_mps: speed_mps,
+                vy_mps: 0.0,
+            })
+            .collect();
+        Self::new(targets, seed)
+    }
+
+    /// The targets.
+    pub fn targets(&self) -> &[CvTarget] {
+        &self.targets
+    }
+
+    /// Fills `out` (cleared first; no allocation once it has the capacity of targets + clutter)
+    /// with the frame `sensor` delivers for the step at `step_ns`: sampled at `step_ns − lag`,
+    /// each detection the target's true position at that instant plus noise. Returns the frame's
+    /// sample stamp.
+    pub fn observe(
+        &mut self,
+        sensor: &LaggedSensor,
+        step_ns: i64,
+        out: &mut Vec<Detection>,
+    ) -> i64 {
+        let [lo, hi] = sensor.lag_ns;
+        let lag_ns = lo + ((hi - lo).max(0) as f64 * self.rng.uniform()).round() as i64;
+        let stamp_ns = step_ns - lag_ns;
+        let m = &sensor.model;
+        out.clear();
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for (i, t) in self.targets.iter().enumerate() {
+            let (x, y) = t.position_at(stamp_ns);
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+            if self.rng.uniform() >= m.detection_prob {
+                continue;
+            }
+            let mut d = Detection::at(
+                x + m.sigma_m * self.rng.normal(),
+                y + m.sigma_m * self.rng.normal(),
+            )
+            .with_object_id(i as u32 + 1);
+            if m.reports_motion {
+                let speed = (t.speed_mps() + 0.3 * self.rng.normal()).max(0.0);
+                d = d.with_motion(speed, t.heading_rad() + 0.05 * self.rng.normal());
+            }
+            out.push(d);
+        }
+        if !self.targets.is_empty() {
+            for _ in 0..m.clutter_per_frame {
+                let x = x0 - 20.0 + (x1 - x0 + 40.0) * self.rng.uniform();
+                let y = y0 - 20.0 + (y1 - y0 + 40.0) * self.rng.uniform();
+                out.push(Detection::at(x, y).with_confidence(0.3));
+            }
+        }
+        stamp_ns
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -330,5 +454,40 @@ mod tests {
         let mut out2 = Vec::new();
         again.observe_with(&extra, &mut out2);
         assert_eq!(out, out2);
+    }
+
+    #[test]
+    fn lagged_frames_sample_the_motion_law_at_their_own_stamp() {
+        let mut s = LaggedScene::lanes(3, 10.0, 11.0, 4);
+        let sensor = LaggedSensor {
+            model: SensorModel {
+                sensor_id: 1,
+                sigma_m: 1e-9,
+                detection_prob: 1.0,
+                clutter_per_frame: 0,
+                reports_motion: true,
+            },
+            lag_ns: [50_000_000, 99_000_000],
+        };
+        let mut out = Vec::new();
+        let mut lags = Vec::new();
+        for k in 1..200 {
+            let step_ns = k * 100_000_000;
+            let stamp = s.observe(&sensor, step_ns, &mut out);
+            lags.push(step_ns - stamp);
+            assert_eq!(out.len(), 3);
+            for (i, d) in out.iter().enumerate() {
+                // x = 11 m/s · t, y = 10 m · lane.
+                let want_x = 11.0 * stamp as f64 * 1e-9;
+                assert!((d.x_m - want_x).abs() < 1e-6, "{} vs {want_x}", d.x_m);
+                assert!((d.y_m - 10.0 * i as f64).abs() < 1e-6);
+            }
+        }
+        assert!(lags.iter().all(|l| (50_000_000..=99_000_000).contains(l)));
+        let (min, max) = (lags.iter().min(), lags.iter().max());
+        assert!(
+            min < Some(&55_000_000) && max > Some(&94_000_000),
+            "{min:?} {max:?}"
+        );
     }
 }

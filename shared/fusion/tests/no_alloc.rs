@@ -1,10 +1,11 @@
 //! `Tracker::step` allocates nothing in steady state: 1,000 steps with 32 targets and 2×32
-//! detections per step (plus radar clutter), counted by a global allocator.
+//! detections per step (plus radar clutter), counted by a global allocator, with quantised
+//! timing and with exact timing (frames stamped before the step, apart from each other).
 //!
 //! The counter only counts on the thread that armed it, so the test harness's own threads
 //! cannot disturb the figure.
 
-use roadfuse_fusion::config::{Method, bundled};
+use roadfuse_fusion::config::{Method, Timing, bundled};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_testkit::alloc::{CountingAllocator, allocations_in as count};
@@ -41,26 +42,42 @@ fn steady_state_steps_allocate_nothing() {
     const WARMUP: usize = 100;
     const MEASURED: usize = 1000;
     let data = frames(WARMUP + MEASURED);
-    // Each method with brute-force association and with spatial gating on every batch.
-    for (method, spatial) in [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
+    // Each method with brute-force association and with spatial gating on every batch, with
+    // both timings.
+    for (method, spatial, timing) in [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
         .into_iter()
         .flat_map(|m| [(m, false), (m, true)])
+        .flat_map(|(m, s)| [(m, s, Timing::Quantised), (m, s, Timing::Exact)])
     {
         let mut cfg = bundled::tracker_config(method, "full").expect("valid");
         cfg.association.spatial_min_pairs = if spatial { 0 } else { usize::MAX };
+        cfg.fusion.timing = timing;
+        let exact = timing == Timing::Exact;
         let mut tracker = Tracker::new(cfg).expect("valid");
         let run = |tracker: &mut Tracker, range: std::ops::Range<usize>| {
             let mut confirmed = 0usize;
-            for (stamp, r, l) in &data[range] {
+            for (k, (stamp, r, l)) in data[range.clone()].iter().enumerate() {
+                // Exact timing: the radar frame taken 50–99 ms before the step, the LiDAR frame
+                // 0–39 ms before it, so every step has two instants and a track's estimate
+                // lags the report.
+                let k = (range.start + k) as i64;
+                let (lag_r, lag_l) = if exact {
+                    (
+                        50_000_000 + (k * 7 % 50) * 1_000_000,
+                        (k * 13 % 40) * 1_000_000,
+                    )
+                } else {
+                    (0, 0)
+                };
                 let batches = [
                     SensorBatch {
                         sensor_id: 1,
-                        stamp_ns: *stamp,
+                        stamp_ns: *stamp - lag_r,
                         detections: r,
                     },
                     SensorBatch {
                         sensor_id: 2,
-                        stamp_ns: *stamp,
+                        stamp_ns: *stamp - lag_l,
                         detections: l,
                     },
                 ];
@@ -73,15 +90,18 @@ fn steady_state_steps_allocate_nothing() {
         let (allocs, confirmed) = count(|| run(&mut tracker, WARMUP..WARMUP + MEASURED));
         assert!(
             tracks_before >= 32,
-            "{method}: {tracks_before} tracks in steady state"
+            "{method} {}: {tracks_before} tracks in steady state",
+            timing.name()
         );
         assert!(
             confirmed >= 32 * MEASURED,
             "{method}: the steps did real work"
         );
         assert_eq!(
-            allocs, 0,
-            "{method} (spatial gating {spatial}): {allocs} allocations in {MEASURED} steps"
+            allocs,
+            0,
+            "{method} (spatial gating {spatial}, {} timing): {allocs} allocations in {MEASURED} steps",
+            timing.name()
         );
     }
 }

@@ -2,10 +2,14 @@
 //! EKF updates, the track lifecycle, the gate, ordering and determinism.
 
 use nalgebra::{Matrix2, Vector2};
+use roadfuse_fusion::config::Timing;
 use roadfuse_fusion::config::{Method, bundled};
+use roadfuse_fusion::motion::ctrv::Ctrv;
 use roadfuse_fusion::motion::{PX, PY, V, YAW};
-use roadfuse_fusion::synthetic::{Scene, SceneConfig};
-use roadfuse_fusion::{SensorBatch, StepError, Tracker, TrackerConfig};
+use roadfuse_fusion::synthetic::{LaggedScene, LaggedSensor, Scene, SceneConfig, SensorModel};
+use roadfuse_fusion::{
+    Estimate, Estimator, FusionPolicy, SensorBatch, StepError, Tracker, TrackerConfig,
+};
 use roadfuse_wire::{Detection, TrackStatus};
 
 const RADAR: u16 = 1;
@@ -524,4 +528,270 @@ fn ctrv_predicts_a_turn_better_than_cv() {
     let (ctrv, cv) = (err[0], err[1]);
     assert!(cv < 1.0, "cv follows the turn, lagging: {cv} m");
     assert!(ctrv < 0.1 * cv, "ctrv {ctrv} m vs cv {cv} m");
+}
+
+// ---- Timing: quantised (the paper's) against exact (every batch at its own stamp). ----------
+
+fn timed(method: Method, timing: Timing) -> TrackerConfig {
+    let mut c = cfg(method);
+    c.fusion.timing = timing;
+    c
+}
+
+#[test]
+fn exact_timing_with_every_batch_at_the_step_stamp_is_quantised_bit_for_bit() {
+    for method in Method::ALL {
+        let mut scene = Scene::new(SceneConfig::paper_like(12, 99));
+        let mut q = Tracker::new(timed(method, Timing::Quantised)).expect("valid");
+        let mut e = Tracker::new(timed(method, Timing::Exact)).expect("valid");
+        let (mut r, mut l) = (Vec::new(), Vec::new());
+        for k in 0..150 {
+            let stamp = scene.observe_and_advance(&mut r, &mut l);
+            // Lidar first in the slice: the order rules must agree whatever the input order.
+            let b = [batch(LIDAR, stamp, &l), batch(RADAR, stamp, &r)];
+            let out_q = q.step(stamp, &b).expect("step").to_vec();
+            let out_e = e.step(stamp, &b).expect("step").to_vec();
+            assert_eq!(out_q, out_e, "{method}: step {k}");
+            assert_eq!(q.all_tracks(), e.all_tracks(), "{method}: step {k}");
+        }
+        assert_eq!(q.stats(), e.stats(), "{method}");
+        assert!(!q.confirmed().is_empty(), "{method}: tracks exist");
+    }
+}
+
+/// Mean position error, m, at the step stamps of `steps`, of the nearest confirmed track to each
+/// target, over the steps after `warmup`; the truth is the targets' motion law at t_k. The
+/// `lagged` sensor's frames are sampled 50–99 ms before t_k, the other's at t_k.
+fn lag_error(method: Method, timing: Timing, lagged: u16) -> (f64, usize) {
+    let model = |sensor_id: u16, sigma_m: f64, reports_motion: bool| SensorModel {
+        sensor_id,
+        sigma_m,
+        detection_prob: 1.0,
+        clutter_per_frame: 0,
+        reports_motion,
+    };
+    let lag = |id: u16| {
+        if id == lagged {
+            [50_000_000, 99_000_000]
+        } else {
+            [0, 0]
+        }
+    };
+    let radar = LaggedSensor {
+        model: model(RADAR, 0.3, true),
+        lag_ns: lag(RADAR),
+    };
+    let lidar = LaggedSensor {
+        model: model(LIDAR, 0.1, false),
+        lag_ns: lag(LIDAR),
+    };
+    let mut scene = LaggedScene::lanes(4, 15.0, 11.0, 21);
+    let mut t = Tracker::new(timed(method, timing)).expect("valid");
+    let (mut r, mut l) = (Vec::new(), Vec::new());
+    let (mut sum_m, mut n) = (0.0, 0usize);
+    for k in 1..=300i64 {
+        let step_ns = k * DT_NS;
+        let sr = scene.observe(&radar, step_ns, &mut r);
+        let sl = scene.observe(&lidar, step_ns, &mut l);
+        let out = t
+            .step(step_ns, &[batch(RADAR, sr, &r), batch(LIDAR, sl, &l)])
+            .expect("step");
+        if k <= 50 {
+            continue;
+        }
+        for target in scene.targets() {
+            let (x, y) = target.position_at(step_ns);
+            let best = out
+                .iter()
+                .map(|k| (k.estimate.x[PX] - x).hypot(k.estimate.x[PY] - y))
+                .fold(f64::INFINITY, f64::min);
+            sum_m += best;
+            n += 1;
+        }
+    }
+    (sum_m / n as f64, t.confirmed().len())
+}
+
+#[test]
+fn exact_timing_removes_the_error_of_a_lagging_sensor() {
+    // 11 m/s and a 50–99 ms lag: fusing a frame as if taken at t_k puts it 0.55–1.09 m behind
+    // the vehicle. Exact timing fuses it where and when it was taken.
+    for (method, lagged) in [
+        (Method::Radar, RADAR),
+        (Method::Lidar, LIDAR),
+        (Method::Sekf, LIDAR),
+        (Method::Aekf, LIDAR),
+    ] {
+        let (quantised_m, nq) = lag_error(method, Timing::Quantised, lagged);
+        let (exact_m, ne) = lag_error(method, Timing::Exact, lagged);
+        eprintln!("{method}: mean error quantised {quantised_m:.3} m, exact {exact_m:.3} m");
+        assert_eq!((nq, ne), (4, 4), "{method}: one track per vehicle");
+        assert!(
+            quantised_m > 0.3,
+            "{method}: the lag shows ({quantised_m} m)"
+        );
+        assert!(
+            exact_m < 0.4 * quantised_m,
+            "{method}: exact {exact_m} m against quantised {quantised_m} m"
+        );
+    }
+}
+
+/// A track born from a LiDAR detection at the origin at stamp 0 (AEKF, exact timing, `policy`).
+fn exact_born(policy: FusionPolicy) -> (Tracker, Estimate) {
+    let mut c = timed(Method::Aekf, Timing::Exact);
+    c.policy = policy;
+    let mut t = Tracker::new(c).expect("valid");
+    t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("step 0");
+    let e = t.all_tracks()[0].estimate;
+    (t, e)
+}
+
+#[test]
+fn exact_aekf_averages_batches_of_the_same_instant() {
+    let c = timed(Method::Aekf, Timing::Exact);
+    let model = Ctrv::new(c.noise);
+    let (sr, sl) = (c.sensors[0].sigma_m, c.sensors[1].sigma_m);
+    let (mut t, mut e) = exact_born(FusionPolicy::Averaged);
+    // Radar at 70 ms, LiDAR 0.5 ms later: within the 1 ms default tolerance, one instant.
+    let (s_r, s_l) = (70_000_000, 70_500_000);
+    assert!(s_l - s_r <= c.fusion.same_instant_ns as i64);
+    let (zr, zl) = ([1.0, 0.2], [0.9, 0.1]);
+    t.step(
+        DT_NS,
+        &[
+            batch(LIDAR, s_l, &[Detection::at(zl[0], zl[1])]),
+            batch(RADAR, s_r, &[Detection::at(zr[0], zr[1])]),
+        ],
+    )
+    .expect("step 1");
+    // Closed form: R̄ = (1/σ_r² + 1/σ_l²)⁻¹ I, z̄ = R̄ (z_r/σ_r² + z_l/σ_l²); one update at the
+    // instant's latest stamp.
+    let (ir, il) = (1.0 / (sr * sr), 1.0 / (sl * sl));
+    let r_bar = 1.0 / (ir + il);
+    let z_bar = Vector2::new(
+        r_bar * (ir * zr[0] + il * zl[0]),
+        r_bar * (ir * zr[1] + il * zl[1]),
+    );
+    e.predict_to(&model, 0, s_l);
+    e.update(&z_bar, &(Matrix2::identity() * r_bar))
+        .expect("fused");
+    let got = t.all_tracks()[0];
+    assert!(
+        (got.estimate.x - e.x).norm() < 1e-12,
+        "{} vs {}",
+        got.estimate.x,
+        e.x
+    );
+    assert!((got.estimate.p - e.p).norm() < 1e-12);
+    assert_eq!(got.estimate_ns, s_l);
+    assert_eq!(t.stats().updates, 1, "one fused update, not two");
+    assert_eq!((got.hits, got.misses), (2, 0));
+}
+
+#[test]
+fn exact_aekf_updates_sequentially_when_batches_are_apart() {
+    let c = timed(Method::Aekf, Timing::Exact);
+    let model = Ctrv::new(c.noise);
+    let (sr, sl) = (c.sensors[0].sigma_m, c.sensors[1].sigma_m);
+    // LiDAR at 60 ms, radar at 80 ms: 20 ms apart, two instants, in stamp order (LiDAR first,
+    // although radar is first in the configured sensor order).
+    let (s_l, s_r) = (60_000_000, 80_000_000);
+    let (zl, zr) = (Vector2::new(0.6, 0.1), Vector2::new(1.0, 0.2));
+    let step = |t: &mut Tracker| {
+        t.step(
+            DT_NS,
+            &[
+                batch(RADAR, s_r, &[Detection::at(zr[0], zr[1])]),
+                batch(LIDAR, s_l, &[Detection::at(zl[0], zl[1])]),
+            ],
+        )
+        .expect("step 1");
+    };
+    let (mut aekf, mut e) = exact_born(FusionPolicy::Averaged);
+    let (mut sekf, _) = exact_born(FusionPolicy::Sequential);
+    step(&mut aekf);
+    step(&mut sekf);
+    // Two explicit SEKF updates, each at its own stamp.
+    e.predict_to(&model, 0, s_l);
+    e.update(&zl, &(Matrix2::identity() * sl * sl))
+        .expect("lidar");
+    e.predict_to(&model, s_l, s_r);
+    e.update(&zr, &(Matrix2::identity() * sr * sr))
+        .expect("radar");
+    let got = aekf.all_tracks()[0];
+    assert_eq!(got.estimate, e, "bit-identical to two sequential updates");
+    assert_eq!(got.estimate_ns, s_r);
+    assert_eq!(aekf.stats().updates, 2);
+    assert_eq!(aekf.all_tracks(), sekf.all_tracks(), "the SEKF's result");
+    assert_eq!(aekf.confirmed(), sekf.confirmed());
+}
+
+#[test]
+fn exact_reports_are_predictions_that_leave_the_state_at_its_last_update() {
+    let c = timed(Method::Sekf, Timing::Exact);
+    let model = Ctrv::new(c.noise);
+    let sl = c.sensors[1].sigma_m;
+    let r_l = Matrix2::identity() * sl * sl;
+    let mut t = Tracker::new(c).expect("valid");
+    t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("step 0");
+    let mut e = t.all_tracks()[0].estimate;
+
+    // Step at 100 ms with a LiDAR frame taken at 40 ms, and a new vehicle far away.
+    let z1 = Vector2::new(0.4, 0.05);
+    let dets = [Detection::at(z1[0], z1[1]), Detection::at(50.0, 50.0)];
+    let out = t
+        .step(DT_NS, &[batch(LIDAR, 40_000_000, &dets)])
+        .expect("step 1")
+        .to_vec();
+    e.predict_to(&model, 0, 40_000_000);
+    e.update(&z1, &r_l).expect("lidar");
+    let state = t.all_tracks()[0];
+    assert_eq!(state.estimate, e, "updated at the frame's stamp");
+    assert_eq!(
+        state.estimate_ns, 40_000_000,
+        "the state stays at its last update"
+    );
+    let born = t.all_tracks()[1];
+    assert_eq!(
+        (born.born_ns, born.estimate_ns),
+        (40_000_000, 40_000_000),
+        "a birth at its own stamp"
+    );
+    // The report: a copy predicted to t_k.
+    let mut want = state;
+    want.estimate.predict_to(&model, 40_000_000, DT_NS);
+    want.estimate_ns = DT_NS;
+    assert_eq!(out[0], want);
+    assert_ne!(out[0].estimate, state.estimate);
+    assert_eq!(t.confirmed(), &out[..]);
+
+    // Next frame at 150 ms: predicted once from 40 ms (not from the 100 ms report).
+    let z2 = Vector2::new(1.5, 0.2);
+    t.step(
+        2 * DT_NS,
+        &[batch(LIDAR, 150_000_000, &[Detection::at(z2[0], z2[1])])],
+    )
+    .expect("step 2");
+    e.predict_to(&model, 40_000_000, 150_000_000);
+    e.update(&z2, &r_l).expect("lidar");
+    assert_eq!(
+        t.all_tracks()[0].estimate,
+        e,
+        "the report did not move the state"
+    );
+    let mut via_report = want.estimate;
+    via_report.predict_to(&model, DT_NS, 150_000_000);
+    via_report.update(&z2, &r_l).expect("lidar");
+    assert_ne!(via_report, e, "the test tells the two apart");
+
+    // A frame stamped after the step stamp is fused at the step stamp.
+    t.step(
+        3 * DT_NS,
+        &[batch(LIDAR, 350_000_000, &[Detection::at(2.6, 0.3)])],
+    )
+    .expect("step 3");
+    assert_eq!(t.all_tracks()[0].estimate_ns, 3 * DT_NS);
 }
