@@ -1,6 +1,8 @@
 //! Criterion bench of `Tracker::step` for (tracks, detections per sensor) in {(8,8), (32,32),
 //! (128,128), (512,512)}, two sensors, SEKF and AEKF, on the shared synthetic scene with the
-//! paper's full-rate tune.
+//! paper's full-rate tune; each with quantised timing (`sekf`, `aekf`: the paper's, every batch
+//! at the step stamp) and with exact timing (`sekf-exact`, `aekf-exact`: the radar frame stamped
+//! 50–99 ms before the step, so every step has two instants and every report is a prediction).
 //!
 //! Each measured step continues a real track history: a tracker warmed up on the scene is
 //! cloned (untimed) and then stepped through the following frames (timed), so every timed step
@@ -12,7 +14,7 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use roadfuse_fusion::config::{Method, bundled};
+use roadfuse_fusion::config::{Method, Timing, bundled};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_wire::Detection;
@@ -43,10 +45,14 @@ impl Frames {
 
     fn step(&self, tracker: &mut Tracker, k: usize) -> usize {
         let (stamp, r, l) = &self.data[k];
+        let lag_ns = match tracker.config().fusion.timing {
+            Timing::Quantised => 0,
+            Timing::Exact => 50_000_000 + (k as i64 * 7 % 50) * 1_000_000,
+        };
         let batches = [
             SensorBatch {
                 sensor_id: 1,
-                stamp_ns: *stamp,
+                stamp_ns: *stamp - lag_ns,
                 detections: r,
             },
             SensorBatch {
@@ -64,9 +70,13 @@ fn bench_step(c: &mut Criterion) {
     group.measurement_time(Duration::from_secs(4));
     for n in [8usize, 32, 128, 512] {
         let frames = Frames::new(n);
-        for method in [Method::Sekf, Method::Aekf] {
+        for (method, timing) in [Method::Sekf, Method::Aekf]
+            .into_iter()
+            .flat_map(|m| [(m, Timing::Quantised), (m, Timing::Exact)])
+        {
             let mut cfg = bundled::tracker_config(method, "full").expect("shipped config");
             cfg.limits.max_tracks = cfg.limits.max_tracks.max(4 * n);
+            cfg.fusion.timing = timing;
             let mut warmed = Tracker::new(cfg).expect("valid");
             for k in 0..WARMUP_FRAMES {
                 frames.step(&mut warmed, k);
@@ -74,9 +84,14 @@ fn bench_step(c: &mut Criterion) {
             assert_eq!(
                 warmed.confirmed().len(),
                 n,
-                "{method} {n}: one track per target"
+                "{method} {} {n}: one track per target",
+                timing.name()
             );
-            let id = BenchmarkId::new(method.name(), format!("{n}x{n}"));
+            let name = match timing {
+                Timing::Quantised => method.name().to_owned(),
+                Timing::Exact => format!("{method}-exact"),
+            };
+            let id = BenchmarkId::new(name, format!("{n}x{n}"));
             group.bench_function(id, |b| {
                 b.iter_custom(|iters| {
                     let mut total = Duration::ZERO;
