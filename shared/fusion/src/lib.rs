@@ -16,7 +16,9 @@
 //! - [`initiator`]: births, ids and the initial estimate;
 //! - [`deleter`]: hits, misses, confirmation and deletion;
 //! - [`track`]: a track and its wire form;
-//! - [`tracker`]: [`Tracker::step`], the order of a step, composing all of the above;
+//! - [`tracker`]: [`Tracker::step`], the order of a step, composing all of the above, with
+//!   quantised timing (the paper's: every detection at the step stamp) or exact timing (every
+//!   batch at its own stamp), [`config::Timing`];
 //! - [`config`]: sensors, limits, method tables, validation, one file per document;
 //! - [`synthetic`]: a seeded synthetic scene shared by tests, benches and the demo.
 //!
