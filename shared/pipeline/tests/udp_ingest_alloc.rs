@@ -80,6 +80,7 @@ fn the_receive_loop_allocates_nothing_per_datagram() {
         heartbeat_after_ns: 100_000_000,
         log_interval_ns: 10_000_000_000,
         once: true,
+        allow_from: Vec::new(),
     });
     let mut drain = || {
         let (mut n, mut detections) = (0u64, 0u64);

@@ -61,6 +61,10 @@ pub struct Args {
     /// Exit after forwarding the sender's first end-of-stream datagram.
     #[arg(long)]
     pub once: bool,
+    /// Accept datagrams only from this source address (repeatable; default: any). Others are
+    /// dropped before decoding and counted (`source`).
+    #[arg(long, value_name = "IP")]
+    pub allow_from: Vec<std::net::IpAddr>,
     /// How long to wait for the tracker to subscribe before receiving, ms (datagrams that
     /// arrive meanwhile wait in the socket buffer); afterwards frames are published whether or
     /// not a reader is there.
@@ -209,6 +213,7 @@ pub fn run(args: &Args) -> Result<()> {
         heartbeat_after_ns: (1e9 / rate_hz).max(1.0) as i64,
         log_interval_ns: (args.log_interval_s * 1e9) as i64,
         once: args.once,
+        allow_from: args.allow_from.clone(),
     });
     let end = serve(&socket, &mut ingest, &mut publisher, &stop);
     let end = match end {

@@ -35,7 +35,7 @@
 //! Allocation: [`Ingest::new`] allocates the receive and conversion buffers; the loop
 //! allocates nothing per datagram (only a rate-limited log line does).
 
-use std::net::{SocketAddr, UdpSocket};
+use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::time::Duration;
 
 use roadfuse_data::geodesy::{EnuFrame, Geodetic};
@@ -66,6 +66,9 @@ pub struct IngestConfig {
     pub log_interval_ns: i64,
     /// Return from [`serve`] after forwarding the first end-of-stream datagram.
     pub once: bool,
+    /// Source addresses datagrams are accepted from (empty: any); a datagram from another
+    /// address is dropped before it is decoded ([`Fault::Source`]).
+    pub allow_from: Vec<IpAddr>,
 }
 
 /// Why the ingest refused a datagram that decoded (or did not).
@@ -110,15 +113,22 @@ pub enum Fault {
         /// What is wrong.
         error: WireError,
     },
+    /// A datagram from an address the sensor is not allowed to send from.
+    #[error("source address {from} is not one the sensor may send from")]
+    Source {
+        /// The sender's address.
+        from: SocketAddr,
+    },
 }
 
 /// The ingest's own drop reasons, after the codec's [`DatagramError::REASONS`].
-const OWN_REASONS: [&str; 5] = [
+const OWN_REASONS: [&str; 6] = [
     "sensor_id",
     "frame_mismatch",
     "no_origin",
     "out_of_order",
     "detection_invalid",
+    "source",
 ];
 /// Number of drop reasons.
 pub const REASON_COUNT: usize = DatagramError::REASONS.len() + OWN_REASONS.len();
@@ -147,6 +157,7 @@ impl Fault {
             Self::NoOrigin(_) => n + 2,
             Self::OutOfOrder { .. } => n + 3,
             Self::Detection { .. } => n + 4,
+            Self::Source { .. } => n + 5,
         }
     }
 }
@@ -336,6 +347,12 @@ impl Ingest {
         sink: &mut dyn DetectionSink,
     ) -> Result<Outcome, TransportError> {
         self.stats.datagrams += 1;
+        if let Some(addr) = from
+            && !self.cfg.allow_from.is_empty()
+            && !self.cfg.allow_from.contains(&addr.ip())
+        {
+            return Ok(self.drop_with(Fault::Source { from: addr }, from, now_ns));
+        }
         let (header, count) = match datagram::decode(bytes, &mut self.decoded) {
             Ok(x) => x,
             Err(e) => return Ok(self.drop_with(Fault::Decode(e), from, now_ns)),
@@ -626,6 +643,7 @@ mod tests {
             heartbeat_after_ns: 100_000_000,
             log_interval_ns: 1_000_000_000,
             once: false,
+            allow_from: Vec::new(),
         }
     }
 
@@ -726,6 +744,43 @@ mod tests {
                 .iter()
                 .all(|f| f.validate().is_ok() && f.header.sensor_id == LIDAR)
         );
+    }
+
+    #[test]
+    fn datagrams_from_an_address_not_allowed_are_dropped_before_decoding() {
+        let (mut tx, mut rx) = channel_pair("lidar", 64);
+        let allowed: IpAddr = "10.0.0.7".parse().expect("ip");
+        let mut ing = Ingest::new(IngestConfig {
+            allow_from: vec![allowed],
+            ..cfg(FrameKind::Enu)
+        });
+        let at = |ip: &str| SocketAddr::new(ip.parse().expect("ip"), 47000);
+        // The allowed sender's frame goes through; another address's is dropped, even when
+        // its bytes are a valid datagram of the sensor, and even garbage is not decoded.
+        let ok = ing
+            .on_datagram(&enu(0, 100), Some(at("10.0.0.7")), 0, &mut tx)
+            .expect("transport");
+        assert!(matches!(ok, Outcome::Published { detections: 1, .. }));
+        for bytes in [enu(1, 200), vec![0xff; 3]] {
+            let r = ing
+                .on_datagram(&bytes, Some(at("10.0.0.8")), 0, &mut tx)
+                .expect("transport");
+            assert!(matches!(r, Outcome::Dropped(Fault::Source { .. })), "{r:?}");
+        }
+        let s = *ing.stats();
+        assert_eq!(s.dropped_for("source"), 2);
+        assert_eq!(
+            s.dropped_total(),
+            2,
+            "nothing else was counted: not decoded"
+        );
+        assert_eq!(drain(&mut rx).len(), 1);
+        // The allowed sender goes on where it was: its next sequence is not a gap.
+        let next = ing
+            .on_datagram(&enu(1, 200), Some(at("10.0.0.7")), 0, &mut tx)
+            .expect("transport");
+        assert!(matches!(next, Outcome::Published { .. }));
+        assert_eq!(ing.stats().lost, 0);
     }
 
     #[test]

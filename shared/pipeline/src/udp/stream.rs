@@ -256,6 +256,7 @@ mod tests {
             heartbeat_after_ns: 0,
             log_interval_ns: 1_000_000_000,
             once: true,
+            allow_from: Vec::new(),
         });
         assert_eq!(
             serve(&rx_sock, &mut ing, &mut tx, &|| false).expect("serve"),
