@@ -296,18 +296,7 @@ pub fn read_calibration_set(path: &Path) -> Result<CalibrationSet> {
     CalibrationSet::from_toml(&text, &path.display().to_string()).map_err(ExperimentError::Invalid)
 }
 
-/// The dataset radar the `radar-driver` of `sensor` replays: its `--recording NAME` argument in
-/// `[sensor.driver] args`, else as the driver chooses
-/// ([`roadfuse_pipeline::nodes::radar_driver::radar_name`]).
-pub fn radar_of(sensor: &SensorSpec, manifest: &Manifest) -> String {
-    let args = sensor.driver().map(|d| d.args).unwrap_or_default();
-    let recording = args
-        .iter()
-        .position(|a| a == "--recording")
-        .and_then(|i| args.get(i + 1))
-        .map(String::as_str);
-    roadfuse_pipeline::nodes::radar_driver::radar_name(&sensor.name, recording, manifest)
-}
+pub use roadfuse_pipeline::nodes::radar_driver::radar_of;
 
 /// Reads θ of the primary radar (the one named `radar`) from a calibration file.
 pub fn read_calibration(path: &Path) -> Result<RadarCalibration> {

@@ -2,7 +2,8 @@
 //! deployment starts them: a [`ChildSpec`] logging to `<logs>/<name>.log` with `RUST_LOG` passed
 //! on, the exit hook that removes the dead nodes' iceoryx2 resources before any restart, the
 //! removal of a job's iceoryx2 files afterwards, and the `key = value` counter files the
-//! processes write.
+//! processes write; and how an integrator's driver executable is named and started
+//! ([`external_label`], [`external_args`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -11,6 +12,23 @@ use std::time::Duration;
 use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config, remove_prefix_files};
 
 use crate::{ChildSpec, Exit, LaunchError};
+
+/// The name of an integrator's driver executable in child names and logs: its file name.
+pub fn external_label(program: &Path) -> String {
+    program
+        .file_name()
+        .map_or_else(|| "driver".to_owned(), |n| n.to_string_lossy().into_owned())
+}
+
+/// The command line of an integrator's driver executable (docs/sensor-driver.md): `--sensor`,
+/// the process options `process_args` (what the SDK's `DriverArgs` parses), then the sensor's
+/// own `[sensor.driver] args`.
+pub fn external_args(sensor: &str, process_args: &[String], own: &[String]) -> Vec<String> {
+    let mut a = vec!["--sensor".to_owned(), sensor.to_owned()];
+    a.extend(process_args.iter().cloned());
+    a.extend(own.iter().cloned());
+    a
+}
 
 /// How long children get between SIGTERM and SIGKILL when a job stops.
 pub const GRACE: Duration = Duration::from_secs(5);

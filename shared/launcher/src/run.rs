@@ -33,7 +33,9 @@ use roadfuse_runtime::config_set::ConfigSet;
 use roadfuse_runtime::secure;
 use roadfuse_runtime::transport::ipc_config;
 
-use crate::children::{GRACE, child, cleanup, cleanup_hook, read_counters};
+use crate::children::{
+    GRACE, child, cleanup, cleanup_hook, external_args, external_label, read_counters,
+};
 use crate::{ChildSpec, Event, EventKind, LaunchError, RestartPolicy, Supervisor, last_lines};
 
 /// Options of a replay.
@@ -158,13 +160,10 @@ fn driver_of(
         return Err(format!("sensor {:?}: no driver", s.name));
     };
     if let Some(path) = program {
-        let label = path
-            .file_name()
-            .map_or_else(|| "driver".to_owned(), |n| n.to_string_lossy().into_owned());
         return Ok(Driver {
             sensor: s.name.clone(),
+            label: external_label(&path),
             program: Some(path),
-            label,
             args: spec.args,
         });
     }
@@ -206,16 +205,11 @@ fn first_stamp_ns(
         Manifest::load(dataset).with_context(|| format!("loading {}", dataset.display()))?;
     let mut first = i64::MAX;
     for d in drivers.iter().filter(|d| d.program.is_none()) {
-        let id = set.sensor(&d.sensor)?.id;
+        let spec = set.sensor(&d.sensor)?;
+        let id = spec.id;
         let frames = match d.label.as_str() {
             "radar-driver" => {
-                let recording = d
-                    .args
-                    .iter()
-                    .position(|a| a == "--recording")
-                    .and_then(|i| d.args.get(i + 1))
-                    .map(String::as_str);
-                let radar = radar_driver::radar_name(&d.sensor, recording, &manifest);
+                let radar = radar_driver::radar_of(spec, &manifest);
                 let t = match theta {
                     Some(p) => radar_driver::read_theta(p, &radar)?,
                     None => RadarCalibration::default(),
@@ -427,9 +421,7 @@ impl RunBatch {
                 // line (what the SDK's `DriverArgs` parses), then its own arguments; the replay's
                 // context in its environment (docs/sensor-driver.md).
                 Some(program) => {
-                    let mut dargs = vec!["--sensor".to_owned(), d.sensor.clone()];
-                    dargs.extend(process_args.iter().cloned());
-                    dargs.extend(d.args.iter().cloned());
+                    let dargs = external_args(&d.sensor, &process_args, &d.args);
                     let mut spec = child(program, &name, &dargs, &self.logs)
                         .env("ROADFUSE_DATASET", &self.dataset)
                         .env("ROADFUSE_RUN", run_name);

@@ -29,7 +29,9 @@ use roadfuse_runtime::secure::{Deployment as IpcDeployment, PREFIX_FILE};
 use roadfuse_runtime::transport::{cleanup_dead_nodes, ipc_config};
 use serde::Serialize;
 
-use crate::children::{GRACE, child, cleanup_hook, remove_prefix_leftovers};
+use crate::children::{
+    GRACE, child, cleanup_hook, external_args, external_label, remove_prefix_leftovers,
+};
 use crate::synthetic::{Traffic, driver_args, write_config};
 use crate::{ChildId, Event, EventKind, LaunchError, Restart, RestartPolicy, Supervisor};
 
@@ -210,21 +212,15 @@ fn live_driver(
     let declared = spec.driver().map(|d| (d.command, d.args));
     Ok(match (program, declared) {
         (Some(path), Some((_, own))) => {
-            let file = path
-                .file_name()
-                .map_or_else(|| "driver".to_owned(), |n| n.to_string_lossy().into_owned());
-            let mut a = vec!["--sensor".to_owned(), sensor.to_owned()];
-            a.extend(common.iter().cloned());
-            a.extend(own);
             let env = vec![
                 ("ROADFUSE_REALTIME".to_owned(), anchor.2.to_string()),
                 ("ROADFUSE_ANCHOR_MONO_NS".to_owned(), anchor.0.to_string()),
                 ("ROADFUSE_ANCHOR_STAMP_NS".to_owned(), anchor.1.to_string()),
             ];
             LiveDriver {
+                name: format!("{}-{sensor}", external_label(&path)),
+                args: external_args(sensor, common, &own),
                 program: path,
-                name: format!("{file}-{sensor}"),
-                args: a,
                 env,
             }
         }

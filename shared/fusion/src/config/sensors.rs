@@ -69,6 +69,13 @@ impl DriverSpec {
     pub fn is_builtin(&self) -> bool {
         BUILTIN_DRIVERS.contains(&self.command.as_str())
     }
+
+    /// The value after `flag` in the declared arguments (`args = ["--listen", "0.0.0.0:1"]`),
+    /// if it is there: what the launcher passes the driver for it.
+    pub fn arg_value(&self, flag: &str) -> Option<&str> {
+        let i = self.args.iter().position(|a| a == flag)?;
+        self.args.get(i + 1).map(String::as_str)
+    }
 }
 
 /// The site the sensors are placed at (`[site]`): the origin of the site ENU frame, needed by

@@ -53,6 +53,15 @@ pub fn radar_name(sensor: &str, recording: Option<&str>, manifest: &Manifest) ->
     sensor.to_owned()
 }
 
+/// The dataset radar the `radar-driver` of `sensor` replays when started as `sensors.toml`
+/// declares it: the `--recording NAME` of its `[sensor.driver] args`, else [`radar_name`]'s
+/// choice.
+pub fn radar_of(sensor: &roadfuse_fusion::config::SensorSpec, manifest: &Manifest) -> String {
+    let driver = sensor.driver();
+    let recording = driver.as_ref().and_then(|d| d.arg_value("--recording"));
+    radar_name(&sensor.name, recording, manifest)
+}
+
 /// θ of radar `name` in the calibration file at `path`.
 pub fn read_theta(path: &std::path::Path, name: &str) -> Result<RadarCalibration> {
     let text =

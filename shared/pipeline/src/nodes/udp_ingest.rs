@@ -109,12 +109,8 @@ pub fn parse_origin(s: &str) -> Result<Geodetic, String> {
 
 /// The `--listen ADDR` of the sensor's declared driver arguments.
 fn declared_listen(sensor: &roadfuse_fusion::config::SensorSpec) -> Result<SocketAddr> {
-    let args = sensor.driver().map(|d| d.args).unwrap_or_default();
-    let Some(value) = args
-        .iter()
-        .position(|a| a == "--listen")
-        .and_then(|i| args.get(i + 1))
-    else {
+    let driver = sensor.driver();
+    let Some(value) = driver.as_ref().and_then(|d| d.arg_value("--listen")) else {
         bail!(
             "sensor {:?}: no --listen, and its [sensor.driver] args in sensors.toml name none",
             sensor.name
