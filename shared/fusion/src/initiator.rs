@@ -81,6 +81,16 @@ impl Initiator {
         }
     }
 
+    /// The id the next track will get (saved and restored with a tracker snapshot).
+    pub fn next_id(&self) -> u64 {
+        self.next_id
+    }
+
+    /// Sets the id the next track will get (restoring a tracker snapshot).
+    pub fn set_next_id(&mut self, next_id: u64) {
+        self.next_id = next_id;
+    }
+
     /// A new tentative track, with the next id, from `det` of `sensor` at step `stamp_ns`, given
     /// `live` tracks in the table. The
     /// track has no hits yet: the tracker counts the birth detection as the step's association.

@@ -60,4 +60,4 @@ pub use estimator::Estimator;
 pub use motion::{Motion, MotionKind, MotionModel};
 pub use policy::FusionPolicy;
 pub use track::Track;
-pub use tracker::{SensorBatch, StepError, Tracker, TrackerStats};
+pub use tracker::{SensorBatch, StepError, Tracker, TrackerSnapshot, TrackerStats};

@@ -135,6 +135,34 @@ struct Slot {
     info: InfoSum,
 }
 
+/// Everything a [`Tracker`]'s future steps depend on, copied out of it: its tracks, its last
+/// output, the next track id, the stamp of its last step and its counters. The configuration
+/// and the per-step scratch buffers are not part of it. [`Tracker::new_snapshot`] allocates one
+/// with the tracker's capacity; [`Tracker::save`] and [`Tracker::restore`] then copy into
+/// existing buffers and allocate nothing, so a real-time node can keep a ring of them and roll
+/// back to the state before any recent step (late frames folded in, issue 14).
+#[derive(Debug, Clone)]
+pub struct TrackerSnapshot {
+    tracks: Vec<Track>,
+    output: Vec<Track>,
+    output_is_all: bool,
+    next_id: u64,
+    last_stamp_ns: Option<i64>,
+    stats: TrackerStats,
+}
+
+impl TrackerSnapshot {
+    /// The stamp of the last step taken before the snapshot.
+    pub fn last_stamp_ns(&self) -> Option<i64> {
+        self.last_stamp_ns
+    }
+
+    /// The live tracks at the snapshot, tentative ones included.
+    pub fn tracks(&self) -> &[Track] {
+        &self.tracks
+    }
+}
+
 /// The multi-sensor tracker.
 #[derive(Debug, Clone)]
 pub struct Tracker {
@@ -214,6 +242,53 @@ impl Tracker {
     /// Stamp of the last completed step.
     pub fn last_stamp_ns(&self) -> Option<i64> {
         self.last_stamp_ns
+    }
+
+    /// A snapshot buffer sized for this tracker (allocates; do it once, up front), holding the
+    /// current state.
+    pub fn new_snapshot(&self) -> TrackerSnapshot {
+        let cap = self.cfg.limits.max_tracks;
+        let mut s = TrackerSnapshot {
+            tracks: Vec::with_capacity(cap),
+            output: Vec::with_capacity(cap),
+            output_is_all: false,
+            next_id: 1,
+            last_stamp_ns: None,
+            stats: TrackerStats::default(),
+        };
+        self.save(&mut s);
+        s
+    }
+
+    /// Copies the state into `snapshot` (allocation-free for a snapshot from
+    /// [`Self::new_snapshot`] of a tracker with the same limits).
+    pub fn save(&self, snapshot: &mut TrackerSnapshot) {
+        snapshot.tracks.clear();
+        snapshot.tracks.extend_from_slice(&self.tracks);
+        snapshot.output.clear();
+        snapshot.output.extend_from_slice(&self.output);
+        snapshot.output_is_all = self.output_is_all;
+        snapshot.next_id = self.initiator.next_id();
+        snapshot.last_stamp_ns = self.last_stamp_ns;
+        snapshot.stats = self.stats;
+    }
+
+    /// Puts the tracker back in the state `snapshot` was saved in: the steps that follow give
+    /// bit-identical outputs to the ones that followed the save. Allocation-free (the track
+    /// table has the capacity of `max_tracks`). A snapshot holding more tracks than this
+    /// tracker's `max_tracks` (one saved from a tracker with other limits) is cut to it.
+    pub fn restore(&mut self, snapshot: &TrackerSnapshot) {
+        let cap = self.cfg.limits.max_tracks;
+        self.tracks.clear();
+        self.tracks
+            .extend_from_slice(&snapshot.tracks[..snapshot.tracks.len().min(cap)]);
+        self.output.clear();
+        self.output
+            .extend_from_slice(&snapshot.output[..snapshot.output.len().min(cap)]);
+        self.output_is_all = snapshot.output_is_all;
+        self.initiator.set_next_id(snapshot.next_id);
+        self.last_stamp_ns = snapshot.last_stamp_ns;
+        self.stats = snapshot.stats;
     }
 
     /// Runs one step at `stamp_ns` with the given batches and returns the confirmed tracks.

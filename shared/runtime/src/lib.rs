@@ -6,6 +6,8 @@
 //! - [`config_set`]: the one configuration loader (sensors, tracker, methods, runtime, iceoryx2);
 //! - [`boundary`]: the input boundary, checking every received frame before the scheduler;
 //! - [`scheduler`]: the deterministic fixed-step scheduler (DESIGN §5);
+//! - [`engine`]: the scheduler driving the tracker, with the rollback that folds late frames
+//!   in (revisions, final outputs);
 //! - [`latency`]: allocation-free latency histograms and their reports;
 //! - [`sdnotify`]: systemd readiness, status and watchdog notifications;
 //! - [`transport`]: detection and track publishers/subscribers over iceoryx2 or crossbeam;
@@ -15,6 +17,7 @@
 pub mod boundary;
 pub mod clock;
 pub mod config_set;
+pub mod engine;
 pub mod latency;
 pub mod rt;
 pub mod scheduler;

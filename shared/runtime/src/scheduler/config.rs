@@ -1,5 +1,6 @@
 //! The settings of the [`Scheduler`](super::Scheduler): the step period, the firing mode
-//! (replay or real time), the sensor timeout and the slot limits, with their validation and
+//! (replay or real time, eager or not), the late-frame horizon, the sensor timeout and the slot
+//! limits, with their validation and
 //! the errors [`Scheduler::new`](super::Scheduler::new) refuses a configuration with.
 
 use thiserror::Error;
@@ -14,6 +15,10 @@ pub const MAX_BATCHES_PER_STEP_LIMIT: usize = 128;
 /// Upper bound of [`SchedulerConfig::max_pending_per_sensor`] (each slot holds one full frame,
 /// about 8 KiB).
 pub const MAX_PENDING_PER_SENSOR_LIMIT: usize = 4096;
+
+/// Upper bound of [`SchedulerConfig::horizon_ns`] in whole steps: a re-run is bounded work,
+/// and a caller keeps a tracker snapshot per step of the horizon.
+pub const MAX_HORIZON_STEPS: i64 = 64;
 
 /// When steps fire.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,6 +51,22 @@ pub struct SchedulerConfig {
     /// Most frames handed to one step (default 32, at most [`MAX_BATCHES_PER_STEP_LIMIT`]);
     /// frames beyond it are dropped and counted as overflow of their sensor.
     pub max_batches_per_step: usize,
+    /// Real time: how far back a late frame is still folded in, ns (0, the default: a frame
+    /// for a closed window is dropped). A frame whose window closed at most this long before
+    /// the newest closed window is kept, and the caller re-runs the steps from its window on
+    /// ([`Scheduler::take_rewind`](super::Scheduler::take_rewind)); older ones are dropped.
+    /// Rounded up to whole steps.
+    pub horizon_ns: i64,
+    /// Real time, with a horizon: fire a step as soon as a frame of its window (or a later
+    /// one) has arrived from any live sensor, instead of waiting for every sensor's watermark
+    /// or the deadline. The other sensors' frames of that window then arrive late and are
+    /// folded in by re-running the step: the first revision of a step is out as soon as its
+    /// first frame is there, and the last revision is what a replay would give.
+    pub eager: bool,
+    /// With a horizon: fired frames kept per sensor for re-runs (default 64). When a sensor
+    /// holds more, its oldest kept frame is let go and no re-run can start at or before its
+    /// step (counted in [`SchedulerStats::kept_evicted`](super::SchedulerStats)).
+    pub max_kept_per_sensor: usize,
 }
 
 impl Default for SchedulerConfig {
@@ -57,6 +78,9 @@ impl Default for SchedulerConfig {
             sensor_timeouts_ns: Vec::new(),
             max_pending_per_sensor: 64,
             max_batches_per_step: 32,
+            horizon_ns: 0,
+            eager: false,
+            max_kept_per_sensor: 64,
         }
     }
 }
@@ -89,6 +113,25 @@ impl SchedulerConfig {
         if !(1..=MAX_BATCHES_PER_STEP_LIMIT).contains(&self.max_batches_per_step) {
             return Err(SchedulerError::BatchesOutOfRange(self.max_batches_per_step));
         }
+        if self.horizon_ns < 0
+            || self.horizon_ns.saturating_add(self.step_ns - 1) / self.step_ns > MAX_HORIZON_STEPS
+        {
+            return Err(SchedulerError::HorizonOutOfRange(self.horizon_ns));
+        }
+        if self.horizon_ns > 0 && !matches!(self.mode, Mode::RealTime { .. }) {
+            return Err(SchedulerError::HorizonInReplay);
+        }
+        if self.eager && self.horizon_ns < self.step_ns {
+            return Err(SchedulerError::EagerNeedsHorizon {
+                horizon_ns: self.horizon_ns,
+                step_ns: self.step_ns,
+            });
+        }
+        if self.horizon_ns > 0
+            && !(1..=MAX_PENDING_PER_SENSOR_LIMIT).contains(&self.max_kept_per_sensor)
+        {
+            return Err(SchedulerError::KeptOutOfRange(self.max_kept_per_sensor));
+        }
         Ok(())
     }
 }
@@ -118,6 +161,31 @@ pub enum SchedulerError {
         "invalid scheduler config: max_batches_per_step must be in 1..={MAX_BATCHES_PER_STEP_LIMIT}, got {0}"
     )]
     BatchesOutOfRange(usize),
+    /// `horizon_ns` is negative or longer than [`MAX_HORIZON_STEPS`] steps.
+    #[error(
+        "invalid scheduler config: horizon_ns must be >= 0 and at most {MAX_HORIZON_STEPS} steps, got {0}"
+    )]
+    HorizonOutOfRange(i64),
+    /// A horizon was asked for in replay mode (a replay has no late frames).
+    #[error(
+        "invalid scheduler config: a late-frame horizon applies to real-time mode only (a replay waits for every frame)"
+    )]
+    HorizonInReplay,
+    /// Eager firing without a horizon of at least one step.
+    #[error(
+        "invalid scheduler config: eager firing needs a horizon of at least one step ({step_ns} ns) to fold in the frames that arrive after a step fired, got {horizon_ns} ns"
+    )]
+    EagerNeedsHorizon {
+        /// The horizon asked for.
+        horizon_ns: i64,
+        /// The step.
+        step_ns: i64,
+    },
+    /// `max_kept_per_sensor` is outside `1..=MAX_PENDING_PER_SENSOR_LIMIT`.
+    #[error(
+        "invalid scheduler config: max_kept_per_sensor must be in 1..={MAX_PENDING_PER_SENSOR_LIMIT}, got {0}"
+    )]
+    KeptOutOfRange(usize),
     /// The sensor list is empty.
     #[error("invalid scheduler config: no sensors configured")]
     NoSensors,
@@ -189,6 +257,47 @@ mod tests {
             bad(|c| c.max_batches_per_step = MAX_BATCHES_PER_STEP_LIMIT + 1),
             SchedulerError::BatchesOutOfRange(MAX_BATCHES_PER_STEP_LIMIT + 1)
         );
+        let rt = Mode::RealTime {
+            speed: 1.0,
+            slack_ns: 0,
+        };
+        assert_eq!(
+            bad(|c| c.horizon_ns = -1),
+            SchedulerError::HorizonOutOfRange(-1)
+        );
+        assert_eq!(
+            bad(|c| c.horizon_ns = MAX_HORIZON_STEPS * c.step_ns + 1),
+            SchedulerError::HorizonOutOfRange(MAX_HORIZON_STEPS * 100_000_000 + 1)
+        );
+        assert_eq!(bad(|c| c.horizon_ns = 1), SchedulerError::HorizonInReplay);
+        let e = Scheduler::new(
+            SchedulerConfig {
+                mode: rt,
+                eager: true,
+                horizon_ns: 99_000_000,
+                ..SchedulerConfig::default()
+            },
+            &[1],
+        )
+        .expect_err("invalid");
+        assert_eq!(
+            e,
+            SchedulerError::EagerNeedsHorizon {
+                horizon_ns: 99_000_000,
+                step_ns: 100_000_000
+            }
+        );
+        let e = Scheduler::new(
+            SchedulerConfig {
+                mode: rt,
+                horizon_ns: 500_000_000,
+                max_kept_per_sensor: 0,
+                ..SchedulerConfig::default()
+            },
+            &[1],
+        )
+        .expect_err("invalid");
+        assert_eq!(e, SchedulerError::KeptOutOfRange(0));
         assert_eq!(
             Scheduler::new(ok.clone(), &[]).expect_err("invalid"),
             SchedulerError::NoSensors

@@ -99,6 +99,21 @@ impl Scheduler {
         frontier
     }
 
+    /// Eager firing: the end of the window of the newest stamp any live sensor has sent
+    /// (every step up to it has a frame of its window, or a later one, from some sensor);
+    /// `None` without eager firing or a live sensor with a watermark.
+    pub(super) fn eager_frontier(&self) -> Option<i64> {
+        if !self.cfg.eager {
+            return None;
+        }
+        self.sensors
+            .iter()
+            .filter(|s| !s.eos && !s.absent)
+            .filter_map(|s| s.watermark_ns)
+            .max()
+            .map(|w| ceil_grid(w, self.cfg.step_ns))
+    }
+
     /// Why step `k` at `t_k` is due now, if it is.
     pub(super) fn due(&self, t_k: i64, now_mono_ns: i64, deadline_ok: bool) -> Option<Trigger> {
         match self.frontier() {
@@ -107,6 +122,9 @@ impl Scheduler {
                 return Some(Trigger::EndOfStream);
             }
             _ => {}
+        }
+        if self.eager_frontier().is_some_and(|f| t_k <= f) {
+            return Some(Trigger::Arrival);
         }
         if !deadline_ok {
             return None;
@@ -130,6 +148,9 @@ impl Scheduler {
             None if self.sensors.iter().any(|s| s.pending > 0) => return Some(u64::MAX),
             None => None,
         };
+        if let Some(k) = self.eager_frontier().and_then(|f| k_of(i128::from(f))) {
+            horizon = Some(horizon.map_or(k, |h| h.max(k)));
+        }
         if deadline_ok
             && let (Mode::RealTime { speed, slack_ns }, Some(a)) = (self.cfg.mode, self.anchor)
         {
@@ -193,7 +214,7 @@ impl Scheduler {
         let first_pending = self
             .slots
             .iter()
-            .filter(|s| s.in_use)
+            .filter(|s| s.in_use && s.kept.is_none())
             .map(|s| s.header.stamp_ns)
             .min()
             .map(|s| {
@@ -207,6 +228,8 @@ impl Scheduler {
         }
         let n = target - self.next_k;
         self.next_k = target;
+        // Nothing before the gap can be re-run: the steps in it did not fire.
+        self.release_all_kept(target);
         self.closed_ns = Some(
             self.t_of(target - 1)
                 .max(self.closed_ns.unwrap_or(i64::MIN)),
@@ -224,6 +247,7 @@ impl Scheduler {
     /// frames on the new time base would all be late for the old grid. The caller must also
     /// restart its tracker (its tracks live on the old time base).
     pub fn rebase(&mut self) {
+        self.release_all_kept(0);
         for slot in &mut self.slots {
             if slot.in_use {
                 slot.in_use = false;

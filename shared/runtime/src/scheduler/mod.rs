@@ -94,11 +94,13 @@ use roadfuse_wire::{
 
 mod config;
 mod grid;
+mod history;
 mod outputs;
 mod presence;
 
 pub use config::{
-    MAX_BATCHES_PER_STEP_LIMIT, MAX_PENDING_PER_SENSOR_LIMIT, Mode, SchedulerConfig, SchedulerError,
+    MAX_BATCHES_PER_STEP_LIMIT, MAX_HORIZON_STEPS, MAX_PENDING_PER_SENSOR_LIMIT, Mode,
+    SchedulerConfig, SchedulerError,
 };
 pub use outputs::{
     FrameMeta, Offer, Presence, SchedulerStats, SensorCounters, SensorView, Step, Trigger,
@@ -114,6 +116,8 @@ struct Slot {
     detections: Vec<Detection>,
     recv_mono_ns: i64,
     arrival: u64,
+    /// `Some(k)`: already handed to step `k`, kept for re-runs (horizon > 0); `None`: pending.
+    kept: Option<u64>,
 }
 
 /// A frame selected for the current step; the derived order is the contract order.
@@ -137,8 +141,17 @@ const EMPTY_META: FrameMeta = FrameMeta {
 pub struct Scheduler {
     cfg: SchedulerConfig,
     sensors: Vec<SensorState>,
-    /// `max_pending_per_sensor` slots per sensor, sensor `i` owning `i·P .. (i+1)·P`.
+    /// `region` slots per sensor, sensor `i` owning `i·R .. (i+1)·R`: up to
+    /// `max_pending_per_sensor` pending frames and, with a horizon, up to
+    /// `max_kept_per_sensor` kept ones.
     slots: Vec<Slot>,
+    region: usize,
+    /// The horizon in whole steps (0: late frames are dropped).
+    horizon_steps: u64,
+    /// No re-run may start before this step (its frames, or earlier ones, were let go).
+    min_rewind_k: u64,
+    /// The earliest step a folded frame asks to re-run from, until taken.
+    rewind: Option<u64>,
     /// The frames of the current step, in contract order.
     picks: Vec<Pick>,
     /// The step returned by the last poll, until `finish_step`.
@@ -188,7 +201,16 @@ impl Scheduler {
         {
             return Err(SchedulerError::UnknownTimeoutSensor(id));
         }
-        let n_slots = sensor_ids.len() * cfg.max_pending_per_sensor;
+        let horizon_steps =
+            u64::try_from(cfg.horizon_ns.saturating_add(cfg.step_ns - 1) / cfg.step_ns)
+                .unwrap_or(0);
+        let region = cfg.max_pending_per_sensor
+            + if horizon_steps > 0 {
+                cfg.max_kept_per_sensor
+            } else {
+                0
+            };
+        let n_slots = sensor_ids.len() * region;
         let slots = (0..n_slots)
             .map(|_| Slot {
                 in_use: false,
@@ -205,6 +227,7 @@ impl Scheduler {
                 detections: Vec::with_capacity(MAX_DETECTIONS),
                 recv_mono_ns: 0,
                 arrival: 0,
+                kept: None,
             })
             .collect();
         let sensors = sensor_ids
@@ -222,6 +245,7 @@ impl Scheduler {
                 absent: false,
                 last_heard_mono_ns: None,
                 pending: 0,
+                kept: 0,
             })
             .collect();
         let stats = SchedulerStats {
@@ -238,6 +262,10 @@ impl Scheduler {
             cfg,
             sensors,
             slots,
+            region,
+            horizon_steps,
+            min_rewind_k: 0,
+            rewind: None,
             picks: Vec::with_capacity(n_slots),
             current: None,
             t0_ns: None,
@@ -325,8 +353,7 @@ impl Scheduler {
         }
         if closed.is_some_and(|t| h.stamp_ns <= t) {
             s.watermark_ns = Some(s.watermark_ns.map_or(h.stamp_ns, |w| w.max(h.stamp_ns)));
-            c.late += 1;
-            return Offer::Late;
+            return self.fold(i, frame, recv_mono_ns, keep);
         }
         if full {
             c.overflow += 1;
@@ -345,29 +372,44 @@ impl Scheduler {
             self.set_t0(ceil_grid(h.stamp_ns, self.cfg.step_ns));
         }
 
-        let p = self.cfg.max_pending_per_sensor;
+        // A free slot exists: `pending` was below its limit before this frame.
+        self.store(i, frame, recv_mono_ns, None, keep);
+        Offer::Accepted
+    }
+
+    /// Copies `frame` (its detections passing `keep`) into a free slot of sensor `i`, pending
+    /// (`kept` = `None`) or kept for step `k`. The caller has checked that the sensor's region
+    /// has room.
+    fn store(
+        &mut self,
+        i: usize,
+        frame: &DetectionFrame,
+        recv_mono_ns: i64,
+        kept: Option<u64>,
+        keep: impl Fn(usize, &Detection) -> bool,
+    ) {
+        let r = self.region;
         let arrival = self.arrivals;
         self.arrivals += 1;
-        // A free slot exists: `pending` was below `p` before this frame.
-        if let Some(slot) = self.slots[i * p..(i + 1) * p]
+        if let Some(slot) = self.slots[i * r..(i + 1) * r]
             .iter_mut()
             .find(|slot| !slot.in_use)
         {
             slot.in_use = true;
-            slot.header = h;
+            slot.kept = kept;
+            slot.header = frame.header;
             slot.detections.clear();
-            let kept = frame
+            let chosen = frame
                 .detections()
                 .iter()
                 .enumerate()
                 .filter(|(j, d)| keep(*j, d))
                 .map(|(_, d)| *d);
-            slot.detections.extend(kept);
+            slot.detections.extend(chosen);
             slot.header.count = slot.detections.len() as u32;
             slot.recv_mono_ns = recv_mono_ns;
             slot.arrival = arrival;
         }
-        Offer::Accepted
     }
 
     /// The next step due at `now_mono_ns`, if any. Calling `poll` again before
@@ -398,12 +440,12 @@ impl Scheduler {
         let trigger = self.due(t_k, now_mono_ns, deadline_ok)?;
 
         self.picks.clear();
-        let p = self.cfg.max_pending_per_sensor;
+        let r = self.region;
         for (j, slot) in self.slots.iter().enumerate() {
-            if slot.in_use && slot.header.stamp_ns <= t_k {
+            if slot.in_use && slot.kept.is_none() && slot.header.stamp_ns <= t_k {
                 self.picks.push(Pick {
                     stamp_ns: slot.header.stamp_ns,
-                    rank: j / p,
+                    rank: j / r,
                     arrival: slot.arrival,
                     slot: j,
                 });
@@ -426,6 +468,7 @@ impl Scheduler {
             Trigger::Watermark => self.stats.watermark_steps += 1,
             Trigger::Deadline => self.stats.deadline_steps += 1,
             Trigger::EndOfStream => self.stats.eos_steps += 1,
+            Trigger::Arrival => self.stats.arrival_steps += 1,
         }
         let step = Step {
             k,
@@ -444,6 +487,20 @@ impl Scheduler {
     /// holds more than [`SchedulerConfig::max_batches_per_step`] frames (the extra frames are
     /// dropped at poll and counted as overflow of their sensor).
     pub fn with_batches<R>(&self, f: impl FnOnce(&[SensorBatch<'_>], &[FrameMeta]) -> R) -> R {
+        let n = if self.current.is_some() {
+            self.picks.len()
+        } else {
+            0
+        };
+        self.batches_of_picks(n, f)
+    }
+
+    /// Calls `f` with the batches and metadata of the first `n` picks.
+    fn batches_of_picks<R>(
+        &self,
+        n: usize,
+        f: impl FnOnce(&[SensorBatch<'_>], &[FrameMeta]) -> R,
+    ) -> R {
         let empty = SensorBatch {
             sensor_id: 0,
             stamp_ns: 0,
@@ -451,11 +508,7 @@ impl Scheduler {
         };
         let mut batches = [empty; MAX_BATCHES_PER_STEP_LIMIT];
         let mut meta = [EMPTY_META; MAX_BATCHES_PER_STEP_LIMIT];
-        let n = if self.current.is_some() {
-            self.picks.len().min(MAX_BATCHES_PER_STEP_LIMIT)
-        } else {
-            0
-        };
+        let n = n.min(self.picks.len()).min(MAX_BATCHES_PER_STEP_LIMIT);
         for (j, pick) in self.picks[..n].iter().enumerate() {
             let slot = &self.slots[pick.slot];
             batches[j] = SensorBatch {
@@ -480,12 +533,21 @@ impl Scheduler {
         let Some(step) = self.current.take() else {
             return;
         };
-        for pick in &self.picks {
-            self.slots[pick.slot].in_use = false;
+        let keep = self.horizon_steps > 0;
+        for j in 0..self.picks.len() {
+            let pick = self.picks[j];
             self.sensors[pick.rank].pending -= 1;
+            if keep {
+                self.keep_fired(pick.rank, pick.slot, step.k);
+            } else {
+                self.slots[pick.slot].in_use = false;
+            }
         }
         self.picks.clear();
         self.next_k = step.k + 1;
+        if keep {
+            self.release_kept(self.next_k.saturating_sub(self.horizon_steps));
+        }
     }
 
     /// Whether the run is over: every sensor has ended or is absent, at least one has ended,

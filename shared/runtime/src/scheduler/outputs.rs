@@ -13,6 +13,13 @@ pub enum Offer {
     Accepted,
     /// Its window is already closed: counted and dropped (an end-of-stream flag still counts).
     Late,
+    /// Its window is closed but within the horizon ([`SchedulerConfig::horizon_ns`]): kept
+    /// with the frames of step `k`, which the caller re-runs (see
+    /// [`Scheduler::take_rewind`]).
+    Folded {
+        /// The step whose window the frame belongs to.
+        k: u64,
+    },
     /// The sensor's slots are full: counted and dropped (the caller should have checked
     /// [`Scheduler::can_accept`]; an end-of-stream flag still counts).
     Overflow,
@@ -31,6 +38,8 @@ pub enum Trigger {
     Deadline,
     /// Every sensor has ended or is absent; pending frames are being flushed.
     EndOfStream,
+    /// Eager firing: a frame of the step's window (or a later one) arrived from a live sensor.
+    Arrival,
 }
 
 /// A step that is due.
@@ -68,8 +77,10 @@ pub struct SensorCounters {
     pub sensor_id: u16,
     /// Frames accepted (stored, or end-of-stream markers noted).
     pub accepted: u64,
-    /// Frames dropped because their window was closed.
+    /// Frames dropped because their window was closed (beyond the horizon, if there is one).
     pub late: u64,
+    /// Frames for a closed window kept within the horizon and folded in by a re-run.
+    pub folded: u64,
     /// Frames dropped because the sensor's slots were full, or beyond
     /// [`SchedulerConfig::max_batches_per_step`] in a step.
     pub overflow: u64,
@@ -96,6 +107,14 @@ pub struct SchedulerStats {
     pub deadline_steps: u64,
     /// Steps fired while flushing after end of stream.
     pub eos_steps: u64,
+    /// Steps fired eagerly, on the arrival of a frame of their window.
+    pub arrival_steps: u64,
+    /// Re-runs asked for by folded frames (several folded frames before the caller takes the
+    /// rewind make one).
+    pub rewinds: u64,
+    /// Kept frames let go before their step left the horizon (more than
+    /// [`SchedulerConfig::max_kept_per_sensor`] of one sensor).
+    pub kept_evicted: u64,
     /// Due steps without any frame skipped by [`Scheduler::skip_idle_steps`] (not fired, not
     /// in `steps`).
     pub skipped_steps: u64,
@@ -131,4 +150,6 @@ pub struct SensorView {
     pub last_heard_mono_ns: Option<i64>,
     /// Frames waiting for their step.
     pub pending: usize,
+    /// Fired frames kept for re-runs.
+    pub kept: usize,
 }

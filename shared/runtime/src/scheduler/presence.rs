@@ -20,6 +20,8 @@ pub(super) struct SensorState {
     pub(super) absent: bool,
     pub(super) last_heard_mono_ns: Option<i64>,
     pub(super) pending: usize,
+    /// Fired frames kept for re-runs (horizon > 0).
+    pub(super) kept: usize,
 }
 
 impl Scheduler {
@@ -62,6 +64,7 @@ impl Scheduler {
             watermark_ns: s.watermark_ns,
             last_heard_mono_ns: s.last_heard_mono_ns,
             pending: s.pending,
+            kept: s.kept,
         })
     }
 }

@@ -1,0 +1,226 @@
+//! Late frames folded in (issue 14): the frames the [`Scheduler`] keeps after their step fired,
+//! for as long as the horizon ([`SchedulerConfig::horizon_ns`], in whole steps `H`) lasts; a
+//! late frame within it; the re-run it asks for ([`Scheduler::take_rewind`]); and the frames of
+//! a past step handed out again in contract order ([`Scheduler::with_kept_batches`]).
+//!
+//! # Contract
+//! - With `H` > 0, a fired step's frames are kept (not freed) until the step leaves the
+//!   horizon: after step `n − 1` finished, steps `n − H .. n − 1` are *revisable*.
+//! - A frame whose window `j` is closed is **folded** when `j` is revisable, no re-run may be
+//!   blocked from it (see below), and step `j` holds fewer than
+//!   [`SchedulerConfig::max_batches_per_step`] frames: it is kept with step `j`
+//!   ([`Offer::Folded`]), counted in [`SensorCounters::folded`], and the scheduler asks for a
+//!   re-run from `j` (the earliest such step until the caller takes it). Otherwise it is late:
+//!   counted in [`SensorCounters::late`] (or `overflow` for a full step) and dropped.
+//! - A re-run of step `k` gets exactly the frames a replay gives step `k` (those with
+//!   `t_{k−1} < stamp ≤ t_k`, whenever they arrived, in the order stamp, configured sensor
+//!   order, arrival), as long as each sensor's own frames arrive in stamp order. So a caller
+//!   that restores its tracker to the state before `j` and re-runs `j ..` gets, for every
+//!   step, a last revision bit-identical to the replay of the same frames.
+//! - Bounded memory: at most [`SchedulerConfig::max_kept_per_sensor`] kept frames per sensor.
+//!   When a sensor needs more, its oldest kept frame is let go (counted in
+//!   [`SchedulerStats::kept_evicted`]) and no re-run may start at or before that frame's step
+//!   any more. Skipped idle steps ([`Scheduler::skip_idle_steps`]) and a rebase let every
+//!   kept frame go likewise.
+
+use super::{FrameMeta, Offer, Pick, Scheduler};
+#[cfg(doc)]
+use super::{SchedulerConfig, SchedulerStats, SensorCounters};
+use roadfuse_fusion::SensorBatch;
+use roadfuse_wire::{Detection, DetectionFrame};
+
+impl Scheduler {
+    /// The step a frame stamped `stamp_ns` belongs to: the smallest `k` with `t_k ≥ stamp`;
+    /// `None` before `t_0`'s window or without a grid.
+    pub(super) fn step_of(&self, stamp_ns: i64) -> Option<u64> {
+        let t0 = i128::from(self.t0_ns?);
+        let d = i128::from(self.cfg.step_ns);
+        let off = i128::from(stamp_ns) - t0;
+        let k = -((-off).div_euclid(d));
+        u64::try_from(k).ok()
+    }
+
+    /// A frame for a closed window, sensor `i`: folded in when the horizon allows, else late.
+    pub(super) fn fold(
+        &mut self,
+        i: usize,
+        frame: &DetectionFrame,
+        recv_mono_ns: i64,
+        keep: impl Fn(usize, &Detection) -> bool,
+    ) -> Offer {
+        let Some(j) = self.foldable_step(frame.header.stamp_ns) else {
+            self.stats.sensors[i].late += 1;
+            return Offer::Late;
+        };
+        let r = self.region;
+        let in_step = self
+            .slots
+            .iter()
+            .filter(|s| s.in_use && s.kept == Some(j))
+            .count();
+        if in_step >= self.cfg.max_batches_per_step {
+            self.stats.sensors[i].overflow += 1;
+            return Offer::Overflow;
+        }
+        if self.sensors[i].kept >= self.cfg.max_kept_per_sensor {
+            // Let the sensor's oldest kept frame go, unless the new one is older still.
+            let oldest = self.slots[i * r..(i + 1) * r]
+                .iter()
+                .enumerate()
+                .filter_map(|(n, s)| s.kept.filter(|_| s.in_use).map(|k| (k, n)))
+                .min();
+            match oldest {
+                Some((k, n)) if k < j => {
+                    self.slots[i * r + n].in_use = false;
+                    self.sensors[i].kept -= 1;
+                    self.min_rewind_k = self.min_rewind_k.max(k + 1);
+                    self.stats.kept_evicted += 1;
+                }
+                _ => {
+                    self.stats.sensors[i].late += 1;
+                    return Offer::Late;
+                }
+            }
+        }
+        self.store(i, frame, recv_mono_ns, Some(j), keep);
+        self.sensors[i].kept += 1;
+        self.stats.sensors[i].accepted += 1;
+        self.stats.sensors[i].folded += 1;
+        if self.rewind.is_none() {
+            self.stats.rewinds += 1;
+        }
+        self.rewind = Some(self.rewind.map_or(j, |w| w.min(j)));
+        Offer::Folded { k: j }
+    }
+
+    /// The revisable step a late frame stamped `stamp_ns` belongs to, if it may be folded in.
+    fn foldable_step(&self, stamp_ns: i64) -> Option<u64> {
+        if self.horizon_steps == 0 {
+            return None;
+        }
+        let j = self.step_of(stamp_ns)?;
+        let revisable = j < self.next_k
+            && j.saturating_add(self.horizon_steps) >= self.next_k
+            && j >= self.min_rewind_k;
+        revisable.then_some(j)
+    }
+
+    /// Keeps the frame in `slot` (of the sensor at `rank`), just handed to step `k`; a sensor
+    /// over its kept limit lets its oldest kept frame go.
+    pub(super) fn keep_fired(&mut self, rank: usize, slot: usize, k: u64) {
+        self.slots[slot].kept = Some(k);
+        self.sensors[rank].kept += 1;
+        if self.sensors[rank].kept <= self.cfg.max_kept_per_sensor {
+            return;
+        }
+        let r = self.region;
+        let oldest = self.slots[rank * r..(rank + 1) * r]
+            .iter()
+            .enumerate()
+            .filter_map(|(n, s)| s.kept.filter(|_| s.in_use).map(|k| (k, n)))
+            .min();
+        if let Some((old_k, n)) = oldest {
+            self.slots[rank * r + n].in_use = false;
+            self.slots[rank * r + n].kept = None;
+            self.sensors[rank].kept -= 1;
+            self.min_rewind_k = self.min_rewind_k.max(old_k + 1);
+            self.stats.kept_evicted += 1;
+        }
+    }
+
+    /// Lets go every kept frame of a step before `first_k` and forbids re-runs before it.
+    pub(super) fn release_kept(&mut self, first_k: u64) {
+        let r = self.region;
+        for (n, slot) in self.slots.iter_mut().enumerate() {
+            if slot.in_use && slot.kept.is_some_and(|k| k < first_k) {
+                slot.in_use = false;
+                slot.kept = None;
+                self.sensors[n / r].kept -= 1;
+            }
+        }
+        self.min_rewind_k = self.min_rewind_k.max(first_k);
+        if self.rewind.is_some_and(|w| w < first_k) {
+            self.rewind = Some(first_k).filter(|&k| k < self.next_k);
+        }
+    }
+
+    /// The earliest step the frames folded in since the last call ask to re-run from, and
+    /// clears the request. The caller restores its tracker to the state before that step and
+    /// re-runs it and every later fired step, in order, with [`Self::with_kept_batches`].
+    pub fn take_rewind(&mut self) -> Option<u64> {
+        self.rewind.take()
+    }
+
+    /// Whether a folded frame asks for a re-run not yet taken.
+    pub fn rewind_pending(&self) -> bool {
+        self.rewind.is_some()
+    }
+
+    /// The horizon in whole steps `H` (0: late frames are dropped): after step `n − 1`
+    /// fired, steps `n − H .. n − 1` may still be re-run.
+    pub fn horizon_steps(&self) -> u64 {
+        self.horizon_steps
+    }
+
+    /// The index of the next step to fire (the number of steps fired or skipped since the
+    /// grid was fixed).
+    pub fn next_step_index(&self) -> u64 {
+        self.next_k
+    }
+
+    /// `t_k` of step `k`, once the grid is fixed.
+    pub fn step_stamp_ns(&self, k: u64) -> Option<i64> {
+        self.t0_ns.map(|_| self.t_of(k))
+    }
+
+    /// No re-run may start before this step (see the module documentation).
+    pub fn min_rewind_step(&self) -> u64 {
+        self.min_rewind_k
+    }
+
+    /// Calls `f` with the kept frames of the fired step `k` as fusion batches, in contract
+    /// order, and their metadata: what a re-run of step `k` passes to the tracker. Both slices
+    /// are empty when a step is pending (between [`Self::poll`] and [`Self::finish_step`]) or
+    /// step `k` holds no kept frame. Allocates nothing.
+    pub fn with_kept_batches<R>(
+        &mut self,
+        k: u64,
+        f: impl FnOnce(&[SensorBatch<'_>], &[FrameMeta]) -> R,
+    ) -> R {
+        if self.current.is_some() {
+            return self.batches_of_picks(0, f);
+        }
+        self.picks.clear();
+        let r = self.region;
+        for (j, slot) in self.slots.iter().enumerate() {
+            if slot.in_use && slot.kept == Some(k) {
+                self.picks.push(Pick {
+                    stamp_ns: slot.header.stamp_ns,
+                    rank: j / r,
+                    arrival: slot.arrival,
+                    slot: j,
+                });
+            }
+        }
+        self.picks.sort_unstable();
+        let n = self.picks.len();
+        let out = self.batches_of_picks(n, f);
+        self.picks.clear();
+        out
+    }
+
+    /// Lets go every kept frame (a skip or a rebase: no re-run may reach back past it).
+    pub(super) fn release_all_kept(&mut self, min_rewind_k: u64) {
+        for slot in &mut self.slots {
+            if slot.kept.is_some() {
+                slot.in_use = false;
+                slot.kept = None;
+            }
+        }
+        for s in &mut self.sensors {
+            s.kept = 0;
+        }
+        self.min_rewind_k = min_rewind_k;
+        self.rewind = None;
+    }
+}
