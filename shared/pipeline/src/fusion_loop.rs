@@ -38,11 +38,12 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use roadfuse_data::track_record::TrackRecord;
-use roadfuse_fusion::{Tracker, TrackerConfig, TrackerStats};
+use roadfuse_fusion::{TrackerConfig, TrackerStats};
 use roadfuse_runtime::boundary::{
     BoundaryConfig, DropReason, InputGuard, SensorBoundaryStats, Verdict,
 };
 use roadfuse_runtime::clock::Clock;
+use roadfuse_runtime::engine::{Engine, EngineError, EngineStats};
 use roadfuse_runtime::latency::{LatencySet, Metric};
 use roadfuse_runtime::scheduler::{
     Mode, Offer, Presence, Scheduler, SchedulerConfig, SchedulerStats,
@@ -122,6 +123,8 @@ pub struct TrackerReport {
     pub scheduler: SchedulerStats,
     /// Tracker counters (of the last tracker, after a reset).
     pub tracker: TrackerStats,
+    /// Rollback counters (late frames folded in by re-running steps).
+    pub engine: EngineStats,
     /// Frames received per sensor, in input order.
     pub received: Vec<(String, u64)>,
     /// Input-boundary counters per sensor, in input order.
@@ -218,12 +221,66 @@ struct HealthState {
     confirmed_last_step: u64,
 }
 
+/// The track log's writer: the final output of every step, in whole lines, and the counts of
+/// what was written. An I/O error is kept and returned by the loop at its next check.
+struct LogOut<'w> {
+    log: &'w mut dyn Write,
+    /// One step's lines, written to the log in one call so the log only ever holds whole
+    /// lines.
+    lines: String,
+    rows: u64,
+    /// Bitset of confirmed ids seen (ids are small consecutive integers from 1); it grows only
+    /// when a new id exceeds its size, i.e. rarely.
+    seen: Vec<u64>,
+    confirmed_ids: u64,
+    error: Option<std::io::Error>,
+}
+
+impl LogOut<'_> {
+    /// Writes every output the engine has made final (the last revision of each step, so the
+    /// log is what a replay of the same frames writes). Returns whether anything was written.
+    fn write_finals(&mut self, engine: &mut Engine) -> bool {
+        let mut wrote = false;
+        while let Some(f) = engine.next_final() {
+            if self.error.is_some() {
+                continue;
+            }
+            self.lines.clear();
+            for t in f.tracks {
+                // Writing into a String cannot fail.
+                let _ = TrackRecord::of_track(f.k, f.t_k_ns, t).write_line(&mut self.lines);
+                self.rows += 1;
+                let (word, bit) = ((t.id / 64) as usize, t.id % 64);
+                if word >= self.seen.len() {
+                    self.seen.resize(word * 2 + 1, 0);
+                }
+                if self.seen[word] & (1 << bit) == 0 {
+                    self.seen[word] |= 1 << bit;
+                    self.confirmed_ids += 1;
+                }
+            }
+            if let Err(e) = self.log.write_all(self.lines.as_bytes()) {
+                self.error = Some(e);
+            }
+            wrote = true;
+        }
+        wrote
+    }
+
+    /// The first write error, if there was one.
+    fn check(&mut self) -> Result<(), PipelineError> {
+        match self.error.take() {
+            Some(e) => Err(PipelineError::io("track log")(e)),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Mutable state shared by the receive callback and the step loop.
 struct Node<'c> {
-    tracker_cfg: TrackerConfig,
-    tracker: Tracker,
-    scheduler: Scheduler,
+    engine: Engine,
     guard: InputGuard,
+    out: LogOut<'c>,
     latency: LatencySet,
     clock: &'c dyn Clock,
     record_from_ns: i64,
@@ -246,7 +303,7 @@ impl Node<'_> {
     /// sensor is ended here (at its newest stamp), reported and logged: the run finishes with
     /// what arrived, and says why, instead of waiting for the sensor timeout.
     fn end_departed_sensor(&mut self, i: usize, sensor_id: u16) {
-        let Some(view) = self.scheduler.sensor_view(i) else {
+        let Some(view) = self.engine.scheduler().sensor_view(i) else {
             return;
         };
         if view.presence == Presence::Ended {
@@ -255,7 +312,7 @@ impl Node<'_> {
         self.eos_scratch
             .reset(sensor_id, 0, view.watermark_ns.unwrap_or(0));
         self.eos_scratch.header.flags = FLAG_END_OF_STREAM;
-        let offered = self.scheduler.offer(&self.eos_scratch, self.clock.now_ns());
+        let offered = self.engine.offer(&self.eos_scratch, self.clock.now_ns());
         self.publisher_gone[i] = true;
         tracing::warn!(
             sensor = %self.names[i],
@@ -299,25 +356,27 @@ impl Node<'_> {
                         "clock resync: the sensor's time base jumped for good; accepting the new one"
                     );
                     if self
-                        .scheduler
+                        .engine
+                        .scheduler()
                         .closed_ns()
                         .is_some_and(|t| frame.header.stamp_ns <= t)
                     {
                         // The new time base is behind the steps already fired: restart the grid
-                        // and the tracker, whose tracks live on the old time base.
+                        // and the tracker, whose tracks live on the old time base. What was
+                        // computed on the old one is final and logged first.
                         tracing::warn!(
                             sensor = %self.names[i],
                             "time base went back: restarting the step grid and the tracker (tracks dropped)"
                         );
-                        self.scheduler.rebase();
-                        match Tracker::new(self.tracker_cfg.clone()) {
-                            Ok(t) => self.tracker = t,
-                            Err(e) => tracing::error!("tracker restart refused: {e}"),
+                        self.engine.finish();
+                        self.out.write_finals(&mut self.engine);
+                        if let Err(e) = self.engine.rebase() {
+                            tracing::error!("tracker restart refused: {e}");
                         }
                         self.tracker_resets += 1;
                     }
                 }
-                let offer = self.scheduler.offer_with(frame, recv, keep);
+                let offer = self.engine.offer_with(frame, recv, keep);
                 if offer == Offer::UnknownSensor {
                     // Cannot happen after the boundary's identity check; counted all the same.
                     self.warn_drop(i, DropReason::SensorId, recv);
@@ -372,8 +431,7 @@ pub fn run_tracker(
             opts.flush_interval_ns, opts.health_interval_ns
         )));
     }
-    let scheduler =
-        Scheduler::new(sched_cfg, &ids).map_err(|e| PipelineError::Config(e.to_string()))?;
+    let ids_for_engine = ids.clone();
     // Real time: the future bound follows the wall clock (a sensor back after a silence is not
     // refused). Replay: frames come as fast as they are read, so the bound is per sensor, fixed,
     // and at least `REPLAY_MIN_FUTURE_NS`, so that a recording's own gaps pass; the cross-sensor
@@ -392,24 +450,48 @@ pub fn run_tracker(
     };
     let guard =
         InputGuard::new(boundary, &ids).map_err(|e| PipelineError::Config(e.to_string()))?;
-    let tracker = Tracker::new(cfg.clone()).map_err(|e| PipelineError::Config(e.to_string()))?;
+    let engine = Engine::new(cfg, sched_cfg, &ids_for_engine).map_err(|e| match e {
+        EngineError::Scheduler(e) => PipelineError::Config(e.to_string()),
+        EngineError::Tracker(e) => PipelineError::Config(e),
+    })?;
     let mut names: Vec<String> = inputs
         .iter()
         .map(|i| format!("transport_{}", i.name))
         .collect();
-    names.extend(["scheduler_wait", "update_loop", "end_to_end"].map(String::from));
+    names.extend(
+        [
+            "scheduler_wait",
+            "update_loop",
+            "end_to_end",
+            "rerun_step",
+            "rollback",
+        ]
+        .map(String::from),
+    );
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut latency = LatencySet::new(&name_refs);
     if opts.keep_samples > 0 {
         latency.keep_samples(opts.keep_samples);
     }
     let n_inputs = inputs.len();
-    let (wait_m, update_m, e2e_m) = (n_inputs, n_inputs + 1, n_inputs + 2);
+    let (wait_m, update_m, e2e_m, rerun_m, rollback_m) = (
+        n_inputs,
+        n_inputs + 1,
+        n_inputs + 2,
+        n_inputs + 3,
+        n_inputs + 4,
+    );
     let mut node = Node {
-        tracker_cfg: cfg,
-        tracker,
-        scheduler,
+        engine,
         guard,
+        out: LogOut {
+            log,
+            lines: String::with_capacity(256 * 1024),
+            rows: 0,
+            seen: vec![0u64; 64],
+            confirmed_ids: 0,
+            error: None,
+        },
         latency,
         clock,
         record_from_ns: opts.record_from_ns,
@@ -422,16 +504,11 @@ pub fn run_tracker(
         last_step_warn_ns: None,
         first_recv_ns: None,
     };
-    let mut track_rows = 0u64;
-    // Bitset of confirmed ids seen (ids are small consecutive integers from 1); it grows only
-    // when a new id exceeds its size, i.e. rarely.
-    let mut seen = vec![0u64; 64];
-    let mut confirmed_ids = 0u64;
-    // One step's lines, written to the log in one call so the log only ever holds whole lines.
-    let mut lines = String::with_capacity(256 * 1024);
     if opts.log_header {
-        writeln!(log, "{TRACK_LOG_HEADER}").map_err(PipelineError::io("track log"))?;
+        writeln!(node.out.log, "{TRACK_LOG_HEADER}").map_err(PipelineError::io("track log"))?;
     }
+    // Time spent in the re-run in progress, ns (recorded as one rollback when it ends).
+    let mut rollback_ns = 0i64;
     if let Some(dir) = opts.latency_interval_dir {
         node.latency
             .start_interval_logs(dir, unix_now_s())
@@ -491,7 +568,7 @@ pub fn run_tracker(
         for (i, input) in inputs.iter_mut().enumerate() {
             let mut burst = 0;
             loop {
-                if !node.scheduler.can_accept(i) {
+                if !node.engine.can_accept(i) {
                     // Full: nothing more can be read before a step frees a slot.
                     break;
                 }
@@ -515,57 +592,61 @@ pub fn run_tracker(
             }
         }
         // Fire the steps that are due, a bounded number per iteration.
-        if node.tracker.all_tracks().is_empty()
+        if node.engine.tracker().all_tracks().is_empty()
             && node
-                .scheduler
+                .engine
                 .skip_idle_steps(now, drained, MAX_STEPS_PER_ITERATION as u64)
                 > 0
         {
             progressed = true;
+            // The steps before the gap are final now.
+            node.out.write_finals(&mut node.engine);
+            node.out.check()?;
         }
         let mut fired = 0;
         while fired < MAX_STEPS_PER_ITERATION {
             if fired > 0 && stop() {
                 break;
             }
-            let Some(step) = node.scheduler.poll_due(now, drained) else {
+            let t0 = clock.now_ns();
+            let Some(step) = node.engine.step(now, drained) else {
                 break;
             };
+            let t1 = clock.now_ns();
             fired += 1;
             progressed = true;
-            let fired_ns = clock.now_ns();
-            let Node {
-                scheduler,
-                tracker,
-                step_errors,
-                last_step_warn_ns,
-                ..
-            } = &mut node;
-            let result = scheduler.with_batches(|batches, metas| {
-                let newest_recv = metas.iter().map(|m| m.recv_mono_ns).max();
-                let newest_pub = metas.iter().map(|m| m.publish_mono_ns).max();
-                let t0 = clock.now_ns();
-                let tracks = match tracker.step(step.t_k_ns, batches) {
-                    Ok(t) => t,
-                    Err(e) => {
-                        *step_errors += 1;
-                        if last_step_warn_ns.is_none_or(|t| t0 - t >= WARN_INTERVAL_NS) {
-                            *last_step_warn_ns = Some(t0);
-                            tracing::warn!(
-                                step = step.k,
-                                errors = *step_errors,
-                                "tracker refused a step: {e}"
-                            );
-                        }
-                        return Ok(None);
-                    }
-                };
-                let t1 = clock.now_ns();
+            let rerun = step.trigger.is_none();
+            if rerun {
+                rollback_ns += t1 - t0;
+                if step.t_k_ns >= opts.record_from_ns {
+                    node.latency.metric_mut(rerun_m).record(t1 - t0);
+                }
+                if !node.engine.is_rerunning() {
+                    node.latency.metric_mut(rollback_m).record(rollback_ns);
+                    rollback_ns = 0;
+                }
+            }
+            if let Some(e) = &step.error {
+                node.step_errors += 1;
+                if node
+                    .last_step_warn_ns
+                    .is_none_or(|t| t0 - t >= WARN_INTERVAL_NS)
+                {
+                    node.last_step_warn_ns = Some(t0);
+                    tracing::warn!(
+                        step = step.k,
+                        errors = node.step_errors,
+                        "tracker refused a step: {e}"
+                    );
+                }
+            } else {
+                let tracks = node.engine.tracks();
                 let mut publish_mono = 0;
                 sink.send(&mut |frame| {
                     frame.header.step = step.k;
                     frame.header.stamp_ns = step.t_k_ns;
-                    frame.header.newest_input_mono_ns = newest_pub.unwrap_or(0);
+                    frame.header.revision = step.revision;
+                    frame.header.newest_input_mono_ns = step.newest_publish_mono_ns.unwrap_or(0);
                     for t in tracks.iter().take(MAX_TRACKS) {
                         let _ = frame.push(t.to_wire());
                     }
@@ -575,49 +656,32 @@ pub fn run_tracker(
                     publish_mono = clock.now_ns();
                 })
                 .map_err(PipelineError::Transport)?;
-                lines.clear();
-                for t in tracks {
-                    // Writing into a String cannot fail.
-                    let _ = TrackRecord::of_track(step.k, step.t_k_ns, t).write_line(&mut lines);
-                    track_rows += 1;
-                    let (word, bit) = ((t.id / 64) as usize, t.id % 64);
-                    if word >= seen.len() {
-                        seen.resize(word * 2 + 1, 0);
-                    }
-                    if seen[word] & (1 << bit) == 0 {
-                        seen[word] |= 1 << bit;
-                        confirmed_ids += 1;
-                    }
-                }
-                log.write_all(lines.as_bytes())
-                    .map_err(PipelineError::io("track log"))?;
-                Ok::<_, PipelineError>(Some((
-                    newest_recv,
-                    newest_pub,
-                    t1 - t0,
-                    publish_mono,
-                    tracks.len() as u64,
-                )))
-            });
-            if let Some((newest_recv, newest_pub, update_ns, publish_mono, n_tracks)) = result? {
                 last_publish_ns = publish_mono;
-                unflushed = true;
-                health.update.record(update_ns);
-                health.confirmed_last_step = n_tracks;
+                health.update.record(t1 - t0);
+                health.confirmed_last_step = tracks.len() as u64;
                 if step.t_k_ns >= opts.record_from_ns {
-                    if let Some(r) = newest_recv {
-                        node.latency.metric_mut(wait_m).record(fired_ns - r);
+                    if let Some(r) = step.newest_recv_mono_ns {
+                        node.latency.metric_mut(wait_m).record(t0 - r);
                     }
-                    node.latency.metric_mut(update_m).record(update_ns);
-                    if let Some(p) = newest_pub {
+                    if !rerun {
+                        node.latency.metric_mut(update_m).record(t1 - t0);
+                    }
+                    if let Some(p) = step.newest_publish_mono_ns {
                         node.latency.metric_mut(e2e_m).record(publish_mono - p);
                     }
                 }
             }
-            node.scheduler.finish_step();
+            // Every final output goes to the log before the next step may need its slot.
+            if node.out.write_finals(&mut node.engine) {
+                unflushed = true;
+            }
+            node.out.check()?;
         }
         if unflushed && clock.now_ns() - last_flush_ns >= opts.flush_interval_ns {
-            log.flush().map_err(PipelineError::io("track log"))?;
+            node.out
+                .log
+                .flush()
+                .map_err(PipelineError::io("track log"))?;
             last_flush_ns = clock.now_ns();
             unflushed = false;
         }
@@ -632,8 +696,8 @@ pub fn run_tracker(
                 tracing::warn!("latency interval logs: {e}");
             }
         }
-        log_presence(&node.scheduler, &inputs, &mut presence_logged);
-        if node.scheduler.is_done() {
+        log_presence(node.engine.scheduler(), &inputs, &mut presence_logged);
+        if node.engine.is_done() {
             break;
         }
         if progressed {
@@ -644,18 +708,21 @@ pub fn run_tracker(
             let room: Vec<(&str, bool)> = inputs
                 .iter()
                 .enumerate()
-                .map(|(i, inp)| (inp.name.as_str(), node.scheduler.can_accept(i)))
+                .map(|(i, inp)| (inp.name.as_str(), node.engine.can_accept(i)))
                 .collect();
-            tracing::warn!(?room, stats = ?node.scheduler.stats(), received = ?node.received, "no progress for 2 s: waiting for sensor input");
+            tracing::warn!(?room, stats = ?node.engine.scheduler().stats(), received = ?node.received, "no progress for 2 s: waiting for sensor input");
             stall_reported = true;
         }
         if !progressed {
             if unflushed {
-                log.flush().map_err(PipelineError::io("track log"))?;
+                node.out
+                    .log
+                    .flush()
+                    .map_err(PipelineError::io("track log"))?;
                 last_flush_ns = clock.now_ns();
                 unflushed = false;
             }
-            let timeout = match node.scheduler.next_deadline_mono_ns() {
+            let timeout = match node.engine.scheduler().next_deadline_mono_ns() {
                 Some(d) if realtime => {
                     Duration::from_nanos((d - clock.now_ns()).max(0) as u64).min(MAX_WAIT)
                 }
@@ -664,7 +731,14 @@ pub fn run_tracker(
             idle(opts.wake, timeout).map_err(PipelineError::Transport)?;
         }
     }
-    log.flush().map_err(PipelineError::io("track log"))?;
+    // What is left inside the horizon is final now: no later frame will change it.
+    node.engine.finish();
+    node.out.write_finals(&mut node.engine);
+    node.out.check()?;
+    node.out
+        .log
+        .flush()
+        .map_err(PipelineError::io("track log"))?;
     if opts.latency_interval_dir.is_some()
         && let Err(e) = node.latency.finish_interval_logs(unix_now_s())
     {
@@ -675,8 +749,9 @@ pub fn run_tracker(
         f(&snapshot(&node, &inputs, &mut health, now, opts));
     }
     Ok(TrackerReport {
-        scheduler: node.scheduler.stats().clone(),
-        tracker: node.tracker.stats(),
+        scheduler: node.engine.scheduler().stats().clone(),
+        tracker: node.engine.tracker().stats(),
+        engine: node.engine.stats(),
         received: inputs
             .iter()
             .map(|i| i.name.clone())
@@ -685,8 +760,8 @@ pub fn run_tracker(
         boundary: node.guard.all_stats().to_vec(),
         step_errors: node.step_errors,
         tracker_resets: node.tracker_resets,
-        track_rows,
-        confirmed_tracks: confirmed_ids,
+        track_rows: node.out.rows,
+        confirmed_tracks: node.out.confirmed_ids,
         latency: node.latency,
         interrupted,
         active_ns: node
@@ -724,13 +799,13 @@ fn snapshot(
         ),
         _ => (None, None),
     };
-    let stats = node.scheduler.stats();
+    let stats = node.engine.scheduler().stats();
     let mut warnings = Vec::new();
     let mut sensors = Vec::with_capacity(inputs.len());
     for (i, input) in inputs.iter().enumerate() {
         let c = &stats.sensors[i];
         let b = node.guard.stats(i).cloned().unwrap_or_default();
-        let view = node.scheduler.sensor_view(i);
+        let view = node.engine.scheduler().sensor_view(i);
         let presence = view.map_or(Presence::Waiting, |v| v.presence);
         let state = match presence {
             Presence::Waiting => SensorState::Waiting,

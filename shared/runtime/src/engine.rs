@@ -59,9 +59,12 @@ pub struct Fired {
     pub trigger: Option<Trigger>,
     /// Frames fused in the step.
     pub n_frames: usize,
-    /// Newest receive time of the step's frames, CLOCK_MONOTONIC ns.
+    /// Newest receive time of the frames the output depends on, CLOCK_MONOTONIC ns: the
+    /// step's own frames; for a re-run, those of every step re-run since the restore too
+    /// (the late frame that caused it among them).
     pub newest_recv_mono_ns: Option<i64>,
-    /// Newest publish time of the step's frames, CLOCK_MONOTONIC ns.
+    /// Newest publish time of the same frames, CLOCK_MONOTONIC ns (the end-to-end latency of
+    /// the revision).
     pub newest_publish_mono_ns: Option<i64>,
     /// Set when the tracker refused the step (its state is then unchanged, and the step has
     /// no output).
@@ -121,6 +124,9 @@ pub struct Engine {
     outputs: Vec<Output>,
     /// The re-run in progress: (next step to re-run, end exclusive).
     rerun: Option<(u64, u64)>,
+    /// Newest receive and publish times of the frames of the re-run so far: a re-run step's
+    /// output depends on every frame from the restored step on, the late one included.
+    chain_newest: (Option<i64>, Option<i64>),
     /// The first step not yet handed out as final.
     final_next: u64,
     /// Every output before this step is final (a skip, or `finish` with `u64::MAX`).
@@ -173,6 +179,7 @@ impl Engine {
             before,
             outputs,
             rerun: None,
+            chain_newest: (None, None),
             final_next: 0,
             final_before: 0,
             unlogged: None,
@@ -305,6 +312,7 @@ impl Engine {
             Some((Some(tag), snapshot)) if *tag == j && j < end => {
                 self.tracker.restore(snapshot);
                 self.rerun = Some((j, end));
+                self.chain_newest = (None, None);
                 self.stats.rollbacks += 1;
                 self.stats.deepest_rollback_steps = self.stats.deepest_rollback_steps.max(end - j);
             }
@@ -319,11 +327,15 @@ impl Engine {
         let Self {
             scheduler, tracker, ..
         } = self;
-        let (n_frames, newest_recv, newest_pub, error) =
+        let (n_frames, step_recv, step_pub, error) =
             scheduler.with_kept_batches(k, |batches, metas| {
                 let (r, p) = newest(metas);
                 (batches.len(), r, p, tracker.step(t_k, batches).err())
             });
+        let (chain_recv, chain_pub) = self.chain_newest;
+        let newest_recv = chain_recv.max(step_recv);
+        let newest_pub = chain_pub.max(step_pub);
+        self.chain_newest = (newest_recv, newest_pub);
         let slot = (k % self.outputs.len() as u64) as usize;
         let revision = match self.outputs.get(slot) {
             Some(o) if o.k == Some(k) => o.revision + 1,

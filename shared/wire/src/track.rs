@@ -107,8 +107,10 @@ pub struct TrackFrameHeader {
     pub newest_input_mono_ns: i64,
     /// 1 when more confirmed tracks existed than fit.
     pub truncated: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
+    /// Revision of the step's output: 0 the first time step `k` is published, +1 each time
+    /// a late frame folded into it (or into an earlier step) made the tracker re-run it. The
+    /// frame with the highest revision of a step supersedes the others.
+    pub revision: u32,
 }
 
 /// The confirmed tracks after one step.
