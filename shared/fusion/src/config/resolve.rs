@@ -81,6 +81,7 @@ impl TrackerConfig {
             init: self.init,
             association: self.association,
             fusion: self.fusion,
+            live: Default::default(),
         };
         if let Err(e) = file.validate("tracker config") {
             errors.extend(e.0);

@@ -164,6 +164,31 @@ impl FusionOptions {
     }
 }
 
+/// Largest `[live] horizon_ms`: 60 s (the scheduler also bounds it to 64 steps).
+pub const MAX_HORIZON_MS: u64 = 60_000;
+
+/// How the tracker process schedules steps in real time (`[live]`; issue 14). Unused by a
+/// replay, which waits for every frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveOptions {
+    /// A frame whose step already fired is folded in by re-running the steps from its window
+    /// when that window closed at most this long before the newest one, ms; 0 drops every
+    /// late frame (counted). At most 64 steps.
+    pub horizon_ms: u64,
+    /// Fire a step as soon as the first frame of its window arrives (the other sensors'
+    /// frames of the window are then folded in): tracks are out right after a detection comes
+    /// in instead of at the step's deadline. Needs a horizon of at least one step.
+    pub eager: bool,
+}
+
+impl LiveOptions {
+    /// Whether these are the defaults (then the table is left out when written).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// Largest `limits.max_batches_per_step` any roadfuse process accepts: the scheduler hands a
 /// step's frames to the tracker from a stack array of this many entries
 /// (`roadfuse_runtime::scheduler::MAX_BATCHES_PER_STEP_LIMIT` is this constant). Defined here so
@@ -183,6 +208,9 @@ pub struct TrackerFile {
     /// Fusion timing.
     #[serde(skip_serializing_if = "FusionOptions::is_default")]
     pub fusion: FusionOptions,
+    /// Real-time scheduling (late-frame horizon, eager firing).
+    #[serde(skip_serializing_if = "LiveOptions::is_default")]
+    pub live: LiveOptions,
 }
 
 impl TrackerFile {
@@ -229,6 +257,13 @@ impl TrackerFile {
             0,
             MAX_SAME_INSTANT_NS,
         );
+        c.int_range("live.horizon_ms", self.live.horizon_ms, 0, MAX_HORIZON_MS);
+        if self.live.eager && self.live.horizon_ms == 0 {
+            c.fail(
+                "live.eager",
+                "eager firing needs a horizon (live.horizon_ms of at least one step) to fold in the frames that arrive after a step fired",
+            );
+        }
         c.finish()
     }
 }
@@ -288,6 +323,47 @@ mod tests {
         assert!(e.to_string().contains("timming"), "{e}");
         let e = TrackerFile::from_toml("[fusion]\ntiming = \"late\"\n", "t.toml").unwrap_err();
         assert!(e.to_string().contains("quantised"), "{e}");
+    }
+
+    #[test]
+    fn live_options_are_read_defaulted_and_checked() {
+        let d = TrackerFile::from_toml("", "t.toml").expect("empty is valid");
+        assert_eq!(d.live, LiveOptions::default());
+        assert_eq!((d.live.horizon_ms, d.live.eager), (0, false));
+        let f = TrackerFile::from_toml(
+            "[live]
+horizon_ms = 500
+eager = true
+",
+            "t.toml",
+        )
+        .expect("valid");
+        assert_eq!((f.live.horizon_ms, f.live.eager), (500, true));
+        let text = "[live]
+horizon_ms = 60001
+[fusion]
+same_instant_ns = 2000000000
+";
+        let e = TrackerFile::from_toml(text, "t.toml").unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(keys, ["fusion.same_instant_ns", "live.horizon_ms"]);
+        let e = TrackerFile::from_toml(
+            "[live]
+eager = true
+",
+            "t.toml",
+        )
+        .unwrap_err();
+        assert_eq!(e.0[0].key, "live.eager");
+        assert!(e.to_string().contains("horizon"), "{e}");
+        let e = TrackerFile::from_toml(
+            "[live]
+horizon = 5
+",
+            "t.toml",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("horizon"), "{e}");
     }
 
     #[test]

@@ -54,6 +54,14 @@ pub struct Args {
     /// Real-time mode: how long after its wall time a step may wait for late sensors, ms.
     #[arg(long, default_value_t = 50.0)]
     pub slack_ms: f64,
+    /// Real-time mode: late frames whose window closed at most this long ago are folded in by
+    /// re-running the steps from there, ms (0: dropped); default: tracker.toml `[live]`.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=60_000))]
+    pub horizon_ms: Option<u64>,
+    /// Real-time mode: fire a step as soon as its first frame arrives (needs a horizon);
+    /// default: tracker.toml `[live]`.
+    #[arg(long)]
+    pub eager: Option<bool>,
     /// Wall-time silence after which a sensor is absent (steps fire without it until it sends
     /// again), ms; a sensor's `liveness_timeout_ms` in sensors.toml overrides it.
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
@@ -180,6 +188,7 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
     for (c, (name, _)) in r.scheduler.sensors.iter().zip(&r.received) {
         s.push_str(&format!("accepted.{name} = {}\n", c.accepted));
         s.push_str(&format!("late.{name} = {}\n", c.late));
+        s.push_str(&format!("folded.{name} = {}\n", c.folded));
         s.push_str(&format!("overflow.{name} = {}\n", c.overflow));
         s.push_str(&format!("restarts.{name} = {}\n", c.restarts));
         s.push_str(&format!("heartbeats.{name} = {}\n", c.heartbeats));
@@ -197,6 +206,14 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
     s.push_str(&format!("step_errors = {}\n", r.step_errors));
     s.push_str(&format!("tracker_resets = {}\n", r.tracker_resets));
     s.push_str(&format!("skipped_steps = {}\n", r.scheduler.skipped_steps));
+    s.push_str(&format!("arrival_steps = {}\n", r.scheduler.arrival_steps));
+    s.push_str(&format!("rollbacks = {}\n", r.engine.rollbacks));
+    s.push_str(&format!("rerun_steps = {}\n", r.engine.rerun_steps));
+    s.push_str(&format!(
+        "deepest_rollback_steps = {}\n",
+        r.engine.deepest_rollback_steps
+    ));
+    s.push_str(&format!("kept_evicted = {}\n", r.scheduler.kept_evicted));
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
 }
 
@@ -229,9 +246,20 @@ pub fn run(args: &Args) -> Result<()> {
             sensor_timeouts_ns.push((s.id, ms as i64 * 1_000_000));
         }
     }
+    // The late-frame horizon and eager firing apply to real time only (a replay waits).
+    let live = started.config.tracker.live;
+    let (horizon_ns, eager) = match mode {
+        Mode::RealTime { .. } => (
+            args.horizon_ms.unwrap_or(live.horizon_ms) as i64 * 1_000_000,
+            args.eager.unwrap_or(live.eager),
+        ),
+        Mode::Replay => (0, false),
+    };
     let sched = SchedulerConfig {
         step_ns: (args.step_ms * 1e6) as i64,
         mode,
+        horizon_ns,
+        eager,
         sensor_timeout_ns: args.sensor_timeout_ms as i64 * 1_000_000,
         sensor_timeouts_ns,
         max_batches_per_step: cfg.limits.max_batches_per_step,
