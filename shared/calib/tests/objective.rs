@@ -68,6 +68,7 @@ fn scene(truth: RadarCalibration, duration_s: i64, name: &str) -> RunFrames {
         lidar.push(SensorFrame {
             sensor_id: 1,
             stamp_ns: t_ns,
+            arrival_ns: t_ns,
             detections: vs
                 .iter()
                 .map(|v| {
@@ -94,6 +95,7 @@ fn scene(truth: RadarCalibration, duration_s: i64, name: &str) -> RunFrames {
         radar.push(SensorFrame {
             sensor_id: 0,
             stamp_ns: t_radar,
+            arrival_ns: t_radar,
             detections: dets,
         });
     }
@@ -221,11 +223,13 @@ fn offset_run(offsets: &[f64]) -> RunFrames {
         radar.push(SensorFrame {
             sensor_id: 0,
             stamp_ns: t,
+            arrival_ns: t,
             detections: vec![Detection::at(10.0, 5.0).with_object_id(7)],
         });
         lidar.push(SensorFrame {
             sensor_id: 1,
             stamp_ns: t,
+            arrival_ns: t,
             detections: vec![Detection::at(10.0 + off, 5.0), Detection::at(-20.0, 5.0)],
         });
     }

@@ -24,8 +24,24 @@ pub struct SensorFrame {
     pub sensor_id: u16,
     /// Frame time on the common base, ns.
     pub stamp_ns: i64,
+    /// When the frame reached the roadside unit, on the common base, ns (≥ `stamp_ns`; the
+    /// stamp itself when the dataset records no delivery delay). Real-time replay publishes the
+    /// frame at this time; replay as fast as possible and the tracker's result ignore it.
+    pub arrival_ns: i64,
     /// Detections.
     pub detections: Vec<Detection>,
+}
+
+impl SensorFrame {
+    /// A frame delivered at its stamp (no delivery delay).
+    pub fn new(sensor_id: u16, stamp_ns: i64, detections: Vec<Detection>) -> Self {
+        Self {
+            sensor_id,
+            stamp_ns,
+            arrival_ns: stamp_ns,
+            detections,
+        }
+    }
 }
 
 /// Counts of what a conversion dropped, for the operator.
@@ -93,11 +109,7 @@ impl RadarConverter {
         for o in objects {
             if last_t_radar != Some(o.t_radar_ns) {
                 let (stamp_ns, _, _) = self.calibration.apply(o.t_radar_ns, 0.0, 0.0);
-                out.push(SensorFrame {
-                    sensor_id: self.sensor_id,
-                    stamp_ns,
-                    detections: Vec::new(),
-                });
+                out.push(SensorFrame::new(self.sensor_id, stamp_ns, Vec::new()));
                 last_t_radar = Some(o.t_radar_ns);
             }
             match (self.convert(o), out.last_mut()) {
@@ -187,11 +199,7 @@ impl CvConverter {
         let mut out: Vec<SensorFrame> = Vec::new();
         for d in dets {
             if out.last().is_none_or(|f| f.stamp_ns != d.t_ns) {
-                out.push(SensorFrame {
-                    sensor_id: self.sensor_id,
-                    stamp_ns: d.t_ns,
-                    detections: Vec::new(),
-                });
+                out.push(SensorFrame::new(self.sensor_id, d.t_ns, Vec::new()));
             }
             if let Some(det) = self.convert(d, stats)
                 && let Some(f) = out.last_mut()
@@ -304,11 +312,7 @@ mod tests {
     use super::*;
 
     fn frame(sensor_id: u16, stamp_ns: i64) -> SensorFrame {
-        SensorFrame {
-            sensor_id,
-            stamp_ns,
-            detections: Vec::new(),
-        }
+        SensorFrame::new(sensor_id, stamp_ns, Vec::new())
     }
 
     #[test]

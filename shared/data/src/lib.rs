@@ -4,6 +4,8 @@
 //! track-log record, and a simulator of the paper's intersection that writes the same format.
 //!
 //! - [`records`]: one row type per CSV file, in the sensors' native frames;
+//! - [`arrivals`]: the optional per-sensor arrival times of a run's frames (delivery delay and
+//!   loss), their reader with every problem at once, and their writer;
 //! - [`csvio`]: strict and lenient CSV readers and the writer;
 //! - [`manifest`]: `dataset.toml` (site, time base, the site's radars with their reference
 //!   points, runs with a file per radar, splits, segments) and loading a dataset;
@@ -18,6 +20,7 @@
 //!   header, writer and reader;
 //! - [`sim`]: the deterministic intersection simulator.
 
+pub mod arrivals;
 pub mod convert;
 pub mod csvio;
 pub mod geodesy;

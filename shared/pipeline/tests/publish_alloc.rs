@@ -21,6 +21,7 @@ fn frames(n: usize, sensor_id: u16) -> Vec<SensorFrame> {
         .map(|k| SensorFrame {
             sensor_id,
             stamp_ns: k as i64 * 100_000_000,
+            arrival_ns: k as i64 * 100_000_000,
             detections: (0..20).map(|i| Detection::at(i as f64, k as f64)).collect(),
         })
         .collect()

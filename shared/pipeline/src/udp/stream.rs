@@ -221,6 +221,7 @@ mod tests {
             .map(|k| SensorFrame {
                 sensor_id: 2,
                 stamp_ns: 1_000 + k * 100_000_000,
+                arrival_ns: 1_000 + k * 100_000_000,
                 detections: (0..(k as usize % 4))
                     .map(|i| {
                         Detection::at(10.0 + i as f64, -5.0 + k as f64 * 0.1)
@@ -271,6 +272,7 @@ mod tests {
                 out.push(SensorFrame {
                     sensor_id: f.header.sensor_id,
                     stamp_ns: f.header.stamp_ns,
+                    arrival_ns: f.header.stamp_ns,
                     detections: f.detections().to_vec(),
                 })
             })
