@@ -4,7 +4,9 @@
 //! [`SensorFrame`]s with the conversions of [`crate::convert`]: any declared radar's with its
 //! calibration θ ([`radar_frames_of`]; [`radar_frames`] for the primary radar), the CV LiDAR's with the confidence filter, optional decimation (the
 //! refresh-rate ablation) and optional occlusion injection (the occlusion experiment)
-//! ([`cv_frames`], [`CvOptions`], [`Occlusion`], [`occlude`]).
+//! ([`cv_frames`], [`CvOptions`], [`Occlusion`], [`occlude`]). Each frame carries its arrival
+//! time ([`SensorFrame::arrival_ns`]) from the run's optional arrivals file of that sensor
+//! ([`crate::arrivals`]); without one a frame arrives at its stamp.
 //!
 //! Errors are [`RecordingError`]s naming the dataset file, the run or the CSV line concerned.
 
@@ -14,6 +16,7 @@ use crate::convert::{
     ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, decimate,
     reference_at, reference_track,
 };
+use crate::arrivals::{ArrivalCheck, ArrivalError, arrivals_path, frame_times, read_arrivals};
 use crate::csvio::{CsvError, Mode, read_records};
 use crate::manifest::{Manifest, ManifestError, Run};
 use crate::records::{CvPose, LidarDetection, RadarObject, TargetFix};
@@ -39,6 +42,10 @@ pub enum RecordingError {
         /// What is wrong with the poses.
         source: TransformError,
     },
+    /// A sensor's arrivals file is unreadable or invalid (names the file, and every problem with
+    /// its line and field).
+    #[error(transparent)]
+    Arrivals(#[from] ArrivalError),
 }
 
 /// Finds a run by name.
@@ -51,8 +58,9 @@ pub fn find_run<'a>(manifest: &'a Manifest, name: &str) -> Result<&'a Run, Recor
 }
 
 /// The radar driver's frames of one run for the primary radar (the one named `radar`, else the
-/// first declared; see [`Manifest::primary_radar`]): WGS84 → ENU, θ applied, one frame per scan.
-/// A run without a recording of it gives no frames.
+/// first declared; see [`Manifest::primary_radar`]): WGS84 → ENU, θ applied, one frame per scan,
+/// with its arrival time (see [`radar_frames_of`]). A run without a recording of it gives no
+/// frames.
 pub fn radar_frames(
     dataset: &Path,
     run_name: &str,
@@ -67,6 +75,11 @@ pub fn radar_frames(
 /// The radar driver's frames of one run for the radar called `radar_name` in the dataset's
 /// manifest: WGS84 → ENU, θ applied, one frame per scan. A run without a recording of that
 /// radar gives no frames; a radar the dataset does not have is an error naming the ones it has.
+///
+/// Arrivals come from `<run>/<radar name>_arrivals.csv` when the run has it (keyed by the
+/// scan's `t_radar_ns`); a scan whose stamp after θ falls after its recorded arrival (an
+/// estimated clock offset can put it there) is delivered at its stamp, which keeps the
+/// arrivals in order. Without the file every scan arrives at its stamp.
 pub fn radar_frames_of(
     dataset: &Path,
     run_name: &str,
@@ -91,8 +104,20 @@ fn frames_of(
     let mut stats = ConversionStats::default();
     let frames = match manifest.radar_path(run, radar_name) {
         Some(path) => {
-            let (objects, _) = read_records::<RadarObject>(&dataset.join(path), Mode::Strict)?;
-            RadarConverter::new(&manifest.site, theta, sensor_id).frames(&objects, &mut stats)
+            let (objects, _) = read_records::<RadarObject>(&dataset.join(&path), Mode::Strict)?;
+            let mut frames =
+                RadarConverter::new(&manifest.site, theta, sensor_id).frames(&objects, &mut stats);
+            let keys = frame_times(objects.iter().map(|o| o.t_radar_ns));
+            let check = ArrivalCheck {
+                frames: &keys,
+                sensor_file: &path,
+                same_clock: false,
+            };
+            let file = dataset.join(arrivals_path(&run.name, radar_name));
+            if let Some(arrivals) = read_arrivals(&file, &check)? {
+                set_arrivals(&mut frames, &arrivals);
+            }
+            frames
         }
         None => Vec::new(),
     };
@@ -158,7 +183,8 @@ pub fn occlude(
 }
 
 /// The CV bridge's frames of one run: confidence filter, pose interpolation, body → ENU, one
-/// frame per LiDAR frame, optionally decimated and with occlusions injected.
+/// frame per LiDAR frame with its arrival time (from `<run>/lidar_arrivals.csv` when the run has
+/// it, else its stamp), optionally decimated and with occlusions injected.
 pub fn cv_frames(
     dataset: &Path,
     run_name: &str,
@@ -186,6 +212,16 @@ pub fn cv_frames(
         source,
     })?;
     let mut frames = cv.frames(&lidar, &mut stats);
+    let keys = frame_times(lidar.iter().map(|d| d.t_ns));
+    let lidar_file = run.lidar_path();
+    let check = ArrivalCheck {
+        frames: &keys,
+        sensor_file: &lidar_file,
+        same_clock: true,
+    };
+    if let Some(arrivals) = read_arrivals(&read(arrivals_path(&run.name, "lidar")), &check)? {
+        set_arrivals(&mut frames, &arrivals);
+    }
     if let Some(hz) = opts.rate_hz {
         frames = decimate(frames, hz, 100_000_000);
     }
@@ -199,4 +235,12 @@ pub fn cv_frames(
         );
     }
     Ok((frames, stats))
+}
+
+/// Sets each frame's arrival from `arrivals` (one per frame, same order: the converters make
+/// one frame per distinct time of the file), never before its stamp.
+fn set_arrivals(frames: &mut [SensorFrame], arrivals: &[i64]) {
+    for (f, a) in frames.iter_mut().zip(arrivals) {
+        f.arrival_ns = (*a).max(f.stamp_ns);
+    }
 }

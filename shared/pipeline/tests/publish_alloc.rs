@@ -131,6 +131,59 @@ fn channel_publish_loop_allocates_nothing() {
     assert_eq!(consumer.join().expect("consumer"), 2 * 2001);
 }
 
+/// A pacing clock that never waits: it jumps to each due time and counts the waits.
+struct JumpClock {
+    now_ns: i64,
+    waits: u64,
+    last_due_ns: i64,
+}
+
+impl roadfuse_pipeline::driver::PaceClock for JumpClock {
+    fn now_ns(&mut self) -> i64 {
+        self.now_ns
+    }
+    fn sleep_until(&mut self, t_ns: i64) {
+        self.waits += 1;
+        self.last_due_ns = t_ns;
+        self.now_ns = self.now_ns.max(t_ns);
+    }
+}
+
+/// Real time with delivery delays: each frame paced by its arrival (here 150 ms after its
+/// stamp, FIFO), on a clock that jumps instead of sleeping; nothing is allocated either.
+#[test]
+fn real_time_publish_by_arrival_allocates_nothing() {
+    use roadfuse_pipeline::driver::publish_paced;
+    let mut data = frames(2000, 2);
+    for f in &mut data {
+        f.arrival_ns = f.stamp_ns + 150_000_000;
+    }
+    let (mut tx, rx) = channel_pair("lidar", NEVER_FULL);
+    let consumer = count_two_streams(rx);
+    let opts = PublishOptions {
+        realtime_speed: Some(1.0),
+        anchor: Some((0, 0)),
+        ..PublishOptions::default()
+    };
+    let mut clock = JumpClock {
+        now_ns: 0,
+        waits: 0,
+        last_due_ns: 0,
+    };
+    let mut warm = data.as_slice();
+    publish_paced(2, &mut warm, &mut tx, &opts, &|| false, &mut clock).expect("warm-up");
+    let mut src = data.as_slice();
+    let (allocs, stats) = counted(|| {
+        publish_paced(2, &mut src, &mut tx, &opts, &|| false, &mut clock).expect("publish")
+    });
+    assert_eq!(stats.frames, 2001);
+    assert_eq!(allocs, 0, "{allocs} allocations publishing 2,000 paced frames");
+    assert_eq!(clock.waits, 2 * 2000, "one wait per frame");
+    // The last frame, stamped 199.9 s, arrives 150 ms later.
+    assert_eq!(clock.last_due_ns, 199_900_000_000 + 150_000_000);
+    assert_eq!(consumer.join().expect("consumer"), (2 * 2001, 2 * 2000 * 20));
+}
+
 #[test]
 fn synthetic_driver_loop_allocates_nothing() {
     use roadfuse_pipeline::driver::publish_from;
