@@ -12,11 +12,11 @@
 
 use std::path::Path;
 
+use crate::arrivals::{ArrivalCheck, ArrivalError, arrivals_path, frame_times, read_arrivals};
 use crate::convert::{
     ConversionStats, CvConverter, DEFAULT_MIN_CONFIDENCE, RadarConverter, SensorFrame, decimate,
     reference_at, reference_track,
 };
-use crate::arrivals::{ArrivalCheck, ArrivalError, arrivals_path, frame_times, read_arrivals};
 use crate::csvio::{CsvError, Mode, read_records};
 use crate::manifest::{Manifest, ManifestError, Run};
 use crate::records::{CvPose, LidarDetection, RadarObject, TargetFix};

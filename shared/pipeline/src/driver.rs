@@ -43,9 +43,7 @@ impl From<RecordingError> for PipelineError {
             RecordingError::Csv(c) => Self::Dataset(ManifestError::from(c)),
             e @ (RecordingError::NoRun(_)
             | RecordingError::CvPoses { .. }
-            | RecordingError::Arrivals(_)) => {
-                Self::Input(e.to_string())
-            }
+            | RecordingError::Arrivals(_)) => Self::Input(e.to_string()),
         }
     }
 }

@@ -177,11 +177,17 @@ fn real_time_publish_by_arrival_allocates_nothing() {
         publish_paced(2, &mut src, &mut tx, &opts, &|| false, &mut clock).expect("publish")
     });
     assert_eq!(stats.frames, 2001);
-    assert_eq!(allocs, 0, "{allocs} allocations publishing 2,000 paced frames");
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations publishing 2,000 paced frames"
+    );
     assert_eq!(clock.waits, 2 * 2000, "one wait per frame");
     // The last frame, stamped 199.9 s, arrives 150 ms later.
     assert_eq!(clock.last_due_ns, 199_900_000_000 + 150_000_000);
-    assert_eq!(consumer.join().expect("consumer"), (2 * 2001, 2 * 2000 * 20));
+    assert_eq!(
+        consumer.join().expect("consumer"),
+        (2 * 2001, 2 * 2000 * 20)
+    );
 }
 
 #[test]

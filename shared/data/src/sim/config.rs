@@ -1,5 +1,6 @@
-//! Simulator parameters: the intersection, the signal, the traffic, the sensor models, the
-//! true radar calibration and an optional second radar on its own pole. Defaults resemble the paper's experiment ("Experiment Design",
+//! Simulator parameters: the intersection, the signal, the traffic, the sensor models (each with
+//! its delivery model: delay and loss on the way to the roadside unit), the true radar
+//! calibration and an optional second radar on its own pole. Defaults resemble the paper's experiment ("Experiment Design",
 //! "System Configuration"); every field can be overridden from TOML (`roadfuse sim --config`).
 
 use serde::{Deserialize, Serialize};
@@ -301,6 +302,10 @@ pub struct RadarModel {
     /// vehicle's length from its centre) or `"centre"` (the box centre). Written to the dataset
     /// as the radar's declaration.
     pub reports: Reports,
+    /// Delivery of each scan to the roadside unit (`[radar.delivery]`: the radar's processing
+    /// and link delay, loss); by default none.
+    #[serde(skip_serializing_if = "DeliveryModel::is_none")]
+    pub delivery: DeliveryModel,
 }
 
 impl Default for RadarModel {
@@ -320,6 +325,7 @@ impl Default for RadarModel {
             heading_sigma_deg: 4.0,
             clutter_per_scan: 0.6,
             reports: Reports::NearFace,
+            delivery: DeliveryModel::default(),
         }
     }
 }
@@ -330,6 +336,10 @@ impl Default for RadarModel {
 pub struct LidarModel {
     /// Frame period, ns.
     pub period_ns: i64,
+    /// Phase of the frames against the common time base, ns (frames at `phase + k·period`). The
+    /// default 0 is out of phase with the radar's default 40 ms.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub phase_ns: i64,
     /// Maximum detection range, m.
     pub max_range_m: f64,
     /// Detection probability of an unoccluded vehicle at zero range; it falls as (r/max)⁴.
@@ -349,12 +359,17 @@ pub struct LidarModel {
     pub false_positive_range_m: f64,
     /// Fraction of false positives whose confidence is below 0.2.
     pub false_positive_low_conf_fraction: f64,
+    /// Delivery of each frame to the roadside unit over V2X (`[lidar.delivery]`: delay with
+    /// jitter, loss); by default none.
+    #[serde(skip_serializing_if = "DeliveryModel::is_none")]
+    pub delivery: DeliveryModel,
 }
 
 impl Default for LidarModel {
     fn default() -> Self {
         Self {
             period_ns: 100_000_000,
+            phase_ns: 0,
             max_range_m: 70.0,
             detection_prob: 0.97,
             occluded_factor: 0.05,
@@ -364,6 +379,130 @@ impl Default for LidarModel {
             false_positives_per_frame: 1.5,
             false_positive_range_m: 40.0,
             false_positive_low_conf_fraction: 0.85,
+            delivery: DeliveryModel::default(),
+        }
+    }
+}
+
+fn is_zero(v: &i64) -> bool {
+    *v == 0
+}
+
+/// How a sensor's frames reach the roadside unit: each frame is lost with probability
+/// `loss_prob`, else delayed by a draw of `delay_ms`. The link is FIFO: a frame never arrives
+/// before the one taken before it (`arrival_i = max(stamp_i + delay_i, arrival_{i−1})`, a
+/// delayed frame holds back the ones behind it). The default is no delay and no loss; a sensor
+/// with the default draws nothing, so its dataset is the one without delivery modelling.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeliveryModel {
+    /// The delay from a frame's stamp to its arrival, ms (`delay_ms = { mean, jitter, shape,
+    /// min, max }`).
+    pub delay_ms: DelayMs,
+    /// Probability that a frame is lost on the way, in [0, 1).
+    pub loss_prob: f64,
+}
+
+/// A delay distribution, every value in ms: `mean + jitter · z`, `z` standard normal (`shape =
+/// "normal"`: `jitter` is the standard deviation) or uniform in [−1, 1] (`"uniform"`: `jitter`
+/// is the half-width), clamped to `[min, max]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DelayMs {
+    /// Mean before clamping, ms.
+    pub mean: f64,
+    /// Standard deviation (normal) or half-width (uniform), ms.
+    pub jitter: f64,
+    /// The jitter's shape.
+    pub shape: JitterShape,
+    /// Smallest delay, ms.
+    pub min: f64,
+    /// Largest delay, ms; absent = unbounded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max: Option<f64>,
+}
+
+impl Default for DelayMs {
+    fn default() -> Self {
+        Self {
+            mean: 0.0,
+            jitter: 0.0,
+            shape: JitterShape::Normal,
+            min: 0.0,
+            max: None,
+        }
+    }
+}
+
+/// The shape of a delay's jitter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JitterShape {
+    /// Gaussian: `jitter` is the standard deviation.
+    #[default]
+    Normal,
+    /// Uniform: `jitter` is the half-width.
+    Uniform,
+}
+
+impl DeliveryModel {
+    /// The `roadfuse sim --v2x-delay-ms MEAN` model: normal jitter with a standard deviation of a
+    /// quarter of the mean, clamped to [mean/2, 2·mean], and 1 % loss (`loss_prob`).
+    pub fn v2x(mean_ms: f64, loss_prob: f64) -> Self {
+        Self {
+            delay_ms: DelayMs {
+                mean: mean_ms,
+                jitter: 0.25 * mean_ms,
+                shape: JitterShape::Normal,
+                min: 0.5 * mean_ms,
+                max: Some(2.0 * mean_ms),
+            },
+            loss_prob,
+        }
+    }
+
+    /// The loss probability of [`DeliveryModel::v2x`] unless told otherwise.
+    pub const V2X_LOSS_PROB: f64 = 0.01;
+
+    /// Whether frames are delivered at their stamps and never lost (nothing to draw).
+    pub fn is_none(&self) -> bool {
+        let d = &self.delay_ms;
+        d.mean == 0.0 && d.jitter == 0.0 && d.min <= 0.0 && self.loss_prob == 0.0
+    }
+
+    /// A frame's delay, ns, from a standard draw `z` (normal or uniform in [−1, 1], as the
+    /// shape says): `mean + jitter · z` clamped to `[min, max]`, rounded to the ns.
+    pub fn delay_ns(&self, z: f64) -> i64 {
+        let d = &self.delay_ms;
+        let ms = (d.mean + d.jitter * z)
+            .max(d.min)
+            .min(d.max.unwrap_or(f64::INFINITY));
+        (ms * 1e6).round() as i64
+    }
+
+    /// The model's problems, each as `<prefix>.key: message`.
+    fn validate(&self, prefix: &str, p: &mut Vec<String>) {
+        let d = &self.delay_ms;
+        for (key, v) in [("mean", d.mean), ("jitter", d.jitter), ("min", d.min)] {
+            if !(v.is_finite() && v >= 0.0) {
+                p.push(format!(
+                    "{prefix}.delay_ms.{key}: must be finite and ≥ 0, got {v}"
+                ));
+            }
+        }
+        if let Some(max) = d.max
+            && !(max.is_finite() && max >= d.min)
+        {
+            p.push(format!(
+                "{prefix}.delay_ms.max: must be finite and ≥ min ({}), got {max}",
+                d.min
+            ));
+        }
+        if !(0.0..1.0).contains(&self.loss_prob) {
+            p.push(format!(
+                "{prefix}.loss_prob: must be in [0, 1), got {}",
+                self.loss_prob
+            ));
         }
     }
 }
@@ -450,13 +589,19 @@ impl SimConfig {
                 ));
             }
         }
-        if self.radar.phase_ns < 0 || self.radar.phase_ns % super::STEP_NS != 0 {
-            p.push(format!(
-                "radar.phase_ns: must be a non-negative multiple of {} ns, got {}",
-                super::STEP_NS,
-                self.radar.phase_ns
-            ));
+        for (key, v) in [
+            ("radar.phase_ns", self.radar.phase_ns),
+            ("lidar.phase_ns", self.lidar.phase_ns),
+        ] {
+            if v < 0 || v % super::STEP_NS != 0 {
+                p.push(format!(
+                    "{key}: must be a non-negative multiple of {} ns, got {v}",
+                    super::STEP_NS
+                ));
+            }
         }
+        self.radar.delivery.validate("radar.delivery", &mut p);
+        self.lidar.delivery.validate("lidar.delivery", &mut p);
         for (key, v) in [
             ("radar.detection_prob", self.radar.detection_prob),
             ("radar.stationary_factor", self.radar.stationary_factor),
@@ -542,6 +687,7 @@ impl RadarModel {
                 self.noise_dof
             ));
         }
+        self.delivery.validate(&format!("{prefix}.delivery"), p);
     }
 }
 

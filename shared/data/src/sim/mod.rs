@@ -13,6 +13,14 @@
 //! the point it reports (near face or centre). The ground truth and the true calibrations go to
 //! a separate `truth/` folder that nothing on the tracking side reads.
 //!
+//! Each sensor's frames reach the roadside unit through its delivery model
+//! ([`config::DeliveryModel`]: delay with jitter, loss; FIFO per sensor). With the default (no
+//! delay, no loss) nothing is drawn and nothing extra is written. Otherwise a lost frame is left
+//! out of the sensor's file (and its labels and opportunities), each delivered frame's arrival
+//! goes to `<run>/<sensor>_arrivals.csv` ([`crate::arrivals`]), and every frame taken, lost or
+//! not, to `truth/<run>/<sensor>_delivery.csv`. The delays are drawn from each sensor's own
+//! stream, so that they perturb no other draw.
+//!
 //! The same configuration and seed give byte-identical files: every run has its own PRNG
 //! seeded from `(seed, run index)`, no clock or hash-map order is involved, and runs are
 //! generated in parallel but written to their own files.
@@ -30,6 +38,7 @@ use roadfuse_fusion::motion::wrap_angle;
 use roadfuse_fusion::synthetic::SplitMix64;
 use serde::Serialize;
 
+use crate::arrivals::{FrameArrival, arrivals_path, write_arrivals};
 use crate::csvio::{CsvError, write_records};
 use crate::geodesy::{EnuFrame, Geodetic, compass_deg_to_enu_rad, enu_rad_to_compass_deg};
 use crate::manifest::{
@@ -124,6 +133,12 @@ pub struct Summary {
     pub lidar_detections: u64,
     /// LiDAR detections with confidence below 0.2.
     pub lidar_below_0_2: u64,
+    /// Radar scans lost on the way (left out of `radar.csv`).
+    pub radar_lost: u64,
+    /// Second-radar scans lost on the way.
+    pub second_radar_lost: u64,
+    /// LiDAR frames lost on the way (left out of `lidar.csv`).
+    pub lidar_lost: u64,
     /// CV GNSS samples.
     pub cv_gnss: u64,
     /// Target GNSS samples.
@@ -146,6 +161,9 @@ impl Summary {
         self.lidar_frames += o.lidar_frames;
         self.lidar_detections += o.lidar_detections;
         self.lidar_below_0_2 += o.lidar_below_0_2;
+        self.radar_lost += o.radar_lost;
+        self.second_radar_lost += o.second_radar_lost;
+        self.lidar_lost += o.lidar_lost;
         self.cv_gnss += o.cv_gnss;
         self.target_gnss += o.target_gnss;
         for i in 0..3 {
@@ -234,6 +252,93 @@ impl OpportunityRow {
     }
 }
 
+/// One frame's delivery (`truth/<run>/<sensor>_delivery.csv`), every frame the sensor took.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct DeliveryRow {
+    /// True frame time on the common base, ns.
+    pub t_ns: i64,
+    /// Rows the frame has in the sensor's file (0: an empty frame, absent from the file).
+    pub rows: u32,
+    /// The drawn delay, ns.
+    pub delay_ns: i64,
+    /// Arrival on the common base, ns: `max(t_ns + delay_ns, previous arrival)`; 0 when lost.
+    pub arrival_ns: i64,
+    /// 1 when the frame was lost (absent from the sensor's file).
+    pub lost: u8,
+}
+
+/// A sensor's link to the roadside unit: its delivery model, its own random stream and what it
+/// delivered.
+struct Link {
+    model: config::DeliveryModel,
+    rng: SplitMix64,
+    last_arrival_ns: i64,
+    /// One row per delivered frame that has rows in the sensor's file.
+    arrivals: Vec<FrameArrival>,
+    truth: Vec<DeliveryRow>,
+    lost: u64,
+}
+
+impl Link {
+    fn new(model: config::DeliveryModel, seed: u64) -> Self {
+        Self {
+            model,
+            rng: SplitMix64::new(seed),
+            last_arrival_ns: i64::MIN,
+            arrivals: Vec::new(),
+            truth: Vec::new(),
+            lost: 0,
+        }
+    }
+
+    /// Whether the link draws anything (not the default model).
+    fn active(&self) -> bool {
+        !self.model.is_none()
+    }
+
+    /// Delivers the frame taken at `t_ns` (`frame_t_ns` in its file's time column) with `rows`
+    /// rows: draws its loss and its delay (always both, so that the delays do not depend on
+    /// the loss probability) and returns whether it arrives.
+    fn deliver(&mut self, t_ns: i64, frame_t_ns: i64, rows: usize) -> bool {
+        if !self.active() {
+            return true;
+        }
+        let lost = self.rng.uniform() < self.model.loss_prob;
+        let z = match self.model.delay_ms.shape {
+            config::JitterShape::Normal => self.rng.normal(),
+            config::JitterShape::Uniform => 2.0 * self.rng.uniform() - 1.0,
+        };
+        let delay_ns = self.model.delay_ns(z);
+        let arrival_ns = if lost {
+            self.lost += 1;
+            0
+        } else {
+            let a = t_ns.saturating_add(delay_ns).max(self.last_arrival_ns);
+            self.last_arrival_ns = a;
+            if rows > 0 {
+                self.arrivals.push(FrameArrival {
+                    frame_t_ns,
+                    arrival_ns: a,
+                });
+            }
+            a
+        };
+        self.truth.push(DeliveryRow {
+            t_ns,
+            rows: rows as u32,
+            delay_ns,
+            arrival_ns,
+            lost: u8::from(lost),
+        });
+        !lost
+    }
+}
+
+/// Seed of a sensor's delivery stream in run `index`: its own, never drawn from the run's.
+fn link_seed(seed: u64, index: usize, sensor: u64) -> u64 {
+    run_seed(seed, index) ^ 0xDE11_7E44_0000_0000 ^ sensor.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
 /// One radar's recording of a run and what it needs between scans.
 #[derive(Default)]
 struct RadarOutput {
@@ -249,6 +354,8 @@ struct RadarOutput {
     ids: BTreeMap<u32, (u32, i64)>,
     /// Last object id given.
     next_id: u32,
+    /// Its delivery to the roadside unit.
+    link: Option<Link>,
 }
 
 /// Where a radar stands and what it is (the first radar's from the site, the second's from its
@@ -272,6 +379,8 @@ struct RunOutput {
     truth: Vec<TruthRow>,
     lidar_labels: Vec<LidarLabel>,
     lidar_opp: Vec<OpportunityRow>,
+    /// The LiDAR's delivery to the roadside unit.
+    lidar_link: Option<Link>,
     segments: Vec<Segment>,
     summary: Summary,
 }
@@ -424,7 +533,7 @@ impl<'a> RunSim<'a> {
                 }
             }
         }
-        if t_ns % cfg.lidar.period_ns == 0 {
+        if t_ns >= cfg.lidar.phase_ns && (t_ns - cfg.lidar.phase_ns) % cfg.lidar.period_ns == 0 {
             for p in &placed {
                 self.out.truth.push(TruthRow {
                     t_ns,
@@ -454,6 +563,27 @@ impl<'a> RunSim<'a> {
     }
 
     fn lidar(&mut self, t_ns: i64, cv: &Placed, placed: &[Placed]) {
+        let before = (
+            self.out.lidar.len(),
+            self.out.lidar_labels.len(),
+            self.out.lidar_opp.len(),
+            self.out.summary.lidar_below_0_2,
+        );
+        self.lidar_frame(t_ns, cv, placed);
+        let rows = self.out.lidar.len() - before.0;
+        let delivered = match &mut self.out.lidar_link {
+            Some(link) => link.deliver(t_ns, t_ns, rows),
+            None => true,
+        };
+        if !delivered {
+            self.out.lidar.truncate(before.0);
+            self.out.lidar_labels.truncate(before.1);
+            self.out.lidar_opp.truncate(before.2);
+            self.out.summary.lidar_below_0_2 = before.3;
+        }
+    }
+
+    fn lidar_frame(&mut self, t_ns: i64, cv: &Placed, placed: &[Placed]) {
         self.scratch_lidar.clear();
         self.scratch_opp.clear();
         sensors::lidar_frame(
@@ -594,6 +724,16 @@ fn radar_step(
     out.scans += 1;
     out.opp
         .extend(opp.iter().map(|o| OpportunityRow::new(t_ns, o)));
+    let rows = hits.len();
+    let (t_radar, _, _) = theta.invert(t_ns, 0.0, 0.0);
+    if let Some(link) = &mut out.link
+        && !link.deliver(t_ns, t_radar, rows)
+    {
+        // Lost on the way: the scan's rows, labels and opportunities are left out.
+        out.objects.truncate(out.objects.len() - rows);
+        out.labels.truncate(out.labels.len() - rows);
+        out.opp.truncate(out.opp.len() - opp.len());
+    }
 }
 
 /// Simulates run `index`.
@@ -616,7 +756,21 @@ fn simulate_run(cfg: &SimConfig, opts: &SimOptions, index: usize) -> Result<RunO
         rng,
         rng2,
         out: RunOutput {
-            radar2: cfg.second_radar.as_ref().map(|_| RadarOutput::default()),
+            radar: RadarOutput {
+                link: Some(Link::new(
+                    cfg.radar.delivery,
+                    link_seed(opts.seed, index, 1),
+                )),
+                ..RadarOutput::default()
+            },
+            radar2: cfg.second_radar.as_ref().map(|r2| RadarOutput {
+                link: Some(Link::new(r2.model.delivery, link_seed(opts.seed, index, 2))),
+                ..RadarOutput::default()
+            }),
+            lidar_link: Some(Link::new(
+                cfg.lidar.delivery,
+                link_seed(opts.seed, index, 3),
+            )),
             ..RunOutput::default()
         },
         scratch_radar: Vec::new(),
@@ -736,6 +890,10 @@ fn simulate_run(cfg: &SimConfig, opts: &SimOptions, index: usize) -> Result<RunO
         s.second_radar_objects = r2.objects.len() as u64;
     }
     s.lidar_detections = sim.out.lidar.len() as u64;
+    let lost = |l: &Option<Link>| l.as_ref().map_or(0, |l| l.lost);
+    s.radar_lost = lost(&sim.out.radar.link);
+    s.second_radar_lost = sim.out.radar2.as_ref().map_or(0, |r| lost(&r.link));
+    s.lidar_lost = lost(&sim.out.lidar_link);
     s.cv_gnss = sim.out.cv.len() as u64;
     s.target_gnss = sim.out.target.len() as u64;
     s.simulated_s = step as f64 * STEP_NS as f64 * 1e-9;
@@ -804,6 +962,26 @@ fn write_run(cfg: &SimConfig, out: &Path, name: &str, r: &RunOutput) -> Result<(
         write_plain(&truth.join(format!("{n2}_opportunities.csv")), &r2.opp)?;
     }
     write_plain(&truth.join("lidar_opportunities.csv"), &r.lidar_opp)?;
+    let links = [
+        (DEFAULT_RADAR, r.radar.link.as_ref()),
+        (
+            cfg.second_radar.as_ref().map_or("", |c| c.name.as_str()),
+            r.radar2.as_ref().and_then(|o| o.link.as_ref()),
+        ),
+        ("lidar", r.lidar_link.as_ref()),
+    ];
+    for (sensor, link) in links {
+        let Some(link) = link.filter(|l| l.active()) else {
+            continue;
+        };
+        write_arrivals(&out.join(arrivals_path(name, sensor)), &link.arrivals).map_err(|e| {
+            SimError::Io {
+                path: arrivals_path(name, sensor),
+                message: e.to_string(),
+            }
+        })?;
+        write_plain(&truth.join(format!("{sensor}_delivery.csv")), &link.truth)?;
+    }
     Ok(())
 }
 
