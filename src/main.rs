@@ -134,6 +134,14 @@ struct SimArgs {
     /// Worker threads (default: available cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Deliver the CV LiDAR's frames over V2X with this mean delay, ms: normal jitter of a
+    /// quarter of the mean, clamped to [mean/2, 2·mean], 1 % loss unless `--v2x-loss` says
+    /// otherwise (overrides `[lidar.delivery]`; docs/simulator.md).
+    #[arg(long, value_name = "MEAN")]
+    v2x_delay_ms: Option<f64>,
+    /// With `--v2x-delay-ms`: the probability that a LiDAR frame is lost, in [0, 1).
+    #[arg(long, value_name = "PROB", requires = "v2x_delay_ms")]
+    v2x_loss: Option<f64>,
 }
 
 /// Loads and validates every configuration file of `dir` (the one loader, [`ConfigSet`]),
@@ -234,6 +242,11 @@ fn sim(args: &SimArgs) -> Result<()> {
     if args.second_radar && cfg.second_radar.is_none() {
         cfg.second_radar = Some(roadfuse_data::sim::config::SecondRadarConfig::default());
     }
+    if let Some(mean_ms) = args.v2x_delay_ms {
+        use roadfuse_data::sim::config::DeliveryModel;
+        let loss = args.v2x_loss.unwrap_or(DeliveryModel::V2X_LOSS_PROB);
+        cfg.lidar.delivery = DeliveryModel::v2x(mean_ms, loss);
+    }
     if args.calibration_runs > args.runs {
         bail!(
             "--calibration-runs {} exceeds --runs {}",
@@ -294,6 +307,12 @@ fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
         s.lidar_detections as f64 / s.lidar_frames.max(1) as f64,
         s.lidar_below_0_2
     );
+    if s.radar_lost + s.second_radar_lost + s.lidar_lost > 0 {
+        println!(
+            "  lost on the way (left out of the files): radar {} scans, second radar {} scans, LiDAR {} frames",
+            s.radar_lost, s.second_radar_lost, s.lidar_lost
+        );
+    }
     println!(
         "  GNSS: CV {} samples, target {} samples",
         s.cv_gnss, s.target_gnss
