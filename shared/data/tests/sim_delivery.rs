@@ -478,3 +478,20 @@ fn the_v2x_convenience_model_is_documented_and_bounded() {
     assert!(!m.is_none());
     assert!(DeliveryModel::default().is_none());
 }
+
+#[test]
+fn the_documented_delivery_example_parses() {
+    let text = "[lidar.delivery]\nloss_prob = 0.01\n\
+                delay_ms = { mean = 150.0, jitter = 50.0, shape = \"normal\", min = 50.0, max = 300.0 }\n\
+                [radar.delivery]\ndelay_ms = { mean = 30.0, jitter = 5.0 }\n";
+    let cfg = SimConfig::from_toml(text, "docs").expect("the docs' example");
+    assert_eq!(cfg.lidar.delivery.delay_ms.max, Some(300.0));
+    assert_eq!(cfg.radar.delivery.delay_ms.shape, JitterShape::Normal);
+    assert_eq!(cfg.radar.delivery.loss_prob, 0.0);
+    // truth/sim.toml of a delayed dataset reads back as the same configuration.
+    let written = toml::to_string(&cfg).expect("serialise");
+    assert_eq!(
+        SimConfig::from_toml(&written, "sim.toml").expect("read back"),
+        cfg
+    );
+}
