@@ -159,8 +159,10 @@ fn the_default_draws_nothing_and_writes_todays_files() {
 
 #[test]
 fn zero_tables_are_the_default_and_delays_without_loss_leave_every_sensor_file_unchanged() {
-    let mut base = SimConfig::default();
-    base.second_radar = Some(SecondRadarConfig::default());
+    let base = SimConfig {
+        second_radar: Some(SecondRadarConfig::default()),
+        ..SimConfig::default()
+    };
     let plain = simulate("plain", &base, &SEED_1);
     // Explicit zero tables are the default: the same files, byte for byte.
     let zero_text = "[second_radar]\n\
