@@ -2,13 +2,16 @@
 //! ([`driver`], with the benchmarks' synthetic sensor in [`synth`]), the tracker node
 //! ([`fusion_loop`]), and [`run_in_process`], which runs the same
 //! driver and tracker code as threads over crossbeam channels (the offline evaluation path;
-//! the process binaries run it over iceoryx2).
+//! the process binaries run it over iceoryx2), and [`run_simulated_live`], the tracker node in
+//! real-time mode on a simulated clock with every frame delivered at its arrival time (what a
+//! live run would have computed, for the experiments).
 
 pub mod driver;
 pub mod fusion_loop;
 pub mod health;
 pub mod nodes;
 pub mod process;
+pub mod simulated;
 pub mod synth;
 pub mod track_log;
 pub mod udp;
@@ -24,6 +27,7 @@ use roadfuse_runtime::transport::{TransportError, channel_pair, track_channel_pa
 
 pub use driver::{PublishOptions, PublishStats};
 pub use fusion_loop::{Input, NodeOptions, TrackerReport, run_tracker};
+pub use simulated::run_simulated_live;
 
 /// A pipeline failure, with what it concerns.
 #[derive(Debug, thiserror::Error)]

@@ -12,6 +12,7 @@ use std::sync::Arc;
 
 use roadfuse_fusion::config::{Method, Timing, bundled};
 use roadfuse_fusion::synthetic::{LaggedScene, LaggedSensor, SensorModel};
+use roadfuse_pipeline::simulated::TICK_NS;
 use roadfuse_pipeline::{Input, NodeOptions, TrackerReport, run_tracker};
 use roadfuse_runtime::clock::{Clock, SimClock};
 use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
@@ -233,4 +234,70 @@ fn late_lidar_frames_are_folded_in_and_the_log_is_the_replays() {
     assert_eq!(dropped.report.scheduler.sensors[1].late, 50);
     assert_eq!(dropped.report.engine.rollbacks, 0);
     assert_ne!(upto(&dropped.log, last), expected);
+}
+
+/// The same frames as `SensorStream`s (arrival times in the frames) for `run_simulated_live`.
+fn sensor_streams(lidar_delay_ns: i64) -> Vec<roadfuse_pipeline::SensorStream> {
+    streams(lidar_delay_ns)
+        .into_iter()
+        .zip(["radar", "lidar"])
+        .map(|(frames, name)| {
+            let frames: Vec<_> = frames
+                .iter()
+                .filter(|(_, f)| f.header.flags & FLAG_END_OF_STREAM == 0)
+                .map(|(arrival, f)| roadfuse_data::convert::SensorFrame {
+                    sensor_id: f.header.sensor_id,
+                    stamp_ns: f.header.stamp_ns,
+                    arrival_ns: *arrival,
+                    detections: f.detections().to_vec(),
+                })
+                .collect();
+            roadfuse_pipeline::SensorStream {
+                sensor_id: frames[0].sensor_id,
+                name: name.into(),
+                frames,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn a_simulated_live_run_folds_late_frames_into_the_replays_log_or_drops_them() {
+    let replay = run(SchedulerConfig::default(), 250 * MS, false);
+    let last = replay.report.scheduler.steps - 1;
+    let expected = upto(&replay.log, last);
+    let mut cfg = bundled::tracker_config(Method::Aekf, "full").expect("config");
+    cfg.fusion.timing = Timing::Exact;
+    let live = |sched| {
+        let mut log = Vec::new();
+        let r = roadfuse_pipeline::run_simulated_live(
+            cfg.clone(),
+            sched,
+            sensor_streams(250 * MS),
+            &mut log,
+            &|| false,
+        )
+        .expect("run");
+        (r, String::from_utf8(log).expect("utf-8"))
+    };
+    let (folded, log) = live(realtime(500, true));
+    assert_eq!(folded.scheduler.sensors[1].folded, 50);
+    assert_eq!(upto(&log, last), expected);
+    // The simulated clock measures how long after its newest frame a step's revision is out:
+    // eager firing and rollbacks put every one within a few ticks of its frame's arrival (the
+    // simulation's resolution: a frame is read in the node iteration after the tick that made
+    // it readable).
+    let metric = |r: &TrackerReport, name: &str| {
+        let i = r.latency.index(name).expect("metric");
+        r.latency.metrics()[i].histogram().clone()
+    };
+    let e2e = metric(&folded, "end_to_end");
+    assert!(e2e.len() > 100);
+    assert!(e2e.max() <= 5 * TICK_NS as u64, "{}", e2e.max());
+    let (dropped, log) = live(realtime(0, false));
+    assert_eq!(dropped.scheduler.sensors[1].late, 50);
+    assert_ne!(upto(&log, last), expected);
+    // The deadline scheduler publishes a step only at its deadline, ~a step after its frames.
+    let e2e = metric(&dropped, "end_to_end");
+    assert!(e2e.value_at_quantile(0.5) > 20 * MS as u64);
 }

@@ -99,16 +99,16 @@ impl Scheduler {
         frontier
     }
 
-    /// Eager firing: the end of the window of the newest stamp any live sensor has sent
-    /// (every step up to it has a frame of its window, or a later one, from some sensor);
-    /// `None` without eager firing or a live sensor with a watermark.
+    /// Eager firing: the end of the window of the newest stamp any sensor has sent (every step
+    /// up to it has a frame of its window, or a later one, from some sensor; a sensor that has
+    /// ended or gone absent since counts too: its frames are in); `None` without eager firing
+    /// or a watermark.
     pub(super) fn eager_frontier(&self) -> Option<i64> {
         if !self.cfg.eager {
             return None;
         }
         self.sensors
             .iter()
-            .filter(|s| !s.eos && !s.absent)
             .filter_map(|s| s.watermark_ns)
             .max()
             .map(|w| ceil_grid(w, self.cfg.step_ns))
