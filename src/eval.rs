@@ -4,9 +4,10 @@
 
 use std::path::Path;
 
-use anyhow::Result;
-use roadfuse_experiment::eval::{MethodResult, evaluate};
-use roadfuse_experiment::{parse_methods, parse_split};
+use anyhow::{Result, bail};
+use roadfuse_experiment::eval::{MethodResult, evaluate_variant};
+use roadfuse_experiment::{Delivery, Variant, parse_methods, parse_split};
+use roadfuse_fusion::config::Timing;
 
 use crate::experiment::with_hooks;
 
@@ -28,6 +29,61 @@ pub struct EvalArgs {
     /// Print the tables as JSON instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Fusion timing instead of tracker.toml's `[fusion] timing`: quantised (the paper's) or
+    /// exact (every frame at its own stamp).
+    #[arg(long, value_parser = ["quantised", "exact"])]
+    pub timing: Option<String>,
+    /// How frames reach the tracker: replay (every frame in; the paper's evaluation), or a
+    /// live run simulated on the dataset's arrival times: drop (late frames dropped, today's
+    /// real-time tracker) or fold (late frames within --horizon-ms folded in).
+    #[arg(long, default_value = "replay", value_parser = ["replay", "drop", "fold"])]
+    pub delivery: String,
+    /// --delivery fold: the late-frame horizon, ms.
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=6_400))]
+    pub horizon_ms: u64,
+    /// --delivery fold: fire each step at its first frame (tracks out at once).
+    #[arg(long)]
+    pub eager: bool,
+    /// --delivery drop|fold: how long past its time a step waits for late frames, ms.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+    pub slack_ms: u64,
+    /// Keep one LiDAR frame per 1/HZ (the paper's rate study: 10, 2, 1 Hz); default: all.
+    #[arg(long)]
+    pub lidar_hz: Option<f64>,
+}
+
+impl EvalArgs {
+    /// The variant the options ask for, or what is wrong with them.
+    fn variant(&self) -> Result<Variant> {
+        let timing = self.timing.as_deref().map(|t| match t {
+            "exact" => Timing::Exact,
+            _ => Timing::Quantised,
+        });
+        let live = |horizon_ms: u64, eager: bool| Delivery::Live {
+            slack_ns: self.slack_ms as i64 * 1_000_000,
+            horizon_ns: horizon_ms as i64 * 1_000_000,
+            eager,
+        };
+        let delivery = match self.delivery.as_str() {
+            "drop" => live(0, false),
+            "fold" => live(self.horizon_ms, self.eager),
+            _ => Delivery::Replay,
+        };
+        if self.eager && self.delivery != "fold" {
+            bail!("--eager needs --delivery fold (eager firing folds in the frames after a step)");
+        }
+        if let Some(hz) = self.lidar_hz
+            && !(hz.is_finite() && hz > 0.0 && hz <= 10.0)
+        {
+            bail!("--lidar-hz {hz}: must be in (0, 10] (the LiDAR records at 10 Hz)");
+        }
+        Ok(Variant {
+            rate_hz: self.lidar_hz.filter(|&hz| hz < 10.0),
+            delivery,
+            timing,
+            ..Variant::default()
+        })
+    }
 }
 
 /// Prints the overall and by-segment tables.
@@ -75,9 +131,11 @@ fn print_tables(results: &[MethodResult], gate_m: f64) {
 pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
     let split = parse_split(&args.split)?;
     let methods = parse_methods(&args.methods)?;
+    let variant = args.variant()?;
     let exp = args.data.open(config_dir, &[split])?;
     let runs = exp.runs_of(split);
-    let results = with_hooks(|hooks| evaluate(&exp, split, &methods, &args.tune, hooks))?;
+    let results =
+        with_hooks(|hooks| evaluate_variant(&exp, split, &methods, &args.tune, &variant, hooks))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
         return Ok(());
@@ -93,6 +151,26 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
             .as_ref()
             .map_or("none".into(), |p| p.display().to_string())
     );
+    if variant != Variant::default() {
+        let timing = variant.timing.map_or("tracker.toml's", Timing::name);
+        let rate = args.lidar_hz.map_or("all LiDAR frames".to_owned(), |hz| {
+            format!("LiDAR at {hz} Hz")
+        });
+        match variant.delivery {
+            Delivery::Replay => println!("timing {timing}, replay, {rate}"),
+            Delivery::Live {
+                slack_ns,
+                horizon_ns,
+                eager,
+            } => println!(
+                "timing {timing}, simulated live run at the dataset's arrival times ({}: slack {} ms, horizon {} ms{}), {rate}",
+                variant.delivery.name(),
+                slack_ns / 1_000_000,
+                horizon_ns / 1_000_000,
+                if eager { ", eager firing" } else { "" }
+            ),
+        }
+    }
     print_tables(&results, exp.eval.gate_m);
     Ok(())
 }

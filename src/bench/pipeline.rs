@@ -42,6 +42,23 @@ pub struct Args {
     /// Real time: how long after its deadline a step waits for a late sensor, ms.
     #[arg(long, default_value_t = 50.0)]
     pub slack_ms: f64,
+    /// Tracker schedulers, run one after the other and compared: deadline (steps at their
+    /// deadline, late frames dropped: the tracker without a horizon) and fold (steps at their
+    /// first frame, late frames within --horizon-ms folded in by re-running). Default: both in
+    /// real time, deadline in flood mode.
+    #[arg(long, value_delimiter = ',')]
+    pub scheduler: Vec<String>,
+    /// The fold scheduler's late-frame horizon, ms.
+    #[arg(long, default_value_t = 500)]
+    pub horizon_ms: u64,
+    /// Stamp every sensor at the period boundary (by default sensor i of n samples i/n of a
+    /// period later, as unsynchronised sensors do).
+    #[arg(long)]
+    pub in_phase: bool,
+    /// Mean delivery delay of the LiDAR-kind sensors' frames, ms (a V2X link: normal jitter of
+    /// a quarter of it, clamped to [delay/2, 2·delay], FIFO); 0: on time.
+    #[arg(long, default_value_t = 0.0)]
+    pub v2x_delay_ms: f64,
     /// Output folder: the configuration used, per run the processes' logs, `.hgrm`/`.hlog`
     /// files, `pipeline.json` and `percentiles_<wait>.png`.
     #[arg(long, default_value = "out/bench-pipeline")]
@@ -70,14 +87,18 @@ pub fn run(config_dir: &Path, a: &Args) -> Result<()> {
         method: a.method.clone(),
         tune: a.tune.clone(),
         slack_ms: a.slack_ms,
+        schedulers: a.scheduler.clone(),
+        horizon_ms: a.horizon_ms,
+        in_phase: a.in_phase,
+        v2x_delay_ms: a.v2x_delay_ms,
         out: a.out.clone(),
         keep_samples: a.keep_samples,
         iceoryx2_config: a.iceoryx2_config.clone(),
         exe: std::env::current_exe().context("locating the roadfuse binary")?,
     };
-    let report = pipeline::run(config_dir, &opts, &|| false, &mut |wait| {
+    let report = pipeline::run(config_dir, &opts, &|| false, &mut |label| {
         eprintln!(
-            "bench pipeline: {} sensors × {} targets at {} Hz, {} s, {}, wait {wait} …",
+            "bench pipeline: {} sensors × {} targets at {} Hz, {} s, {}, {label} …",
             a.sensors, a.targets, a.rate, a.duration, a.mode
         )
     })?;

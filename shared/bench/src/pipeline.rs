@@ -58,6 +58,18 @@ pub struct Options {
     pub tune: String,
     /// Real time: how long after its deadline a step waits for a late sensor, ms.
     pub slack_ms: f64,
+    /// Tracker schedulers to run one after the other (`deadline`: late frames dropped, steps at
+    /// their deadline; `fold`: steps at their first frame, late frames within `horizon_ms`
+    /// folded in); empty: both in real time, `deadline` in flood mode.
+    pub schedulers: Vec<String>,
+    /// The `fold` scheduler's late-frame horizon, ms.
+    pub horizon_ms: u64,
+    /// Stamp every sensor at the period boundary (the old benchmark); by default sensor `i` of
+    /// `n` is stamped `i/n` of a period later, as unsynchronised sensors are.
+    pub in_phase: bool,
+    /// Mean delivery delay of the LiDAR-kind sensors' frames (a V2X link, jitter a quarter of
+    /// it, FIFO), ms; 0: on time.
+    pub v2x_delay_ms: f64,
     /// Output folder.
     pub out: PathBuf,
     /// Keep every raw sample (`.samples` files beside the histograms).
@@ -100,11 +112,15 @@ pub struct ProcessRow {
     pub cpu_share: f64,
 }
 
-/// One run of the benchmark (one wait mode).
+/// One run of the benchmark (one wait mode and tracker scheduler).
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
     /// The wait mode forced on every process, or "config".
     pub wait: String,
+    /// The tracker's scheduler (`deadline` or `fold`).
+    pub scheduler: String,
+    /// `<wait>-<scheduler>`: names the run's folder and plot.
+    pub label: String,
     /// The run's iceoryx2 prefix (its files are removed afterwards).
     pub iceoryx2_prefix: String,
     /// Wall time from the first process started to the last one exited, s.
@@ -138,12 +154,18 @@ pub struct Report {
     pub mode: String,
     /// Method preset and tune.
     pub method: String,
-    /// Runs, one per wait mode.
+    /// Sensor phases: `spread` (sensor i of n stamped i/n of a period late) or `aligned`.
+    pub phases: String,
+    /// Mean V2X delay of the LiDAR-kind sensors, ms.
+    pub v2x_delay_ms: f64,
+    /// The fold scheduler's horizon, ms.
+    pub horizon_ms: u64,
+    /// Runs, one per wait mode and scheduler.
     pub runs: Vec<RunReport>,
 }
 
-/// The wait modes to run, or every problem of the options at once.
-pub fn check(args: &Options) -> Result<Vec<Option<WaitMode>>> {
+/// The (wait mode, scheduler) runs to do, or every problem of the options at once.
+pub fn check(args: &Options) -> Result<Vec<(Option<WaitMode>, Scheduler)>> {
     let mut problems = Traffic {
         sensors: Some(args.sensors),
         targets: args.targets,
@@ -175,10 +197,83 @@ pub fn check(args: &Options) -> Result<Vec<Option<WaitMode>>> {
     if waits.is_empty() {
         waits.push(None);
     }
+    let mut schedulers = Vec::new();
+    for name in &args.schedulers {
+        match Scheduler::parse(name) {
+            Some(s) if schedulers.contains(&s) => {
+                problems.push(format!("--scheduler: {name} is listed twice"));
+            }
+            Some(Scheduler::Fold) if args.mode == "flood" => problems.push(
+                "--scheduler fold: a real-time scheduler (flood mode replays, waiting for every frame)"
+                    .into(),
+            ),
+            Some(s) => schedulers.push(s),
+            None => problems.push(format!(
+                "--scheduler {name:?}: expected deadline or fold (or both, comma-separated)"
+            )),
+        }
+    }
+    if schedulers.is_empty() {
+        schedulers.push(Scheduler::Deadline);
+        if args.mode != "flood" {
+            schedulers.push(Scheduler::Fold);
+        }
+    }
+    if !(1..=6_400).contains(&args.horizon_ms) {
+        problems.push(format!(
+            "--horizon-ms {}: must be in 1..=6400 (at most 64 steps)",
+            args.horizon_ms
+        ));
+    } else if schedulers.contains(&Scheduler::Fold) && (args.horizon_ms as f64) < 1000.0 / args.rate
+    {
+        problems.push(format!(
+            "--horizon-ms {}: the fold scheduler needs at least one step ({} ms)",
+            args.horizon_ms,
+            1000.0 / args.rate
+        ));
+    }
+    if !(args.v2x_delay_ms.is_finite() && (0.0..=5000.0).contains(&args.v2x_delay_ms)) {
+        problems.push(format!(
+            "--v2x-delay-ms {}: must be in [0, 5000]",
+            args.v2x_delay_ms
+        ));
+    }
     if problems.is_empty() {
-        Ok(waits)
+        Ok(waits
+            .iter()
+            .flat_map(|w| schedulers.iter().map(move |s| (*w, *s)))
+            .collect())
     } else {
         bail!("{}", problems.join("\n"))
+    }
+}
+
+/// The tracker's scheduler in a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheduler {
+    /// Steps at their deadline (or watermark), late frames dropped: the tracker without a
+    /// horizon.
+    Deadline,
+    /// Steps at their first frame, late frames folded in by re-running (eager firing with a
+    /// horizon).
+    Fold,
+}
+
+impl Scheduler {
+    fn parse(s: &str) -> Option<Self> {
+        match s {
+            "deadline" => Some(Self::Deadline),
+            "fold" => Some(Self::Fold),
+            _ => None,
+        }
+    }
+
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Deadline => "deadline",
+            Self::Fold => "fold",
+        }
     }
 }
 
@@ -203,10 +298,13 @@ pub fn run(
     // The same options the processes will read from the copy.
     let set = ConfigSet::load(Some(&cfg_dir))?;
     let mut runs = Vec::new();
-    for (k, wait) in waits.iter().enumerate() {
-        let label = wait.map_or("config".to_owned(), |w| w.name().to_owned());
+    for (k, (wait, sched)) in waits.iter().enumerate() {
+        let wait_name = wait.map_or("config".to_owned(), |w| w.name().to_owned());
+        let label = format!("{wait_name}-{}", sched.name());
         progress(&label);
-        runs.push(run_once(&cfg_dir, args, *wait, &label, k, &set, stop)?);
+        let mut run = run_once(&cfg_dir, args, *wait, *sched, &label, k, &set, stop)?;
+        run.wait = wait_name;
+        runs.push(run);
     }
     let report = Report {
         sensors: args.sensors,
@@ -216,6 +314,9 @@ pub fn run(
         warmup_s: args.warmup,
         mode: args.mode.clone(),
         method: format!("{} ({})", args.method, args.tune),
+        phases: if args.in_phase { "aligned" } else { "spread" }.to_owned(),
+        v2x_delay_ms: args.v2x_delay_ms,
+        horizon_ms: args.horizon_ms,
         runs,
     };
     let json = serde_json::to_string_pretty(&report).context("serialising the report")?;
@@ -223,10 +324,12 @@ pub fn run(
     Ok(report)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_once(
     cfg_dir: &Path,
     args: &Options,
     wait: Option<WaitMode>,
+    sched: Scheduler,
     label: &str,
     k: usize,
     set: &ConfigSet,
@@ -310,6 +413,16 @@ fn run_once(
                 "--slack-ms".into(),
                 args.slack_ms.to_string(),
             ]);
+            let (horizon_ms, eager) = match sched {
+                Scheduler::Deadline => (0, false),
+                Scheduler::Fold => (args.horizon_ms, true),
+            };
+            t_args.extend([
+                "--horizon-ms".to_owned(),
+                horizon_ms.to_string(),
+                "--eager".into(),
+                eager.to_string(),
+            ]);
         }
         t_args.extend(common.iter().cloned());
         spawn(child(exe, "tracker", &t_args, &logs))?;
@@ -337,6 +450,19 @@ fn run_once(
                 "--duration-s".to_owned(),
                 (args.warmup + args.duration).to_string(),
             ]);
+            if !args.in_phase {
+                // Sensor i of n samples i/n of a period after the boundary.
+                let phase_ms = step_ms * i as f64 / args.sensors as f64;
+                d_args.extend(["--phase-ms".to_owned(), phase_ms.to_string()]);
+            }
+            if args.v2x_delay_ms > 0.0 && name.starts_with("lidar") {
+                d_args.extend([
+                    "--delay-ms".to_owned(),
+                    args.v2x_delay_ms.to_string(),
+                    "--jitter-ms".into(),
+                    (args.v2x_delay_ms / 4.0).to_string(),
+                ]);
+            }
             if realtime {
                 d_args.extend([
                     "--realtime".to_owned(),
@@ -406,6 +532,7 @@ fn run_once(
     }
     let cpu = result?;
     let mut run = collect(&out, args, label, wall_s, &cpu, &names_rt)?;
+    run.scheduler = sched.name().to_owned();
     run.iceoryx2_prefix = prefix;
     Ok(run)
 }
@@ -442,7 +569,13 @@ fn collect(
         let m = format!("transport_{name}");
         read(lat.join(format!("{m}.hlog")), &m, "tracker")?;
     }
-    for m in ["scheduler_wait", "update_loop", "end_to_end"] {
+    for m in [
+        "scheduler_wait",
+        "update_loop",
+        "rerun_step",
+        "rollback",
+        "end_to_end",
+    ] {
         let metric = if m == "end_to_end" {
             "track_published"
         } else {
@@ -508,6 +641,8 @@ fn collect(
         .collect();
     let run = RunReport {
         wait: label.to_owned(),
+        scheduler: String::new(),
+        label: label.to_owned(),
         iceoryx2_prefix: String::new(),
         wall_s,
         rows,
@@ -540,11 +675,11 @@ fn plot(out: &Path, run: &RunReport, histograms: &[Histogram<u64>]) -> Result<()
         })
         .collect();
     let chart = roadfuse_plot::PercentileChart {
-        title: format!("roadfuse bench pipeline, wait {}", run.wait),
+        title: format!("roadfuse bench pipeline, {}", run.label),
         y_label: "latency (µs)".into(),
         series,
     };
-    let path = out.join(format!("percentiles_{}.png", run.wait));
+    let path = out.join(format!("percentiles_{}.png", run.label));
     roadfuse_plot::percentile_plot(&path, &chart)
         .with_context(|| format!("writing {}", path.display()))
 }
@@ -556,19 +691,22 @@ fn us(ns: u64) -> f64 {
 /// The tables printed for a report.
 pub fn render(report: &Report, out: &Path) -> String {
     let mut s = format!(
-        "roadfuse bench pipeline: {} sensors × {} targets at {} Hz, {} s measured after {} s warm-up, {} mode, {}\n",
+        "roadfuse bench pipeline: {} sensors × {} targets at {} Hz, {} s measured after {} s warm-up, {} mode, {}\nsensor phases {}, LiDAR V2X delay {} ms, fold horizon {} ms\n",
         report.sensors,
         report.targets,
         report.rate_hz,
         report.duration_s,
         report.warmup_s,
         report.mode,
-        report.method
+        report.method,
+        report.phases,
+        report.v2x_delay_ms,
+        report.horizon_ms
     );
     for run in &report.runs {
         s.push_str(&format!(
-            "\n== wait {} (wall {:.1} s) ==\n",
-            run.wait, run.wall_s
+            "\n== wait {}, scheduler {} (wall {:.1} s) ==\n",
+            run.wait, run.scheduler, run.wall_s
         ));
         s.push_str(&format!(
             "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
@@ -618,15 +756,19 @@ pub fn render(report: &Report, out: &Path) -> String {
             if let Some(rest) = k.strip_prefix("tracker.")
                 && (rest.starts_with("received.")
                     || rest.starts_with("late.")
+                    || rest.starts_with("folded.")
                     || rest.starts_with("overflow."))
             {
                 line.push_str(&format!(" {rest} {v},"));
             }
         }
         line.push_str(&format!(
-            " steps {}, deadline steps {}, probe frames {}, probe missed steps {}\n",
+            " steps {}, deadline steps {}, rollbacks {}, re-run steps {}, deepest rollback {} steps, probe frames {}, probe missed steps {}\n",
             get("tracker.steps"),
             get("tracker.deadline_steps"),
+            get("tracker.rollbacks"),
+            get("tracker.rerun_steps"),
+            get("tracker.deepest_rollback_steps"),
             get("probe.frames"),
             get("probe.missed_steps")
         ));
@@ -646,14 +788,14 @@ pub fn render(report: &Report, out: &Path) -> String {
         s.push_str("\n== p99 [µs] side by side ==\n");
         s.push_str(&format!("{:<20}", "metric"));
         for run in &report.runs {
-            s.push_str(&format!(" {:>12}", run.wait));
+            s.push_str(&format!(" {:>14}", run.label));
         }
         s.push('\n');
         for (i, r) in report.runs[0].rows.iter().enumerate() {
             s.push_str(&format!("{:<20}", r.metric));
             for run in &report.runs {
                 s.push_str(&format!(
-                    " {:>12.1}",
+                    " {:>14.1}",
                     run.rows.get(i).map_or(f64::NAN, |r| us(r.summary.p99_ns))
                 ));
             }
@@ -662,12 +804,12 @@ pub fn render(report: &Report, out: &Path) -> String {
         s.push_str(&format!("{:<20}", "CPU s (all)"));
         for run in &report.runs {
             let total: f64 = run.processes.iter().map(|p| p.user_s + p.sys_s).sum();
-            s.push_str(&format!(" {total:>12.2}"));
+            s.push_str(&format!(" {total:>14.2}"));
         }
         s.push('\n');
     }
     s.push_str(&format!(
-        "written: {}/pipeline.json, run_<wait>/percentiles_<wait>.png, .hgrm/.hlog under run_<wait>/\n",
+        "written: {}/pipeline.json, run_<wait>-<scheduler>/percentiles_<wait>-<scheduler>.png, .hgrm/.hlog under run_<wait>-<scheduler>/\n",
         out.display()
     ));
     s

@@ -64,7 +64,7 @@ pub fn rate(
     for &hz in rates {
         let variant = Variant {
             rate_hz: (hz < 10.0).then_some(hz),
-            occlusions: Vec::new(),
+            ..Variant::default()
         };
         let first = rows.len();
         for tune in tunes {
@@ -190,8 +190,8 @@ pub fn occlusion(
                         run,
                         cfg: cfg.clone(),
                         variant: Variant {
-                            rate_hz: None,
                             occlusions: w.clone(),
+                            ..Variant::default()
                         },
                     });
                     job_windows.push(w);

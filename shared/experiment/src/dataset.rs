@@ -22,10 +22,10 @@ use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, occlude, radar_f
 use roadfuse_data::records::TargetFix;
 use roadfuse_data::transform::{CalibrationFile, CalibrationSet, RadarCalibration};
 use roadfuse_eval::{EvalConfig, Match, RefSample, TrackPoint, match_segment};
-use roadfuse_fusion::config::{Method, SensorSpec, TrackerConfig};
-use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process};
+use roadfuse_fusion::config::{Method, SensorSpec, Timing, TrackerConfig};
+use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process, run_simulated_live};
 use roadfuse_runtime::config_set::ConfigSet;
-use roadfuse_runtime::scheduler::SchedulerConfig;
+use roadfuse_runtime::scheduler::{Mode as SchedMode, SchedulerConfig};
 
 use crate::error::Context as _;
 use crate::track_log::tracks_by_step;
@@ -88,13 +88,49 @@ pub struct Stream {
     pub frames: Vec<SensorFrame>,
 }
 
-/// How the LiDAR stream of a job is altered.
+/// How a job's frames reach the tracker (issue 14).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub enum Delivery {
+    /// Replay: every frame in, whenever it arrived (the paper's evaluation; the default).
+    #[default]
+    Replay,
+    /// What a live run would have computed: the tracker in real-time mode on a simulated
+    /// clock, every frame delivered at its arrival time (the dataset's arrival times; its
+    /// stamp without them) ([`roadfuse_pipeline::run_simulated_live`]).
+    Live {
+        /// How long past a step's time the deadline waits, ns (the tracker's `--slack-ms`).
+        slack_ns: i64,
+        /// Late frames within this are folded in by re-running; 0 drops them, ns.
+        horizon_ns: i64,
+        /// Steps fire at their first frame.
+        eager: bool,
+    },
+}
+
+impl Delivery {
+    /// A short name: `replay`, `drop` (live, late frames dropped) or `fold` (live, folded in;
+    /// `fold+eager` with eager firing).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Replay => "replay",
+            Self::Live { horizon_ns: 0, .. } => "drop",
+            Self::Live { eager: true, .. } => "fold+eager",
+            Self::Live { .. } => "fold",
+        }
+    }
+}
+
+/// How a job's streams and tracker are altered.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Variant {
     /// Keep one LiDAR frame per `1/rate_hz`.
     pub rate_hz: Option<f64>,
     /// Occlusion windows around the target.
     pub occlusions: Vec<Occlusion>,
+    /// How the frames reach the tracker.
+    pub delivery: Delivery,
+    /// The fusion timing instead of the configuration's (`[fusion] timing`).
+    pub timing: Option<Timing>,
 }
 
 /// One pipeline run to score.
@@ -444,17 +480,44 @@ impl Experiment {
                 }
             })
             .collect();
-        let sched = SchedulerConfig::default();
+        let mut cfg = job.cfg.clone();
+        if let Some(t) = job.variant.timing {
+            cfg.fusion.timing = t;
+        }
         let mut log = Vec::new();
-        let (report, _) = run_in_process(
-            job.cfg.clone(),
-            sched.clone(),
-            streams,
-            PublishOptions::default(),
-            &mut log,
-            stop,
-        )
-        .context_with(|| format!("run {}", run.name))?;
+        let (sched, report) = match job.variant.delivery {
+            Delivery::Replay => {
+                let sched = SchedulerConfig::default();
+                let (report, _) = run_in_process(
+                    cfg,
+                    sched.clone(),
+                    streams,
+                    PublishOptions::default(),
+                    &mut log,
+                    stop,
+                )
+                .context_with(|| format!("run {}", run.name))?;
+                (sched, report)
+            }
+            Delivery::Live {
+                slack_ns,
+                horizon_ns,
+                eager,
+            } => {
+                let sched = SchedulerConfig {
+                    mode: SchedMode::RealTime {
+                        speed: 1.0,
+                        slack_ns,
+                    },
+                    horizon_ns,
+                    eager,
+                    ..SchedulerConfig::default()
+                };
+                let report = run_simulated_live(cfg, sched.clone(), streams, &mut log, stop)
+                    .context_with(|| format!("run {} (simulated live)", run.name))?;
+                (sched, report)
+            }
+        };
         if report.interrupted {
             return Err(ExperimentError::Interrupted);
         }

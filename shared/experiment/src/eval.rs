@@ -84,8 +84,21 @@ pub fn evaluate(
     tune: &str,
     hooks: &Hooks<'_>,
 ) -> Result<Vec<MethodResult>> {
+    evaluate_variant(exp, split, methods, tune, &Variant::default(), hooks)
+}
+
+/// [`evaluate`] with the streams, the delivery or the timing altered by `variant` (a LiDAR
+/// rate, a simulated live run, exact timing).
+pub fn evaluate_variant(
+    exp: &Experiment,
+    split: Split,
+    methods: &[Method],
+    tune: &str,
+    variant: &Variant,
+    hooks: &Hooks<'_>,
+) -> Result<Vec<MethodResult>> {
     let runs = exp.runs_of(split);
-    let per_method = run_methods(exp, methods, tune, &runs, &Variant::default(), hooks)?;
+    let per_method = run_methods(exp, methods, tune, &runs, variant, hooks)?;
     Ok(methods
         .iter()
         .zip(&per_method)

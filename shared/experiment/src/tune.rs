@@ -177,7 +177,7 @@ pub fn grid_search(
     let mut jobs = Vec::with_capacity(points.len() * runs.len());
     let variant = Variant {
         rate_hz: lidar_rate_hz,
-        occlusions: Vec::new(),
+        ..Variant::default()
     };
     for (k, p) in points.iter().enumerate() {
         // Each grid point as a one-method tune, resolved like the shipped tables.

@@ -61,6 +61,47 @@ impl SynthOptions {
     }
 }
 
+/// When a synthetic sensor's frames are taken and delivered (issue 14): a phase against the
+/// step grid, and a delivery delay (a V2X link) with jitter, FIFO like one radio link.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SynthDelivery {
+    /// Frame `i` is stamped at `(i + 1)·period + phase_ns`, in `[0, period)`.
+    pub phase_ns: i64,
+    /// Mean delivery delay, ns (0: on time).
+    pub delay_ns: i64,
+    /// Standard deviation of the delay (normal, clamped to `[delay/2, 2·delay]`), ns.
+    pub jitter_ns: i64,
+    /// Seed of the delays.
+    pub seed: u64,
+}
+
+impl SynthDelivery {
+    /// Every problem, each naming its field, for a sensor of `period_ns`.
+    pub fn problems(&self, period_ns: i64) -> Vec<String> {
+        let mut p = Vec::new();
+        if !(0..period_ns).contains(&self.phase_ns) {
+            p.push(format!(
+                "phase {} ms: must be in [0, {}) ms (one frame period)",
+                self.phase_ns as f64 * 1e-6,
+                period_ns as f64 * 1e-6
+            ));
+        }
+        if !(0..=10_000_000_000).contains(&self.delay_ns) {
+            p.push(format!(
+                "delay {} ms: must be in [0, 10000]",
+                self.delay_ns as f64 * 1e-6
+            ));
+        }
+        if !(0..=10_000_000_000).contains(&self.jitter_ns) {
+            p.push(format!(
+                "jitter {} ms: must be in [0, 10000]",
+                self.jitter_ns as f64 * 1e-6
+            ));
+        }
+        p
+    }
+}
+
 /// A synthetic sensor's frames.
 #[derive(Debug, Clone)]
 pub struct SynthSource {
@@ -69,6 +110,9 @@ pub struct SynthSource {
     radar: Vec<Detection>,
     lidar: Vec<Detection>,
     next: usize,
+    delivery: SynthDelivery,
+    delays: SplitMix64,
+    last_arrival_ns: i64,
 }
 
 impl SynthSource {
@@ -97,7 +141,32 @@ impl SynthSource {
             radar: Vec::with_capacity(targets),
             lidar: Vec::with_capacity(targets),
             next: 0,
+            delivery: SynthDelivery::default(),
+            delays: SplitMix64::new(0),
+            last_arrival_ns: i64::MIN,
         }
+    }
+
+    /// The same source with a phase and a delivery delay (check
+    /// [`SynthDelivery::problems`] first).
+    pub fn with_delivery(mut self, delivery: SynthDelivery) -> Self {
+        self.delays = SplitMix64::new(delivery.seed);
+        self.delivery = delivery;
+        self
+    }
+
+    /// When frame `stamp_ns` arrives: `max(stamp + delay, previous arrival)`.
+    fn arrival_of(&mut self, stamp_ns: i64) -> i64 {
+        let d = &self.delivery;
+        let delay_ns = if d.delay_ns == 0 {
+            0
+        } else {
+            let x = d.delay_ns as f64 + d.jitter_ns as f64 * self.delays.normal();
+            (x.round() as i64).clamp(d.delay_ns / 2, 2 * d.delay_ns)
+        };
+        let a = (stamp_ns + delay_ns).max(self.last_arrival_ns);
+        self.last_arrival_ns = a;
+        a
     }
 }
 
@@ -110,11 +179,19 @@ impl SynthSource {
     /// Sample time of frame `i`, ns. Frame 0 is at one period, so that it falls inside the
     /// scheduler's first step window.
     pub fn stamp_ns(&self, i: usize) -> i64 {
-        (i as i64 + 1) * self.opts.period_ns()
+        (i as i64 + 1) * self.opts.period_ns() + self.delivery.phase_ns
     }
 }
 
 impl FrameSource for SynthSource {
+    fn next_with_arrival(&mut self, out: &mut [Detection]) -> (Next, Option<i64>) {
+        let next = self.next(out);
+        match next {
+            Next::Frame { stamp_ns, .. } => (next, Some(self.arrival_of(stamp_ns))),
+            _ => (next, None),
+        }
+    }
+
     fn next(&mut self, out: &mut [Detection]) -> Next {
         if self.next >= self.opts.frames {
             return Next::End;
@@ -386,6 +463,51 @@ mod tests {
             reports_motion,
             seed: 3,
         }
+    }
+
+    #[test]
+    fn a_phase_shifts_the_stamps_and_a_delay_the_arrivals_fifo() {
+        let mut o = opts(false);
+        o.frames = 2000;
+        o.rate_hz = 10.0;
+        let delivery = SynthDelivery {
+            phase_ns: 37_000_000,
+            delay_ns: 200_000_000,
+            jitter_ns: 50_000_000,
+            seed: 9,
+        };
+        assert!(delivery.problems(o.period_ns()).is_empty());
+        let mut src = SynthSource::new(o).with_delivery(delivery);
+        let mut out = [Detection::at(0.0, 0.0); MAX_DETECTIONS];
+        let (mut last, mut sum, mut n, mut held) = (i64::MIN, 0i64, 0i64, 0);
+        while let (Next::Frame { stamp_ns, .. }, Some(a)) = src.next_with_arrival(&mut out) {
+            assert_eq!(stamp_ns, (n + 1) * 100_000_000 + 37_000_000, "phase");
+            assert!(a >= last, "FIFO: arrivals never go back");
+            let d = a - stamp_ns;
+            // The drawn delay is clamped to [100, 400] ms; a frame held back by the one before
+            // it arrives with that one.
+            assert!((100_000_000..=400_000_000).contains(&d) || a == last, "{d}");
+            held += usize::from(a == last);
+            last = a;
+            sum += d;
+            n += 1;
+        }
+        assert_eq!(n, 2000);
+        // Mean of the delays: 200 ms within 5 standard errors (50 ms / √2000 ≈ 1.1 ms), plus
+        // what FIFO hold-back adds (a frame 100 ms behind one drawn ≥ 100 ms later).
+        let mean_ms = sum as f64 / n as f64 * 1e-6;
+        assert!(
+            (194.0..215.0).contains(&mean_ms),
+            "mean {mean_ms} ms, {held} held"
+        );
+        // Bad settings are named.
+        let bad = SynthDelivery {
+            phase_ns: 100_000_000,
+            delay_ns: -1,
+            ..SynthDelivery::default()
+        };
+        let p = bad.problems(100_000_000).join("; ");
+        assert!(p.contains("phase") && p.contains("delay"), "{p}");
     }
 
     #[test]

@@ -13,7 +13,9 @@
 use std::path::PathBuf;
 
 use crate::process::{PaceArgs, ProcessArgs, Started, print_published};
-use crate::synth::{LiveClock, LiveOptions, LiveSource, SynthOptions, SynthSource, publish_live};
+use crate::synth::{
+    LiveClock, LiveOptions, LiveSource, SynthDelivery, SynthOptions, SynthSource, publish_live,
+};
 use anyhow::{Context, Result, bail};
 
 /// The process's options.
@@ -40,6 +42,17 @@ pub struct Args {
     /// Write `frames`, `detections` and `interrupted` here on exit (`key = value` lines).
     #[arg(long)]
     pub counters: Option<PathBuf>,
+    /// Frames are stamped this long after the period boundary, ms, in [0, period): sensors
+    /// that do not sample in phase.
+    #[arg(long, default_value_t = 0.0, conflicts_with = "live")]
+    pub phase_ms: f64,
+    /// Mean delivery delay of every frame, ms (a V2X link; FIFO); in real time a frame is
+    /// published at its arrival. 0: on time.
+    #[arg(long, default_value_t = 0.0, conflicts_with = "live")]
+    pub delay_ms: f64,
+    /// Standard deviation of the delay, ms (normal, clamped to [delay/2, 2·delay]).
+    #[arg(long, default_value_t = 0.0, conflicts_with = "live")]
+    pub jitter_ms: f64,
     /// Live sensor: publish until SIGTERM on the deployment's sample clock (`--duration-s` is
     /// ignored).
     #[arg(long)]
@@ -84,12 +97,26 @@ pub fn run(args: &Args) -> Result<()> {
         reports_motion: sensor.valid_speed_mps.is_some(),
         seed: args.seed,
     };
-    let problems = opts.problems();
+    let ms = |v: f64| {
+        if v.is_finite() {
+            (v * 1e6).round() as i64
+        } else {
+            -1
+        }
+    };
+    let delivery = SynthDelivery {
+        phase_ns: ms(args.phase_ms),
+        delay_ns: ms(args.delay_ms),
+        jitter_ns: ms(args.jitter_ms),
+        seed: args.seed ^ 0x5eed_de1a,
+    };
+    let mut problems = opts.problems();
+    problems.extend(delivery.problems(opts.period_ns()));
     if !problems.is_empty() {
         bail!("synth-driver {}: {}", sensor.name, problems.join("; "));
     }
-    tracing::info!(sensor = %sensor.name, id = sensor.id, ?opts, realtime = ?args.pace.realtime, "synth-driver configuration");
-    let mut src = SynthSource::new(opts);
+    tracing::info!(sensor = %sensor.name, id = sensor.id, ?opts, ?delivery, realtime = ?args.pace.realtime, "synth-driver configuration");
+    let mut src = SynthSource::new(opts).with_delivery(delivery);
     let stats = started.serve_frames(&sensor, &mut src, &args.pace.publish_options())?;
     write_counters(args, &stats)
 }
