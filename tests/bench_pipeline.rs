@@ -43,6 +43,8 @@ fn bench_percentiles_equal_a_direct_computation_over_the_recorded_samples() {
             "2",
             "--wait",
             "event",
+            "--scheduler",
+            "deadline,fold",
             "--keep-samples",
             "--json",
             "--out",
@@ -53,7 +55,42 @@ fn bench_percentiles_equal_a_direct_computation_over_the_recorded_samples() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON on stdout");
-    let run = &report["runs"][0];
+    assert_eq!(report["phases"], "spread");
+    let runs = report["runs"].as_array().expect("runs");
+    let labels: Vec<&str> = runs
+        .iter()
+        .map(|r| r["label"].as_str().expect("label"))
+        .collect();
+    assert_eq!(labels, ["event-deadline", "event-fold"]);
+    for run in runs {
+        check_run(run, &out);
+    }
+    // The deadline scheduler never re-runs; the fold scheduler fires each step at its first
+    // frame and folds the other sensor's frame of the window in (sensors half a period apart:
+    // the LiDAR's frame, stamped 25 ms into a window, comes first; the radar's, at its end,
+    // 25 ms later).
+    let c = |i: usize, k: &str| runs[i]["counters"][k].as_u64().unwrap_or(0);
+    let folded = |i| c(i, "tracker.folded.lidar1") + c(i, "tracker.folded.radar0");
+    assert_eq!((c(0, "tracker.rollbacks"), folded(0)), (0, 0));
+    assert!(c(1, "tracker.rollbacks") >= 40, "{}", runs[1]["counters"]);
+    assert!(folded(1) >= 40, "{}", runs[1]["counters"]);
+    assert_eq!(c(1, "tracker.late.lidar1") + c(1, "tracker.late.radar0"), 0);
+    let leftovers: Vec<String> = std::fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| {
+            runs.iter()
+                .any(|r| n.starts_with(r["iceoryx2_prefix"].as_str().expect("prefix")))
+        })
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// One run's rows against its raw samples, its counters and its files.
+fn check_run(run: &serde_json::Value, out: &Path) {
+    let fold = run["scheduler"] == "fold";
     let rows = run["rows"].as_array().expect("rows");
     let metrics: Vec<&str> = rows
         .iter()
@@ -66,6 +103,8 @@ fn bench_percentiles_equal_a_direct_computation_over_the_recorded_samples() {
             "transport_lidar1",
             "scheduler_wait",
             "update_loop",
+            "rerun_step",
+            "rollback",
             "track_published",
             "tracks_transport",
             "end_to_end"
@@ -81,6 +120,18 @@ fn bench_percentiles_equal_a_direct_computation_over_the_recorded_samples() {
             .map(|l| l.parse().expect("ns"))
             .collect();
         samples.sort_unstable();
+        if name == "rerun_step" || name == "rollback" {
+            // Re-runs happen with the fold scheduler only.
+            assert_eq!(
+                samples.is_empty(),
+                !fold,
+                "{name}: {} samples",
+                samples.len()
+            );
+            if !fold {
+                continue;
+            }
+        }
         assert!(!samples.is_empty(), "{name}: no samples");
         assert_eq!(r["count"], samples.len() as u64, "{name}: count");
         for (key, q) in [
@@ -118,10 +169,10 @@ fn bench_percentiles_equal_a_direct_computation_over_the_recorded_samples() {
     let p99 = |i: usize| rows[i]["p99_ns"].as_u64().expect("p99");
     assert_eq!(
         run["sum_of_parts_p99_ns"],
-        p99(0).max(p99(1)) + p99(2) + p99(3) + p99(5),
+        p99(0).max(p99(1)) + p99(2) + p99(3) + p99(7),
         "sum of the parts"
     );
-    assert_eq!(run["end_to_end_p99_ns"], p99(6));
+    assert_eq!(run["end_to_end_p99_ns"], p99(8));
     let procs: Vec<&str> = run["processes"]
         .as_array()
         .expect("processes")
@@ -137,19 +188,12 @@ fn bench_percentiles_equal_a_direct_computation_over_the_recorded_samples() {
             "synth-driver-lidar1"
         ]
     );
+    let label = run["label"].as_str().expect("label");
     assert!(
-        out.join("run_event")
-            .join("percentiles_event.png")
+        out.join(format!("run_{label}"))
+            .join(format!("percentiles_{label}.png"))
             .is_file()
     );
-    let leftovers: Vec<String> = std::fs::read_dir("/dev/shm")
-        .expect("/dev/shm")
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(run["iceoryx2_prefix"].as_str().expect("prefix")))
-        .collect();
-    assert!(leftovers.is_empty(), "{leftovers:?}");
-    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
@@ -219,6 +263,8 @@ fn bad_options_are_all_named_at_once() {
             "500",
             "--wait",
             "spin",
+            "--scheduler",
+            "eager",
             "--out",
         ])
         .arg(temp("bad"))
@@ -226,7 +272,12 @@ fn bad_options_are_all_named_at_once() {
         .expect("runs");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
-    for needle in ["--sensors 0", "--targets 500", "--wait \"spin\""] {
+    for needle in [
+        "--sensors 0",
+        "--targets 500",
+        "--wait \"spin\"",
+        "--scheduler \"eager\"",
+    ] {
         assert!(stderr.contains(needle), "missing {needle:?}: {stderr}");
     }
 }
