@@ -30,8 +30,10 @@ pub struct RunArgs {
     /// Parameter tune from methods.toml.
     #[arg(long, default_value = "full")]
     pub tune: String,
-    /// Real-time mode: drivers pace frames by their stamps, the scheduler fires steps at their
-    /// deadlines; `--realtime` alone is 1× real time, `--realtime=4` four times faster.
+    /// Real-time mode: drivers publish each frame at its arrival time (its stamp when the
+    /// dataset records none), the tracker schedules steps as tracker.toml `[live]` says (its
+    /// first frame or its deadline; late frames folded in within the horizon); `--realtime`
+    /// alone is 1× real time, `--realtime=4` four times faster.
     #[arg(long, num_args = 0..=1, default_missing_value = "1.0")]
     pub realtime: Option<f64>,
     /// Radar calibration θ (default: `<dataset>/calibration.toml`, else the simulator's

@@ -152,10 +152,19 @@ fn sensor<'a>(st: &'a Status, name: &str) -> &'a roadfuse_pipeline::health::Sens
         .unwrap_or_else(|| panic!("no sensor {name} in the status"))
 }
 
+/// The late-frame horizon of the shipped configuration, ns: the track log holds a step once it
+/// has left the horizon (issue 14), so it lags the newest sample by that much more.
+fn horizon_ns() -> i64 {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    let set = roadfuse_runtime::config_set::ConfigSet::load(Some(&dir)).expect("shipped config");
+    set.tracker.live.horizon_ms as i64 * 1_000_000
+}
+
 /// The track log of a tracker killed with SIGKILL (rotated to `.1` by its successor) holds
-/// only whole rows, and reaches to within the flush interval (1 s; 2 s allowed) of the newest
-/// sample the killed tracker had reported in its last status (issue 11, defect 6: the log sat in
-/// a 1 MiB buffer flushed at exit, so a SIGKILL lost ~200 steps and left a torn line).
+/// only whole rows, and reaches to within the flush interval (1 s; 2 s allowed) plus the
+/// late-frame horizon of the newest sample the killed tracker had reported in its last status
+/// (issue 11, defect 6: the log sat in a 1 MiB buffer flushed at exit, so a SIGKILL lost ~200
+/// steps and left a torn line).
 fn killed_tracker_log_is_whole_and_recent(out: &Path, before_kill: &Status) {
     let log = std::fs::read_dir(out)
         .expect("output folder")
@@ -185,9 +194,9 @@ fn killed_tracker_log_is_whole_and_recent(out: &Path, before_kill: &Status) {
         .max()
         .expect("the killed tracker had fused frames");
     assert!(
-        last_stamp_ns >= newest - 2_000_000_000,
-        "{}: the log ends at stamp {last_stamp_ns}, more than the flush interval before the \
-         newest sample reported before the kill ({newest})",
+        last_stamp_ns >= newest - 2_000_000_000 - horizon_ns(),
+        "{}: the log ends at stamp {last_stamp_ns}, more than the flush interval and the \
+         horizon before the newest sample reported before the kill ({newest})",
         log.display()
     );
 }
@@ -196,11 +205,13 @@ fn killed_tracker_log_is_whole_and_recent(out: &Path, before_kill: &Status) {
 fn kill_9_of_each_process_restarts_only_it_and_track_output_resumes() {
     let g = serve("kill9", &[]);
     let names = ["tracker", "synth-driver-radar0", "synth-driver-lidar1"];
-    // Everything up, and every sensor fused.
+    // Everything up, and every sensor fused, for longer than the late-frame horizon (the
+    // track log holds a step once it left the horizon).
+    let min_steps = (horizon_ns() / 100_000_000 + 3) as u64;
     wait_for("the deployment runs and fuses both sensors", || {
         let st = g.status()?;
         (names.iter().all(|n| g.pid_of(n).is_some())
-            && st.steps > 0
+            && st.steps > min_steps
             && st.sensors.iter().all(|s| s.accepted > 0))
         .then_some(())
     });
