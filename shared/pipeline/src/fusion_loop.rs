@@ -622,7 +622,9 @@ pub fn run_tracker(
                     node.latency.metric_mut(rerun_m).record(t1 - t0);
                 }
                 if !node.engine.is_rerunning() {
-                    node.latency.metric_mut(rollback_m).record(rollback_ns);
+                    if step.t_k_ns >= opts.record_from_ns {
+                        node.latency.metric_mut(rollback_m).record(rollback_ns);
+                    }
                     rollback_ns = 0;
                 }
             }
