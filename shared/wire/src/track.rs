@@ -119,7 +119,7 @@ pub struct TrackFrameHeader {
 #[cfg_attr(
     feature = "ipc",
     derive(ZeroCopySend),
-    type_name("roadfuse.TrackFrame.v1")
+    type_name("roadfuse.TrackFrame.v2")
 )]
 pub struct TrackFrame {
     /// Which step, how many.
@@ -233,7 +233,7 @@ mod tests {
         // SAFETY: reading the type name has no preconditions.
         assert_eq!(
             unsafe { <TrackFrame as ZeroCopySend>::type_name() },
-            "roadfuse.TrackFrame.v1"
+            "roadfuse.TrackFrame.v2"
         );
     }
 }

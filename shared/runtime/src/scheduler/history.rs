@@ -23,7 +23,7 @@
 //!   any more. Skipped idle steps ([`Scheduler::skip_idle_steps`]) and a rebase let every
 //!   kept frame go likewise.
 
-use super::{FrameMeta, Offer, Pick, Scheduler};
+use super::{FrameMeta, Offer, Scheduler};
 #[cfg(doc)]
 use super::{SchedulerConfig, SchedulerStats, SensorCounters};
 use roadfuse_fusion::SensorBatch;
@@ -190,19 +190,7 @@ impl Scheduler {
         if self.current.is_some() {
             return self.batches_of_picks(0, f);
         }
-        self.picks.clear();
-        let r = self.region;
-        for (j, slot) in self.slots.iter().enumerate() {
-            if slot.in_use && slot.kept == Some(k) {
-                self.picks.push(Pick {
-                    stamp_ns: slot.header.stamp_ns,
-                    rank: j / r,
-                    arrival: slot.arrival,
-                    slot: j,
-                });
-            }
-        }
-        self.picks.sort_unstable();
+        self.pick(|slot| slot.kept == Some(k));
         let n = self.picks.len();
         let out = self.batches_of_picks(n, f);
         self.picks.clear();
@@ -222,5 +210,94 @@ impl Scheduler {
         }
         self.min_rewind_k = min_rewind_k;
         self.rewind = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::scheduler::{Mode, Offer, Scheduler, SchedulerConfig};
+    use roadfuse_wire::{Detection, DetectionFrame};
+
+    const MS: i64 = 1_000_000;
+
+    fn frame(sensor_id: u16, seq: u64, stamp_ns: i64) -> Box<DetectionFrame> {
+        let mut f = DetectionFrame::boxed(sensor_id, seq, stamp_ns);
+        f.push(Detection::at(seq as f64, 0.0)).expect("valid");
+        f
+    }
+
+    fn sched(horizon_steps: i64, kept: usize) -> Scheduler {
+        let cfg = SchedulerConfig {
+            mode: Mode::RealTime {
+                speed: 1.0,
+                slack_ns: 0,
+            },
+            horizon_ns: horizon_steps * 100 * MS,
+            max_kept_per_sensor: kept,
+            ..SchedulerConfig::default()
+        };
+        Scheduler::new(cfg, &[1, 2]).expect("valid")
+    }
+
+    /// Fires every step due at `now`, returning their indices.
+    fn fire(s: &mut Scheduler, now: i64) -> Vec<u64> {
+        let mut ks = Vec::new();
+        while let Some(step) = s.poll(now) {
+            ks.push(step.k);
+            s.finish_step();
+        }
+        ks
+    }
+
+    #[test]
+    fn a_late_frame_within_the_horizon_is_folded_into_its_step_and_rerun_in_order() {
+        let mut s = sched(3, 64);
+        // Sensor 1 anchors the grid at 100 ms (wall = sample time); steps fire by deadline.
+        s.offer(&frame(1, 0, 100 * MS), 100 * MS);
+        s.offer(&frame(1, 1, 200 * MS), 200 * MS);
+        s.offer(&frame(1, 2, 300 * MS), 300 * MS);
+        assert_eq!(fire(&mut s, 300 * MS), [0, 1, 2]);
+        // Sensor 2's frame of step 1 (150 ms) comes 150 ms late: kept with step 1.
+        assert_eq!(
+            s.offer(&frame(2, 0, 150 * MS), 300 * MS),
+            Offer::Folded { k: 1 }
+        );
+        assert!(s.rewind_pending());
+        assert_eq!(s.take_rewind(), Some(1));
+        assert_eq!(s.take_rewind(), None, "taken once");
+        let got = s.with_kept_batches(1, |b, _| {
+            b.iter()
+                .map(|b| (b.sensor_id, b.stamp_ns))
+                .collect::<Vec<_>>()
+        });
+        assert_eq!(got, [(2, 150 * MS), (1, 200 * MS)], "stamp order");
+        // A frame for step 0 once steps 0..=3 fired: 4 − 3 = 1 is the oldest revisable step.
+        s.offer(&frame(1, 3, 400 * MS), 400 * MS);
+        assert_eq!(fire(&mut s, 400 * MS), [3]);
+        assert_eq!(s.offer(&frame(2, 1, 100 * MS), 400 * MS), Offer::Late);
+        let c = &s.stats().sensors[1];
+        assert_eq!((c.folded, c.late), (1, 1));
+        assert_eq!(s.min_rewind_step(), 1);
+    }
+
+    #[test]
+    fn a_sensor_over_its_kept_limit_lets_its_oldest_frame_go_and_no_rerun_reaches_it() {
+        let mut s = sched(5, 2);
+        for k in 0..4u64 {
+            let t = (k as i64 + 1) * 100 * MS;
+            s.offer(&frame(1, k, t), t);
+            fire(&mut s, t);
+        }
+        // Four fired frames of sensor 1, two kept: steps 0 and 1 let go.
+        assert_eq!(s.stats().kept_evicted, 2);
+        assert_eq!(s.min_rewind_step(), 2);
+        assert!(s.with_kept_batches(1, |b, _| b.is_empty()));
+        assert_eq!(s.with_kept_batches(3, |b, _| b.len()), 1);
+        // Sensor 2's frame of step 1 can no longer be folded in; one of step 2 can.
+        assert_eq!(s.offer(&frame(2, 0, 150 * MS), 400 * MS), Offer::Late);
+        assert_eq!(
+            s.offer(&frame(2, 1, 250 * MS), 400 * MS),
+            Offer::Folded { k: 2 }
+        );
     }
 }

@@ -12,7 +12,8 @@
 //! poll, batches, finish); `config.rs` its settings and their validation; `outputs.rs` what it
 //! reports (offers, steps, frame metadata, counters, sensor views); `grid.rs` the step grid and
 //! the firing rule (`t_0`, deadlines, watermarks, skipping idle steps, rebasing);
-//! `presence.rs` the per-sensor liveness bookkeeping (absent, ended).
+//! `presence.rs` the per-sensor liveness bookkeeping (absent, ended); `history.rs` the fired
+//! frames kept for re-runs within the horizon and the late frames folded in.
 //!
 //! # Contract
 //! - Steps are `t_k = t_0 + k·Δ` on **sample** time (Δ = [`SchedulerConfig::step_ns`]). Step `k`
@@ -26,7 +27,11 @@
 //! - [`Mode::RealTime`]: a step also fires at its wall deadline, even if watermarks lag. The wall
 //!   anchor is the first frame received (stamp `s`, receive time `m`):
 //!   `wall(t) = m + (t − s) / speed`, `deadline(k) = wall(t_k) + slack_ns`, and
-//!   `t_0 = ceil_grid(s)`. A frame for an already-closed window is *late*: counted and dropped.
+//!   `t_0 = ceil_grid(s)`. A frame for an already-closed window is *late*: counted and dropped
+//!   — unless it is within the horizon ([`SchedulerConfig::horizon_ns`]): then it is kept with
+//!   its step and the caller re-runs from there (`history.rs`; [`crate::engine`] does it).
+//!   With [`SchedulerConfig::eager`] a step also fires as soon as any sensor's frame of its
+//!   window (or a later one) has arrived ([`Trigger::Arrival`]).
 //! - The frames of a step are ordered by (stamp, configured sensor order, arrival), never by
 //!   arrival alone.
 //! - A sensor silent for more than [`SchedulerConfig::sensor_timeout_ns`] of wall time (since
@@ -65,8 +70,9 @@
 //! [`Scheduler::new`] allocates every slot (a [`FrameHeader`] copy and a `Vec` of capacity
 //! [`MAX_DETECTIONS`] each) and the selection buffer. [`Scheduler::offer`],
 //! [`Scheduler::offer_with`], [`Scheduler::poll`], [`Scheduler::poll_due`],
-//! [`Scheduler::skip_idle_steps`], [`Scheduler::with_batches`] and [`Scheduler::finish_step`]
-//! allocate nothing.
+//! [`Scheduler::skip_idle_steps`], [`Scheduler::with_batches`], [`Scheduler::with_kept_batches`]
+//! and [`Scheduler::finish_step`] allocate nothing (with a horizon, the kept frames live in
+//! `max_kept_per_sensor` more preallocated slots per sensor).
 //!
 //! # Use
 //! ```text
@@ -439,19 +445,7 @@ impl Scheduler {
         let t_k = self.t_of(k);
         let trigger = self.due(t_k, now_mono_ns, deadline_ok)?;
 
-        self.picks.clear();
-        let r = self.region;
-        for (j, slot) in self.slots.iter().enumerate() {
-            if slot.in_use && slot.kept.is_none() && slot.header.stamp_ns <= t_k {
-                self.picks.push(Pick {
-                    stamp_ns: slot.header.stamp_ns,
-                    rank: j / r,
-                    arrival: slot.arrival,
-                    slot: j,
-                });
-            }
-        }
-        self.picks.sort_unstable();
+        self.pick(|slot| slot.kept.is_none() && slot.header.stamp_ns <= t_k);
         let limit = self.cfg.max_batches_per_step;
         if self.picks.len() > limit {
             for pick in &self.picks[limit..] {
@@ -478,6 +472,23 @@ impl Scheduler {
         };
         self.current = Some(step);
         Some(step)
+    }
+
+    /// Selects the slots in use that `which` accepts into `picks`, in contract order.
+    fn pick(&mut self, which: impl Fn(&Slot) -> bool) {
+        self.picks.clear();
+        let r = self.region;
+        for (j, slot) in self.slots.iter().enumerate() {
+            if slot.in_use && which(slot) {
+                self.picks.push(Pick {
+                    stamp_ns: slot.header.stamp_ns,
+                    rank: j / r,
+                    arrival: slot.arrival,
+                    slot: j,
+                });
+            }
+        }
+        self.picks.sort_unstable();
     }
 
     /// Calls `f` with the frames of the step returned by the last [`Self::poll`] as fusion
