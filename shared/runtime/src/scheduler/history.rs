@@ -72,6 +72,7 @@ impl Scheduler {
             match oldest {
                 Some((k, n)) if k < j => {
                     self.slots[i * r + n].in_use = false;
+                    self.slots[i * r + n].kept = None;
                     self.sensors[i].kept -= 1;
                     self.min_rewind_k = self.min_rewind_k.max(k + 1);
                     self.stats.kept_evicted += 1;
@@ -105,24 +106,25 @@ impl Scheduler {
         revisable.then_some(j)
     }
 
-    /// Keeps the frame in `slot` (of the sensor at `rank`), just handed to step `k`; a sensor
-    /// over its kept limit lets its oldest kept frame go.
-    pub(super) fn keep_fired(&mut self, rank: usize, slot: usize, k: u64) {
-        self.slots[slot].kept = Some(k);
-        self.sensors[rank].kept += 1;
-        if self.sensors[rank].kept <= self.cfg.max_kept_per_sensor {
-            return;
-        }
+    /// Lets sensor `i`'s oldest kept frames go while it keeps more than
+    /// `max_kept_per_sensor` (after a step handed it more); no re-run may start at or before
+    /// the step of a frame let go.
+    pub(super) fn enforce_kept_limit(&mut self, i: usize) {
         let r = self.region;
-        let oldest = self.slots[rank * r..(rank + 1) * r]
-            .iter()
-            .enumerate()
-            .filter_map(|(n, s)| s.kept.filter(|_| s.in_use).map(|k| (k, n)))
-            .min();
-        if let Some((old_k, n)) = oldest {
-            self.slots[rank * r + n].in_use = false;
-            self.slots[rank * r + n].kept = None;
-            self.sensors[rank].kept -= 1;
+        while self.sensors[i].kept > self.cfg.max_kept_per_sensor {
+            let oldest = self.slots[i * r..(i + 1) * r]
+                .iter()
+                .enumerate()
+                .filter_map(|(n, s)| s.kept.filter(|_| s.in_use).map(|k| (k, n)))
+                .min();
+            let Some((old_k, n)) = oldest else {
+                // The count and the slots disagree: trust the slots.
+                self.sensors[i].kept = 0;
+                return;
+            };
+            self.slots[i * r + n].in_use = false;
+            self.slots[i * r + n].kept = None;
+            self.sensors[i].kept -= 1;
             self.min_rewind_k = self.min_rewind_k.max(old_k + 1);
             self.stats.kept_evicted += 1;
         }
@@ -299,5 +301,28 @@ mod tests {
             s.offer(&frame(2, 1, 250 * MS), 400 * MS),
             Offer::Folded { k: 2 }
         );
+    }
+
+    #[test]
+    fn more_frames_of_one_sensor_in_one_step_than_it_may_keep_leave_consistent_counts() {
+        // One kept frame per sensor; three frames of sensor 1 in step 0.
+        let mut s = sched(5, 1);
+        for (n, t) in [10, 50, 90].into_iter().enumerate() {
+            s.offer(&frame(1, n as u64, t * MS), 100 * MS);
+        }
+        // The anchor is (10 ms, 100 ms): step 0 (t = 100 ms) is due at 190 ms.
+        assert_eq!(fire(&mut s, 200 * MS), [0]);
+        assert_eq!(s.stats().kept_evicted, 2);
+        assert_eq!(s.with_kept_batches(0, |b, _| b.len()), 1, "one kept");
+        assert_eq!(s.sensor_view(0).map(|v| v.kept), Some(1));
+        // Step 0 lost frames: no re-run reaches it; later steps fold as usual.
+        assert_eq!(s.min_rewind_step(), 1);
+        s.offer(&frame(1, 3, 200 * MS), 300 * MS);
+        assert_eq!(fire(&mut s, 300 * MS), [1]);
+        assert_eq!(
+            s.offer(&frame(2, 0, 150 * MS), 300 * MS),
+            Offer::Folded { k: 1 }
+        );
+        assert_eq!(s.offer(&frame(2, 1, 50 * MS), 300 * MS), Offer::Late);
     }
 }

@@ -545,11 +545,11 @@ impl Scheduler {
             return;
         };
         let keep = self.horizon_steps > 0;
-        for j in 0..self.picks.len() {
-            let pick = self.picks[j];
+        for pick in &self.picks {
             self.sensors[pick.rank].pending -= 1;
             if keep {
-                self.keep_fired(pick.rank, pick.slot, step.k);
+                self.slots[pick.slot].kept = Some(step.k);
+                self.sensors[pick.rank].kept += 1;
             } else {
                 self.slots[pick.slot].in_use = false;
             }
@@ -557,6 +557,9 @@ impl Scheduler {
         self.picks.clear();
         self.next_k = step.k + 1;
         if keep {
+            for i in 0..self.sensors.len() {
+                self.enforce_kept_limit(i);
+            }
             self.release_kept(self.next_k.saturating_sub(self.horizon_steps));
         }
     }
