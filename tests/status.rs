@@ -33,6 +33,7 @@ fn sensor(name: &str, id: u16, state: SensorState) -> SensorStatus {
         received: 1_260,
         accepted: 1_200,
         late: 2,
+        folded: 7,
         overflow: 0,
         invalid: vec![("stamp_future".into(), 3), ("schema".into(), 1)],
         restarts: 1,
@@ -110,8 +111,8 @@ fn a_healthy_snapshot_prints_every_figure_and_exits_0() {
         .position(|l| l.trim_start().starts_with("sensor"))
         .expect("table header");
     for col in [
-        "state", "rate[Hz]", "received", "accepted", "late", "overflow", "invalid", "restarts",
-        "silent",
+        "state", "rate[Hz]", "received", "accepted", "late", "folded", "overflow", "invalid",
+        "restarts", "silent",
     ] {
         assert!(lines[header].contains(col), "{col} in {}", lines[header]);
     }
@@ -121,10 +122,10 @@ fn a_healthy_snapshot_prints_every_figure_and_exits_0() {
     {
         let cells: Vec<&str> = row.split_whitespace().collect();
         assert!(row.trim_start().starts_with(name), "{row}");
-        // name (id n) | state rate received accepted late overflow | invalid (by reason) ...
+        // name (id n) | state rate received accepted late folded overflow | invalid ...
         assert_eq!(
-            &cells[3..9],
-            ["live", "10.0", "1260", "1200", "2", "0"],
+            &cells[3..10],
+            ["live", "10.0", "1260", "1200", "2", "7", "0"],
             "{row}"
         );
         assert!(row.contains("4 (stamp_future=3, schema=1)"), "{row}");

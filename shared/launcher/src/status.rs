@@ -161,8 +161,8 @@ pub fn render(path: &Path, s: &Status, now_unix_s: f64) -> String {
         us(s.update_max_us)
     ));
     let header = [
-        "sensor", "state", "rate[Hz]", "received", "accepted", "late", "overflow", "invalid",
-        "restarts", "silent",
+        "sensor", "state", "rate[Hz]", "received", "accepted", "late", "folded", "overflow",
+        "invalid", "restarts", "silent",
     ];
     let mut rows: Vec<Vec<String>> = vec![header.iter().map(|h| (*h).to_owned()).collect()];
     for x in &s.sensors {
@@ -184,6 +184,7 @@ pub fn render(path: &Path, s: &Status, now_unix_s: f64) -> String {
             x.received.to_string(),
             x.accepted.to_string(),
             x.late.to_string(),
+            x.folded.to_string(),
             x.overflow.to_string(),
             invalid,
             x.restarts.to_string(),

@@ -847,6 +847,7 @@ fn snapshot(
             received: node.received[i],
             accepted: c.accepted,
             late: c.late,
+            folded: c.folded,
             overflow: c.overflow,
             invalid,
             restarts: c.restarts,

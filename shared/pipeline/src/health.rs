@@ -57,8 +57,13 @@ pub struct SensorStatus {
     pub received: u64,
     /// Frames accepted by the scheduler since start.
     pub accepted: u64,
-    /// Frames dropped because their window had closed, since start.
+    /// Frames dropped because their window had closed (beyond the late-frame horizon), since
+    /// start.
     pub late: u64,
+    /// Frames that came after their step fired but within the horizon, folded in by re-running
+    /// (`tracker.toml [live]`), since start. Absent in status files written before it existed.
+    #[serde(default)]
+    pub folded: u64,
     /// Frames dropped because the sensor's slots were full, since start.
     pub overflow: u64,
     /// Frames or detections dropped at the input boundary since start, by reason
@@ -135,12 +140,13 @@ impl fmt::Display for Status {
         for s in &self.sensors {
             write!(
                 f,
-                " | {} {} {:.1}Hz acc={} late={} ovf={} inv={} rst={}",
+                " | {} {} {:.1}Hz acc={} late={} fold={} ovf={} inv={} rst={}",
                 s.name,
                 s.state.name(),
                 s.rate_hz,
                 s.accepted,
                 s.late,
+                s.folded,
                 s.overflow,
                 s.invalid_total(),
                 s.restarts
@@ -245,6 +251,7 @@ mod tests {
                 received: 126,
                 accepted: 120,
                 late: 2,
+                folded: 5,
                 overflow: 0,
                 invalid: vec![("stamp_future".into(), 3), ("schema".into(), 1)],
                 restarts: 1,
@@ -292,7 +299,7 @@ mod tests {
         let line = sample().to_string();
         assert_eq!(
             line,
-            "steps=125 (+50) tracks=7 update_p99=41.2us | radar live 10.0Hz acc=120 late=2 ovf=0 inv=4 rst=1"
+            "steps=125 (+50) tracks=7 update_p99=41.2us | radar live 10.0Hz acc=120 late=2 fold=5 ovf=0 inv=4 rst=1"
         );
     }
 
