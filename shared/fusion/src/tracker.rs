@@ -55,12 +55,12 @@ use roadfuse_wire::{Detection, TrackStatus};
 use thiserror::Error;
 
 use crate::associator::Associator;
-use crate::config::{ConfigErrors, Timing, TrackerConfig};
+use crate::config::{CoastOptions, ConfigErrors, Timing, TrackerConfig};
 use crate::deleter::Deleter;
 use crate::estimator::Estimator;
 use crate::hypothesiser::{Candidate, Hypothesiser};
 use crate::initiator::{Initiator, Refused};
-use crate::motion::Motion;
+use crate::motion::{Motion, V, YAW_RATE};
 use crate::policy::{FusionPolicy, InfoSum};
 use crate::track::Track;
 
@@ -356,7 +356,8 @@ impl Tracker {
             for t in &self.tracks {
                 if t.status == TrackStatus::Confirmed {
                     let mut r = *t;
-                    predict_track_to(&mut r, &self.motion, stamp_ns);
+                    // After the manage pass: a track not updated this step has misses ≥ 1.
+                    predict_track_to(&mut r, &self.motion, stamp_ns, &self.cfg.coast, 1);
                     self.output.push(r);
                 }
             }
@@ -390,6 +391,10 @@ impl Tracker {
             .map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
         for t in &mut self.tracks {
             t.estimate.predict_by(&self.motion, dt_s);
+            if t.misses >= 1 {
+                // Not updated in the last step: coasting.
+                coast(t, dt_s, &self.cfg.coast);
+            }
             t.estimate_ns = stamp_ns;
             self.deleter.missed(t);
         }
@@ -446,7 +451,9 @@ impl Tracker {
     /// Exact timing: predicts every track whose estimate is older than `s` to `s`.
     fn predict_all_to(&mut self, s: i64) {
         for t in &mut self.tracks {
-            predict_track_to(t, &self.motion, s);
+            // This step's miss is already counted: a track not updated in the last step has
+            // misses ≥ 2 here.
+            predict_track_to(t, &self.motion, s, &self.cfg.coast, 2);
         }
     }
 
@@ -601,10 +608,52 @@ impl Tracker {
 
 /// Predicts `t` from its time of estimate to `to_ns` if that is later (no retrodiction), and
 /// moves its time of estimate there.
-fn predict_track_to(t: &mut Track, motion: &Motion, to_ns: i64) {
+fn predict_track_to(
+    t: &mut Track,
+    motion: &Motion,
+    to_ns: i64,
+    c: &CoastOptions,
+    coasting_from_misses: u32,
+) {
     if to_ns > t.estimate_ns {
-        t.estimate
-            .predict_by(motion, (to_ns - t.estimate_ns) as f64 * 1e-9);
+        let dt_s = (to_ns - t.estimate_ns) as f64 * 1e-9;
+        t.estimate.predict_by(motion, dt_s);
+        if t.misses >= coasting_from_misses {
+            coast(t, dt_s, c);
+        }
         t.estimate_ns = to_ns;
+    }
+}
+
+/// A coasting track's speed and yaw rate relax toward zero over `dt_s` (`[coast]`, issue 15;
+/// not in the paper): `v ← a·v`, `ψ̇ ← b·ψ̇` with `a = e^(−Δt/τ_v)`, `b = e^(−Δt/τ_ψ̇)`, and
+/// `P ← J P J` with `J = diag(1, 1, a, 1, b)`. A time constant of 0 leaves its component alone.
+fn coast(t: &mut Track, dt_s: f64, c: &CoastOptions) {
+    let factor = |tau_s: f64| {
+        if tau_s > 0.0 && dt_s > 0.0 {
+            (-dt_s / tau_s).exp()
+        } else {
+            1.0
+        }
+    };
+    let (a, b) = (
+        factor(c.speed_time_constant_s),
+        factor(c.yaw_rate_time_constant_s),
+    );
+    if a == 1.0 && b == 1.0 {
+        return;
+    }
+    let j = |i: usize| match i {
+        V => a,
+        YAW_RATE => b,
+        _ => 1.0,
+    };
+    let e = &mut t.estimate;
+    e.x[V] *= a;
+    e.x[YAW_RATE] *= b;
+    for r in 0..5 {
+        for col in 0..5 {
+            e.p[(r, col)] *= j(r) * j(col);
+        }
     }
 }

@@ -795,3 +795,90 @@ fn exact_reports_are_predictions_that_leave_the_state_at_its_last_update() {
     .expect("step 3");
     assert_eq!(t.all_tracks()[0].estimate_ns, 3 * DT_NS);
 }
+
+/// Speeds and P(v, v) of the radar-born track over `steps` empty steps after its birth.
+fn coasting(timing: Timing, speed_tau_s: f64, steps: usize) -> Vec<(f64, f64, f64)> {
+    let mut c = cfg(Method::Radar);
+    c.fusion.timing = timing;
+    c.coast.speed_time_constant_s = speed_tau_s;
+    c.coast.yaw_rate_time_constant_s = speed_tau_s;
+    let mut t = Tracker::new(c).expect("valid");
+    let det = [Detection::at(10.0, 5.0).with_motion(10.0, 0.3)];
+    t.step(0, &[batch(RADAR, 0, &det)]).expect("birth");
+    (1..=steps)
+        .map(|k| {
+            let out = t.step(k as i64 * DT_NS, &[]).expect("empty step");
+            let e = &out[0].estimate;
+            (e.x[V], e.p[(V, V)], e.p[(PX, V)])
+        })
+        .collect()
+}
+
+#[test]
+fn a_coasting_track_slows_down_with_the_configured_time_constant() {
+    // Off (the paper's, the default): CTRV keeps the speed of a track no sensor sees.
+    let off = coasting(Timing::Quantised, 0.0, 10);
+    assert!(off.iter().all(|(v, _, _)| *v == 10.0), "{off:?}");
+    // τ = 1 s, quantised: the first prediction after the birth step is not coasting (the track
+    // was updated in the step before); from step 2 on each 0.1 s prediction scales the speed
+    // by e^(−0.1), P(v, v) by e^(−0.2) and P(x, v) by e^(−0.1) against the uncoasted run.
+    let on = coasting(Timing::Quantised, 1.0, 10);
+    assert_eq!(on[0], off[0], "step 1 predicts a track updated in step 0");
+    for (k, (v, _, _)) in on.iter().enumerate() {
+        let expected = 10.0 * (-(k as f64) * 0.1).exp();
+        assert!(
+            (v - expected).abs() < 1e-9,
+            "step {}: {v} vs {expected}",
+            k + 1
+        );
+    }
+    let a = (-0.1f64).exp();
+    let (p_on, p_off) = (on[1], off[1]);
+    assert!(
+        (p_on.1 - a * a * p_off.1).abs() < 1e-9 * p_off.1,
+        "{p_on:?} {p_off:?}"
+    );
+    assert!((p_on.2 - a * p_off.2).abs() < 1e-9 * p_off.2.abs().max(1e-12));
+    // Exact timing: an empty step predicts nothing; the report is one prediction from the
+    // birth, coasted over the whole gap (the track was not updated since).
+    let exact = coasting(Timing::Exact, 1.0, 5);
+    for (k, (v, _, _)) in exact.iter().enumerate() {
+        let expected = 10.0 * (-((k + 1) as f64) * 0.1).exp();
+        assert!(
+            (v - expected).abs() < 1e-9,
+            "exact step {}: {v} vs {expected}",
+            k + 1
+        );
+    }
+}
+
+#[test]
+fn coast_time_constants_are_checked_in_the_file() {
+    use roadfuse_fusion::config::TrackerFile;
+    let f = TrackerFile::from_toml(
+        "[coast]\nspeed_time_constant_s = 2.0\nyaw_rate_time_constant_s = 0.5\n",
+        "t.toml",
+    )
+    .expect("valid");
+    assert_eq!(
+        (
+            f.coast.speed_time_constant_s,
+            f.coast.yaw_rate_time_constant_s
+        ),
+        (2.0, 0.5)
+    );
+    let e = TrackerFile::from_toml(
+        "[coast]\nspeed_time_constant_s = -1.0\nyaw_rate_time_constant_s = 1e9\n",
+        "t.toml",
+    )
+    .expect_err("invalid");
+    let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+    assert_eq!(
+        keys,
+        [
+            "coast.speed_time_constant_s",
+            "coast.yaw_rate_time_constant_s"
+        ]
+    );
+    assert!(e.to_string().contains("0 (off)"), "{e}");
+}

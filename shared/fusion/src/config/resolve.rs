@@ -6,7 +6,9 @@
 use super::errors::{Check, ConfigErrors};
 use super::methods::{Method, MethodsFile};
 use super::sensors::{NoiseModel, SensorSpec, SensorsFile};
-use super::tracker::{AssociationOptions, FusionOptions, InitPriors, Limits, TrackerFile};
+use super::tracker::{
+    AssociationOptions, CoastOptions, FusionOptions, InitPriors, Limits, TrackerFile,
+};
 use crate::motion::{MotionKind, ProcessNoise};
 use crate::policy::FusionPolicy;
 
@@ -53,6 +55,8 @@ pub struct TrackerConfig {
     pub init: InitPriors,
     /// Fusion timing (quantised to the step, or exact per batch stamp).
     pub fusion: FusionOptions,
+    /// What a coasting track's motion does.
+    pub coast: CoastOptions,
 }
 
 impl TrackerConfig {
@@ -82,6 +86,7 @@ impl TrackerConfig {
             association: self.association,
             fusion: self.fusion,
             live: Default::default(),
+            coast: self.coast,
         };
         if let Err(e) = file.validate("tracker config") {
             errors.extend(e.0);
@@ -156,6 +161,7 @@ pub fn resolve(
         limits: tracker.limits,
         init: tracker.init,
         fusion: tracker.fusion,
+        coast: tracker.coast,
     })
 }
 

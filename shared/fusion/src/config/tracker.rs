@@ -164,6 +164,31 @@ impl FusionOptions {
     }
 }
 
+/// Largest `[coast]` time constant, s (an hour: longer is "off" in all but name).
+pub const MAX_COAST_TIME_CONSTANT_S: f64 = 3600.0;
+
+/// What a coasting track's motion does (`[coast]`; issue 15): a track that no sensor has
+/// updated for a step (a queued vehicle hidden behind another) would otherwise keep its last
+/// speed and yaw rate and draw circles until it is deleted. With a time constant τ its speed
+/// and yaw rate relax toward zero, `v ← v·e^(−Δt/τ)` per prediction while it coasts, the
+/// covariance scaled alike (`P ← J P J`, `J = diag(1, 1, e^(−Δt/τ_v), 1, e^(−Δt/τ_ψ̇))`). Not in
+/// the paper (its tracks keep the CTRV motion): 0, the default, is the paper's behaviour.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CoastOptions {
+    /// Time constant of the speed's relaxation while coasting, s (0: off).
+    pub speed_time_constant_s: f64,
+    /// Time constant of the yaw rate's relaxation while coasting, s (0: off).
+    pub yaw_rate_time_constant_s: f64,
+}
+
+impl CoastOptions {
+    /// Whether these are the defaults (then the table is left out when written).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// Largest `[live] horizon_ms`: 60 s (the scheduler also bounds it to 64 steps).
 pub const MAX_HORIZON_MS: u64 = 60_000;
 
@@ -211,6 +236,9 @@ pub struct TrackerFile {
     /// Real-time scheduling (late-frame horizon, eager firing).
     #[serde(skip_serializing_if = "LiveOptions::is_default")]
     pub live: LiveOptions,
+    /// What a coasting track's motion does.
+    #[serde(skip_serializing_if = "CoastOptions::is_default")]
+    pub coast: CoastOptions,
 }
 
 impl TrackerFile {
@@ -258,6 +286,23 @@ impl TrackerFile {
             MAX_SAME_INSTANT_NS,
         );
         c.int_range("live.horizon_ms", self.live.horizon_ms, 0, MAX_HORIZON_MS);
+        for (key, v) in [
+            (
+                "coast.speed_time_constant_s",
+                self.coast.speed_time_constant_s,
+            ),
+            (
+                "coast.yaw_rate_time_constant_s",
+                self.coast.yaw_rate_time_constant_s,
+            ),
+        ] {
+            if !(v == 0.0 || (v.is_finite() && v > 0.0 && v <= MAX_COAST_TIME_CONSTANT_S)) {
+                c.fail(
+                    key,
+                    format!("must be 0 (off) or in (0, {MAX_COAST_TIME_CONSTANT_S}] s, got {v}"),
+                );
+            }
+        }
         if self.live.eager && self.live.horizon_ms == 0 {
             c.fail(
                 "live.eager",
