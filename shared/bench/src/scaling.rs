@@ -374,6 +374,7 @@ fn sensors_file(count: usize) -> SensorsFile {
                 order: order as u32,
                 sigma_m,
                 noise: Default::default(),
+                huber_k: None,
                 can_start_tracks: true,
                 valid_speed_mps,
                 // As the shipped pair declares them (the bench publishes synthetic frames).

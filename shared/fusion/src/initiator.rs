@@ -135,6 +135,7 @@ mod tests {
             detection_covariance: true,
             can_start_tracks: true,
             valid_speed_mps: Some([0.5, 30.0]),
+            huber_k: None,
             enabled: true,
         }
     }

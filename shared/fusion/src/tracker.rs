@@ -497,10 +497,12 @@ impl Tracker {
         } = self;
         let live = &tracks[first_track..];
         let assigned = hypothesiser.assign(assoc, live, cand);
+        let huber_k = self.cfg.sensors[rank].huber_k;
         for a in assigned {
             let ti = first_track + a.track as usize;
             let c = &cand[a.det as usize];
-            match tracks[ti].estimate.update(&c.z, &c.r) {
+            let r = robust_r(&tracks[ti].estimate, &c.z, &c.r, huber_k);
+            match tracks[ti].estimate.update(&c.z, &r) {
                 Ok(()) => {
                     slots[ti].updated = true;
                     stats.updates += 1;
@@ -542,9 +544,12 @@ impl Tracker {
                 ..
             } = self;
             let assigned = hypothesiser.assign(assoc, &tracks[..n_existing], cand);
+            let huber_k = self.cfg.sensors[rank].huber_k;
             for a in assigned {
                 let c = &cand[a.det as usize];
-                if slots[a.track as usize].info.add(&c.z, &c.r).is_err() {
+                let t = &tracks[a.track as usize];
+                let r = robust_r(&t.estimate, &c.z, &c.r, huber_k);
+                if slots[a.track as usize].info.add(&c.z, &r).is_err() {
                     stats.update_failures += 1;
                 }
             }
@@ -622,6 +627,28 @@ fn predict_track_to(
             coast(t, dt_s, c);
         }
         t.estimate_ns = to_ns;
+    }
+}
+
+/// The measurement covariance a detection is applied with: `r`, or with the Huber weight of
+/// a heavy-tailed sensor (`huber_k` = k; issue 15, not in the paper) `r · d/k` when its
+/// Mahalanobis distance `d` to the estimate exceeds k: the update then pulls as a residual of
+/// size k would, instead of quadratically more.
+fn robust_r(
+    e: &crate::ekf::Estimate,
+    z: &nalgebra::Vector2<f64>,
+    r: &nalgebra::Matrix2<f64>,
+    huber_k: Option<f64>,
+) -> nalgebra::Matrix2<f64> {
+    let Some(k) = huber_k else {
+        return *r;
+    };
+    match e.innovation(z, r) {
+        Ok(inn) => {
+            let d = inn.d2().max(0.0).sqrt();
+            if d > k { r * (d / k) } else { *r }
+        }
+        Err(_) => *r,
     }
 }
 

@@ -882,3 +882,58 @@ fn coast_time_constants_are_checked_in_the_file() {
     );
     assert!(e.to_string().contains("0 (off)"), "{e}");
 }
+
+/// A LiDAR-born track at the origin, then one radar detection at `z` (SEKF, the radar with
+/// Huber threshold `huber_k`): the track's estimate after it, and the estimate before.
+fn radar_outlier(huber_k: Option<f64>, z: [f64; 2]) -> (Estimate, Estimate) {
+    let mut c = cfg(Method::Sekf);
+    c.sensors[0].huber_k = huber_k;
+    let mut t = Tracker::new(c).expect("valid");
+    t.step(0, &[batch(LIDAR, 0, &[Detection::at(0.0, 0.0)])])
+        .expect("birth");
+    let before = t.all_tracks()[0].estimate;
+    t.step(DT_NS, &[batch(RADAR, DT_NS, &[Detection::at(z[0], z[1])])])
+        .expect("step");
+    assert_eq!(t.all_tracks().len(), 1, "the detection was associated");
+    (t.all_tracks()[0].estimate, before)
+}
+
+#[test]
+fn a_huber_sensor_applies_an_outlier_with_its_covariance_inflated_by_d_over_k() {
+    let c = cfg(Method::Sekf);
+    let sr = c.sensors[0].sigma_m;
+    let z = Vector2::new(20.0, 0.0);
+    let (got, before) = radar_outlier(Some(1.0), [20.0, 0.0]);
+    // By hand: predict, the Mahalanobis distance d with R = σ² I, then the update with R·d/k.
+    let mut e = before;
+    e.predict(0.1, c.noise);
+    let r = Matrix2::identity() * sr * sr;
+    let d = e.innovation(&z, &r).expect("innovation").d2().sqrt();
+    assert!(d > 2.0, "an outlier: d = {d}");
+    e.update(&z, &(r * (d / 1.0))).expect("update");
+    assert_eq!(got, e, "bit-identical to the hand-weighted update");
+    // The Gaussian update pulls the track further toward the outlier.
+    let (plain, _) = radar_outlier(None, [20.0, 0.0]);
+    assert!(
+        plain.x[PX] > got.x[PX] && got.x[PX] > 0.0,
+        "{} {}",
+        plain.x[PX],
+        got.x[PX]
+    );
+    // Inside the threshold nothing changes.
+    let (inside, _) = radar_outlier(Some(5.0), [20.0, 0.0]);
+    assert_eq!(inside, plain, "d ≤ k: the plain update");
+}
+
+#[test]
+fn a_huber_threshold_is_checked_in_sensors_toml() {
+    use roadfuse_fusion::config::SensorsFile;
+    let base =
+        "[[sensor]]\nname = \"radar\"\nid = 1\ngroup = \"radar\"\norder = 0\nsigma_m = 2.0\n";
+    let f = SensorsFile::from_toml(&format!("{base}huber_k = 1.5\n"), "s.toml").expect("valid");
+    assert_eq!(f.sensor[0].huber_k, Some(1.5));
+    let e =
+        SensorsFile::from_toml(&format!("{base}huber_k = 0.1\n"), "s.toml").expect_err("too small");
+    assert_eq!(e.0[0].key, "sensor[0].huber_k");
+    assert!(e.to_string().contains("0.1"), "{e}");
+}

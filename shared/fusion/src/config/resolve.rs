@@ -30,6 +30,8 @@ pub struct SensorConfig {
     pub can_start_tracks: bool,
     /// Radar-born kinematics range, m/s.
     pub valid_speed_mps: Option<[f64; 2]>,
+    /// Huber threshold of the robust update (see [`SensorSpec::huber_k`]); `None`: Gaussian.
+    pub huber_k: Option<f64>,
     /// Whether the method uses this sensor; batches of disabled sensors are ignored.
     pub enabled: bool,
 }
@@ -138,6 +140,7 @@ pub fn resolve(
             detection_covariance: s.noise == NoiseModel::Detection,
             can_start_tracks: s.can_start_tracks,
             valid_speed_mps: s.valid_speed_mps,
+            huber_k: s.huber_k,
             enabled: p.uses(method, &s.group),
         });
     }

@@ -122,6 +122,11 @@ pub struct SensorSpec {
     /// How the measurement covariance is formed.
     #[serde(default)]
     pub noise: NoiseModel,
+    /// Heavy-tailed noise (issue 15; not in the paper): a detection whose Mahalanobis distance
+    /// `d` to its track exceeds this is applied with its covariance inflated by `d / k` (the
+    /// Huber weight), so one outlier inside the gate pulls the track less. Absent: Gaussian.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub huber_k: Option<f64>,
     /// Whether unassigned detections of this sensor start tentative tracks.
     #[serde(default = "yes")]
     pub can_start_tracks: bool,
@@ -223,6 +228,14 @@ impl SensorsFile {
             }
             c.positive(key("sigma_m"), s.sigma_m, 1000.0);
             c.positive(key("rate_hz"), s.rate_hz, 10_000.0);
+            if let Some(k) = s.huber_k
+                && !(k.is_finite() && (0.5..=10.0).contains(&k))
+            {
+                c.fail(
+                    key("huber_k"),
+                    format!("must be in [0.5, 10] (a Mahalanobis distance), got {k}"),
+                );
+            }
             if let Some(t) = s.liveness_timeout_ms
                 && !(1..=3_600_000).contains(&t)
             {
