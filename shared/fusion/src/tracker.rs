@@ -356,8 +356,9 @@ impl Tracker {
             for t in &self.tracks {
                 if t.status == TrackStatus::Confirmed {
                     let mut r = *t;
-                    // After the manage pass: a track not updated this step has misses ≥ 1.
-                    predict_track_to(&mut r, &self.motion, stamp_ns, &self.cfg.coast, 1);
+                    // After the manage pass: this step's miss is counted.
+                    let after = self.cfg.coast.after_misses;
+                    predict_track_to(&mut r, &self.motion, stamp_ns, &self.cfg.coast, after);
                     self.output.push(r);
                 }
             }
@@ -391,8 +392,8 @@ impl Tracker {
             .map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
         for t in &mut self.tracks {
             t.estimate.predict_by(&self.motion, dt_s);
-            if t.misses >= 1 {
-                // Not updated in the last step: coasting.
+            if t.misses >= self.cfg.coast.after_misses {
+                // Not updated in the last `after_misses` steps: coasting.
                 coast(t, dt_s, &self.cfg.coast);
             }
             t.estimate_ns = stamp_ns;
@@ -451,9 +452,9 @@ impl Tracker {
     /// Exact timing: predicts every track whose estimate is older than `s` to `s`.
     fn predict_all_to(&mut self, s: i64) {
         for t in &mut self.tracks {
-            // This step's miss is already counted: a track not updated in the last step has
-            // misses ≥ 2 here.
-            predict_track_to(t, &self.motion, s, &self.cfg.coast, 2);
+            // This step's miss is already counted here: one more than at a quantised predict.
+            let after = self.cfg.coast.after_misses.saturating_add(1);
+            predict_track_to(t, &self.motion, s, &self.cfg.coast, after);
         }
     }
 

@@ -797,11 +797,17 @@ fn exact_reports_are_predictions_that_leave_the_state_at_its_last_update() {
 }
 
 /// Speeds and P(v, v) of the radar-born track over `steps` empty steps after its birth.
-fn coasting(timing: Timing, speed_tau_s: f64, steps: usize) -> Vec<(f64, f64, f64)> {
+fn coasting(
+    timing: Timing,
+    speed_tau_s: f64,
+    steps: usize,
+    after_misses: u32,
+) -> Vec<(f64, f64, f64)> {
     let mut c = cfg(Method::Radar);
     c.fusion.timing = timing;
     c.coast.speed_time_constant_s = speed_tau_s;
     c.coast.yaw_rate_time_constant_s = speed_tau_s;
+    c.coast.after_misses = after_misses;
     let mut t = Tracker::new(c).expect("valid");
     let det = [Detection::at(10.0, 5.0).with_motion(10.0, 0.3)];
     t.step(0, &[batch(RADAR, 0, &det)]).expect("birth");
@@ -817,12 +823,12 @@ fn coasting(timing: Timing, speed_tau_s: f64, steps: usize) -> Vec<(f64, f64, f6
 #[test]
 fn a_coasting_track_slows_down_with_the_configured_time_constant() {
     // Off (the paper's, the default): CTRV keeps the speed of a track no sensor sees.
-    let off = coasting(Timing::Quantised, 0.0, 10);
+    let off = coasting(Timing::Quantised, 0.0, 10, 1);
     assert!(off.iter().all(|(v, _, _)| *v == 10.0), "{off:?}");
     // τ = 1 s, quantised: the first prediction after the birth step is not coasting (the track
     // was updated in the step before); from step 2 on each 0.1 s prediction scales the speed
     // by e^(−0.1), P(v, v) by e^(−0.2) and P(x, v) by e^(−0.1) against the uncoasted run.
-    let on = coasting(Timing::Quantised, 1.0, 10);
+    let on = coasting(Timing::Quantised, 1.0, 10, 1);
     assert_eq!(on[0], off[0], "step 1 predicts a track updated in step 0");
     for (k, (v, _, _)) in on.iter().enumerate() {
         let expected = 10.0 * (-(k as f64) * 0.1).exp();
@@ -841,13 +847,23 @@ fn a_coasting_track_slows_down_with_the_configured_time_constant() {
     assert!((p_on.2 - a * p_off.2).abs() < 1e-9 * p_off.2.abs().max(1e-12));
     // Exact timing: an empty step predicts nothing; the report is one prediction from the
     // birth, coasted over the whole gap (the track was not updated since).
-    let exact = coasting(Timing::Exact, 1.0, 5);
+    let exact = coasting(Timing::Exact, 1.0, 5, 1);
     for (k, (v, _, _)) in exact.iter().enumerate() {
         let expected = 10.0 * (-((k + 1) as f64) * 0.1).exp();
         assert!(
             (v - expected).abs() < 1e-9,
             "exact step {}: {v} vs {expected}",
             k + 1
+        );
+    }
+    // after_misses = 3: the prediction of step k sees k − 1 misses; coasting from step 4 on.
+    let late = coasting(Timing::Quantised, 1.0, 8, 3);
+    for (k, (v, _, _)) in late.iter().enumerate() {
+        let step = k as f64 + 1.0;
+        let expected = 10.0 * (-(step - 3.0).max(0.0) * 0.1).exp();
+        assert!(
+            (v - expected).abs() < 1e-9,
+            "step {step}: {v} vs {expected}"
         );
     }
 }

@@ -168,18 +168,34 @@ impl FusionOptions {
 pub const MAX_COAST_TIME_CONSTANT_S: f64 = 3600.0;
 
 /// What a coasting track's motion does (`[coast]`; issue 15): a track that no sensor has
-/// updated for a step (a queued vehicle hidden behind another) would otherwise keep its last
+/// updated for a while (a queued vehicle hidden behind another) would otherwise keep its last
 /// speed and yaw rate and draw circles until it is deleted. With a time constant τ its speed
 /// and yaw rate relax toward zero, `v ← v·e^(−Δt/τ)` per prediction while it coasts, the
-/// covariance scaled alike (`P ← J P J`, `J = diag(1, 1, e^(−Δt/τ_v), 1, e^(−Δt/τ_ψ̇))`). Not in
-/// the paper (its tracks keep the CTRV motion): 0, the default, is the paper's behaviour.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+/// covariance scaled alike (`P ← J P J`, `J = diag(1, 1, e^(−Δt/τ_v), 1, e^(−Δt/τ_ψ̇))`). A
+/// track coasts once it has missed `after_misses` steps in a row, so a sensor that updates
+/// every few steps (a LiDAR at 1 Hz) does not slow its tracks down between frames. Not in the
+/// paper (its tracks keep the CTRV motion): time constants of 0, the default, are the paper's
+/// behaviour.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CoastOptions {
     /// Time constant of the speed's relaxation while coasting, s (0: off).
     pub speed_time_constant_s: f64,
     /// Time constant of the yaw rate's relaxation while coasting, s (0: off).
     pub yaw_rate_time_constant_s: f64,
+    /// Consecutive missed steps after which a track coasts (default 10: a second at 10 Hz,
+    /// longer than the gap between a 1 Hz sensor's frames).
+    pub after_misses: u32,
+}
+
+impl Default for CoastOptions {
+    fn default() -> Self {
+        Self {
+            speed_time_constant_s: 0.0,
+            yaw_rate_time_constant_s: 0.0,
+            after_misses: 10,
+        }
+    }
 }
 
 impl CoastOptions {
@@ -286,6 +302,12 @@ impl TrackerFile {
             MAX_SAME_INSTANT_NS,
         );
         c.int_range("live.horizon_ms", self.live.horizon_ms, 0, MAX_HORIZON_MS);
+        c.int_range(
+            "coast.after_misses",
+            self.coast.after_misses.into(),
+            1,
+            1_000_000,
+        );
         for (key, v) in [
             (
                 "coast.speed_time_constant_s",
