@@ -45,6 +45,11 @@
 //! 4. **output** the confirmed tracks, each *predicted* from its time of estimate to t_k in a
 //!    copy: the report is a prediction, the track state stays at its last update.
 //!
+//! Options beyond the paper (issue 15; off unless configured): a track that has missed
+//! `[coast] after_misses` steps has its speed and yaw rate relaxed toward zero at each
+//! prediction ([`crate::config::CoastOptions`]); a sensor with `huber_k` applies a detection
+//! farther than that Mahalanobis distance with its covariance inflated by `d/k`.
+//!
 //! With every batch stamped at t_k the two timings give bit-identical outputs (as long as each
 //! step has a batch of a sensor the method uses: an empty exact step predicts nothing).
 //!
