@@ -52,7 +52,6 @@ impl Scheduler {
             self.stats.sensors[i].late += 1;
             return Offer::Late;
         };
-        let r = self.region;
         let in_step = self
             .slots
             .iter()
@@ -64,19 +63,8 @@ impl Scheduler {
         }
         if self.sensors[i].kept >= self.cfg.max_kept_per_sensor {
             // Let the sensor's oldest kept frame go, unless the new one is older still.
-            let oldest = self.slots[i * r..(i + 1) * r]
-                .iter()
-                .enumerate()
-                .filter_map(|(n, s)| s.kept.filter(|_| s.in_use).map(|k| (k, n)))
-                .min();
-            match oldest {
-                Some((k, n)) if k < j => {
-                    self.slots[i * r + n].in_use = false;
-                    self.slots[i * r + n].kept = None;
-                    self.sensors[i].kept -= 1;
-                    self.min_rewind_k = self.min_rewind_k.max(k + 1);
-                    self.stats.kept_evicted += 1;
-                }
+            match self.oldest_kept(i) {
+                Some((k, slot)) if k < j => self.evict_kept(i, slot, k),
                 _ => {
                     self.stats.sensors[i].late += 1;
                     return Offer::Late;
@@ -110,24 +98,35 @@ impl Scheduler {
     /// `max_kept_per_sensor` (after a step handed it more); no re-run may start at or before
     /// the step of a frame let go.
     pub(super) fn enforce_kept_limit(&mut self, i: usize) {
-        let r = self.region;
         while self.sensors[i].kept > self.cfg.max_kept_per_sensor {
-            let oldest = self.slots[i * r..(i + 1) * r]
-                .iter()
-                .enumerate()
-                .filter_map(|(n, s)| s.kept.filter(|_| s.in_use).map(|k| (k, n)))
-                .min();
-            let Some((old_k, n)) = oldest else {
+            let Some((k, slot)) = self.oldest_kept(i) else {
                 // The count and the slots disagree: trust the slots.
                 self.sensors[i].kept = 0;
                 return;
             };
-            self.slots[i * r + n].in_use = false;
-            self.slots[i * r + n].kept = None;
-            self.sensors[i].kept -= 1;
-            self.min_rewind_k = self.min_rewind_k.max(old_k + 1);
-            self.stats.kept_evicted += 1;
+            self.evict_kept(i, slot, k);
         }
+    }
+
+    /// Sensor `i`'s kept frame of the earliest step: (its step, its slot index).
+    fn oldest_kept(&self, i: usize) -> Option<(u64, usize)> {
+        let r = self.region;
+        (i * r..(i + 1) * r)
+            .filter_map(|n| {
+                let s = &self.slots[n];
+                s.kept.filter(|_| s.in_use).map(|k| (k, n))
+            })
+            .min()
+    }
+
+    /// Lets go sensor `i`'s kept frame in `slot` (of step `k`): no re-run may start at or
+    /// before `k` any more.
+    fn evict_kept(&mut self, i: usize, slot: usize, k: u64) {
+        self.slots[slot].in_use = false;
+        self.slots[slot].kept = None;
+        self.sensors[i].kept -= 1;
+        self.min_rewind_k = self.min_rewind_k.max(k + 1);
+        self.stats.kept_evicted += 1;
     }
 
     /// Lets go every kept frame of a step before `first_k` and forbids re-runs before it.
