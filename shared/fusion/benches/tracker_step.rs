@@ -14,62 +14,20 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use roadfuse_fusion::Tracker;
 use roadfuse_fusion::config::{Method, Timing, bundled};
-use roadfuse_fusion::synthetic::{Scene, SceneConfig};
-use roadfuse_fusion::{SensorBatch, Tracker};
-use roadfuse_wire::Detection;
+
+mod scene;
+use scene::Frames;
 
 const WARMUP_FRAMES: usize = 30;
 const MEASURED_FRAMES: usize = 200;
-
-struct Frames {
-    data: Vec<(i64, Vec<Detection>, Vec<Detection>)>,
-}
-
-impl Frames {
-    fn new(targets: usize) -> Self {
-        let mut cfg = SceneConfig::paper_like(targets, 2026);
-        cfg.radar.detection_prob = 1.0;
-        cfg.radar.clutter_per_frame = 0;
-        cfg.lidar.detection_prob = 1.0;
-        let mut scene = Scene::new(cfg);
-        let data = (0..WARMUP_FRAMES + MEASURED_FRAMES)
-            .map(|_| {
-                let (mut r, mut l) = (Vec::new(), Vec::new());
-                let stamp = scene.observe_and_advance(&mut r, &mut l);
-                (stamp, r, l)
-            })
-            .collect();
-        Self { data }
-    }
-
-    fn step(&self, tracker: &mut Tracker, k: usize) -> usize {
-        let (stamp, r, l) = &self.data[k];
-        let lag_ns = match tracker.config().fusion.timing {
-            Timing::Quantised => 0,
-            Timing::Exact => 50_000_000 + (k as i64 * 7 % 50) * 1_000_000,
-        };
-        let batches = [
-            SensorBatch {
-                sensor_id: 1,
-                stamp_ns: *stamp - lag_ns,
-                detections: r,
-            },
-            SensorBatch {
-                sensor_id: 2,
-                stamp_ns: *stamp,
-                detections: l,
-            },
-        ];
-        tracker.step(*stamp, &batches).map_or(0, <[_]>::len)
-    }
-}
 
 fn bench_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("tracker_step");
     group.measurement_time(Duration::from_secs(4));
     for n in [8usize, 32, 128, 512] {
-        let frames = Frames::new(n);
+        let frames = Frames::new(n, WARMUP_FRAMES + MEASURED_FRAMES);
         for (method, timing) in [Method::Sekf, Method::Aekf]
             .into_iter()
             .flat_map(|m| [(m, Timing::Quantised), (m, Timing::Exact)])
