@@ -116,8 +116,6 @@ pub struct Engine {
     tracker_cfg: TrackerConfig,
     scheduler: Scheduler,
     tracker: Tracker,
-    /// `H` (0: no rollback).
-    h: u64,
     /// Ring of `H + 1`: the tracker's state before step `k`, tagged `k`.
     before: Vec<(Option<u64>, TrackerSnapshot)>,
     /// Ring of `H + 1`: the output of step `k` (with a horizon).
@@ -140,7 +138,6 @@ impl std::fmt::Debug for Engine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Engine")
             .field("scheduler", &self.scheduler)
-            .field("h", &self.h)
             .field("rerun", &self.rerun)
             .field("final_next", &self.final_next)
             .field("stats", &self.stats)
@@ -175,7 +172,6 @@ impl Engine {
             tracker_cfg,
             scheduler,
             tracker,
-            h,
             before,
             outputs,
             rerun: None,
@@ -265,7 +261,7 @@ impl Engine {
             self.rerun = (c + 1 < end).then_some((c + 1, end));
             return Some(self.rerun_step(c));
         }
-        if self.h > 0 {
+        if self.scheduler.horizon_steps() > 0 {
             // The output this step would overwrite must have been handed out.
             let next = self.scheduler.next_step_index();
             let n = self.outputs.len() as u64;
@@ -368,7 +364,7 @@ impl Engine {
 
     /// Records the output of step `k` just computed.
     fn record_output(&mut self, k: u64, t_k_ns: i64, revision: u32, ok: bool) {
-        if self.h == 0 {
+        if self.scheduler.horizon_steps() == 0 {
             self.unlogged = Some((k, t_k_ns, ok));
             return;
         }
@@ -387,7 +383,7 @@ impl Engine {
     /// The next step whose output is final, in step order; each step once. Steps the tracker
     /// refused have no output and are passed over.
     pub fn next_final(&mut self) -> Option<FinalStep<'_>> {
-        if self.h == 0 {
+        if self.scheduler.horizon_steps() == 0 {
             let (k, t_k_ns, ok) = self.unlogged.take()?;
             return ok.then(|| FinalStep {
                 k,
@@ -397,7 +393,9 @@ impl Engine {
             });
         }
         let next = self.scheduler.next_step_index();
-        let limit = next.saturating_sub(self.h).max(self.final_before);
+        let limit = next
+            .saturating_sub(self.scheduler.horizon_steps())
+            .max(self.final_before);
         loop {
             if self.final_next >= limit {
                 return None;
