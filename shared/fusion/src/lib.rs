@@ -11,6 +11,7 @@
 //!   update;
 //! - [`hypothesiser`]: the measurement `(z, R)` of a detection, the Mahalanobis gate and the
 //!   assignment cost;
+//! - [`assign`]: optimal rectangular assignment with forbidden pairs (global nearest neighbour);
 //! - [`associator`]: greedy one-to-one assignment of the gated pairs (brute force or spatial);
 //! - [`policy`]: sequential (SEKF) and averaged (AEKF) multi-sensor fusion;
 //! - [`initiator`]: births, ids and the initial estimate;
@@ -41,6 +42,7 @@
 //! Paper references are to Pippuri, Jayawickrama, Ojala, "Multi-Observer Vehicle Localization
 //! Case Study with Roadside Radar and Connected Vehicle Sensing" (`../shared/seed/`).
 
+pub mod assign;
 pub mod associator;
 pub mod config;
 pub mod deleter;
