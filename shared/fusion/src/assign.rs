@@ -194,38 +194,44 @@ mod tests {
     /// Every partial one-to-one assignment by enumeration: (pairs, cost) of the best under
     /// (most pairs, then least cost).
     fn brute(rows: usize, cols: usize, m: &[f64]) -> (usize, f64) {
-        fn go(
-            i: usize,
+        struct Search<'a> {
             rows: usize,
             cols: usize,
-            m: &[f64],
-            used: &mut Vec<bool>,
-            k: usize,
-            sum: f64,
-            best: &mut (usize, f64),
-        ) {
-            if i == rows {
-                if k > best.0 || (k == best.0 && sum < best.1) {
-                    *best = (k, sum);
+            m: &'a [f64],
+            used: Vec<bool>,
+            best: (usize, f64),
+        }
+        impl Search<'_> {
+            fn go(&mut self, i: usize, k: usize, sum: f64) {
+                if i == self.rows {
+                    if k > self.best.0 || (k == self.best.0 && sum < self.best.1) {
+                        self.best = (k, sum);
+                    }
+                    return;
                 }
-                return;
-            }
-            go(i + 1, rows, cols, m, used, k, sum, best);
-            for j in 0..cols {
-                let c = m[i * cols + j];
-                if !used[j] && c.is_finite() {
-                    used[j] = true;
-                    go(i + 1, rows, cols, m, used, k + 1, sum + c, best);
-                    used[j] = false;
+                self.go(i + 1, k, sum);
+                for j in 0..self.cols {
+                    let c = self.m[i * self.cols + j];
+                    if !self.used[j] && c.is_finite() {
+                        self.used[j] = true;
+                        self.go(i + 1, k + 1, sum + c);
+                        self.used[j] = false;
+                    }
                 }
             }
         }
-        let mut best = (0, f64::INFINITY);
-        go(0, rows, cols, m, &mut vec![false; cols], 0, 0.0, &mut best);
-        if best.0 == 0 {
-            best.1 = 0.0;
+        let mut s = Search {
+            rows,
+            cols,
+            m,
+            used: vec![false; cols],
+            best: (0, f64::INFINITY),
+        };
+        s.go(0, 0, 0.0);
+        if s.best.0 == 0 {
+            s.best.1 = 0.0;
         }
-        best
+        s.best
     }
 
     fn score(rows: usize, cols: usize, m: &[f64], a: &[RowAssignment]) -> (usize, f64) {
