@@ -9,6 +9,7 @@
 //!   update with `z` and `R`, to and from the wire state);
 //! - [`ekf`]: [`Estimate`], the EKF: prediction through the model and the Joseph-form position
 //!   update;
+//! - [`imm`]: the interacting multiple model estimator (stationary, CV, CTRV modes);
 //! - [`hypothesiser`]: the measurement `(z, R)` of a detection, the Mahalanobis gate and the
 //!   assignment cost;
 //! - [`assign`]: optimal rectangular assignment with forbidden pairs (global nearest neighbour);
@@ -49,6 +50,7 @@ pub mod deleter;
 pub mod ekf;
 pub mod estimator;
 pub mod hypothesiser;
+pub mod imm;
 pub mod initiator;
 pub mod motion;
 pub mod policy;

@@ -1,7 +1,7 @@
 //! Motion models: the state layout every model shares, the [`MotionModel`] trait a model
 //! implements (transition `f`, Jacobian `F`, process noise `Q`; paper, Methods, "State
 //! Estimation and Motion Model"), and the registry that makes a model selectable by method
-//! configuration (`motion = "ctrv" | "cv"` in a `[tune.<tune>.<method>]` block).
+//! configuration (`motion = "ctrv" | "cv" | "stationary"` in a `[tune.<tune>.<method>]` block).
 //!
 //! State `x = [px, py, v, ψ, ψ̇]` in the radar-centric ENU frame: metres, metres, m/s, radians
 //! (0 = east, counter-clockwise), rad/s. Every model uses this one layout, so the estimate, the
@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod ctrv;
 pub mod cv;
+pub mod stationary;
 
 /// State vector `[px, py, v, ψ, ψ̇]`.
 pub type State = Vector5<f64>;
@@ -151,6 +152,8 @@ motion_models! {
     Ctrv => ctrv::Ctrv, "ctrv";
     /// Constant velocity: straight-line motion at constant speed and heading.
     Cv => cv::Cv, "cv";
+    /// Standing still: position and heading kept, speed and yaw rate zero (the IMM's first mode).
+    Stationary => stationary::Stationary, "stationary";
 }
 
 /// The paper's model.
@@ -212,7 +215,7 @@ mod tests {
             assert_eq!(Motion::new(kind, noise).kind(), kind);
         }
         assert_eq!(MotionKind::default(), MotionKind::Ctrv);
-        assert_eq!(MotionKind::names(), "ctrv, cv");
+        assert_eq!(MotionKind::names(), "ctrv, cv, stationary");
         // The enum forwards to the model it holds, bit for bit.
         let x = State::new(1.0, 2.0, 10.0, 0.3, 0.5);
         let (ctrv, cv) = (ctrv::Ctrv::new(noise), cv::Cv::new(noise));
