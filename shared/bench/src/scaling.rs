@@ -384,6 +384,7 @@ fn sensors_file(count: usize) -> SensorsFile {
                     CoordinateFrame::Body
                 },
                 pose_source: (!radar).then(|| "cv_gnss".to_owned()),
+                to_centre: false,
                 rate_hz: 10.0,
                 liveness_timeout_ms: None,
                 driver: Some(DriverSpec {

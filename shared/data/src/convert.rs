@@ -13,7 +13,7 @@
 use roadfuse_wire::Detection;
 
 use crate::geodesy::{EnuFrame, Geodetic, compass_deg_to_enu_rad};
-use crate::manifest::Site;
+use crate::manifest::{ReferencePoint, Site};
 use crate::records::{CvPose, LidarDetection, RadarObject, TargetFix};
 use crate::transform::{Pose2, PoseTrack, RadarCalibration, TransformError, body_to_enu};
 
@@ -73,6 +73,8 @@ pub struct RadarConverter {
     frame: EnuFrame,
     calibration: RadarCalibration,
     sensor_id: u16,
+    /// Move each detection from this reference point to the box centre (`None`: as reported).
+    to_centre: Option<(ReferencePoint, [f64; 2])>,
 }
 
 impl RadarConverter {
@@ -82,7 +84,20 @@ impl RadarConverter {
             frame: site_frame(site),
             calibration,
             sensor_id,
+            to_centre: None,
         }
+    }
+
+    /// The same conversion, with every detection moved from the radar's declared reference
+    /// point `reference` to the vehicle's box centre (what the LiDAR reports; issue 15, not in
+    /// the paper, which fuses the reported points as they are). A radar standing at `pole_m`
+    /// (site ENU, m) that reports the near face sees the face pointing toward it, so the centre
+    /// lies `offset_m` along the reported heading when the vehicle heads away from the radar
+    /// and against it when it heads toward it (the dataset format's definition of `near_face`,
+    /// docs/dataset-format.md). A centre-reporting radar is left as it is.
+    pub fn to_centre(mut self, reference: ReferencePoint, pole_m: [f64; 2]) -> Self {
+        self.to_centre = Some((reference, pole_m));
+        self
     }
 
     /// One radar object → (stamp on the common base, detection); `None` if not finite.
@@ -92,10 +107,20 @@ impl RadarConverter {
             lon_deg: o.lon_deg,
             alt_m: self.frame.origin().alt_m,
         });
-        let (t, e, n) = self.calibration.apply(o.t_radar_ns, enu[0], enu[1]);
+        let (t, mut e, mut n) = self.calibration.apply(o.t_radar_ns, enu[0], enu[1]);
         let yaw = self
             .calibration
             .apply_heading(compass_deg_to_enu_rad(o.heading_deg));
+        if let Some((reference, [pe, pn])) = self.to_centre {
+            let offset_m = reference.offset_m();
+            if offset_m > 0.0 && yaw.is_finite() {
+                let (sin, cos) = yaw.sin_cos();
+                let away = cos * (e - pe) + sin * (n - pn) > 0.0;
+                let along = if away { offset_m } else { -offset_m };
+                e += along * cos;
+                n += along * sin;
+            }
+        }
         let d = Detection::at(e, n)
             .with_motion(o.speed_mps.max(0.0), yaw)
             .with_object_id(o.object_id);

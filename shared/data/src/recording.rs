@@ -69,7 +69,15 @@ pub fn radar_frames(
 ) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
     let manifest = Manifest::load(dataset)?;
     let radar = manifest.primary_radar();
-    frames_of(dataset, &manifest, run_name, &radar.name, theta, sensor_id)
+    frames_of(
+        dataset,
+        &manifest,
+        run_name,
+        &radar.name,
+        theta,
+        sensor_id,
+        false,
+    )
 }
 
 /// The radar driver's frames of one run for the radar called `radar_name` in the dataset's
@@ -87,8 +95,24 @@ pub fn radar_frames_of(
     theta: RadarCalibration,
     sensor_id: u16,
 ) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
+    radar_frames_with(dataset, run_name, radar_name, theta, sensor_id, false)
+}
+
+/// [`radar_frames_of`]; with `to_centre`, every detection is moved from the point the dataset
+/// declares the radar reports (`reports`, `face_offset_m`) to the box centre
+/// ([`RadarConverter::to_centre`]; a sensor's `to_centre` in sensors.toml).
+pub fn radar_frames_with(
+    dataset: &Path,
+    run_name: &str,
+    radar_name: &str,
+    theta: RadarCalibration,
+    sensor_id: u16,
+    to_centre: bool,
+) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
     let manifest = Manifest::load(dataset)?;
-    frames_of(dataset, &manifest, run_name, radar_name, theta, sensor_id)
+    frames_of(
+        dataset, &manifest, run_name, radar_name, theta, sensor_id, to_centre,
+    )
 }
 
 fn frames_of(
@@ -98,15 +122,19 @@ fn frames_of(
     radar_name: &str,
     theta: RadarCalibration,
     sensor_id: u16,
+    to_centre: bool,
 ) -> Result<(Vec<SensorFrame>, ConversionStats), RecordingError> {
     let run = find_run(manifest, run_name)?;
-    manifest.require_radar(radar_name)?;
+    let decl = manifest.require_radar(radar_name)?;
     let mut stats = ConversionStats::default();
     let frames = match manifest.radar_path(run, radar_name) {
         Some(path) => {
             let (objects, _) = read_records::<RadarObject>(&dataset.join(&path), Mode::Strict)?;
-            let mut frames =
-                RadarConverter::new(&manifest.site, theta, sensor_id).frames(&objects, &mut stats);
+            let mut converter = RadarConverter::new(&manifest.site, theta, sensor_id);
+            if to_centre {
+                converter = converter.to_centre(decl.reference(), decl.position_m());
+            }
+            let mut frames = converter.frames(&objects, &mut stats);
             let keys = frame_times(objects.iter().map(|o| o.t_radar_ns));
             let check = ArrivalCheck {
                 frames: &keys,

@@ -130,3 +130,82 @@ fn conversions_recover_the_truth() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The truth centre of vehicle `id` at `t_ns`, linear between the `vehicles.csv` rows around it.
+fn centre_at(rows: &[roadfuse_data::sim::TruthRow], id: u32, t_ns: i64) -> Option<(f64, f64)> {
+    let mine: Vec<_> = rows.iter().filter(|r| r.vehicle_id == id).collect();
+    let k = mine.partition_point(|r| r.t_ns <= t_ns);
+    let (a, b) = (mine.get(k.checked_sub(1)?)?, mine.get(k)?);
+    if b.t_ns - a.t_ns > 100_000_000 {
+        return None;
+    }
+    let w = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+    Some((
+        a.east_m + w * (b.east_m - a.east_m),
+        a.north_m + w * (b.north_m - a.north_m),
+    ))
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn a_near_face_radar_moved_to_the_centre_lands_on_the_truth_centre() {
+    // The simulator's radar reports the face toward it, half a vehicle length (≈ 2.25 m) from
+    // the centre. Moved by the declared offset along the reported heading, the detections'
+    // distance to the true centre is the radar noise alone: for Gaussian noise of σ per axis the
+    // median distance is σ·√(2 ln 2) ≈ 1.18 σ (Rayleigh); the raw distance is about the offset.
+    let cfg = SimConfig::default();
+    let dir = std::env::temp_dir().join(format!("roadfuse-centre-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let opts = SimOptions {
+        runs: 1,
+        calibration_runs: 0,
+        seed: 9,
+    };
+    generate(&cfg, &dir, &opts, 1, &mut |_, _| {}).expect("generate");
+    let m = Manifest::load(&dir).expect("manifest");
+    let decl = m.primary_radar();
+    let offset_m = decl.reference().offset_m();
+    assert!(
+        offset_m > 1.0,
+        "the simulator's radar is declared near_face"
+    );
+    let data = load_run(&dir, &m.runs[0], Mode::Strict).expect("run");
+    let objects = data.radar.as_deref().expect("radar");
+    let mut stats = ConversionStats::default();
+    let raw = RadarConverter::new(&m.site, cfg.true_calibration, 1).frames(objects, &mut stats);
+    let centred = RadarConverter::new(&m.site, cfg.true_calibration, 1)
+        .to_centre(decl.reference(), decl.position_m())
+        .frames(objects, &mut stats);
+    let labels: Vec<RadarLabel> = read_plain(&dir.join("truth/run01/radar_labels.csv"));
+    let truth: Vec<roadfuse_data::sim::TruthRow> =
+        read_plain(&dir.join("truth/run01/vehicles.csv"));
+    let dist = |frames: &[roadfuse_data::convert::SensorFrame]| -> Vec<f64> {
+        let dets = frames
+            .iter()
+            .flat_map(|f| f.detections.iter().map(move |d| (f.stamp_ns, *d)));
+        dets.zip(&labels)
+            .filter(|(_, l)| l.vehicle_id != 0)
+            .filter_map(|((t, d), l)| {
+                let (e, n) = centre_at(&truth, l.vehicle_id, t)?;
+                Some((d.x_m - e).hypot(d.y_m - n))
+            })
+            .collect()
+    };
+    let (raw_d, centred_d) = (dist(&raw), dist(&centred));
+    assert!(raw_d.len() > 200, "{} labelled detections", raw_d.len());
+    let sigma = cfg.radar.sigma_m;
+    let (raw_med, centred_med) = (median(raw_d), median(centred_d));
+    assert!(
+        centred_med < 1.18 * sigma * 1.25,
+        "centred median {centred_med} m (σ {sigma})"
+    );
+    assert!(
+        raw_med > 0.8 * offset_m,
+        "raw median {raw_med} m, offset {offset_m}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

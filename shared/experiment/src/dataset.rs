@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use roadfuse_data::convert::{SensorFrame, decimate, reference_at, reference_track};
 use roadfuse_data::csvio::{Mode, read_records};
 use roadfuse_data::manifest::{Manifest, Segment, SegmentKind, Split};
-use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, occlude, radar_frames_of};
+use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, occlude, radar_frames_with};
 use roadfuse_data::records::TargetFix;
 use roadfuse_data::transform::{CalibrationFile, CalibrationSet, RadarCalibration};
 use roadfuse_eval::{EvalConfig, Match, RefSample, TrackPoint, match_segment};
@@ -202,7 +202,7 @@ pub fn load_streams(
             StreamSource::Radar => {
                 let radar = radar_of(sensor, manifest);
                 let t = theta_for(theta, &radar);
-                radar_frames_of(dataset, run, &radar, t, sensor.id)
+                radar_frames_with(dataset, run, &radar, t, sensor.id, sensor.to_centre)
                     .context_with(|| format!("run {run}: {}", sensor.name))?
                     .0
             }

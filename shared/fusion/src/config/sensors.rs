@@ -141,6 +141,12 @@ pub struct SensorSpec {
     /// dataset's CV GNSS/INS; `"datagram"`: carried in each UDP datagram).
     #[serde(default)]
     pub pose_source: Option<String>,
+    /// Recorded radars (`radar-driver`; issue 15, not in the paper): move every detection from
+    /// the point the dataset declares the radar reports (`reports = "near_face"`,
+    /// `face_offset_m`) to the vehicle's box centre, where the LiDAR reports it, along the
+    /// reported heading. Default false: detections as reported (the paper's).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub to_centre: bool,
     /// Nominal frame rate, Hz (a live driver sends a heartbeat when it has seen nothing for a
     /// period).
     #[serde(default = "ten_hz")]
@@ -153,6 +159,10 @@ pub struct SensorSpec {
     /// the group (`radar` → `radar-driver`, `lidar` → `cv-bridge`); any other group must name one.
     #[serde(default)]
     pub driver: Option<DriverSpec>,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl SensorSpec {

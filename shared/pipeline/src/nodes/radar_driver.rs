@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use crate::process::{PaceArgs, ProcessArgs, RecordingArgs};
 use anyhow::{Context, Result};
 use roadfuse_data::manifest::Manifest;
-use roadfuse_data::recording::radar_frames_of;
+use roadfuse_data::recording::radar_frames_with;
 use roadfuse_data::transform::{CalibrationSet, RadarCalibration};
 
 /// The process's options.
@@ -91,7 +91,14 @@ pub fn run(args: &Args) -> Result<()> {
         }
     };
     tracing::info!(dataset = %dataset.display(), run = %args.recording.run, sensor = %sensor.name, id = sensor.id, %radar, ?theta, realtime = ?args.pace.realtime, "radar-driver configuration");
-    let (frames, stats) = radar_frames_of(dataset, &args.recording.run, &radar, theta, sensor.id)?;
+    let (frames, stats) = radar_frames_with(
+        dataset,
+        &args.recording.run,
+        &radar,
+        theta,
+        sensor.id,
+        sensor.to_centre,
+    )?;
     tracing::info!(frames = frames.len(), ?stats, "converted");
     let opts = args.pace.publish_options();
     started.serve_frames(sensor, &mut frames.as_slice(), &opts)?;
