@@ -117,6 +117,7 @@ impl Grid {
                                 sigma_lidar_m,
                                 source: None,
                                 motion: Default::default(),
+                                estimator: Default::default(),
                                 sigma_m: Default::default(),
                                 groups: None,
                             });

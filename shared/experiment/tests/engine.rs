@@ -204,6 +204,7 @@ fn grid_search_picks_the_point_with_the_lower_rmse() {
             sigma_lidar_m: Some(sigma_lidar_m),
             source: None,
             motion: Default::default(),
+            estimator: Default::default(),
             sigma_m: Default::default(),
             groups: None,
         };

@@ -77,6 +77,7 @@ mod tests {
             born_sensor: 1,
             born_ns: 0,
             estimate_ns: 0,
+            modes: None,
         }
     }
 

@@ -116,6 +116,7 @@ impl Initiator {
             born_sensor: sensor.id,
             born_ns: stamp_ns,
             estimate_ns: stamp_ns,
+            modes: None,
         };
         self.next_id += 1;
         Ok(track)

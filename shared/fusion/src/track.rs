@@ -6,6 +6,7 @@ use roadfuse_wire::{TrackState, TrackStatus};
 
 use crate::ekf::Estimate;
 use crate::estimator::Estimator;
+use crate::imm::ImmState;
 
 /// One vehicle hypothesis.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,6 +31,9 @@ pub struct Track {
     /// last update, or a later batch it was gated against); a reported track is predicted to
     /// the step stamp and carries that stamp here.
     pub estimate_ns: i64,
+    /// The IMM's modes and probabilities, for a method with `estimator = "imm"` (then
+    /// `estimate` is their combination); `None` for the single EKF.
+    pub modes: Option<ImmState>,
 }
 
 impl Track {
@@ -73,6 +77,7 @@ mod tests {
             born_sensor: 2,
             born_ns: 0,
             estimate_ns: 0,
+            modes: None,
         };
         let w = t.to_wire();
         for r in 0..5 {

@@ -60,10 +60,11 @@ use roadfuse_wire::{Detection, TrackStatus};
 use thiserror::Error;
 
 use crate::associator::Associator;
-use crate::config::{CoastOptions, ConfigErrors, Timing, TrackerConfig};
+use crate::config::{CoastOptions, ConfigErrors, EstimatorKind, Timing, TrackerConfig};
 use crate::deleter::Deleter;
 use crate::estimator::Estimator;
 use crate::hypothesiser::{Candidate, Hypothesiser};
+use crate::imm::Imm;
 use crate::initiator::{Initiator, Refused};
 use crate::motion::{Motion, V, YAW_RATE};
 use crate::policy::{FusionPolicy, InfoSum};
@@ -187,6 +188,8 @@ pub struct Tracker {
     /// The usable detections of the batch being processed.
     cand: Vec<Candidate>,
     motion: Motion,
+    /// The IMM, for a method with `estimator = "imm"` (then every track carries its modes).
+    imm: Option<Imm>,
     hypothesiser: Hypothesiser,
     assoc: Associator,
     initiator: Initiator,
@@ -210,6 +213,7 @@ impl Tracker {
             pending: Vec::with_capacity(l.max_batches_per_step * max_dets),
             cand: Vec::with_capacity(max_dets),
             motion: Motion::new(cfg.motion, cfg.noise),
+            imm: (cfg.estimator == EstimatorKind::Imm).then(|| Imm::new(cfg.noise, cfg.imm)),
             hypothesiser: Hypothesiser::new(cfg.gate, cfg.association),
             assoc: Associator::with_capacity(l.max_tracks, max_dets),
             initiator: Initiator::new(cfg.init, l.max_tracks),
@@ -363,7 +367,14 @@ impl Tracker {
                     let mut r = *t;
                     // After the manage pass: this step's miss is counted.
                     let after = self.cfg.coast.after_misses;
-                    predict_track_to(&mut r, &self.motion, stamp_ns, &self.cfg.coast, after);
+                    predict_track_to(
+                        &mut r,
+                        &self.motion,
+                        self.imm.as_ref(),
+                        stamp_ns,
+                        &self.cfg.coast,
+                        after,
+                    );
                     self.output.push(r);
                 }
             }
@@ -396,8 +407,8 @@ impl Tracker {
             .last_stamp_ns
             .map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
         for t in &mut self.tracks {
-            t.estimate.predict_by(&self.motion, dt_s);
-            if t.misses >= self.cfg.coast.after_misses {
+            predict_by(t, &self.motion, self.imm.as_ref(), dt_s);
+            if t.misses >= self.cfg.coast.after_misses && t.modes.is_none() {
                 // Not updated in the last `after_misses` steps: coasting.
                 coast(t, dt_s, &self.cfg.coast);
             }
@@ -459,7 +470,14 @@ impl Tracker {
         for t in &mut self.tracks {
             // This step's miss is already counted here: one more than at a quantised predict.
             let after = self.cfg.coast.after_misses.saturating_add(1);
-            predict_track_to(t, &self.motion, s, &self.cfg.coast, after);
+            predict_track_to(
+                t,
+                &self.motion,
+                self.imm.as_ref(),
+                s,
+                &self.cfg.coast,
+                after,
+            );
         }
     }
 
@@ -508,7 +526,7 @@ impl Tracker {
             let ti = first_track + a.track as usize;
             let c = &cand[a.det as usize];
             let r = robust_r(&tracks[ti].estimate, &c.z, &c.r, huber_k);
-            match tracks[ti].estimate.update(&c.z, &r) {
+            match update(&mut tracks[ti], self.imm.as_ref(), &c.z, &r) {
                 Ok(()) => {
                     slots[ti].updated = true;
                     stats.updates += 1;
@@ -571,7 +589,7 @@ impl Tracker {
             };
             // Consumed: the next instant of an exact step starts a new average.
             slot.info = InfoSum::default();
-            match fused.and_then(|(z, r)| t.estimate.update(&z, &r)) {
+            match fused.and_then(|(z, r)| update(t, self.imm.as_ref(), &z, &r)) {
                 Ok(()) => {
                     slot.updated = true;
                     self.stats.updates += 1;
@@ -600,7 +618,10 @@ impl Tracker {
             .initiator
             .initiate(stamp_ns, sensor, det, self.tracks.len())
         {
-            Ok(track) => {
+            Ok(mut track) => {
+                if let Some(imm) = &self.imm {
+                    track.modes = Some(imm.start(&track.estimate));
+                }
                 let i = self.tracks.len();
                 self.tracks.push(track);
                 // The birth detection is this step's association: hits becomes 1 in the manage
@@ -622,17 +643,47 @@ impl Tracker {
 fn predict_track_to(
     t: &mut Track,
     motion: &Motion,
+    imm: Option<&Imm>,
     to_ns: i64,
     c: &CoastOptions,
     coasting_from_misses: u32,
 ) {
     if to_ns > t.estimate_ns {
         let dt_s = (to_ns - t.estimate_ns) as f64 * 1e-9;
-        t.estimate.predict_by(motion, dt_s);
-        if t.misses >= coasting_from_misses {
+        predict_by(t, motion, imm, dt_s);
+        if t.misses >= coasting_from_misses && t.modes.is_none() {
             coast(t, dt_s, c);
         }
         t.estimate_ns = to_ns;
+    }
+}
+
+/// Predicts `t` by `dt_s`: its IMM modes when it has them (the estimate becomes their
+/// combination), else its EKF with `motion`.
+fn predict_by(t: &mut Track, motion: &Motion, imm: Option<&Imm>, dt_s: f64) {
+    match (imm, t.modes.as_mut()) {
+        (Some(imm), Some(modes)) => t.estimate = imm.predict(modes, dt_s),
+        _ => t.estimate.predict_by(motion, dt_s),
+    }
+}
+
+/// Updates `t` with `z`, `r`: every IMM mode when it has them, else its EKF. On error the
+/// track is unchanged.
+fn update(
+    t: &mut Track,
+    imm: Option<&Imm>,
+    z: &nalgebra::Vector2<f64>,
+    r: &nalgebra::Matrix2<f64>,
+) -> Result<(), crate::estimator::UpdateError> {
+    match (imm, t.modes.as_mut()) {
+        (Some(imm), Some(modes)) => {
+            let mut m = *modes;
+            let combined = imm.update(&mut m, z, r)?;
+            *modes = m;
+            t.estimate = combined;
+            Ok(())
+        }
+        _ => t.estimate.update(z, r),
     }
 }
 

@@ -5,7 +5,7 @@
 //! The counter only counts on the thread that armed it, so the test harness's own threads
 //! cannot disturb the figure.
 
-use roadfuse_fusion::config::{Method, Timing, bundled};
+use roadfuse_fusion::config::{EstimatorKind, Method, Timing, bundled};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_testkit::alloc::{CountingAllocator, allocations_in as count};
@@ -44,14 +44,18 @@ fn steady_state_steps_allocate_nothing() {
     let data = frames(WARMUP + MEASURED);
     // Each method with brute-force association and with spatial gating on every batch, with
     // both timings.
-    for (method, spatial, timing) in [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
-        .into_iter()
-        .flat_map(|m| [(m, false), (m, true)])
-        .flat_map(|(m, s)| [(m, s, Timing::Quantised), (m, s, Timing::Exact)])
+    // And with the IMM estimator.
+    for (method, spatial, timing, estimator) in
+        [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
+            .into_iter()
+            .flat_map(|m| [(m, false), (m, true)])
+            .flat_map(|(m, s)| [(m, s, Timing::Quantised), (m, s, Timing::Exact)])
+            .flat_map(|(m, s, t)| [(m, s, t, EstimatorKind::Ekf), (m, s, t, EstimatorKind::Imm)])
     {
         let mut cfg = bundled::tracker_config(method, "full").expect("valid");
         cfg.association.spatial_min_pairs = if spatial { 0 } else { usize::MAX };
         cfg.fusion.timing = timing;
+        cfg.estimator = estimator;
         let exact = timing == Timing::Exact;
         let mut tracker = Tracker::new(cfg).expect("valid");
         let run = |tracker: &mut Tracker, range: std::ops::Range<usize>| {
@@ -100,8 +104,9 @@ fn steady_state_steps_allocate_nothing() {
         assert_eq!(
             allocs,
             0,
-            "{method} (spatial gating {spatial}, {} timing): {allocs} allocations in {MEASURED} steps",
-            timing.name()
+            "{method} (spatial gating {spatial}, {} timing, {}): {allocs} allocations in {MEASURED} steps",
+            timing.name(),
+            estimator.name()
         );
     }
 }

@@ -44,6 +44,37 @@ pub struct MethodParams {
     /// write the same.
     #[serde(default, skip_serializing_if = "MotionKind::is_default")]
     pub motion: MotionKind,
+    /// The estimator (`"ekf"`, the paper's and the default, with `motion`; or `"imm"`, the
+    /// interacting multiple model over stationary, CV and CTRV modes with tracker.toml's
+    /// `[imm]`, which then ignores `motion`; issue 15). Left out when written if default.
+    #[serde(default, skip_serializing_if = "EstimatorKind::is_default")]
+    pub estimator: EstimatorKind,
+}
+
+/// Which estimator a method's tracks use (`estimator` in a `[tune.<tune>.<method>]` block).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorKind {
+    /// One EKF with the method's motion model (the paper's).
+    #[default]
+    Ekf,
+    /// The interacting multiple model over stationary, CV and CTRV modes ([`crate::imm`]).
+    Imm,
+}
+
+impl EstimatorKind {
+    /// Whether this is the default (then written tables omit the field).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The configuration name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ekf => "ekf",
+            Self::Imm => "imm",
+        }
+    }
 }
 
 impl MethodParams {

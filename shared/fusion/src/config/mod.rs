@@ -25,7 +25,7 @@ pub mod sensors;
 pub mod tracker;
 
 pub use errors::{ConfigError, ConfigErrors};
-pub use methods::{Method, MethodParams, MethodsFile};
+pub use methods::{EstimatorKind, Method, MethodParams, MethodsFile};
 pub use resolve::{SensorConfig, TrackerConfig, resolve};
 pub use sensors::{
     BUILTIN_DRIVERS, CoordinateFrame, DriverSpec, NoiseModel, SensorSpec, SensorsFile, SiteOrigin,

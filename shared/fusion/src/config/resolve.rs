@@ -4,11 +4,12 @@
 //! priors).
 
 use super::errors::{Check, ConfigErrors};
-use super::methods::{Method, MethodsFile};
+use super::methods::{EstimatorKind, Method, MethodsFile};
 use super::sensors::{NoiseModel, SensorSpec, SensorsFile};
 use super::tracker::{
     AssociationOptions, CoastOptions, FusionOptions, InitPriors, Limits, TrackerFile,
 };
+use crate::imm::ImmOptions;
 use crate::motion::{MotionKind, ProcessNoise};
 use crate::policy::FusionPolicy;
 
@@ -59,6 +60,10 @@ pub struct TrackerConfig {
     pub fusion: FusionOptions,
     /// What a coasting track's motion does.
     pub coast: CoastOptions,
+    /// One EKF with `motion`, or the IMM.
+    pub estimator: EstimatorKind,
+    /// The IMM's settings (used with [`EstimatorKind::Imm`]).
+    pub imm: ImmOptions,
 }
 
 impl TrackerConfig {
@@ -89,6 +94,7 @@ impl TrackerConfig {
             fusion: self.fusion,
             live: Default::default(),
             coast: self.coast,
+            imm: self.imm,
         };
         if let Err(e) = file.validate("tracker config") {
             errors.extend(e.0);
@@ -165,6 +171,8 @@ pub fn resolve(
         init: tracker.init,
         fusion: tracker.fusion,
         coast: tracker.coast,
+        estimator: p.estimator,
+        imm: tracker.imm,
     })
 }
 

@@ -10,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::errors::{Check, ConfigErrors, parse_validated};
+use crate::imm::ImmOptions;
 
 /// Track-table limits (`[limits]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -255,6 +256,13 @@ pub struct TrackerFile {
     /// What a coasting track's motion does.
     #[serde(skip_serializing_if = "CoastOptions::is_default")]
     pub coast: CoastOptions,
+    /// The IMM's settings, for methods with `estimator = "imm"`.
+    #[serde(skip_serializing_if = "is_default_imm")]
+    pub imm: ImmOptions,
+}
+
+fn is_default_imm(o: &ImmOptions) -> bool {
+    *o == ImmOptions::default()
 }
 
 impl TrackerFile {
@@ -330,6 +338,9 @@ impl TrackerFile {
                 "live.eager",
                 "eager firing needs a horizon (live.horizon_ms of at least one step) to fold in the frames that arrive after a step fired",
             );
+        }
+        for (key, message) in self.imm.problems() {
+            c.fail(format!("imm.{key}"), message);
         }
         c.finish()
     }
