@@ -376,6 +376,9 @@ fn sensors_file(count: usize) -> SensorsFile {
                 noise: Default::default(),
                 huber_k: None,
                 can_start_tracks: true,
+                p_detect: None,
+                clutter_per_m2: None,
+                coverage: None,
                 valid_speed_mps,
                 // As the shipped pair declares them (the bench publishes synthetic frames).
                 frame: if radar {

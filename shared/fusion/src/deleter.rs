@@ -1,29 +1,256 @@
-//! The deleter: a track's lifecycle counters and the rules on them (paper, Methods, "Track
-//! Management"). Every prediction counts a miss; a step with an associated detection counts a
-//! hit and resets the misses; a tentative track is confirmed once its hits reach
-//! `confirm_hits` (paper: 1, "confirmed immediately after a valid measurement"); a track whose
-//! consecutive misses exceed `max_misses` is deleted (paper: more than 50, about 5 s).
+//! The deleter: a track's lifecycle, the evidence it gathers and the rule that confirms and
+//! deletes it (paper, Methods, "Track Management"; the rules beyond the paper are issue 15's),
+//! selected by `[confirmation] rule` ([`ConfirmationRule`]).
+//!
+//! Under every rule each track keeps its counters (also on the wire): `hits`, the steps with at
+//! least one associated detection (the birth step counts), and `misses`, the consecutive steps
+//! without one; and, on the [`Track`] only, `hit_bits` (bit k: the step k steps ago had an
+//! associated detection), `age_steps` (steps lived, the birth step included) and `last_hit_ns`
+//! (the time of estimate of its last update, or its birth). A confirmed track stays confirmed
+//! until it is deleted. Decisions are taken once per step, after the step's updates (the manage
+//! pass): first confirmation, then deletion.
+//!
+//! - **`hits`** (the paper's, the default): a tentative track is confirmed once its hits reach
+//!   `[limits] confirm_hits` (paper: 1, "confirmed immediately after a valid measurement"); a
+//!   track whose consecutive misses exceed `[limits] max_misses` is deleted (paper: more than
+//!   50, about 5 s).
+//! - **`m_of_n`** (the "M-out-of-N" history logic, Blackman & Popoli, *Design and Analysis of
+//!   Modern Tracking Systems*, 1999, §6.2): a tentative track is confirmed when at least
+//!   `m_hits` of its last `n_steps` steps (N ≤ 64, the low bits of `hit_bits`) had an associated
+//!   detection; one that has lived `n_steps` steps without being confirmed is deleted; a
+//!   confirmed track is deleted as under `hits` (misses > `max_misses`).
+//! - **`score`** (the sequential probability ratio test on the track's log-likelihood ratio,
+//!   Blackman & Popoli §6.2; S. Blackman, "Multiple hypothesis tracking for multiple target
+//!   tracking", IEEE AES Magazine 19(1), 2004; Bar-Shalom, Willett, Tian, *Tracking and Data
+//!   Fusion*, 2011). Each sensor declares its detection probability `P_D`, its clutter density
+//!   `β_FA` (false detections per m² per frame) and, for a fixed sensor, its coverage
+//!   (`config/sensors.toml`). The score `L` of a track:
+//!   - at birth from a detection of sensor s: `L = ln(P_D,s · β_NT / β_FA,s)` (β_NT:
+//!     `new_target_per_m2`), or `initial_score` when configured; the frame that started the
+//!     track adds nothing more;
+//!   - per frame (batch) of a sensor the method uses, in the order the tracker applies them, for
+//!     each track that existed before the frame: with an associated detection,
+//!     `ΔL = ln P_D − ln β_FA − ln(2π √det S) − d²/2`, with `d²` and `S = HPHᵀ + R` of the pair as
+//!     the association saw them (SEKF: the estimate after the earlier frames' updates; AEKF: the
+//!     prediction); without one, when the track's position lies inside the sensor's coverage,
+//!     `ΔL = ln(1 − P_D)`; a sensor that declares no coverage (one on a moving platform, whose
+//!     view the tracker does not know) never counts a miss, only its detections;
+//!   - confirmed once `L ≥ ln((1 − β)/α)` (α: `false_confirm_prob`, β: `true_delete_prob`);
+//!   - a tentative track is deleted once `L ≤ ln(β/(1 − α))`; a confirmed one once `L` has
+//!     fallen more than `confirmed_drop` below its running maximum (the maximum over the ends
+//!     of its steps, since birth);
+//!   - any track is deleted once the step stamp lies more than `max_coast_s` (confirmed) or
+//!     `tentative_max_coast_s` (tentative) after its `last_hit_ns`.
+//!
+//! Everything is a function of the tracker's inputs in their applied order: deterministic, and
+//! kept on the [`Track`] (which is `Copy`), so a tracker snapshot restores it exactly.
 
 use roadfuse_wire::TrackStatus;
 
-use crate::config::Limits;
+use crate::config::{ConfirmationRule, Coverage, SensorConfig, TrackerConfig};
 use crate::track::Track;
 
-/// Confirmation and deletion thresholds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The rule in force, with its thresholds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rule {
+    /// The paper's hit count.
+    Hits {
+        /// Hits at which a tentative track is confirmed.
+        confirm_hits: u32,
+        /// A track is deleted once its consecutive misses exceed this.
+        max_misses: u32,
+    },
+    /// M of the last N steps.
+    MOfN {
+        /// Steps with a detection that confirm (M).
+        m_hits: u32,
+        /// The window, steps (N ≤ 64).
+        n_steps: u32,
+        /// A confirmed track is deleted once its consecutive misses exceed this.
+        max_misses: u32,
+    },
+    /// The SPRT track score.
+    Score(ScoreRule),
+}
+
+/// The thresholds of the `score` rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoreRule {
+    /// Confirmation threshold `ln((1 − β)/α)`.
+    pub confirm_at: f64,
+    /// Tentative deletion threshold `ln(β/(1 − α))`.
+    pub delete_at: f64,
+    /// A confirmed track is deleted once its score is more than this below its maximum.
+    pub drop: f64,
+    /// Longest time without an associated detection for a confirmed track, ns.
+    pub max_coast_ns: i64,
+    /// Longest time without an associated detection for a tentative track, ns.
+    pub tentative_max_coast_ns: i64,
+}
+
+/// A sensor's evidence terms for the `score` rule, precomputed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorEvidence {
+    /// `ln P_D − ln β_FA − ln 2π`: the detection term without `S` and `d²`.
+    pub hit_const: f64,
+    /// `ln(1 − P_D)`: a miss inside the coverage.
+    pub miss: f64,
+    /// The score of a track born from this sensor's detection.
+    pub birth: f64,
+    /// Where the sensor sees; `None`: its misses are not counted.
+    pub coverage: Option<Coverage>,
+}
+
+impl SensorEvidence {
+    /// The terms of a sensor with detection probability `p_detect` and clutter density
+    /// `clutter_per_m2` (false detections per m² per frame), whose tracks start at `birth`.
+    pub fn new(p_detect: f64, clutter_per_m2: f64, coverage: Option<Coverage>, birth: f64) -> Self {
+        Self {
+            hit_const: p_detect.ln() - clutter_per_m2.ln() - core::f64::consts::TAU.ln(),
+            miss: (1.0 - p_detect).ln(),
+            birth,
+            coverage,
+        }
+    }
+
+    /// `ΔL` of an associated detection with squared Mahalanobis distance `d2` and innovation
+    /// covariance of log-determinant `ln_det_s`: `ln P_D − ln β_FA − ln(2π √det S) − d²/2`.
+    #[inline]
+    pub fn hit(&self, d2: f64, ln_det_s: f64) -> f64 {
+        self.hit_const - 0.5 * ln_det_s - 0.5 * d2
+    }
+
+    /// `ΔL` of a frame without a detection for a track at (`east_m`, `north_m`): `ln(1 − P_D)`
+    /// inside the coverage, else (and for a sensor without one) 0.
+    #[inline]
+    pub fn missed_at(&self, east_m: f64, north_m: f64) -> f64 {
+        match &self.coverage {
+            Some(c) if c.contains(east_m, north_m) => self.miss,
+            _ => 0.0,
+        }
+    }
+}
+
+/// The birth score of a track from `sensor` under `cfg`: `initial_score`, else
+/// `ln(P_D β_NT / β_FA)`; 0 for a sensor without evidence parameters (unused then).
+fn birth_score(cfg: &TrackerConfig, sensor: &SensorConfig) -> f64 {
+    let c = &cfg.confirmation;
+    match (c.initial_score, sensor.p_detect, sensor.clutter_per_m2) {
+        (Some(l), _, _) => l,
+        (None, Some(p), Some(b)) => (p * c.new_target_per_m2 / b).ln(),
+        _ => 0.0,
+    }
+}
+
+/// Confirmation and deletion: the rule and, for the `score` rule, each sensor's evidence terms
+/// in the tracker's sensor order.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Deleter {
-    /// Hits at which a tentative track is confirmed.
-    pub confirm_hits: u32,
-    /// A track is deleted once its consecutive misses exceed this.
-    pub max_misses: u32,
+    rule: Rule,
+    sensors: Vec<SensorEvidence>,
+}
+
+fn secs_to_ns(s: f64) -> i64 {
+    // Validated to at most an hour: the product fits.
+    (s * 1e9).round() as i64
 }
 
 impl Deleter {
-    /// The thresholds of `limits`.
-    pub fn new(limits: &Limits) -> Self {
+    /// The rule of `cfg` (allocates the per-sensor table once).
+    pub fn new(cfg: &TrackerConfig) -> Self {
+        let c = &cfg.confirmation;
+        let l = &cfg.limits;
+        let rule = match c.rule {
+            ConfirmationRule::Hits => Rule::Hits {
+                confirm_hits: l.confirm_hits,
+                max_misses: l.max_misses,
+            },
+            ConfirmationRule::MOfN => Rule::MOfN {
+                m_hits: c.m_hits,
+                n_steps: c.n_steps,
+                max_misses: l.max_misses,
+            },
+            ConfirmationRule::Score => Rule::Score(ScoreRule {
+                confirm_at: c.confirm_threshold(),
+                delete_at: c.delete_threshold(),
+                drop: c.confirmed_drop,
+                max_coast_ns: secs_to_ns(c.max_coast_s),
+                tentative_max_coast_ns: secs_to_ns(c.tentative_max_coast_s),
+            }),
+        };
+        let sensors = cfg
+            .sensors
+            .iter()
+            .map(|s| match (s.p_detect, s.clutter_per_m2) {
+                (Some(p), Some(b)) => SensorEvidence::new(p, b, s.coverage, birth_score(cfg, s)),
+                _ => SensorEvidence {
+                    hit_const: 0.0,
+                    miss: 0.0,
+                    birth: birth_score(cfg, s),
+                    coverage: None,
+                },
+            })
+            .collect();
+        Self { rule, sensors }
+    }
+
+    /// The paper's rule with these thresholds (no sensor evidence).
+    pub fn hits(confirm_hits: u32, max_misses: u32) -> Self {
         Self {
-            confirm_hits: limits.confirm_hits,
-            max_misses: limits.max_misses,
+            rule: Rule::Hits {
+                confirm_hits,
+                max_misses,
+            },
+            sensors: Vec::new(),
+        }
+    }
+
+    /// The rule in force.
+    pub fn rule(&self) -> &Rule {
+        &self.rule
+    }
+
+    /// Whether the rule scores frames (then the tracker reports each frame's evidence).
+    #[inline]
+    pub fn scores(&self) -> bool {
+        matches!(self.rule, Rule::Score(_))
+    }
+
+    /// The evidence terms of the sensor at `rank` in the tracker's order (score rule).
+    pub fn sensor(&self, rank: usize) -> Option<&SensorEvidence> {
+        self.sensors.get(rank)
+    }
+
+    /// Starts the lifecycle of a track just born from a detection of the sensor at `rank`: its
+    /// score and running maximum (score rule; 0 otherwise).
+    pub fn born(&self, t: &mut Track, rank: usize) {
+        let l = match self.rule {
+            Rule::Score(_) => self.sensors.get(rank).map_or(0.0, |s| s.birth),
+            _ => 0.0,
+        };
+        t.score = l;
+        t.score_max = l;
+    }
+
+    /// A frame of the sensor at `rank` associated a detection with `t` (score rule): adds
+    /// `ΔL` of the pair's `d2` and `ln det S`. A non-finite term (impossible for a gated pair)
+    /// leaves the score alone.
+    #[inline]
+    pub fn frame_hit(&self, t: &mut Track, rank: usize, d2: f64, ln_det_s: f64) {
+        if let (Rule::Score(_), Some(s)) = (self.rule, self.sensors.get(rank)) {
+            let dl = s.hit(d2, ln_det_s);
+            if dl.is_finite() {
+                t.score += dl;
+            }
+        }
+    }
+
+    /// A frame of the sensor at `rank` associated nothing with `t` (score rule): `ln(1 − P_D)`
+    /// when the track lies inside the sensor's coverage.
+    #[inline]
+    pub fn frame_miss(&self, t: &mut Track, rank: usize) {
+        if let (Rule::Score(_), Some(s)) = (self.rule, self.sensors.get(rank)) {
+            t.score += s.missed_at(t.estimate.x[0], t.estimate.x[1]);
         }
     }
 
@@ -33,34 +260,75 @@ impl Deleter {
         t.misses = t.misses.saturating_add(1);
     }
 
-    /// The track was updated this step (or born in it): one more hit, no misses, and confirmed
-    /// once it has enough hits.
+    /// The end of a step (the manage pass): the counters (`updated`: the track had an
+    /// associated detection this step, or was born in it), the score's running maximum, and
+    /// confirmation.
     #[inline]
-    pub fn hit(&self, t: &mut Track) {
-        t.hits = t.hits.saturating_add(1);
-        t.misses = 0;
-        if t.hits >= self.confirm_hits {
+    pub fn end_step(&self, t: &mut Track, updated: bool) {
+        t.age_steps = t.age_steps.saturating_add(1);
+        t.hit_bits = (t.hit_bits << 1) | u64::from(updated);
+        if updated {
+            t.hits = t.hits.saturating_add(1);
+            t.misses = 0;
+        }
+        t.score_max = t.score_max.max(t.score);
+        if t.status != TrackStatus::Confirmed && self.confirms(t) {
             t.status = TrackStatus::Confirmed;
         }
     }
 
-    /// Whether the track is to be deleted.
-    #[inline]
-    pub fn expired(&self, t: &Track) -> bool {
-        t.misses > self.max_misses
+    /// Whether the rule confirms `t` as its counters and score stand.
+    fn confirms(&self, t: &Track) -> bool {
+        match self.rule {
+            Rule::Hits { confirm_hits, .. } => t.hits >= confirm_hits,
+            Rule::MOfN {
+                m_hits, n_steps, ..
+            } => (t.hit_bits & window(n_steps)).count_ones() >= m_hits,
+            Rule::Score(s) => t.score >= s.confirm_at,
+        }
     }
 
-    /// Deletes the expired tracks, keeping the order of the others; returns how many went.
-    pub fn sweep(&self, tracks: &mut Vec<Track>) -> usize {
+    /// Whether `t` is to be deleted at the end of the step at `stamp_ns`.
+    #[inline]
+    pub fn expired(&self, t: &Track, stamp_ns: i64) -> bool {
+        let confirmed = t.status == TrackStatus::Confirmed;
+        match self.rule {
+            Rule::Hits { max_misses, .. } => t.misses > max_misses,
+            Rule::MOfN {
+                n_steps,
+                max_misses,
+                ..
+            } => t.misses > max_misses || (!confirmed && t.age_steps >= n_steps),
+            Rule::Score(s) => {
+                let coast_ns = stamp_ns.saturating_sub(t.last_hit_ns);
+                if confirmed {
+                    t.score < t.score_max - s.drop || coast_ns > s.max_coast_ns
+                } else {
+                    t.score <= s.delete_at || coast_ns > s.tentative_max_coast_ns
+                }
+            }
+        }
+    }
+
+    /// Deletes the expired tracks at the end of the step at `stamp_ns`, keeping the order of
+    /// the others; returns how many went.
+    pub fn sweep(&self, tracks: &mut Vec<Track>, stamp_ns: i64) -> usize {
         let before = tracks.len();
-        tracks.retain(|t| !self.expired(t));
+        tracks.retain(|t| !self.expired(t, stamp_ns));
         before - tracks.len()
     }
+}
+
+/// The low `n` bits (n ≤ 64).
+fn window(n: u32) -> u64 {
+    if n >= 64 { u64::MAX } else { (1u64 << n) - 1 }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::bundled;
+    use crate::config::{ConfirmationOptions, Method};
     use crate::ekf::Estimate;
     use crate::motion::{Mat5, State};
 
@@ -77,20 +345,28 @@ mod tests {
             born_sensor: 1,
             born_ns: 0,
             estimate_ns: 0,
+            score: 0.0,
+            score_max: 0.0,
+            hit_bits: 0,
+            age_steps: 0,
+            last_hit_ns: 0,
         }
+    }
+
+    /// A step: the miss counted at prediction, then the manage pass.
+    fn step(d: &Deleter, t: &mut Track, updated: bool) {
+        d.missed(t);
+        d.end_step(t, updated);
     }
 
     #[test]
     fn confirmation_after_confirm_hits_and_deletion_after_max_misses() {
-        let d = Deleter {
-            confirm_hits: 3,
-            max_misses: 2,
-        };
+        let d = Deleter::hits(3, 2);
         let mut t = track(1, 0, 0);
         for k in 1..=3 {
             d.missed(&mut t);
             assert_eq!(t.misses, 1);
-            d.hit(&mut t);
+            d.end_step(&mut t, true);
             assert_eq!((t.hits, t.misses), (k, 0));
             let want = if k >= 3 {
                 TrackStatus::Confirmed
@@ -106,19 +382,149 @@ mod tests {
             track(3, 4, 0),
             track(4, 1, 9),
         ];
-        assert_eq!(d.sweep(&mut tracks), 2);
+        assert_eq!(d.sweep(&mut tracks, 0), 2);
         let ids: Vec<_> = tracks.iter().map(|t| t.id).collect();
         assert_eq!(ids, [1, 3], "order kept");
         let mut u = track(5, u32::MAX, u32::MAX);
         d.missed(&mut u);
-        d.hit(&mut u);
+        d.end_step(&mut u, true);
         assert_eq!((u.hits, u.misses), (u32::MAX, 0), "counters saturate");
     }
 
     #[test]
     fn paper_limits() {
-        let d = Deleter::new(&Limits::default());
-        assert_eq!((d.confirm_hits, d.max_misses), (1, 50));
-        assert!(!d.expired(&track(1, 1, 50)) && d.expired(&track(1, 1, 51)));
+        let cfg = bundled::tracker_config(Method::Sekf, "full").expect("valid");
+        let d = Deleter::new(&cfg);
+        assert_eq!(
+            *d.rule(),
+            Rule::Hits {
+                confirm_hits: 1,
+                max_misses: 50
+            }
+        );
+        assert!(!d.scores());
+        assert!(!d.expired(&track(1, 1, 50), 0) && d.expired(&track(1, 1, 51), 0));
+    }
+
+    #[test]
+    fn m_of_n_confirms_on_the_window_and_drops_stale_tentatives() {
+        let d = Deleter {
+            rule: Rule::MOfN {
+                m_hits: 2,
+                n_steps: 3,
+                max_misses: 4,
+            },
+            sensors: Vec::new(),
+        };
+        // Hit (birth), miss, hit: 2 of the last 3 at the third step.
+        let mut t = track(1, 0, 0);
+        for (k, hit) in [true, false].into_iter().enumerate() {
+            step(&d, &mut t, hit);
+            assert_eq!(t.status, TrackStatus::Tentative, "step {k}");
+            assert!(!d.expired(&t, 0), "step {k}");
+        }
+        step(&d, &mut t, true);
+        assert_eq!(
+            (t.status, t.hit_bits, t.age_steps),
+            (TrackStatus::Confirmed, 0b101, 3)
+        );
+        // Confirmed: only max_misses deletes (the fifth consecutive miss).
+        for m in 1..=5 {
+            step(&d, &mut t, false);
+            assert_eq!(t.status, TrackStatus::Confirmed);
+            assert_eq!(d.expired(&t, 0), m == 5, "{m} misses");
+        }
+        // Hit, miss, miss: one of three, and three steps old: deleted.
+        let mut u = track(2, 0, 0);
+        step(&d, &mut u, true);
+        step(&d, &mut u, false);
+        assert!(!d.expired(&u, 0));
+        step(&d, &mut u, false);
+        assert_eq!((u.status, u.hit_bits), (TrackStatus::Tentative, 0b100));
+        assert!(d.expired(&u, 0));
+        // Hits older than the window do not count: 1 0 0 1 has one hit in its last three.
+        let mut w = track(3, 0, 0);
+        w.hit_bits = 0b100;
+        w.age_steps = 1; // (not yet stale, for this check)
+        d.end_step(&mut w, true);
+        assert_eq!(w.status, TrackStatus::Tentative);
+        assert_eq!(window(3), 0b111);
+        assert_eq!(window(64), u64::MAX);
+    }
+
+    #[test]
+    fn score_terms_by_hand() {
+        // P_D = 0.9, β_FA = 1e-4 /m², d² = 2, det S = 4:
+        // ΔL = ln 0.9 − ln 1e-4 − ln(2π·√4) − 2/2
+        //    = −0.105360516 + 9.210340372 − 2.531024247 − 1 = 5.573955609.
+        let s = SensorEvidence::new(0.9, 1e-4, None, 0.0);
+        assert!((s.hit(2.0, 4.0_f64.ln()) - 5.573_955_609_349).abs() < 1e-9);
+        // A miss: ln(1 − 0.9) = −ln 10 = −2.302585093; none without coverage.
+        assert!((s.miss + core::f64::consts::LN_10).abs() < 1e-12);
+        assert_eq!(s.missed_at(0.0, 0.0), 0.0);
+        let cov = Coverage {
+            range_m: 50.0,
+            half_fov_deg: 30.0,
+            boresight_deg: 90.0, // facing east
+            east_m: 0.0,
+            north_m: 0.0,
+        };
+        let s = SensorEvidence::new(0.9, 1e-4, Some(cov), 0.0);
+        assert_eq!(s.missed_at(40.0, 0.0), s.miss, "on the boresight");
+        assert_eq!(s.missed_at(40.0, 23.0), s.miss, "29.9° off");
+        assert_eq!(s.missed_at(40.0, 23.2), 0.0, "30.1° off");
+        assert_eq!(s.missed_at(51.0, 0.0), 0.0, "beyond range");
+        assert_eq!(s.missed_at(-40.0, 0.0), 0.0, "behind");
+        // SPRT thresholds with α = 1e-6, β = 0.1: ln(0.9e6) = 13.710150042,
+        // ln(0.1/0.999999) = −2.302584093.
+        let c = ConfirmationOptions::default();
+        assert!((c.confirm_threshold() - 13.710_150_042_306).abs() < 1e-9);
+        assert!((c.delete_threshold() - (-2.302_584_092_994)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn score_rule_confirms_drops_and_times_out() {
+        let s = SensorEvidence::new(0.9, 1e-4, None, 1.0);
+        let d = Deleter {
+            rule: Rule::Score(ScoreRule {
+                confirm_at: 10.0,
+                delete_at: -2.0,
+                drop: 5.0,
+                max_coast_ns: 3_000,
+                tentative_max_coast_ns: 1_000,
+            }),
+            sensors: vec![s],
+        };
+        let mut t = track(1, 0, 0);
+        d.born(&mut t, 0);
+        assert_eq!((t.score, t.score_max), (1.0, 1.0));
+        // d² = 0, det S = 1: ΔL = hit_const = ln 0.9 + ln 1e4 − ln 2π = 7.267 per hit.
+        d.frame_hit(&mut t, 0, 0.0, 0.0);
+        d.end_step(&mut t, true);
+        assert_eq!(t.status, TrackStatus::Tentative, "8.27 < 10");
+        d.frame_hit(&mut t, 0, 0.0, 0.0);
+        d.end_step(&mut t, true);
+        assert_eq!(t.status, TrackStatus::Confirmed, "15.53 ≥ 10");
+        assert!((t.score_max - (1.0 + 2.0 * s.hit_const)).abs() < 1e-12);
+        let top = t.score_max;
+        // Falling 5 below the maximum deletes a confirmed track; exactly 5 does not.
+        t.score = top - 5.0;
+        assert!(!d.expired(&t, 0));
+        t.score = top - 5.001;
+        assert!(d.expired(&t, 0));
+        // Stays confirmed however low the score goes, until deleted.
+        d.end_step(&mut t, false);
+        assert_eq!(t.status, TrackStatus::Confirmed);
+        // Coasting: more than 3 µs since the last hit (at 0) deletes a confirmed track.
+        t.score = t.score_max;
+        assert!(!d.expired(&t, 3_000) && d.expired(&t, 3_001));
+        // A tentative track: at or below −2, or more than 1 µs without a hit.
+        let mut u = track(2, 0, 0);
+        d.born(&mut u, 0);
+        assert!(!d.expired(&u, 1_000) && d.expired(&u, 1_001));
+        u.score = -2.0;
+        assert!(d.expired(&u, 0));
+        u.score = -1.999;
+        assert!(!d.expired(&u, 0));
     }
 }

@@ -3,7 +3,8 @@
 //! new tentative tracks"). It owns who may start a track (the sensor's `can_start_tracks`, the
 //! table's room), the track ids, and the initial estimate: position from the detection; speed and
 //! heading from a sensor configured to report them when the speed lies in its valid range;
-//! covariance from the configured priors ([`InitPriors`]).
+//! covariance from the configured priors ([`InitPriors`]). A new track's score is the
+//! [`crate::deleter`]'s to set.
 
 use roadfuse_wire::{Detection, TrackStatus};
 
@@ -116,6 +117,11 @@ impl Initiator {
             born_sensor: sensor.id,
             born_ns: stamp_ns,
             estimate_ns: stamp_ns,
+            score: 0.0,
+            score_max: 0.0,
+            hit_bits: 0,
+            age_steps: 0,
+            last_hit_ns: stamp_ns,
         };
         self.next_id += 1;
         Ok(track)
@@ -137,6 +143,9 @@ mod tests {
             valid_speed_mps: Some([0.5, 30.0]),
             huber_k: None,
             enabled: true,
+            p_detect: None,
+            clutter_per_m2: None,
+            coverage: None,
         }
     }
 

@@ -1,6 +1,7 @@
-//! A track: identity, lifecycle counters and its state estimate, and its wire form (paper,
-//! Methods, "Track Management"). Births are the [`crate::initiator`]'s, the counters' rules the
-//! [`crate::deleter`]'s.
+//! A track: identity, lifecycle counters and evidence (hits, misses, the score and hit history of
+//! the confirmation rules), its state estimate, and its wire form (paper, Methods, "Track
+//! Management"; the wire carries the paper's counters only). Births are the
+//! [`crate::initiator`]'s, the counters' rules the [`crate::deleter`]'s.
 
 use roadfuse_wire::{TrackState, TrackStatus};
 
@@ -12,7 +13,8 @@ use crate::estimator::Estimator;
 pub struct Track {
     /// Unique id for the tracker's lifetime, from 1.
     pub id: u64,
-    /// Tentative until `confirm_hits` is reached.
+    /// Tentative until the confirmation rule confirms it ([`crate::deleter`]); then confirmed
+    /// until deleted.
     pub status: TrackStatus,
     /// Steps with at least one associated detection (the birth step counts).
     pub hits: u32,
@@ -30,6 +32,17 @@ pub struct Track {
     /// last update, or a later batch it was gated against); a reported track is predicted to
     /// the step stamp and carries that stamp here.
     pub estimate_ns: i64,
+    /// The `score` rule's log-likelihood ratio ([`crate::deleter`]); 0 under the other rules.
+    pub score: f64,
+    /// The largest `score` at the end of a step since birth.
+    pub score_max: f64,
+    /// Bit k: the step k steps ago had an associated detection (bit 0: the last step).
+    pub hit_bits: u64,
+    /// Steps lived, the birth step included.
+    pub age_steps: u32,
+    /// The time of estimate of the last update (or of the birth), ns: the coasting time of the
+    /// `score` rule is the step stamp minus this.
+    pub last_hit_ns: i64,
 }
 
 impl Track {
@@ -73,6 +86,11 @@ mod tests {
             born_sensor: 2,
             born_ns: 0,
             estimate_ns: 0,
+            score: 4.5,
+            score_max: 6.0,
+            hit_bits: 0b1011,
+            age_steps: 4,
+            last_hit_ns: 0,
         };
         let w = t.to_wire();
         for r in 0..5 {

@@ -22,8 +22,9 @@
 //!      single measurement is applied as it is). Unassigned detections are then taken batch by
 //!      batch in sensor order: those that gate with a track born earlier in this step update it,
 //!      the rest start tracks;
-//! 3. **manage**: an updated track gets hits+1 and misses = 0, and is confirmed once hits ≥
-//!    `confirm_hits`; a track whose misses exceed `max_misses` is deleted;
+//! 3. **manage**: an updated track gets hits+1 and misses = 0; the confirmation rule
+//!    (`[confirmation] rule`, [`Deleter`]) confirms and deletes: with the paper's `hits`, a track
+//!    is confirmed once hits ≥ `confirm_hits` and deleted once its misses exceed `max_misses`;
 //! 4. **output** the confirmed tracks, in id order.
 //!
 //! **Exact**: every batch is fused at its own stamp `s` (a stamp after t_k is taken as t_k).
@@ -44,6 +45,12 @@
 //! 3. **manage** as above, once per step;
 //! 4. **output** the confirmed tracks, each *predicted* from its time of estimate to t_k in a
 //!    copy: the report is a prediction, the track state stays at its last update.
+//!
+//! With the `score` confirmation rule each frame (batch) also scores the tracks as it is
+//! associated: a track assigned a detection gains the detection's log-likelihood ratio, from
+//! the assignment's `d²` and `ln det S` of the pair (`S` from the estimate the association used
+//! and the detection's `R`), and every other track that existed before the frame and lies inside
+//! the sensor's coverage loses `ln(1 − P_D)` ([`crate::deleter`]); births take the birth score.
 //!
 //! Options beyond the paper (issue 15; off unless configured): a track that has missed
 //! `[coast] after_misses` steps has its speed and yaw rate relaxed toward zero at each
@@ -68,6 +75,12 @@ use crate::initiator::{Initiator, Refused};
 use crate::motion::{Motion, V, YAW_RATE};
 use crate::policy::{FusionPolicy, InfoSum};
 use crate::track::Track;
+
+/// `ln det S`, `S = HPHᵀ + R`, of a detection with covariance `r` against estimate `e`: the
+/// `score` rule's term of an associated pair (the gate has checked `det S > 0`).
+fn ln_det_s(e: &crate::ekf::Estimate, r: &nalgebra::Matrix2<f64>) -> f64 {
+    (e.position_cov() + r).determinant().ln()
+}
 
 /// The detections of one sensor frame handed to a step.
 #[derive(Debug, Clone, Copy)]
@@ -119,7 +132,7 @@ pub struct TrackerStats {
     pub births: u64,
     /// Births refused because the track table was full.
     pub births_dropped: u64,
-    /// Tracks deleted after too many misses.
+    /// Tracks deleted by the confirmation rule (misses, score or coasting time).
     pub deletions: u64,
     /// EKF updates applied.
     pub updates: u64,
@@ -138,6 +151,8 @@ pub struct TrackerStats {
 struct Slot {
     updated: bool,
     info: InfoSum,
+    /// Score rule: the frame being applied associated a detection with the track.
+    frame_hit: bool,
 }
 
 /// Everything a [`Tracker`]'s future steps depend on, copied out of it: its tracks, its last
@@ -213,7 +228,7 @@ impl Tracker {
             hypothesiser: Hypothesiser::new(cfg.gate, cfg.association),
             assoc: Associator::with_capacity(l.max_tracks, max_dets),
             initiator: Initiator::new(cfg.init, l.max_tracks),
-            deleter: Deleter::new(&l),
+            deleter: Deleter::new(&cfg),
             last_stamp_ns: None,
             stats: TrackerStats::default(),
             cfg,
@@ -347,11 +362,9 @@ impl Tracker {
 
         // 3. Manage.
         for (t, slot) in self.tracks.iter_mut().zip(&self.slots) {
-            if slot.updated {
-                self.deleter.hit(t);
-            }
+            self.deleter.end_step(t, slot.updated);
         }
-        self.stats.deletions += self.deleter.sweep(&mut self.tracks) as u64;
+        self.stats.deletions += self.deleter.sweep(&mut self.tracks, stamp_ns) as u64;
 
         // 4. Output.
         self.output.clear();
@@ -499,22 +512,40 @@ impl Tracker {
             hypothesiser,
             assoc,
             stats,
+            deleter,
             ..
         } = self;
         let live = &tracks[first_track..];
         let assigned = hypothesiser.assign(assoc, live, cand);
         let huber_k = self.cfg.sensors[rank].huber_k;
+        let scores = deleter.scores();
+        // The tracks this frame scores: those that existed before it (births come after).
+        let scored = first_track..tracks.len();
         for a in assigned {
             let ti = first_track + a.track as usize;
             let c = &cand[a.det as usize];
+            if scores {
+                let t = &mut tracks[ti];
+                deleter.frame_hit(t, rank, a.d2, ln_det_s(&t.estimate, &c.r));
+                slots[ti].frame_hit = true;
+            }
             let r = robust_r(&tracks[ti].estimate, &c.z, &c.r, huber_k);
             match tracks[ti].estimate.update(&c.z, &r) {
                 Ok(()) => {
                     slots[ti].updated = true;
+                    tracks[ti].last_hit_ns = tracks[ti].estimate_ns;
                     stats.updates += 1;
                 }
                 Err(_) => stats.update_failures += 1,
             }
+        }
+        if scores {
+            frame_misses(
+                deleter,
+                &mut tracks[scored.clone()],
+                &mut slots[scored],
+                rank,
+            );
         }
         for k in 0..self.cand.len() {
             if !self.assoc.det_assigned(k) {
@@ -536,7 +567,7 @@ impl Tracker {
     ) {
         let n_existing = self.tracks.len();
         self.pending.clear();
-        for k in range {
+        for k in range.clone() {
             let (rank, _, index) = self.order[k];
             self.candidates(rank, batches[index].detections);
             let Self {
@@ -547,17 +578,33 @@ impl Tracker {
                 assoc,
                 pending,
                 stats,
+                deleter,
                 ..
             } = self;
             let assigned = hypothesiser.assign(assoc, &tracks[..n_existing], cand);
             let huber_k = self.cfg.sensors[rank].huber_k;
+            let scores = deleter.scores();
             for a in assigned {
                 let c = &cand[a.det as usize];
-                let t = &tracks[a.track as usize];
+                let i = a.track as usize;
+                if scores {
+                    let t = &mut tracks[i];
+                    deleter.frame_hit(t, rank, a.d2, ln_det_s(&t.estimate, &c.r));
+                    slots[i].frame_hit = true;
+                }
+                let t = &tracks[i];
                 let r = robust_r(&t.estimate, &c.z, &c.r, huber_k);
-                if slots[a.track as usize].info.add(&c.z, &r).is_err() {
+                if slots[i].info.add(&c.z, &r).is_err() {
                     stats.update_failures += 1;
                 }
+            }
+            if scores {
+                frame_misses(
+                    deleter,
+                    &mut tracks[..n_existing],
+                    &mut slots[..n_existing],
+                    rank,
+                );
             }
             for (j, c) in cand.iter().enumerate() {
                 if !assoc.det_assigned(j) {
@@ -574,22 +621,39 @@ impl Tracker {
             match fused.and_then(|(z, r)| t.estimate.update(&z, &r)) {
                 Ok(()) => {
                     slot.updated = true;
+                    t.last_hit_ns = t.estimate_ns;
                     self.stats.updates += 1;
                 }
                 Err(_) => self.stats.update_failures += 1,
             }
         }
         // Birth pass: per batch in order, the unassigned detections meet the tracks born so far.
+        // (Score rule: a batch without unassigned detections still scores those tracks' misses.)
         let mut p = 0;
-        while p < self.pending.len() {
-            let k = self.pending[p].0;
+        for k in range {
             self.cand.clear();
             while p < self.pending.len() && self.pending[p].0 == k {
                 self.cand.push(self.pending[p].1);
                 p += 1;
             }
             let (rank, s, _) = self.order[k];
-            self.sequential_pass(birth_ns.unwrap_or(s), rank, n_existing);
+            if !self.cand.is_empty() {
+                self.sequential_pass(birth_ns.unwrap_or(s), rank, n_existing);
+            } else if self.deleter.scores() {
+                let Self {
+                    tracks,
+                    slots,
+                    deleter,
+                    ..
+                } = self;
+                let n = tracks.len();
+                frame_misses(
+                    deleter,
+                    &mut tracks[n_existing..],
+                    &mut slots[n_existing..n],
+                    rank,
+                );
+            }
         }
     }
 
@@ -600,7 +664,8 @@ impl Tracker {
             .initiator
             .initiate(stamp_ns, sensor, det, self.tracks.len())
         {
-            Ok(track) => {
+            Ok(mut track) => {
+                self.deleter.born(&mut track, rank);
                 let i = self.tracks.len();
                 self.tracks.push(track);
                 // The birth detection is this step's association: hits becomes 1 in the manage
@@ -608,11 +673,22 @@ impl Tracker {
                 self.slots[i] = Slot {
                     updated: true,
                     info: InfoSum::default(),
+                    frame_hit: false,
                 };
                 self.stats.births += 1;
             }
             Err(Refused::TableFull) => self.stats.births_dropped += 1,
             Err(Refused::NotAllowed) => {}
+        }
+    }
+}
+
+/// The end of a frame of the sensor at `rank` (score rule): each of `tracks` not marked in its
+/// slot as hit by the frame scores a miss (inside the sensor's coverage); the marks are cleared.
+fn frame_misses(deleter: &Deleter, tracks: &mut [Track], slots: &mut [Slot], rank: usize) {
+    for (t, slot) in tracks.iter_mut().zip(slots) {
+        if !core::mem::take(&mut slot.frame_hit) {
+            deleter.frame_miss(t, rank);
         }
     }
 }

@@ -5,7 +5,8 @@
 //! - [`sensors`]: the sensors document (`config/sensors.toml`), one `[[sensor]]` block per input
 //!   channel;
 //! - [`tracker`]: the tracker document (`config/tracker.toml`), `[limits]`, `[init]` and
-//!   `[association]` and `[fusion]` (timing: quantised or exact);
+//!   `[association]` and `[fusion]` (timing: quantised or exact), `[coast]` and
+//!   `[confirmation]` (the confirmation and deletion rule);
 //! - [`methods`]: the methods document (`config/methods.toml`), `[tune.<tune>.<method>]`
 //!   parameter sets (gate, process noise, σ per noise group, motion model), and the presets;
 //! - [`resolve`](mod@resolve): the three combined with a preset and a tune into the
@@ -28,12 +29,14 @@ pub use errors::{ConfigError, ConfigErrors};
 pub use methods::{Method, MethodParams, MethodsFile};
 pub use resolve::{SensorConfig, TrackerConfig, resolve};
 pub use sensors::{
-    BUILTIN_DRIVERS, CoordinateFrame, DriverSpec, NoiseModel, SensorSpec, SensorsFile, SiteOrigin,
+    BUILTIN_DRIVERS, CoordinateFrame, Coverage, DriverSpec, NoiseModel, SensorSpec, SensorsFile,
+    SiteOrigin,
 };
 pub use tracker::{
-    AssociationCost, AssociationOptions, CoastOptions, FusionOptions, InitPriors, Limits,
-    LiveOptions, MAX_BATCHES_PER_STEP, MAX_COAST_TIME_CONSTANT_S, MAX_HORIZON_MS,
-    MAX_SAME_INSTANT_NS, Timing, TrackerFile,
+    AssociationCost, AssociationOptions, CoastOptions, ConfirmationOptions, ConfirmationRule,
+    FusionOptions, InitPriors, Limits, LiveOptions, MAX_BATCHES_PER_STEP,
+    MAX_COAST_TIME_CONSTANT_S, MAX_HORIZON_MS, MAX_M_OF_N_STEPS, MAX_SAME_INSTANT_NS, Timing,
+    TrackerFile,
 };
 
 pub use crate::motion::MotionKind;

@@ -5,9 +5,10 @@
 
 use super::errors::{Check, ConfigErrors};
 use super::methods::{Method, MethodsFile};
-use super::sensors::{NoiseModel, SensorSpec, SensorsFile};
+use super::sensors::{Coverage, NoiseModel, SensorSpec, SensorsFile};
 use super::tracker::{
-    AssociationOptions, CoastOptions, FusionOptions, InitPriors, Limits, TrackerFile,
+    AssociationOptions, CoastOptions, ConfirmationOptions, ConfirmationRule, FusionOptions,
+    InitPriors, Limits, TrackerFile,
 };
 use crate::motion::{MotionKind, ProcessNoise};
 use crate::policy::FusionPolicy;
@@ -34,6 +35,12 @@ pub struct SensorConfig {
     pub huber_k: Option<f64>,
     /// Whether the method uses this sensor; batches of disabled sensors are ignored.
     pub enabled: bool,
+    /// Detection probability inside the coverage (see [`SensorSpec::p_detect`]).
+    pub p_detect: Option<f64>,
+    /// False detections per m² per frame (see [`SensorSpec::clutter_per_m2`]).
+    pub clutter_per_m2: Option<f64>,
+    /// Where a fixed sensor sees; `None`: its misses are not counted.
+    pub coverage: Option<Coverage>,
 }
 
 /// Everything [`crate::Tracker::new`] needs. Sensors are in update order.
@@ -59,6 +66,8 @@ pub struct TrackerConfig {
     pub fusion: FusionOptions,
     /// What a coasting track's motion does.
     pub coast: CoastOptions,
+    /// Track confirmation and deletion.
+    pub confirmation: ConfirmationOptions,
 }
 
 impl TrackerConfig {
@@ -72,6 +81,33 @@ impl TrackerConfig {
             c.positive(format!("sensors[{i}].sigma_m"), s.sigma_m, 1000.0);
             if self.sensors[..i].iter().any(|t| t.id == s.id) {
                 c.fail(format!("sensors[{i}].id"), format!("duplicate id {}", s.id));
+            }
+            if self.confirmation.rule == ConfirmationRule::Score && s.enabled {
+                for (k, v) in [
+                    ("p_detect", s.p_detect),
+                    ("clutter_per_m2", s.clutter_per_m2),
+                ] {
+                    if v.is_none() {
+                        c.fail(
+                            format!("sensors[{i}].{k}"),
+                            format!(
+                                "sensor {:?} is used by the method: [confirmation] rule = \"score\" needs its {k} (config/sensors.toml)",
+                                s.name
+                            ),
+                        );
+                    }
+                }
+            }
+            if let Some(p) = s.p_detect
+                && !(p.is_finite() && p > 0.0 && p < 1.0)
+            {
+                c.fail(
+                    format!("sensors[{i}].p_detect"),
+                    format!("must be in (0, 1), got {p}"),
+                );
+            }
+            if let Some(b) = s.clutter_per_m2 {
+                c.positive(format!("sensors[{i}].clutter_per_m2"), b, 1.0);
             }
         }
         c.positive("gate", self.gate, 1e6);
@@ -89,6 +125,7 @@ impl TrackerConfig {
             fusion: self.fusion,
             live: Default::default(),
             coast: self.coast,
+            confirmation: self.confirmation,
         };
         if let Err(e) = file.validate("tracker config") {
             errors.extend(e.0);
@@ -142,6 +179,9 @@ pub fn resolve(
             valid_speed_mps: s.valid_speed_mps,
             huber_k: s.huber_k,
             enabled: p.uses(method, &s.group),
+            p_detect: s.p_detect,
+            clutter_per_m2: s.clutter_per_m2,
+            coverage: s.coverage,
         });
     }
     if !out.iter().any(|s| s.enabled) {
@@ -165,6 +205,7 @@ pub fn resolve(
         init: tracker.init,
         fusion: tracker.fusion,
         coast: tracker.coast,
+        confirmation: tracker.confirmation,
     })
 }
 

@@ -2,7 +2,8 @@
 //! its noise group, update order, noise model and default position noise σ (paper eq.
 //! `measurement_covariance_Rs`), birth rules (paper, Methods, "Track Management"), the frame its
 //! source reports in, its nominal rate and liveness timeout, and the driver process that feeds
-//! it; and the optional `[site]` origin. Everything a sensor needs is declared here, so adding
+//! it; its evidence for the `score` confirmation rule (detection probability, clutter density,
+//! coverage; issue 15, [`crate::deleter`]); and the optional `[site]` origin. Everything a sensor needs is declared here, so adding
 //! one never means rebuilding the tracker.
 
 use serde::{Deserialize, Serialize};
@@ -92,6 +93,51 @@ pub struct SiteOrigin {
     pub origin_alt_m: f64,
 }
 
+/// Where a fixed sensor can see (`coverage = { .. }`): a sector of a disc about the sensor's
+/// position in the site ENU frame. A track inside it that the sensor's frame does not detect is
+/// scored down by the `score` confirmation rule ([`crate::deleter`]); outside it, the sensor's
+/// frames say nothing about the track.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Coverage {
+    /// Maximum range, m.
+    pub range_m: f64,
+    /// Half opening angle about the boresight, degrees; 180 (the default) sees all round.
+    #[serde(default = "all_round_deg")]
+    pub half_fov_deg: f64,
+    /// Compass direction the sensor faces, degrees (0 north, 90 east, clockwise).
+    #[serde(default)]
+    pub boresight_deg: f64,
+    /// The sensor's position east of the site origin, m.
+    #[serde(default)]
+    pub east_m: f64,
+    /// The sensor's position north of the site origin, m.
+    #[serde(default)]
+    pub north_m: f64,
+}
+
+fn all_round_deg() -> f64 {
+    180.0
+}
+
+impl Coverage {
+    /// Whether the site ENU point (`east_m`, `north_m`) lies inside: within `range_m` of the
+    /// sensor and at most `half_fov_deg` off its boresight (the boundary included).
+    pub fn contains(&self, east_m: f64, north_m: f64) -> bool {
+        let (de, dn) = (east_m - self.east_m, north_m - self.north_m);
+        let r2 = de * de + dn * dn;
+        if r2 > self.range_m * self.range_m {
+            return false;
+        }
+        if self.half_fov_deg >= 180.0 {
+            return true;
+        }
+        // The bearing's cosine to the boresight, `d·b / |d|`, against cos(half FOV).
+        let (be, bn) = self.boresight_deg.to_radians().sin_cos();
+        de * be + dn * bn >= r2.sqrt() * self.half_fov_deg.to_radians().cos()
+    }
+}
+
 fn yes() -> bool {
     true
 }
@@ -130,6 +176,18 @@ pub struct SensorSpec {
     /// Whether unassigned detections of this sensor start tentative tracks.
     #[serde(default = "yes")]
     pub can_start_tracks: bool,
+    /// Probability that a frame of this sensor detects a vehicle inside its coverage (P_D), in
+    /// (0, 1); used by the `score` confirmation rule (issue 15; not in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_detect: Option<f64>,
+    /// False detections per m² per frame (β_FA, the clutter density), in (0, 1]; used by the
+    /// `score` confirmation rule.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clutter_per_m2: Option<f64>,
+    /// Where the sensor sees, for a fixed sensor (not `frame = "body"`). Absent: the sensor's
+    /// misses are never counted against a track (the `score` rule), only its detections.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coverage: Option<Coverage>,
     /// `[min, max]` m/s: a track born from this sensor takes the reported speed and heading when
     /// the speed lies in this range (paper, "Track Management"). Absent: never.
     #[serde(default)]
@@ -235,6 +293,38 @@ impl SensorsFile {
                     key("huber_k"),
                     format!("must be in [0.5, 10] (a Mahalanobis distance), got {k}"),
                 );
+            }
+            if let Some(p) = s.p_detect
+                && !(p.is_finite() && p > 0.0 && p < 1.0)
+            {
+                c.fail(key("p_detect"), format!("must be in (0, 1), got {p}"));
+            }
+            if let Some(b) = s.clutter_per_m2 {
+                c.positive(key("clutter_per_m2"), b, 1.0);
+            }
+            if let Some(v) = &s.coverage {
+                c.positive(key("coverage.range_m"), v.range_m, 100_000.0);
+                c.positive(key("coverage.half_fov_deg"), v.half_fov_deg, 180.0);
+                if !(v.boresight_deg.is_finite() && (0.0..360.0).contains(&v.boresight_deg)) {
+                    c.fail(
+                        key("coverage.boresight_deg"),
+                        format!("must be in [0, 360), got {}", v.boresight_deg),
+                    );
+                }
+                for (k, x) in [
+                    ("coverage.east_m", v.east_m),
+                    ("coverage.north_m", v.north_m),
+                ] {
+                    if !(x.is_finite() && x.abs() <= 100_000.0) {
+                        c.fail(key(k), format!("must be in [-100000, 100000], got {x}"));
+                    }
+                }
+                if s.frame == CoordinateFrame::Body {
+                    c.fail(
+                        key("coverage"),
+                        "a sensor on a moving platform (frame = \"body\") has no fixed coverage in the site frame: leave it out (its misses are then not counted)",
+                    );
+                }
             }
             if let Some(t) = s.liveness_timeout_ms
                 && !(1..=3_600_000).contains(&t)

@@ -1,6 +1,8 @@
 //! The tracker document (`config/tracker.toml`): track-table limits, new-track priors,
 //! association options and the fusion timing (paper, Methods, "Track Management",
-//! "Measurement-to-Track Association", "Handling of Partial and Missing Observations").
+//! "Measurement-to-Track Association", "Handling of Partial and Missing Observations"), and the
+//! options beyond the paper: coasting, and the confirmation rule (`[confirmation]`: the paper's
+//! hit count, M-of-N, or the SPRT track score; [`crate::deleter`]).
 //!
 //! The timing mode lives here, in `[fusion]`, rather than in the method tables: it is a property
 //! of how the tracker treats measurement stamps, shared by every method and tune (a tune is a
@@ -15,9 +17,10 @@ use super::errors::{Check, ConfigErrors, parse_validated};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Limits {
-    /// Hits at which a tentative track is confirmed (paper: 1).
+    /// Hits at which a tentative track is confirmed (paper: 1; `[confirmation] rule = "hits"`).
     pub confirm_hits: u32,
-    /// A track is deleted when its consecutive misses exceed this (paper: 50, about 5 s).
+    /// A track is deleted when its consecutive misses exceed this (paper: 50, about 5 s; the
+    /// `hits` and `m_of_n` rules).
     pub max_misses: u32,
     /// Track-table capacity; births beyond it are dropped and counted.
     pub max_tracks: usize,
@@ -205,6 +208,150 @@ impl CoastOptions {
     }
 }
 
+/// How tentative tracks are confirmed and tracks deleted (`[confirmation] rule`; issue 15). See
+/// [`crate::deleter`] for the exact semantics and the literature.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConfirmationRule {
+    /// The paper's: confirmed at `[limits] confirm_hits` steps with a detection, deleted after
+    /// more than `[limits] max_misses` consecutive missed steps. The default.
+    #[default]
+    Hits,
+    /// Confirmed when at least `m_hits` of the last `n_steps` steps had an associated detection;
+    /// a tentative track still unconfirmed after `n_steps` steps is deleted; a confirmed one
+    /// after more than `[limits] max_misses` consecutive missed steps.
+    MOfN,
+    /// The sequential log-likelihood ratio (SPRT) track score of Blackman & Popoli, from each
+    /// sensor's detection probability, clutter density and coverage (`config/sensors.toml`).
+    Score,
+}
+
+impl ConfirmationRule {
+    /// The name used in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Hits => "hits",
+            Self::MOfN => "m_of_n",
+            Self::Score => "score",
+        }
+    }
+}
+
+/// Largest `[confirmation] n_steps`: the window is a 64-bit mask on the track.
+pub const MAX_M_OF_N_STEPS: u32 = 64;
+
+/// Track confirmation and deletion (`[confirmation]`; issue 15, not in the paper unless `rule`
+/// is `hits`). The keys of the other rules are read and checked but unused.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConfirmationOptions {
+    /// Which rule (the paper's `hits` by default).
+    pub rule: ConfirmationRule,
+    /// `m_of_n`: steps with a detection, among the last `n_steps`, that confirm a track (M).
+    pub m_hits: u32,
+    /// `m_of_n`: the window, steps (N, at most 64).
+    pub n_steps: u32,
+    /// `score`: density of new targets, per m² per sensor frame (β_NT): a track born from a
+    /// detection of a sensor with detection probability P_D and clutter density β_FA starts at
+    /// `L = ln(P_D β_NT / β_FA)`.
+    pub new_target_per_m2: f64,
+    /// `score`: the score every track starts at instead (overrides `new_target_per_m2`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_score: Option<f64>,
+    /// `score`: the SPRT's false-confirmation probability α (confirm at `L ≥ ln((1−β)/α)`).
+    pub false_confirm_prob: f64,
+    /// `score`: the SPRT's probability β of deleting a true track while tentative (delete a
+    /// tentative track at `L ≤ ln(β/(1−α))`).
+    pub true_delete_prob: f64,
+    /// `score`: a confirmed track is deleted when its score falls more than this below its
+    /// running maximum.
+    pub confirmed_drop: f64,
+    /// `score`: a confirmed track is deleted once it has gone longer than this without an
+    /// associated detection, s.
+    pub max_coast_s: f64,
+    /// `score`: a tentative track is deleted once it has gone longer than this without an
+    /// associated detection, s (a track no sensor with a declared coverage sees is never scored
+    /// down).
+    pub tentative_max_coast_s: f64,
+}
+
+impl Default for ConfirmationOptions {
+    fn default() -> Self {
+        Self {
+            rule: ConfirmationRule::Hits,
+            m_hits: 2,
+            n_steps: 3,
+            new_target_per_m2: 1e-5,
+            initial_score: None,
+            false_confirm_prob: 1e-6,
+            true_delete_prob: 0.1,
+            confirmed_drop: 10.0,
+            max_coast_s: 5.0,
+            tentative_max_coast_s: 1.0,
+        }
+    }
+}
+
+impl ConfirmationOptions {
+    /// Whether these are the defaults (then the table is left out when written).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The SPRT's confirmation threshold `ln((1 − β)/α)`.
+    pub fn confirm_threshold(&self) -> f64 {
+        ((1.0 - self.true_delete_prob) / self.false_confirm_prob).ln()
+    }
+
+    /// The SPRT's deletion threshold for tentative tracks, `ln(β/(1 − α))`.
+    pub fn delete_threshold(&self) -> f64 {
+        (self.true_delete_prob / (1.0 - self.false_confirm_prob)).ln()
+    }
+
+    fn check(&self, c: &mut Check<'_>) {
+        c.int_range(
+            "confirmation.n_steps",
+            self.n_steps.into(),
+            1,
+            MAX_M_OF_N_STEPS.into(),
+        );
+        c.int_range(
+            "confirmation.m_hits",
+            self.m_hits.into(),
+            1,
+            self.n_steps.clamp(1, MAX_M_OF_N_STEPS).into(),
+        );
+        c.positive(
+            "confirmation.new_target_per_m2",
+            self.new_target_per_m2,
+            1.0,
+        );
+        if let Some(l) = self.initial_score
+            && !(l.is_finite() && l.abs() <= 1000.0)
+        {
+            c.fail(
+                "confirmation.initial_score",
+                format!("must be in [-1000, 1000], got {l}"),
+            );
+        }
+        for (key, p) in [
+            ("confirmation.false_confirm_prob", self.false_confirm_prob),
+            ("confirmation.true_delete_prob", self.true_delete_prob),
+        ] {
+            if !(p.is_finite() && p > 0.0 && p < 0.5) {
+                c.fail(key, format!("must be in (0, 0.5), got {p}"));
+            }
+        }
+        c.positive("confirmation.confirmed_drop", self.confirmed_drop, 1000.0);
+        c.positive("confirmation.max_coast_s", self.max_coast_s, 3600.0);
+        c.positive(
+            "confirmation.tentative_max_coast_s",
+            self.tentative_max_coast_s,
+            3600.0,
+        );
+    }
+}
+
 /// Largest `[live] horizon_ms`: 60 s (the scheduler also bounds it to 64 steps).
 pub const MAX_HORIZON_MS: u64 = 60_000;
 
@@ -255,6 +402,9 @@ pub struct TrackerFile {
     /// What a coasting track's motion does.
     #[serde(skip_serializing_if = "CoastOptions::is_default")]
     pub coast: CoastOptions,
+    /// Track confirmation and deletion.
+    #[serde(skip_serializing_if = "ConfirmationOptions::is_default")]
+    pub confirmation: ConfirmationOptions,
 }
 
 impl TrackerFile {
@@ -325,6 +475,7 @@ impl TrackerFile {
                 );
             }
         }
+        self.confirmation.check(&mut c);
         if self.live.eager && self.live.horizon_ms == 0 {
             c.fail(
                 "live.eager",
