@@ -546,4 +546,75 @@ command = " "
             "{e}"
         );
     }
+
+    const ONE: &str = r#"
+[[sensor]]
+name = "radar"
+id = 1
+group = "radar"
+order = 0
+sigma_m = 1.0
+"#;
+
+    #[test]
+    fn evidence_and_coverage_are_read_and_checked() {
+        let f = SensorsFile::from_toml(
+            &format!(
+                "{ONE}p_detect = 0.6\nclutter_per_m2 = 2.65e-5\n\
+                 coverage = {{ range_m = 180.0, half_fov_deg = 40.0, boresight_deg = 270.0 }}\n"
+            ),
+            "s.toml",
+        )
+        .expect("valid");
+        let s = &f.sensor[0];
+        assert_eq!((s.p_detect, s.clutter_per_m2), (Some(0.6), Some(2.65e-5)));
+        let c = s.coverage.expect("declared");
+        assert_eq!(
+            (c.east_m, c.north_m),
+            (0.0, 0.0),
+            "at the origin by default"
+        );
+        // Facing west: (−100, 0) on the boresight; (−100, 83.9) 40.0° off; (−100, 84.2) 40.1°.
+        assert!(c.contains(-100.0, 0.0) && c.contains(-100.0, 83.9));
+        assert!(!c.contains(-100.0, 84.2) && !c.contains(100.0, 0.0));
+        assert!(!c.contains(-180.1, 0.0) && c.contains(-179.9, 0.0));
+        // Absent by default, and not written then.
+        let bare = SensorsFile::from_toml(ONE, "s.toml").expect("valid");
+        assert_eq!(bare.sensor[0].coverage, None);
+        let written = toml::to_string(&bare).expect("serialise");
+        assert!(
+            !written.contains("p_detect") && !written.contains("coverage"),
+            "{written}"
+        );
+        // All round about an offset position (a second radar's pole).
+        let round = Coverage {
+            range_m: 10.0,
+            half_fov_deg: 180.0,
+            boresight_deg: 0.0,
+            east_m: -120.0,
+            north_m: 15.0,
+        };
+        assert!(round.contains(-129.0, 15.0) && round.contains(-120.0, 5.5));
+        assert!(!round.contains(-120.0, 4.0) && !round.contains(0.0, 0.0));
+
+        let bad = format!(
+            "{ONE}p_detect = 1.0\nclutter_per_m2 = 0.0\nframe = \"body\"\npose_source = \"cv_gnss\"\n\
+             coverage = {{ range_m = 0.0, half_fov_deg = 200.0, boresight_deg = 360.0, east_m = inf }}\n"
+        );
+        let e = SensorsFile::from_toml(&bad, "s.toml").unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "sensor[0].p_detect",
+                "sensor[0].clutter_per_m2",
+                "sensor[0].coverage.range_m",
+                "sensor[0].coverage.half_fov_deg",
+                "sensor[0].coverage.boresight_deg",
+                "sensor[0].coverage.east_m",
+                "sensor[0].coverage",
+            ]
+        );
+        assert!(e.to_string().contains("moving platform"), "{e}");
+    }
 }

@@ -596,4 +596,68 @@ horizon = 5
         let ok = format!("[limits]\nmax_batches_per_step = {MAX_BATCHES_PER_STEP}\n");
         assert!(TrackerFile::from_toml(&ok, "t.toml").is_ok());
     }
+
+    #[test]
+    fn confirmation_is_read_defaulted_and_checked() {
+        let d = TrackerFile::from_toml("", "t.toml").expect("empty is valid");
+        assert_eq!(d.confirmation.rule, ConfirmationRule::Hits, "the paper's");
+        assert!(d.confirmation.is_default());
+        // Left out when written at its defaults, so older files read and write the same.
+        let written = toml::to_string(&d).expect("serialise");
+        assert!(!written.contains("confirmation"), "{written}");
+        let shipped =
+            TrackerFile::from_toml(super::super::bundled::TRACKER_TOML, "config/tracker.toml")
+                .expect("shipped");
+        assert!(
+            shipped.confirmation.is_default(),
+            "the shipped block spells out the defaults"
+        );
+        let f = TrackerFile::from_toml(
+            "[confirmation]\nrule = \"score\"\ninitial_score = 1.5\nmax_coast_s = 2.0\n",
+            "t.toml",
+        )
+        .expect("valid");
+        assert_eq!(f.confirmation.rule, ConfirmationRule::Score);
+        assert_eq!(f.confirmation.initial_score, Some(1.5));
+        assert_eq!(f.confirmation.max_coast_s, 2.0);
+        let m = TrackerFile::from_toml(
+            "[confirmation]\nrule = \"m_of_n\"\nm_hits = 3\nn_steps = 64\n",
+            "t.toml",
+        )
+        .expect("valid");
+        assert_eq!(
+            (
+                m.confirmation.rule.name(),
+                m.confirmation.m_hits,
+                m.confirmation.n_steps
+            ),
+            ("m_of_n", 3, 64)
+        );
+        // Every problem at once.
+        let text = "[confirmation]\nm_hits = 5\nn_steps = 65\nnew_target_per_m2 = 0.0\n\
+                    initial_score = 1e9\nfalse_confirm_prob = 0.5\ntrue_delete_prob = 0.0\n\
+                    confirmed_drop = -1.0\nmax_coast_s = 0.0\ntentative_max_coast_s = 4000.0\n";
+        let e = TrackerFile::from_toml(text, "t.toml").unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "confirmation.n_steps",
+                "confirmation.new_target_per_m2",
+                "confirmation.initial_score",
+                "confirmation.false_confirm_prob",
+                "confirmation.true_delete_prob",
+                "confirmation.confirmed_drop",
+                "confirmation.max_coast_s",
+                "confirmation.tentative_max_coast_s",
+            ]
+        );
+        // M may not exceed N.
+        let e = TrackerFile::from_toml("[confirmation]\nm_hits = 4\nn_steps = 3\n", "t.toml")
+            .unwrap_err();
+        assert_eq!(e.0[0].key, "confirmation.m_hits");
+        assert!(e.to_string().contains("[1, 3]"), "{e}");
+        let e = TrackerFile::from_toml("[confirmation]\nrule = \"sprt\"\n", "t.toml").unwrap_err();
+        assert!(e.to_string().contains("m_of_n"), "{e}");
+    }
 }
