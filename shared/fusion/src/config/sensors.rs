@@ -2,7 +2,8 @@
 //! its noise group, update order, noise model and default position noise σ (paper eq.
 //! `measurement_covariance_Rs`), birth rules (paper, Methods, "Track Management"), the frame its
 //! source reports in, its nominal rate and liveness timeout, and the driver process that feeds
-//! it; and the optional `[site]` origin. Everything a sensor needs is declared here, so adding
+//! it; its evidence for the `score` confirmation rule (detection probability, clutter density,
+//! coverage; issue 15, [`crate::deleter`]); and the optional `[site]` origin. Everything a sensor needs is declared here, so adding
 //! one never means rebuilding the tracker.
 
 use serde::{Deserialize, Serialize};
@@ -92,6 +93,51 @@ pub struct SiteOrigin {
     pub origin_alt_m: f64,
 }
 
+/// Where a fixed sensor can see (`coverage = { .. }`): a sector of a disc about the sensor's
+/// position in the site ENU frame. A track inside it that the sensor's frame does not detect is
+/// scored down by the `score` confirmation rule ([`crate::deleter`]); outside it, the sensor's
+/// frames say nothing about the track.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Coverage {
+    /// Maximum range, m.
+    pub range_m: f64,
+    /// Half opening angle about the boresight, degrees; 180 (the default) sees all round.
+    #[serde(default = "all_round_deg")]
+    pub half_fov_deg: f64,
+    /// Compass direction the sensor faces, degrees (0 north, 90 east, clockwise).
+    #[serde(default)]
+    pub boresight_deg: f64,
+    /// The sensor's position east of the site origin, m.
+    #[serde(default)]
+    pub east_m: f64,
+    /// The sensor's position north of the site origin, m.
+    #[serde(default)]
+    pub north_m: f64,
+}
+
+fn all_round_deg() -> f64 {
+    180.0
+}
+
+impl Coverage {
+    /// Whether the site ENU point (`east_m`, `north_m`) lies inside: within `range_m` of the
+    /// sensor and at most `half_fov_deg` off its boresight (the boundary included).
+    pub fn contains(&self, east_m: f64, north_m: f64) -> bool {
+        let (de, dn) = (east_m - self.east_m, north_m - self.north_m);
+        let r2 = de * de + dn * dn;
+        if r2 > self.range_m * self.range_m {
+            return false;
+        }
+        if self.half_fov_deg >= 180.0 {
+            return true;
+        }
+        // The bearing's cosine to the boresight, `d·b / |d|`, against cos(half FOV).
+        let (be, bn) = self.boresight_deg.to_radians().sin_cos();
+        de * be + dn * bn >= r2.sqrt() * self.half_fov_deg.to_radians().cos()
+    }
+}
+
 fn yes() -> bool {
     true
 }
@@ -130,6 +176,18 @@ pub struct SensorSpec {
     /// Whether unassigned detections of this sensor start tentative tracks.
     #[serde(default = "yes")]
     pub can_start_tracks: bool,
+    /// Probability that a frame of this sensor detects a vehicle inside its coverage (P_D), in
+    /// (0, 1); used by the `score` confirmation rule (issue 15; not in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_detect: Option<f64>,
+    /// False detections per m² per frame (β_FA, the clutter density), in (0, 1]; used by the
+    /// `score` confirmation rule.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clutter_per_m2: Option<f64>,
+    /// Where the sensor sees, for a fixed sensor (not `frame = "body"`). Absent: the sensor's
+    /// misses are never counted against a track (the `score` rule), only its detections.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coverage: Option<Coverage>,
     /// `[min, max]` m/s: a track born from this sensor takes the reported speed and heading when
     /// the speed lies in this range (paper, "Track Management"). Absent: never.
     #[serde(default)]
@@ -245,6 +303,38 @@ impl SensorsFile {
                     key("huber_k"),
                     format!("must be in [0.5, 10] (a Mahalanobis distance), got {k}"),
                 );
+            }
+            if let Some(p) = s.p_detect
+                && !(p.is_finite() && p > 0.0 && p < 1.0)
+            {
+                c.fail(key("p_detect"), format!("must be in (0, 1), got {p}"));
+            }
+            if let Some(b) = s.clutter_per_m2 {
+                c.positive(key("clutter_per_m2"), b, 1.0);
+            }
+            if let Some(v) = &s.coverage {
+                c.positive(key("coverage.range_m"), v.range_m, 100_000.0);
+                c.positive(key("coverage.half_fov_deg"), v.half_fov_deg, 180.0);
+                if !(v.boresight_deg.is_finite() && (0.0..360.0).contains(&v.boresight_deg)) {
+                    c.fail(
+                        key("coverage.boresight_deg"),
+                        format!("must be in [0, 360), got {}", v.boresight_deg),
+                    );
+                }
+                for (k, x) in [
+                    ("coverage.east_m", v.east_m),
+                    ("coverage.north_m", v.north_m),
+                ] {
+                    if !(x.is_finite() && x.abs() <= 100_000.0) {
+                        c.fail(key(k), format!("must be in [-100000, 100000], got {x}"));
+                    }
+                }
+                if s.frame == CoordinateFrame::Body {
+                    c.fail(
+                        key("coverage"),
+                        "a sensor on a moving platform (frame = \"body\") has no fixed coverage in the site frame: leave it out (its misses are then not counted)",
+                    );
+                }
             }
             if let Some(t) = s.liveness_timeout_ms
                 && !(1..=3_600_000).contains(&t)
@@ -465,5 +555,76 @@ command = " "
                 .contains("group \"other\" has no built-in driver"),
             "{e}"
         );
+    }
+
+    const ONE: &str = r#"
+[[sensor]]
+name = "radar"
+id = 1
+group = "radar"
+order = 0
+sigma_m = 1.0
+"#;
+
+    #[test]
+    fn evidence_and_coverage_are_read_and_checked() {
+        let f = SensorsFile::from_toml(
+            &format!(
+                "{ONE}p_detect = 0.6\nclutter_per_m2 = 2.65e-5\n\
+                 coverage = {{ range_m = 180.0, half_fov_deg = 40.0, boresight_deg = 270.0 }}\n"
+            ),
+            "s.toml",
+        )
+        .expect("valid");
+        let s = &f.sensor[0];
+        assert_eq!((s.p_detect, s.clutter_per_m2), (Some(0.6), Some(2.65e-5)));
+        let c = s.coverage.expect("declared");
+        assert_eq!(
+            (c.east_m, c.north_m),
+            (0.0, 0.0),
+            "at the origin by default"
+        );
+        // Facing west: (−100, 0) on the boresight; (−100, 83.9) 40.0° off; (−100, 84.2) 40.1°.
+        assert!(c.contains(-100.0, 0.0) && c.contains(-100.0, 83.9));
+        assert!(!c.contains(-100.0, 84.2) && !c.contains(100.0, 0.0));
+        assert!(!c.contains(-180.1, 0.0) && c.contains(-179.9, 0.0));
+        // Absent by default, and not written then.
+        let bare = SensorsFile::from_toml(ONE, "s.toml").expect("valid");
+        assert_eq!(bare.sensor[0].coverage, None);
+        let written = toml::to_string(&bare).expect("serialise");
+        assert!(
+            !written.contains("p_detect") && !written.contains("coverage"),
+            "{written}"
+        );
+        // All round about an offset position (a second radar's pole).
+        let round = Coverage {
+            range_m: 10.0,
+            half_fov_deg: 180.0,
+            boresight_deg: 0.0,
+            east_m: -120.0,
+            north_m: 15.0,
+        };
+        assert!(round.contains(-129.0, 15.0) && round.contains(-120.0, 5.5));
+        assert!(!round.contains(-120.0, 4.0) && !round.contains(0.0, 0.0));
+
+        let bad = format!(
+            "{ONE}p_detect = 1.0\nclutter_per_m2 = 0.0\nframe = \"body\"\npose_source = \"cv_gnss\"\n\
+             coverage = {{ range_m = 0.0, half_fov_deg = 200.0, boresight_deg = 360.0, east_m = inf }}\n"
+        );
+        let e = SensorsFile::from_toml(&bad, "s.toml").unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "sensor[0].p_detect",
+                "sensor[0].clutter_per_m2",
+                "sensor[0].coverage.range_m",
+                "sensor[0].coverage.half_fov_deg",
+                "sensor[0].coverage.boresight_deg",
+                "sensor[0].coverage.east_m",
+                "sensor[0].coverage",
+            ]
+        );
+        assert!(e.to_string().contains("moving platform"), "{e}");
     }
 }
