@@ -21,6 +21,7 @@ use std::time::Duration;
 use criterion::{BenchmarkGroup, BenchmarkId, Criterion, criterion_group, criterion_main};
 use roadfuse_fusion::Estimator;
 use roadfuse_fusion::associator::Associator;
+use roadfuse_fusion::config::AssignmentMethod;
 use roadfuse_fusion::config::{Method, TrackerConfig, bundled};
 use roadfuse_fusion::ekf::Estimate;
 use roadfuse_fusion::hypothesiser::measurement_cov;
@@ -211,6 +212,7 @@ impl Problem {
     fn brute(&self, assoc: &mut Associator) -> usize {
         assoc
             .assign(
+                AssignmentMethod::Greedy,
                 self.ids.len(),
                 |i| self.ids[i],
                 self.dets.len(),
@@ -223,6 +225,7 @@ impl Problem {
     fn spatial(&self, assoc: &mut Associator) -> usize {
         assoc
             .assign_spatial(
+                AssignmentMethod::Greedy,
                 self.ids.len(),
                 |i| self.ids[i],
                 |i| self.track_at[i],

@@ -46,9 +46,15 @@ const NONE: usize = usize::MAX;
 impl Lsap {
     /// Buffers for problems of up to `rows × cols`.
     pub fn with_capacity(rows: usize, cols: usize) -> Self {
+        Self::with_capacities(rows, cols, rows * cols)
+    }
+
+    /// Buffers for problems of up to `rows` rows, `cols` columns and `cells` entries
+    /// (`rows × cols` would be far more than needed when large problems are long and thin).
+    pub fn with_capacities(rows: usize, cols: usize, cells: usize) -> Self {
         let wide = cols + rows;
         Self {
-            cost: Vec::with_capacity(rows * cols),
+            cost: Vec::with_capacity(cells),
             u: Vec::with_capacity(rows),
             v: Vec::with_capacity(wide),
             shortest: Vec::with_capacity(wide),
@@ -194,6 +200,7 @@ mod tests {
     /// Every partial one-to-one assignment by enumeration: (pairs, cost) of the best under
     /// (most pairs, then least cost).
     fn brute(rows: usize, cols: usize, m: &[f64]) -> (usize, f64) {
+        #[allow(clippy::too_many_arguments)]
         fn go(
             i: usize,
             rows: usize,

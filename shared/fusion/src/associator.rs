@@ -1,11 +1,13 @@
 //! The associator: gated nearest-neighbour assignment (paper, Methods, "Measurement-to-Track
 //! Association"). Given the [`crate::hypothesiser`]'s `d²` and cost of each pair, every
-//! (track, detection) pair with `d² = νᵀS⁻¹ν ≤ γ` is a candidate; candidates are taken in
-//! ascending order of a cost (the paper's `d²`, or the negative log-likelihood `d² + ln det S`,
-//! see [`crate::config::AssociationCost`]) and assigned greedily under a one-to-one constraint.
+//! (track, detection) pair with `d² = νᵀS⁻¹ν ≤ γ` is a candidate. By default
+//! ([`AssignmentMethod::Greedy`], the paper's) candidates are taken in ascending order of a cost
+//! (the paper's `d²`, or the negative log-likelihood `d² + ln det S`, see
+//! [`crate::config::AssociationCost`]) and assigned greedily under a one-to-one constraint.
 //! Ties are broken by track id, then detection index: the order `≺` on `(cost, track id,
 //! detection)` is total (`f64::total_cmp` on the cost), so the result never depends on memory
-//! order or on a sort algorithm.
+//! order or on a sort algorithm. [`AssignmentMethod::Optimal`] assigns the same candidates by
+//! global nearest neighbour instead (below).
 //!
 //! **The greedy as a lazy merge.** The paper's procedure sorts all `P` gated pairs and walks
 //! them. Here each track's gated pairs are stored contiguously (its *span*) and its cheapest pair
@@ -45,12 +47,42 @@
 //! The gated pairs are therefore the same set as brute force finds (found in a different order
 //! within a span, which the merge does not see), and the assignments are identical (tested).
 //!
+//! **Optimal assignment (global nearest neighbour).** Among the one-to-one assignments of the
+//! gated pairs, one with the *most* pairs and, among those, the *least total cost* (the
+//! configured cost; a pair whose cost is not finite counts as not gated). Cardinality comes
+//! first because the costs carry no price for leaving a track unassigned: minimising the total
+//! alone would prefer no pairs at all whenever costs are positive (`d²` always is) and would
+//! depend on the cost's offset (`ln det S` may be negative); a price per miss would be one more
+//! parameter to tune per sensor. Every gated pair is a plausible measurement of its track, and
+//! the failure this mode exists for is greedy leaving a track without a detection because a
+//! neighbour took its only one (issue 15). The problem separates over the connected components
+//! of the gating graph (tracks and detections as nodes, gated pairs as edges): no pair joins
+//! two components, so the most pairs and the least cost are the sums of the components' own,
+//! and each component is solved alone ([`Lsap`], shortest augmenting paths on its small dense
+//! matrix, forbidden where not gated). Components are found by union-find over preallocated
+//! arrays; a component with one track takes that track's cheapest pair, one with one detection
+//! its cheapest track (ties by detection index, by track id), which is the optimum without a
+//! solve. A component's matrix has its tracks in track-id order and its detections in index
+//! order (transposed when it has more tracks than detections, the solver's work growing with
+//! the square of the rows), and [`Lsap`] is a deterministic function of its matrix, so the
+//! result depends only on the gated pairs' track ids, detection indices and costs — neither on
+//! the order of the tracks in memory nor on how the pairs were found (brute force and spatial
+//! gating give the same result, tested). The assignments come out in ascending `≺`, as the
+//! greedy's. Tested against the enumeration of
+//! every one-to-one assignment on random small scenes with tied costs, and against one solve
+//! of the whole matrix on large ones.
+//!
 //! The associator owns its buffers, sized at construction. A pass allocates only if it has more
-//! gated pairs than every earlier pass (the pair buffer then keeps the larger size), or more
-//! tracks or detections than the construction capacities.
+//! gated pairs than every earlier pass (the pair buffer then keeps the larger size), a larger
+//! component matrix than every earlier pass (optimal mode; the matrix buffers start at the pair
+//! buffer's size and follow the same policy), or more tracks or detections than the
+//! construction capacities.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
+
+use crate::assign::Lsap;
+use crate::config::AssignmentMethod;
 
 /// One accepted track–detection assignment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,6 +169,11 @@ pub struct Associator {
     /// Detections in the last pass, and which of them were assigned.
     n_dets: usize,
     det_taken: Vec<bool>,
+    /// Optimal mode: the connected components of the gating graph, and the matrix of one.
+    comps: Components,
+    dense: Dense,
+    /// Optimal mode: the solver of one component.
+    lsap: Lsap,
 }
 
 impl Associator {
@@ -159,17 +196,29 @@ impl Associator {
             assigned: Vec::with_capacity(max_tracks.min(max_dets).max(1)),
             n_dets: 0,
             det_taken: vec![false; max_dets],
+            comps: Components::with_capacity(max_tracks, max_dets),
+            dense: Dense {
+                cost: Vec::with_capacity(pair_cap),
+                pair: Vec::with_capacity(pair_cap),
+            },
+            lsap: Lsap::with_capacities(
+                max_tracks.min(max_dets),
+                max_tracks.max(max_dets),
+                pair_cap,
+            ),
         }
     }
 
-    /// Associates `n_tracks` tracks with `n_dets` detections. `d2(i, j)` returns the squared
-    /// Mahalanobis distance of track `i` and detection `j` and the pair's assignment cost, or
-    /// `None` when it cannot be computed; pairs with `d² > gate` are rejected. Returns the
-    /// assignments in ascending cost order (ties by track id, then detection index).
+    /// Associates `n_tracks` tracks with `n_dets` detections by `method` (greedy or optimal,
+    /// see the module docs). `d2(i, j)` returns the squared Mahalanobis distance of track `i`
+    /// and detection `j` and the pair's assignment cost, or `None` when it cannot be computed;
+    /// pairs with `d² > gate` are rejected. Returns the assignments in ascending cost order
+    /// (ties by track id, then detection index).
     ///
     /// Sizes beyond the capacities given at construction are served by growing the buffers.
     pub fn assign(
         &mut self,
+        method: AssignmentMethod,
         n_tracks: usize,
         track_id: impl Fn(usize) -> u64,
         n_dets: usize,
@@ -184,7 +233,7 @@ impl Associator {
             }
             self.close_span(start, track_id(i), i);
         }
-        self.finish()
+        self.finish(method)
     }
 
     /// [`Self::assign`] with spatial gating (see the module docs): the same assignments, visiting
@@ -195,6 +244,7 @@ impl Associator {
     #[allow(clippy::too_many_arguments)]
     pub fn assign_spatial(
         &mut self,
+        method: AssignmentMethod,
         n_tracks: usize,
         track_id: impl Fn(usize) -> u64,
         track_at: impl Fn(usize) -> (f64, f64, f64),
@@ -263,7 +313,7 @@ impl Associator {
             }
             self.close_span(start, track_id(i), i);
         }
-        self.finish()
+        self.finish(method)
     }
 
     /// Clears the buffers for a pass over `n_dets` detections.
@@ -303,10 +353,18 @@ impl Associator {
         });
     }
 
+    /// One-to-one assignment of the gated pairs by `method`.
+    fn finish(&mut self, method: AssignmentMethod) -> &[Assignment] {
+        match method {
+            AssignmentMethod::Greedy => self.greedy(),
+            AssignmentMethod::Optimal => self.optimal(),
+        }
+    }
+
     /// Greedy one-to-one assignment of the gated pairs in ascending `(cost, track id, detection)`
     /// order, as the lazy merge of the spans described (and proved equal to the global greedy)
     /// in the module docs.
-    fn finish(&mut self) -> &[Assignment] {
+    fn greedy(&mut self) -> &[Assignment] {
         let Self {
             pairs,
             spans,
@@ -317,20 +375,7 @@ impl Associator {
             det_taken,
             ..
         } = self;
-        // Rank the spans by (track id, span index): the identity when the ids ascend (the
-        // tracker's tracks are in id order), else one sort of the spans.
-        if spans.windows(2).all(|w| w[0].track_id < w[1].track_id) {
-            for (k, s) in spans.iter_mut().enumerate() {
-                s.rank = k as u32;
-            }
-        } else {
-            ranks.clear();
-            ranks.extend(0..spans.len() as u32);
-            ranks.sort_unstable_by_key(|&k| (spans[k as usize].track_id, k));
-            for (rank, &k) in ranks.iter().enumerate() {
-                spans[k as usize].rank = rank as u32;
-            }
-        }
+        rank_spans(spans, ranks);
         heads.clear();
         heads.extend(
             spans
@@ -387,6 +432,79 @@ impl Associator {
         assigned
     }
 
+    /// Optimal one-to-one assignment of the gated pairs: among the assignments with the most
+    /// pairs, one of least total cost, solved per connected component of the gating graph (see
+    /// the module docs); returned in ascending `(cost, track id, detection)` order.
+    fn optimal(&mut self) -> &[Assignment] {
+        let Self {
+            pairs,
+            spans,
+            ranks,
+            assigned,
+            n_dets,
+            det_taken,
+            comps,
+            dense,
+            lsap,
+            ..
+        } = self;
+        rank_spans(spans, ranks);
+        comps.split(pairs, spans, ranks, *n_dets);
+        let mut accept = |k: usize, at: usize| {
+            let (s, g) = (&spans[k], &pairs[at]);
+            det_taken[g.det as usize] = true;
+            assigned.push(Assignment {
+                d2: g.d2,
+                cost: g.cost,
+                track_id: s.track_id,
+                track: s.track,
+                det: g.det,
+            });
+        };
+        for c in 0..comps.count() {
+            let (tracks, dets) = comps.members(c);
+            if tracks.len() == 1 {
+                // One track: its cheapest pair (the span's head; ties by detection index).
+                let k = tracks[0] as usize;
+                let at = spans[k].start;
+                if pairs[at].cost.is_finite() {
+                    accept(k, at);
+                }
+                continue;
+            }
+            if dets.len() == 1 {
+                // One detection, so one pair per track (its head): the cheapest, ties by track
+                // id (the tracks are in rank order and only a strictly cheaper one replaces).
+                let mut best: Option<usize> = None;
+                for &k in tracks {
+                    let at = spans[k as usize].start;
+                    let better = best.is_none_or(|b| {
+                        order_bits(pairs[at].cost) < order_bits(pairs[spans[b].start].cost)
+                    });
+                    if pairs[at].cost.is_finite() && better {
+                        best = Some(k as usize);
+                    }
+                }
+                if let Some(k) = best {
+                    accept(k, spans[k].start);
+                }
+                continue;
+            }
+            let m = comps.matrix(c, pairs, spans, dense);
+            let solution = lsap.solve(m.rows, m.cols, |i, j| m.cost[i * m.cols + j]);
+            for (i, col) in solution.iter().enumerate() {
+                if let Some(j) = *col {
+                    let j = j as usize;
+                    let at = m.pair[i * m.cols + j] as usize;
+                    let row = if m.transposed { j } else { i };
+                    accept(tracks[row] as usize, at);
+                }
+            }
+        }
+        assigned.sort_unstable_by_key(|a| (order_bits(a.cost), a.track_id, a.det));
+        assigned
+    }
+
     /// Whether detection `j` was assigned in the last pass ([`Self::assign`] or
     /// [`Self::assign_spatial`]); `false` beyond its detections.
     pub fn det_assigned(&self, j: usize) -> bool {
@@ -396,6 +514,241 @@ impl Associator {
     /// The assignments of the last pass, in ascending cost order.
     pub fn assignments(&self) -> &[Assignment] {
         &self.assigned
+    }
+}
+
+/// Ranks the spans by (track id, span index) into `Span::rank`, and lists them in that order
+/// in `order` (`order[rank]` is the span): the identity when the ids ascend (the tracker's
+/// tracks are in id order), else one sort of the spans.
+fn rank_spans(spans: &mut [Span], order: &mut Vec<u32>) {
+    order.clear();
+    order.extend(0..spans.len() as u32);
+    if spans.windows(2).all(|w| w[0].track_id < w[1].track_id) {
+        for (k, s) in spans.iter_mut().enumerate() {
+            s.rank = k as u32;
+        }
+    } else {
+        order.sort_unstable_by_key(|&k| (spans[k as usize].track_id, k));
+        for (rank, &k) in order.iter().enumerate() {
+            spans[k as usize].rank = rank as u32;
+        }
+    }
+}
+
+/// "No entry" in the index arrays of [`Components`].
+const NO: u32 = u32::MAX;
+
+/// The connected components of the gating graph of one pass (tracks and detections as nodes,
+/// gated pairs as edges), found by union-find, and the dense cost matrix of one component.
+/// Every buffer is kept between passes.
+#[derive(Debug, Clone)]
+struct Components {
+    /// Union-find parents: span `k` is node `k`, detection `j` node `spans + j`.
+    parent: Vec<u32>,
+    /// Per node: the component numbered at its root (`NO` for a root not yet numbered).
+    comp_of_root: Vec<u32>,
+    /// Per component: where its tracks (and detections) start in `tracks` (`dets`); one entry
+    /// more than there are components.
+    track_start: Vec<u32>,
+    det_start: Vec<u32>,
+    /// The spans of each component, in rank (track id) order.
+    tracks: Vec<u32>,
+    /// The detections of each component, in ascending index.
+    dets: Vec<u32>,
+    /// Per detection: its position in its component's `dets`.
+    local: Vec<u32>,
+}
+
+/// The matrix of one component, row-major: its cost (infinite: not gated) and the pair's
+/// position in the pair buffer (`NO`: not gated). Kept between components and passes.
+#[derive(Debug, Clone)]
+struct Dense {
+    cost: Vec<f64>,
+    pair: Vec<u32>,
+}
+
+/// The matrix of one component as [`Lsap`] takes it: rows are its tracks in track-id order and
+/// columns its detections in index order, or transposed when it has more tracks than
+/// detections (the solver's work grows with the square of the rows).
+struct ComponentMatrix<'a> {
+    rows: usize,
+    cols: usize,
+    transposed: bool,
+    cost: &'a [f64],
+    pair: &'a [u32],
+}
+
+impl Components {
+    fn with_capacity(max_tracks: usize, max_dets: usize) -> Self {
+        let nodes = max_tracks + max_dets;
+        Self {
+            parent: Vec::with_capacity(nodes),
+            comp_of_root: Vec::with_capacity(nodes),
+            track_start: Vec::with_capacity(max_tracks + 1),
+            det_start: Vec::with_capacity(max_tracks + 1),
+            tracks: Vec::with_capacity(max_tracks),
+            dets: Vec::with_capacity(max_dets),
+            local: Vec::with_capacity(max_dets),
+        }
+    }
+
+    /// The root of node `x`, halving the path on the way.
+    fn find(&mut self, mut x: u32) -> u32 {
+        while self.parent[x as usize] != x {
+            let grand = self.parent[self.parent[x as usize] as usize];
+            self.parent[x as usize] = grand;
+            x = grand;
+        }
+        x
+    }
+
+    /// Splits the gated pairs into components, numbered in the rank order of their first
+    /// track; `order` lists the spans in rank order.
+    fn split(&mut self, pairs: &[Gated], spans: &[Span], order: &[u32], n_dets: usize) {
+        let n_spans = spans.len();
+        let nodes = n_spans + n_dets;
+        self.parent.clear();
+        self.parent.extend(0..nodes as u32);
+        for (k, s) in spans.iter().enumerate() {
+            for g in &pairs[s.start..s.end] {
+                let (a, b) = (
+                    self.find(k as u32),
+                    self.find((n_spans + g.det as usize) as u32),
+                );
+                // The smaller root stays a root: the partition does not depend on the order of
+                // the unions, and neither do the numbers given below.
+                let (lo, hi) = (a.min(b), a.max(b));
+                self.parent[hi as usize] = lo;
+            }
+        }
+        // Number the components in rank order of their first track; count their members.
+        self.comp_of_root.clear();
+        self.comp_of_root.resize(nodes, NO);
+        self.track_start.clear();
+        self.det_start.clear();
+        self.track_start.push(0);
+        self.det_start.push(0);
+        for &k in order {
+            let root = self.find(k) as usize;
+            if self.comp_of_root[root] == NO {
+                self.comp_of_root[root] = self.track_start.len() as u32 - 1;
+                self.track_start.push(0);
+                self.det_start.push(0);
+            }
+            self.track_start[self.comp_of_root[root] as usize + 1] += 1;
+        }
+        self.local.clear();
+        self.local.resize(n_dets, NO);
+        for j in 0..n_dets {
+            let root = self.find((n_spans + j) as u32) as usize;
+            // A detection in no gated pair is its own root, never numbered.
+            let c = self.comp_of_root[root];
+            if c != NO {
+                self.det_start[c as usize + 1] += 1;
+                // Stashed until the scatter below puts the detection in place.
+                self.local[j] = c;
+            }
+        }
+        for v in [&mut self.track_start, &mut self.det_start] {
+            for c in 1..v.len() {
+                v[c] += v[c - 1];
+            }
+        }
+        // Scatter, using the starts as cursors and shifting them back afterwards: tracks in
+        // rank order, detections in index order.
+        self.tracks.clear();
+        self.tracks.resize(n_spans, NO);
+        for &k in order {
+            let root = self.find(k) as usize;
+            let c = self.comp_of_root[root] as usize;
+            let slot = &mut self.track_start[c];
+            self.tracks[*slot as usize] = k;
+            *slot += 1;
+        }
+        let n_in = *self.det_start.last().unwrap_or(&0) as usize;
+        self.dets.clear();
+        self.dets.resize(n_in, NO);
+        for j in 0..n_dets {
+            let c = self.local[j];
+            if c != NO {
+                let slot = &mut self.det_start[c as usize];
+                self.dets[*slot as usize] = j as u32;
+                *slot += 1;
+            }
+        }
+        for v in [&mut self.track_start, &mut self.det_start] {
+            for c in (1..v.len()).rev() {
+                v[c] = v[c - 1];
+            }
+            v[0] = 0;
+        }
+        // Each detection's column within its component.
+        for c in 0..self.count() {
+            let (d0, d1) = (self.det_start[c] as usize, self.det_start[c + 1] as usize);
+            for (col, &j) in self.dets[d0..d1].iter().enumerate() {
+                self.local[j as usize] = col as u32;
+            }
+        }
+    }
+
+    /// The number of components of the last [`Self::split`].
+    fn count(&self) -> usize {
+        self.track_start.len() - 1
+    }
+
+    /// The spans and the detections of component `c`.
+    fn members(&self, c: usize) -> (&[u32], &[u32]) {
+        (
+            &self.tracks[self.track_start[c] as usize..self.track_start[c + 1] as usize],
+            &self.dets[self.det_start[c] as usize..self.det_start[c + 1] as usize],
+        )
+    }
+
+    /// The dense matrix of component `c`, written into `dense`.
+    fn matrix<'d>(
+        &self,
+        c: usize,
+        pairs: &[Gated],
+        spans: &[Span],
+        dense: &'d mut Dense,
+    ) -> ComponentMatrix<'d> {
+        let (t0, t1) = (
+            self.track_start[c] as usize,
+            self.track_start[c + 1] as usize,
+        );
+        let n_dets = (self.det_start[c + 1] - self.det_start[c]) as usize;
+        let n_tracks = t1 - t0;
+        let transposed = n_tracks > n_dets;
+        let (rows, cols) = if transposed {
+            (n_dets, n_tracks)
+        } else {
+            (n_tracks, n_dets)
+        };
+        dense.cost.clear();
+        dense.cost.resize(rows * cols, f64::INFINITY);
+        dense.pair.clear();
+        dense.pair.resize(rows * cols, NO);
+        for (t, &k) in self.tracks[t0..t1].iter().enumerate() {
+            let s = &spans[k as usize];
+            for (at, g) in pairs.iter().enumerate().take(s.end).skip(s.start) {
+                let d = self.local[g.det as usize] as usize;
+                let cell = if transposed {
+                    d * cols + t
+                } else {
+                    t * cols + d
+                };
+                // A non-finite cost stays forbidden (the solver's convention).
+                dense.cost[cell] = g.cost;
+                dense.pair[cell] = at as u32;
+            }
+        }
+        ComponentMatrix {
+            rows,
+            cols,
+            transposed,
+            cost: &dense.cost,
+            pair: &dense.pair,
+        }
     }
 }
 
@@ -632,6 +985,7 @@ mod tests {
         let mut a = Associator::with_capacity(8, 8);
         let n_dets = table.first().map_or(0, |r| r.len());
         a.assign(
+            AssignmentMethod::Greedy,
             table.len(),
             |i| ids[i],
             n_dets,
@@ -686,6 +1040,7 @@ mod tests {
     fn uncomputable_pairs_are_skipped() {
         let mut a = Associator::with_capacity(2, 2);
         let got = a.assign(
+            AssignmentMethod::Greedy,
             2,
             |i| i as u64,
             2,
@@ -752,6 +1107,7 @@ mod tests {
             let mut brute = Associator::with_capacity(n_t, n_d);
             let want = brute
                 .assign(
+                    AssignmentMethod::Greedy,
                     n_t,
                     |i| 100 + i as u64,
                     n_d,
@@ -762,6 +1118,7 @@ mod tests {
             let mut spatial = Associator::with_capacity(n_t, n_d);
             let got = spatial
                 .assign_spatial(
+                    AssignmentMethod::Greedy,
                     n_t,
                     |i| 100 + i as u64,
                     |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
@@ -813,10 +1170,13 @@ mod tests {
             };
             let want = reference(n_t, |i| ids[i], n_d, gate, cost);
             let mut a = Associator::with_capacity(n_t, n_d);
-            let brute = a.assign(n_t, |i| ids[i], n_d, gate, cost).to_vec();
+            let brute = a
+                .assign(AssignmentMethod::Greedy, n_t, |i| ids[i], n_d, gate, cost)
+                .to_vec();
             assert_eq!(brute, want, "seed {seed}: brute force");
             let spatial = a
                 .assign_spatial(
+                    AssignmentMethod::Greedy,
                     n_t,
                     |i| ids[i],
                     |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
@@ -839,6 +1199,316 @@ mod tests {
             contested += usize::from(want.len() < gated_tracks.min(n_d));
         }
         assert!(contested > 50, "only {contested} contested scenes");
+    }
+
+    /// Runs the optimal associator on a dense table of d² values (row = track, column =
+    /// detection), the cost being d².
+    fn run_optimal(table: &[&[f64]], ids: &[u64], gate: f64) -> Vec<(u32, u32)> {
+        let mut a = Associator::with_capacity(8, 8);
+        let n_dets = table.first().map_or(0, |r| r.len());
+        a.assign(
+            AssignmentMethod::Optimal,
+            table.len(),
+            |i| ids[i],
+            n_dets,
+            gate,
+            |i, j| Some((table[i][j], table[i][j])),
+        )
+        .iter()
+        .map(|p| (p.track, p.det))
+        .collect()
+    }
+
+    #[test]
+    fn optimal_beats_greedy_on_constructed_conflicts() {
+        // Gate 10. Track 0 gates det 0 (d² 1) and det 1 (2); track 1 gates det 0 only (1.5;
+        // det 1 at 20 is outside). Greedy walks (0,0)=1, (1,0)=1.5, (0,1)=2: it takes (0,0),
+        // then det 0 is gone for track 1 and track 0 is done, so track 1 stays unassigned (one
+        // pair, cost 1). Both assignments with two pairs: only (0,1)+(1,0) = 2 + 1.5 = 3.5
+        // ((0,0)+(1,1) is not gated), which the optimum must take.
+        let table: &[&[f64]] = &[&[1.0, 2.0], &[1.5, 20.0]];
+        assert_eq!(run(table, &[1, 2], 10.0), vec![(0, 0)]);
+        assert_eq!(run_optimal(table, &[1, 2], 10.0), vec![(1, 0), (0, 1)]);
+        // Same cardinality, less cost: d² (0,0)=1 (0,1)=2 (1,0)=2 (1,1)=9, all gated. Greedy
+        // takes (0,0)=1 first and is left with (1,1)=9: total 10. The other full assignment
+        // (0,1)+(1,0) costs 2 + 2 = 4. Output in ascending (cost, track id, detection): the two
+        // cost 2; track 0 (id 1) first.
+        let table: &[&[f64]] = &[&[1.0, 2.0], &[2.0, 9.0]];
+        assert_eq!(run(table, &[1, 2], 10.0), vec![(0, 0), (1, 1)]);
+        assert_eq!(run_optimal(table, &[1, 2], 10.0), vec![(0, 1), (1, 0)]);
+        // Where greedy is optimal the two agree: (0,0)=1 + (1,1)=1 against 5 + 5.
+        let table: &[&[f64]] = &[&[1.0, 5.0], &[5.0, 1.0]];
+        assert_eq!(run_optimal(table, &[1, 2], 10.0), run(table, &[1, 2], 10.0));
+    }
+
+    #[test]
+    fn optimal_singletons_and_ties() {
+        // One track, three gated detections at equal cost: the lowest detection index.
+        assert_eq!(run_optimal(&[&[2.0, 2.0, 2.0]], &[1], 5.0), vec![(0, 0)]);
+        // One detection, three tracks at equal cost: the smallest track id (index 1, id 3).
+        assert_eq!(
+            run_optimal(&[&[1.0], &[1.0], &[1.0]], &[7, 3, 9], 5.0),
+            vec![(1, 0)]
+        );
+        // Nothing gated; the gate is inclusive.
+        assert!(run_optimal(&[&[6.0, 7.0], &[8.0, 9.0]], &[1, 2], 5.0).is_empty());
+        assert_eq!(run_optimal(&[&[5.0]], &[1], 5.0), vec![(0, 0)]);
+        // Two separate components, each solved on its own: {t0, t1} × {d0, d1} with the
+        // conflict of the first test, and {t2} × {d2}.
+        let got = run_optimal(
+            &[&[1.0, 2.0, 99.0], &[1.5, 20.0, 99.0], &[99.0, 99.0, 0.5]],
+            &[1, 2, 3],
+            10.0,
+        );
+        assert_eq!(got, vec![(2, 2), (1, 0), (0, 1)]);
+    }
+
+    /// Enumerated assignments: (pairs, total cost, the pairs).
+    type Enumerated = Vec<(usize, f64, Vec<(u32, u32)>)>;
+
+    /// Every one-to-one assignment of the gated pairs (finite cost, `d² ≤ gate`) by
+    /// enumeration: the best `(pairs, cost)` under (most pairs, then least cost), and how many
+    /// assignments reach it (cost within a relative 1e-9).
+    fn brute_optimum(
+        n_t: usize,
+        n_d: usize,
+        gate: f64,
+        cost: &impl Fn(usize, usize) -> Option<(f64, f64)>,
+    ) -> (usize, f64, usize, Vec<(u32, u32)>) {
+        #[allow(clippy::too_many_arguments)]
+        fn go(
+            i: usize,
+            n_t: usize,
+            n_d: usize,
+            m: &[Option<f64>],
+            used: &mut [bool],
+            cur: &mut Vec<(u32, u32)>,
+            sum: f64,
+            all: &mut Enumerated,
+        ) {
+            if i == n_t {
+                all.push((cur.len(), sum, cur.clone()));
+                return;
+            }
+            go(i + 1, n_t, n_d, m, used, cur, sum, all);
+            for j in 0..n_d {
+                if let (false, Some(c)) = (used[j], m[i * n_d + j]) {
+                    used[j] = true;
+                    cur.push((i as u32, j as u32));
+                    go(i + 1, n_t, n_d, m, used, cur, sum + c, all);
+                    cur.pop();
+                    used[j] = false;
+                }
+            }
+        }
+        let m: Vec<Option<f64>> = (0..n_t * n_d)
+            .map(|k| {
+                cost(k / n_d, k % n_d)
+                    .filter(|(d2, c)| *d2 <= gate && c.is_finite())
+                    .map(|(_, c)| c)
+            })
+            .collect();
+        let mut all = Vec::new();
+        go(
+            0,
+            n_t,
+            n_d,
+            &m,
+            &mut vec![false; n_d],
+            &mut Vec::new(),
+            0.0,
+            &mut all,
+        );
+        let k = all.iter().map(|a| a.0).max().unwrap_or(0);
+        let best = all
+            .iter()
+            .filter(|a| a.0 == k)
+            .map(|a| a.1)
+            .fold(f64::INFINITY, f64::min);
+        let close = |x: f64| (x - best).abs() <= 1e-9 * (1.0 + best.abs());
+        let winners: Vec<_> = all.iter().filter(|a| a.0 == k && close(a.1)).collect();
+        let mut set = winners[0].2.clone();
+        set.sort_unstable();
+        (k, if k == 0 { 0.0 } else { best }, winners.len(), set)
+    }
+
+    /// The optimal associator against the enumeration of every one-to-one assignment on random
+    /// small scenes (up to 6 × 6) with contested gates, tied costs (whole numbers) in a third
+    /// of them, negative costs, scrambled track ids and tracks given in a shuffled order: the
+    /// same number of pairs and the same total cost, the very same pairs when the optimum is
+    /// unique, a valid assignment (gated pairs, one to one, each pair's own d² and cost), the
+    /// output in ascending (cost, track id, detection), and the result independent of the order
+    /// in which the tracks are passed.
+    #[test]
+    fn optimal_equals_brute_force_enumeration_on_small_scenes() {
+        let mut rng = crate::synthetic::SplitMix64::new(2015);
+        let (mut unique, mut better_than_greedy, mut more_pairs) = (0, 0, 0);
+        let mut a = Associator::with_capacity(2, 2);
+        for seed in 0..3000u64 {
+            let n_t = 1 + (seed as usize) % 6;
+            let n_d = 1 + (seed as usize / 6) % 6;
+            let gate = 10.0;
+            // About half of the pairs gated; d² in [0, 20), a likelihood-like offset per
+            // track (ln det S, which may be negative), or whole numbers for ties.
+            let tied = seed % 3 == 0;
+            let likelihood = seed % 3 == 1;
+            let offsets: Vec<f64> = (0..n_t).map(|_| 4.0 * rng.uniform() - 2.0).collect();
+            let table: Vec<(f64, f64)> = (0..n_t * n_d)
+                .map(|k| {
+                    let d2 = if tied {
+                        (rng.uniform() * 20.0).floor()
+                    } else {
+                        rng.uniform() * 20.0
+                    };
+                    let c = if likelihood {
+                        d2 + offsets[k / n_d]
+                    } else {
+                        d2
+                    };
+                    (d2, c)
+                })
+                .collect();
+            let ids: Vec<u64> = (0..n_t as u64)
+                .map(|i| (i ^ seed).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+                .collect();
+            let cost = |i: usize, j: usize| Some(table[i * n_d + j]);
+            let (k, best, winners, set) = brute_optimum(n_t, n_d, gate, &cost);
+            let got = a
+                .assign(AssignmentMethod::Optimal, n_t, |i| ids[i], n_d, gate, cost)
+                .to_vec();
+            assert_eq!(got.len(), k, "seed {seed}: pairs");
+            let mut used = vec![false; n_d];
+            let mut sum = 0.0;
+            for p in &got {
+                let (i, j) = (p.track as usize, p.det as usize);
+                assert!(!used[j], "seed {seed}: detection {j} twice");
+                used[j] = true;
+                assert_eq!((p.d2, p.cost), table[i * n_d + j], "seed {seed}");
+                assert!(p.d2 <= gate, "seed {seed}: not gated");
+                assert_eq!(p.track_id, ids[i]);
+                sum += p.cost;
+            }
+            for (j, &u) in used.iter().enumerate() {
+                assert_eq!(a.det_assigned(j), u, "seed {seed}");
+            }
+            let mut tracks: Vec<_> = got.iter().map(|p| p.track).collect();
+            tracks.sort_unstable();
+            tracks.dedup();
+            assert_eq!(tracks.len(), got.len(), "seed {seed}: a track twice");
+            assert!(
+                (sum - best).abs() <= 1e-9 * (1.0 + best.abs()),
+                "seed {seed}: cost {sum} against {best}"
+            );
+            assert!(
+                got.windows(2)
+                    .all(|w| (order_bits(w[0].cost), w[0].track_id, w[0].det)
+                        < (order_bits(w[1].cost), w[1].track_id, w[1].det)),
+                "seed {seed}: order"
+            );
+            if winners == 1 {
+                unique += 1;
+                let mut pairs: Vec<_> = got.iter().map(|p| (p.track, p.det)).collect();
+                pairs.sort_unstable();
+                assert_eq!(pairs, set, "seed {seed}: the unique optimum");
+            }
+            // The tracks passed in reverse order (same ids): the same pairs.
+            let rev = a
+                .assign(
+                    AssignmentMethod::Optimal,
+                    n_t,
+                    |i| ids[n_t - 1 - i],
+                    n_d,
+                    gate,
+                    |i, j| cost(n_t - 1 - i, j),
+                )
+                .iter()
+                .map(|p| (n_t as u32 - 1 - p.track, p.det))
+                .collect::<Vec<_>>();
+            assert_eq!(
+                rev,
+                got.iter().map(|p| (p.track, p.det)).collect::<Vec<_>>(),
+                "seed {seed}: memory order"
+            );
+            // The scenes are not trivial: greedy is often worse.
+            let greedy = a.assign(AssignmentMethod::Greedy, n_t, |i| ids[i], n_d, gate, cost);
+            let greedy_sum: f64 = greedy.iter().map(|p| p.cost).sum();
+            more_pairs += usize::from(greedy.len() < k);
+            better_than_greedy += usize::from(greedy.len() == k && sum < greedy_sum - 1e-9);
+        }
+        assert!(unique > 1000, "only {unique} scenes with a unique optimum");
+        assert!(
+            more_pairs > 100,
+            "only {more_pairs} scenes where greedy left a pair"
+        );
+        assert!(
+            better_than_greedy > 100,
+            "only {better_than_greedy} scenes where greedy paid more"
+        );
+    }
+
+    /// On larger scenes (up to 60 × 80, wide radar-like gates, so large components), the
+    /// component decomposition against one solve of the whole matrix (every track × every
+    /// detection, forbidden where not gated): the same number of pairs and the same total
+    /// cost; and spatial gating gives exactly the assignments of brute-force gating.
+    #[test]
+    fn optimal_by_components_equals_one_whole_solve_and_spatial_equals_brute() {
+        let mut lsap = Lsap::default();
+        let mut largest = 0;
+        for seed in 0..200u64 {
+            let (n_t, n_d) = (1 + (seed as usize * 7) % 60, (seed as usize * 13) % 80);
+            let (tracks, dets) = scene(seed, n_t, n_d);
+            let gate = [5.0, 24.0, 44.0][seed as usize % 3];
+            let r_max = dets.iter().map(|z| lambda_max(&z.2)).fold(0.0, f64::max);
+            let cost = |i: usize, j: usize| d2_cost(&tracks[i], &dets[j]);
+            let mut brute = Associator::with_capacity(n_t, n_d);
+            let want = brute
+                .assign(
+                    AssignmentMethod::Optimal,
+                    n_t,
+                    |i| 100 + i as u64,
+                    n_d,
+                    gate,
+                    cost,
+                )
+                .to_vec();
+            let mut spatial = Associator::with_capacity(n_t, n_d);
+            let got = spatial
+                .assign_spatial(
+                    AssignmentMethod::Optimal,
+                    n_t,
+                    |i| 100 + i as u64,
+                    |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
+                    n_d,
+                    |j| (dets[j].0, dets[j].1),
+                    r_max,
+                    gate,
+                    cost,
+                )
+                .to_vec();
+            assert_eq!(got, want, "seed {seed}: spatial against brute-force gating");
+            let whole = lsap.solve(n_t, n_d, |i, j| {
+                cost(i, j)
+                    .filter(|(d2, _)| *d2 <= gate)
+                    .map_or(f64::INFINITY, |(_, c)| c)
+            });
+            let k = whole.iter().flatten().count();
+            let total: f64 = whole
+                .iter()
+                .enumerate()
+                .filter_map(|(i, j)| j.map(|j| cost(i, j as usize).map_or(0.0, |(_, c)| c)))
+                .sum();
+            assert_eq!(want.len(), k, "seed {seed}: pairs");
+            let sum: f64 = want.iter().map(|p| p.cost).sum();
+            assert!(
+                (sum - total).abs() <= 1e-9 * (1.0 + total.abs()),
+                "seed {seed}: {sum} against {total}"
+            );
+            for c in 0..brute.comps.count() {
+                let (t, d) = brute.comps.members(c);
+                largest = largest.max(t.len().min(d.len()));
+            }
+        }
+        assert!(largest >= 5, "largest component only {largest} wide");
     }
 
     #[test]
@@ -925,6 +1595,7 @@ mod tests {
             let mut a = Associator::with_capacity(1, 1);
             let got = a
                 .assign_spatial(
+                    AssignmentMethod::Greedy,
                     n_t,
                     |i| i as u64,
                     |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
@@ -955,6 +1626,7 @@ mod tests {
         let mut a = Associator::with_capacity(n, n);
         let got = a
             .assign_spatial(
+                AssignmentMethod::Greedy,
                 n,
                 |i| i as u64,
                 |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),

@@ -69,8 +69,9 @@ impl Hypothesiser {
         Self { gate, options }
     }
 
-    /// Gates `cand` against `tracks` and has `assoc` assign them one to one: by brute force for
-    /// small problems, with spatial gating (identical assignments) once tracks × detections
+    /// Gates `cand` against `tracks` and has `assoc` assign them one to one, greedily or
+    /// optimally as `options.assignment` says: by brute force for small problems, with spatial
+    /// gating (identical gated pairs, so identical assignments) once tracks × detections
     /// reaches `spatial_min_pairs`. Assignments index `tracks` and `cand`.
     pub fn assign<'a>(
         &self,
@@ -95,17 +96,19 @@ impl Hypothesiser {
         cand: &[Candidate],
     ) -> &'a [Assignment] {
         let cost = self.options.cost;
+        let method = self.options.assignment;
         let gate = self.gate;
         let mut memo = GateMemo::<SHARED_R>::new();
         let d2 = |i: usize, j: usize| memo.cost(i, &tracks[i].estimate, &cand[j], cost);
         if tracks.len().saturating_mul(cand.len()) < self.options.spatial_min_pairs {
-            return assoc.assign(tracks.len(), |i| tracks[i].id, cand.len(), gate, d2);
+            return assoc.assign(method, tracks.len(), |i| tracks[i].id, cand.len(), gate, d2);
         }
         let r_max = cand
             .iter()
             .map(|c| lambda_max_2x2(c.r[(0, 0)], c.r[(0, 1)], c.r[(1, 1)]))
             .fold(0.0, f64::max);
         assoc.assign_spatial(
+            method,
             tracks.len(),
             |i| tracks[i].id,
             |i| {

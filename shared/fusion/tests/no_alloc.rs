@@ -1,11 +1,12 @@
 //! `Tracker::step` allocates nothing in steady state: 1,000 steps with 32 targets and 2×32
 //! detections per step (plus radar clutter), counted by a global allocator, with quantised
-//! timing and with exact timing (frames stamped before the step, apart from each other).
+//! timing and with exact timing (frames stamped before the step, apart from each other), and
+//! with greedy and with optimal assignment.
 //!
 //! The counter only counts on the thread that armed it, so the test harness's own threads
 //! cannot disturb the figure.
 
-use roadfuse_fusion::config::{Method, Timing, bundled};
+use roadfuse_fusion::config::{AssignmentMethod, Method, Timing, bundled};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_testkit::alloc::{CountingAllocator, allocations_in as count};
@@ -43,14 +44,22 @@ fn steady_state_steps_allocate_nothing() {
     const MEASURED: usize = 1000;
     let data = frames(WARMUP + MEASURED);
     // Each method with brute-force association and with spatial gating on every batch, with
-    // both timings.
-    for (method, spatial, timing) in [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
-        .into_iter()
-        .flat_map(|m| [(m, false), (m, true)])
-        .flat_map(|(m, s)| [(m, s, Timing::Quantised), (m, s, Timing::Exact)])
+    // both timings, and with greedy and optimal assignment.
+    for (method, spatial, timing, assignment) in
+        [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
+            .into_iter()
+            .flat_map(|m| [(m, false), (m, true)])
+            .flat_map(|(m, s)| [(m, s, Timing::Quantised), (m, s, Timing::Exact)])
+            .flat_map(|(m, s, t)| {
+                [
+                    (m, s, t, AssignmentMethod::Greedy),
+                    (m, s, t, AssignmentMethod::Optimal),
+                ]
+            })
     {
         let mut cfg = bundled::tracker_config(method, "full").expect("valid");
         cfg.association.spatial_min_pairs = if spatial { 0 } else { usize::MAX };
+        cfg.association.assignment = assignment;
         cfg.fusion.timing = timing;
         let exact = timing == Timing::Exact;
         let mut tracker = Tracker::new(cfg).expect("valid");
@@ -100,7 +109,8 @@ fn steady_state_steps_allocate_nothing() {
         assert_eq!(
             allocs,
             0,
-            "{method} (spatial gating {spatial}, {} timing): {allocs} allocations in {MEASURED} steps",
+            "{method} ({} assignment, spatial gating {spatial}, {} timing): {allocs} allocations in {MEASURED} steps",
+            assignment.name(),
             timing.name()
         );
     }

@@ -31,8 +31,8 @@ pub use sensors::{
     BUILTIN_DRIVERS, CoordinateFrame, DriverSpec, NoiseModel, SensorSpec, SensorsFile, SiteOrigin,
 };
 pub use tracker::{
-    AssociationCost, AssociationOptions, CoastOptions, FusionOptions, InitPriors, Limits,
-    LiveOptions, MAX_BATCHES_PER_STEP, MAX_COAST_TIME_CONSTANT_S, MAX_HORIZON_MS,
+    AssignmentMethod, AssociationCost, AssociationOptions, CoastOptions, FusionOptions, InitPriors,
+    Limits, LiveOptions, MAX_BATCHES_PER_STEP, MAX_COAST_TIME_CONSTANT_S, MAX_HORIZON_MS,
     MAX_SAME_INSTANT_NS, Timing, TrackerFile,
 };
 

@@ -84,12 +84,38 @@ pub enum AssociationCost {
     Likelihood,
 }
 
+/// How the gated pairs of a sensor batch are assigned one to one (`[association] assignment`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AssignmentMethod {
+    /// Greedy in ascending cost, as the paper does it ("Measurement-to-Track Association"):
+    /// the cheapest gated pair is taken first, then the cheapest left, and so on.
+    #[default]
+    Greedy,
+    /// Global nearest neighbour: among the one-to-one assignments of gated pairs, one with the
+    /// most pairs and then the least total cost (solved exactly per connected component of the
+    /// gating graph, see [`crate::associator`]). Not in the paper.
+    Optimal,
+}
+
+impl AssignmentMethod {
+    /// The name used in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Greedy => "greedy",
+            Self::Optimal => "optimal",
+        }
+    }
+}
+
 /// Association options (`[association]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AssociationOptions {
     /// The assignment order of the gated pairs.
     pub cost: AssociationCost,
+    /// Greedy (the paper's) or optimal (global nearest neighbour) assignment.
+    pub assignment: AssignmentMethod,
     /// Spatial gating (a grid lookup; the same assignments as brute force) is used from this
     /// many track × detection pairs per batch on; 0 always, a huge value never.
     pub spatial_min_pairs: usize,
@@ -99,6 +125,7 @@ impl Default for AssociationOptions {
     fn default() -> Self {
         Self {
             cost: AssociationCost::default(),
+            assignment: AssignmentMethod::default(),
             spatial_min_pairs: 4096,
         }
     }
@@ -361,6 +388,24 @@ mod tests {
                 "init.yaw_var_rad2"
             ]
         );
+    }
+
+    #[test]
+    fn assignment_method_is_read_and_defaults_to_greedy() {
+        let d = TrackerFile::from_toml("", "t.toml").expect("empty is valid");
+        assert_eq!(d.association.assignment, AssignmentMethod::Greedy);
+        // The shipped file says so too (the paper's; the behaviour lock depends on it).
+        let shipped = TrackerFile::from_toml(super::super::bundled::TRACKER_TOML, "tracker.toml")
+            .expect("shipped file is valid");
+        assert_eq!(shipped.association.assignment, AssignmentMethod::Greedy);
+        let f = TrackerFile::from_toml("[association]\nassignment = \"optimal\"\n", "t.toml")
+            .expect("valid");
+        assert_eq!(f.association.assignment, AssignmentMethod::Optimal);
+        assert_eq!(f.association.cost, AssociationCost::Likelihood);
+        assert_eq!(AssignmentMethod::Optimal.name(), "optimal");
+        let e = TrackerFile::from_toml("[association]\nassignment = \"hungarian\"\n", "t.toml")
+            .unwrap_err();
+        assert!(e.to_string().contains("greedy"), "{e}");
     }
 
     #[test]
