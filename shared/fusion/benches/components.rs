@@ -7,6 +7,8 @@
 //!   (spatial gating; the same assignments, checked before timing) at 32×32 and 512×512
 //!   tracks × detections, for a LiDAR batch (σ_l = 0.4 m, tight gates) and a radar batch
 //!   (σ_r = 9 m, gates about 50 m wide), with the tracker's gate and `d² + ln det S` cost;
+//! - `gnn`: greedy against optimal assignment ([`AssignmentMethod`]) on a dense scene, 50
+//!   tracks × 60 detections (10 of them clutter), for a LiDAR and a radar batch;
 //! - `frames`: building a `DetectionFrame` in place (`init_in_place` into a reused
 //!   `MaybeUninit` slot, then 32 or 128 validated pushes) and filling a `TrackFrame` from 32 or
 //!   256 tracks (`Track::to_wire`, `init_in_place`, push).
@@ -210,9 +212,13 @@ impl Problem {
     }
 
     fn brute(&self, assoc: &mut Associator) -> usize {
+        self.brute_by(assoc, AssignmentMethod::Greedy)
+    }
+
+    fn brute_by(&self, assoc: &mut Associator, method: AssignmentMethod) -> usize {
         assoc
             .assign(
-                AssignmentMethod::Greedy,
+                method,
                 self.ids.len(),
                 |i| self.ids[i],
                 self.dets.len(),
@@ -270,6 +276,62 @@ fn bench_association(c: &mut Criterion) {
     group.finish();
 }
 
+/// Greedy against optimal assignment on a dense scene: 50 converged tracks and 60 detections
+/// (one per target and 10 clutter points spread over the scene), brute-force gating as the
+/// tracker uses below `spatial_min_pairs`. The radar batch (gates about 50 m wide) makes one
+/// large component; the LiDAR batch many small ones.
+fn bench_gnn(c: &mut Criterion) {
+    let mut group = c.benchmark_group("gnn");
+    short(&mut group);
+    group.sample_size(30);
+    let (n, clutter) = (50usize, 10usize);
+    let w = Warmed::new(n);
+    let (radar_sigma_m, lidar_sigma_m) = (w.cfg.sensors[0].sigma_m, w.cfg.sensors[1].sigma_m);
+    // Clutter uniform over the tracks' bounding box.
+    let (mut lo, mut hi) = ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN));
+    for t in &w.tracks {
+        let (x, y) = (t.estimate.x[0], t.estimate.x[1]);
+        (lo, hi) = ((lo.0.min(x), lo.1.min(y)), (hi.0.max(x), hi.1.max(y)));
+    }
+    let mut rng = roadfuse_fusion::synthetic::SplitMix64::new(15);
+    let mut with_clutter = |dets: &[Detection]| {
+        let mut d = dets.to_vec();
+        for _ in 0..clutter {
+            d.push(Detection::at(
+                lo.0 + (hi.0 - lo.0) * rng.uniform(),
+                lo.1 + (hi.1 - lo.1) * rng.uniform(),
+            ));
+        }
+        d
+    };
+    let (radar, lidar) = (with_clutter(&w.radar), with_clutter(&w.lidar));
+    for (sensor, dets, sigma_m) in [
+        ("lidar", &lidar, lidar_sigma_m),
+        ("radar", &radar, radar_sigma_m),
+    ] {
+        let p = Problem::new(&w, dets, sigma_m);
+        let mut assoc = Associator::with_capacity(n, dets.len());
+        let size = format!("{n}x{}", dets.len());
+        for method in [AssignmentMethod::Greedy, AssignmentMethod::Optimal] {
+            p.brute_by(&mut assoc, method);
+            let a = assoc.assignments();
+            eprintln!(
+                "gnn/{}/{sensor}/{size}: {} pairs, total cost {:.3}",
+                method.name(),
+                a.len(),
+                a.iter().map(|a| a.cost).sum::<f64>()
+            );
+            group.bench_function(
+                BenchmarkId::new(format!("{}/{sensor}", method.name()), &size),
+                |b| {
+                    b.iter(|| black_box(p.brute_by(&mut assoc, method)));
+                },
+            );
+        }
+    }
+    group.finish();
+}
+
 fn bench_frames(c: &mut Criterion) {
     let w = Warmed::new(256);
     let mut group = c.benchmark_group("frames");
@@ -317,5 +379,11 @@ fn bench_frames(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_ekf, bench_association, bench_frames);
+criterion_group!(
+    benches,
+    bench_ekf,
+    bench_association,
+    bench_gnn,
+    bench_frames
+);
 criterion_main!(benches);
