@@ -1,11 +1,12 @@
 //! `Tracker::step` allocates nothing in steady state: 1,000 steps with 32 targets and 2×32
 //! detections per step (plus radar clutter), counted by a global allocator, with quantised
-//! timing and with exact timing (frames stamped before the step, apart from each other).
+//! timing and with exact timing (frames stamped before the step, apart from each other), and
+//! with greedy and with optimal assignment.
 //!
 //! The counter only counts on the thread that armed it, so the test harness's own threads
 //! cannot disturb the figure.
 
-use roadfuse_fusion::config::{EstimatorKind, Method, Timing, bundled};
+use roadfuse_fusion::config::{AssignmentMethod, EstimatorKind, Method, Timing, bundled};
 use roadfuse_fusion::synthetic::{Scene, SceneConfig};
 use roadfuse_fusion::{SensorBatch, Tracker};
 use roadfuse_testkit::alloc::{CountingAllocator, allocations_in as count};
@@ -43,17 +44,28 @@ fn steady_state_steps_allocate_nothing() {
     const MEASURED: usize = 1000;
     let data = frames(WARMUP + MEASURED);
     // Each method with brute-force association and with spatial gating on every batch, with
-    // both timings.
-    // And with the IMM estimator.
-    for (method, spatial, timing, estimator) in
+    // both timings, with greedy and optimal assignment, and with the EKF and the IMM.
+    for (method, spatial, timing, assignment, estimator) in
         [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
             .into_iter()
             .flat_map(|m| [(m, false), (m, true)])
             .flat_map(|(m, s)| [(m, s, Timing::Quantised), (m, s, Timing::Exact)])
-            .flat_map(|(m, s, t)| [(m, s, t, EstimatorKind::Ekf), (m, s, t, EstimatorKind::Imm)])
+            .flat_map(|(m, s, t)| {
+                [
+                    (m, s, t, AssignmentMethod::Greedy),
+                    (m, s, t, AssignmentMethod::Optimal),
+                ]
+            })
+            .flat_map(|(m, s, t, a)| {
+                [
+                    (m, s, t, a, EstimatorKind::Ekf),
+                    (m, s, t, a, EstimatorKind::Imm),
+                ]
+            })
     {
         let mut cfg = bundled::tracker_config(method, "full").expect("valid");
         cfg.association.spatial_min_pairs = if spatial { 0 } else { usize::MAX };
+        cfg.association.assignment = assignment;
         cfg.fusion.timing = timing;
         cfg.estimator = estimator;
         let exact = timing == Timing::Exact;
@@ -104,7 +116,8 @@ fn steady_state_steps_allocate_nothing() {
         assert_eq!(
             allocs,
             0,
-            "{method} (spatial gating {spatial}, {} timing, {}): {allocs} allocations in {MEASURED} steps",
+            "{method} ({} assignment, spatial gating {spatial}, {} timing, {}): {allocs} allocations in {MEASURED} steps",
+            assignment.name(),
             timing.name(),
             estimator.name()
         );

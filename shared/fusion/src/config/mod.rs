@@ -33,8 +33,8 @@ pub use sensors::{
     SiteOrigin,
 };
 pub use tracker::{
-    AssociationCost, AssociationOptions, CoastOptions, ConfirmationOptions, ConfirmationRule,
-    FusionOptions, InitPriors, Limits, LiveOptions, MAX_BATCHES_PER_STEP,
+    AssignmentMethod, AssociationCost, AssociationOptions, CoastOptions, ConfirmationOptions,
+    ConfirmationRule, FusionOptions, InitPriors, Limits, LiveOptions, MAX_BATCHES_PER_STEP,
     MAX_COAST_TIME_CONSTANT_S, MAX_HORIZON_MS, MAX_M_OF_N_STEPS, MAX_SAME_INSTANT_NS, Timing,
     TrackerFile,
 };
