@@ -18,7 +18,9 @@
 //!   name with its θ, decimation, occlusion injection);
 //! - [`track_record`]: the tracker's CSV track log, one typed row per track and step: its
 //!   header, writer and reader;
-//! - [`sim`]: the deterministic intersection simulator.
+//! - [`sim`]: the deterministic intersection simulator;
+//! - [`truth`]: the optional ground truth of the scene (every vehicle's position, each sensor's
+//!   coverage) that the whole-scene evaluator reads.
 
 pub mod arrivals;
 pub mod convert;
@@ -30,3 +32,4 @@ pub mod records;
 pub mod sim;
 pub mod track_record;
 pub mod transform;
+pub mod truth;
