@@ -1,6 +1,7 @@
 //! `roadfuse ablate rate|occlusion|motion`: the paper's robustness experiments (Results,
 //! "Robustness and Sensitivity Analysis") on the evaluation split, printed as text or JSON (the
-//! engine is [`roadfuse_experiment::ablate`]).
+//! engine is [`roadfuse_experiment::ablate`]); the rate table ends with the pooled RMSE and the
+//! whole-scene metrics, the occlusion table with the RMSE pooled over its windows.
 
 use std::path::Path;
 
@@ -10,7 +11,7 @@ use roadfuse_experiment::ablate::{OCCLUSION_S, OcclusionRow, RATES_HZ, RateRow, 
 use roadfuse_experiment::{Experiment, Hooks, parse_methods};
 use roadfuse_fusion::config::Method;
 
-use crate::experiment::with_hooks;
+use crate::experiment::{SCENE_HEADER, scene_cells, scene_legend, with_hooks};
 
 /// Which ablation.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,29 +53,39 @@ pub struct AblateArgs {
     pub json: bool,
 }
 
-/// Prints the rate table.
-fn print_rate(rows: &[RateRow]) {
+/// Prints the rate table: the target's segment-averaged RMSE (with its change against the best
+/// at the rate), MAE, match rate and pooled RMSE, then the whole-scene metrics.
+fn print_rate(rows: &[RateRow], legend: &str) {
+    println!("({legend})");
     println!(
-        "{:>6} {:<6} {:<6} {:>17} {:>8} {:>7}",
-        "rate", "method", "tune", "RMSE [m] (Δ)", "MAE [m]", "match"
+        "{:>6} {:<6} {:<6} {:>17} {:>8} {:>7} {:>11}{SCENE_HEADER}",
+        "rate", "method", "tune", "RMSE [m] (Δ)", "MAE [m]", "match", "pooled [m]"
     );
     for r in rows {
         println!(
-            "{:>4} Hz {:<6} {:<6} {:>6.2} ({:>+6.1}%) {:>8.2} {:>7.3}",
-            r.rate_hz, r.method, r.tune, r.rmse_m, r.delta_pct, r.mae_m, r.match_rate
+            "{:>4} Hz {:<6} {:<6} {:>6.2} ({:>+6.1}%) {:>8.2} {:>7.3} {:>11.2} {}",
+            r.rate_hz,
+            r.method,
+            r.tune,
+            r.rmse_m,
+            r.delta_pct,
+            r.mae_m,
+            r.match_rate,
+            r.rmse_pooled_m,
+            scene_cells(r.scene.as_ref())
         );
     }
 }
 
-/// Prints the occlusion table.
+/// Prints the occlusion table (window-averaged figures, then the RMSE pooled over the windows).
 fn print_occlusion(rows: &[OcclusionRow]) {
     println!(
-        "{:>5} {:<6} {:>4} {:>15} {:>15} {:>17}",
-        "occl", "method", "win", "RMSE [m] (Δ)", "MAE [m] (Δ)", "match (Δ)"
+        "{:>5} {:<6} {:>4} {:>15} {:>15} {:>17} {:>17}",
+        "occl", "method", "win", "RMSE [m] (Δ)", "MAE [m] (Δ)", "match (Δ)", "pooled [m] (Δ)"
     );
     for r in rows {
         println!(
-            "{:>4}s {:<6} {:>4} {:>5.2} ({:>+5.2}) {:>5.2} ({:>+5.2}) {:>6.3} ({:>+6.3})",
+            "{:>4}s {:<6} {:>4} {:>5.2} ({:>+5.2}) {:>5.2} ({:>+5.2}) {:>6.3} ({:>+6.3}) {:>9.2} ({:>+5.2})",
             r.duration_s,
             r.method,
             r.windows,
@@ -83,7 +94,9 @@ fn print_occlusion(rows: &[OcclusionRow]) {
             r.mae_m,
             r.mae_delta_m,
             r.match_rate,
-            r.match_delta
+            r.match_delta,
+            r.rmse_pooled_m,
+            r.rmse_pooled_delta_m
         );
     }
 }
@@ -139,7 +152,8 @@ fn print(exp: &Experiment, args: &AblateArgs, methods: &[Method], hooks: &Hooks<
         Which::Rate => {
             let tunes = [args.tune.as_str(), &args.sparse_tune];
             let rows = rate(exp, methods, &tunes, &args.rates, hooks)?;
-            show(args.json, rows.as_slice(), print_rate)
+            let legend = scene_legend(exp.scene.match_threshold_m, exp.scene.gospa_cutoff_m);
+            show(args.json, rows.as_slice(), |r| print_rate(r, &legend))
         }
         Which::Motion => {
             let rows = rate(exp, methods, &[&args.tune], &args.rates, hooks)?;

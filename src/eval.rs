@@ -1,6 +1,7 @@
 //! `roadfuse eval`: the paper's "overall" and "by segment" tables (Results, tables
-//! `tab:main_results` and `tab:segment_results`) on a dataset, printed as text or JSON (the
-//! engine is [`roadfuse_experiment::eval`]).
+//! `tab:main_results` and `tab:segment_results`) on a dataset, with the whole-scene metrics
+//! beside the target's when the dataset has ground truth, printed as text or JSON (the engine is
+//! [`roadfuse_experiment::eval`]).
 
 use std::path::Path;
 
@@ -9,7 +10,7 @@ use roadfuse_experiment::eval::{MethodResult, evaluate_variant};
 use roadfuse_experiment::{Delivery, Variant, parse_methods, parse_split};
 use roadfuse_fusion::config::Timing;
 
-use crate::experiment::with_hooks;
+use crate::experiment::{SCENE_HEADER, scene_cells, scene_legend, with_hooks};
 
 /// Options of `roadfuse eval`.
 #[derive(clap::Args, Debug, Clone)]
@@ -86,42 +87,50 @@ impl EvalArgs {
     }
 }
 
-/// Prints the overall and by-segment tables.
-fn print_tables(results: &[MethodResult], gate_m: f64) {
-    println!("\nOverall (averaged over segments; gate {gate_m} m, sticky matching)");
+/// Prints the overall and by-segment tables: the target's figures (RMSE averaged over segments
+/// and pooled over samples), then the whole-scene ones.
+fn print_tables(results: &[MethodResult], gate_m: f64, legend: &str) {
     println!(
-        "{:<6} {:>5} {:>16} {:>8} {:>8} {:>8}",
-        "method", "segs", "RMSE [m] (std)", "MAE [m]", "match", "drop"
+        "\nOverall (target: RMSE averaged over segments, and pooled over samples; gate {gate_m} m, sticky matching)\n({legend})"
+    );
+    println!(
+        "{:<6} {:>5} {:>16} {:>8} {:>8} {:>8} {:>11}{SCENE_HEADER}",
+        "method", "segs", "RMSE [m] (std)", "MAE [m]", "match", "drop", "pooled [m]"
     );
     for r in results {
         let o = &r.overall;
         println!(
-            "{:<6} {:>5} {:>9.2} ({:>4.2}) {:>8.2} {:>8.3} {:>8.3}",
+            "{:<6} {:>5} {:>9.2} ({:>4.2}) {:>8.2} {:>8.3} {:>8.3} {:>11.2} {}",
             r.method,
             o.segments,
             o.rmse_mean_m,
             o.rmse_std_m,
             o.mae_mean_m,
             o.match_rate_mean,
-            o.drop_rate_mean
+            o.drop_rate_mean,
+            o.pooled.rmse_m,
+            scene_cells(r.scene.as_ref())
         );
     }
     println!("\nBy segment");
     println!(
-        "{:<6} {:<9} {:>5} {:>16} {:>8} {:>8}",
-        "method", "segment", "segs", "RMSE [m] (std)", "MAE [m]", "match"
+        "{:<6} {:<9} {:>5} {:>16} {:>8} {:>8} {:>11}{SCENE_HEADER}",
+        "method", "segment", "segs", "RMSE [m] (std)", "MAE [m]", "match", "pooled [m]"
     );
     for r in results {
         for (kind, a) in &r.by_segment {
+            let scene = r.scene_by_segment.get(kind).copied().flatten();
             println!(
-                "{:<6} {:<9} {:>5} {:>9.2} ({:>4.2}) {:>8.2} {:>8.3}",
+                "{:<6} {:<9} {:>5} {:>9.2} ({:>4.2}) {:>8.2} {:>8.3} {:>11.2} {}",
                 r.method,
                 kind,
                 a.segments,
                 a.rmse_mean_m,
                 a.rmse_std_m,
                 a.mae_mean_m,
-                a.match_rate_mean
+                a.match_rate_mean,
+                a.pooled.rmse_m,
+                scene_cells(scene.as_ref())
             );
         }
     }
@@ -171,6 +180,7 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
             ),
         }
     }
-    print_tables(&results, exp.eval.gate_m);
+    let legend = scene_legend(exp.scene.match_threshold_m, exp.scene.gospa_cutoff_m);
+    print_tables(&results, exp.eval.gate_m, &legend);
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! What the experiment commands (`eval`, `ablate`, `tune`, `report`, `calibrate`, `replay`)
-//! share on the command line: the dataset options, the Ctrl-C stop flag, and the progress bars
-//! the engine's hooks ([`roadfuse_experiment::Hooks`]) draw.
+//! share on the command line: the dataset options, the Ctrl-C stop flag, the progress bars
+//! the engine's hooks ([`roadfuse_experiment::Hooks`]) draw, and the columns of the
+//! whole-scene metrics their tables end with.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -9,6 +10,7 @@ use std::sync::{Mutex, PoisonError};
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use roadfuse_data::manifest::Split;
+use roadfuse_eval::SceneMetrics;
 use roadfuse_experiment::{DatasetOptions, Experiment, Hooks, Progress, ScoringOptions};
 
 /// The dataset options every experiment command takes.
@@ -37,6 +39,13 @@ pub struct ScoringArgs {
     /// Motion-bin edges on the reference speed, m/s (stationary < a ≤ slow < b ≤ moving).
     #[arg(long, value_delimiter = ',', default_values_t = [0.3, 2.0])]
     pub bin_edges_mps: Vec<f64>,
+    /// Whole-scene scoring (datasets with ground truth): CLEAR-MOT and IDF1 match threshold on
+    /// the centre distance, m.
+    #[arg(long, default_value_t = 2.0)]
+    pub scene_threshold_m: f64,
+    /// Whole-scene scoring: GOSPA cut-off c, m (α = 2, p = 2).
+    #[arg(long, default_value_t = 2.0)]
+    pub gospa_cutoff_m: f64,
 }
 
 impl DatasetArgs {
@@ -49,6 +58,8 @@ impl DatasetArgs {
                 eval_gate_m: self.scoring.eval_gate_m,
                 reacquire_after: self.scoring.reacquire_after,
                 bin_edges_mps: self.scoring.bin_edges_mps.clone(),
+                scene_threshold_m: self.scoring.scene_threshold_m,
+                gospa_cutoff_m: self.scoring.gospa_cutoff_m,
             },
         }
     }
@@ -58,6 +69,29 @@ impl DatasetArgs {
         let loaded = crate::load(config_dir)?;
         Ok(self.options().open(loaded, splits)?)
     }
+}
+
+/// The header of the whole-scene columns ([`scene_cells`]).
+pub const SCENE_HEADER: &str = "    MOTA MOTP [m]   IDF1 GOSPA [m]   IDSW";
+
+/// The whole-scene columns of a table row: MOTA, MOTP, IDF1, mean GOSPA, ID switches; `—`
+/// without ground truth.
+pub fn scene_cells(scene: Option<&SceneMetrics>) -> String {
+    match scene {
+        Some(s) => format!(
+            "{:>8.3} {:>8.2} {:>6.3} {:>9.2} {:>6}",
+            s.mota, s.motp_m, s.idf1, s.gospa_mean_m, s.counts.id_switches
+        ),
+        None => format!("{:>8} {:>8} {:>6} {:>9} {:>6}", "—", "—", "—", "—", "—"),
+    }
+}
+
+/// What the whole-scene columns score, for a table's title.
+pub fn scene_legend(scene_threshold_m: f64, gospa_cutoff_m: f64) -> String {
+    format!(
+        "scene: every confirmed track against every vehicle in a sensor's coverage, match \
+         threshold {scene_threshold_m} m, GOSPA c = {gospa_cutoff_m} m; — without ground truth"
+    )
 }
 
 /// Runs `f` with the process's hooks: the Ctrl-C stop flag and progress bars on stderr

@@ -1,6 +1,7 @@
 //! `roadfuse tune`: the paper's grid-based fine-tuning of one method on the calibration split
-//! (the engine is [`roadfuse_experiment::tune`]); prints the best five grid points and writes or
-//! prints the winner's method table in the format of `config/methods.toml`.
+//! (the engine is [`roadfuse_experiment::tune`]); prints the best five grid points (with their
+//! pooled RMSE and whole-scene metrics beside the criterion's figures) and writes or prints the
+//! winner's method table in the format of `config/methods.toml`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -10,7 +11,7 @@ use roadfuse_data::manifest::Split;
 use roadfuse_experiment::tune::{Grid, grid_search, method_table};
 use roadfuse_fusion::config::Method;
 
-use crate::experiment::with_hooks;
+use crate::experiment::{SCENE_HEADER, scene_cells, scene_legend, with_hooks};
 
 /// Options of `roadfuse tune`.
 #[derive(clap::Args, Debug, Clone)]
@@ -71,22 +72,29 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
     let mut top = String::new();
     let _ = writeln!(
         top,
-        "{:>6} {:>7} {:>7} {:>7} {:>7} {:>9} {:>7}",
-        "gate", "σ_a", "σ_ψ̇", "σ_r", "σ_l", "RMSE [m]", "match"
+        "({})",
+        scene_legend(exp.scene.match_threshold_m, exp.scene.gospa_cutoff_m)
+    );
+    let _ = writeln!(
+        top,
+        "{:>6} {:>7} {:>7} {:>7} {:>7} {:>9} {:>7} {:>11}{SCENE_HEADER}",
+        "gate", "σ_a", "σ_ψ̇", "σ_r", "σ_l", "RMSE [m]", "match", "pooled [m]"
     );
     let opt = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v}"));
     for s in result.scored.iter().take(5) {
         let p = &s.params;
         let _ = writeln!(
             top,
-            "{:>6} {:>7} {:>7} {:>7} {:>7} {:>9.3} {:>7.3}",
+            "{:>6} {:>7} {:>7} {:>7} {:>7} {:>9.3} {:>7.3} {:>11.3} {}",
             p.gate,
             p.sigma_a_mps2,
             p.sigma_yaw_rate_radps,
             opt(p.sigma_radar_m),
             opt(p.sigma_lidar_m),
             s.rmse_m,
-            s.match_rate
+            s.match_rate,
+            s.rmse_pooled_m,
+            scene_cells(s.scene.as_ref())
         );
     }
     eprintln!(

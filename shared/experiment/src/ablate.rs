@@ -3,7 +3,8 @@
 //!
 //! - **rate** (`tab:lidar_refresh_rate_ablation`): LiDAR made available at 10, 5, 3, 2, 1 and
 //!   0.5 Hz; each fusion-relevant method (LiDAR, SEKF, AEKF) with the full-rate and the 1 Hz
-//!   tune; RMSE with its change against the best method×tune at that rate, MAE, match rate.
+//!   tune; RMSE with its change against the best method×tune at that rate, MAE, match rate;
+//!   beside them the pooled RMSE and the whole-scene metrics (when the dataset has ground truth).
 //! - **occlusion** (`tab:lidar_occlusion_ablation`): LiDAR detections within 2.5 m of the target
 //!   reference removed for 3, 5, 7 and 10 s windows starting at 25, 50 and 75 % of every
 //!   segment; metrics over the window's samples only, averaged over windows, with the change
@@ -14,7 +15,7 @@
 
 use roadfuse_data::manifest::Split;
 use roadfuse_data::recording::Occlusion;
-use roadfuse_eval::Metrics;
+use roadfuse_eval::{Match, Metrics, SceneMetrics};
 use roadfuse_fusion::config::Method;
 use serde::Serialize;
 
@@ -49,6 +50,10 @@ pub struct RateRow {
     pub match_rate: f64,
     /// Pooled metrics per motion bin (stationary, slow, moving).
     pub bins: [Metrics; 3],
+    /// RMSE pooled over every sample, m.
+    pub rmse_pooled_m: f64,
+    /// Whole-scene metrics (`None`: no ground truth).
+    pub scene: Option<SceneMetrics>,
 }
 
 /// The rate experiment over `tunes` (each row one rate × method × tune).
@@ -80,6 +85,8 @@ pub fn rate(
                     mae_m: r.overall.mae_mean_m,
                     match_rate: r.overall.match_rate_mean,
                     bins: r.overall.pooled_bins,
+                    rmse_pooled_m: r.overall.pooled.rmse_m,
+                    scene: r.scene,
                 });
             }
         }
@@ -116,6 +123,10 @@ pub struct OcclusionRow {
     pub match_rate: f64,
     /// Change of the match rate (absolute).
     pub match_delta: f64,
+    /// RMSE pooled over every window's samples, m.
+    pub rmse_pooled_m: f64,
+    /// Change of the pooled RMSE against the same windows without occlusion, m.
+    pub rmse_pooled_delta_m: f64,
 }
 
 /// The windows of one duration at one start fraction, one per segment that fits it.
@@ -136,20 +147,21 @@ fn windows(exp: &Experiment, run: usize, duration_s: f64, start: f64) -> Vec<Occ
         .collect()
 }
 
-/// Metrics of the samples of run `run`'s segments in `segs` inside `w` (one window per segment).
-fn window_metrics(segs: &[SegmentResult], run: &str, w: &[Occlusion]) -> Vec<Metrics> {
+/// The samples of run `run`'s segments in `segs` inside each window of `w` (one window per
+/// segment; windows without a segment are left out).
+fn window_samples(segs: &[SegmentResult], run: &str, w: &[Occlusion]) -> Vec<Vec<Match>> {
     w.iter()
         .filter_map(|o| {
             let seg = segs.iter().find(|s| {
                 s.run == run && s.segment.start_ns <= o.start_ns && o.end_ns <= s.segment.end_ns
             })?;
-            let inside: Vec<_> = seg
-                .matches
-                .iter()
-                .filter(|m| (o.start_ns..=o.end_ns).contains(&m.t_ns))
-                .copied()
-                .collect();
-            Some(Metrics::of(&inside, None))
+            Some(
+                seg.matches
+                    .iter()
+                    .filter(|m| (o.start_ns..=o.end_ns).contains(&m.t_ns))
+                    .copied()
+                    .collect(),
+            )
         })
         .collect()
 }
@@ -176,9 +188,9 @@ pub fn occlusion(
     let base = run_methods(exp, methods, tune, &runs, &Variant::default(), hooks)?;
     let mut rows = Vec::new();
     for &dur in durations_s {
-        // (method, occluded, baseline) metrics over every window of this duration.
-        let mut occluded: Vec<Vec<Metrics>> = vec![Vec::new(); methods.len()];
-        let mut baseline: Vec<Vec<Metrics>> = vec![Vec::new(); methods.len()];
+        // (method, occluded, baseline) samples of every window of this duration.
+        let mut occluded: Vec<Vec<Vec<Match>>> = vec![Vec::new(); methods.len()];
+        let mut baseline: Vec<Vec<Vec<Match>>> = vec![Vec::new(); methods.len()];
         for &start in &OCCLUSION_STARTS {
             let mut jobs = Vec::new();
             let mut job_windows = Vec::new();
@@ -203,12 +215,17 @@ pub fn occlusion(
                 let mi = k / runs.len();
                 let w = &job_windows[k];
                 let name = &exp.runs[runs[k % runs.len()]].name;
-                occluded[mi].extend(window_metrics(&o.segments, name, w));
-                baseline[mi].extend(window_metrics(&base[mi], name, w));
+                occluded[mi].extend(window_samples(&o.segments, name, w));
+                baseline[mi].extend(window_samples(&base[mi], name, w));
             }
         }
         for (mi, m) in methods.iter().enumerate() {
-            let (o, b) = (&occluded[mi], &baseline[mi]);
+            let per_window = |w: &[Vec<Match>]| -> Vec<Metrics> {
+                w.iter().map(|s| Metrics::of(s, None)).collect()
+            };
+            let pooled = |w: &[Vec<Match>]| Metrics::of(&w.concat(), None).rmse_m;
+            let (o, b) = (&per_window(&occluded[mi]), &per_window(&baseline[mi]));
+            let pooled_o = pooled(&occluded[mi]);
             let rmse = mean(o.iter().map(|x| x.rmse_m));
             let mae = mean(o.iter().map(|x| x.mae_m));
             let rate = mean(o.iter().map(|x| x.match_rate));
@@ -222,6 +239,8 @@ pub fn occlusion(
                 mae_delta_m: mae - mean(b.iter().map(|x| x.mae_m)),
                 match_rate: rate,
                 match_delta: rate - mean(b.iter().map(|x| x.match_rate)),
+                rmse_pooled_m: pooled_o,
+                rmse_pooled_delta_m: pooled_o - pooled(&baseline[mi]),
             });
         }
     }

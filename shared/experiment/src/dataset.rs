@@ -5,6 +5,14 @@
 //! identical to the processes'), and the sticky evaluator of `roadfuse-eval` applied to every
 //! segment.
 //!
+//! When the dataset has ground truth of the scene (`truth/<run>/vehicles.csv`,
+//! [`roadfuse_data::truth`]), every segment is also scored as a whole scene
+//! ([`roadfuse_eval::scene`]: CLEAR-MOT, IDF1, GOSPA): every confirmed track against every
+//! vehicle that some sensor had in its coverage during the step, on exactly the steps the target
+//! metric scores (the segment's step times at which the target reference exists). Each segment
+//! is one sequence: identities (ID switches, the IDF1 matching) do not link segments, and the
+//! segments' sums pool exactly. Outside the segments nothing is scored, as for the target.
+//!
 //! LiDAR variants reproduce the paper's ablations on the CV bridge's output: decimation to a
 //! refresh rate ("LiDAR Sparsity Analysis") and target-specific occlusion windows ("Simulated
 //! LiDAR Occlusions"), with the same functions the `cv-bridge` process applies for `--rate-hz`
@@ -21,7 +29,11 @@ use roadfuse_data::manifest::{Manifest, Segment, SegmentKind, Split};
 use roadfuse_data::recording::{CvOptions, Occlusion, cv_frames, occlude, radar_frames_of};
 use roadfuse_data::records::TargetFix;
 use roadfuse_data::transform::{CalibrationFile, CalibrationSet, RadarCalibration};
-use roadfuse_eval::{EvalConfig, Match, RefSample, TrackPoint, match_segment};
+use roadfuse_data::truth::SceneTruth;
+use roadfuse_eval::{
+    EvalConfig, Match, RefSample, SceneConfig, SceneCounts, SceneScorer, TrackPoint, TruthPoint,
+    match_segment,
+};
 use roadfuse_fusion::config::{Method, SensorSpec, Timing, TrackerConfig};
 use roadfuse_pipeline::{PublishOptions, SensorStream, run_in_process, run_simulated_live};
 use roadfuse_runtime::config_set::ConfigSet;
@@ -53,6 +65,8 @@ pub struct RunData {
     pub fixes: Vec<TargetFix>,
     /// The target reference in the ENU frame, `(t_ns, east_m, north_m)`.
     pub reference: Vec<(i64, f64, f64)>,
+    /// The ground truth of the scene, when the dataset has it (`truth/<run>/vehicles.csv`).
+    pub truth: Option<SceneTruth>,
 }
 
 /// How a configured sensor's frames are read from a dataset: as its built-in driver reads them.
@@ -157,6 +171,8 @@ pub struct SegmentResult {
     pub segment: Segment,
     /// Per reference sample.
     pub matches: Vec<Match>,
+    /// The whole-scene sums over the same steps (`None`: the run has no ground truth).
+    pub scene: Option<SceneCounts>,
 }
 
 /// What one job produced.
@@ -178,6 +194,8 @@ pub struct Experiment {
     pub theta: (CalibrationSet, Option<PathBuf>),
     /// Evaluator settings.
     pub eval: EvalConfig,
+    /// Whole-scene evaluator settings.
+    pub scene: SceneConfig,
     /// The runs loaded (the selected splits only).
     pub runs: Vec<RunData>,
     /// Configured sensors whose drivers do not read recordings (no frames offline).
@@ -263,6 +281,7 @@ impl DatasetOptions {
         };
         let mut exp = Experiment::load(&self.dataset, loaded, splits, (theta, theta_path))?;
         exp.eval = self.scoring.config()?;
+        exp.scene = self.scoring.scene_config()?;
         Ok(exp)
     }
 }
@@ -276,14 +295,21 @@ pub struct ScoringOptions {
     pub reacquire_after: u32,
     /// Motion-bin edges on the reference speed, m/s (stationary < a ≤ slow < b ≤ moving).
     pub bin_edges_mps: Vec<f64>,
+    /// Whole-scene CLEAR-MOT and IDF1 match threshold, m.
+    pub scene_threshold_m: f64,
+    /// Whole-scene GOSPA cut-off c, m.
+    pub gospa_cutoff_m: f64,
 }
 
 impl Default for ScoringOptions {
     fn default() -> Self {
+        let scene = SceneConfig::default();
         Self {
             eval_gate_m: 5.0,
             reacquire_after: 10,
             bin_edges_mps: vec![0.3, 2.0],
+            scene_threshold_m: scene.match_threshold_m,
+            gospa_cutoff_m: scene.gospa_cutoff_m,
         }
     }
 }
@@ -307,6 +333,18 @@ impl ScoringOptions {
         };
         cfg.validate().map_err(|e| {
             ExperimentError::Invalid(format!("evaluator options: {}", e.join("; ")))
+        })?;
+        Ok(cfg)
+    }
+
+    /// The whole-scene evaluator configuration, every problem listed at once.
+    pub fn scene_config(&self) -> Result<SceneConfig> {
+        let cfg = SceneConfig {
+            match_threshold_m: self.scene_threshold_m,
+            gospa_cutoff_m: self.gospa_cutoff_m,
+        };
+        cfg.validate().map_err(|e| {
+            ExperimentError::Invalid(format!("scene evaluator options: {}", e.join("; ")))
         })?;
         Ok(cfg)
     }
@@ -418,6 +456,8 @@ impl Experiment {
                 let (fixes, _) = read_records::<TargetFix>(&path, Mode::Strict)
                     .context_with(|| format!("run {}: target GNSS", run.name))?;
                 let reference = reference_track(&manifest.site, &fixes);
+                let truth = SceneTruth::load(dataset, &run.name)
+                    .context_with(|| format!("run {}: ground truth", run.name))?;
                 Ok(RunData {
                     name: run.name.clone(),
                     split: run.split,
@@ -425,6 +465,7 @@ impl Experiment {
                     streams,
                     fixes,
                     reference,
+                    truth,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -433,6 +474,7 @@ impl Experiment {
             loaded,
             theta,
             eval: EvalConfig::default(),
+            scene: SceneConfig::default(),
             runs,
             offline_less,
         })
@@ -526,6 +568,7 @@ impl Experiment {
         let step_ns = sched.step_ns;
         let mut segments = Vec::with_capacity(run.segments.len());
         let empty: Vec<TrackPoint> = Vec::new();
+        let (mut objects, mut truth_points) = (Vec::new(), Vec::new());
         for seg in &run.segments {
             // Every step time inside the segment (steps with no confirmed track included).
             let mut t = first + (seg.start_ns - first).div_euclid(step_ns) * step_ns;
@@ -547,21 +590,29 @@ impl Experiment {
                 }
                 t += step_ns;
             }
-            let matches = match_segment(
-                &self.eval,
-                samples.iter().map(|r| {
-                    (
-                        *r,
-                        tracks.get(&r.t_ns).map_or(empty.as_slice(), Vec::as_slice),
-                    )
-                }),
-            );
+            let at = |t_ns: i64| tracks.get(&t_ns).map_or(empty.as_slice(), Vec::as_slice);
+            let matches = match_segment(&self.eval, samples.iter().map(|r| (*r, at(r.t_ns))));
+            let scene = run.truth.as_ref().map(|truth| {
+                let mut scorer = SceneScorer::new(self.scene);
+                for r in &samples {
+                    truth.objects_at(r.t_ns, step_ns, &mut objects);
+                    truth_points.clear();
+                    truth_points.extend(objects.iter().map(|&(id, x_m, y_m)| TruthPoint {
+                        id,
+                        x_m,
+                        y_m,
+                    }));
+                    scorer.frame(&truth_points, at(r.t_ns));
+                }
+                scorer.finish()
+            });
             segments.push(SegmentResult {
                 run: run.name.clone(),
                 label: format!("{}/{}", run.name, kind_name(seg.kind)),
                 kind: seg.kind,
                 segment: *seg,
                 matches,
+                scene,
             });
         }
         Ok(JobOutput {

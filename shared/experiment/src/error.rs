@@ -8,6 +8,7 @@ use roadfuse_data::manifest::ManifestError;
 use roadfuse_data::recording::RecordingError;
 use roadfuse_data::sim::SimError;
 use roadfuse_data::transform::TransformError;
+use roadfuse_data::truth::TruthError;
 use roadfuse_fusion::StepError;
 use roadfuse_fusion::config::ConfigErrors;
 use roadfuse_pipeline::PipelineError;
@@ -78,6 +79,15 @@ pub enum ExperimentError {
         /// The cause.
         #[source]
         source: TransformError,
+    },
+    /// A run's ground truth of the scene (`truth/<run>/`).
+    #[error("{context}")]
+    Truth {
+        /// The run.
+        context: String,
+        /// The cause (naming the file and line).
+        #[source]
+        source: TruthError,
     },
     /// Generating the default scenario.
     #[error("{context}")]
@@ -164,6 +174,7 @@ into_experiment_error!(
     PipelineError => Pipeline,
     RecordingError => Recording,
     TransformError => Transform,
+    TruthError => Truth,
     SimError => Sim,
     CalibError => CalibData,
     toml::de::Error => TomlRead,

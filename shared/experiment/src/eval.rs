@@ -1,11 +1,12 @@
 //! The paper's "overall" and "by segment" tables (Results, tables `tab:main_results` and
 //! `tab:segment_results`): every run of a split through the in-process pipeline for each
-//! method, each method's segments aggregated.
+//! method, each method's segments aggregated; beside the target's figures, the whole-scene
+//! metrics (CLEAR-MOT, IDF1, GOSPA) of the same segments when the dataset has ground truth.
 
 use std::collections::BTreeMap;
 
 use roadfuse_data::manifest::{SegmentKind, Split};
-use roadfuse_eval::{Aggregate, aggregate, segment_metrics};
+use roadfuse_eval::{Aggregate, SceneCounts, SceneMetrics, aggregate, segment_metrics};
 use roadfuse_fusion::config::Method;
 use serde::Serialize;
 
@@ -22,6 +23,20 @@ pub struct MethodResult {
     pub overall: Aggregate,
     /// Averaged over the approach and over the depart segments.
     pub by_segment: BTreeMap<String, Aggregate>,
+    /// Whole-scene metrics pooled over every segment (`None`: a segment has no ground truth).
+    pub scene: Option<SceneMetrics>,
+    /// Whole-scene metrics pooled over the approach and over the depart segments.
+    pub scene_by_segment: BTreeMap<String, Option<SceneMetrics>>,
+}
+
+/// The whole-scene metrics of `segs` pooled; `None` unless every one of them was scored (so that
+/// the scene and the target figures always cover the same segments).
+pub fn scene_of<'a>(segs: impl IntoIterator<Item = &'a SegmentResult>) -> Option<SceneMetrics> {
+    let mut all = SceneCounts::default();
+    for s in segs {
+        all.merge(s.scene.as_ref()?);
+    }
+    Some(all.metrics())
 }
 
 /// Aggregates one method's segments into the overall and by-segment figures.
@@ -35,14 +50,21 @@ pub fn summarize(method: Method, tune: &str, segs: &[SegmentResult]) -> MethodRe
         aggregate(&these)
     };
     let mut by_segment = BTreeMap::new();
+    let mut scene_by_segment = BTreeMap::new();
     for kind in [SegmentKind::Approach, SegmentKind::Depart] {
         by_segment.insert(kind_name(kind).to_owned(), metrics(&|k| k == kind));
+        scene_by_segment.insert(
+            kind_name(kind).to_owned(),
+            scene_of(segs.iter().filter(|s| s.kind == kind)),
+        );
     }
     MethodResult {
         method: method.name().to_owned(),
         tune: tune.to_owned(),
         overall: metrics(&|_| true),
         by_segment,
+        scene: scene_of(segs),
+        scene_by_segment,
     }
 }
 

@@ -6,11 +6,13 @@
 //! Selection: the paper does not state its criterion. A configuration that loses the target is
 //! not a better localiser even when the samples it keeps are accurate, so the winner is the
 //! lowest segment-averaged RMSE among the configurations whose mean match rate is within
-//! `match_tolerance` of the best match rate of the grid.
+//! `match_tolerance` of the best match rate of the grid. The pooled RMSE and the whole-scene
+//! metrics of every grid point are reported beside it (they do not take part in the choice).
 
 use std::path::Path;
 
 use roadfuse_data::manifest::Split;
+use roadfuse_eval::SceneMetrics;
 use roadfuse_fusion::config::{Method, MethodParams, MethodsFile};
 use serde::{Deserialize, Serialize};
 
@@ -140,6 +142,10 @@ pub struct Scored {
     pub mae_m: f64,
     /// Segment-averaged match rate.
     pub match_rate: f64,
+    /// RMSE pooled over every sample, m.
+    pub rmse_pooled_m: f64,
+    /// Whole-scene metrics (`None`: no ground truth).
+    pub scene: Option<SceneMetrics>,
 }
 
 /// The outcome of a grid search.
@@ -215,6 +221,8 @@ pub fn grid_search(
                 rmse_m: r.overall.rmse_mean_m,
                 mae_m: r.overall.mae_mean_m,
                 match_rate: r.overall.match_rate_mean,
+                rmse_pooled_m: r.overall.pooled.rmse_m,
+                scene: r.scene,
             }
         })
         .collect();

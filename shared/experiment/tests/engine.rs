@@ -1,12 +1,14 @@
 //! The experiment engine called directly, on a small simulated dataset generated once for this
 //! test binary (3 runs: 1 calibration, 2 evaluation): the evaluation's shape against the
 //! manifest, the stop and progress hooks, the grid search's choice against independently
-//! evaluated points, the report's files, the replay and demo scores.
+//! evaluated points, the report's files, the replay and demo scores, and the whole-scene scores
+//! against the simulator's ground truth (its frame, its bookkeeping, its absence).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock};
 
+use roadfuse_data::convert::reference_at;
 use roadfuse_data::manifest::{Manifest, SegmentKind, Split};
 use roadfuse_experiment::eval::evaluate;
 use roadfuse_experiment::replay::Replay;
@@ -18,7 +20,7 @@ use roadfuse_experiment::{
 };
 use roadfuse_fusion::config::{Method, MethodParams, MethodsFile};
 use roadfuse_runtime::config_set::ConfigSet;
-use roadfuse_testkit::dataset::{Spec, shared};
+use roadfuse_testkit::dataset::{Spec, private_copy, shared};
 
 /// The tune the tests run (tuned on the default simulated dataset; present for every method).
 const TUNE: &str = "sim";
@@ -349,4 +351,112 @@ fn a_missing_calibration_file_names_the_file() {
     let e = read_calibration(&p).expect_err("missing");
     assert!(matches!(e, ExperimentError::Io { .. }), "{e:?}");
     assert_eq!(e.to_string(), format!("reading {}", p.display()));
+}
+
+#[test]
+fn the_ground_truth_is_in_the_frame_of_the_reference_and_the_tracks() {
+    // The target (role 1) in truth/<run>/vehicles.csv against the reference the target metric
+    // uses (its GNSS, σ = 0.02 m, through the site's ENU frame): a frame or time mismatch would
+    // be metres off; the same frame leaves only the GNSS noise.
+    let exp = experiment();
+    for run in &exp.runs {
+        let truth = run.truth.as_ref().expect("the simulator writes ground truth");
+        let targets: Vec<_> = truth.with_role(1).collect();
+        assert_eq!(targets.len(), 1, "{}: one target", run.name);
+        let (mut n, mut sq, mut worst) = (0usize, 0.0, 0.0f64);
+        for s in &targets[0].samples {
+            if let Some((e, nn)) = reference_at(&run.reference, s.t_ns, 100_000_000) {
+                let d = (e - s.east_m).hypot(nn - s.north_m);
+                n += 1;
+                sq += d * d;
+                worst = worst.max(d);
+            }
+        }
+        let rms = (sq / n as f64).sqrt();
+        assert!(n > 100, "{}: {n} samples compared", run.name);
+        assert!(rms < 0.05 && worst < 0.2, "{}: rms {rms} m, worst {worst} m", run.name);
+    }
+}
+
+#[test]
+fn scene_scores_add_up_and_cover_the_targets_steps() {
+    let exp = experiment();
+    let results = evaluate(
+        exp,
+        Split::Evaluation,
+        &[Method::Lidar, Method::Aekf],
+        TUNE,
+        &Hooks::none(),
+    )
+    .expect("eval runs");
+    for r in &results {
+        let scene = r.scene.expect("ground truth: scene metrics");
+        let c = scene.counts;
+        // One frame per scored target sample; every truth object and track accounted for.
+        assert_eq!(c.frames as usize, r.overall.pooled.samples, "{}", r.method);
+        assert_eq!(c.matched + c.misses, c.truth, "{}", r.method);
+        assert_eq!(c.matched + c.false_positives, c.tracks, "{}", r.method);
+        assert!(c.truth > c.frames, "{}: more than one vehicle per frame", r.method);
+        assert!(c.idtp <= c.truth.min(c.tracks));
+        let mota = 1.0 - (c.misses + c.false_positives + c.id_switches) as f64 / c.truth as f64;
+        assert_eq!(scene.mota, mota);
+        assert!(scene.motp_m <= exp.scene.match_threshold_m);
+        // The approach and depart sums are the overall sums.
+        let mut parts = roadfuse_eval::SceneCounts::default();
+        for m in r.scene_by_segment.values() {
+            parts.merge(&m.expect("scored").counts);
+        }
+        assert_eq!(parts.frames, c.frames);
+        assert_eq!((parts.truth, parts.idtp), (c.truth, c.idtp));
+    }
+}
+
+#[test]
+fn a_dataset_without_ground_truth_has_no_scene_scores_and_the_same_target_scores() {
+    let exp = experiment();
+    let with = evaluate(exp, Split::Evaluation, &[Method::Aekf], TUNE, &Hooks::none())
+        .expect("eval runs");
+    let copy = private_copy(
+        dataset(),
+        &Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiment-engine-no-truth"),
+    );
+    let truth_dir = copy.join("truth");
+    for e in std::fs::read_dir(&truth_dir).expect("truth/") {
+        let p = e.expect("entry").path();
+        if p.is_dir() {
+            std::fs::remove_file(p.join("vehicles.csv")).expect("remove vehicles.csv");
+        }
+    }
+    let opts = DatasetOptions {
+        dataset: copy.clone(),
+        ..options()
+    };
+    let load = |opts: &DatasetOptions| {
+        opts.open(
+            ConfigSet::load(None).expect("bundled configuration"),
+            &[Split::Evaluation],
+        )
+    };
+    let bare = load(&opts).expect("opens without ground truth");
+    let without = evaluate(&bare, Split::Evaluation, &[Method::Aekf], TUNE, &Hooks::none())
+        .expect("eval runs");
+    assert!(without[0].scene.is_none());
+    assert!(without[0].scene_by_segment.values().all(Option::is_none));
+    assert_eq!(without[0].overall, with[0].overall);
+    let json = serde_json::to_value(&without[0]).expect("JSON");
+    assert!(json["scene"].is_null(), "{json}");
+
+    // A bad truth row is an error naming the file and the line.
+    let run = exp.runs_of(Split::Evaluation)[0];
+    let name = &exp.runs[run].name;
+    let vehicles = truth_dir.join(name).join("vehicles.csv");
+    std::fs::write(
+        &vehicles,
+        "t_ns,vehicle_id,role,east_m,north_m\n0,1,0,0,0\n100,1,0,NaN,0\n",
+    )
+    .expect("write");
+    let e = load(&opts).err().expect("a NaN is refused");
+    let chain = format!("{e}: {}", std::error::Error::source(&e).map_or(String::new(), |s| s.to_string()));
+    assert!(chain.contains("vehicles.csv") && chain.contains("line 3"), "{chain}");
+    let _ = std::fs::remove_dir_all(&copy);
 }

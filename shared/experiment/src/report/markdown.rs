@@ -1,5 +1,6 @@
 //! The text of `report.md`: one Markdown section per experiment, each table beside the
-//! paper's values where the paper has one.
+//! paper's values where the paper has one, with the pooled RMSE and the whole-scene metrics
+//! (MOTA, MOTP, IDF1, GOSPA, ID switches; `—` without ground truth) in the columns at the right.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -10,6 +11,7 @@ use crate::ablate::{OcclusionRow, RATES_HZ, RateRow};
 use crate::calibrate::in_units;
 use crate::eval::MethodResult;
 use crate::tune::TuneResult;
+use roadfuse_eval::SceneMetrics;
 use roadfuse_calib::estimate::RadarEstimate;
 
 /// The paper's overall table (`tab:main_results`): RMSE, std, MAE, match rate.
@@ -106,6 +108,29 @@ pub(super) fn section_calibration(
     }
 }
 
+/// The header cells of the whole-scene columns ([`scene_cells`]).
+const SCENE_COLUMNS: &str = " MOTA | MOTP [m] | IDF1 | GOSPA [m] | ID switches |";
+/// The separator cells of [`SCENE_COLUMNS`].
+const SCENE_RULE: &str = "---|---|---|---|---|";
+
+/// The whole-scene cells of a row (after its `|`): MOTA, MOTP, IDF1, mean GOSPA, ID switches.
+fn scene_cells(s: Option<&SceneMetrics>) -> String {
+    match s {
+        Some(s) => format!(
+            " {} | {} | {} | {} | {} |",
+            fmt(s.mota, 3),
+            fmt(s.motp_m, 2),
+            fmt(s.idf1, 3),
+            fmt(s.gospa_mean_m, 2),
+            s.counts.id_switches
+        ),
+        None => " — | — | — | — | — |".to_owned(),
+    }
+}
+
+/// What the whole-scene columns score, for a section's text.
+const SCENE_NOTE: &str = "Scene columns: every confirmed track against every vehicle some sensor had in its coverage during the step (ground truth `truth/<run>/`), on the same steps as the target: CLEAR-MOT MOTA, MOTP and ID switches, IDF1, mean GOSPA (α = 2, p = 2); `—` when the dataset has no ground truth.";
+
 fn opt(v: Option<f64>) -> String {
     v.map_or("–".into(), |v| format!("{v}"))
 }
@@ -117,14 +142,14 @@ pub(super) fn section_tune(md: &mut String, results: &[(String, TuneResult)]) {
     );
     let _ = writeln!(
         md,
-        "| tune | method | γ | σ_a [m/s²] | σ_ψ̇ [rad/s] | σ_r [m] | σ_l [m] | RMSE [m] | match | grid points |\n|---|---|---|---|---|---|---|---|---|---|"
+        "{SCENE_NOTE}\n\n| tune | method | γ | σ_a [m/s²] | σ_ψ̇ [rad/s] | σ_r [m] | σ_l [m] | RMSE [m] | match | grid points | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|---|---|---|---|{SCENE_RULE}"
     );
     for (tune, r) in results {
         if let Some(b) = r.scored.first() {
             let p = &b.params;
             let _ = writeln!(
                 md,
-                "| {tune} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} |",
+                "| {tune} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} |{}",
                 r.method,
                 p.gate,
                 p.sigma_a_mps2,
@@ -133,7 +158,9 @@ pub(super) fn section_tune(md: &mut String, results: &[(String, TuneResult)]) {
                 opt(p.sigma_lidar_m),
                 b.rmse_m,
                 b.match_rate,
-                r.scored.len()
+                r.scored.len(),
+                fmt(b.rmse_pooled_m, 3),
+                scene_cells(b.scene.as_ref())
             );
         }
     }
@@ -143,11 +170,11 @@ pub(super) fn section_tune(md: &mut String, results: &[(String, TuneResult)]) {
 pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str) {
     let _ = writeln!(
         md,
-        "## Overall (`tab:main_results`)\n\nEvaluation runs, tune `{tune}`, averaged over segments (std over segments); sticky matching, gate 5 m. Paper values in brackets.\n"
+        "## Overall (`tab:main_results`)\n\nEvaluation runs, tune `{tune}`, averaged over segments (std over segments); sticky matching, gate 5 m. Paper values in brackets. Pooled RMSE: over every matched sample of every segment.\n\n{SCENE_NOTE}\n"
     );
     let _ = writeln!(
         md,
-        "| method | segments | RMSE [m] (std) | MAE [m] | match rate | drop rate |\n|---|---|---|---|---|---|"
+        "| method | segments | RMSE [m] (std) | MAE [m] | match rate | drop rate | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|{SCENE_RULE}"
     );
     for r in results {
         let o = &r.overall;
@@ -155,7 +182,7 @@ pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str
         let b = |v: Option<String>| v.map_or(String::new(), |s| format!(" [{s}]"));
         let _ = writeln!(
             md,
-            "| {} | {} | {} ({}){} | {}{} | {}{} | {} |",
+            "| {} | {} | {} ({}){} | {}{} | {}{} | {} | {} |{}",
             r.method,
             o.segments,
             fmt(o.rmse_mean_m, 2),
@@ -165,12 +192,14 @@ pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str
             b(paper.map(|p| format!("{:.2}", p.3))),
             fmt(o.match_rate_mean, 3),
             b(paper.map(|p| format!("{:.3}", p.4))),
-            fmt(o.drop_rate_mean, 3)
+            fmt(o.drop_rate_mean, 3),
+            fmt(o.pooled.rmse_m, 2),
+            scene_cells(r.scene.as_ref())
         );
     }
     let _ = writeln!(
         md,
-        "\n## By segment (`tab:segment_results`)\n\nPaper values in brackets.\n\n| method | segment | segments | RMSE [m] (std) | MAE [m] | match rate |\n|---|---|---|---|---|---|"
+        "\n## By segment (`tab:segment_results`)\n\nPaper values in brackets.\n\n| method | segment | segments | RMSE [m] (std) | MAE [m] | match rate | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|{SCENE_RULE}"
     );
     for r in results {
         for (kind, a) in &r.by_segment {
@@ -182,7 +211,7 @@ pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str
             };
             let _ = writeln!(
                 md,
-                "| {} | {kind} | {} | {} ({}){} | {}{} | {}{} |",
+                "| {} | {kind} | {} | {} ({}){} | {}{} | {}{} | {} |{}",
                 r.method,
                 a.segments,
                 fmt(a.rmse_mean_m, 2),
@@ -191,7 +220,9 @@ pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str
                 fmt(a.mae_mean_m, 2),
                 b(&|p| format!("{:.2}", p.4)),
                 fmt(a.match_rate_mean, 3),
-                b(&|p| format!("{:.3}", p.5))
+                b(&|p| format!("{:.3}", p.5)),
+                fmt(a.pooled.rmse_m, 2),
+                scene_cells(r.scene_by_segment.get(kind).copied().flatten().as_ref())
             );
         }
     }
@@ -217,19 +248,21 @@ pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str
 pub(super) fn section_rate(md: &mut String, rows: &[RateRow]) {
     let _ = writeln!(
         md,
-        "## LiDAR refresh rate (`tab:lidar_refresh_rate_ablation`)\n\nΔ: relative RMSE change against the best method × tune at the same rate.\n\n| rate | method | tune | RMSE [m] (Δ) | MAE [m] | match |\n|---|---|---|---|---|---|"
+        "## LiDAR refresh rate (`tab:lidar_refresh_rate_ablation`)\n\nΔ: relative RMSE change against the best method × tune at the same rate.\n\n{SCENE_NOTE}\n\n| rate | method | tune | RMSE [m] (Δ) | MAE [m] | match | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|{SCENE_RULE}"
     );
     for r in rows {
         let _ = writeln!(
             md,
-            "| {} Hz | {} | {} | {} ({:+.1} %) | {} | {} |",
+            "| {} Hz | {} | {} | {} ({:+.1} %) | {} | {} | {} |{}",
             r.rate_hz,
             r.method,
             r.tune,
             fmt(r.rmse_m, 2),
             r.delta_pct,
             fmt(r.mae_m, 2),
-            fmt(r.match_rate, 3)
+            fmt(r.match_rate, 3),
+            fmt(r.rmse_pooled_m, 2),
+            scene_cells(r.scene.as_ref())
         );
     }
     let _ = writeln!(
@@ -270,12 +303,12 @@ pub(super) fn section_motion(md: &mut String, rows: &[RateRow], methods: &[Metho
 pub(super) fn section_occlusion(md: &mut String, rows: &[OcclusionRow]) {
     let _ = writeln!(
         md,
-        "## LiDAR occlusion (`tab:lidar_occlusion_ablation`)\n\nTarget-specific LiDAR detections within 2.5 m of the reference removed; windows start at 25, 50 and 75 % of every segment; metrics inside the windows only, averaged over windows; in brackets the change against the same windows without occlusion.\n\n| occlusion | method | windows | RMSE [m] (Δ) | MAE [m] (Δ) | match rate (Δ) |\n|---|---|---|---|---|---|"
+        "## LiDAR occlusion (`tab:lidar_occlusion_ablation`)\n\nTarget-specific LiDAR detections within 2.5 m of the reference removed; windows start at 25, 50 and 75 % of every segment; metrics inside the windows only, averaged over windows; in brackets the change against the same windows without occlusion. Pooled RMSE: over every window's samples together. The occlusion is of the target only: the scene is not scored here.\n\n| occlusion | method | windows | RMSE [m] (Δ) | MAE [m] (Δ) | match rate (Δ) | pooled RMSE [m] (Δ) |\n|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let _ = writeln!(
             md,
-            "| {} s | {} | {} | {} ({:+.2}) | {} ({:+.2}) | {} ({:+.3}) |",
+            "| {} s | {} | {} | {} ({:+.2}) | {} ({:+.2}) | {} ({:+.3}) | {} ({:+.2}) |",
             r.duration_s,
             r.method,
             r.windows,
@@ -284,7 +317,9 @@ pub(super) fn section_occlusion(md: &mut String, rows: &[OcclusionRow]) {
             fmt(r.mae_m, 2),
             r.mae_delta_m,
             fmt(r.match_rate, 3),
-            r.match_delta
+            r.match_delta,
+            fmt(r.rmse_pooled_m, 2),
+            r.rmse_pooled_delta_m
         );
     }
     let _ = writeln!(md);

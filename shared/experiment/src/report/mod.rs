@@ -9,6 +9,9 @@
 //!   (`fig:error_cloud_methods_grid`), a bird's-eye view of one segment;
 //! - `ablate`: the refresh-rate table with RMSE against LiDAR rate, the motion-conditioned
 //!   table and the occlusion table.
+//!
+//! Every table of the target has its pooled RMSE beside the segment-averaged one; the tune, eval
+//! and rate tables end with the whole-scene metrics (`—` when the dataset has no ground truth).
 
 mod figures;
 mod markdown;
@@ -142,6 +145,7 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
         (theta, theta_path.clone()),
     )?;
     exp.eval = opts.data.scoring.config()?;
+    exp.scene = opts.data.scoring.scene_config()?;
 
     // 2. Tuning.
     let t = Instant::now();
