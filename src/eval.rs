@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::{Result, bail};
 use roadfuse_experiment::eval::{MethodResult, evaluate_variant};
-use roadfuse_experiment::{Delivery, Variant, parse_methods, parse_split};
+use roadfuse_experiment::{Delivery, Perturb, Variant, parse_methods, parse_split};
 use roadfuse_fusion::config::Timing;
 
 use crate::experiment::{SCENE_HEADER, scene_cells, scene_legend, with_hooks};
@@ -51,6 +51,13 @@ pub struct EvalArgs {
     /// Keep one LiDAR frame per 1/HZ (the paper's rate study: 10, 2, 1 Hz); default: all.
     #[arg(long)]
     pub lidar_hz: Option<f64>,
+    /// Move every detection of every sensor by a uniform random offset of up to this much per
+    /// axis, m (the stability check: a stable configuration's figures barely move).
+    #[arg(long)]
+    pub perturb_m: Option<f64>,
+    /// --perturb-m: the offsets' seed.
+    #[arg(long, default_value_t = 1)]
+    pub perturb_seed: u64,
 }
 
 impl EvalArgs {
@@ -78,10 +85,19 @@ impl EvalArgs {
         {
             bail!("--lidar-hz {hz}: must be in (0, 10] (the LiDAR records at 10 Hz)");
         }
+        if let Some(a) = self.perturb_m
+            && !(a.is_finite() && a > 0.0 && a <= 10.0)
+        {
+            bail!("--perturb-m {a}: must be in (0, 10] m");
+        }
         Ok(Variant {
             rate_hz: self.lidar_hz.filter(|&hz| hz < 10.0),
             delivery,
             timing,
+            perturb: self.perturb_m.map(|amplitude_m| Perturb {
+                amplitude_m,
+                seed: self.perturb_seed,
+            }),
             ..Variant::default()
         })
     }
@@ -178,6 +194,12 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
                 horizon_ns / 1_000_000,
                 if eager { ", eager firing" } else { "" }
             ),
+        }
+        if let Some(p) = variant.perturb {
+            println!(
+                "every detection moved by up to {} m per axis (uniform, seed {})",
+                p.amplitude_m, p.seed
+            );
         }
     }
     let legend = scene_legend(exp.scene.match_threshold_m, exp.scene.gospa_cutoff_m);

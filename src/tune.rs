@@ -1,5 +1,6 @@
 //! `roadfuse tune`: the paper's grid-based fine-tuning of one method on the calibration split
-//! (the engine is [`roadfuse_experiment::tune`]); prints the best five grid points (with their
+//! (the engine is [`roadfuse_experiment::tune`]), by a declared objective and search; prints
+//! what was optimised and how, the best five points (with their
 //! pooled RMSE and whole-scene metrics beside the criterion's figures) and writes or prints the
 //! winner's method table in the format of `config/methods.toml`.
 
@@ -8,7 +9,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use roadfuse_data::manifest::Split;
-use roadfuse_experiment::tune::{Grid, grid_search, method_table};
+use roadfuse_experiment::tune::{
+    Grid, Objective, Search, TuneOptions, compare, method_table, search,
+};
 use roadfuse_fusion::config::Method;
 
 use crate::experiment::{SCENE_HEADER, scene_cells, scene_legend, with_hooks};
@@ -29,6 +32,28 @@ pub struct TuneArgs {
     /// `sigma_radar_m`, `sigma_lidar_m` as arrays); default: the built-in grid.
     #[arg(long)]
     pub grid: Option<PathBuf>,
+    /// What is optimised: `rmse` (segment-averaged target RMSE among the points within the
+    /// grid's `match_tolerance` of the best match rate), `rmse_pooled` (pooled, same floor),
+    /// `mota`, `idf1` (highest) or `gospa` (lowest; these three need the scene's ground truth).
+    #[arg(long, default_value = "rmse", value_parser = ["rmse", "rmse_pooled", "mota", "idf1", "gospa"])]
+    pub objective: String,
+    /// How the grid is searched: every point (`grid`, the paper's), coordinate descent from the
+    /// middle of every axis (`coordinate`), or `--samples` points drawn at random (`random`).
+    #[arg(long, default_value = "grid", value_parser = ["grid", "coordinate", "random"])]
+    pub search: String,
+    /// Points the random search scores.
+    #[arg(long, default_value_t = 40)]
+    pub samples: usize,
+    /// Seed of the random search.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Also score the full grid and report where the cheaper search's winner ranks in it.
+    #[arg(long)]
+    pub compare_grid: bool,
+    /// Take motion, estimator, noise groups and per-group σ from this tune's entry for the
+    /// method (e.g. a tune with `estimator = "imm"`); default: the paper's CTRV EKF.
+    #[arg(long)]
+    pub base_tune: Option<String>,
     /// Name of the tune written (`[tune.<name>.<method>]`); default `tuned`, or `tuned_<rate>hz`.
     #[arg(long)]
     pub name: Option<String>,
@@ -58,8 +83,61 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
         Some(p) => Grid::load(p)?,
         None => Grid::default(),
     };
+    let objective = Objective::parse(&args.objective)
+        .with_context(|| format!("--objective: unknown objective {:?}", args.objective))?;
+    let search_kind = match args.search.as_str() {
+        "grid" => Search::Grid,
+        "coordinate" => Search::Coordinate,
+        "random" => {
+            if args.samples == 0 {
+                bail!("--samples: must be at least 1");
+            }
+            Search::Random {
+                samples: args.samples,
+                seed: args.seed,
+            }
+        }
+        other => bail!("--search: unknown search {other:?}; expected grid, coordinate or random"),
+    };
+    if args.compare_grid && search_kind == Search::Grid {
+        bail!(
+            "--compare-grid: compares a cheaper search with the grid; pass --search coordinate or random"
+        );
+    }
     let exp = args.data.open(config_dir, &[Split::Calibration])?;
-    let result = with_hooks(|hooks| grid_search(&exp, method, &grid, args.lidar_rate, hooks))?;
+    let base = match &args.base_tune {
+        None => None,
+        Some(t) => {
+            let tunes = &exp.loaded.methods.tune;
+            let Some(p) = tunes.get(t).and_then(|m| m.get(method.name())) else {
+                let with: Vec<&str> = tunes
+                    .iter()
+                    .filter(|(_, m)| m.contains_key(method.name()))
+                    .map(|(n, _)| n.as_str())
+                    .collect();
+                bail!(
+                    "--base-tune: tune {t:?} has no entry for {method}; tunes with one: {}",
+                    with.join(", ")
+                );
+            };
+            Some(p.clone())
+        }
+    };
+    let opts = TuneOptions {
+        objective,
+        search: search_kind,
+        lidar_rate_hz: args.lidar_rate,
+        base,
+    };
+    let mut result = with_hooks(|hooks| search(&exp, method, &grid, &opts, hooks))?;
+    if args.compare_grid {
+        let full = TuneOptions {
+            search: Search::Grid,
+            ..opts.clone()
+        };
+        let g = with_hooks(|hooks| search(&exp, method, &grid, &full, hooks))?;
+        result.comparison = Some(compare(&result, &g)?);
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&result)?);
         return Ok(());
@@ -98,10 +176,25 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
         );
     }
     eprintln!(
-        "{} grid points × {} calibration runs; best five:\n{top}",
+        "objective: {}\nsearch: {}, {} of {} grid points × {} calibration runs; best five:\n{top}",
+        result.criterion,
+        result.search.name(),
         result.scored.len(),
+        result.grid_points,
         result.runs
     );
+    if let Some(c) = &result.comparison {
+        eprintln!(
+            "against the full grid ({} points): the {} winner ranks {} of {} (objective {:.4} against the grid's best {:.4}; lower is better) after {} evaluations",
+            c.grid_evaluations,
+            c.search.name(),
+            c.grid_rank,
+            c.grid_evaluations,
+            c.loss,
+            c.grid_loss,
+            c.evaluations
+        );
+    }
     match &args.out {
         Some(p) => {
             std::fs::write(p, &table).with_context(|| format!("writing {}", p.display()))?;

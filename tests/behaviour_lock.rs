@@ -57,7 +57,9 @@ const EXPECTED_TRACK_LOGS: [(&str, u64); 4] = [
     ("sekf", 0xfb0d_5423_c9fa_b8fe),
     ("aekf", 0xf22a_6eba_bbec_e3f1),
 ];
-const EXPECTED_EVAL_JSON: u64 = 0xb1bf_5041_3cce_2c9f;
+/// Re-recorded when the eval JSON gained the pooled RMSE and the whole-scene metrics (issue 15;
+/// the track logs above did not change).
+const EXPECTED_EVAL_JSON: u64 = 0x7998_c566_df8b_78a9;
 
 #[test]
 fn track_logs_of_every_method_and_eval_json_are_unchanged() {

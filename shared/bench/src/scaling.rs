@@ -27,7 +27,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
 use roadfuse_fusion::config::{
-    self, CoordinateFrame, DriverSpec, Method, SensorSpec, SensorsFile, TrackerConfig,
+    self, CoordinateFrame, Coverage, DriverSpec, Method, SensorSpec, SensorsFile, TrackerConfig,
 };
 use roadfuse_fusion::synthetic::{Scene, SceneConfig, SensorModel};
 use roadfuse_fusion::{SensorBatch, Tracker};
@@ -376,9 +376,16 @@ fn sensors_file(count: usize) -> SensorsFile {
                 noise: Default::default(),
                 huber_k: None,
                 can_start_tracks: true,
-                p_detect: None,
-                clutter_per_m2: None,
-                coverage: None,
+                // The shipped pair's evidence for the score rule (unused by the hits rule).
+                p_detect: Some(if radar { 0.6 } else { 0.9 }),
+                clutter_per_m2: Some(if radar { 2.65e-5 } else { 4.5e-5 }),
+                coverage: radar.then_some(Coverage {
+                    range_m: 180.0,
+                    half_fov_deg: 40.0,
+                    boresight_deg: 270.0,
+                    east_m: 0.0,
+                    north_m: 0.0,
+                }),
                 valid_speed_mps,
                 // As the shipped pair declares them (the bench publishes synthetic frames).
                 frame: if radar {

@@ -145,6 +145,35 @@ pub struct Variant {
     pub delivery: Delivery,
     /// The fusion timing instead of the configuration's (`[fusion] timing`).
     pub timing: Option<Timing>,
+    /// Every detection of every sensor moved by a small random offset (the stability check of
+    /// issue 15).
+    pub perturb: Option<Perturb>,
+}
+
+/// Moves every detection's east and north by independent uniform offsets in
+/// `[-amplitude_m, amplitude_m]`, drawn from `seed` (per stream, in frame and detection order,
+/// so the same seed moves the same detection the same way in every job).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Perturb {
+    /// Largest offset per axis, m.
+    pub amplitude_m: f64,
+    /// The generator's seed.
+    pub seed: u64,
+}
+
+impl Perturb {
+    /// Applies the offsets to the frames of stream number `stream`.
+    pub fn apply(&self, frames: &mut [SensorFrame], stream: usize) {
+        let mut rng = roadfuse_fusion::synthetic::SplitMix64::new(
+            self.seed ^ (stream as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        for f in frames {
+            for d in &mut f.detections {
+                d.x_m += self.amplitude_m * (2.0 * rng.uniform() - 1.0);
+                d.y_m += self.amplitude_m * (2.0 * rng.uniform() - 1.0);
+            }
+        }
+    }
 }
 
 /// One pipeline run to score.
@@ -505,8 +534,12 @@ impl Experiment {
             .iter()
             // Every stream, as before sensors were configurable: the tracker ignores the
             // batches of sensors the method does not use, and the step grid stays the same.
-            .map(|s| {
+            .enumerate()
+            .map(|(k, s)| {
                 let mut frames = s.frames.clone();
+                if let Some(p) = &job.variant.perturb {
+                    p.apply(&mut frames, k);
+                }
                 if s.source == StreamSource::CvLidar {
                     if let Some(hz) = job.variant.rate_hz {
                         frames = decimate(frames, hz, LIDAR_PERIOD_NS);

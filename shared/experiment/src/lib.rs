@@ -27,9 +27,9 @@ pub mod track_log;
 pub mod tune;
 
 pub use dataset::{
-    DatasetOptions, Delivery, Experiment, Job, JobOutput, RunData, ScoringOptions, SegmentResult,
-    Stream, StreamSource, Variant, find_calibration, kind_name, parse_methods, parse_split,
-    radar_of, read_calibration, read_calibration_set,
+    DatasetOptions, Delivery, Experiment, Job, JobOutput, Perturb, RunData, ScoringOptions,
+    SegmentResult, Stream, StreamSource, Variant, find_calibration, kind_name, parse_methods,
+    parse_split, radar_of, read_calibration, read_calibration_set,
 };
 pub use error::ExperimentError;
 pub use track_log::tracks_by_step;

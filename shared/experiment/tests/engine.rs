@@ -13,10 +13,12 @@ use roadfuse_data::manifest::{Manifest, SegmentKind, Split};
 use roadfuse_experiment::eval::evaluate;
 use roadfuse_experiment::replay::Replay;
 use roadfuse_experiment::report::{ReportOptions, Section};
-use roadfuse_experiment::tune::{Grid, grid_search, method_table};
+use roadfuse_experiment::tune::{
+    Grid, Objective, Search, TuneOptions, TuneResult, compare, grid_search, method_table, search,
+};
 use roadfuse_experiment::{
-    DatasetOptions, Experiment, ExperimentError, Hooks, Job, Progress, ScoringOptions, Variant,
-    demo, read_calibration, report,
+    DatasetOptions, Experiment, ExperimentError, Hooks, Job, Perturb, Progress, ScoringOptions,
+    Variant, demo, read_calibration, report,
 };
 use roadfuse_fusion::config::{Method, MethodParams, MethodsFile};
 use roadfuse_runtime::config_set::ConfigSet;
@@ -358,14 +360,23 @@ fn a_missing_calibration_file_names_the_file() {
 fn the_ground_truth_is_in_the_frame_of_the_reference_and_the_tracks() {
     // The target (role 1) in truth/<run>/vehicles.csv against the reference the target metric
     // uses (its GNSS, σ = 0.02 m, through the site's ENU frame): a frame or time mismatch would
-    // be metres off; the same frame leaves only the GNSS noise.
+    // be metres off; the same frame leaves only the GNSS noise. The simulator drives the target
+    // once per segment (depart, then approach), each pass a vehicle of its own.
     let exp = experiment();
     for run in &exp.runs {
-        let truth = run.truth.as_ref().expect("the simulator writes ground truth");
+        let truth = run
+            .truth
+            .as_ref()
+            .expect("the simulator writes ground truth");
         let targets: Vec<_> = truth.with_role(1).collect();
-        assert_eq!(targets.len(), 1, "{}: one target", run.name);
+        assert_eq!(
+            targets.len(),
+            run.segments.len(),
+            "{}: one target vehicle per segment",
+            run.name
+        );
         let (mut n, mut sq, mut worst) = (0usize, 0.0, 0.0f64);
-        for s in &targets[0].samples {
+        for s in targets.iter().flat_map(|t| &t.samples) {
             if let Some((e, nn)) = reference_at(&run.reference, s.t_ns, 100_000_000) {
                 let d = (e - s.east_m).hypot(nn - s.north_m);
                 n += 1;
@@ -375,7 +386,11 @@ fn the_ground_truth_is_in_the_frame_of_the_reference_and_the_tracks() {
         }
         let rms = (sq / n as f64).sqrt();
         assert!(n > 100, "{}: {n} samples compared", run.name);
-        assert!(rms < 0.05 && worst < 0.2, "{}: rms {rms} m, worst {worst} m", run.name);
+        assert!(
+            rms < 0.05 && worst < 0.2,
+            "{}: rms {rms} m, worst {worst} m",
+            run.name
+        );
     }
 }
 
@@ -397,7 +412,11 @@ fn scene_scores_add_up_and_cover_the_targets_steps() {
         assert_eq!(c.frames as usize, r.overall.pooled.samples, "{}", r.method);
         assert_eq!(c.matched + c.misses, c.truth, "{}", r.method);
         assert_eq!(c.matched + c.false_positives, c.tracks, "{}", r.method);
-        assert!(c.truth > c.frames, "{}: more than one vehicle per frame", r.method);
+        assert!(
+            c.truth > c.frames,
+            "{}: more than one vehicle per frame",
+            r.method
+        );
         assert!(c.idtp <= c.truth.min(c.tracks));
         let mota = 1.0 - (c.misses + c.false_positives + c.id_switches) as f64 / c.truth as f64;
         assert_eq!(scene.mota, mota);
@@ -415,8 +434,14 @@ fn scene_scores_add_up_and_cover_the_targets_steps() {
 #[test]
 fn a_dataset_without_ground_truth_has_no_scene_scores_and_the_same_target_scores() {
     let exp = experiment();
-    let with = evaluate(exp, Split::Evaluation, &[Method::Aekf], TUNE, &Hooks::none())
-        .expect("eval runs");
+    let with = evaluate(
+        exp,
+        Split::Evaluation,
+        &[Method::Aekf],
+        TUNE,
+        &Hooks::none(),
+    )
+    .expect("eval runs");
     let copy = private_copy(
         dataset(),
         &Path::new(env!("CARGO_TARGET_TMPDIR")).join("experiment-engine-no-truth"),
@@ -439,8 +464,14 @@ fn a_dataset_without_ground_truth_has_no_scene_scores_and_the_same_target_scores
         )
     };
     let bare = load(&opts).expect("opens without ground truth");
-    let without = evaluate(&bare, Split::Evaluation, &[Method::Aekf], TUNE, &Hooks::none())
-        .expect("eval runs");
+    let without = evaluate(
+        &bare,
+        Split::Evaluation,
+        &[Method::Aekf],
+        TUNE,
+        &Hooks::none(),
+    )
+    .expect("eval runs");
     assert!(without[0].scene.is_none());
     assert!(without[0].scene_by_segment.values().all(Option::is_none));
     assert_eq!(without[0].overall, with[0].overall);
@@ -457,7 +488,167 @@ fn a_dataset_without_ground_truth_has_no_scene_scores_and_the_same_target_scores
     )
     .expect("write");
     let e = load(&opts).err().expect("a NaN is refused");
-    let chain = format!("{e}: {}", std::error::Error::source(&e).map_or(String::new(), |s| s.to_string()));
-    assert!(chain.contains("vehicles.csv") && chain.contains("line 3"), "{chain}");
+    let chain = format!(
+        "{e}: {}",
+        std::error::Error::source(&e).map_or(String::new(), |s| s.to_string())
+    );
+    assert!(
+        chain.contains("vehicles.csv") && chain.contains("line 3"),
+        "{chain}"
+    );
     let _ = std::fs::remove_dir_all(&copy);
+}
+
+/// A small grid for the search tests: 3 × 1 × 1 × 3 = 9 points of the LiDAR-only method
+/// (σ_r unused).
+fn small_grid() -> Grid {
+    Grid {
+        gate: vec![9.0, 28.0, 60.0],
+        sigma_a_mps2: vec![4.5],
+        sigma_yaw_rate_radps: vec![0.45],
+        sigma_radar_m: vec![4.0],
+        sigma_lidar_m: vec![0.2, 0.8, 4.0],
+        match_tolerance: 0.01,
+    }
+}
+
+fn tuned(grid: &Grid, objective: Objective, search_kind: Search) -> TuneResult {
+    let opts = TuneOptions {
+        objective,
+        search: search_kind,
+        ..TuneOptions::default()
+    };
+    search(experiment(), Method::Lidar, grid, &opts, &Hooks::none()).expect("search runs")
+}
+
+/// The grid point of `r` with these parameters.
+fn find<'a>(r: &'a TuneResult, p: &MethodParams) -> Option<&'a roadfuse_experiment::tune::Scored> {
+    r.scored.iter().find(|s| &s.params == p)
+}
+
+#[test]
+fn cheaper_searches_score_grid_points_as_the_grid_does_and_say_where_they_rank() {
+    let grid = small_grid();
+    let full = tuned(&grid, Objective::Rmse, Search::Grid);
+    assert_eq!((full.grid_points, full.scored.len()), (9, 9));
+    // The grid's winner under the default objective, found independently of its sort.
+    let best_match = full.scored.iter().map(|s| s.match_rate).fold(0.0, f64::max);
+    let want = full
+        .scored
+        .iter()
+        .filter(|s| s.match_rate >= best_match - grid.match_tolerance)
+        .min_by(|a, b| a.rmse_m.total_cmp(&b.rmse_m))
+        .expect("an eligible point");
+    assert_eq!(full.scored[0].params, want.params);
+
+    let random = Search::Random {
+        samples: 4,
+        seed: 11,
+    };
+    let r = tuned(&grid, Objective::Rmse, random);
+    assert_eq!(r.scored.len(), 4, "four distinct points");
+    for s in &r.scored {
+        let g = find(&full, &s.params).expect("a grid point");
+        assert_eq!((s.rmse_m, s.match_rate), (g.rmse_m, g.match_rate));
+    }
+    let again = tuned(&grid, Objective::Rmse, random);
+    let params = |r: &TuneResult| {
+        r.scored
+            .iter()
+            .map(|s| s.params.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(params(&again), params(&r), "the seed decides the sample");
+    let c = compare(&r, &full).expect("comparable");
+    let rank = full
+        .scored
+        .iter()
+        .position(|s| s.params == r.scored[0].params)
+        .expect("in the grid")
+        + 1;
+    assert_eq!(
+        (c.grid_rank, c.evaluations, c.grid_evaluations),
+        (rank, 4, 9)
+    );
+
+    // Coordinate descent: at most the grid, and its winner is a local optimum of the grid
+    // along every axis it varied (gate, σ_l) under the objective.
+    let cd = tuned(&grid, Objective::Rmse, Search::Coordinate);
+    assert!(
+        cd.scored.len() <= 9 && cd.scored.len() >= 5,
+        "{}",
+        cd.scored.len()
+    );
+    let w = &cd.scored[0].params;
+    for s in &cd.scored {
+        let g = find(&full, &s.params).expect("a grid point");
+        assert_eq!(s.rmse_m, g.rmse_m);
+    }
+    let line: Vec<_> = full
+        .scored
+        .iter()
+        .filter(|s| s.params.gate == w.gate || s.params.sigma_lidar_m == w.sigma_lidar_m)
+        .collect();
+    assert_eq!(line.len(), 5, "the winner's two grid lines");
+    for s in &line {
+        assert!(
+            cd.scored.iter().any(|c| c.params == s.params),
+            "coordinate descent scored every point on its winner's lines"
+        );
+    }
+}
+
+#[test]
+fn a_scene_objective_picks_the_best_scene_figure() {
+    let grid = small_grid();
+    let r = tuned(&grid, Objective::Mota, Search::Grid);
+    let mota = |s: &roadfuse_experiment::tune::Scored| s.scene.expect("ground truth").mota;
+    let best = r.scored.iter().map(mota).fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(mota(&r.scored[0]), best);
+    assert!(r.criterion.contains("MOTA"), "{}", r.criterion);
+    let g = tuned(&grid, Objective::Gospa, Search::Grid);
+    let gospa = |s: &roadfuse_experiment::tune::Scored| s.scene.expect("truth").gospa_mean_m;
+    let least = g.scored.iter().map(gospa).fold(f64::INFINITY, f64::min);
+    assert_eq!(gospa(&g.scored[0]), least);
+}
+
+#[test]
+fn a_perturbation_moves_every_detection_within_its_amplitude_and_is_seeded() {
+    let exp = experiment();
+    let p = Perturb {
+        amplitude_m: 0.001,
+        seed: 3,
+    };
+    let stream = &exp.runs[0].streams[0];
+    let mut a = stream.frames.clone();
+    p.apply(&mut a, 0);
+    let mut b = stream.frames.clone();
+    p.apply(&mut b, 0);
+    let mut moved = 0usize;
+    for ((f, g), h) in stream.frames.iter().zip(&a).zip(&b) {
+        for ((d, e), x) in f.detections.iter().zip(&g.detections).zip(&h.detections) {
+            let (dx, dy) = (e.x_m - d.x_m, e.y_m - d.y_m);
+            assert!(dx.abs() <= 0.001 + 1e-9 && dy.abs() <= 0.001 + 1e-9);
+            assert_eq!(
+                (e.x_m, e.y_m),
+                (x.x_m, x.y_m),
+                "the same seed, the same offsets"
+            );
+            moved += usize::from(dx != 0.0 && dy != 0.0);
+        }
+    }
+    let total: usize = stream.frames.iter().map(|f| f.detections.len()).sum();
+    assert!(total > 100 && moved == total, "{moved} of {total} moved");
+    // Through a job: the variant changes the input, so the figures may move, but it runs.
+    let cfg = exp.config(Method::Aekf, TUNE).expect("tune");
+    let job = Job {
+        run: 0,
+        cfg,
+        variant: Variant {
+            perturb: Some(p),
+            ..Variant::default()
+        },
+    };
+    let out = exp.run_job(&job, false, &|| false).expect("runs");
+    assert_eq!(out.segments.len(), exp.runs[0].segments.len());
 }

@@ -11,8 +11,8 @@ use crate::ablate::{OcclusionRow, RATES_HZ, RateRow};
 use crate::calibrate::in_units;
 use crate::eval::MethodResult;
 use crate::tune::TuneResult;
-use roadfuse_eval::SceneMetrics;
 use roadfuse_calib::estimate::RadarEstimate;
+use roadfuse_eval::SceneMetrics;
 
 /// The paper's overall table (`tab:main_results`): RMSE, std, MAE, match rate.
 const PAPER_OVERALL: [(&str, f64, f64, f64, f64); 4] = [
