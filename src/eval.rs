@@ -202,7 +202,7 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
             );
         }
     }
-    let legend = scene_legend(exp.scene.match_threshold_m, exp.scene.gospa_cutoff_m);
+    let legend = scene_legend(&exp);
     print_tables(&results, exp.eval.gate_m, &legend);
     Ok(())
 }

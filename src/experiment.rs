@@ -46,6 +46,11 @@ pub struct ScoringArgs {
     /// Whole-scene scoring: GOSPA cut-off c, m (α = 2, p = 2).
     #[arg(long, default_value_t = 2.0)]
     pub gospa_cutoff_m: f64,
+    /// Whole-scene scoring: count a vehicle in coverage only when some sensor detected it in the
+    /// last S seconds (nuScenes-style "trackable" ground truth); default: every vehicle in
+    /// coverage, seen or not.
+    #[arg(long, value_name = "S")]
+    pub scene_seen_within_s: Option<f64>,
 }
 
 impl DatasetArgs {
@@ -60,6 +65,7 @@ impl DatasetArgs {
                 bin_edges_mps: self.scoring.bin_edges_mps.clone(),
                 scene_threshold_m: self.scoring.scene_threshold_m,
                 gospa_cutoff_m: self.scoring.gospa_cutoff_m,
+                scene_seen_within_s: self.scoring.scene_seen_within_s,
             },
         }
     }
@@ -87,10 +93,17 @@ pub fn scene_cells(scene: Option<&SceneMetrics>) -> String {
 }
 
 /// What the whole-scene columns score, for a table's title.
-pub fn scene_legend(scene_threshold_m: f64, gospa_cutoff_m: f64) -> String {
+pub fn scene_legend(exp: &roadfuse_experiment::Experiment) -> String {
+    let counted = match exp.scene_seen_within_ns {
+        None => "every vehicle in a sensor's coverage".to_owned(),
+        Some(ns) => format!(
+            "every vehicle in a sensor's coverage that some sensor detected in the last {} s",
+            ns as f64 / 1e9
+        ),
+    };
     format!(
-        "scene: every confirmed track against every vehicle in a sensor's coverage, match \
-         threshold {scene_threshold_m} m, GOSPA c = {gospa_cutoff_m} m; — without ground truth"
+        "scene: every confirmed track against {counted}, match threshold {} m, GOSPA c = {} m; — without ground truth",
+        exp.scene.match_threshold_m, exp.scene.gospa_cutoff_m
     )
 }
 

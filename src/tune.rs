@@ -148,11 +148,7 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
     });
     let table = method_table(&result, &name, &args.data.dataset)?;
     let mut top = String::new();
-    let _ = writeln!(
-        top,
-        "({})",
-        scene_legend(exp.scene.match_threshold_m, exp.scene.gospa_cutoff_m)
-    );
+    let _ = writeln!(top, "({})", scene_legend(&exp));
     let _ = writeln!(
         top,
         "{:>6} {:>7} {:>7} {:>7} {:>7} {:>9} {:>7} {:>11}{SCENE_HEADER}",

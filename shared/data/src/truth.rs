@@ -104,6 +104,10 @@ pub struct SceneTruth {
     pub coverage: Option<Vec<Vec<i64>>>,
     /// The opportunity files read, relative to the dataset folder.
     pub opportunity_files: Vec<String>,
+    /// Per vehicle (same order): the sorted, distinct frame times at which some sensor detected
+    /// it (opportunity rows with `detected` = 1); `None` when no opportunity file has a
+    /// `detected` column.
+    pub detections: Option<Vec<Vec<i64>>>,
 }
 
 /// One row of `vehicles.csv`, as read: (time, vehicle, role, east, north) and its line.
@@ -136,11 +140,20 @@ impl SceneTruth {
         }
         names.sort();
         let mut opportunities = Vec::new();
+        let mut detected = Vec::new();
+        let mut with_detected = false;
         let mut files = Vec::new();
         for name in &names {
             let p = dir.join(name);
             let text = read_optional(&p)?.unwrap_or_default();
-            opportunities.extend(parse_opportunities(&text, &p.display().to_string())?);
+            let rows = parse_opportunities(&text, &p.display().to_string())?;
+            with_detected |= rows.iter().any(|r| r.2.is_some());
+            opportunities.extend(rows.iter().map(|&(t, id, _)| (t, id)));
+            detected.extend(
+                rows.iter()
+                    .filter(|r| r.2 == Some(true))
+                    .map(|&(t, id, _)| (t, id)),
+            );
             files.push(format!("{TRUTH_DIR}/{run}/{name}"));
         }
         let mut truth = Self::from_rows(
@@ -152,6 +165,9 @@ impl SceneTruth {
             problems,
         })?;
         truth.opportunity_files = files;
+        if with_detected {
+            truth.detections = Some(truth.times_per_vehicle(&detected));
+        }
         Ok(Some(truth))
     }
 
@@ -195,24 +211,43 @@ impl SceneTruth {
             return Err(problems);
         }
         let vehicles: Vec<TruthVehicle> = by_id.into_values().collect();
-        let coverage = opportunities.map(|opp| {
-            let mut cov = vec![Vec::new(); vehicles.len()];
-            for &(t, id) in opp {
-                if let Ok(i) = vehicles.binary_search_by_key(&id, |v| v.id) {
-                    cov[i].push(t);
-                }
-            }
-            for c in &mut cov {
-                c.sort_unstable();
-                c.dedup();
-            }
-            cov
-        });
-        Ok(Self {
+        let mut truth = Self {
             vehicles,
-            coverage,
+            coverage: None,
             opportunity_files: Vec::new(),
-        })
+            detections: None,
+        };
+        truth.coverage = opportunities.map(|opp| truth.times_per_vehicle(opp));
+        Ok(truth)
+    }
+
+    /// The sorted, distinct times of `rows` (time, vehicle) per vehicle, in vehicle order;
+    /// rows of a vehicle without truth rows are ignored.
+    fn times_per_vehicle(&self, rows: &[(i64, u64)]) -> Vec<Vec<i64>> {
+        let mut per = vec![Vec::new(); self.vehicles.len()];
+        for &(t, id) in rows {
+            if let Ok(i) = self.vehicles.binary_search_by_key(&id, |v| v.id) {
+                per[i].push(t);
+            }
+        }
+        for c in &mut per {
+            c.sort_unstable();
+            c.dedup();
+        }
+        per
+    }
+
+    /// Whether some sensor detected vehicle `index` in `(t_ns − within_ns, t_ns]`: the
+    /// "trackable" rule of [`Self::objects_at`]. Without detection information, always.
+    pub fn seen(&self, index: usize, t_ns: i64, within_ns: i64) -> bool {
+        let Some(det) = &self.detections else {
+            return true;
+        };
+        let Some(times) = det.get(index) else {
+            return false;
+        };
+        let i = times.partition_point(|&t| t <= t_ns - within_ns);
+        times.get(i).is_some_and(|&t| t <= t_ns)
     }
 
     /// Whether vehicle `index` counts at `t_ns`: an opportunity in `(t_ns − window_ns, t_ns]`
@@ -229,14 +264,26 @@ impl SceneTruth {
     }
 
     /// Every vehicle that counts at `t_ns` and can be placed there, as (id, east, north), into
-    /// `out` (cleared first), in id order.
-    pub fn objects_at(&self, t_ns: i64, window_ns: i64, out: &mut Vec<(u64, f64, f64)>) {
+    /// `out` (cleared first), in id order. With `seen_within_ns`, a covered vehicle counts only
+    /// when some sensor also detected it within that time (the nuScenes-style "trackable"
+    /// filter: a vehicle no sensor has reported for that long is not one a tracker can be
+    /// blamed for missing).
+    pub fn objects_at(
+        &self,
+        t_ns: i64,
+        window_ns: i64,
+        seen_within_ns: Option<i64>,
+        out: &mut Vec<(u64, f64, f64)>,
+    ) {
         out.clear();
         for (i, v) in self.vehicles.iter().enumerate() {
             let (Some(first), Some(last)) = (v.samples.first(), v.samples.last()) else {
                 continue;
             };
             if t_ns < first.t_ns || t_ns > last.t_ns || !self.covered(i, t_ns, window_ns) {
+                continue;
+            }
+            if seen_within_ns.is_some_and(|w| !self.seen(i, t_ns, w)) {
                 continue;
             }
             if let Some((e, n)) = v.position_at(t_ns) {
@@ -440,9 +487,14 @@ pub fn parse_vehicles(text: &[u8], origin: &str) -> Result<Vec<VehicleRow>, Trut
     })
 }
 
-/// The rows of a `<sensor>_opportunities.csv` (columns `t_ns`, `vehicle_id`; others ignored).
-pub fn parse_opportunities(text: &[u8], origin: &str) -> Result<Vec<(i64, u64)>, TruthError> {
-    const COLUMNS: [Column; 2] = [
+/// The rows of a `<sensor>_opportunities.csv`: (time, vehicle, detected) from the columns
+/// `t_ns`, `vehicle_id` and the optional `detected` (0 or 1; `None` without the column); others
+/// ignored.
+pub fn parse_opportunities(
+    text: &[u8],
+    origin: &str,
+) -> Result<Vec<(i64, u64, Option<bool>)>, TruthError> {
+    const COLUMNS: [Column; 3] = [
         Column {
             name: "t_ns",
             required: true,
@@ -451,11 +503,29 @@ pub fn parse_opportunities(text: &[u8], origin: &str) -> Result<Vec<(i64, u64)>,
             name: "vehicle_id",
             required: true,
         },
+        Column {
+            name: "detected",
+            required: false,
+        },
     ];
     parse_csv(text, origin, &COLUMNS, |f, line, p| {
         let t = field::<i64>(f[0], "t_ns", "an integer (ns)", line, p);
         let id = field::<u64>(f[1], "vehicle_id", "a vehicle id (integer ≥ 0)", line, p);
-        Some((t?, id?))
+        let detected = match f[2] {
+            Some(text) => match field::<u8>(Some(text), "detected", "0 or 1", line, p) {
+                Some(0) => Some(Some(false)),
+                Some(1) => Some(Some(true)),
+                Some(other) => {
+                    p.push(format!(
+                        "line {line}: field `detected`: {other} is not 0 or 1"
+                    ));
+                    None
+                }
+                None => None,
+            },
+            None => Some(None),
+        };
+        Some((t?, id?, detected?))
     })
 }
 
@@ -551,17 +621,52 @@ mod tests {
         let step = 100_000_000;
         let mut out = Vec::new();
         // No opportunity files: both vehicles wherever they can be placed.
-        truth(None).objects_at(100_000_000, step, &mut out);
+        truth(None).objects_at(100_000_000, step, None, &mut out);
         assert_eq!(out, vec![(1, 1.0, 10.0), (2, 7.0, 7.0)]);
         // Vehicle 1 seen at 150 ms (of some sensor), vehicle 2 never; 99 is an unknown vehicle.
         let t = truth(Some(vec![(150_000_000, 1), (150_000_000, 99)]));
-        t.objects_at(200_000_000, step, &mut out);
+        t.objects_at(200_000_000, step, None, &mut out);
         assert_eq!(out, vec![(1, 2.0, 0.0)], "150 ms is in (100, 200]");
-        t.objects_at(250_000_000, step, &mut out);
+        t.objects_at(250_000_000, step, None, &mut out);
         assert!(out.is_empty(), "150 ms is not in (150, 250]: {out:?}");
-        t.objects_at(100_000_000, step, &mut out);
+        t.objects_at(100_000_000, step, None, &mut out);
         assert!(out.is_empty(), "150 ms is after 100 ms");
         assert!(t.covered(0, 150_000_000, step) && !t.covered(1, 150_000_000, step));
+    }
+
+    #[test]
+    fn the_seen_rule_keeps_a_covered_vehicle_only_while_a_sensor_detected_it_recently() {
+        let step = 100_000_000;
+        let mut out = Vec::new();
+        // Both vehicles covered at 100 ms; vehicle 1 detected at 60 ms only, vehicle 2 never.
+        let mut t = truth(Some(vec![(100_000_000, 1), (100_000_000, 2)]));
+        let both = vec![(1, 1.0, 10.0), (2, 7.0, 7.0)];
+        t.objects_at(100_000_000, step, Some(50_000_000), &mut out);
+        assert_eq!(out, both, "no detection information: every covered vehicle");
+        t.detections = Some(t.times_per_vehicle(&[(60_000_000, 1)]));
+        t.objects_at(100_000_000, step, Some(50_000_000), &mut out);
+        assert_eq!(out, vec![(1, 1.0, 10.0)], "60 ms is in (50, 100]");
+        t.objects_at(100_000_000, step, Some(40_000_000), &mut out);
+        assert!(out.is_empty(), "60 ms is not in (60, 100]: {out:?}");
+        t.objects_at(100_000_000, step, None, &mut out);
+        assert_eq!(out, both, "without the rule, seen or not");
+    }
+
+    #[test]
+    fn the_detected_column_is_optional_and_checked() {
+        let rows = parse_opportunities(b"t_ns,vehicle_id,detected\n1,2,1\n3,4,0\n", "o.csv")
+            .expect("valid");
+        assert_eq!(rows, vec![(1, 2, Some(true)), (3, 4, Some(false))]);
+        let rows = parse_opportunities(b"vehicle_id,t_ns\n2,1\n", "o.csv").expect("valid");
+        assert_eq!(rows, vec![(1, 2, None)]);
+        let e = parse_opportunities(b"t_ns,vehicle_id,detected\n1,2,1\n3,4,7\n", "o.csv")
+            .expect_err("7");
+        let p = problems(e);
+        assert!(
+            p.iter()
+                .any(|m| m.contains("line 3") && m.contains("detected")),
+            "{p:?}"
+        );
     }
 
     #[test]
@@ -615,7 +720,7 @@ mod tests {
             ]
         );
         let mut out = Vec::new();
-        t.objects_at(0, 100, &mut out);
+        t.objects_at(0, 100, None, &mut out);
         assert_eq!(out.len(), 2, "each covered by one sensor: {out:?}");
         std::fs::write(
             run.join("lidar_opportunities.csv"),

@@ -225,6 +225,9 @@ pub struct Experiment {
     pub eval: EvalConfig,
     /// Whole-scene evaluator settings.
     pub scene: SceneConfig,
+    /// Whole-scene scoring counts a covered vehicle only when some sensor detected it within
+    /// this long, ns (`None`: every vehicle in coverage; [`ScoringOptions::scene_seen_within_s`]).
+    pub scene_seen_within_ns: Option<i64>,
     /// The runs loaded (the selected splits only).
     pub runs: Vec<RunData>,
     /// Configured sensors whose drivers do not read recordings (no frames offline).
@@ -311,6 +314,7 @@ impl DatasetOptions {
         let mut exp = Experiment::load(&self.dataset, loaded, splits, (theta, theta_path))?;
         exp.eval = self.scoring.config()?;
         exp.scene = self.scoring.scene_config()?;
+        exp.scene_seen_within_ns = self.scoring.scene_seen_within_ns()?;
         Ok(exp)
     }
 }
@@ -328,6 +332,10 @@ pub struct ScoringOptions {
     pub scene_threshold_m: f64,
     /// Whole-scene GOSPA cut-off c, m.
     pub gospa_cutoff_m: f64,
+    /// Whole-scene scoring: count a vehicle in coverage only when some sensor detected it within
+    /// this many seconds (the ground truth's `detected` column), s; `None`: every vehicle in
+    /// coverage, seen or not.
+    pub scene_seen_within_s: Option<f64>,
 }
 
 impl Default for ScoringOptions {
@@ -339,6 +347,7 @@ impl Default for ScoringOptions {
             bin_edges_mps: vec![0.3, 2.0],
             scene_threshold_m: scene.match_threshold_m,
             gospa_cutoff_m: scene.gospa_cutoff_m,
+            scene_seen_within_s: None,
         }
     }
 }
@@ -364,6 +373,17 @@ impl ScoringOptions {
             ExperimentError::Invalid(format!("evaluator options: {}", e.join("; ")))
         })?;
         Ok(cfg)
+    }
+
+    /// The "seen within" rule in ns, or what is wrong with it.
+    pub fn scene_seen_within_ns(&self) -> Result<Option<i64>> {
+        match self.scene_seen_within_s {
+            None => Ok(None),
+            Some(s) if s.is_finite() && s > 0.0 && s <= 3600.0 => Ok(Some((s * 1e9) as i64)),
+            Some(s) => Err(ExperimentError::Invalid(format!(
+                "scene evaluator options: seen within: must be in (0, 3600] s, got {s}"
+            ))),
+        }
     }
 
     /// The whole-scene evaluator configuration, every problem listed at once.
@@ -504,6 +524,7 @@ impl Experiment {
             theta,
             eval: EvalConfig::default(),
             scene: SceneConfig::default(),
+            scene_seen_within_ns: None,
             runs,
             offline_less,
         })
@@ -628,7 +649,7 @@ impl Experiment {
             let scene = run.truth.as_ref().map(|truth| {
                 let mut scorer = SceneScorer::new(self.scene);
                 for r in &samples {
-                    truth.objects_at(r.t_ns, step_ns, &mut objects);
+                    truth.objects_at(r.t_ns, step_ns, self.scene_seen_within_ns, &mut objects);
                     truth_points.clear();
                     truth_points.extend(objects.iter().map(|&(id, x_m, y_m)| TruthPoint {
                         id,

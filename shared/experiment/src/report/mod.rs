@@ -146,6 +146,7 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     )?;
     exp.eval = opts.data.scoring.config()?;
     exp.scene = opts.data.scoring.scene_config()?;
+    exp.scene_seen_within_ns = opts.data.scoring.scene_seen_within_ns()?;
 
     // 2. Tuning.
     let t = Instant::now();

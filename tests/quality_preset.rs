@@ -1,0 +1,108 @@
+//! `config/quality/` (the track-quality preset of issue 15) is `config/` with the declared
+//! differences and nothing else: a change to the shipped configuration that is not carried into
+//! the preset (or a preset change nobody declared) fails here. The differences, as the files'
+//! headers list them: the radar's `to_centre`; `[confirmation] rule = "score"`, optimal
+//! assignment and coasting time constants in the tracker; the tunes `quality` and
+//! `quality_1hz`, the `sim` and `sim_1hz` values with `estimator = "imm"`.
+
+use std::path::{Path, PathBuf};
+
+use roadfuse_fusion::config::{
+    AssignmentMethod, ConfirmationRule, EstimatorKind, Method, MethodsFile, SensorsFile,
+    TrackerFile,
+};
+use roadfuse_runtime::config_set::ConfigSet;
+
+fn dir(sub: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(sub)
+}
+
+fn read(sub: &str, name: &str) -> String {
+    let p = dir(sub).join(name);
+    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn the_runtime_and_ipc_files_are_the_shipped_ones() {
+    for name in ["runtime.toml", "iceoryx2.toml"] {
+        assert_eq!(read("config/quality", name), read("config", name), "{name}");
+    }
+}
+
+#[test]
+fn the_sensors_differ_only_in_the_radars_reference_point() {
+    let base = SensorsFile::from_toml(&read("config", "sensors.toml"), "config").expect("valid");
+    let mut q =
+        SensorsFile::from_toml(&read("config/quality", "sensors.toml"), "quality").expect("valid");
+    let radar = q
+        .sensor
+        .iter_mut()
+        .find(|s| s.group == "radar")
+        .expect("a radar");
+    assert!(
+        radar.to_centre,
+        "the preset moves radar detections to the box centre"
+    );
+    radar.to_centre = false;
+    assert_eq!(q, base);
+}
+
+#[test]
+fn the_tracker_differs_only_in_confirmation_assignment_and_coasting() {
+    let base = TrackerFile::from_toml(&read("config", "tracker.toml"), "config").expect("valid");
+    let mut q =
+        TrackerFile::from_toml(&read("config/quality", "tracker.toml"), "quality").expect("valid");
+    assert_eq!(q.confirmation.rule, ConfirmationRule::Score);
+    assert_eq!(q.association.assignment, AssignmentMethod::Optimal);
+    assert!(q.coast.speed_time_constant_s > 0.0 && q.coast.yaw_rate_time_constant_s > 0.0);
+    assert_eq!(
+        base.confirmation.rule,
+        ConfirmationRule::Hits,
+        "the paper's"
+    );
+    q.confirmation.rule = base.confirmation.rule;
+    q.association.assignment = base.association.assignment;
+    q.coast = base.coast;
+    assert_eq!(q, base);
+}
+
+#[test]
+fn the_methods_add_imm_copies_of_the_sim_tunes_and_nothing_else() {
+    let base = MethodsFile::from_toml(&read("config", "methods.toml"), "config").expect("valid");
+    let mut q =
+        MethodsFile::from_toml(&read("config/quality", "methods.toml"), "quality").expect("valid");
+    for (tune, from) in [("quality", "sim"), ("quality_1hz", "sim_1hz")] {
+        let added = q.tune.remove(tune).unwrap_or_else(|| panic!("tune {tune}"));
+        let want = &base.tune[from];
+        assert_eq!(
+            added.keys().collect::<Vec<_>>(),
+            want.keys().collect::<Vec<_>>(),
+            "{tune}: the methods of {from}"
+        );
+        for (m, p) in added {
+            assert_eq!(p.estimator, EstimatorKind::Imm, "{tune}.{m}");
+            let mut p = p;
+            p.estimator = EstimatorKind::Ekf;
+            p.source = want[&m].source.clone();
+            assert_eq!(p, want[&m], "{tune}.{m} against {from}.{m}");
+        }
+    }
+    assert_eq!(q, base);
+}
+
+#[test]
+fn the_preset_loads_and_every_method_resolves_as_an_imm_with_the_score_rule() {
+    let set = ConfigSet::load(Some(&dir("config/quality"))).expect("the preset loads");
+    for tune in ["quality", "quality_1hz"] {
+        for m in Method::ALL {
+            if tune == "quality_1hz" && m == Method::Radar {
+                continue; // as sim_1hz: no radar-only 1 Hz tune
+            }
+            let cfg = set
+                .resolve(m, tune)
+                .unwrap_or_else(|e| panic!("{tune}/{m}: {e}"));
+            assert_eq!(cfg.estimator, EstimatorKind::Imm, "{tune}/{m}");
+            assert_eq!(cfg.confirmation.rule, ConfirmationRule::Score, "{tune}/{m}");
+        }
+    }
+}
