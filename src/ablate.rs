@@ -152,7 +152,7 @@ fn print(exp: &Experiment, args: &AblateArgs, methods: &[Method], hooks: &Hooks<
         Which::Rate => {
             let tunes = [args.tune.as_str(), &args.sparse_tune];
             let rows = rate(exp, methods, &tunes, &args.rates, hooks)?;
-            let legend = scene_legend(&exp);
+            let legend = scene_legend(exp);
             show(args.json, rows.as_slice(), |r| print_rate(r, &legend))
         }
         Which::Motion => {
