@@ -190,6 +190,11 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
             c.grid_loss,
             c.evaluations
         );
+        if !c.eligible_in_grid {
+            eprintln!(
+                "(its match rate is below the full grid's floor: its lower figure is not comparable with the grid winner's)"
+            );
+        }
     }
     match &args.out {
         Some(p) => {

@@ -339,6 +339,8 @@ pub struct TuneResult {
     pub objective: Objective,
     /// The objective in words.
     pub criterion: String,
+    /// The match-rate floor's tolerance (floored objectives).
+    pub match_tolerance: f64,
     /// How the grid was searched.
     pub search: Search,
     /// Points of the full grid (`scored.len()` of them were scored).
@@ -369,6 +371,10 @@ pub struct Comparison {
     pub grid_loss: f64,
     /// Where the cheaper winner ranks in the grid's order (1: it is the grid's winner).
     pub grid_rank: usize,
+    /// Whether the cheaper winner passes the full grid's match-rate floor (a floored objective
+    /// sets the floor from the best match rate among the points scored, so a sample that misses
+    /// the grid's best match rate has a lower floor).
+    pub eligible_in_grid: bool,
 }
 
 /// Ranks `cheap`'s winner in `grid` (both on the same grid, objective and data).
@@ -384,7 +390,16 @@ pub fn compare(cheap: &TuneResult, grid: &TuneResult) -> Result<Comparison> {
             ExperimentError::Invalid("the cheaper search's winner is not a grid point".into())
         })?
         + 1;
+    let best_match = grid
+        .scored
+        .iter()
+        .map(|s| s.match_rate)
+        .filter(|m| m.is_finite())
+        .fold(0.0, f64::max);
+    let eligible_in_grid =
+        !grid.objective.floored() || w.match_rate >= best_match - grid.match_tolerance;
     Ok(Comparison {
+        eligible_in_grid,
         search: cheap.search,
         evaluations: cheap.scored.len(),
         grid_evaluations: grid.scored.len(),
@@ -528,6 +543,7 @@ pub fn search(
         runs: runs.len(),
         objective: opts.objective,
         criterion: opts.objective.describe(grid.match_tolerance),
+        match_tolerance: grid.match_tolerance,
         search: opts.search,
         grid_points: all.len(),
         scored,

@@ -47,7 +47,10 @@
 
 use roadfuse_wire::TrackStatus;
 
-use crate::config::{ConfirmationRule, Coverage, SensorConfig, TrackerConfig};
+use crate::config::{
+    ConfirmationRule, Coverage, MotionClass, MotionDetect, SensorConfig, TrackerConfig,
+};
+use crate::motion::{PX, PY, V, YAW};
 use crate::track::Track;
 
 /// The rule in force, with its thresholds.
@@ -99,17 +102,83 @@ pub struct SensorEvidence {
     pub birth: f64,
     /// Where the sensor sees; `None`: its misses are not counted.
     pub coverage: Option<Coverage>,
+    /// The terms for standing and receding tracks, when the sensor's P_D depends on motion.
+    pub by_motion: Option<MotionTerms>,
+}
+
+/// [`SensorEvidence`]'s terms for a sensor with `p_detect_by_motion`: the detection and miss
+/// terms of each P_D, and what decides which applies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionTerms {
+    /// The declaration.
+    pub detect: MotionDetect,
+    /// The sensor's position (its coverage's), for "away from it".
+    pub from: (f64, f64),
+    /// `(hit_const, miss)` for a standing track.
+    pub standing: (f64, f64),
+    /// `(hit_const, miss)` for a receding track.
+    pub receding: (f64, f64),
+}
+
+/// `(ln P_D − ln β_FA − ln 2π, ln(1 − P_D))`.
+fn terms_of(p_detect: f64, clutter_per_m2: f64) -> (f64, f64) {
+    (
+        p_detect.ln() - clutter_per_m2.ln() - core::f64::consts::TAU.ln(),
+        (1.0 - p_detect).ln(),
+    )
 }
 
 impl SensorEvidence {
     /// The terms of a sensor with detection probability `p_detect` and clutter density
     /// `clutter_per_m2` (false detections per m² per frame), whose tracks start at `birth`.
     pub fn new(p_detect: f64, clutter_per_m2: f64, coverage: Option<Coverage>, birth: f64) -> Self {
+        let (hit_const, miss) = terms_of(p_detect, clutter_per_m2);
         Self {
-            hit_const: p_detect.ln() - clutter_per_m2.ln() - core::f64::consts::TAU.ln(),
-            miss: (1.0 - p_detect).ln(),
+            hit_const,
+            miss,
             birth,
             coverage,
+            by_motion: None,
+        }
+    }
+
+    /// With a P_D that depends on the track's motion (see [`MotionDetect`]).
+    pub fn with_motion(mut self, detect: MotionDetect, p_detect: f64, clutter_per_m2: f64) -> Self {
+        let of = |p: Option<f64>| terms_of(p.unwrap_or(p_detect), clutter_per_m2);
+        self.by_motion = Some(MotionTerms {
+            detect,
+            from: self.coverage.map_or((0.0, 0.0), |c| (c.east_m, c.north_m)),
+            standing: of(detect.standing),
+            receding: of(detect.receding),
+        });
+        self
+    }
+
+    /// `(hit_const, miss)` for a track with state `x` (east, north, speed, heading first).
+    #[inline]
+    fn terms_for(&self, x: &[f64]) -> (f64, f64) {
+        let Some(m) = &self.by_motion else {
+            return (self.hit_const, self.miss);
+        };
+        match m.detect.class(m.from, x[PX], x[PY], x[V], x[YAW]) {
+            MotionClass::Standing => m.standing,
+            MotionClass::Receding => m.receding,
+            MotionClass::Other => (self.hit_const, self.miss),
+        }
+    }
+
+    /// [`Self::hit`] for a track with state `x`: with the P_D of its motion.
+    #[inline]
+    pub fn hit_for(&self, x: &[f64], d2: f64, ln_det_s: f64) -> f64 {
+        self.terms_for(x).0 - 0.5 * ln_det_s - 0.5 * d2
+    }
+
+    /// [`Self::missed_at`] for a track with state `x`: with the P_D of its motion.
+    #[inline]
+    pub fn missed_for(&self, x: &[f64]) -> f64 {
+        match &self.coverage {
+            Some(c) if c.contains(x[PX], x[PY]) => self.terms_for(x).1,
+            _ => 0.0,
         }
     }
 
@@ -182,12 +251,19 @@ impl Deleter {
             .sensors
             .iter()
             .map(|s| match (s.p_detect, s.clutter_per_m2) {
-                (Some(p), Some(b)) => SensorEvidence::new(p, b, s.coverage, birth_score(cfg, s)),
+                (Some(p), Some(b)) => {
+                    let e = SensorEvidence::new(p, b, s.coverage, birth_score(cfg, s));
+                    match s.p_detect_by_motion {
+                        Some(m) => e.with_motion(m, p, b),
+                        None => e,
+                    }
+                }
                 _ => SensorEvidence {
                     hit_const: 0.0,
                     miss: 0.0,
                     birth: birth_score(cfg, s),
                     coverage: None,
+                    by_motion: None,
                 },
             })
             .collect();
@@ -238,7 +314,7 @@ impl Deleter {
     #[inline]
     pub fn frame_hit(&self, t: &mut Track, rank: usize, d2: f64, ln_det_s: f64) {
         if let (Rule::Score(_), Some(s)) = (self.rule, self.sensors.get(rank)) {
-            let dl = s.hit(d2, ln_det_s);
+            let dl = s.hit_for(t.estimate.x.as_slice(), d2, ln_det_s);
             if dl.is_finite() {
                 t.score += dl;
             }
@@ -250,7 +326,7 @@ impl Deleter {
     #[inline]
     pub fn frame_miss(&self, t: &mut Track, rank: usize) {
         if let (Rule::Score(_), Some(s)) = (self.rule, self.sensors.get(rank)) {
-            t.score += s.missed_at(t.estimate.x[0], t.estimate.x[1]);
+            t.score += s.missed_for(t.estimate.x.as_slice());
         }
     }
 
@@ -481,6 +557,45 @@ mod tests {
         let c = ConfirmationOptions::default();
         assert!((c.confirm_threshold() - 13.710_150_042_306).abs() < 1e-9);
         assert!((c.delete_threshold() - (-2.302_584_092_994)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_motion_dependent_p_d_scores_standing_and_receding_tracks_with_their_own_terms() {
+        // A radar at (10, 0) facing east, P_D 0.6, 0.03 standing, 0.09 receding, β_FA 1e-4.
+        let cov = Coverage {
+            range_m: 100.0,
+            half_fov_deg: 60.0,
+            boresight_deg: 90.0,
+            east_m: 10.0,
+            north_m: 0.0,
+        };
+        let detect = MotionDetect {
+            standing: Some(0.03),
+            standing_below_mps: 0.5,
+            receding: Some(0.09),
+        };
+        let s = SensorEvidence::new(0.6, 1e-4, Some(cov), 0.0).with_motion(detect, 0.6, 1e-4);
+        // State: east, north, speed, heading (from east), yaw rate.
+        let approaching = [50.0, 0.0, 10.0, std::f64::consts::PI, 0.0];
+        let receding = [50.0, 0.0, 10.0, 0.0, 0.0];
+        let reversing_toward = [50.0, 0.0, -3.0, 0.0, 0.0];
+        let standing = [50.0, 0.0, 0.2, 0.0, 0.0];
+        let outside = [-50.0, 0.0, 0.2, 0.0, 0.0];
+        // Misses: ln(1 − P_D) of the track's class; nothing outside the coverage.
+        assert_eq!(s.missed_for(&approaching), 0.4f64.ln());
+        assert_eq!(s.missed_for(&reversing_toward), 0.4f64.ln());
+        assert_eq!(s.missed_for(&receding), 0.91f64.ln());
+        assert_eq!(s.missed_for(&standing), 0.97f64.ln());
+        assert_eq!(s.missed_for(&outside), 0.0);
+        // Hits: ln P_D − ln β_FA − ln 2π − ½ ln det S − ½ d², with the class's P_D.
+        let hit = |p: f64| p.ln() - 1e-4f64.ln() - std::f64::consts::TAU.ln() - 0.5 - 1.0;
+        assert!((s.hit_for(&approaching, 2.0, 1.0) - hit(0.6)).abs() < 1e-12);
+        assert!((s.hit_for(&receding, 2.0, 1.0) - hit(0.09)).abs() < 1e-12);
+        assert!((s.hit_for(&standing, 2.0, 1.0) - hit(0.03)).abs() < 1e-12);
+        // Without the declaration every class has the base terms.
+        let plain = SensorEvidence::new(0.6, 1e-4, Some(cov), 0.0);
+        assert_eq!(plain.missed_for(&standing), 0.4f64.ln());
+        assert_eq!(plain.hit_for(&receding, 2.0, 1.0), plain.hit(2.0, 1.0));
     }
 
     #[test]

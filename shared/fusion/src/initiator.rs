@@ -145,6 +145,7 @@ mod tests {
             huber_k: None,
             enabled: true,
             p_detect: None,
+            p_detect_by_motion: None,
             clutter_per_m2: None,
             coverage: None,
         }

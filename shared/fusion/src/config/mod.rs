@@ -29,8 +29,8 @@ pub use errors::{ConfigError, ConfigErrors};
 pub use methods::{EstimatorKind, Method, MethodParams, MethodsFile};
 pub use resolve::{SensorConfig, TrackerConfig, resolve};
 pub use sensors::{
-    BUILTIN_DRIVERS, CoordinateFrame, Coverage, DriverSpec, NoiseModel, SensorSpec, SensorsFile,
-    SiteOrigin,
+    BUILTIN_DRIVERS, CoordinateFrame, Coverage, DriverSpec, MotionClass, MotionDetect, NoiseModel,
+    SensorSpec, SensorsFile, SiteOrigin,
 };
 pub use tracker::{
     AssignmentMethod, AssociationCost, AssociationOptions, CoastOptions, ConfirmationOptions,

@@ -5,7 +5,7 @@
 
 use super::errors::{Check, ConfigErrors};
 use super::methods::{EstimatorKind, Method, MethodsFile};
-use super::sensors::{Coverage, NoiseModel, SensorSpec, SensorsFile};
+use super::sensors::{Coverage, MotionDetect, NoiseModel, SensorSpec, SensorsFile};
 use super::tracker::{
     AssociationOptions, CoastOptions, ConfirmationOptions, ConfirmationRule, FusionOptions,
     InitPriors, Limits, TrackerFile,
@@ -38,6 +38,8 @@ pub struct SensorConfig {
     pub enabled: bool,
     /// Detection probability inside the coverage (see [`SensorSpec::p_detect`]).
     pub p_detect: Option<f64>,
+    /// P_D by the track's motion (see [`SensorSpec::p_detect_by_motion`]).
+    pub p_detect_by_motion: Option<MotionDetect>,
     /// False detections per m² per frame (see [`SensorSpec::clutter_per_m2`]).
     pub clutter_per_m2: Option<f64>,
     /// Where a fixed sensor sees; `None`: its misses are not counted.
@@ -186,6 +188,7 @@ pub fn resolve(
             huber_k: s.huber_k,
             enabled: p.uses(method, &s.group),
             p_detect: s.p_detect,
+            p_detect_by_motion: s.p_detect_by_motion,
             clutter_per_m2: s.clutter_per_m2,
             coverage: s.coverage,
         });

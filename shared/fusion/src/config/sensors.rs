@@ -180,6 +180,11 @@ pub struct SensorSpec {
     /// (0, 1); used by the `score` confirmation rule (issue 15; not in the paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub p_detect: Option<f64>,
+    /// P_D that depends on the track's motion (a Doppler radar sees standing and receding
+    /// vehicles poorly): in place of `p_detect` for a standing or a receding track; used by the
+    /// `score` rule, needs `p_detect`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_detect_by_motion: Option<MotionDetect>,
     /// False detections per m² per frame (β_FA, the clutter density), in (0, 1]; used by the
     /// `score` confirmation rule.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -237,6 +242,74 @@ impl SensorSpec {
                 args: Vec::new(),
             })
         })
+    }
+}
+
+/// A detection probability that depends on the track's motion (`p_detect_by_motion` of a
+/// sensor; issue 15): a Doppler radar reports standing vehicles and vehicles driving away from
+/// it far less often than approaching ones, and a single P_D would score such tracks down as if
+/// they had vanished.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionDetect {
+    /// P_D for a track slower than `standing_below_mps`, in (0, 1); absent: `p_detect`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub standing: Option<f64>,
+    /// Speed below which a track counts as standing, m/s (default 0.5).
+    #[serde(default = "half_mps")]
+    pub standing_below_mps: f64,
+    /// P_D for a moving track whose heading points away from the sensor (its coverage's
+    /// position), in (0, 1); absent: `p_detect`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub receding: Option<f64>,
+}
+
+fn half_mps() -> f64 {
+    0.5
+}
+
+/// Which of a [`MotionDetect`]'s probabilities applies to a track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MotionClass {
+    /// Slower than `standing_below_mps`.
+    Standing,
+    /// Moving, its heading pointing away from the sensor.
+    Receding,
+    /// Moving otherwise.
+    Other,
+}
+
+impl MotionDetect {
+    /// The class of a track at (`east_m`, `north_m`) with `speed_mps` and heading `yaw_rad`
+    /// (ENU, from east), seen from `from` (the sensor's position).
+    #[inline]
+    pub fn class(
+        &self,
+        from: (f64, f64),
+        east_m: f64,
+        north_m: f64,
+        speed_mps: f64,
+        yaw_rad: f64,
+    ) -> MotionClass {
+        if speed_mps.abs() < self.standing_below_mps {
+            return MotionClass::Standing;
+        }
+        let (c, s) = (yaw_rad.cos(), yaw_rad.sin());
+        // A negative speed drives backwards along the heading.
+        if speed_mps.signum() * (c * (east_m - from.0) + s * (north_m - from.1)) > 0.0 {
+            MotionClass::Receding
+        } else {
+            MotionClass::Other
+        }
+    }
+
+    /// The P_D of `class` (`base`: the sensor's `p_detect`).
+    pub fn p_of(&self, class: MotionClass, base: f64) -> f64 {
+        match class {
+            MotionClass::Standing => self.standing.unwrap_or(base),
+            MotionClass::Receding => self.receding.unwrap_or(base),
+            MotionClass::Other => base,
+        }
     }
 }
 
@@ -311,6 +384,35 @@ impl SensorsFile {
             }
             if let Some(b) = s.clutter_per_m2 {
                 c.positive(key("clutter_per_m2"), b, 1.0);
+            }
+            if let Some(m) = &s.p_detect_by_motion {
+                for (k, v) in [("standing", m.standing), ("receding", m.receding)] {
+                    if let Some(p) = v
+                        && !(p.is_finite() && p > 0.0 && p < 1.0)
+                    {
+                        c.fail(
+                            key(&format!("p_detect_by_motion.{k}")),
+                            format!("must be in (0, 1), got {p}"),
+                        );
+                    }
+                }
+                c.positive(
+                    key("p_detect_by_motion.standing_below_mps"),
+                    m.standing_below_mps,
+                    100.0,
+                );
+                if s.p_detect.is_none() {
+                    c.fail(
+                        key("p_detect_by_motion"),
+                        "needs p_detect (the probability for a track that neither stands nor recedes)",
+                    );
+                }
+                if m.receding.is_some() && s.coverage.is_none() {
+                    c.fail(
+                        key("p_detect_by_motion.receding"),
+                        "needs the sensor's coverage (its position says which way is away from it)",
+                    );
+                }
             }
             if let Some(v) = &s.coverage {
                 c.positive(key("coverage.range_m"), v.range_m, 100_000.0);
@@ -606,6 +708,40 @@ sigma_m = 1.0
         };
         assert!(round.contains(-129.0, 15.0) && round.contains(-120.0, 5.5));
         assert!(!round.contains(-120.0, 4.0) && !round.contains(0.0, 0.0));
+
+        let by_motion = SensorsFile::from_toml(
+            &format!(
+                "{ONE}p_detect = 0.6\nclutter_per_m2 = 2.65e-5\n\
+                 p_detect_by_motion = {{ standing = 0.03, receding = 0.09 }}\n\
+                 coverage = {{ range_m = 180.0, half_fov_deg = 40.0, boresight_deg = 270.0 }}\n"
+            ),
+            "s.toml",
+        )
+        .expect("valid");
+        let m = by_motion.sensor[0].p_detect_by_motion.expect("declared");
+        assert_eq!(
+            (m.standing, m.receding, m.standing_below_mps),
+            (Some(0.03), Some(0.09), 0.5)
+        );
+        let e = SensorsFile::from_toml(
+            &format!(
+                "{ONE}p_detect_by_motion = {{ standing = 1.5, receding = 0.1, standing_below_mps = -1.0 }}\n"
+            ),
+            "s.toml",
+        )
+        .unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        for k in ["standing", "standing_below_mps", "receding"] {
+            assert!(
+                keys.iter()
+                    .any(|x| x.ends_with(&format!("p_detect_by_motion.{k}"))),
+                "{k}: {keys:?}"
+            );
+        }
+        assert!(
+            keys.iter().any(|x| x.ends_with("].p_detect_by_motion")),
+            "needs p_detect: {keys:?}"
+        );
 
         let bad = format!(
             "{ONE}p_detect = 1.0\nclutter_per_m2 = 0.0\nframe = \"body\"\npose_source = \"cv_gnss\"\n\
