@@ -706,20 +706,7 @@ mod tests {
         assert_eq!(bad.validate().map_err(|e| e.len()), Err(2));
     }
 
-    /// A small deterministic generator (splitmix64).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        }
-        fn unit(&mut self) -> f64 {
-            (self.next() >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use roadfuse_fusion::synthetic::SplitMix64 as Rng;
 
     /// Called with each assignment's (row, column) pairs.
     type Visit<'a> = &'a mut dyn FnMut(&[(usize, usize)]);
@@ -756,21 +743,21 @@ mod tests {
 
     #[test]
     fn per_frame_matching_equals_brute_force_on_random_small_frames() {
-        let mut rng = Rng(15);
+        let mut rng = Rng::new(15);
         let mut lsap = Lsap::default();
         let mut s = Scratch::default();
         let threshold = 2.0;
         let c = 2.0;
         for case in 0..3000 {
-            let n = (rng.next() % 6) as usize;
-            let m = (rng.next() % 6) as usize;
+            let n = (rng.next_u64() % 6) as usize;
+            let m = (rng.next_u64() % 6) as usize;
             // Positions on a small grid (ties happen) or continuous, within a few metres.
             let grid = case % 2 == 0;
             let pos = |rng: &mut Rng| {
                 if grid {
-                    ((rng.next() % 5) as f64, (rng.next() % 3) as f64)
+                    ((rng.next_u64() % 5) as f64, (rng.next_u64() % 3) as f64)
                 } else {
-                    (rng.unit() * 6.0, rng.unit() * 4.0)
+                    (rng.uniform() * 6.0, rng.uniform() * 4.0)
                 }
             };
             let truth: Vec<TruthPoint> = (0..n)
@@ -788,8 +775,8 @@ mod tests {
             // Some previous correspondences, some no longer valid (absent ids, out of range).
             let mut previous = Vec::new();
             for i in 0..n + 1 {
-                if rng.unit() < 0.4 {
-                    previous.push((i as u64, 100 + rng.next() % (m as u64 + 1)));
+                if rng.uniform() < 0.4 {
+                    previous.push((i as u64, 100 + rng.next_u64() % (m as u64 + 1)));
                 }
             }
             previous.sort_unstable();

@@ -258,38 +258,25 @@ mod tests {
         (k, sum)
     }
 
-    /// A small deterministic generator (splitmix64).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        }
-        fn unit(&mut self) -> f64 {
-            (self.next() >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::synthetic::SplitMix64 as Rng;
 
     #[test]
     fn equals_brute_force_on_random_small_problems() {
-        let mut rng = Rng(7);
+        let mut rng = Rng::new(7);
         let mut lsap = Lsap::with_capacity(2, 2);
         for case in 0..3000 {
-            let rows = 1 + (rng.next() % 6) as usize;
-            let cols = 1 + (rng.next() % 6) as usize;
-            let forbid = rng.unit() * 0.8;
+            let rows = 1 + (rng.next_u64() % 6) as usize;
+            let cols = 1 + (rng.next_u64() % 6) as usize;
+            let forbid = rng.uniform() * 0.8;
             let integer = case % 3 == 0; // many ties
             let m: Vec<f64> = (0..rows * cols)
                 .map(|_| {
-                    if rng.unit() < forbid {
+                    if rng.uniform() < forbid {
                         f64::INFINITY
                     } else if integer {
-                        (rng.next() % 4) as f64 - 1.0
+                        (rng.next_u64() % 4) as f64 - 1.0
                     } else {
-                        rng.unit() * 20.0 - 5.0
+                        rng.uniform() * 20.0 - 5.0
                     }
                 })
                 .collect();

@@ -980,12 +980,23 @@ mod tests {
         out
     }
 
-    /// Runs the associator on a dense table of d² values (row = track, column = detection).
+    /// Runs the greedy associator on a dense table of d² values (row = track, column =
+    /// detection).
     fn run(table: &[&[f64]], ids: &[u64], gate: f64) -> Vec<(u32, u32)> {
+        run_by(AssignmentMethod::Greedy, table, ids, gate)
+    }
+
+    /// Runs the associator by `method` on a dense table of d² values, the cost being d².
+    fn run_by(
+        method: AssignmentMethod,
+        table: &[&[f64]],
+        ids: &[u64],
+        gate: f64,
+    ) -> Vec<(u32, u32)> {
         let mut a = Associator::with_capacity(8, 8);
         let n_dets = table.first().map_or(0, |r| r.len());
         a.assign(
-            AssignmentMethod::Greedy,
+            method,
             table.len(),
             |i| ids[i],
             n_dets,
@@ -1204,19 +1215,7 @@ mod tests {
     /// Runs the optimal associator on a dense table of d² values (row = track, column =
     /// detection), the cost being d².
     fn run_optimal(table: &[&[f64]], ids: &[u64], gate: f64) -> Vec<(u32, u32)> {
-        let mut a = Associator::with_capacity(8, 8);
-        let n_dets = table.first().map_or(0, |r| r.len());
-        a.assign(
-            AssignmentMethod::Optimal,
-            table.len(),
-            |i| ids[i],
-            n_dets,
-            gate,
-            |i, j| Some((table[i][j], table[i][j])),
-        )
-        .iter()
-        .map(|p| (p.track, p.det))
-        .collect()
+        run_by(AssignmentMethod::Optimal, table, ids, gate)
     }
 
     #[test]
