@@ -1,7 +1,7 @@
 //! `config/quality/` (the track-quality preset of issue 15) is `config/` with the declared
 //! differences and nothing else: a change to the shipped configuration that is not carried into
 //! the preset (or a preset change nobody declared) fails here. The differences, as the files'
-//! headers list them: the radar's `to_centre`; `[confirmation] rule = "score"`, optimal
+//! headers list them: the radar's `to_centre`; `[confirmation] rule = "score"`, gnn
 //! assignment and coasting time constants in the tracker; the tunes `quality` and
 //! `quality_1hz`, the `sim` and `sim_1hz` values with `estimator = "imm"`.
 
@@ -53,7 +53,7 @@ fn the_tracker_differs_only_in_confirmation_assignment_and_coasting() {
     let mut q =
         TrackerFile::from_toml(&read("config/quality", "tracker.toml"), "quality").expect("valid");
     assert_eq!(q.confirmation.rule, ConfirmationRule::Score);
-    assert_eq!(q.association.assignment, AssignmentMethod::Optimal);
+    assert_eq!(q.association.assignment, AssignmentMethod::Gnn);
     assert!(q.coast.speed_time_constant_s > 0.0 && q.coast.yaw_rate_time_constant_s > 0.0);
     assert_eq!(
         base.confirmation.rule,

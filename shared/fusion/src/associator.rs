@@ -174,6 +174,9 @@ pub struct Associator {
     dense: Dense,
     /// Optimal mode: the solver of one component.
     lsap: Lsap,
+    /// `gnn` mode: the price of leaving a track without a detection (see
+    /// [`Self::set_miss_cost`]).
+    miss_cost: Option<f64>,
 }
 
 impl Associator {
@@ -206,6 +209,7 @@ impl Associator {
                 max_tracks.max(max_dets),
                 pair_cap,
             ),
+            miss_cost: None,
         }
     }
 
@@ -357,7 +361,8 @@ impl Associator {
     fn finish(&mut self, method: AssignmentMethod) -> &[Assignment] {
         match method {
             AssignmentMethod::Greedy => self.greedy(),
-            AssignmentMethod::Optimal => self.optimal(),
+            AssignmentMethod::Optimal => self.optimal(None),
+            AssignmentMethod::Gnn => self.optimal(self.miss_cost),
         }
     }
 
@@ -432,10 +437,21 @@ impl Associator {
         assigned
     }
 
-    /// Optimal one-to-one assignment of the gated pairs: among the assignments with the most
-    /// pairs, one of least total cost, solved per connected component of the gating graph (see
-    /// the module docs); returned in ascending `(cost, track id, detection)` order.
-    fn optimal(&mut self) -> &[Assignment] {
+    /// The price `K` of leaving a track without a detection in [`AssignmentMethod::Gnn`]
+    /// passes from now on (`None`: none, then `gnn` assigns as `optimal`): a pair is assigned
+    /// only when its cost is below `K`, and the assignment minimises the total of `cost − K`.
+    pub fn set_miss_cost(&mut self, miss_cost: Option<f64>) {
+        self.miss_cost = miss_cost.filter(|k| k.is_finite());
+    }
+
+    /// Optimal one-to-one assignment of the gated pairs, solved per connected component of the
+    /// gating graph (see the module docs); returned in ascending `(cost, track id, detection)`
+    /// order. Without a `price`: among the assignments with the most pairs, one of least total
+    /// cost. With one (`K`): the least total of `cost − K` over pairs cheaper than `K` (on the
+    /// complete matrix of `min(cost − K, 0)` every optimum extends to one with the most pairs
+    /// at no cost, so the solver's rule gives the plain optimum; the pairs at 0 are read as
+    /// unassigned).
+    fn optimal(&mut self, price: Option<f64>) -> &[Assignment] {
         let Self {
             pairs,
             spans,
@@ -450,6 +466,8 @@ impl Associator {
         } = self;
         rank_spans(spans, ranks);
         comps.split(pairs, spans, ranks, *n_dets);
+        // Whether a pair of this cost is assigned at all.
+        let worth = |cost: f64| cost.is_finite() && price.is_none_or(|k| cost < k);
         let mut accept = |k: usize, at: usize| {
             let (s, g) = (&spans[k], &pairs[at]);
             det_taken[g.det as usize] = true;
@@ -467,7 +485,7 @@ impl Associator {
                 // One track: its cheapest pair (the span's head; ties by detection index).
                 let k = tracks[0] as usize;
                 let at = spans[k].start;
-                if pairs[at].cost.is_finite() {
+                if worth(pairs[at].cost) {
                     accept(k, at);
                 }
                 continue;
@@ -481,7 +499,7 @@ impl Associator {
                     let better = best.is_none_or(|b| {
                         order_bits(pairs[at].cost) < order_bits(pairs[spans[b].start].cost)
                     });
-                    if pairs[at].cost.is_finite() && better {
+                    if worth(pairs[at].cost) && better {
                         best = Some(k as usize);
                     }
                 }
@@ -491,10 +509,20 @@ impl Associator {
                 continue;
             }
             let m = comps.matrix(c, pairs, spans, dense);
-            let solution = lsap.solve(m.rows, m.cols, |i, j| m.cost[i * m.cols + j]);
+            let solution = lsap.solve(m.rows, m.cols, |i, j| {
+                let c = m.cost[i * m.cols + j];
+                match price {
+                    None => c,
+                    Some(k) if c.is_finite() => (c - k).min(0.0),
+                    Some(_) => 0.0,
+                }
+            });
             for (i, col) in solution.iter().enumerate() {
                 if let Some(j) = *col {
                     let j = j as usize;
+                    if !worth(m.cost[i * m.cols + j]) {
+                        continue;
+                    }
                     let at = m.pair[i * m.cols + j] as usize;
                     let row = if m.transposed { j } else { i };
                     accept(tracks[row] as usize, at);
@@ -1266,14 +1294,13 @@ mod tests {
     type Enumerated = Vec<(usize, f64, Vec<(u32, u32)>)>;
 
     /// Every one-to-one assignment of the gated pairs (finite cost, `d² ≤ gate`) by
-    /// enumeration: the best `(pairs, cost)` under (most pairs, then least cost), and how many
-    /// assignments reach it (cost within a relative 1e-9).
-    fn brute_optimum(
+    /// enumeration, as (pairs, total cost, the pairs).
+    fn enumerate_all(
         n_t: usize,
         n_d: usize,
         gate: f64,
         cost: &impl Fn(usize, usize) -> Option<(f64, f64)>,
-    ) -> (usize, f64, usize, Vec<(u32, u32)>) {
+    ) -> Enumerated {
         #[allow(clippy::too_many_arguments)]
         fn go(
             i: usize,
@@ -1318,6 +1345,19 @@ mod tests {
             0.0,
             &mut all,
         );
+        all
+    }
+
+    /// Every one-to-one assignment of the gated pairs (finite cost, `d² ≤ gate`) by
+    /// enumeration: the best `(pairs, cost)` under (most pairs, then least cost), and how many
+    /// assignments reach it (cost within a relative 1e-9).
+    fn brute_optimum(
+        n_t: usize,
+        n_d: usize,
+        gate: f64,
+        cost: &impl Fn(usize, usize) -> Option<(f64, f64)>,
+    ) -> (usize, f64, usize, Vec<(u32, u32)>) {
+        let all = enumerate_all(n_t, n_d, gate, cost);
         let k = all.iter().map(|a| a.0).max().unwrap_or(0);
         let best = all
             .iter()
@@ -1329,6 +1369,100 @@ mod tests {
         let mut set = winners[0].2.clone();
         set.sort_unstable();
         (k, if k == 0 { 0.0 } else { best }, winners.len(), set)
+    }
+
+    /// `gnn` (a price `K` per unassigned track) against the enumeration: the least total of
+    /// `cost − K` over the assignments of pairs cheaper than `K`, on random small scenes with
+    /// likelihood-like costs and prices; every pair it takes is cheaper than `K`; without a
+    /// price it is `optimal`; and on a constructed conflict it leaves the pair `optimal` forces.
+    #[test]
+    fn gnn_equals_the_least_priced_total_by_enumeration() {
+        let mut rng = crate::synthetic::SplitMix64::new(4242);
+        let mut a = Associator::with_capacity(2, 2);
+        let mut fewer_than_optimal = 0;
+        for seed in 0..2000u64 {
+            let (n_t, n_d) = (1 + (seed as usize) % 5, 1 + (seed as usize / 5) % 5);
+            let (gate, price) = (10.0, 2.0 + 12.0 * rng.uniform());
+            let table: Vec<(f64, f64)> = (0..n_t * n_d)
+                .map(|_| {
+                    let d2 = rng.uniform() * 20.0;
+                    (d2, d2 + 4.0 * rng.uniform() - 2.0)
+                })
+                .collect();
+            let cost = |i: usize, j: usize| Some(table[i * n_d + j]);
+            let priced = |i: usize, j: usize| {
+                let (d2, c) = table[i * n_d + j];
+                (c < price).then_some((d2, c - price))
+            };
+            let best = enumerate_all(n_t, n_d, gate, &priced)
+                .iter()
+                .map(|e| e.1)
+                .fold(0.0, f64::min);
+            a.set_miss_cost(Some(price));
+            let got = a
+                .assign(AssignmentMethod::Gnn, n_t, |i| i as u64, n_d, gate, cost)
+                .to_vec();
+            let sum: f64 = got.iter().map(|p| p.cost - price).sum();
+            assert!(
+                (sum - best).abs() <= 1e-9 * (1.0 + best.abs()),
+                "seed {seed}: {sum} against {best}"
+            );
+            assert!(
+                got.iter().all(|p| p.cost < price && p.d2 <= gate),
+                "seed {seed}"
+            );
+            let optimal = a
+                .assign(
+                    AssignmentMethod::Optimal,
+                    n_t,
+                    |i| i as u64,
+                    n_d,
+                    gate,
+                    cost,
+                )
+                .len();
+            fewer_than_optimal += usize::from(got.len() < optimal);
+            a.set_miss_cost(None);
+            let unpriced: Vec<_> = a
+                .assign(AssignmentMethod::Gnn, n_t, |i| i as u64, n_d, gate, cost)
+                .iter()
+                .map(|p| (p.track, p.det))
+                .collect();
+            let opt: Vec<_> = a
+                .assign(
+                    AssignmentMethod::Optimal,
+                    n_t,
+                    |i| i as u64,
+                    n_d,
+                    gate,
+                    cost,
+                )
+                .iter()
+                .map(|p| (p.track, p.det))
+                .collect();
+            assert_eq!(unpriced, opt, "seed {seed}: without a price, as optimal");
+        }
+        assert!(
+            fewer_than_optimal > 200,
+            "only {fewer_than_optimal} scenes differ"
+        );
+        // Track 0 gates detection 0 (cost 1) and 1 (9), track 1 only detection 0 (2); K = 5.
+        // Optimal takes both pairs (0–1 at 9, 1–0 at 2); gnn keeps 0–0 (1 − 5 = −4 beats
+        // 2 − 5 = −3, and 9 is dearer than the price).
+        let table = [[1.0, 9.0], [2.0, 30.0]];
+        let cost = |i: usize, j: usize| Some((table[i][j], table[i][j]));
+        let pairs = |a: &mut Associator, m| {
+            a.assign(m, 2, |i| i as u64, 2, 10.0, cost)
+                .iter()
+                .map(|p| (p.track, p.det))
+                .collect::<Vec<_>>()
+        };
+        a.set_miss_cost(Some(5.0));
+        assert_eq!(
+            pairs(&mut a, AssignmentMethod::Optimal),
+            vec![(1, 0), (0, 1)]
+        );
+        assert_eq!(pairs(&mut a, AssignmentMethod::Gnn), vec![(0, 0)]);
     }
 
     /// The optimal associator against the enumeration of every one-to-one assignment on random

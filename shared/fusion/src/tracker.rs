@@ -523,6 +523,7 @@ impl Tracker {
     /// `rank`) against the tracks from `first_track` on (all tracks for SEKF; the newborn ones
     /// for the AEKF birth pass), then starts tracks from the unassigned candidates.
     fn sequential_pass(&mut self, stamp_ns: i64, rank: usize, first_track: usize) {
+        let miss_cost = gnn_miss_cost(&self.cfg.sensors[rank]);
         let Self {
             tracks,
             slots,
@@ -534,6 +535,7 @@ impl Tracker {
             ..
         } = self;
         let live = &tracks[first_track..];
+        assoc.set_miss_cost(miss_cost);
         let assigned = hypothesiser.assign(assoc, live, cand);
         let huber_k = self.cfg.sensors[rank].huber_k;
         let scores = deleter.scores();
@@ -588,6 +590,7 @@ impl Tracker {
         for k in range.clone() {
             let (rank, _, index) = self.order[k];
             self.candidates(rank, batches[index].detections);
+            let miss_cost = gnn_miss_cost(&self.cfg.sensors[rank]);
             let Self {
                 tracks,
                 slots,
@@ -599,6 +602,7 @@ impl Tracker {
                 deleter,
                 ..
             } = self;
+            assoc.set_miss_cost(miss_cost);
             let assigned = hypothesiser.assign(assoc, &tracks[..n_existing], cand);
             let huber_k = self.cfg.sensors[rank].huber_k;
             let scores = deleter.scores();
@@ -761,6 +765,15 @@ fn update(
         }
         _ => t.estimate.update(z, r),
     }
+}
+
+/// The price of leaving a track without a detection of this sensor under
+/// [`crate::config::AssignmentMethod::Gnn`]: `K = 2 ln(P_D / ((1 − P_D) 2π β_FA))`, the cost
+/// `d² + ln det S` at which a pair's likelihood ratio against "missed, and the detection is
+/// clutter" is 1; `None` without the sensor's `p_detect` and `clutter_per_m2`.
+fn gnn_miss_cost(s: &crate::config::SensorConfig) -> Option<f64> {
+    let (p, b) = (s.p_detect?, s.clutter_per_m2?);
+    Some(2.0 * (p.ln() - (1.0 - p).ln() - core::f64::consts::TAU.ln() - b.ln()))
 }
 
 /// The measurement covariance a detection is applied with: `r`, or with the Huber weight of

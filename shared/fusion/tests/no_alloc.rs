@@ -44,7 +44,7 @@ fn steady_state_steps_allocate_nothing() {
     const MEASURED: usize = 1000;
     let data = frames(WARMUP + MEASURED);
     // Each method with brute-force association and with spatial gating on every batch, with
-    // both timings, with greedy and optimal assignment, and with the EKF and the IMM.
+    // both timings, with greedy, optimal and gnn assignment, and with the EKF and the IMM.
     for (method, spatial, timing, assignment, estimator) in
         [Method::Sekf, Method::Aekf, Method::Lidar, Method::Radar]
             .into_iter()
@@ -54,6 +54,7 @@ fn steady_state_steps_allocate_nothing() {
                 [
                     (m, s, t, AssignmentMethod::Greedy),
                     (m, s, t, AssignmentMethod::Optimal),
+                    (m, s, t, AssignmentMethod::Gnn),
                 ]
             })
             .flat_map(|(m, s, t, a)| {

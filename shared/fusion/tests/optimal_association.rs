@@ -212,3 +212,24 @@ fn optimal_association_allocates_nothing_in_steady_state() {
     assert!(work > 5 * 20 * 4 * 30, "the passes assigned pairs: {work}");
     assert_eq!(allocs, 0, "{allocs} allocations in 400 passes");
 }
+
+/// `gnn` prices a miss from each used sensor's declared evidence and the likelihood cost: a
+/// configuration without them is refused, naming what is missing.
+#[test]
+fn gnn_needs_the_likelihood_cost_and_each_used_sensors_evidence() {
+    let mut c = bundled::tracker_config(Method::Sekf, "full").expect("shipped config");
+    c.association.assignment = AssignmentMethod::Gnn;
+    assert!(
+        Tracker::new(c.clone()).is_ok(),
+        "the shipped sensors declare P_D and β_FA"
+    );
+    let mut m = c.clone();
+    m.association.cost = AssociationCost::Mahalanobis;
+    let e = Tracker::new(m).expect_err("d² alone");
+    assert!(e.0.iter().any(|e| e.key == "association.assignment"), "{e}");
+    let mut bare = c;
+    bare.sensors[0].p_detect = None;
+    let e = Tracker::new(bare).expect_err("no P_D");
+    let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+    assert_eq!(keys, ["sensors[0].p_detect"], "{e}");
+}

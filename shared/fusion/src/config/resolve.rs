@@ -7,8 +7,8 @@ use super::errors::{Check, ConfigErrors};
 use super::methods::{EstimatorKind, Method, MethodsFile};
 use super::sensors::{Coverage, MotionDetect, NoiseModel, SensorSpec, SensorsFile};
 use super::tracker::{
-    AssociationOptions, CoastOptions, ConfirmationOptions, ConfirmationRule, FusionOptions,
-    InitPriors, Limits, TrackerFile,
+    AssignmentMethod, AssociationCost, AssociationOptions, CoastOptions, ConfirmationOptions,
+    ConfirmationRule, FusionOptions, InitPriors, Limits, TrackerFile,
 };
 use crate::imm::ImmOptions;
 use crate::motion::{MotionKind, ProcessNoise};
@@ -89,6 +89,22 @@ impl TrackerConfig {
             if self.sensors[..i].iter().any(|t| t.id == s.id) {
                 c.fail(format!("sensors[{i}].id"), format!("duplicate id {}", s.id));
             }
+            if self.association.assignment == AssignmentMethod::Gnn && s.enabled {
+                for (k, v) in [
+                    ("p_detect", s.p_detect),
+                    ("clutter_per_m2", s.clutter_per_m2),
+                ] {
+                    if v.is_none() {
+                        c.fail(
+                            format!("sensors[{i}].{k}"),
+                            format!(
+                                "sensor {:?} is used by the method: [association] assignment = \"gnn\" prices a miss from its {k} (config/sensors.toml)",
+                                s.name
+                            ),
+                        );
+                    }
+                }
+            }
             if self.confirmation.rule == ConfirmationRule::Score && s.enabled {
                 for (k, v) in [
                     ("p_detect", s.p_detect),
@@ -116,6 +132,14 @@ impl TrackerConfig {
             if let Some(b) = s.clutter_per_m2 {
                 c.positive(format!("sensors[{i}].clutter_per_m2"), b, 1.0);
             }
+        }
+        if self.association.assignment == AssignmentMethod::Gnn
+            && self.association.cost != AssociationCost::Likelihood
+        {
+            c.fail(
+                "association.assignment",
+                "\"gnn\" prices pairs by d² + ln det S: it needs [association] cost = \"likelihood\"",
+            );
         }
         c.positive("gate", self.gate, 1e6);
         c.positive("noise.sigma_a_mps2", self.noise.sigma_a_mps2, 1000.0);

@@ -100,6 +100,13 @@ pub enum AssignmentMethod {
     /// most pairs and then the least total cost (solved exactly per connected component of the
     /// gating graph, see [`crate::associator`]). Not in the paper.
     Optimal,
+    /// Global nearest neighbour priced by likelihood: the least total of `d² + ln det S − K`
+    /// over the assigned pairs, a pair taken only when it costs less than `K`, the price of
+    /// leaving a track without the detection: `K = 2 ln(P_D / ((1 − P_D) 2π β_FA))` from the
+    /// sensor's declared `p_detect` and `clutter_per_m2` (the pair's likelihood ratio against
+    /// a miss and a false detection, Blackman & Popoli 6.2). Unlike `optimal` it never forces a
+    /// worse pair to make room for one more; needs `cost = "likelihood"`. Not in the paper.
+    Gnn,
 }
 
 impl AssignmentMethod {
@@ -108,6 +115,7 @@ impl AssignmentMethod {
         match self {
             Self::Greedy => "greedy",
             Self::Optimal => "optimal",
+            Self::Gnn => "gnn",
         }
     }
 }
