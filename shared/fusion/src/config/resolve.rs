@@ -89,7 +89,18 @@ impl TrackerConfig {
             if self.sensors[..i].iter().any(|t| t.id == s.id) {
                 c.fail(format!("sensors[{i}].id"), format!("duplicate id {}", s.id));
             }
-            if self.association.assignment == AssignmentMethod::Gnn && s.enabled {
+            // What needs each used sensor's declared evidence (P_D, β_FA).
+            let needs = [
+                (
+                    self.association.assignment == AssignmentMethod::Gnn,
+                    "[association] assignment = \"gnn\" prices a miss from",
+                ),
+                (
+                    self.confirmation.rule == ConfirmationRule::Score,
+                    "[confirmation] rule = \"score\" needs",
+                ),
+            ];
+            for (_, what) in needs.iter().filter(|(on, _)| *on && s.enabled) {
                 for (k, v) in [
                     ("p_detect", s.p_detect),
                     ("clutter_per_m2", s.clutter_per_m2),
@@ -98,23 +109,7 @@ impl TrackerConfig {
                         c.fail(
                             format!("sensors[{i}].{k}"),
                             format!(
-                                "sensor {:?} is used by the method: [association] assignment = \"gnn\" prices a miss from its {k} (config/sensors.toml)",
-                                s.name
-                            ),
-                        );
-                    }
-                }
-            }
-            if self.confirmation.rule == ConfirmationRule::Score && s.enabled {
-                for (k, v) in [
-                    ("p_detect", s.p_detect),
-                    ("clutter_per_m2", s.clutter_per_m2),
-                ] {
-                    if v.is_none() {
-                        c.fail(
-                            format!("sensors[{i}].{k}"),
-                            format!(
-                                "sensor {:?} is used by the method: [confirmation] rule = \"score\" needs its {k} (config/sensors.toml)",
+                                "sensor {:?} is used by the method: {what} its {k} (config/sensors.toml)",
                                 s.name
                             ),
                         );
