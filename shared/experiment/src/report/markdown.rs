@@ -129,20 +129,36 @@ fn scene_cells(s: Option<&SceneMetrics>) -> String {
 }
 
 /// What the whole-scene columns score, for a section's text.
-const SCENE_NOTE: &str = "Scene columns: every confirmed track against every vehicle some sensor had in its coverage during the step (ground truth `truth/<run>/`), on the same steps as the target: CLEAR-MOT MOTA, MOTP and ID switches, IDF1, mean GOSPA (α = 2, p = 2); `—` when the dataset has no ground truth.";
+fn scene_note(seen_within_ns: Option<i64>) -> String {
+    let counted = match seen_within_ns {
+        None => "every vehicle some sensor had in its coverage during the step".to_owned(),
+        Some(ns) => format!(
+            "every vehicle some sensor had in its coverage during the step and detected in the last {} s (`--scene-seen-within-s`)",
+            ns as f64 / 1e9
+        ),
+    };
+    format!(
+        "Scene columns: every confirmed track against {counted} (ground truth `truth/<run>/`), on the same steps as the target: CLEAR-MOT MOTA, MOTP and ID switches, IDF1, mean GOSPA (α = 2, p = 2); `—` when the dataset has no ground truth."
+    )
+}
 
 fn opt(v: Option<f64>) -> String {
     v.map_or("–".into(), |v| format!("{v}"))
 }
 
-pub(super) fn section_tune(md: &mut String, results: &[(String, TuneResult)]) {
+pub(super) fn section_tune(
+    md: &mut String,
+    results: &[(String, TuneResult)],
+    seen_within_ns: Option<i64>,
+) {
+    let scene_note = scene_note(seen_within_ns);
     let _ = writeln!(
         md,
         "## Tuned parameters (grid search on the calibration runs)\n\nThe paper's `tab:final_tuned_parameters` and `tab:final_tuned_1hz_parameters`, selected here by `roadfuse tune` (lowest segment-averaged RMSE among the grid points within 0.01 of the best match rate). Written to `methods.tuned.toml`.\n"
     );
     let _ = writeln!(
         md,
-        "{SCENE_NOTE}\n\n| tune | method | γ | σ_a [m/s²] | σ_ψ̇ [rad/s] | σ_r [m] | σ_l [m] | RMSE [m] | match | grid points | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|---|---|---|---|{SCENE_RULE}"
+        "{scene_note}\n\n| tune | method | γ | σ_a [m/s²] | σ_ψ̇ [rad/s] | σ_r [m] | σ_l [m] | RMSE [m] | match | grid points | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|---|---|---|---|{SCENE_RULE}"
     );
     for (tune, r) in results {
         if let Some(b) = r.scored.first() {
@@ -167,10 +183,16 @@ pub(super) fn section_tune(md: &mut String, results: &[(String, TuneResult)]) {
     let _ = writeln!(md);
 }
 
-pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str) {
+pub(super) fn section_eval(
+    md: &mut String,
+    results: &[MethodResult],
+    tune: &str,
+    seen_within_ns: Option<i64>,
+) {
+    let scene_note = scene_note(seen_within_ns);
     let _ = writeln!(
         md,
-        "## Overall (`tab:main_results`)\n\nEvaluation runs, tune `{tune}`, averaged over segments (std over segments); sticky matching, gate 5 m. Paper values in brackets. Pooled RMSE: over every matched sample of every segment.\n\n{SCENE_NOTE}\n"
+        "## Overall (`tab:main_results`)\n\nEvaluation runs, tune `{tune}`, averaged over segments (std over segments); sticky matching, gate 5 m. Paper values in brackets. Pooled RMSE: over every matched sample of every segment.\n\n{scene_note}\n"
     );
     let _ = writeln!(
         md,
@@ -245,10 +267,11 @@ pub(super) fn section_eval(md: &mut String, results: &[MethodResult], tune: &str
     let _ = writeln!(md);
 }
 
-pub(super) fn section_rate(md: &mut String, rows: &[RateRow]) {
+pub(super) fn section_rate(md: &mut String, rows: &[RateRow], seen_within_ns: Option<i64>) {
+    let scene_note = scene_note(seen_within_ns);
     let _ = writeln!(
         md,
-        "## LiDAR refresh rate (`tab:lidar_refresh_rate_ablation`)\n\nΔ: relative RMSE change against the best method × tune at the same rate.\n\n{SCENE_NOTE}\n\n| rate | method | tune | RMSE [m] (Δ) | MAE [m] | match | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|{SCENE_RULE}"
+        "## LiDAR refresh rate (`tab:lidar_refresh_rate_ablation`)\n\nΔ: relative RMSE change against the best method × tune at the same rate.\n\n{scene_note}\n\n| rate | method | tune | RMSE [m] (Δ) | MAE [m] | match | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|{SCENE_RULE}"
     );
     for r in rows {
         let _ = writeln!(
@@ -323,4 +346,23 @@ pub(super) fn section_occlusion(md: &mut String, rows: &[OcclusionRow]) {
         );
     }
     let _ = writeln!(md);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::scene_note;
+
+    #[test]
+    fn the_scene_note_names_the_counting_rule() {
+        let every = scene_note(None);
+        assert!(
+            every.contains("in its coverage during the step (ground truth"),
+            "{every}"
+        );
+        let seen = scene_note(Some(2_500_000_000));
+        assert!(
+            seen.contains("detected in the last 2.5 s (`--scene-seen-within-s`)"),
+            "{seen}"
+        );
+    }
 }

@@ -152,7 +152,7 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     let t = Instant::now();
     if has(Section::Tune) {
         let results = tune_all(&mut exp, out, hooks)?;
-        markdown::section_tune(&mut md, &results);
+        markdown::section_tune(&mut md, &results, exp.scene_seen_within_ns);
         full = "report".to_owned();
         sparse = "report_1hz".to_owned();
     }
@@ -171,7 +171,7 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     if has(Section::Rate) {
         let rate_rows = ablate::rate(&exp, &fusion, &[&full, &sparse], &RATES_HZ, hooks)?;
         write_json(out, "ablate_rate", &rate_rows)?;
-        markdown::section_rate(&mut md, &rate_rows);
+        markdown::section_rate(&mut md, &rate_rows, exp.scene_seen_within_ns);
         figures::rate_plot(&rate_rows, out)?;
         let motion: Vec<RateRow> = rate_rows
             .iter()
@@ -257,7 +257,7 @@ fn eval_section(
         .map(|(m, s)| summarize(*m, full, s))
         .collect();
     write_json(out, "eval", &results)?;
-    markdown::section_eval(md, &results, full);
+    markdown::section_eval(md, &results, full, exp.scene_seen_within_ns);
     let clouds: Vec<ErrorCloud> = Method::ALL
         .iter()
         .zip(&per)
