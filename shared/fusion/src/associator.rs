@@ -52,8 +52,10 @@
 //! configured cost; a pair whose cost is not finite counts as not gated). Cardinality comes
 //! first because the costs carry no price for leaving a track unassigned: minimising the total
 //! alone would prefer no pairs at all whenever costs are positive (`d²` always is) and would
-//! depend on the cost's offset (`ln det S` may be negative); a price per miss would be one more
-//! parameter to tune per sensor. Every gated pair is a plausible measurement of its track, and
+//! depend on the cost's offset (`ln det S` may be negative). [`AssignmentMethod::Gnn`] gives
+//! that price ([`Associator::set_miss_cost`]: the tracker derives it from the sensor's declared
+//! P_D and clutter density) and then minimises the total of `cost − K` over the pairs cheaper
+//! than `K`, so a track is never pushed onto a worse detection to make room for one more pair. Every gated pair is a plausible measurement of its track, and
 //! the failure this mode exists for is greedy leaving a track without a detection because a
 //! neighbour took its only one (issue 15). The problem separates over the connected components
 //! of the gating graph (tracks and detections as nodes, gated pairs as edges): no pair joins
