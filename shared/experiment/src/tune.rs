@@ -390,14 +390,9 @@ pub fn compare(cheap: &TuneResult, grid: &TuneResult) -> Result<Comparison> {
             ExperimentError::Invalid("the cheaper search's winner is not a grid point".into())
         })?
         + 1;
-    let best_match = grid
-        .scored
-        .iter()
-        .map(|s| s.match_rate)
-        .filter(|m| m.is_finite())
-        .fold(0.0, f64::max);
-    let eligible_in_grid =
-        !grid.objective.floored() || w.match_rate >= best_match - grid.match_tolerance;
+    let eligible_in_grid = Eligibility::over(&grid.scored, grid.objective, grid.match_tolerance)
+        .floor
+        .is_none_or(|f| w.match_rate >= f);
     Ok(Comparison {
         eligible_in_grid,
         search: cheap.search,
@@ -410,21 +405,49 @@ pub fn compare(cheap: &TuneResult, grid: &TuneResult) -> Result<Comparison> {
     })
 }
 
-/// Sorts `scored` best first under `objective`: with a floored objective the points within
-/// `match_tolerance` of the best match rate come first; then by loss; ties keep their order.
-fn rank(scored: &mut [Scored], objective: Objective, match_tolerance: f64) {
-    let best_match = scored
-        .iter()
-        .map(|s| s.match_rate)
-        .filter(|m| m.is_finite())
-        .fold(0.0, f64::max);
-    let eligible = |s: &Scored| {
-        objective.loss(s).is_finite()
-            && (!objective.floored() || s.match_rate >= best_match - match_tolerance)
-    };
-    scored.sort_by(|a, b| {
-        eligible(b)
-            .cmp(&eligible(a))
+/// Which points an objective lets win: with a floored objective, those within
+/// `match_tolerance` of the best match rate among the points ranked; always, a finite loss.
+struct Eligibility {
+    objective: Objective,
+    /// The lowest match rate eligible (`None`: no floor).
+    floor: Option<f64>,
+}
+
+impl Eligibility {
+    fn over<'a>(
+        scored: impl IntoIterator<Item = &'a Scored>,
+        objective: Objective,
+        match_tolerance: f64,
+    ) -> Self {
+        let best_match = scored
+            .into_iter()
+            .map(|s| s.match_rate)
+            .filter(|m| m.is_finite())
+            .fold(0.0, f64::max);
+        Self {
+            objective,
+            floor: objective.floored().then_some(best_match - match_tolerance),
+        }
+    }
+
+    fn eligible(&self, s: &Scored) -> bool {
+        self.objective.loss(s).is_finite() && self.floor.is_none_or(|f| s.match_rate >= f)
+    }
+}
+
+/// Sorts `items` best first by their points (`point`) under `objective`: the eligible ones
+/// ([`Eligibility`]) first, then by loss; ties keep their order.
+fn rank_by<T>(
+    items: &mut [T],
+    point: impl Fn(&T) -> &Scored,
+    objective: Objective,
+    match_tolerance: f64,
+) {
+    let e = Eligibility::over(items.iter().map(&point), objective, match_tolerance);
+    items.sort_by(|a, b| {
+        let (a, b) = (point(a), point(b));
+        e.eligible(b)
+            .cmp(&e.eligible(a))
             .then(objective.loss(a).total_cmp(&objective.loss(b)))
     });
 }
@@ -536,7 +559,7 @@ pub fn search(
         .iter()
         .map(|at| scorer.done[at].clone())
         .collect();
-    rank(&mut scored, opts.objective, grid.match_tolerance);
+    rank_by(&mut scored, |s| s, opts.objective, grid.match_tolerance);
     Ok(TuneResult {
         method: method.name().to_owned(),
         lidar_rate_hz: opts.lidar_rate_hz,
@@ -635,16 +658,10 @@ impl PointScorer<'_> {
 
     /// The best point scored so far under `objective`.
     fn best(&self, objective: Objective, match_tolerance: f64) -> [usize; 5] {
-        let mut scored: Vec<([usize; 5], Scored)> = self
-            .order
-            .iter()
-            .map(|a| (*a, self.done[a].clone()))
-            .collect();
-        let mut only: Vec<Scored> = scored.iter().map(|(_, s)| s.clone()).collect();
-        rank(&mut only, objective, match_tolerance);
-        let winner = &only[0].params;
-        scored.retain(|(_, s)| &s.params == winner);
-        scored[0].0
+        let mut scored: Vec<(&[usize; 5], &Scored)> =
+            self.order.iter().map(|a| (a, &self.done[a])).collect();
+        rank_by(&mut scored, |p| p.1, objective, match_tolerance);
+        *scored[0].0
     }
 }
 
