@@ -142,6 +142,14 @@ impl SensorEvidence {
         }
     }
 
+    /// The price of leaving a track without this sensor's detection under
+    /// [`crate::config::AssignmentMethod::Gnn`]: `K = 2 ln(P_D / ((1 − P_D) 2π β_FA))` =
+    /// `2 (hit_const − miss)`, the cost `d² + ln det S` at which a pair's likelihood ratio
+    /// against "missed, and the detection is clutter" is 1.
+    pub fn miss_price(&self) -> f64 {
+        2.0 * (self.hit_const - self.miss)
+    }
+
     /// With a P_D that depends on the track's motion (see [`MotionDetect`]).
     pub fn with_motion(mut self, detect: MotionDetect, p_detect: f64, clutter_per_m2: f64) -> Self {
         let of = |p: Option<f64>| terms_of(p.unwrap_or(p_detect), clutter_per_m2);

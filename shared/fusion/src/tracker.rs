@@ -67,8 +67,10 @@ use roadfuse_wire::{Detection, TrackStatus};
 use thiserror::Error;
 
 use crate::associator::Associator;
-use crate::config::{CoastOptions, ConfigErrors, EstimatorKind, Timing, TrackerConfig};
-use crate::deleter::Deleter;
+use crate::config::{
+    AssignmentMethod, CoastOptions, ConfigErrors, EstimatorKind, Timing, TrackerConfig,
+};
+use crate::deleter::{Deleter, SensorEvidence};
 use crate::estimator::Estimator;
 use crate::hypothesiser::{Candidate, Hypothesiser};
 use crate::imm::Imm;
@@ -209,6 +211,9 @@ pub struct Tracker {
     assoc: Associator,
     initiator: Initiator,
     deleter: Deleter,
+    /// Per sensor rank: the `gnn` price of a miss ([`crate::deleter::SensorEvidence::miss_price`];
+    /// `None` under another assignment or without the sensor's P_D and β_FA).
+    gnn_price: Vec<Option<f64>>,
     last_stamp_ns: Option<i64>,
     stats: TrackerStats,
 }
@@ -219,6 +224,17 @@ impl Tracker {
         cfg.validate()?;
         let l = cfg.limits;
         let max_dets = l.max_detections_per_batch;
+        let deleter = Deleter::new(&cfg);
+        let gnn_price = (0..cfg.sensors.len())
+            .map(|rank| {
+                let s = &cfg.sensors[rank];
+                let declared = s.p_detect.is_some() && s.clutter_per_m2.is_some();
+                let gnn = cfg.association.assignment == AssignmentMethod::Gnn;
+                (gnn && declared)
+                    .then(|| deleter.sensor(rank).map(SensorEvidence::miss_price))
+                    .flatten()
+            })
+            .collect();
         Ok(Self {
             tracks: Vec::with_capacity(l.max_tracks),
             output: Vec::with_capacity(l.max_tracks),
@@ -232,7 +248,8 @@ impl Tracker {
             hypothesiser: Hypothesiser::new(cfg.gate, cfg.association),
             assoc: Associator::with_capacity(l.max_tracks, max_dets),
             initiator: Initiator::new(cfg.init, l.max_tracks),
-            deleter: Deleter::new(&cfg),
+            deleter,
+            gnn_price,
             last_stamp_ns: None,
             stats: TrackerStats::default(),
             cfg,
@@ -523,7 +540,6 @@ impl Tracker {
     /// `rank`) against the tracks from `first_track` on (all tracks for SEKF; the newborn ones
     /// for the AEKF birth pass), then starts tracks from the unassigned candidates.
     fn sequential_pass(&mut self, stamp_ns: i64, rank: usize, first_track: usize) {
-        let miss_cost = gnn_miss_cost(&self.cfg.sensors[rank]);
         let Self {
             tracks,
             slots,
@@ -532,10 +548,11 @@ impl Tracker {
             assoc,
             stats,
             deleter,
+            gnn_price,
             ..
         } = self;
         let live = &tracks[first_track..];
-        assoc.set_miss_cost(miss_cost);
+        assoc.set_miss_cost(gnn_price[rank]);
         let assigned = hypothesiser.assign(assoc, live, cand);
         let huber_k = self.cfg.sensors[rank].huber_k;
         let scores = deleter.scores();
@@ -590,7 +607,6 @@ impl Tracker {
         for k in range.clone() {
             let (rank, _, index) = self.order[k];
             self.candidates(rank, batches[index].detections);
-            let miss_cost = gnn_miss_cost(&self.cfg.sensors[rank]);
             let Self {
                 tracks,
                 slots,
@@ -600,9 +616,10 @@ impl Tracker {
                 pending,
                 stats,
                 deleter,
+                gnn_price,
                 ..
             } = self;
-            assoc.set_miss_cost(miss_cost);
+            assoc.set_miss_cost(gnn_price[rank]);
             let assigned = hypothesiser.assign(assoc, &tracks[..n_existing], cand);
             let huber_k = self.cfg.sensors[rank].huber_k;
             let scores = deleter.scores();
@@ -765,15 +782,6 @@ fn update(
         }
         _ => t.estimate.update(z, r),
     }
-}
-
-/// The price of leaving a track without a detection of this sensor under
-/// [`crate::config::AssignmentMethod::Gnn`]: `K = 2 ln(P_D / ((1 − P_D) 2π β_FA))`, the cost
-/// `d² + ln det S` at which a pair's likelihood ratio against "missed, and the detection is
-/// clutter" is 1; `None` without the sensor's `p_detect` and `clutter_per_m2`.
-fn gnn_miss_cost(s: &crate::config::SensorConfig) -> Option<f64> {
-    let (p, b) = (s.p_detect?, s.clutter_per_m2?);
-    Some(2.0 * (p.ln() - (1.0 - p).ln() - core::f64::consts::TAU.ln() - b.ln()))
 }
 
 /// The measurement covariance a detection is applied with: `r`, or with the Huber weight of
