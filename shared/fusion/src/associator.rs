@@ -1138,38 +1138,45 @@ mod tests {
         0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
     }
 
+    /// The assignments of `method` on a scene by brute force and by spatial gating (tracks with
+    /// ids 100, 101, …): the brute-force associator after its pass, and both results.
+    fn brute_and_spatial(
+        method: AssignmentMethod,
+        tracks: &[(f64, f64, [f64; 3])],
+        dets: &[(f64, f64, [f64; 3])],
+        gate: f64,
+    ) -> (Associator, Vec<Assignment>, Vec<Assignment>) {
+        let (n_t, n_d) = (tracks.len(), dets.len());
+        let r_max = dets.iter().map(|z| lambda_max(&z.2)).fold(0.0, f64::max);
+        let cost = |i: usize, j: usize| d2_cost(&tracks[i], &dets[j]);
+        let mut brute = Associator::with_capacity(n_t, n_d);
+        let want = brute
+            .assign(method, n_t, |i| 100 + i as u64, n_d, gate, cost)
+            .to_vec();
+        let mut spatial = Associator::with_capacity(n_t, n_d);
+        let got = spatial
+            .assign_spatial(
+                method,
+                n_t,
+                |i| 100 + i as u64,
+                |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
+                n_d,
+                |j| (dets[j].0, dets[j].1),
+                r_max,
+                gate,
+                cost,
+            )
+            .to_vec();
+        (brute, want, got)
+    }
+
     #[test]
     fn spatial_gating_assigns_exactly_as_brute_force() {
         for seed in 0..200u64 {
             let (n_t, n_d) = (1 + (seed as usize * 7) % 60, (seed as usize * 13) % 80);
             let (tracks, dets) = scene(seed, n_t, n_d);
             let gate = [5.0, 24.0, 44.0][seed as usize % 3];
-            let r_max = dets.iter().map(|z| lambda_max(&z.2)).fold(0.0, f64::max);
-            let mut brute = Associator::with_capacity(n_t, n_d);
-            let want = brute
-                .assign(
-                    AssignmentMethod::Greedy,
-                    n_t,
-                    |i| 100 + i as u64,
-                    n_d,
-                    gate,
-                    |i, j| d2_cost(&tracks[i], &dets[j]),
-                )
-                .to_vec();
-            let mut spatial = Associator::with_capacity(n_t, n_d);
-            let got = spatial
-                .assign_spatial(
-                    AssignmentMethod::Greedy,
-                    n_t,
-                    |i| 100 + i as u64,
-                    |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
-                    n_d,
-                    |j| (dets[j].0, dets[j].1),
-                    r_max,
-                    gate,
-                    |i, j| d2_cost(&tracks[i], &dets[j]),
-                )
-                .to_vec();
+            let (_, want, got) = brute_and_spatial(AssignmentMethod::Greedy, &tracks, &dets, gate);
             assert_eq!(got, want, "seed {seed}: {n_t} tracks, {n_d} detections");
             let reference = reference(
                 n_t,
@@ -1593,33 +1600,9 @@ mod tests {
             let (n_t, n_d) = (1 + (seed as usize * 7) % 60, (seed as usize * 13) % 80);
             let (tracks, dets) = scene(seed, n_t, n_d);
             let gate = [5.0, 24.0, 44.0][seed as usize % 3];
-            let r_max = dets.iter().map(|z| lambda_max(&z.2)).fold(0.0, f64::max);
             let cost = |i: usize, j: usize| d2_cost(&tracks[i], &dets[j]);
-            let mut brute = Associator::with_capacity(n_t, n_d);
-            let want = brute
-                .assign(
-                    AssignmentMethod::Optimal,
-                    n_t,
-                    |i| 100 + i as u64,
-                    n_d,
-                    gate,
-                    cost,
-                )
-                .to_vec();
-            let mut spatial = Associator::with_capacity(n_t, n_d);
-            let got = spatial
-                .assign_spatial(
-                    AssignmentMethod::Optimal,
-                    n_t,
-                    |i| 100 + i as u64,
-                    |i| (tracks[i].0, tracks[i].1, lambda_max(&tracks[i].2)),
-                    n_d,
-                    |j| (dets[j].0, dets[j].1),
-                    r_max,
-                    gate,
-                    cost,
-                )
-                .to_vec();
+            let (brute, want, got) =
+                brute_and_spatial(AssignmentMethod::Optimal, &tracks, &dets, gate);
             assert_eq!(got, want, "seed {seed}: spatial against brute-force gating");
             let whole = lsap.solve(n_t, n_d, |i, j| {
                 cost(i, j)
