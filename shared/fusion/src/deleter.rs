@@ -152,12 +152,12 @@ impl SensorEvidence {
 
     /// With a P_D that depends on the track's motion (see [`MotionDetect`]).
     pub fn with_motion(mut self, detect: MotionDetect, p_detect: f64, clutter_per_m2: f64) -> Self {
-        let of = |p: Option<f64>| terms_of(p.unwrap_or(p_detect), clutter_per_m2);
+        let of = |class| terms_of(detect.p_of(class, p_detect), clutter_per_m2);
         self.by_motion = Some(MotionTerms {
             detect,
             from: self.coverage.map_or((0.0, 0.0), |c| (c.east_m, c.north_m)),
-            standing: of(detect.standing),
-            receding: of(detect.receding),
+            standing: of(MotionClass::Standing),
+            receding: of(MotionClass::Receding),
         });
         self
     }
