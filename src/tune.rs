@@ -35,7 +35,11 @@ pub struct TuneArgs {
     /// What is optimised: `rmse` (segment-averaged target RMSE among the points within the
     /// grid's `match_tolerance` of the best match rate), `rmse_pooled` (pooled, same floor),
     /// `mota`, `idf1` (highest) or `gospa` (lowest; these three need the scene's ground truth).
-    #[arg(long, default_value = "rmse", value_parser = ["rmse", "rmse_pooled", "mota", "idf1", "gospa"])]
+    #[arg(
+        long,
+        default_value = "rmse",
+        value_parser = clap::builder::PossibleValuesParser::new(Objective::ALL.map(Objective::name))
+    )]
     pub objective: String,
     /// How the grid is searched: every point (`grid`, the paper's), coordinate descent from the
     /// middle of every axis (`coordinate`), or `--samples` points drawn at random (`random`).
