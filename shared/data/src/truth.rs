@@ -110,6 +110,24 @@ pub struct SceneTruth {
     pub detections: Option<Vec<Vec<i64>>>,
 }
 
+/// Whether vehicle `index` has a time in `(t_ns − window_ns, t_ns]` in `per_vehicle` (sorted
+/// times per vehicle); always without the information (`None`).
+fn any_in_window(
+    per_vehicle: Option<&[Vec<i64>]>,
+    index: usize,
+    t_ns: i64,
+    window_ns: i64,
+) -> bool {
+    let Some(per_vehicle) = per_vehicle else {
+        return true;
+    };
+    let Some(times) = per_vehicle.get(index) else {
+        return false;
+    };
+    let i = times.partition_point(|&t| t <= t_ns - window_ns);
+    times.get(i).is_some_and(|&t| t <= t_ns)
+}
+
 /// One row of `vehicles.csv`, as read: (time, vehicle, role, east, north) and its line.
 type VehicleRow = (i64, u64, u8, f64, f64);
 
@@ -240,27 +258,13 @@ impl SceneTruth {
     /// Whether some sensor detected vehicle `index` in `(t_ns − within_ns, t_ns]`: the
     /// "trackable" rule of [`Self::objects_at`]. Without detection information, always.
     pub fn seen(&self, index: usize, t_ns: i64, within_ns: i64) -> bool {
-        let Some(det) = &self.detections else {
-            return true;
-        };
-        let Some(times) = det.get(index) else {
-            return false;
-        };
-        let i = times.partition_point(|&t| t <= t_ns - within_ns);
-        times.get(i).is_some_and(|&t| t <= t_ns)
+        any_in_window(self.detections.as_deref(), index, t_ns, within_ns)
     }
 
     /// Whether vehicle `index` counts at `t_ns`: an opportunity in `(t_ns − window_ns, t_ns]`
     /// (always, without coverage information).
     pub fn covered(&self, index: usize, t_ns: i64, window_ns: i64) -> bool {
-        let Some(cov) = &self.coverage else {
-            return true;
-        };
-        let Some(times) = cov.get(index) else {
-            return false;
-        };
-        let i = times.partition_point(|&t| t <= t_ns - window_ns);
-        times.get(i).is_some_and(|&t| t <= t_ns)
+        any_in_window(self.coverage.as_deref(), index, t_ns, window_ns)
     }
 
     /// Every vehicle that counts at `t_ns` and can be placed there, as (id, east, north), into
