@@ -379,6 +379,8 @@ fn sensors_file(count: usize) -> SensorsFile {
                 // The shipped pair's evidence for the score rule (unused by the hits rule).
                 p_detect: Some(if radar { 0.6 } else { 0.9 }),
                 p_detect_by_motion: None,
+                occlusion: None,
+                p_detect_falloff: None,
                 clutter_per_m2: Some(if radar { 2.65e-5 } else { 4.5e-5 }),
                 coverage: radar.then_some(Coverage {
                     range_m: 180.0,

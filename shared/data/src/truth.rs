@@ -268,31 +268,29 @@ impl SceneTruth {
     }
 
     /// Every vehicle that counts at `t_ns` and can be placed there, as (id, east, north), into
-    /// `out` (cleared first), in id order. With `seen_within_ns`, a covered vehicle counts only
-    /// when some sensor also detected it within that time (the nuScenes-style "trackable"
-    /// filter: a vehicle no sensor has reported for that long is not one a tracker can be
-    /// blamed for missing).
+    /// `out`, and every other vehicle that can be placed there into `ignored` (both cleared
+    /// first, in id order). With `seen_within_ns`, a covered vehicle counts only when some
+    /// sensor also detected it within that time (the nuScenes-style "trackable" filter: a
+    /// vehicle no sensor has reported for that long is not one a tracker can be blamed for
+    /// missing). The scorer neither asks for the `ignored` vehicles nor blames a track that
+    /// follows one (a "don't care" object, as KITTI and MOTChallenge score them).
     pub fn objects_at(
         &self,
         t_ns: i64,
         window_ns: i64,
         seen_within_ns: Option<i64>,
         out: &mut Vec<(u64, f64, f64)>,
+        ignored: &mut Vec<(u64, f64, f64)>,
     ) {
         out.clear();
+        ignored.clear();
         for (i, v) in self.vehicles.iter().enumerate() {
-            let (Some(first), Some(last)) = (v.samples.first(), v.samples.last()) else {
+            let Some((e, n)) = v.position_at(t_ns) else {
                 continue;
             };
-            if t_ns < first.t_ns || t_ns > last.t_ns || !self.covered(i, t_ns, window_ns) {
-                continue;
-            }
-            if seen_within_ns.is_some_and(|w| !self.seen(i, t_ns, w)) {
-                continue;
-            }
-            if let Some((e, n)) = v.position_at(t_ns) {
-                out.push((v.id, e, n));
-            }
+            let counts = self.covered(i, t_ns, window_ns)
+                && seen_within_ns.is_none_or(|w| self.seen(i, t_ns, w));
+            if counts { &mut *out } else { &mut *ignored }.push((v.id, e, n));
         }
     }
 
@@ -623,36 +621,48 @@ mod tests {
     #[test]
     fn a_vehicle_counts_with_an_opportunity_in_the_window_or_without_coverage_files() {
         let step = 100_000_000;
-        let mut out = Vec::new();
+        let (mut out, mut ignored) = (Vec::new(), Vec::new());
         // No opportunity files: both vehicles wherever they can be placed.
-        truth(None).objects_at(100_000_000, step, None, &mut out);
+        truth(None).objects_at(100_000_000, step, None, &mut out, &mut ignored);
         assert_eq!(out, vec![(1, 1.0, 10.0), (2, 7.0, 7.0)]);
+        assert!(ignored.is_empty());
         // Vehicle 1 seen at 150 ms (of some sensor), vehicle 2 never; 99 is an unknown vehicle.
         let t = truth(Some(vec![(150_000_000, 1), (150_000_000, 99)]));
-        t.objects_at(200_000_000, step, None, &mut out);
+        t.objects_at(200_000_000, step, None, &mut out, &mut ignored);
         assert_eq!(out, vec![(1, 2.0, 0.0)], "150 ms is in (100, 200]");
-        t.objects_at(250_000_000, step, None, &mut out);
+        assert!(
+            ignored.is_empty(),
+            "vehicle 2 has no row at 200 ms: {ignored:?}"
+        );
+        t.objects_at(250_000_000, step, None, &mut out, &mut ignored);
         assert!(out.is_empty(), "150 ms is not in (150, 250]: {out:?}");
-        t.objects_at(100_000_000, step, None, &mut out);
+        t.objects_at(100_000_000, step, None, &mut out, &mut ignored);
         assert!(out.is_empty(), "150 ms is after 100 ms");
+        assert_eq!(
+            ignored,
+            vec![(1, 1.0, 10.0), (2, 7.0, 7.0)],
+            "present but uncovered: don't care"
+        );
         assert!(t.covered(0, 150_000_000, step) && !t.covered(1, 150_000_000, step));
     }
 
     #[test]
     fn the_seen_rule_keeps_a_covered_vehicle_only_while_a_sensor_detected_it_recently() {
         let step = 100_000_000;
-        let mut out = Vec::new();
+        let (mut out, mut ignored) = (Vec::new(), Vec::new());
         // Both vehicles covered at 100 ms; vehicle 1 detected at 60 ms only, vehicle 2 never.
         let mut t = truth(Some(vec![(100_000_000, 1), (100_000_000, 2)]));
         let both = vec![(1, 1.0, 10.0), (2, 7.0, 7.0)];
-        t.objects_at(100_000_000, step, Some(50_000_000), &mut out);
+        t.objects_at(100_000_000, step, Some(50_000_000), &mut out, &mut ignored);
         assert_eq!(out, both, "no detection information: every covered vehicle");
         t.detections = Some(t.times_per_vehicle(&[(60_000_000, 1)]));
-        t.objects_at(100_000_000, step, Some(50_000_000), &mut out);
+        t.objects_at(100_000_000, step, Some(50_000_000), &mut out, &mut ignored);
         assert_eq!(out, vec![(1, 1.0, 10.0)], "60 ms is in (50, 100]");
-        t.objects_at(100_000_000, step, Some(40_000_000), &mut out);
+        assert_eq!(ignored, vec![(2, 7.0, 7.0)], "covered, never seen");
+        t.objects_at(100_000_000, step, Some(40_000_000), &mut out, &mut ignored);
         assert!(out.is_empty(), "60 ms is not in (60, 100]: {out:?}");
-        t.objects_at(100_000_000, step, None, &mut out);
+        assert_eq!(ignored, both);
+        t.objects_at(100_000_000, step, None, &mut out, &mut ignored);
         assert_eq!(out, both, "without the rule, seen or not");
     }
 
@@ -723,8 +733,8 @@ mod tests {
                 "truth/run01/radar_opportunities.csv"
             ]
         );
-        let mut out = Vec::new();
-        t.objects_at(0, 100, None, &mut out);
+        let (mut out, mut ignored) = (Vec::new(), Vec::new());
+        t.objects_at(0, 100, None, &mut out, &mut ignored);
         assert_eq!(out.len(), 2, "each covered by one sensor: {out:?}");
         std::fs::write(
             run.join("lidar_opportunities.csv"),

@@ -25,6 +25,14 @@
 //!   track). Reported as the mean of d over frames and the per-frame means of the three terms
 //!   (m², which sum to the mean of d²).
 //!
+//! **Don't care objects** (KITTI's DontCare, MOTChallenge's ignored boxes). A vehicle that is
+//! present but does not count (outside every sensor's coverage, or under the seen rule not
+//! detected recently) is not asked for, and a track that follows one is not blamed: a track
+//! CLEAR-MOT leaves unmatched within the match threshold of such a vehicle is left out of the
+//! frame (counted as `ignored_tracks`), from CLEAR-MOT, IDF1 and GOSPA alike. Without it a
+//! tracker that holds a vehicle a little past the edge of the coverage, exactly where it is,
+//! would score a false positive per frame.
+//!
 //! How [`Lsap`] is used. It returns, among the assignments with the **most** pairs, one of least
 //! cost. That is CLEAR-MOT's rule exactly (pairs beyond the threshold forbidden). GOSPA and IDF1
 //! instead minimise a cost in which *every* pair is allowed and costs at most 0 (GOSPA:
@@ -105,8 +113,12 @@ pub struct SceneCounts {
     pub frames: u64,
     /// Truth object-frames (GT).
     pub truth: u64,
-    /// Track-frames.
+    /// Track-frames scored (those on a "don't care" vehicle left out).
     pub tracks: u64,
+    /// Track-frames left out: unmatched, but within the match threshold of a vehicle that is
+    /// present and does not count (outside every coverage, or not seen recently with the
+    /// seen rule), so neither a true nor a false positive.
+    pub ignored_tracks: u64,
     /// Matched pairs (CLEAR-MOT true positives).
     pub matched: u64,
     /// Unmatched truth object-frames (FN).
@@ -139,6 +151,7 @@ impl SceneCounts {
         self.frames += other.frames;
         self.truth += other.truth;
         self.tracks += other.tracks;
+        self.ignored_tracks += other.ignored_tracks;
         self.matched += other.matched;
         self.misses += other.misses;
         self.false_positives += other.false_positives;
@@ -230,6 +243,8 @@ struct Scratch {
     dist: Vec<f64>,
     truth_used: Vec<bool>,
     track_used: Vec<bool>,
+    /// Tracks on a "don't care" vehicle.
+    track_ignored: Vec<bool>,
     rows: Vec<usize>,
     cols: Vec<usize>,
     pairs: Vec<(usize, usize)>,
@@ -308,13 +323,15 @@ fn clear_frame(
     }
 }
 
-/// One frame's GOSPA terms (localisation, missed, false), m², with α = 2, p = 2, cut-off `c_m`.
+/// One frame's GOSPA terms (localisation, missed, false), m², with α = 2, p = 2, cut-off `c_m`,
+/// over the tracks not in `s.track_ignored`.
 fn gospa_frame(lsap: &mut Lsap, s: &mut Scratch, n: usize, m: usize, c_m: f64) -> [f64; 3] {
     let c2 = c_m * c_m;
     s.truth_used.clear();
     s.truth_used.resize(n, false);
     s.track_used.clear();
-    s.track_used.resize(m, false);
+    s.track_used.extend_from_slice(&s.track_ignored);
+    let scored = m - s.track_ignored.iter().filter(|&&g| g).count();
     candidates(
         &s.dist,
         n,
@@ -343,7 +360,7 @@ fn gospa_frame(lsap: &mut Lsap, s: &mut Scratch, n: usize, m: usize, c_m: f64) -
     [
         loc,
         0.5 * c2 * (n - assigned) as f64,
-        0.5 * c2 * (m - assigned) as f64,
+        0.5 * c2 * (scored - assigned) as f64,
     ]
 }
 
@@ -364,6 +381,21 @@ impl SceneScorer {
     /// Scores the next frame of the sequence: the truth objects that count in it and every track
     /// present.
     pub fn frame(&mut self, truth: &[TruthPoint], tracks: &[TrackPoint]) {
+        self.frame_ignoring(truth, &[], tracks);
+    }
+
+    /// [`Self::frame`] with "don't care" objects (as KITTI's DontCare and MOTChallenge's ignored
+    /// boxes): vehicles that are present but do not count (outside every sensor's coverage, or
+    /// not seen recently under the seen rule). A track CLEAR-MOT leaves unmatched that lies
+    /// within the match threshold of one of them is left out of the frame: it is not a false
+    /// positive (it follows a real vehicle) nor a true one (nothing asked for it), and it takes
+    /// part in neither IDF1 nor GOSPA. A track matched to a counting object is scored as usual.
+    pub fn frame_ignoring(
+        &mut self,
+        truth: &[TruthPoint],
+        ignored: &[TruthPoint],
+        tracks: &[TrackPoint],
+    ) {
         let (n, m) = (truth.len(), tracks.len());
         let threshold = self.cfg.match_threshold_m;
         let s = &mut self.scratch;
@@ -372,21 +404,34 @@ impl SceneScorer {
             s.dist
                 .extend(tracks.iter().map(|h| (h.x_m - o.x_m).hypot(h.y_m - o.y_m)));
         }
+        clear_frame(&mut self.lsap, s, &self.previous, truth, tracks, threshold);
+        for &(_, j) in &s.pairs {
+            s.track_used[j] = true;
+        }
+        s.track_ignored.clear();
+        s.track_ignored
+            .extend(tracks.iter().zip(&s.track_used).map(|(h, &used)| {
+                !used
+                    && ignored
+                        .iter()
+                        .any(|g| (h.x_m - g.x_m).hypot(h.y_m - g.y_m) <= threshold)
+            }));
+        let left_out = s.track_ignored.iter().filter(|&&g| g).count();
         for (i, o) in truth.iter().enumerate() {
             for (j, h) in tracks.iter().enumerate() {
-                if s.dist[i * m + j] <= threshold {
+                if !s.track_ignored[j] && s.dist[i * m + j] <= threshold {
                     *self.overlap.entry((o.id, h.id)).or_insert(0) += 1;
                 }
             }
         }
-        clear_frame(&mut self.lsap, s, &self.previous, truth, tracks, threshold);
         let c = &mut self.counts;
         c.frames += 1;
         c.truth += n as u64;
-        c.tracks += m as u64;
+        c.tracks += (m - left_out) as u64;
+        c.ignored_tracks += left_out as u64;
         c.matched += s.pairs.len() as u64;
         c.misses += (n - s.pairs.len()) as u64;
-        c.false_positives += (m - s.pairs.len()) as u64;
+        c.false_positives += (m - left_out - s.pairs.len()) as u64;
         s.current.clear();
         for &(i, j) in &s.pairs {
             let (o, h) = (truth[i].id, tracks[j].id);
@@ -582,6 +627,37 @@ mod tests {
         assert!(close(m.gospa_mean_m, 0.4 * 2f64.sqrt()), "{m:?}");
         assert!(close(m.gospa_false_m2, 0.8) && close(m.gospa_missed_m2, 0.0));
         assert!(close(m.gospa_localisation_m2, 0.0));
+    }
+
+    #[test]
+    fn a_track_on_a_dont_care_vehicle_is_neither_true_nor_false() {
+        // Vehicle 1 counts and track 1 holds it (0.5 m off). Vehicles 2 and 3 are present but do
+        // not count. Track 2 follows vehicle 2 (1 m off) and track 4 vehicle 3 (0.5 m off; it is
+        // also within 2 m of vehicle 1, which track 1 already holds): both are left out. Track 3
+        // is 5 m from vehicle 2: a ghost. Scored: GT 1, tracks 1 and 3.
+        let mut scorer = SceneScorer::new(SceneConfig::default());
+        let truth = [o(1, 0.0, 0.0)];
+        let dont_care = [o(2, 30.0, 0.0), o(3, 0.0, 1.0)];
+        let tracks = [
+            h(1, 0.5, 0.0),
+            h(2, 31.0, 0.0),
+            h(3, 35.0, 0.0),
+            h(4, -0.5, 1.0),
+        ];
+        scorer.frame_ignoring(&truth, &dont_care, &tracks);
+        let m = scorer.finish().metrics();
+        let c = m.counts;
+        assert_eq!((c.matched, c.misses), (1, 0));
+        assert_eq!(c.ignored_tracks, 2, "tracks 2 and 4: {c:?}");
+        assert_eq!((c.tracks, c.false_positives), (2, 1), "track 3 is a ghost");
+        // MOTA = 1 − 1/1; IDF1 = 2·1 / (1 + 2); GOSPA: 0.5² + one false c²/2 = 0.25 + 2.
+        assert!(close(m.mota, 0.0) && close(m.idf1, 2.0 / 3.0), "{m:?}");
+        assert!(close(m.gospa_mean_m, 2.25f64.sqrt()), "{m:?}");
+        // The same frame without don't-care objects: every unmatched track is false.
+        let mut plain = SceneScorer::new(SceneConfig::default());
+        plain.frame(&truth, &tracks);
+        let p = plain.finish();
+        assert_eq!((p.tracks, p.false_positives, p.ignored_tracks), (4, 3, 0));
     }
 
     #[test]
@@ -843,6 +919,7 @@ mod tests {
 
             // GOSPA by enumeration of every assignment (pairs beyond c capped at c).
             s.dist = dist.clone();
+            s.track_ignored = vec![false; m];
             let [loc, missed, false_] = gospa_frame(&mut lsap, &mut s, n, m, c);
             let mut brute = f64::INFINITY;
             enumerate(n, m, &|_, _| true, &mut |p| {

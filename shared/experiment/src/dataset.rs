@@ -623,6 +623,7 @@ impl Experiment {
         let mut segments = Vec::with_capacity(run.segments.len());
         let empty: Vec<TrackPoint> = Vec::new();
         let (mut objects, mut truth_points) = (Vec::new(), Vec::new());
+        let (mut uncounted, mut dont_care) = (Vec::new(), Vec::new());
         for seg in &run.segments {
             // Every step time inside the segment (steps with no confirmed track included).
             let mut t = first + (seg.start_ns - first).div_euclid(step_ns) * step_ns;
@@ -649,14 +650,19 @@ impl Experiment {
             let scene = run.truth.as_ref().map(|truth| {
                 let mut scorer = SceneScorer::new(self.scene);
                 for r in &samples {
-                    truth.objects_at(r.t_ns, step_ns, self.scene_seen_within_ns, &mut objects);
+                    truth.objects_at(
+                        r.t_ns,
+                        step_ns,
+                        self.scene_seen_within_ns,
+                        &mut objects,
+                        &mut uncounted,
+                    );
+                    let point = |&(id, x_m, y_m): &(u64, f64, f64)| TruthPoint { id, x_m, y_m };
                     truth_points.clear();
-                    truth_points.extend(objects.iter().map(|&(id, x_m, y_m)| TruthPoint {
-                        id,
-                        x_m,
-                        y_m,
-                    }));
-                    scorer.frame(&truth_points, at(r.t_ns));
+                    truth_points.extend(objects.iter().map(point));
+                    dont_care.clear();
+                    dont_care.extend(uncounted.iter().map(point));
+                    scorer.frame_ignoring(&truth_points, &dont_care, at(r.t_ns));
                 }
                 scorer.finish()
             });

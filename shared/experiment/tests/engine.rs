@@ -419,7 +419,11 @@ fn scene_scores_add_up_and_cover_the_targets_steps() {
         );
         assert!(c.idtp <= c.truth.min(c.tracks));
         let mota = 1.0 - (c.misses + c.false_positives + c.id_switches) as f64 / c.truth as f64;
-        assert_eq!(scene.mota, mota);
+        assert!(
+            (scene.mota - mota).abs() < 1e-12,
+            "{} against {mota}",
+            scene.mota
+        );
         assert!(scene.motp_m <= exp.scene.match_threshold_m);
         // The approach and depart sums are the overall sums.
         let mut parts = roadfuse_eval::SceneCounts::default();

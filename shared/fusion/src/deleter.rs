@@ -40,7 +40,15 @@
 //!     fallen more than `confirmed_drop` below its running maximum (the maximum over the ends
 //!     of its steps, since birth);
 //!   - any track is deleted once the step stamp lies more than `max_coast_s` (confirmed) or
-//!     `tentative_max_coast_s` (tentative) after its `last_hit_ns`.
+//!     `tentative_max_coast_s` (tentative) after its `last_hit_ns`; a confirmed track outside
+//!     the coverage of every sensor that declares one, more than `outside_max_coast_s` (when
+//!     set) after it: it has left the fixed sensors' view (a vehicle gone past the radar's
+//!     field of view), and only a moving sensor's chance detection could still update it.
+//!
+//! Under every rule, a confirmed track whose position standard deviation along its most
+//! uncertain axis exceeds `[confirmation] max_position_sd_m` (when set) is deleted: coasted that
+//! long, its gate spans lanes and it follows whatever falls into it. (A tentative track is
+//! spared: one born without a speed is that uncertain until its second detection.)
 //!
 //! Everything is a function of the tracker's inputs in their applied order: deterministic, and
 //! kept on the [`Track`] (which is `Copy`), so a tracker snapshot restores it exactly.
@@ -48,7 +56,8 @@
 use roadfuse_wire::TrackStatus;
 
 use crate::config::{
-    ConfirmationRule, Coverage, MotionClass, MotionDetect, SensorConfig, TrackerConfig,
+    ConfirmationRule, Coverage, MotionClass, MotionDetect, Occlusion, RangeFalloff, SensorConfig,
+    TrackerConfig,
 };
 use crate::motion::{PX, PY, V, YAW};
 use crate::track::Track;
@@ -89,6 +98,9 @@ pub struct ScoreRule {
     pub max_coast_ns: i64,
     /// Longest time without an associated detection for a tentative track, ns.
     pub tentative_max_coast_ns: i64,
+    /// Longest for a confirmed track outside every declared coverage, ns (`max_coast_ns` when
+    /// unset).
+    pub outside_max_coast_ns: i64,
 }
 
 /// A sensor's evidence terms for the `score` rule, precomputed.
@@ -104,6 +116,38 @@ pub struct SensorEvidence {
     pub coverage: Option<Coverage>,
     /// The terms for standing and receding tracks, when the sensor's P_D depends on motion.
     pub by_motion: Option<MotionTerms>,
+    /// P_D that depends on where the track is (occlusion, range), when the sensor declares it.
+    pub situated: Option<Situated>,
+}
+
+/// [`SensorEvidence`]'s terms for a sensor whose P_D depends on where the track is
+/// (`occlusion`, `p_detect_falloff`): computed per track and frame from these.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Situated {
+    /// The sensor's position (its coverage's): where lines of sight and ranges start.
+    pub from: (f64, f64),
+    /// P_D of a track in plain view at zero range, moving otherwise, standing, receding (the
+    /// P_D of its motion when the sensor declares one).
+    pub p_class: [f64; 3],
+    /// `ln β_FA + ln 2π`.
+    pub ln_clutter_2pi: f64,
+    /// The occlusion declaration.
+    pub occlusion: Option<Occlusion>,
+    /// The fall with range.
+    pub falloff: Option<RangeFalloff>,
+}
+
+/// Smallest P_D a situated term is computed with (a hidden vehicle at the end of the range is
+/// still detected now and then; `ln 0` would not be a score).
+const MIN_SITUATED_P: f64 = 1e-4;
+
+/// Index of a class in [`Situated::p_class`].
+fn class_index(c: MotionClass) -> usize {
+    match c {
+        MotionClass::Other => 0,
+        MotionClass::Standing => 1,
+        MotionClass::Receding => 2,
+    }
 }
 
 /// [`SensorEvidence`]'s terms for a sensor with `p_detect_by_motion`: the detection and miss
@@ -139,6 +183,62 @@ impl SensorEvidence {
             birth,
             coverage,
             by_motion: None,
+            situated: None,
+        }
+    }
+
+    /// With a P_D that depends on where the track is: lower behind another track
+    /// ([`Occlusion`]) and falling with range ([`RangeFalloff`]); after [`Self::with_motion`]
+    /// when that is declared too (the situated P_D is the motion's times the factors). Nothing
+    /// changes when both are `None`.
+    pub fn situated(
+        mut self,
+        occlusion: Option<Occlusion>,
+        falloff: Option<RangeFalloff>,
+        p_detect: f64,
+        clutter_per_m2: f64,
+    ) -> Self {
+        if occlusion.is_none() && falloff.is_none() {
+            return self;
+        }
+        let p = |class| {
+            self.by_motion
+                .map_or(p_detect, |m| m.detect.p_of(class, p_detect))
+        };
+        self.situated = Some(Situated {
+            from: self.coverage.map_or((0.0, 0.0), |c| (c.east_m, c.north_m)),
+            p_class: [
+                MotionClass::Other,
+                MotionClass::Standing,
+                MotionClass::Receding,
+            ]
+            .map(p),
+            ln_clutter_2pi: clutter_per_m2.ln() + core::f64::consts::TAU.ln(),
+            occlusion,
+            falloff,
+        });
+        self
+    }
+
+    /// The situated P_D of a track with state `x` (`hidden`: behind another track).
+    #[inline]
+    fn p_situated(&self, s: &Situated, x: &[f64], hidden: bool) -> f64 {
+        let mut p = s.p_class[class_index(self.class_of(x))];
+        if let Some(f) = &s.falloff {
+            p *= f.factor((x[PX] - s.from.0).hypot(x[PY] - s.from.1));
+        }
+        if hidden && let Some(o) = &s.occlusion {
+            p *= o.factor;
+        }
+        p.max(MIN_SITUATED_P)
+    }
+
+    /// The motion class of a track with state `x` (always `Other` without `p_detect_by_motion`).
+    #[inline]
+    fn class_of(&self, x: &[f64]) -> MotionClass {
+        match &self.by_motion {
+            Some(m) => m.detect.class(m.from, x[PX], x[PY], x[V], x[YAW]),
+            None => MotionClass::Other,
         }
     }
 
@@ -175,19 +275,46 @@ impl SensorEvidence {
         }
     }
 
-    /// [`Self::hit`] for a track with state `x`: with the P_D of its motion.
+    /// [`Self::hit`] for a track with state `x`: with the P_D of its motion and, with a range
+    /// falloff, of its range (a detection is not asked whether it was hidden: it was not).
     #[inline]
     pub fn hit_for(&self, x: &[f64], d2: f64, ln_det_s: f64) -> f64 {
-        self.terms_for(x).0 - 0.5 * ln_det_s - 0.5 * d2
+        let hit_const = match &self.situated {
+            Some(s) if s.falloff.is_some() => self.p_situated(s, x, false).ln() - s.ln_clutter_2pi,
+            _ => self.terms_for(x).0,
+        };
+        hit_const - 0.5 * ln_det_s - 0.5 * d2
     }
 
-    /// [`Self::missed_at`] for a track with state `x`: with the P_D of its motion.
+    /// [`Self::missed_at`] for a track with state `x`: with the P_D of its motion, and when it
+    /// is `hidden` behind another track and the sensor declares its occlusion, that P_D times
+    /// the occlusion factor.
     #[inline]
-    pub fn missed_for(&self, x: &[f64]) -> f64 {
-        match &self.coverage {
-            Some(c) if c.contains(x[PX], x[PY]) => self.terms_for(x).1,
-            _ => 0.0,
+    pub fn missed_for(&self, x: &[f64], hidden: bool) -> f64 {
+        match (&self.coverage, &self.situated) {
+            (Some(c), _) if !c.contains(x[PX], x[PY]) => 0.0,
+            (Some(_), Some(s)) => (1.0 - self.p_situated(s, x, hidden)).ln(),
+            (Some(_), None) => self.terms_for(x).1,
+            (None, _) => 0.0,
         }
+    }
+
+    /// Whether the track `tracks[i]` is hidden from this sensor behind another confirmed track
+    /// of `tracks` (false for a sensor without `occlusion`, and outside its coverage).
+    pub fn hidden(&self, tracks: &[Track], i: usize) -> bool {
+        let (Some(s), Some(c), Some(t)) = (&self.situated, &self.coverage, tracks.get(i)) else {
+            return false;
+        };
+        let Some(o) = &s.occlusion else {
+            return false;
+        };
+        let p = (t.estimate.x[PX], t.estimate.x[PY]);
+        c.contains(p.0, p.1)
+            && tracks.iter().enumerate().any(|(j, u)| {
+                j != i
+                    && u.status == TrackStatus::Confirmed
+                    && o.hides(s.from, p, (u.estimate.x[PX], u.estimate.x[PY]))
+            })
     }
 
     /// `ΔL` of an associated detection with squared Mahalanobis distance `d2` and innovation
@@ -225,6 +352,9 @@ fn birth_score(cfg: &TrackerConfig, sensor: &SensorConfig) -> f64 {
 pub struct Deleter {
     rule: Rule,
     sensors: Vec<SensorEvidence>,
+    /// A track whose position variance along its most uncertain axis exceeds this is deleted,
+    /// m² (`max_position_sd_m` squared; infinite when unset).
+    max_position_var_m2: f64,
 }
 
 fn secs_to_ns(s: f64) -> i64 {
@@ -253,6 +383,7 @@ impl Deleter {
                 drop: c.confirmed_drop,
                 max_coast_ns: secs_to_ns(c.max_coast_s),
                 tentative_max_coast_ns: secs_to_ns(c.tentative_max_coast_s),
+                outside_max_coast_ns: secs_to_ns(c.outside_max_coast_s.unwrap_or(c.max_coast_s)),
             }),
         };
         let sensors = cfg
@@ -260,11 +391,11 @@ impl Deleter {
             .iter()
             .map(|s| match (s.p_detect, s.clutter_per_m2) {
                 (Some(p), Some(b)) => {
-                    let e = SensorEvidence::new(p, b, s.coverage, birth_score(cfg, s));
-                    match s.p_detect_by_motion {
-                        Some(m) => e.with_motion(m, p, b),
-                        None => e,
+                    let mut e = SensorEvidence::new(p, b, s.coverage, birth_score(cfg, s));
+                    if let Some(m) = s.p_detect_by_motion {
+                        e = e.with_motion(m, p, b);
                     }
+                    e.situated(s.occlusion, s.p_detect_falloff, p, b)
                 }
                 _ => SensorEvidence {
                     hit_const: 0.0,
@@ -272,10 +403,16 @@ impl Deleter {
                     birth: birth_score(cfg, s),
                     coverage: None,
                     by_motion: None,
+                    situated: None,
                 },
             })
             .collect();
-        Self { rule, sensors }
+        let max_position_var_m2 = c.max_position_sd_m.map_or(f64::INFINITY, |m| m * m);
+        Self {
+            rule,
+            sensors,
+            max_position_var_m2,
+        }
     }
 
     /// The paper's rule with these thresholds (no sensor evidence).
@@ -286,6 +423,7 @@ impl Deleter {
                 max_misses,
             },
             sensors: Vec::new(),
+            max_position_var_m2: f64::INFINITY,
         }
     }
 
@@ -330,12 +468,20 @@ impl Deleter {
     }
 
     /// A frame of the sensor at `rank` associated nothing with `t` (score rule): `ln(1 − P_D)`
-    /// when the track lies inside the sensor's coverage.
+    /// when the track lies inside the sensor's coverage, with the hidden P_D when it is
+    /// `hidden` ([`Self::hidden`]).
     #[inline]
-    pub fn frame_miss(&self, t: &mut Track, rank: usize) {
+    pub fn frame_miss(&self, t: &mut Track, rank: usize, hidden: bool) {
         if let (Rule::Score(_), Some(s)) = (self.rule, self.sensors.get(rank)) {
-            t.score += s.missed_for(t.estimate.x.as_slice());
+            t.score += s.missed_for(t.estimate.x.as_slice(), hidden);
         }
+    }
+
+    /// Whether the sensor at `rank` sees `tracks[i]` hidden behind another confirmed track
+    /// (score rule, a sensor that declares its occlusion).
+    pub fn hidden(&self, rank: usize, tracks: &[Track], i: usize) -> bool {
+        matches!(self.rule, Rule::Score(_))
+            && self.sensors.get(rank).is_some_and(|s| s.hidden(tracks, i))
     }
 
     /// A prediction without (yet) an observation: one more miss.
@@ -376,6 +522,12 @@ impl Deleter {
     #[inline]
     pub fn expired(&self, t: &Track, stamp_ns: i64) -> bool {
         let confirmed = t.status == TrackStatus::Confirmed;
+        if confirmed
+            && self.max_position_var_m2.is_finite()
+            && largest_position_variance(&t.estimate.p) > self.max_position_var_m2
+        {
+            return true;
+        }
         match self.rule {
             Rule::Hits { max_misses, .. } => t.misses > max_misses,
             Rule::MOfN {
@@ -386,12 +538,25 @@ impl Deleter {
             Rule::Score(s) => {
                 let coast_ns = stamp_ns.saturating_sub(t.last_hit_ns);
                 if confirmed {
-                    t.score < t.score_max - s.drop || coast_ns > s.max_coast_ns
+                    let max_coast_ns = if coast_ns > s.outside_max_coast_ns && self.outside(t) {
+                        s.outside_max_coast_ns
+                    } else {
+                        s.max_coast_ns
+                    };
+                    t.score < t.score_max - s.drop || coast_ns > max_coast_ns
                 } else {
                     t.score <= s.delete_at || coast_ns > s.tentative_max_coast_ns
                 }
             }
         }
+    }
+
+    /// Whether `t` lies outside the coverage of every sensor that declares one (false when
+    /// none does).
+    fn outside(&self, t: &Track) -> bool {
+        let (e, n) = (t.estimate.x[PX], t.estimate.x[PY]);
+        let mut declared = self.sensors.iter().filter_map(|s| s.coverage).peekable();
+        declared.peek().is_some() && declared.all(|c| !c.contains(e, n))
     }
 
     /// Deletes the expired tracks at the end of the step at `stamp_ns`, keeping the order of
@@ -401,6 +566,13 @@ impl Deleter {
         tracks.retain(|t| !self.expired(t, stamp_ns));
         before - tracks.len()
     }
+}
+
+/// The larger eigenvalue of the position block of `p` (m²): `(a + d)/2 + √(((a − d)/2)² + b²)`
+/// for the block `[[a, b], [b, d]]`.
+fn largest_position_variance(p: &crate::motion::Mat5) -> f64 {
+    let (a, b, d) = (p[(PX, PX)], 0.5 * (p[(PX, PY)] + p[(PY, PX)]), p[(PY, PY)]);
+    0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
 }
 
 /// The low `n` bits (n ≤ 64).
@@ -500,6 +672,7 @@ mod tests {
                 max_misses: 4,
             },
             sensors: Vec::new(),
+            max_position_var_m2: f64::INFINITY,
         };
         // Hit (birth), miss, hit: 2 of the last 3 at the third step.
         let mut t = track(1, 0, 0);
@@ -590,11 +763,11 @@ mod tests {
         let standing = [50.0, 0.0, 0.2, 0.0, 0.0];
         let outside = [-50.0, 0.0, 0.2, 0.0, 0.0];
         // Misses: ln(1 − P_D) of the track's class; nothing outside the coverage.
-        assert_eq!(s.missed_for(&approaching), 0.4f64.ln());
-        assert_eq!(s.missed_for(&reversing_toward), 0.4f64.ln());
-        assert_eq!(s.missed_for(&receding), 0.91f64.ln());
-        assert_eq!(s.missed_for(&standing), 0.97f64.ln());
-        assert_eq!(s.missed_for(&outside), 0.0);
+        assert_eq!(s.missed_for(&approaching, false), 0.4f64.ln());
+        assert_eq!(s.missed_for(&reversing_toward, false), 0.4f64.ln());
+        assert_eq!(s.missed_for(&receding, false), 0.91f64.ln());
+        assert_eq!(s.missed_for(&standing, false), 0.97f64.ln());
+        assert_eq!(s.missed_for(&outside, false), 0.0);
         // Hits: ln P_D − ln β_FA − ln 2π − ½ ln det S − ½ d², with the class's P_D.
         let hit = |p: f64| p.ln() - 1e-4f64.ln() - std::f64::consts::TAU.ln() - 0.5 - 1.0;
         assert!((s.hit_for(&approaching, 2.0, 1.0) - hit(0.6)).abs() < 1e-12);
@@ -602,7 +775,7 @@ mod tests {
         assert!((s.hit_for(&standing, 2.0, 1.0) - hit(0.03)).abs() < 1e-12);
         // Without the declaration every class has the base terms.
         let plain = SensorEvidence::new(0.6, 1e-4, Some(cov), 0.0);
-        assert_eq!(plain.missed_for(&standing), 0.4f64.ln());
+        assert_eq!(plain.missed_for(&standing, false), 0.4f64.ln());
         assert_eq!(plain.hit_for(&receding, 2.0, 1.0), plain.hit(2.0, 1.0));
     }
 
@@ -616,8 +789,10 @@ mod tests {
                 drop: 5.0,
                 max_coast_ns: 3_000,
                 tentative_max_coast_ns: 1_000,
+                outside_max_coast_ns: 3_000,
             }),
             sensors: vec![s],
+            max_position_var_m2: f64::INFINITY,
         };
         let mut t = track(1, 0, 0);
         d.born(&mut t, 0);
@@ -650,5 +825,158 @@ mod tests {
         assert!(d.expired(&u, 0));
         u.score = -1.999;
         assert!(!d.expired(&u, 0));
+    }
+
+    #[test]
+    fn a_hidden_or_distant_track_misses_at_its_situated_p_d() {
+        // Radar at the origin facing west (compass 270°), 180 m, ±40°; P_D 0.6 head-on at zero
+        // range, 0.09 receding, hidden x0.1, falling as 1 − (r/180)².
+        let cov = Coverage {
+            range_m: 180.0,
+            half_fov_deg: 40.0,
+            boresight_deg: 270.0,
+            east_m: 0.0,
+            north_m: 0.0,
+        };
+        let detect = MotionDetect {
+            standing: None,
+            standing_below_mps: 0.5,
+            receding: Some(0.09),
+        };
+        let occ = Occlusion {
+            factor: 0.1,
+            half_width_m: 1.0,
+        };
+        let fall = RangeFalloff {
+            range_m: 180.0,
+            exponent: 2.0,
+        };
+        let beta = 1e-4;
+        let s = SensorEvidence::new(0.6, beta, Some(cov), 0.0)
+            .with_motion(detect, 0.6, beta)
+            .situated(Some(occ), Some(fall), 0.6, beta);
+        // Approaching (heading east, toward the radar) at 90 m: P_D = 0.6 · 0.75 = 0.45.
+        let approaching = [-90.0, 0.0, 10.0, 0.0, 0.0];
+        let receding = [-90.0, 0.0, 10.0, std::f64::consts::PI, 0.0];
+        assert!((s.missed_for(&approaching, false) - 0.55f64.ln()).abs() < 1e-12);
+        assert!((s.missed_for(&approaching, true) - 0.955f64.ln()).abs() < 1e-12);
+        assert!((s.missed_for(&receding, false) - (1.0 - 0.09 * 0.75f64).ln()).abs() < 1e-12);
+        // A detection: ln P_D(r) − ln β − ln 2π − ½ ln det S − ½ d².
+        let hit = 0.45f64.ln() - beta.ln() - std::f64::consts::TAU.ln() - 0.5 - 1.0;
+        assert!((s.hit_for(&approaching, 2.0, 1.0) - hit).abs() < 1e-12);
+        // Outside the coverage nothing; without either declaration the plain terms, unchanged.
+        assert_eq!(s.missed_for(&[90.0, 0.0, 10.0, 0.0, 0.0], true), 0.0);
+        let plain = SensorEvidence::new(0.6, beta, Some(cov), 0.0).situated(None, None, 0.6, beta);
+        assert_eq!(plain, SensorEvidence::new(0.6, beta, Some(cov), 0.0));
+
+        // Who hides whom: three confirmed tracks in one lane toward the radar, and a tentative
+        // one in front of the third in the next lane.
+        let at = |east_m: f64, north_m: f64, confirmed: bool| {
+            let mut t = track(1, 1, 0);
+            t.estimate.x[PX] = east_m;
+            t.estimate.x[PY] = north_m;
+            if confirmed {
+                t.status = TrackStatus::Confirmed;
+            }
+            t
+        };
+        let tracks = [
+            at(-30.0, -2.0, true),
+            at(-37.0, -2.0, true),
+            at(-44.0, -5.25, true),
+            at(-40.0, -4.8, false),
+        ];
+        assert!(!s.hidden(&tracks, 0), "the first in the queue");
+        assert!(s.hidden(&tracks, 1), "behind the first");
+        assert!(!s.hidden(&tracks, 2), "only a tentative track before it");
+        let d = Deleter {
+            rule: Rule::Score(ScoreRule {
+                confirm_at: 10.0,
+                delete_at: -2.0,
+                drop: 5.0,
+                max_coast_ns: 1,
+                tentative_max_coast_ns: 1,
+                outside_max_coast_ns: 1,
+            }),
+            sensors: vec![s],
+            max_position_var_m2: f64::INFINITY,
+        };
+        assert!(d.hidden(0, &tracks, 1) && !d.hidden(1, &tracks, 1));
+    }
+
+    #[test]
+    fn a_confirmed_track_too_uncertain_to_say_where_a_vehicle_is_is_deleted() {
+        let d = Deleter {
+            rule: Rule::Hits {
+                confirm_hits: 1,
+                max_misses: 50,
+            },
+            sensors: Vec::new(),
+            max_position_var_m2: 25.0,
+        };
+        let mut t = track(1, 3, 0);
+        t.status = TrackStatus::Confirmed;
+        // Position block [[16, 8], [8, 16]]: eigenvalues 24 and 8: kept; [[16, 9.5], ...]: 25.5.
+        t.estimate.p[(PX, PX)] = 16.0;
+        t.estimate.p[(PY, PY)] = 16.0;
+        t.estimate.p[(PX, PY)] = 8.0;
+        t.estimate.p[(PY, PX)] = 8.0;
+        assert!(!d.expired(&t, 0));
+        t.estimate.p[(PX, PY)] = 9.5;
+        t.estimate.p[(PY, PX)] = 9.5;
+        assert!(d.expired(&t, 0));
+        // A tentative track is spared (one born without a speed is that uncertain at first).
+        t.status = TrackStatus::Tentative;
+        assert!(!d.expired(&t, 0));
+    }
+
+    #[test]
+    fn a_confirmed_track_outside_every_declared_coverage_coasts_less_long() {
+        // A radar at the origin looking east (compass 90°), 100 m, ±45°, and a sensor without
+        // coverage (a CV's LiDAR): 5 s of coasting inside, 1 s outside.
+        let cov = Coverage {
+            range_m: 100.0,
+            half_fov_deg: 45.0,
+            boresight_deg: 90.0,
+            east_m: 0.0,
+            north_m: 0.0,
+        };
+        let radar = SensorEvidence::new(0.6, 1e-4, Some(cov), 0.0);
+        let lidar = SensorEvidence::new(0.9, 1e-4, None, 0.0);
+        let rule = |outside_ns| {
+            Rule::Score(ScoreRule {
+                confirm_at: 10.0,
+                delete_at: -2.0,
+                drop: 5.0,
+                max_coast_ns: 5_000_000_000,
+                tentative_max_coast_ns: 1_000_000_000,
+                outside_max_coast_ns: outside_ns,
+            })
+        };
+        let d = Deleter {
+            rule: rule(1_000_000_000),
+            sensors: vec![radar, lidar],
+            max_position_var_m2: f64::INFINITY,
+        };
+        let at = |east_m: f64, north_m: f64| {
+            let mut t = track(1, 5, 0);
+            t.status = TrackStatus::Confirmed;
+            t.estimate.x[PX] = east_m;
+            t.estimate.x[PY] = north_m;
+            t
+        };
+        let (inside, behind, beyond) = (at(50.0, 10.0), at(-20.0, 0.0), at(150.0, 0.0));
+        for (t, name) in [(&behind, "behind the radar"), (&beyond, "past its range")] {
+            assert!(!d.expired(t, 1_000_000_000), "{name}: 1 s");
+            assert!(d.expired(t, 1_000_000_001), "{name}: just over 1 s");
+        }
+        assert!(!d.expired(&inside, 5_000_000_000) && d.expired(&inside, 5_000_000_001));
+        // Without any declared coverage nowhere is "outside": 5 s everywhere.
+        let d = Deleter {
+            rule: rule(1_000_000_000),
+            sensors: vec![lidar],
+            max_position_var_m2: f64::INFINITY,
+        };
+        assert!(!d.expired(&behind, 5_000_000_000) && d.expired(&behind, 5_000_000_001));
     }
 }

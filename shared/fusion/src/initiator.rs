@@ -146,6 +146,8 @@ mod tests {
             enabled: true,
             p_detect: None,
             p_detect_by_motion: None,
+            occlusion: None,
+            p_detect_falloff: None,
             clutter_per_m2: None,
             coverage: None,
         }

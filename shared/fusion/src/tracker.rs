@@ -156,6 +156,8 @@ struct Slot {
     info: InfoSum,
     /// Score rule: the frame being applied associated a detection with the track.
     frame_hit: bool,
+    /// Score rule: the frame's sensor sees the track hidden behind another (occlusion).
+    hidden: bool,
 }
 
 /// Everything a [`Tracker`]'s future steps depend on, copied out of it: its tracks, its last
@@ -577,12 +579,7 @@ impl Tracker {
             }
         }
         if scores {
-            frame_misses(
-                deleter,
-                &mut tracks[scored.clone()],
-                &mut slots[scored],
-                rank,
-            );
+            frame_misses(deleter, tracks, slots, scored, rank);
         }
         for k in 0..self.cand.len() {
             if !self.assoc.det_assigned(k) {
@@ -638,12 +635,7 @@ impl Tracker {
                 }
             }
             if scores {
-                frame_misses(
-                    deleter,
-                    &mut tracks[..n_existing],
-                    &mut slots[..n_existing],
-                    rank,
-                );
+                frame_misses(deleter, tracks, slots, 0..n_existing, rank);
             }
             for (j, c) in cand.iter().enumerate() {
                 if !assoc.det_assigned(j) {
@@ -686,12 +678,7 @@ impl Tracker {
                     ..
                 } = self;
                 let n = tracks.len();
-                frame_misses(
-                    deleter,
-                    &mut tracks[n_existing..],
-                    &mut slots[n_existing..n],
-                    rank,
-                );
+                frame_misses(deleter, tracks, slots, n_existing..n, rank);
             }
         }
     }
@@ -714,8 +701,7 @@ impl Tracker {
                 // phase.
                 self.slots[i] = Slot {
                     updated: true,
-                    info: InfoSum::default(),
-                    frame_hit: false,
+                    ..Slot::default()
                 };
                 self.stats.births += 1;
             }
@@ -725,12 +711,24 @@ impl Tracker {
     }
 }
 
-/// The end of a frame of the sensor at `rank` (score rule): each of `tracks` not marked in its
-/// slot as hit by the frame scores a miss (inside the sensor's coverage); the marks are cleared.
-fn frame_misses(deleter: &Deleter, tracks: &mut [Track], slots: &mut [Slot], rank: usize) {
-    for (t, slot) in tracks.iter_mut().zip(slots) {
+/// The end of a frame of the sensor at `rank` (score rule): each track of `scored` not marked in
+/// its slot as hit by the frame scores a miss (inside the sensor's coverage; with the hidden P_D
+/// when another track of `tracks` hides it from the sensor); the marks are cleared.
+fn frame_misses(
+    deleter: &Deleter,
+    tracks: &mut [Track],
+    slots: &mut [Slot],
+    scored: std::ops::Range<usize>,
+    rank: usize,
+) {
+    // Which of the missed tracks are hidden, against every track as the frame found them.
+    for i in scored.clone() {
+        slots[i].hidden = !slots[i].frame_hit && deleter.hidden(rank, tracks, i);
+    }
+    for i in scored {
+        let slot = &mut slots[i];
         if !core::mem::take(&mut slot.frame_hit) {
-            deleter.frame_miss(t, rank);
+            deleter.frame_miss(&mut tracks[i], rank, slot.hidden);
         }
     }
 }

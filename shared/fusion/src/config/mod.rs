@@ -30,7 +30,7 @@ pub use methods::{EstimatorKind, Method, MethodParams, MethodsFile};
 pub use resolve::{SensorConfig, TrackerConfig, resolve};
 pub use sensors::{
     BUILTIN_DRIVERS, CoordinateFrame, Coverage, DriverSpec, MotionClass, MotionDetect, NoiseModel,
-    SensorSpec, SensorsFile, SiteOrigin,
+    Occlusion, RangeFalloff, SensorSpec, SensorsFile, SiteOrigin,
 };
 pub use tracker::{
     AssignmentMethod, AssociationCost, AssociationOptions, CoastOptions, ConfirmationOptions,

@@ -5,7 +5,9 @@
 
 use super::errors::{Check, ConfigErrors};
 use super::methods::{EstimatorKind, Method, MethodsFile};
-use super::sensors::{Coverage, MotionDetect, NoiseModel, SensorSpec, SensorsFile};
+use super::sensors::{
+    Coverage, MotionDetect, NoiseModel, Occlusion, RangeFalloff, SensorSpec, SensorsFile,
+};
 use super::tracker::{
     AssignmentMethod, AssociationCost, AssociationOptions, CoastOptions, ConfirmationOptions,
     ConfirmationRule, FusionOptions, InitPriors, Limits, TrackerFile,
@@ -40,6 +42,10 @@ pub struct SensorConfig {
     pub p_detect: Option<f64>,
     /// P_D by the track's motion (see [`SensorSpec::p_detect_by_motion`]).
     pub p_detect_by_motion: Option<MotionDetect>,
+    /// P_D of a hidden track (see [`SensorSpec::occlusion`]).
+    pub occlusion: Option<Occlusion>,
+    /// P_D's fall with range (see [`SensorSpec::p_detect_falloff`]).
+    pub p_detect_falloff: Option<RangeFalloff>,
     /// False detections per m² per frame (see [`SensorSpec::clutter_per_m2`]).
     pub clutter_per_m2: Option<f64>,
     /// Where a fixed sensor sees; `None`: its misses are not counted.
@@ -208,6 +214,8 @@ pub fn resolve(
             enabled: p.uses(method, &s.group),
             p_detect: s.p_detect,
             p_detect_by_motion: s.p_detect_by_motion,
+            occlusion: s.occlusion,
+            p_detect_falloff: s.p_detect_falloff,
             clutter_per_m2: s.clutter_per_m2,
             coverage: s.coverage,
         });

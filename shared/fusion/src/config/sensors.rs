@@ -185,6 +185,16 @@ pub struct SensorSpec {
     /// `score` rule, needs `p_detect`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub p_detect_by_motion: Option<MotionDetect>,
+    /// P_D of a track hidden behind another (a queued vehicle behind the one in front of it
+    /// along the sensor's line of sight): its P_D times `factor`; used by the `score` rule for
+    /// misses, needs `p_detect` and the coverage (the sensor's position).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub occlusion: Option<Occlusion>,
+    /// P_D that falls with range (a radar's return weakens with distance): P_D times
+    /// `1 − (r / range_m)^exponent`, r the range from the coverage's position; used by the
+    /// `score` rule, needs `p_detect` and the coverage.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_detect_falloff: Option<RangeFalloff>,
     /// False detections per m² per frame (β_FA, the clutter density), in (0, 1]; used by the
     /// `score` confirmation rule.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -266,6 +276,64 @@ pub struct MotionDetect {
 
 fn half_mps() -> f64 {
     0.5
+}
+
+/// Occlusion-aware detection probability (`occlusion` of a sensor; issue 15, not in the paper):
+/// a fixed sensor rarely detects a vehicle whose line of sight passes through a nearer vehicle,
+/// and a single P_D would score every queued vehicle's track down as if it had vanished. The
+/// nearer vehicles are the other confirmed tracks, each taken as a disc of `half_width_m`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Occlusion {
+    /// A hidden track's P_D as a fraction of what it would be in plain view, in [0, 1).
+    pub factor: f64,
+    /// Half the width of the body that hides a track, m (default 1.0: a car seen along its
+    /// length or across it within a few tens of centimetres).
+    #[serde(default = "one_m")]
+    pub half_width_m: f64,
+}
+
+fn one_m() -> f64 {
+    1.0
+}
+
+/// A detection probability that falls with range (`p_detect_falloff` of a sensor; issue 15,
+/// not in the paper): `P_D(r) = P_D · max(0, 1 − (r / range_m)^exponent)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangeFalloff {
+    /// Range at which P_D reaches 0, m.
+    pub range_m: f64,
+    /// How fast it falls (2: quadratically), in (0, 100].
+    pub exponent: f64,
+}
+
+impl RangeFalloff {
+    /// The factor on P_D at range `r_m`, in [0, 1].
+    #[inline]
+    pub fn factor(&self, r_m: f64) -> f64 {
+        (1.0 - (r_m / self.range_m).powf(self.exponent)).clamp(0.0, 1.0)
+    }
+}
+
+impl Occlusion {
+    /// Whether a body at `q` hides a track at `p` from a sensor at `from` (site ENU, m): `q`
+    /// lies within `half_width_m` of the line of sight from `from` to `p`, and its body ends
+    /// before `p`'s begins (range to `q` below the range to `p` less two half-widths: a second
+    /// track on the same vehicle never hides it).
+    #[inline]
+    pub fn hides(&self, from: (f64, f64), p: (f64, f64), q: (f64, f64)) -> bool {
+        let (dx, dy) = (p.0 - from.0, p.1 - from.1);
+        let (ex, ey) = (q.0 - from.0, q.1 - from.1);
+        let range_p = dx.hypot(dy);
+        if range_p <= 0.0 {
+            return false;
+        }
+        // Along the line of sight (q's range projected on it), and off it.
+        let along = (ex * dx + ey * dy) / range_p;
+        let off = (dx * ey - dy * ex).abs() / range_p;
+        along > 0.0 && along < range_p - 2.0 * self.half_width_m && off < self.half_width_m
+    }
 }
 
 /// Which of a [`MotionDetect`]'s probabilities applies to a track.
@@ -411,6 +479,43 @@ impl SensorsFile {
                     c.fail(
                         key("p_detect_by_motion.receding"),
                         "needs the sensor's coverage (its position says which way is away from it)",
+                    );
+                }
+            }
+            if let Some(o) = &s.occlusion {
+                if !(o.factor.is_finite() && (0.0..1.0).contains(&o.factor)) {
+                    c.fail(
+                        key("occlusion.factor"),
+                        format!("must be in [0, 1), got {}", o.factor),
+                    );
+                }
+                c.positive(key("occlusion.half_width_m"), o.half_width_m, 100.0);
+                if s.p_detect.is_none() {
+                    c.fail(
+                        key("occlusion"),
+                        "needs p_detect (the probability of a track in plain view)",
+                    );
+                }
+                if s.coverage.is_none() {
+                    c.fail(
+                        key("occlusion"),
+                        "needs the sensor's coverage (its position is where lines of sight start)",
+                    );
+                }
+            }
+            if let Some(f) = &s.p_detect_falloff {
+                c.positive(key("p_detect_falloff.range_m"), f.range_m, 100_000.0);
+                c.positive(key("p_detect_falloff.exponent"), f.exponent, 100.0);
+                if s.p_detect.is_none() {
+                    c.fail(
+                        key("p_detect_falloff"),
+                        "needs p_detect (the probability at zero range)",
+                    );
+                }
+                if s.coverage.is_none() {
+                    c.fail(
+                        key("p_detect_falloff"),
+                        "needs the sensor's coverage (its position is where range is measured from)",
                     );
                 }
             }
@@ -762,5 +867,98 @@ sigma_m = 1.0
             ]
         );
         assert!(e.to_string().contains("moving platform"), "{e}");
+    }
+
+    #[test]
+    fn a_nearer_body_on_the_line_of_sight_hides_a_track_and_one_beside_it_does_not() {
+        let o = Occlusion {
+            factor: 0.1,
+            half_width_m: 1.0,
+        };
+        let radar = (0.0, 0.0);
+        let far = (-60.0, -5.0);
+        // On the line of sight halfway (distance 0 from it): hidden.
+        assert!(o.hides(radar, far, (-30.0, -2.5)));
+        // 0.9 m off the line (perpendicular to it): hidden; 1.1 m off: not.
+        let (ux, uy) = (-5.0 / 60.0_f64.hypot(5.0), 60.0 / 60.0_f64.hypot(5.0));
+        let off = |d: f64| (-30.0 + d * ux, -2.5 + d * uy);
+        assert!(o.hides(radar, far, off(0.9)) && o.hides(radar, far, off(-0.9)));
+        assert!(!o.hides(radar, far, off(1.1)) && !o.hides(radar, far, off(-1.1)));
+        // Behind the track, or behind the sensor: not.
+        assert!(!o.hides(radar, far, (-90.0, -7.5)) && !o.hides(radar, far, (30.0, 2.5)));
+        // A body whose disc reaches the track's (a second track on the same vehicle): not; one
+        // whose body ends before it (more than two half-widths nearer): hidden.
+        let r = 60.0_f64.hypot(5.0);
+        let at = |range: f64| (-60.0 * range / r, -5.0 * range / r);
+        assert!(!o.hides(radar, far, at(r - 1.9)) && o.hides(radar, far, at(r - 2.1)));
+        // A track at the sensor has no line of sight.
+        assert!(!o.hides(radar, radar, (0.0, 0.0)));
+
+        let f = RangeFalloff {
+            range_m: 180.0,
+            exponent: 2.0,
+        };
+        assert_eq!(f.factor(0.0), 1.0);
+        assert!((f.factor(90.0) - 0.75).abs() < 1e-12);
+        assert_eq!((f.factor(180.0), f.factor(500.0)), (0.0, 0.0));
+    }
+
+    #[test]
+    fn occlusion_and_range_falloff_are_read_and_checked() {
+        let f = SensorsFile::from_toml(
+            &format!(
+                "{ONE}p_detect = 0.6
+clutter_per_m2 = 2.65e-5
+                 occlusion = {{ factor = 0.1 }}
+                 p_detect_falloff = {{ range_m = 180.0, exponent = 2.0 }}
+                 coverage = {{ range_m = 180.0, half_fov_deg = 40.0, boresight_deg = 270.0 }}
+"
+            ),
+            "s.toml",
+        )
+        .expect("valid");
+        let s = &f.sensor[0];
+        let o = s.occlusion.expect("declared");
+        assert_eq!(
+            (o.factor, o.half_width_m),
+            (0.1, 1.0),
+            "half width defaults to 1 m"
+        );
+        assert_eq!(
+            s.p_detect_falloff,
+            Some(RangeFalloff {
+                range_m: 180.0,
+                exponent: 2.0
+            })
+        );
+        // Every problem at once: out of range, and missing what they need.
+        let e = SensorsFile::from_toml(
+            &format!(
+                "{ONE}occlusion = {{ factor = 1.0, half_width_m = 0.0 }}
+                 p_detect_falloff = {{ range_m = -1.0, exponent = 0.0 }}
+"
+            ),
+            "s.toml",
+        )
+        .unwrap_err();
+        let keys: Vec<_> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "sensor[0].occlusion.factor",
+                "sensor[0].occlusion.half_width_m",
+                "sensor[0].occlusion",
+                "sensor[0].occlusion",
+                "sensor[0].p_detect_falloff.range_m",
+                "sensor[0].p_detect_falloff.exponent",
+                "sensor[0].p_detect_falloff",
+                "sensor[0].p_detect_falloff",
+            ]
+        );
+        let text = e.to_string();
+        assert!(
+            text.contains("needs p_detect") && text.contains("coverage"),
+            "{text}"
+        );
     }
 }

@@ -309,6 +309,20 @@ pub struct ConfirmationOptions {
     /// associated detection, s (a track no sensor with a declared coverage sees is never scored
     /// down).
     pub tentative_max_coast_s: f64,
+    /// `score`: a confirmed track whose position lies outside the coverage of every sensor
+    /// that declares one (it has left the fixed sensors' view: nothing that could update it
+    /// knows it is there) is deleted once it has gone longer than this without an associated
+    /// detection, s; unset = `max_coast_s` everywhere. Without any declared coverage it has no
+    /// effect.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub outside_max_coast_s: Option<f64>,
+    /// Any rule: a confirmed track whose position standard deviation along its most uncertain axis (the
+    /// square root of the larger eigenvalue of its position covariance) exceeds this is
+    /// deleted, m; unset = never. A track that has coasted until its gate spans lanes takes
+    /// whatever detection falls into it (clutter, the next vehicle's) and wanders from vehicle
+    /// to vehicle; it no longer says where any vehicle is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_position_sd_m: Option<f64>,
 }
 
 impl Default for ConfirmationOptions {
@@ -324,6 +338,8 @@ impl Default for ConfirmationOptions {
             confirmed_drop: 10.0,
             max_coast_s: 5.0,
             tentative_max_coast_s: 1.0,
+            outside_max_coast_s: None,
+            max_position_sd_m: None,
         }
     }
 }
@@ -385,6 +401,12 @@ impl ConfirmationOptions {
             self.tentative_max_coast_s,
             3600.0,
         );
+        if let Some(s) = self.outside_max_coast_s {
+            c.positive("confirmation.outside_max_coast_s", s, 3600.0);
+        }
+        if let Some(m) = self.max_position_sd_m {
+            c.positive("confirmation.max_position_sd_m", m, 100_000.0);
+        }
     }
 }
 
