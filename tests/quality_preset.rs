@@ -1,9 +1,11 @@
 //! `config/quality/` (the track-quality preset of issue 15) is `config/` with the declared
 //! differences and nothing else: a change to the shipped configuration that is not carried into
 //! the preset (or a preset change nobody declared) fails here. The differences, as the files'
-//! headers list them: the radar's `to_centre`; `[confirmation] rule = "score"`, gnn
-//! assignment and coasting time constants in the tracker; the tunes `quality` and
-//! `quality_1hz`, the `sim` and `sim_1hz` values with `estimator = "imm"`.
+//! headers list them: the radar's `to_centre` and its situated P_D (by motion, occlusion, range);
+//! `[confirmation] rule = "score"` with the shorter coast outside the coverage and the
+//! position-uncertainty bound, gnn assignment, coasting time constants and the IMM's sojourn
+//! times in the tracker; the tunes `quality` and `quality_1hz`, written by `roadfuse tune` for
+//! the same methods as `sim` and `sim_1hz`, with `estimator = "imm"`.
 
 use std::path::{Path, PathBuf};
 
@@ -30,7 +32,7 @@ fn the_runtime_and_ipc_files_are_the_shipped_ones() {
 }
 
 #[test]
-fn the_sensors_differ_only_in_the_radars_reference_point() {
+fn the_sensors_differ_only_in_the_radars_reference_point_and_situated_p_d() {
     let base = SensorsFile::from_toml(&read("config", "sensors.toml"), "config").expect("valid");
     let mut q =
         SensorsFile::from_toml(&read("config/quality", "sensors.toml"), "quality").expect("valid");
@@ -44,11 +46,20 @@ fn the_sensors_differ_only_in_the_radars_reference_point() {
         "the preset moves radar detections to the box centre"
     );
     radar.to_centre = false;
+    assert!(
+        radar.p_detect_by_motion.is_some()
+            && radar.occlusion.is_some()
+            && radar.p_detect_falloff.is_some(),
+        "the radar's P_D by motion, occlusion and range"
+    );
+    radar.p_detect_by_motion = None;
+    radar.occlusion = None;
+    radar.p_detect_falloff = None;
     assert_eq!(q, base);
 }
 
 #[test]
-fn the_tracker_differs_only_in_confirmation_assignment_and_coasting() {
+fn the_tracker_differs_only_in_confirmation_assignment_coasting_and_imm_sojourns() {
     let base = TrackerFile::from_toml(&read("config", "tracker.toml"), "config").expect("valid");
     let mut q =
         TrackerFile::from_toml(&read("config/quality", "tracker.toml"), "quality").expect("valid");
@@ -60,14 +71,28 @@ fn the_tracker_differs_only_in_confirmation_assignment_and_coasting() {
         ConfirmationRule::Hits,
         "the paper's"
     );
+    assert!(
+        q.confirmation.outside_max_coast_s.is_some() && q.confirmation.max_position_sd_m.is_some()
+    );
+    assert_eq!(
+        (
+            base.confirmation.outside_max_coast_s,
+            base.confirmation.max_position_sd_m
+        ),
+        (None, None),
+        "the paper's: neither"
+    );
     q.confirmation.rule = base.confirmation.rule;
+    q.confirmation.outside_max_coast_s = None;
+    q.confirmation.max_position_sd_m = None;
     q.association.assignment = base.association.assignment;
     q.coast = base.coast;
+    q.imm.sojourn_s = base.imm.sojourn_s;
     assert_eq!(q, base);
 }
 
 #[test]
-fn the_methods_add_imm_copies_of_the_sim_tunes_and_nothing_else() {
+fn the_methods_add_tuned_imm_tunes_for_the_sim_tunes_methods_and_nothing_else() {
     let base = MethodsFile::from_toml(&read("config", "methods.toml"), "config").expect("valid");
     let mut q =
         MethodsFile::from_toml(&read("config/quality", "methods.toml"), "quality").expect("valid");
@@ -81,10 +106,17 @@ fn the_methods_add_imm_copies_of_the_sim_tunes_and_nothing_else() {
         );
         for (m, p) in added {
             assert_eq!(p.estimator, EstimatorKind::Imm, "{tune}.{m}");
-            let mut p = p;
-            p.estimator = EstimatorKind::Ekf;
-            p.source = want[&m].source.clone();
-            assert_eq!(p, want[&m], "{tune}.{m} against {from}.{m}");
+            assert!(
+                p.source
+                    .as_deref()
+                    .is_some_and(|s| s.contains("roadfuse tune")),
+                "{tune}.{m}: says where it comes from: {:?}",
+                p.source
+            );
+            assert_eq!(
+                p.motion, want[&m].motion,
+                "{tune}.{m}: the motion model of {from}"
+            );
         }
     }
     assert_eq!(q, base);

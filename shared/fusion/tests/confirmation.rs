@@ -4,7 +4,8 @@
 //! confirms at the step computed by hand from the SPRT thresholds, with the score computed by
 //! hand along an explicit EKF; a vehicle no longer detected is deleted after the hand-computed
 //! number of frames inside a sensor's coverage and kept (until its coasting time) outside it;
-//! the rules are deterministic, roll back exactly and allocate nothing per step.
+//! a queued vehicle hidden behind another keeps its track when the radar declares its
+//! occlusion; the rules are deterministic, roll back exactly and allocate nothing per step.
 
 use nalgebra::{Matrix2, Vector2};
 use roadfuse_fusion::config::{
@@ -307,6 +308,75 @@ fn a_vehicle_no_longer_detected_inside_coverage_goes_after_five_frames_outside_a
             }
         }
         assert_eq!(t.stats().deletions, 1);
+    }
+}
+
+#[test]
+fn a_queued_vehicle_hidden_behind_another_keeps_its_track_when_the_radar_declares_occlusion() {
+    // Three standing vehicles, seen by both sensors for 10 steps: A at (30, 0) on the radar's
+    // boresight, B behind it at (37, 0), C beside B at (37, 3). Then the LiDAR sees nothing and
+    // the radar only A (B is behind A; C, 2.4 m off A's line, is simply not detected any more).
+    // Without `occlusion` B and C score ln(1 − 0.9) = −2.303 per empty radar frame: deleted at
+    // the fifth (as in the test above). With `occlusion = { factor = 0.1 }` B, hidden behind the
+    // confirmed A, misses at P_D 0.09: ln 0.91 = −0.0943 per frame, 10 below its maximum only
+    // after 107 frames, so it stays until its 3 s coasting limit (deleted at the 31st empty
+    // step); C goes at the fifth as before.
+    let occluding = SENSORS.replace(
+        "coverage = { range_m = 100.0, half_fov_deg = 45.0, boresight_deg = 90.0 }\n",
+        "coverage = { range_m = 100.0, half_fov_deg = 45.0, boresight_deg = 90.0 }\n\
+         occlusion = { factor = 0.1 }\n",
+    );
+    assert_ne!(occluding, SENSORS);
+    let (a, b, c) = ((30.0, 0.0), (37.0, 0.0), (37.0, 3.0));
+    for (sensors, b_goes_after) in [(SENSORS, 5), (occluding.as_str(), 31)] {
+        let mut t = Tracker::new(config(sensors, SCORE, Method::Sekf)).expect("valid");
+        let all = [a, b, c].map(|(e, n)| Detection::at(e, n));
+        let front = [Detection::at(a.0, a.1)];
+        let none: [Detection; 0] = [];
+        for k in 0..10 {
+            t.step(
+                k * DT,
+                &[batch(RADAR, k * DT, &all), batch(LIDAR, k * DT, &all)],
+            )
+            .expect("step");
+        }
+        assert_eq!(t.confirmed().len(), 3, "all three confirmed while seen");
+        let near = |p: (f64, f64)| {
+            move |tr: &&Track| (tr.estimate.x[0] - p.0).hypot(tr.estimate.x[1] - p.1) < 0.5
+        };
+        let id_of = |t: &Tracker, p| t.all_tracks().iter().find(near(p)).map(|tr| tr.id);
+        let (id_a, id_b) = (id_of(&t, a), id_of(&t, b));
+        let top_b = t.all_tracks().iter().find(near(b)).expect("B").score_max;
+        for m in 1..=40i64 {
+            let k = 9 + m;
+            t.step(
+                k * DT,
+                &[batch(RADAR, k * DT, &front), batch(LIDAR, k * DT, &none)],
+            )
+            .expect("step");
+            let ids: Vec<u64> = t.all_tracks().iter().map(|tr| tr.id).collect();
+            assert!(ids.contains(&id_a.expect("A")), "A is still seen: {m}");
+            assert_eq!(id_of(&t, c).is_some(), m < 5, "C goes at the fifth: {m}");
+            let b_now = t.all_tracks().iter().find(|tr| Some(tr.id) == id_b);
+            if m < b_goes_after {
+                let got = b_now.unwrap_or_else(|| panic!("B kept after {m} empty steps"));
+                let per_frame = if b_goes_after == 5 {
+                    MISS
+                } else {
+                    (1.0 - 0.9 * 0.1f64).ln()
+                };
+                let want = top_b + m as f64 * per_frame;
+                assert!(
+                    (got.score - want).abs() < 1e-9,
+                    "B after {m}: {}",
+                    got.score
+                );
+            } else {
+                assert!(b_now.is_none(), "B deleted after {m} empty steps");
+                assert_eq!(m, b_goes_after);
+                break;
+            }
+        }
     }
 }
 
