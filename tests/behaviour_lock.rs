@@ -58,8 +58,10 @@ const EXPECTED_TRACK_LOGS: [(&str, u64); 4] = [
     ("aekf", 0xf22a_6eba_bbec_e3f1),
 ];
 /// Re-recorded when the eval JSON gained the pooled RMSE and the whole-scene metrics (issue 15;
-/// the track logs above did not change).
-const EXPECTED_EVAL_JSON: u64 = 0x7998_c566_df8b_78a9;
+/// the track logs above did not change), and again when the scene score left out tracks on
+/// present but uncounted ("don't care") vehicles and counted them (`ignored_tracks`; the track
+/// logs again unchanged).
+const EXPECTED_EVAL_JSON: u64 = 0x1fdf_d61b_6cdc_ae9c;
 
 #[test]
 fn track_logs_of_every_method_and_eval_json_are_unchanged() {
