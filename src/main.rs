@@ -118,9 +118,10 @@ struct SimArgs {
     /// Number of runs.
     #[arg(long, default_value_t = 15)]
     runs: usize,
-    /// Of which the first N form the calibration split.
-    #[arg(long, default_value_t = 5)]
-    calibration_runs: usize,
+    /// Of which the first N form the calibration split, fewer than --runs (default: a third of
+    /// the runs, as the paper's 5 of 15, and at least one when there are two or more).
+    #[arg(long)]
+    calibration_runs: Option<usize>,
     /// Seed; the same seed gives byte-identical files.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -247,16 +248,9 @@ fn sim(args: &SimArgs) -> Result<()> {
         let loss = args.v2x_loss.unwrap_or(DeliveryModel::V2X_LOSS_PROB);
         cfg.lidar.delivery = DeliveryModel::v2x(mean_ms, loss);
     }
-    if args.calibration_runs > args.runs {
-        bail!(
-            "--calibration-runs {} exceeds --runs {}",
-            args.calibration_runs,
-            args.runs
-        );
-    }
     let opts = SimOptions {
         runs: args.runs,
-        calibration_runs: args.calibration_runs,
+        calibration_runs: calibration_split(args.runs, args.calibration_runs)?,
         seed: args.seed,
     };
     let threads = args
@@ -276,6 +270,24 @@ fn sim(args: &SimArgs) -> Result<()> {
     bar.finish_and_clear();
     print_sim_summary(&args.out, &summary, start.elapsed().as_secs_f64());
     Ok(())
+}
+
+/// How many of `runs` simulated runs form the calibration split: `asked`, which must leave at
+/// least one evaluation run, or by default a third of them (the paper's 5 of 15), at least one
+/// when there are two or more runs.
+fn calibration_split(runs: usize, asked: Option<usize>) -> Result<usize> {
+    if runs == 0 {
+        bail!("--runs 0: a dataset needs at least one run");
+    }
+    match asked {
+        Some(k) if k >= runs => bail!(
+            "--calibration-runs {k} leaves no evaluation run of --runs {runs}: give at most {}",
+            runs - 1
+        ),
+        Some(k) => Ok(k),
+        None if runs == 1 => Ok(0),
+        None => Ok((runs / 3).max(1)),
+    }
 }
 
 fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
@@ -362,5 +374,24 @@ mod tests {
     #[test]
     fn the_command_line_is_consistent() {
         super::Cli::command().debug_assert();
+    }
+
+    /// The split scales with --runs: a third to calibration (the paper's 5 of 15), at least
+    /// one, and never every run.
+    #[test]
+    fn the_calibration_split_scales_with_the_runs_and_leaves_an_evaluation_run() {
+        use super::calibration_split;
+        let default = |n| calibration_split(n, None).expect("valid");
+        assert_eq!([1, 2, 3, 4, 5, 15, 16].map(default), [0, 1, 1, 1, 1, 5, 5]);
+        assert_eq!(calibration_split(4, Some(3)).expect("valid"), 3);
+        assert_eq!(calibration_split(4, Some(0)).expect("valid"), 0);
+        for (n, k) in [(4, 4), (4, 5), (1, 1)] {
+            let e = calibration_split(n, Some(k)).expect_err("no evaluation run");
+            assert!(
+                e.to_string().contains(&format!("give at most {}", n - 1)),
+                "{e}"
+            );
+        }
+        assert!(calibration_split(0, None).is_err());
     }
 }

@@ -307,3 +307,75 @@ fn eval_prints_the_overall_and_by_segment_tables_and_json() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown method \"kalman\""));
 }
+
+/// A dataset whose runs are all in one split (what `sim --runs 5` made before the split
+/// scaled with the runs): every experiment command that scores the other split refuses it
+/// with a non-zero exit and the fix, instead of printing a table of "–".
+#[test]
+fn experiments_refuse_a_selection_without_runs_to_score() {
+    let dir = temp("nosplit");
+    let ds = dir.join("d");
+    let sim = roadfuse()
+        .args(["sim", "--runs", "2", "--seed", "5", "--out"])
+        .arg(&ds)
+        .output()
+        .expect("sim");
+    assert!(sim.status.success(), "{sim:?}");
+    let manifest = ds.join("dataset.toml");
+    let text = std::fs::read_to_string(&manifest).expect("manifest");
+    // The default split of two runs: one of each.
+    assert_eq!(text.matches("split = \"calibration\"").count(), 1, "{text}");
+    assert_eq!(text.matches("split = \"evaluation\"").count(), 1, "{text}");
+
+    let all_calibration = text.replace("split = \"evaluation\"", "split = \"calibration\"");
+    std::fs::write(&manifest, &all_calibration).expect("write");
+    let want = format!("{} has no evaluation runs", ds.display());
+    let report_out = dir.join("report");
+    let commands: [Vec<std::ffi::OsString>; 3] = [
+        vec!["eval".into(), "--dataset".into(), ds.clone().into()],
+        vec![
+            "ablate".into(),
+            "rate".into(),
+            "--dataset".into(),
+            ds.clone().into(),
+        ],
+        vec![
+            "report".into(),
+            "--dataset".into(),
+            ds.clone().into(),
+            "--out".into(),
+            report_out.clone().into(),
+        ],
+    ];
+    for args in &commands {
+        let stderr = failing_stderr(roadfuse().args(args));
+        assert!(stderr.contains(&want), "{args:?}: {stderr}");
+        assert!(stderr.contains("--calibration-runs"), "the fix: {stderr}");
+    }
+
+    let all_evaluation = text.replace("split = \"calibration\"", "split = \"evaluation\"");
+    std::fs::write(&manifest, &all_evaluation).expect("write");
+    let stderr = failing_stderr(
+        roadfuse()
+            .args(["tune", "--method", "lidar", "--dataset"])
+            .arg(&ds),
+    );
+    assert!(
+        stderr.contains(&format!("{} has no calibration runs", ds.display())),
+        "{stderr}"
+    );
+
+    // A split asked for that leaves no evaluation run is refused before anything is written.
+    let stderr = failing_stderr(
+        roadfuse()
+            .args(["sim", "--runs", "4", "--calibration-runs", "4", "--out"])
+            .arg(dir.join("none")),
+    );
+    assert!(
+        stderr
+            .contains("--calibration-runs 4 leaves no evaluation run of --runs 4: give at most 3"),
+        "{stderr}"
+    );
+    assert!(!dir.join("none").exists(), "nothing written");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -64,7 +64,7 @@ pub fn rate(
     rates: &[f64],
     hooks: &Hooks<'_>,
 ) -> Result<Vec<RateRow>> {
-    let runs = exp.runs_of(Split::Evaluation);
+    let runs = exp.scored_runs(Split::Evaluation)?;
     let mut rows = Vec::new();
     for &hz in rates {
         let variant = Variant {
@@ -183,7 +183,7 @@ pub fn occlusion(
     durations_s: &[f64],
     hooks: &Hooks<'_>,
 ) -> Result<Vec<OcclusionRow>> {
-    let runs = exp.runs_of(Split::Evaluation);
+    let runs = exp.scored_runs(Split::Evaluation)?;
     // The same jobs without occlusion: one per run and method.
     let base = run_methods(exp, methods, tune, &runs, &Variant::default(), hooks)?;
     let mut rows = Vec::new();

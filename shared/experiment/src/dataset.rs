@@ -447,6 +447,54 @@ pub fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
         .collect()
 }
 
+fn split_name(split: Split) -> &'static str {
+    match split {
+        Split::Evaluation => "evaluation",
+        Split::Calibration => "calibration",
+    }
+}
+
+/// Whether `manifest` (of `dataset`) has runs of `split` with segments to score; the error of
+/// [`Experiment::scored_runs`] if not, for commands that check before they load the runs.
+pub(crate) fn require_scored(dataset: &Path, manifest: &Manifest, split: Split) -> Result<()> {
+    let runs: Vec<_> = manifest.runs.iter().filter(|r| r.split == split).collect();
+    if runs.is_empty() {
+        Err(missing_split(dataset, split))
+    } else if runs.iter().all(|r| r.segments.is_empty()) {
+        Err(no_segments(dataset, split))
+    } else {
+        Ok(())
+    }
+}
+
+fn no_segments(dataset: &Path, split: Split) -> ExperimentError {
+    ExperimentError::Invalid(format!(
+        "the {} runs of {} have no segments (dataset.toml, [[run.segment]]): nothing to score",
+        split_name(split),
+        dataset.display()
+    ))
+}
+
+/// The error for a dataset without runs of `split`, with how to make some.
+fn missing_split(dataset: &Path, split: Split) -> ExperimentError {
+    let fix = match split {
+        Split::Evaluation => {
+            "every run is in the calibration split; simulate with `roadfuse sim --runs N \
+             --calibration-runs K` and K < N, or set some runs' `split = \"evaluation\"` in \
+             dataset.toml"
+        }
+        Split::Calibration => {
+            "simulate with `roadfuse sim --calibration-runs K` and K > 0, or set some runs' \
+             `split = \"calibration\"` in dataset.toml"
+        }
+    };
+    ExperimentError::Invalid(format!(
+        "{} has no {} runs: {fix}",
+        dataset.display(),
+        split_name(split)
+    ))
+}
+
 /// The split of that name (`evaluation` or `calibration`).
 pub fn parse_split(name: &str) -> Result<Split> {
     match name {
@@ -492,10 +540,10 @@ impl Experiment {
             .filter(|r| splits.contains(&r.split))
             .collect();
         if selected.is_empty() {
-            return Err(ExperimentError::Invalid(format!(
-                "{} has no runs in the selected split",
-                dataset.display()
-            )));
+            return Err(match splits {
+                [one] => missing_split(dataset, *one),
+                _ => ExperimentError::Invalid(format!("{} has no runs", dataset.display())),
+            });
         }
         let runs = selected
             .par_iter()
@@ -535,6 +583,20 @@ impl Experiment {
         (0..self.runs.len())
             .filter(|&i| self.runs[i].split == split)
             .collect()
+    }
+
+    /// Indices of the runs of `split` that a score can be drawn from, or an error naming the
+    /// dataset when the split has no runs or none of them has a segment (a table of "–" would
+    /// otherwise be reported as a result).
+    pub fn scored_runs(&self, split: Split) -> Result<Vec<usize>> {
+        let runs = self.runs_of(split);
+        if runs.is_empty() {
+            return Err(missing_split(&self.dataset, split));
+        }
+        if runs.iter().all(|&r| self.runs[r].segments.is_empty()) {
+            return Err(no_segments(&self.dataset, split));
+        }
+        Ok(runs)
     }
 
     /// The tracker configuration of a method and tune.

@@ -119,7 +119,7 @@ pub fn evaluate_variant(
     variant: &Variant,
     hooks: &Hooks<'_>,
 ) -> Result<Vec<MethodResult>> {
-    let runs = exp.runs_of(split);
+    let runs = exp.scored_runs(split)?;
     let per_method = run_methods(exp, methods, tune, &runs, variant, hooks)?;
     Ok(methods
         .iter()

@@ -476,13 +476,7 @@ pub fn search(
     opts: &TuneOptions,
     hooks: &Hooks<'_>,
 ) -> Result<TuneResult> {
-    let runs = exp.runs_of(Split::Calibration);
-    if runs.is_empty() {
-        return Err(ExperimentError::Invalid(format!(
-            "{} has no calibration runs to tune on",
-            exp.dataset.display()
-        )));
-    }
+    let runs = exp.scored_runs(Split::Calibration)?;
     if opts.objective.needs_truth() && runs.iter().any(|&r| exp.runs[r].truth.is_none()) {
         return Err(ExperimentError::Invalid(format!(
             "objective {}: a whole-scene metric needs the ground truth of every calibration run (truth/<run>/vehicles.csv), and {} has none for some",

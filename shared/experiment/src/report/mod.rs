@@ -20,7 +20,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use roadfuse_data::manifest::Split;
+use roadfuse_data::manifest::{Manifest, Split};
 use roadfuse_fusion::config::Method;
 use roadfuse_plot::ErrorCloud;
 use roadfuse_runtime::config_set::ConfigSet;
@@ -28,6 +28,7 @@ use serde::Serialize;
 
 use crate::ablate::{self, RATES_HZ, RateRow};
 use crate::calibrate::{calibration_toml, estimate};
+use crate::dataset::require_scored;
 use crate::error::Context as _;
 use crate::eval::{MethodResult, run_methods, summarize};
 use crate::tune::{Grid, TuneResult, grid_search, method_table};
@@ -117,6 +118,18 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     };
     let (mut full, mut sparse) = (full.clone(), sparse.clone());
     let has = |s: Section| opts.sections.contains(&s);
+    // Refuse a dataset without the runs the sections score before any work starts.
+    let manifest =
+        Manifest::load(dataset).context_with(|| format!("loading {}", dataset.display()))?;
+    if [Section::Eval, Section::Rate, Section::Occlusion]
+        .iter()
+        .any(|s| has(*s))
+    {
+        require_scored(dataset, &manifest, Split::Evaluation)?;
+    }
+    if has(Section::Tune) || has(Section::Calibrate) {
+        require_scored(dataset, &manifest, Split::Calibration)?;
+    }
     let given = find_calibration(dataset, opts.data.calibration.as_deref());
     let (theta_path, cal): (Option<PathBuf>, Option<Vec<RadarEstimate>>) = match given {
         Some(p) if opts.data.calibration.is_some() || !has(Section::Calibrate) => (Some(p), None),
@@ -249,7 +262,7 @@ fn eval_section(
     md: &mut String,
     hooks: &Hooks<'_>,
 ) -> Result<()> {
-    let runs = exp.runs_of(Split::Evaluation);
+    let runs = exp.scored_runs(Split::Evaluation)?;
     let per = run_methods(exp, &Method::ALL, full, &runs, &Variant::default(), hooks)?;
     let results: Vec<MethodResult> = Method::ALL
         .iter()
