@@ -34,7 +34,7 @@ pub struct AblateArgs {
     #[command(flatten)]
     pub data: crate::experiment::DatasetArgs,
     /// Methods, comma-separated.
-    #[arg(long, default_value = "lidar,sekf,aekf", value_delimiter = ',')]
+    #[arg(long, default_value = "lidar,sekf,aekf", value_delimiter = ',', value_parser = crate::experiment::method_parser())]
     pub methods: Vec<String>,
     /// The full-rate tune.
     #[arg(long, default_value = "full")]

@@ -119,7 +119,10 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     .with_context(|| format!("calibrating the radars of {}", args.dataset.display()))?;
     if estimates.last().is_some_and(|e| e.result.interrupted) {
         estimates.iter().for_each(print_estimate);
-        anyhow::bail!("interrupted: the best θ so far is printed above and nothing was written");
+        return Err(crate::Interrupted(
+            "the best θ so far is printed above and nothing was written".into(),
+        )
+        .into());
     }
     let out = args
         .out

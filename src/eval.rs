@@ -22,7 +22,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "evaluation", value_parser = ["evaluation", "calibration"])]
     pub split: String,
     /// Methods, comma-separated.
-    #[arg(long, default_value = "lidar,radar,sekf,aekf", value_delimiter = ',')]
+    #[arg(long, default_value = "lidar,radar,sekf,aekf", value_delimiter = ',', value_parser = crate::experiment::method_parser())]
     pub methods: Vec<String>,
     /// Parameter tune from methods.toml (`full`, `1hz`, or one written by `roadfuse tune`).
     #[arg(long, default_value = "full")]

@@ -197,3 +197,8 @@ pub fn stop_flag() -> &'static AtomicBool {
     });
     &STOP
 }
+
+/// clap's parser for a method name: the four presets, which `--help` then lists.
+pub(crate) fn method_parser() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(roadfuse_fusion::config::Method::ALL.map(|m| m.name()))
+}

@@ -25,11 +25,13 @@ mod status;
 mod stream;
 mod tune;
 
+use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::{ArgAction, CommandFactory as _, Parser, Subcommand};
 use roadfuse_data::sim::{SimConfig, SimOptions, Summary, generate};
 use roadfuse_runtime::config_set::ConfigSet;
 
@@ -37,9 +39,17 @@ use roadfuse_runtime::config_set::ConfigSet;
 #[command(
     name = "roadfuse",
     version,
-    about = "Roadside radar + connected-vehicle LiDAR tracking"
+    about = "Roadside radar + connected-vehicle LiDAR tracking",
+    after_help = "Process commands, started by `run` and `serve` and named in sensors.toml \
+                  (each has --help): tracker, radar-driver, cv-bridge, udp-ingest."
 )]
 struct Cli {
+    /// Log more: -v debug, -vv trace (RUST_LOG, when set, decides instead).
+    #[arg(short, long, global = true, action = ArgAction::Count)]
+    verbose: u8,
+    /// Log only warnings and errors (RUST_LOG, when set, decides instead).
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
     /// Folder holding sensors.toml, tracker.toml and methods.toml.
     #[arg(
         long,
@@ -76,13 +86,17 @@ enum Command {
     /// Grid-search one method's parameters on the calibration split; writes a methods table.
     Tune(tune::TuneArgs),
     /// The tracker process (normally started by `roadfuse run`).
+    #[command(hide = true)]
     Tracker(roadfuse_pipeline::nodes::tracker::Args),
     /// The radar driver process (normally started by `roadfuse run`).
+    #[command(hide = true)]
     RadarDriver(roadfuse_pipeline::nodes::radar_driver::Args),
     /// The CV bridge process (normally started by `roadfuse run`).
+    #[command(hide = true)]
     CvBridge(roadfuse_pipeline::nodes::cv_bridge::Args),
     /// A live sensor's driver: receives its detection datagrams over UDP
     /// (docs/datagram-format.md) and publishes them to the tracker.
+    #[command(hide = true)]
     UdpIngest(roadfuse_pipeline::nodes::udp_ingest::Args),
     /// Send a sensor's recording of a dataset run as detection datagrams to a UDP address (a
     /// `udp-ingest`).
@@ -90,7 +104,11 @@ enum Command {
     /// Run every method on a seeded synthetic lane scene (a load generator, no dataset).
     Demo(demo::DemoArgs),
     /// Check the configuration files and list every problem at once.
-    Validate,
+    Validate {
+        /// Print the result as JSON on stdout (`valid`, the counts, every problem).
+        #[arg(long)]
+        json: bool,
+    },
     /// Print the live status of running processes (their status_<run>.json snapshots); exit 1
     /// if one is stale, has warnings or an absent sensor, 2 if one cannot be read.
     Status(status::StatusArgs),
@@ -98,6 +116,19 @@ enum Command {
     Sim(SimArgs),
     /// Latency benchmarks: the pipeline end to end, the transports side by side, step scaling.
     Bench(bench::BenchArgs),
+    /// Print a shell completion script (e.g. `roadfuse completions bash >
+    /// ~/.local/share/bash-completion/completions/roadfuse`).
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff), or with --out write one page per command into a folder.
+    Man {
+        /// Folder for roadfuse.1 and roadfuse-<command>.1 (created).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The far side of `roadfuse bench transport` (started by it).
     #[command(hide = true)]
     BenchPeer(bench::transport::PeerArgs),
@@ -148,11 +179,56 @@ struct SimArgs {
 /// Loads and validates every configuration file of `dir` (the one loader, [`ConfigSet`]),
 /// reporting the problems of all of them together.
 fn load(dir: &Path) -> Result<ConfigSet> {
+    tracing::debug!(dir = %dir.display(), "loading the configuration");
     Ok(ConfigSet::load(Some(dir))?)
 }
 
-fn main() -> Result<()> {
+/// The error of a command stopped by SIGINT or SIGTERM: the process then exits with 130
+/// (128 + SIGINT, the shell's convention) instead of 1.
+#[derive(Debug)]
+pub(crate) struct Interrupted(pub(crate) String);
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "interrupted: {}", self.0)
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// The exit status for a failed command: 130 when a signal stopped it, else 1.
+fn exit_code(e: &anyhow::Error) -> ExitCode {
+    let interrupted = e.chain().any(|c| {
+        c.is::<Interrupted>()
+            || matches!(
+                c.downcast_ref::<roadfuse_experiment::ExperimentError>(),
+                Some(roadfuse_experiment::ExperimentError::Interrupted)
+            )
+    });
+    if interrupted {
+        ExitCode::from(130)
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+fn main() -> ExitCode {
     let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:?}");
+            exit_code(&e)
+        }
+    }
+}
+
+/// Whether stderr takes colour: a terminal, and `NO_COLOR` unset or empty (no-color.org).
+fn colour_on_stderr() -> bool {
+    std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
     match &cli.command {
         Some(Command::Tracker(a)) => {
             roadfuse_pipeline::process::init_logging();
@@ -180,11 +256,18 @@ fn main() -> Result<()> {
         }
         _ => {}
     }
+    let level = match (cli.quiet, cli.verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        (false, _) => "trace",
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level)),
         )
+        .with_ansi(colour_on_stderr())
         .with_writer(std::io::stderr)
         .init();
     if matches!(
@@ -222,11 +305,21 @@ fn main() -> Result<()> {
         ) => Ok(()),
         Some(Command::Stream(args)) => stream::stream(&cli.config_dir, &args),
         Some(Command::Demo(args)) => demo::demo(&cli.config_dir, &args),
-        Some(Command::Validate) => validate(&cli.config_dir),
+        Some(Command::Validate { json }) => validate(&cli.config_dir, json),
         Some(Command::Status(args)) => status::status(&args),
         Some(Command::Sim(args)) => sim(&args),
         Some(Command::Bench(args)) => bench::bench(&cli.config_dir, &args),
         Some(Command::BenchPeer(args)) => bench::transport::peer(&args),
+        Some(Command::Completions { shell }) => {
+            clap_complete::generate(
+                shell,
+                &mut Cli::command(),
+                "roadfuse",
+                &mut std::io::stdout(),
+            );
+            Ok(())
+        }
+        Some(Command::Man { out }) => man(out.as_deref()),
     }
 }
 
@@ -340,27 +433,88 @@ fn print_sim_summary(out: &Path, s: &Summary, wall_s: f64) {
     );
 }
 
-fn validate(dir: &Path) -> Result<()> {
-    let loaded = load(dir)?;
-    let mut resolved = 0;
+/// The man page of `roadfuse` to stdout, or with `out` one page per visible command.
+fn man(out: Option<&Path>) -> Result<()> {
+    let cmd = Cli::command();
+    let Some(dir) = out else {
+        clap_mangen::Man::new(cmd)
+            .render(&mut std::io::stdout())
+            .context("writing the man page")?;
+        return Ok(());
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut pages = vec![("roadfuse".to_owned(), cmd.clone())];
+    for sub in cmd.get_subcommands().filter(|c| !c.is_hide_set()) {
+        let name = format!("roadfuse-{}", sub.get_name());
+        pages.push((name.clone(), sub.clone().name(name)));
+    }
+    for (name, page) in pages {
+        let path = dir.join(format!("{name}.1"));
+        let mut file =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        clap_mangen::Man::new(page)
+            .render(&mut file)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    println!("man pages written to {}", dir.display());
+    Ok(())
+}
+
+fn validate(dir: &Path, json: bool) -> Result<()> {
+    tracing::debug!(dir = %dir.display(), "loading the configuration");
     let mut problems = Vec::new();
-    for (tune, method, r) in loaded.resolve_all() {
-        match r {
-            Ok(_) => resolved += 1,
-            Err(e) => problems.push(format!("{tune}.{method}: {e:#}")),
+    let mut counts = None;
+    match ConfigSet::load(Some(dir)) {
+        Err(errors) => problems.extend(errors.0.iter().map(ToString::to_string)),
+        Ok(loaded) => {
+            let mut resolved = 0;
+            for (tune, method, r) in loaded.resolve_all() {
+                match r {
+                    Ok(_) => resolved += 1,
+                    Err(e) => problems.push(format!("{tune}.{method}: {e:#}")),
+                }
+            }
+            // Every sensor must have a driver that can be started, before anything is.
+            problems.extend(loaded.driver_problems().iter().map(|e| e.to_string()));
+            counts = Some((
+                loaded.sensors.sensor.len(),
+                resolved,
+                loaded.runtime_blocks(),
+            ));
         }
     }
-    // Every sensor must have a driver that can be started, before anything is.
-    problems.extend(loaded.driver_problems().iter().map(|e| e.to_string()));
-    if !problems.is_empty() {
-        bail!("{}", problems.join("\n"));
+    if json {
+        let (sensors, method_tables, process_blocks) = counts.unwrap_or_default();
+        let doc = serde_json::json!({
+            "config_dir": dir,
+            "valid": problems.is_empty(),
+            "sensors": sensors,
+            "method_tables": method_tables,
+            "process_blocks": process_blocks,
+            "problems": problems,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        if !problems.is_empty() {
+            bail!(
+                "{}: the configuration has {} problem(s), listed in the JSON",
+                dir.display(),
+                problems.len()
+            );
+        }
+        return Ok(());
     }
+    if !problems.is_empty() {
+        let n = problems.len();
+        bail!(
+            "{n} configuration error{}:\n  - {}",
+            if n == 1 { "" } else { "s" },
+            problems.join("\n  - ")
+        );
+    }
+    let (sensors, resolved, blocks) = counts.unwrap_or_default();
     println!(
-        "{}: {} sensors (each with a driver), {} method tables resolve, runtime.toml has {} process blocks; configuration is valid",
+        "{}: {sensors} sensors (each with a driver), {resolved} method tables resolve, runtime.toml has {blocks} process blocks; configuration is valid",
         dir.display(),
-        loaded.sensors.sensor.len(),
-        resolved,
-        loaded.runtime_blocks()
     );
     Ok(())
 }

@@ -28,6 +28,9 @@ pub struct ReplayArgs {
     /// `<dataset>/calibration.toml`, else the simulator's `truth/calibration.toml`.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// Print the table as JSON on stdout (the progress lines go to stderr).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Runs the replay job.
@@ -42,10 +45,12 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
             let start = Instant::now();
             let (dir, generated) = default_scenario(threads)?;
             match generated {
+                Some(_) if args.json => eprintln!("default scenario generated (first use)"),
                 Some(summary) => {
                     println!("default scenario generated (first use):");
                     print_sim_summary(&dir, &summary, start.elapsed().as_secs_f64());
                 }
+                None if args.json => eprintln!("default scenario: {} (cached)", dir.display()),
                 None => println!("default scenario: {} (cached)", dir.display()),
             }
             dir
@@ -57,13 +62,30 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
         args.run.as_deref(),
         args.calibration.as_deref(),
     )?;
-    println!(
-        "\nreplaying {} run(s) of {} in-process; radar calibration: {}",
+    let heading = format!(
+        "replaying {} run(s) of {} in-process; radar calibration: {}",
         replay.runs(),
         dataset.display(),
         replay.calibration_origin
     );
+    if args.json {
+        eprintln!("{heading}");
+    } else {
+        println!("\n{heading}");
+    }
     let rows = with_hooks(|hooks| replay.run(&loaded, &args.tune, hooks))?;
+    if args.json {
+        let doc = serde_json::json!({
+            "dataset": dataset,
+            "runs": replay.runs(),
+            "tune": args.tune,
+            "calibration": replay.calibration_origin.to_string(),
+            "gate_m": GATE_M,
+            "methods": rows,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
     println!(
         "\n{:<6} {:>4} {:>14} {:>8} {:>7} {:>9} {:>10} {:>10}",
         "method", "segs", "RMSE [m] (std)", "MAE [m]", "match", "max conf", "step p50", "step p99"

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, anyhow};
 use roadfuse_data::sim::ensure_default_scenario;
 use roadfuse_launcher::run::{self as deploy, RunBatch, RunOptions};
 
@@ -24,8 +24,8 @@ pub struct RunArgs {
     /// Every run of the dataset, calibration split included (default: the evaluation runs).
     #[arg(long)]
     pub all: bool,
-    /// Method preset: lidar, radar, sekf, aekf.
-    #[arg(long, default_value = "aekf")]
+    /// Method preset.
+    #[arg(long, default_value = "aekf", value_parser = crate::experiment::method_parser())]
     pub method: String,
     /// Parameter tune from methods.toml.
     #[arg(long, default_value = "full")]
@@ -193,7 +193,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             logs.display()
         );
         if r.interrupted {
-            bail!("interrupted by a signal after {run_name}");
+            return Err(crate::Interrupted(format!("by a signal after {run_name}")).into());
         }
     }
     Ok(())

@@ -30,7 +30,7 @@ pub struct DeployArgs {
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
     /// Method preset.
-    #[arg(long, default_value = "aekf")]
+    #[arg(long, default_value = "aekf", value_parser = crate::experiment::method_parser())]
     pub method: String,
     /// Parameter tune from methods.toml.
     #[arg(long, default_value = "full")]

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use roadfuse_launcher::LaunchError;
 use roadfuse_launcher::soak::{self, Progress, SoakOptions, parse_duration_s};
 
@@ -88,7 +88,7 @@ pub fn soak(config_dir: &Path, args: &SoakArgs) -> Result<()> {
     )?;
     print!("{}", soak::summary(&o));
     if o.interrupted {
-        bail!("interrupted by a signal");
+        return Err(crate::Interrupted("by a signal".into()).into());
     }
     Ok(())
 }

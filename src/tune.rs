@@ -23,7 +23,7 @@ pub struct TuneArgs {
     #[command(flatten)]
     pub data: crate::experiment::DatasetArgs,
     /// Method to tune.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::experiment::method_parser())]
     pub method: String,
     /// Tune with LiDAR decimated to this rate (the paper's 1 Hz tune).
     #[arg(long)]

@@ -124,9 +124,18 @@ fn temp(tag: &str) -> std::path::PathBuf {
 #[test]
 fn default_job_generates_the_default_scenario_once_and_runs_the_pipeline() {
     let cache = temp("cache");
-    let out_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("out");
+    // The default job writes out/ under the working folder: a temporary one, so a test run
+    // leaves the checkout's out/ alone; the configuration is the shipped one.
+    let cwd = temp("cwd");
+    std::fs::create_dir_all(&cwd).expect("working folder");
+    let out_dir = cwd.join("out");
     let run = || {
         let out = roadfuse()
+            .current_dir(&cwd)
+            .env(
+                "ROADFUSE_CONFIG_DIR",
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("config"),
+            )
             .env("ROADFUSE_CACHE_DIR", &cache)
             .output()
             .expect("runs");
@@ -172,6 +181,7 @@ fn default_job_generates_the_default_scenario_once_and_runs_the_pipeline() {
         "same data, same pipeline: identical track logs"
     );
     std::fs::remove_dir_all(&cache).ok();
+    std::fs::remove_dir_all(&cwd).ok();
 }
 
 #[test]
@@ -305,7 +315,13 @@ fn eval_prints_the_overall_and_by_segment_tables_and_json() {
         .output()
         .expect("runs");
     assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown method \"kalman\""));
+    // Refused by the command line itself, with the values it takes (they are in --help too).
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        stderr.contains("invalid value 'kalman' for '--methods <METHODS>'")
+            && stderr.contains("[possible values: lidar, radar, sekf, aekf]"),
+        "{stderr}"
+    );
 }
 
 /// A dataset whose runs are all in one split (what `sim --runs 5` made before the split
@@ -378,4 +394,202 @@ fn experiments_refuse_a_selection_without_runs_to_score() {
     );
     assert!(!dir.join("none").exists(), "nothing written");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `-v` logs debug lines, `-q` only warnings; logs piped to a file carry no ANSI colour codes
+/// (colour is for terminals, and never with `NO_COLOR`).
+#[test]
+fn verbosity_flags_set_the_log_level_and_piped_logs_have_no_colour() {
+    let stderr_of = |args: &[&str]| {
+        let out = roadfuse()
+            .env_remove("RUST_LOG")
+            .env_remove("NO_COLOR")
+            .args(args)
+            .output()
+            .expect("runs");
+        assert!(out.status.success(), "{args:?}: {out:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let verbose = stderr_of(&["-v", "validate"]);
+    assert!(verbose.contains("loading the configuration"), "{verbose}");
+    assert!(verbose.contains("DEBUG"), "{verbose}");
+    assert!(
+        !verbose.contains('\u{1b}'),
+        "ANSI escape in piped logs: {verbose:?}"
+    );
+    let default = stderr_of(&["validate"]);
+    assert!(!default.contains("loading the configuration"), "{default}");
+    let quiet = stderr_of(&["validate", "--quiet"]);
+    assert!(quiet.is_empty(), "{quiet}");
+    let stderr = failing_stderr(roadfuse().args(["-q", "-v", "validate"]));
+    assert!(stderr.contains("cannot be used with"), "{stderr}");
+}
+
+/// The process commands (`tracker`, the drivers) are not in the top-level command list but
+/// are named below it and still run; shell completions and man pages are generated from the
+/// same command tree.
+#[test]
+fn help_hides_the_process_commands_and_completions_and_man_pages_are_generated() {
+    let out = roadfuse().arg("--help").output().expect("runs");
+    let help = String::from_utf8_lossy(&out.stdout);
+    let commands: Vec<&str> = help
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert!(
+        commands.contains(&"eval") && commands.contains(&"completions"),
+        "{help}"
+    );
+    for hidden in [
+        "tracker",
+        "radar-driver",
+        "cv-bridge",
+        "udp-ingest",
+        "synth-driver",
+        "probe",
+    ] {
+        assert!(!commands.contains(&hidden), "{hidden} listed: {help}");
+    }
+    assert!(help.contains("Process commands"), "{help}");
+    let out = roadfuse()
+        .args(["tracker", "--help"])
+        .output()
+        .expect("runs");
+    assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("--method"));
+
+    let out = roadfuse()
+        .args(["completions", "bash"])
+        .output()
+        .expect("runs");
+    let script = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{out:?}");
+    assert!(
+        script.contains("_roadfuse()") && script.contains("complete "),
+        "{script}"
+    );
+    assert!(
+        script.contains("--calibration-runs"),
+        "subcommand options completed"
+    );
+
+    let out = roadfuse().arg("man").output().expect("runs");
+    let page = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        page.starts_with(".ie") || page.contains(".TH roadfuse"),
+        "{page}"
+    );
+    let dir = temp("man");
+    let out = roadfuse()
+        .args(["man", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    let eval = std::fs::read_to_string(dir.join("roadfuse-eval.1")).expect("eval page");
+    assert!(
+        eval.contains("scene\\-seen\\-within") || eval.contains("scene-seen-within"),
+        "{eval}"
+    );
+    assert!(
+        !dir.join("roadfuse-tracker.1").exists(),
+        "no page for a hidden command"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Ctrl-C (SIGINT) ends a command with the shell's convention, 130, once it has stopped
+/// cleanly: here a real-time run that would take minutes, signalled once it has installed its
+/// handler.
+#[test]
+fn ctrl_c_exits_130() {
+    use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG, catches_signal, wait_for};
+    let ds = roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
+    );
+    let out = temp("sigint");
+    let child = ChildGuard::spawn(
+        roadfuse()
+            .args(["run", "--run", "run02", "--realtime", "--dataset"])
+            .arg(&ds)
+            .arg("--out")
+            .arg(&out)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped()),
+    );
+    let pid = child.id();
+    wait_for("roadfuse run installs its signal handler", WATCHDOG, || {
+        catches_signal(pid, libc::SIGINT).then_some(())
+    });
+    child.signal(libc::SIGINT);
+    let o = child.output_with_deadline("the interrupted run exits", WATCHDOG);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    std::fs::remove_dir_all(&out).ok();
+}
+
+/// `validate --json` and `replay --json` print one JSON document on stdout; an invalid
+/// configuration gives `valid: false` with every problem and a non-zero exit.
+#[test]
+fn validate_and_replay_print_json() {
+    let out = roadfuse()
+        .args(["validate", "--json"])
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["valid"], true);
+    assert_eq!(v["sensors"], 2);
+    assert_eq!(v["method_tables"], 18);
+    assert_eq!(v["problems"].as_array().map(Vec::len), Some(0));
+
+    let missing = temp("nojsoncfg");
+    let out = roadfuse()
+        .arg("--config-dir")
+        .arg(&missing)
+        .args(["validate", "--json"])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["valid"], false);
+    let problems: Vec<&str> = v["problems"]
+        .as_array()
+        .expect("problems")
+        .iter()
+        .filter_map(|p| p.as_str())
+        .collect();
+    for f in ["sensors.toml", "tracker.toml", "methods.toml"] {
+        assert!(problems.iter().any(|p| p.contains(f)), "{f}: {problems:?}");
+    }
+
+    let ds = roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
+    );
+    let out = roadfuse()
+        .args(["replay", "--json", "--dataset"])
+        .arg(&ds)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON only on stdout");
+    let methods: Vec<&str> = v["methods"]
+        .as_array()
+        .expect("methods")
+        .iter()
+        .filter_map(|m| m["method"].as_str())
+        .collect();
+    assert_eq!(methods, ["lidar", "radar", "sekf", "aekf"]);
+    assert_eq!(v["runs"], 1, "the one evaluation run");
+    assert!(
+        v["methods"][3]["match_rate_mean"]
+            .as_f64()
+            .is_some_and(|m| m > 0.5),
+        "{v}"
+    );
 }

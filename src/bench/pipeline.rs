@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     pub wait: Vec<String>,
     /// Method preset (sekf or aekf fuse every sensor; lidar/radar use one kind).
-    #[arg(long, default_value = "aekf")]
+    #[arg(long, default_value = "aekf", value_parser = crate::experiment::method_parser())]
     pub method: String,
     /// Parameter tune from methods.toml.
     #[arg(long, default_value = "full")]

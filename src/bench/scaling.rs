@@ -22,7 +22,7 @@ pub struct Args {
     pub sensors: Vec<usize>,
     /// Methods, comma-separated: sekf, aekf (the single-sensor presets lidar and radar also run,
     /// ignoring the other kind's batches).
-    #[arg(long, default_value = "sekf,aekf", value_delimiter = ',')]
+    #[arg(long, default_value = "sekf,aekf", value_delimiter = ',', value_parser = crate::experiment::method_parser())]
     pub methods: Vec<String>,
     /// Timed steps per configuration; each step is timed on its own.
     #[arg(long, default_value_t = 200)]

@@ -216,7 +216,7 @@ fn mean_std(xs: &[f64]) -> (f64, f64) {
 }
 
 /// One method's replay score over every run replayed.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct ReplayRow {
     /// The method.
     pub method: Method,

@@ -471,7 +471,13 @@ impl RunBatch {
         if let Some(f) = failure {
             bail!("run {name}: {f}");
         }
-        let counters = read_counters(&self.out.join(format!("counters_{name}.txt")))?;
+        let counters = match read_counters(&self.out.join(format!("counters_{name}.txt"))) {
+            Ok(c) => c,
+            // Stopped before the tracker had written them (a signal right after the start):
+            // an interrupted run, not a failed one.
+            Err(_) if interrupted => BTreeMap::new(),
+            Err(e) => return Err(e.into()),
+        };
         Ok(RunOutcome {
             counters,
             wall_s: started.elapsed().as_secs_f64(),
