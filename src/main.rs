@@ -13,6 +13,7 @@
 mod ablate;
 mod bench;
 mod calibrate;
+mod dataset;
 mod demo;
 mod eval;
 mod experiment;
@@ -114,6 +115,8 @@ enum Command {
     Status(status::StatusArgs),
     /// Simulate the paper's intersection and write a dataset (docs/dataset-format.md).
     Sim(SimArgs),
+    /// Datasets: `dataset check D` validates one and prints its summary.
+    Dataset(dataset::DatasetArgs),
     /// Latency benchmarks: the pipeline end to end, the transports side by side, step scaling.
     Bench(bench::BenchArgs),
     /// Print a shell completion script (e.g. `roadfuse completions bash >
@@ -308,6 +311,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Some(Command::Validate { json }) => validate(&cli.config_dir, json),
         Some(Command::Status(args)) => status::status(&args),
         Some(Command::Sim(args)) => sim(&args),
+        Some(Command::Dataset(args)) => dataset::dataset(&args),
         Some(Command::Bench(args)) => bench::bench(&cli.config_dir, &args),
         Some(Command::BenchPeer(args)) => bench::transport::peer(&args),
         Some(Command::Completions { shell }) => {

@@ -593,3 +593,61 @@ fn validate_and_replay_print_json() {
         "{v}"
     );
 }
+
+/// `dataset check` on a good dataset prints its summary and says it is valid; on a broken one
+/// it still prints the summary, lists every problem with its file, line and field, and exits 1.
+#[test]
+fn dataset_check_validates_a_good_and_a_broken_dataset() {
+    let shared = roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
+    );
+    let out = roadfuse()
+        .args(["dataset", "check"])
+        .arg(&shared)
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("2 runs (1 calibration, 1 evaluation)"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("2 with ground truth"), "{stdout}");
+    assert!(stdout.contains("the dataset is valid"), "{stdout}");
+
+    let dir = temp("dscheck");
+    let ds = roadfuse_testkit::dataset::private_copy(&shared, &dir.join("d"));
+    // A bad number on the third data row of run01's LiDAR file (line 4), and a missing file.
+    let lidar = ds.join("run01/lidar.csv");
+    let text = std::fs::read_to_string(&lidar).expect("lidar.csv");
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut cells: Vec<String> = lines[3].split(',').map(str::to_owned).collect();
+    cells[1] = "east".into();
+    lines[3] = cells.join(",");
+    std::fs::write(&lidar, lines.join("\n") + "\n").expect("write");
+    std::fs::remove_file(ds.join("run02/cv_gnss.csv")).expect("remove");
+    let out = roadfuse()
+        .args(["dataset", "check"])
+        .arg(&ds)
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
+    assert!(
+        stdout.contains("run01"),
+        "the summary is still printed: {stdout}"
+    );
+    assert!(stderr.contains("2 problems"), "{stderr}");
+    assert!(
+        stderr.contains("run01/lidar.csv:4: field `x_m`"),
+        "file, line and field: {stderr}"
+    );
+    assert!(stderr.contains("run02/cv_gnss.csv"), "{stderr}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -23,6 +23,7 @@
 //!   coverage) that the whole-scene evaluator reads.
 
 pub mod arrivals;
+pub mod check;
 pub mod convert;
 pub mod csvio;
 pub mod geodesy;
