@@ -13,6 +13,7 @@ use roadfuse_experiment::tune::{
     Grid, Objective, Search, TuneOptions, compare, method_table, search,
 };
 use roadfuse_fusion::config::Method;
+use roadfuse_runtime::config_set::ConfigSet;
 
 use crate::experiment::{SCENE_HEADER, scene_cells, scene_legend, with_hooks};
 
@@ -62,8 +63,12 @@ pub struct TuneArgs {
     #[arg(long)]
     pub name: Option<String>,
     /// Write the method table to this file (default: print it).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "into")]
     pub out: Option<PathBuf>,
+    /// Add the method table to this configuration folder's methods.toml, ready for
+    /// `--config-dir DIR --tune NAME` (refused if that tune already has the method).
+    #[arg(long, value_name = "DIR")]
+    pub into: Option<PathBuf>,
     /// Print every grid point's result as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -200,12 +205,66 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
             );
         }
     }
-    match &args.out {
-        Some(p) => {
+    match (&args.out, &args.into) {
+        (Some(p), _) => {
             std::fs::write(p, &table).with_context(|| format!("writing {}", p.display()))?;
-            eprintln!("wrote [tune.{name}.{}] to {}", result.method, p.display());
+            eprintln!(
+                "wrote [tune.{name}.{}] to {}; to use it, add it to a configuration folder's \
+                 methods.toml (or tune with --into DIR) and pass --tune {name}",
+                result.method,
+                p.display()
+            );
         }
-        None => print!("{table}"),
+        (None, Some(dir)) => add_into(dir, &table, &name, method)?,
+        (None, None) => print!("{table}"),
     }
+    Ok(())
+}
+
+/// Appends `table` (`[tune.<name>.<method>]`) to `dir/methods.toml`: refused when the folder
+/// does not load or already has that entry; put back as it was when the result would not load
+/// or the new tune would not resolve.
+fn add_into(dir: &Path, table: &str, name: &str, method: Method) -> Result<()> {
+    let path = dir.join("methods.toml");
+    let loaded = ConfigSet::load(Some(dir)).with_context(|| {
+        format!(
+            "--into: {} is not a valid configuration folder",
+            dir.display()
+        )
+    })?;
+    if loaded
+        .methods
+        .tune
+        .get(name)
+        .is_some_and(|m| m.contains_key(method.name()))
+    {
+        bail!(
+            "--into: {} already has [tune.{name}.{method}]; pick another --name or remove that table",
+            path.display()
+        );
+    }
+    let before =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let after = format!("{}\n\n{table}", before.trim_end());
+    std::fs::write(&path, &after).with_context(|| format!("writing {}", path.display()))?;
+    let check = ConfigSet::load(Some(dir))
+        .map_err(anyhow::Error::from)
+        .and_then(|l| {
+            l.resolve(method, name)
+                .map(|_| ())
+                .map_err(anyhow::Error::from)
+        });
+    if let Err(e) = check {
+        std::fs::write(&path, &before).with_context(|| format!("restoring {}", path.display()))?;
+        return Err(e.context(format!(
+            "--into: the tune would not load from {}; the file is unchanged",
+            path.display()
+        )));
+    }
+    eprintln!(
+        "added [tune.{name}.{method}] to {}; use it with: roadfuse --config-dir {} eval --tune {name}",
+        path.display(),
+        dir.display()
+    );
     Ok(())
 }

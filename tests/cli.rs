@@ -651,3 +651,83 @@ fn dataset_check_validates_a_good_and_a_broken_dataset() {
     assert!(stderr.contains("run02/cv_gnss.csv"), "{stderr}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `tune --into DIR` adds the tune to a configuration folder, which then runs it as it is;
+/// the same tune again is refused and leaves the file alone.
+#[test]
+fn a_tune_written_into_a_configuration_folder_is_usable_as_it_is() {
+    let ds = roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
+    );
+    let dir = temp("tuneinto");
+    let cfg = dir.join("config");
+    std::fs::create_dir_all(&cfg).expect("dir");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    for f in [
+        "sensors.toml",
+        "tracker.toml",
+        "methods.toml",
+        "runtime.toml",
+        "iceoryx2.toml",
+    ] {
+        std::fs::copy(repo.join(f), cfg.join(f)).expect("copy config");
+    }
+    let grid = dir.join("grid.toml");
+    std::fs::write(
+        &grid,
+        "gate = [16.0, 28.0]\nsigma_a_mps2 = [2.5]\nsigma_yaw_rate_radps = [0.25]\nsigma_radar_m = [4.0]\nsigma_lidar_m = [0.5]\n",
+    )
+    .expect("grid");
+    let tune = || {
+        roadfuse()
+            .args(["tune", "--method", "lidar", "--name", "mine", "--grid"])
+            .arg(&grid)
+            .arg("--into")
+            .arg(&cfg)
+            .arg("--dataset")
+            .arg(&ds)
+            .output()
+            .expect("tune")
+    };
+    let out = tune();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("added [tune.mine.lidar]"), "{stderr}");
+    let written = std::fs::read_to_string(cfg.join("methods.toml")).expect("methods");
+    assert!(written.contains("[tune.mine.lidar]"), "{written}");
+
+    let out = roadfuse()
+        .arg("--config-dir")
+        .arg(&cfg)
+        .args([
+            "eval",
+            "--tune",
+            "mine",
+            "--methods",
+            "lidar",
+            "--json",
+            "--dataset",
+        ])
+        .arg(&ds)
+        .output()
+        .expect("eval");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v[0]["tune"], "mine");
+
+    let again = tune();
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success());
+    assert!(stderr.contains("already has [tune.mine.lidar]"), "{stderr}");
+    assert_eq!(
+        std::fs::read_to_string(cfg.join("methods.toml")).expect("methods"),
+        written,
+        "unchanged"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
