@@ -693,7 +693,7 @@ impl Experiment {
                 t += step_ns;
             }
             let mut samples = Vec::new();
-            while t <= seg.end_ns {
+            while t < seg.end_ns {
                 if stop() {
                     return Err(ExperimentError::Interrupted);
                 }
