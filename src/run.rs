@@ -196,5 +196,91 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             return Err(crate::Interrupted(format!("by a signal after {run_name}")).into());
         }
     }
+    if args.realtime.is_none() {
+        println!(
+            "  (replay: the drivers publish as fast as the tracker takes frames, so transport and \
+             end_to_end include the time a frame waits in the queue; `roadfuse bench pipeline` \
+             measures delivery latency)"
+        );
+    }
+    let method = roadfuse_fusion::config::Method::parse(&args.method)
+        .with_context(|| format!("--method {}", args.method))?;
+    match accuracy(
+        &set,
+        &replay.dataset,
+        theta_path.as_deref(),
+        &replay.runs,
+        out,
+        method,
+        &args.tune,
+    ) {
+        Ok(Some(line)) => println!("{line}"),
+        Ok(None) => {}
+        Err(e) => println!("accuracy: not scored ({e:#})"),
+    }
     Ok(())
+}
+
+/// What the runs achieved: their track logs scored against the dataset's target reference
+/// with the paper's sticky evaluator (and against the scene's ground truth where the dataset
+/// has one), the same scoring as `roadfuse eval`; `None` when no run has a segment.
+fn accuracy(
+    set: &roadfuse_runtime::config_set::ConfigSet,
+    dataset: &Path,
+    theta_path: Option<&Path>,
+    runs: &[String],
+    out: &Path,
+    method: roadfuse_fusion::config::Method,
+    tune: &str,
+) -> Result<Option<String>> {
+    use roadfuse_data::manifest::Split;
+    let theta = match theta_path {
+        Some(p) => roadfuse_experiment::read_calibration_set(p)?,
+        None => Default::default(),
+    };
+    let exp = roadfuse_experiment::Experiment::load(
+        dataset,
+        set.clone(),
+        &[Split::Calibration, Split::Evaluation],
+        (theta, theta_path.map(Path::to_path_buf)),
+    )?;
+    let step_ns = roadfuse_runtime::scheduler::SchedulerConfig::default().step_ns;
+    let mut segments = Vec::new();
+    let mut figure = None;
+    for name in runs {
+        let Some(i) = exp.runs.iter().position(|r| &r.name == name) else {
+            continue;
+        };
+        let path = roadfuse_pipeline::fusion_loop::track_log_path(out, name);
+        let log = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        let scored = exp.score_log(i, &log, step_ns, figure.is_none(), &|| false)?;
+        segments.extend(scored.segments);
+        if let Some(tracks) = &scored.tracks {
+            let png = out.join(format!("birdseye_{name}.png"));
+            let what = format!("{} ({tune} tune), from the track log", method.name());
+            if roadfuse_experiment::report::birdseye_of(&exp, i, tracks, &what, &png)? {
+                figure = Some(png);
+            }
+        }
+    }
+    if segments.is_empty() {
+        return Ok(None);
+    }
+    let r = roadfuse_experiment::eval::summarize(method, tune, &segments);
+    let o = &r.overall;
+    let mut line = format!(
+        "accuracy against the dataset's reference ({} segments; sticky evaluator, gate {} m): \
+         target RMSE {:.3} m averaged over segments, {:.3} m pooled; match rate {:.3}",
+        o.segments, exp.eval.gate_m, o.rmse_mean_m, o.pooled.rmse_m, o.match_rate_mean
+    );
+    if let Some(scene) = &r.scene {
+        line.push_str(&format!(
+            "; scene over every covered vehicle: MOTA {:.3}, IDF1 {:.3}, {} ID switches",
+            scene.mota, scene.idf1, scene.counts.id_switches
+        ));
+    }
+    if let Some(png) = figure {
+        line.push_str(&format!("\n  bird's-eye view: {}", png.display()));
+    }
+    Ok(Some(line))
 }

@@ -174,6 +174,39 @@ fn default_job_generates_the_default_scenario_once_and_runs_the_pipeline() {
         );
     }
     assert!(first.contains("outputs: "), "{first}");
+    assert!(
+        first.contains("(replay: "),
+        "the latency table says it is replay: {first}"
+    );
+    // What it achieved, equal to the in-process evaluation of the same runs (`roadfuse eval`,
+    // the path the process pipeline is proven bit-identical to).
+    let accuracy = first
+        .lines()
+        .find(|l| l.starts_with("accuracy against the dataset's reference"))
+        .unwrap_or_else(|| panic!("no accuracy line:\n{first}"));
+    let dataset = first
+        .lines()
+        .find_map(|l| l.strip_prefix("default scenario: "))
+        .and_then(|l| l.strip_suffix(" (generated now)"))
+        .unwrap_or_else(|| panic!("no dataset line:\n{first}"));
+    let eval = roadfuse()
+        .args(["eval", "--methods", "aekf", "--json", "--dataset", dataset])
+        .output()
+        .expect("eval");
+    assert!(eval.status.success(), "{eval:?}");
+    let v: serde_json::Value = serde_json::from_slice(&eval.stdout).expect("JSON");
+    let o = &v[0]["overall"];
+    let want = format!(
+        "target RMSE {:.3} m averaged over segments, {:.3} m pooled; match rate {:.3}",
+        o["rmse_mean_m"].as_f64().expect("rmse"),
+        o["pooled"]["rmse_m"].as_f64().expect("pooled"),
+        o["match_rate_mean"].as_f64().expect("match")
+    );
+    assert!(accuracy.contains(&want), "{accuracy}\nwant: {want}");
+    assert!(accuracy.contains("MOTA"), "{accuracy}");
+    let png = std::fs::read(out_dir.join("birdseye_run02.png")).expect("bird's-eye PNG");
+    assert!(png.starts_with(b"\x89PNG"), "a PNG");
+    assert!(first.contains("bird's-eye view: "), "{first}");
     let (second, log2) = run();
     assert!(second.contains("(cached)"), "{second}");
     assert!(

@@ -679,9 +679,23 @@ impl Experiment {
         if report.interrupted {
             return Err(ExperimentError::Interrupted);
         }
-        let tracks = tracks_by_step(&log)?;
+        self.score_log(job.run, &log, sched.step_ns, keep_tracks, stop)
+    }
+
+    /// Scores a track log (the CSV a tracker writes, with steps `step_ns` apart) of run `run`
+    /// segment by segment: the target with the sticky evaluator and, where there is ground
+    /// truth, the scene. `stop` is checked between samples.
+    pub fn score_log(
+        &self,
+        run: usize,
+        log: &[u8],
+        step_ns: i64,
+        keep_tracks: bool,
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<JobOutput> {
+        let run = &self.runs[run];
+        let tracks = tracks_by_step(log)?;
         let first = tracks.keys().next().copied().unwrap_or(0);
-        let step_ns = sched.step_ns;
         let mut segments = Vec::with_capacity(run.segments.len());
         let empty: Vec<TrackPoint> = Vec::new();
         let (mut objects, mut truth_points) = (Vec::new(), Vec::new());

@@ -1,6 +1,7 @@
 //! The report's PNG figures besides the error clouds: RMSE against the LiDAR rate, and the
 //! bird's-eye view of one segment.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use roadfuse_data::manifest::SegmentKind;
@@ -9,6 +10,7 @@ use roadfuse_plot::{BirdsEye, LineChart, Series};
 
 use crate::ablate::RateRow;
 use crate::{Experiment, Hooks, Job, Result, Variant, kind_name};
+use roadfuse_eval::TrackPoint;
 
 pub(super) fn rate_plot(rows: &[RateRow], out: &Path) -> Result<()> {
     let mut series: Vec<Series> = Vec::new();
@@ -44,6 +46,36 @@ pub(super) fn birdseye(
     out: &Path,
     hooks: &Hooks<'_>,
 ) -> Result<()> {
+    let job = Job {
+        run,
+        cfg: exp.config(Method::Aekf, tune)?,
+        variant: Variant::default(),
+    };
+    let o = exp.run_job(&job, true, hooks.stop)?;
+    let Some(tracks) = &o.tracks else {
+        return Ok(());
+    };
+    birdseye_of(
+        exp,
+        run,
+        tracks,
+        &format!("AEKF ({tune} tune)"),
+        &out.join("birdseye.png"),
+    )?;
+    Ok(())
+}
+
+/// Draws to `path` the bird's-eye view of run `run`'s depart segment (else its first): the
+/// reference, the detections and the confirmed `tracks` (per step stamp, as a track log holds
+/// them) near the reference, over the 30 s around the segment's middle; `what` names the
+/// tracks in the title. `false` when the run has no segment (nothing drawn).
+pub fn birdseye_of(
+    exp: &Experiment,
+    run: usize,
+    tracks: &BTreeMap<i64, Vec<TrackPoint>>,
+    what: &str,
+    path: &Path,
+) -> Result<bool> {
     let data = &exp.runs[run];
     let Some(seg) = data
         .segments
@@ -52,14 +84,8 @@ pub(super) fn birdseye(
         .or(data.segments.first())
         .copied()
     else {
-        return Ok(());
+        return Ok(false);
     };
-    let job = Job {
-        run,
-        cfg: exp.config(Method::Aekf, tune)?,
-        variant: Variant::default(),
-    };
-    let o = exp.run_job(&job, true, hooks.stop)?;
     // The 30 s in the middle of the segment, and only what lies within 12 m of the reference at
     // its time: the target's neighbourhood stays legible.
     let mid = seg.start_ns + (seg.end_ns - seg.start_ns) / 2;
@@ -94,28 +120,26 @@ pub(super) fn birdseye(
     // Per track: its points near the reference, as one line per stretch of consecutive steps
     // (the plot gives one id one colour), so no segment is drawn across a gap.
     let step_ns = roadfuse_runtime::scheduler::SchedulerConfig::default().step_ns;
-    let mut tracks: Vec<(u64, Vec<(f64, f64)>)> = Vec::new();
+    let mut lines: Vec<(u64, Vec<(f64, f64)>)> = Vec::new();
     let mut open: std::collections::BTreeMap<u64, (i64, usize)> = Default::default();
-    if let Some(tr) = &o.tracks {
-        for (&t, pts) in tr.range(t0..=t1) {
-            for p in pts.iter().filter(|p| near_ref(t, p.x_m, p.y_m)) {
-                let line = match open.get(&p.id) {
-                    Some(&(last, k)) if t - last <= step_ns => k,
-                    _ => {
-                        tracks.push((p.id, Vec::new()));
-                        tracks.len() - 1
-                    }
-                };
-                open.insert(p.id, (t, line));
-                tracks[line].1.push((p.x_m, p.y_m));
-            }
+    for (&t, pts) in tracks.range(t0..=t1) {
+        for p in pts.iter().filter(|p| near_ref(t, p.x_m, p.y_m)) {
+            let line = match open.get(&p.id) {
+                Some(&(last, k)) if t - last <= step_ns => k,
+                _ => {
+                    lines.push((p.id, Vec::new()));
+                    lines.len() - 1
+                }
+            };
+            open.insert(p.id, (t, line));
+            lines[line].1.push((p.x_m, p.y_m));
         }
     }
     roadfuse_plot::birdseye(
-        out.join("birdseye.png"),
+        path,
         &BirdsEye {
             title: format!(
-                "{} {} segment, 30 s around its middle, AEKF ({tune} tune)",
+                "{} {} segment, 30 s around its middle, {what}",
                 data.name,
                 kind_name(seg.kind)
             ),
@@ -125,8 +149,8 @@ pub(super) fn birdseye(
                 .iter()
                 .map(|s| (s.sensor.name.clone(), near(&s.frames)))
                 .collect(),
-            tracks,
+            tracks: lines,
         },
     )?;
-    Ok(())
+    Ok(true)
 }

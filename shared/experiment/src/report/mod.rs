@@ -14,6 +14,7 @@
 //! and rate tables end with the whole-scene metrics (`—` when the dataset has no ground truth).
 
 mod figures;
+pub use figures::birdseye_of;
 mod markdown;
 
 use std::fmt::Write as _;
