@@ -104,6 +104,13 @@ fn json_run_writes_every_row_and_a_png() {
     assert_eq!(file["tune"], "full");
     // 1024 tracks were not measured: no summary ratio.
     assert_eq!(file["summaries"], serde_json::json!([]));
+    // The build and the machine it was measured on.
+    let p = &file["provenance"];
+    assert_eq!(p["version"], env!("CARGO_PKG_VERSION"));
+    assert!(p["commit"].as_str().is_some_and(|c| !c.is_empty()), "{p}");
+    assert!(p["machine"]["cores"].as_u64().is_some_and(|c| c >= 1), "{p}");
+    assert!(p["machine"]["kernel"].as_str().is_some_and(|k| !k.is_empty()), "{p}");
+    assert_eq!(p["command_line"][1], "bench", "{p}");
 
     let png = std::fs::read(dir.join("scaling.png")).expect("scaling.png written");
     assert!(png.len() > 1000, "{} bytes", png.len());

@@ -221,6 +221,45 @@ fn report_writes_tables_json_and_figures() {
         serde_json::from_slice(&std::fs::read(out.join("eval.json")).expect("eval.json"))
             .expect("JSON");
     assert_eq!(eval.as_array().map(Vec::len), Some(4));
+    // Where it comes from: the build, the command, the machine, the data and the parameters.
+    assert!(md.contains("## Provenance"), "{md}");
+    assert!(
+        md.contains(&format!("roadfuse {}", env!("CARGO_PKG_VERSION"))),
+        "{md}"
+    );
+    let p: Value = serde_json::from_slice(
+        &std::fs::read(out.join("provenance.json")).expect("provenance.json"),
+    )
+    .expect("JSON");
+    let args: Vec<&str> = p["provenance"]["command_line"]
+        .as_array()
+        .expect("command line")
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    assert_eq!(&args[1..3], ["report", "--dataset"], "{p}");
+    assert!(
+        p["provenance"]["machine"]["cores"]
+            .as_u64()
+            .is_some_and(|c| c >= 1),
+        "{p}"
+    );
+    let manifest = std::fs::read(Path::new(ds).join("dataset.toml")).expect("manifest");
+    let fnv = manifest.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    assert_eq!(p["manifest_fnv1a64"], format!("{fnv:016x}"));
+    // config/methods.toml, [tune.sim.aekf]: gate = 16.0.
+    assert_eq!(
+        p["tunes"]["sim"]["aekf"]["gate"], 16.0,
+        "the sim tune's AEKF gate: {p}"
+    );
+    assert!(
+        p["calibration"]["toml"]
+            .as_str()
+            .is_some_and(|t| t.contains("dx_m")),
+        "{p}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -36,6 +36,12 @@ pub enum What {
 
 /// Runs `roadfuse bench`.
 pub fn bench(config_dir: &Path, args: &BenchArgs) -> Result<()> {
+    // The machine before the measurement: recorded in every JSON result, and a warning now
+    // when other work would compete with it.
+    let at_start = roadfuse_runtime::provenance::Provenance::at_start();
+    if let Some(w) = at_start.machine.busy_warning() {
+        eprintln!("warning: {w}");
+    }
     match &args.what {
         What::Pipeline(a) => pipeline::run(config_dir, a),
         What::Transport(a) => transport::run(a),

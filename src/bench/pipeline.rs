@@ -105,7 +105,7 @@ pub fn run(config_dir: &Path, a: &Args) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&report).context("serialising the report")?
+            roadfuse_bench::json_with_provenance(&report).context("serialising the report")?
         );
     } else {
         print!("{}", pipeline::render(&report, &a.out));

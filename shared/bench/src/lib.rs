@@ -13,3 +13,18 @@
 pub mod pipeline;
 pub mod scaling;
 pub mod transport;
+
+/// `report` as pretty JSON with `provenance` (the build, the command line, the date and the
+/// machine when the benchmark started: [`Provenance::at_start`]) added at its top level.
+///
+/// [`Provenance::at_start`]: roadfuse_runtime::provenance::Provenance::at_start
+pub fn json_with_provenance(report: &impl serde::Serialize) -> serde_json::Result<String> {
+    let mut v = serde_json::to_value(report)?;
+    if let serde_json::Value::Object(m) = &mut v {
+        m.insert(
+            "provenance".into(),
+            serde_json::to_value(roadfuse_runtime::provenance::Provenance::at_start())?,
+        );
+    }
+    serde_json::to_string_pretty(&v)
+}

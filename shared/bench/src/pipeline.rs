@@ -319,7 +319,7 @@ pub fn run(
         horizon_ms: args.horizon_ms,
         runs,
     };
-    let json = serde_json::to_string_pretty(&report).context("serialising the report")?;
+    let json = crate::json_with_provenance(&report).context("serialising the report")?;
     std::fs::write(args.out.join("pipeline.json"), &json).context("writing pipeline.json")?;
     Ok(report)
 }

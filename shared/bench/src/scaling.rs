@@ -615,7 +615,7 @@ pub fn run(
         rows,
         summaries,
     };
-    let json = serde_json::to_string_pretty(&report).context("serialising the results")?;
+    let json = crate::json_with_provenance(&report).context("serialising the results")?;
     let json_path = args.out.join("scaling.json");
     std::fs::write(&json_path, format!("{json}\n"))
         .with_context(|| format!("writing {}", json_path.display()))?;

@@ -19,6 +19,7 @@ pub mod clock;
 pub mod config_set;
 pub mod engine;
 pub mod latency;
+pub mod provenance;
 pub mod rt;
 pub mod scheduler;
 pub mod sdnotify;

@@ -505,7 +505,7 @@ pub fn run(
         roots: ctx.roots.borrow().clone(),
     };
     let report = build_report(args, &rows, &set, &hgrm, &ipc, measurements);
-    let json = serde_json::to_string_pretty(&report).context("serialising the report")?;
+    let json = crate::json_with_provenance(&report).context("serialising the report")?;
     let json_path = args.out.join("transport.json");
     std::fs::write(&json_path, format!("{json}\n"))
         .with_context(|| format!("writing {}", json_path.display()))?;

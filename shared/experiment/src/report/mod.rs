@@ -87,6 +87,13 @@ struct Timing {
     total_s: f64,
 }
 
+/// FNV-1a, 64 bit: a content fingerprint of a small file (not a cryptographic hash).
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
 fn write_json(out: &Path, name: &str, value: &impl Serialize) -> Result<()> {
     let p = out.join(format!("{name}.json"));
     std::fs::write(&p, serde_json::to_string_pretty(value)?)
@@ -108,6 +115,20 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     std::fs::create_dir_all(out).context_with(|| format!("creating {}", out.display()))?;
     let mut md = String::new();
     let _ = writeln!(md, "# roadfuse report: {}\n", dataset.display());
+    let provenance = roadfuse_runtime::provenance::Provenance::now();
+    let manifest_path = dataset.join(roadfuse_data::manifest::MANIFEST_FILE);
+    let manifest_hash = std::fs::read(&manifest_path)
+        .map(|b| format!("{:016x}", fnv1a64(&b)))
+        .context_with(|| format!("reading {}", manifest_path.display()))?;
+    let _ = writeln!(
+        md,
+        "## Provenance\n\n{}- dataset: `{}` (dataset.toml FNV-1a 64 {manifest_hash})\n- configuration: `{}`\n\nThe θ and every method's parameters used are in `provenance.json`.\n",
+        provenance.markdown(),
+        dataset.display(),
+        opts.config_dir
+            .as_deref()
+            .map_or("compiled-in".into(), |d| d.display().to_string()),
+    );
 
     // 1. Calibration.
     let t = Instant::now();
@@ -211,6 +232,25 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     }
     let _ = writeln!(md, "| **total** | **{:.1}** |", timing.total_s);
     write_json(out, "timing", &timing)?;
+    let theta_text = match &theta_path {
+        Some(p) => {
+            Some(std::fs::read_to_string(p).context_with(|| format!("reading {}", p.display()))?)
+        }
+        None => None,
+    };
+    let used = |tune: &str| exp.loaded.methods.tune.get(tune).cloned();
+    write_json(
+        out,
+        "provenance",
+        &serde_json::json!({
+            "provenance": provenance,
+            "dataset": dataset,
+            "manifest_fnv1a64": manifest_hash,
+            "config_dir": opts.config_dir,
+            "calibration": { "path": theta_path, "toml": theta_text },
+            "tunes": { &full: used(&full), &sparse: used(&sparse) },
+        }),
+    )?;
     let p = out.join("report.md");
     std::fs::write(&p, md).context_with(|| format!("writing {}", p.display()))?;
     Ok(ReportOutcome {
