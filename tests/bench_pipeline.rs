@@ -281,3 +281,40 @@ fn bad_options_are_all_named_at_once() {
         assert!(stderr.contains(needle), "missing {needle:?}: {stderr}");
     }
 }
+
+/// Without `--wait` a run is labelled with the mode runtime.toml gives the tracker (the shipped
+/// file: event), not with where it came from alone; and its JSON carries the provenance.
+#[test]
+fn the_default_wait_mode_is_named_from_runtime_toml() {
+    let out = temp("defaultwait");
+    let o = Command::new(env!("CARGO_BIN_EXE_roadfuse"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "bench",
+            "pipeline",
+            "--sensors",
+            "2",
+            "--targets",
+            "4",
+            "--rate",
+            "20",
+            "--warmup",
+            "0.2",
+            "--duration",
+            "1",
+            "--json",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON on stdout");
+    assert_eq!(report["runs"][0]["wait"], "event-from-runtime", "{report}");
+    assert!(
+        report["provenance"]["machine"]["cores"].as_u64().is_some(),
+        "{report}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

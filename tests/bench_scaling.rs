@@ -108,8 +108,16 @@ fn json_run_writes_every_row_and_a_png() {
     let p = &file["provenance"];
     assert_eq!(p["version"], env!("CARGO_PKG_VERSION"));
     assert!(p["commit"].as_str().is_some_and(|c| !c.is_empty()), "{p}");
-    assert!(p["machine"]["cores"].as_u64().is_some_and(|c| c >= 1), "{p}");
-    assert!(p["machine"]["kernel"].as_str().is_some_and(|k| !k.is_empty()), "{p}");
+    assert!(
+        p["machine"]["cores"].as_u64().is_some_and(|c| c >= 1),
+        "{p}"
+    );
+    assert!(
+        p["machine"]["kernel"]
+            .as_str()
+            .is_some_and(|k| !k.is_empty()),
+        "{p}"
+    );
     assert_eq!(p["command_line"][1], "bench", "{p}");
 
     let png = std::fs::read(dir.join("scaling.png")).expect("scaling.png written");

@@ -115,7 +115,8 @@ pub struct ProcessRow {
 /// One run of the benchmark (one wait mode and tracker scheduler).
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
-    /// The wait mode forced on every process, or "config".
+    /// The wait mode forced on every process, or without --wait the tracker's from
+    /// runtime.toml (`event-from-runtime`).
     pub wait: String,
     /// The tracker's scheduler (`deadline` or `fold`).
     pub scheduler: String,
@@ -299,7 +300,18 @@ pub fn run(
     let set = ConfigSet::load(Some(&cfg_dir))?;
     let mut runs = Vec::new();
     for (k, (wait, sched)) in waits.iter().enumerate() {
-        let wait_name = wait.map_or("config".to_owned(), |w| w.name().to_owned());
+        // Without --wait, the tracker's mode as runtime.toml resolves it, said so.
+        let wait_name = wait.map_or_else(
+            || {
+                let from_file = set
+                    .runtime
+                    .as_ref()
+                    .map(|r| r.resolve("tracker").wait)
+                    .unwrap_or_default();
+                format!("{}-from-runtime", from_file.name())
+            },
+            |w| w.name().to_owned(),
+        );
         let label = format!("{wait_name}-{}", sched.name());
         progress(&label);
         let mut run = run_once(&cfg_dir, args, *wait, *sched, &label, k, &set, stop)?;

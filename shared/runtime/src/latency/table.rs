@@ -13,12 +13,13 @@ impl LatencySet {
             .metrics
             .iter()
             .map(|m| m.name.chars().count())
-            .chain(std::iter::once("metric".len()))
+            .chain(std::iter::once(HEADER.chars().count()))
             .max()
             .unwrap_or(0);
+        // The unit once, in the first column's header, as `roadfuse bench` prints it.
         let mut out = format!(
-            "{:<width$} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n",
-            "metric", "count", "p50[us]", "p90[us]", "p99[us]", "p99.9[us]", "max[us]"
+            "{HEADER:<width$} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n",
+            "count", "p50", "p90", "p99", "p99.9", "max"
         );
         for m in &self.metrics {
             let s = m.summary();
@@ -36,6 +37,9 @@ impl LatencySet {
         out
     }
 }
+
+/// The first column's header: the metric, and the unit of every figure in the row.
+const HEADER: &str = "metric [µs]";
 
 fn ns_to_us(ns: u64) -> f64 {
     ns as f64 / NS_PER_US
@@ -56,9 +60,9 @@ mod tests {
         let table = set.table();
         let lines: Vec<&str> = table.lines().collect();
         assert_eq!(lines.len(), 3, "{table}");
-        assert!(lines[0].starts_with("metric"), "{table}");
+        assert!(lines[0].starts_with("metric [µs]"), "{table}");
         assert!(
-            lines[0].contains("p50[us]") && lines[0].contains("max[us]"),
+            lines[0].contains("p50") && lines[0].contains("max") && !lines[0].contains("[us]"),
             "{table}"
         );
         for (line, m) in lines[1..].iter().zip(set.metrics()) {
