@@ -19,8 +19,12 @@ impl LatencySet {
         let mut paths = Vec::with_capacity(self.metrics.len());
         for (m, stem) in self.metrics.iter().zip(self.file_stems()) {
             let path = dir.join(format!("{stem}.hgrm"));
-            let text =
-                percentile_distribution(&m.histogram, HGRM_TICKS_PER_HALF_DISTANCE, NS_PER_US);
+            let text = percentile_distribution(
+                &m.histogram,
+                HGRM_TICKS_PER_HALF_DISTANCE,
+                NS_PER_US,
+                "us",
+            );
             std::fs::write(&path, text)?;
             paths.push(path);
         }
@@ -29,7 +33,12 @@ impl LatencySet {
 }
 
 /// The reference `outputPercentileDistribution` text (non-CSV), values divided by `scale`.
-fn percentile_distribution(h: &Histogram<u64>, ticks_per_half_distance: u32, scale: f64) -> String {
+fn percentile_distribution(
+    h: &Histogram<u64>,
+    ticks_per_half_distance: u32,
+    scale: f64,
+    unit: &str,
+) -> String {
     let mut out = format!(
         "{:>12} {:>14} {:>10} {:>14}\n\n",
         "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
@@ -67,6 +76,9 @@ fn percentile_distribution(h: &Histogram<u64>, ticks_per_half_distance: u32, sca
         h.buckets(),
         sub_bucket_count(h.sigfig())
     ));
+    // The unit of the Value column and the footers, a footer line of its own after the
+    // reference's (readers skip `#[` lines they do not know).
+    out.push_str(&format!("#[Unit    = {:>12}]\n", unit));
     out
 }
 
@@ -195,7 +207,7 @@ mod tests {
         for v in [1_000_i64, 2_000, 3_000] {
             m.record(v);
         }
-        let text = percentile_distribution(m.histogram(), 5, 1000.0);
+        let text = percentile_distribution(m.histogram(), 5, 1000.0, "us");
         // By hand: 1000 and 2000 ns sit in 1-ns buckets, 3000 ns in the 2-ns bucket
         // [3000, 3001] (printed as its top). Iteration levels step by 0.1 up to 0.5, then by 0.05;
         // a level is printed at the first value whose cumulative fraction (1/3, 2/3, 1) reaches
@@ -219,12 +231,20 @@ mod tests {
             "#[Max     =        3.001, Total count    =            3]",
         ];
         let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines[..lines.len() - 1], expected, "{text}");
+        assert_eq!(lines[..lines.len() - 2], expected, "{text}");
+        assert_eq!(
+            lines[lines.len() - 1],
+            "#[Unit    =           us]",
+            "{text}"
+        );
         // The reference's bucketCount for 600 s at 1 ns: 1 + the doublings of 2048 needed to
         // exceed 6e11 (2048 · 2^29 ≈ 1.1e12), i.e. 30; subBucketCount 2^ceil(log2 2000) = 2048.
         assert_eq!(
-            lines[lines.len() - 1],
-            "#[Buckets =           30, SubBuckets     =         2048]"
+            lines[lines.len() - 2..],
+            [
+                "#[Buckets =           30, SubBuckets     =         2048]",
+                "#[Unit    =           us]"
+            ]
         );
         assert!(text.ends_with("]\n"));
     }
