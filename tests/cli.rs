@@ -115,6 +115,15 @@ fn the_demo_tracks_every_target_with_every_method() {
     }
 }
 
+/// Two runs, one of them for calibration (`roadfuse sim --runs 2 --calibration-runs 1 --seed
+/// 4`), generated once for this binary.
+fn small_dataset() -> std::path::PathBuf {
+    roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
+    )
+}
+
 fn temp(tag: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("roadfuse-cli-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -290,12 +299,7 @@ fn sim_config_errors_name_the_file_and_every_key() {
 
 #[test]
 fn eval_prints_the_overall_and_by_segment_tables_and_json() {
-    // Two runs, one of them for calibration (`roadfuse sim --runs 2 --calibration-runs 1
-    // --seed 4`), generated once for this binary.
-    let ds = roadfuse_testkit::dataset::shared(
-        Path::new(env!("CARGO_TARGET_TMPDIR")),
-        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
-    );
+    let ds = small_dataset();
     let o = roadfuse()
         .args(["eval", "--dataset"])
         .arg(&ds)
@@ -539,10 +543,7 @@ fn help_hides_the_process_commands_and_completions_and_man_pages_are_generated()
 #[test]
 fn ctrl_c_exits_130() {
     use roadfuse_testkit::watchdog::{ChildGuard, WATCHDOG, catches_signal, wait_for};
-    let ds = roadfuse_testkit::dataset::shared(
-        Path::new(env!("CARGO_TARGET_TMPDIR")),
-        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
-    );
+    let ds = small_dataset();
     let out = temp("sigint");
     let child = ChildGuard::spawn(
         roadfuse()
@@ -600,10 +601,7 @@ fn validate_and_replay_print_json() {
         assert!(problems.iter().any(|p| p.contains(f)), "{f}: {problems:?}");
     }
 
-    let ds = roadfuse_testkit::dataset::shared(
-        Path::new(env!("CARGO_TARGET_TMPDIR")),
-        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
-    );
+    let ds = small_dataset();
     let out = roadfuse()
         .args(["replay", "--json", "--dataset"])
         .arg(&ds)
@@ -631,10 +629,7 @@ fn validate_and_replay_print_json() {
 /// it still prints the summary, lists every problem with its file, line and field, and exits 1.
 #[test]
 fn dataset_check_validates_a_good_and_a_broken_dataset() {
-    let shared = roadfuse_testkit::dataset::shared(
-        Path::new(env!("CARGO_TARGET_TMPDIR")),
-        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
-    );
+    let shared = small_dataset();
     let out = roadfuse()
         .args(["dataset", "check"])
         .arg(&shared)
@@ -689,23 +684,10 @@ fn dataset_check_validates_a_good_and_a_broken_dataset() {
 /// the same tune again is refused and leaves the file alone.
 #[test]
 fn a_tune_written_into_a_configuration_folder_is_usable_as_it_is() {
-    let ds = roadfuse_testkit::dataset::shared(
-        Path::new(env!("CARGO_TARGET_TMPDIR")),
-        roadfuse_testkit::dataset::Spec::new(2, 1, 4),
-    );
+    let ds = small_dataset();
     let dir = temp("tuneinto");
     let cfg = dir.join("config");
-    std::fs::create_dir_all(&cfg).expect("dir");
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
-    for f in [
-        "sensors.toml",
-        "tracker.toml",
-        "methods.toml",
-        "runtime.toml",
-        "iceoryx2.toml",
-    ] {
-        std::fs::copy(repo.join(f), cfg.join(f)).expect("copy config");
-    }
+    roadfuse_testkit::copy_config(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config"), &cfg);
     let grid = dir.join("grid.toml");
     std::fs::write(
         &grid,

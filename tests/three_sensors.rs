@@ -32,17 +32,7 @@ fn config(tag: &str) -> PathBuf {
         &format!("roadfuse-3s-{tag}-{}", std::process::id()),
     );
     let cfg = dir.join("config");
-    std::fs::create_dir_all(&cfg).expect("config folder");
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
-    for f in [
-        "sensors.toml",
-        "tracker.toml",
-        "methods.toml",
-        "runtime.toml",
-        "iceoryx2.toml",
-    ] {
-        std::fs::copy(shipped.join(f), cfg.join(f)).expect("copy config");
-    }
+    roadfuse_testkit::copy_config(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config"), &cfg);
     let mut sensors = std::fs::read_to_string(cfg.join("sensors.toml")).expect("sensors");
     sensors.push_str(
         "\n[[sensor]]\nname = \"radar2\"\nid = 3\ngroup = \"radar\"\norder = 2\nsigma_m = 1.0\nvalid_speed_mps = [0.5, 30.0]\nframe = \"wgs84\"\n\n[sensor.driver]\ncommand = \"radar-driver\"\n",

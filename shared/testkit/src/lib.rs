@@ -36,6 +36,28 @@ pub fn fresh_dir(parent: &Path, name: &str) -> PathBuf {
     d
 }
 
+/// The files of a roadfuse configuration folder.
+pub const CONFIG_FILES: [&str; 5] = [
+    "sensors.toml",
+    "tracker.toml",
+    "methods.toml",
+    "runtime.toml",
+    "iceoryx2.toml",
+];
+
+/// Copies the configuration folder `src` ([`CONFIG_FILES`]) into `dst` (created), for a test
+/// that changes its copy.
+///
+/// # Panics
+/// On any I/O error.
+pub fn copy_config(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).expect("configuration folder");
+    for f in CONFIG_FILES {
+        std::fs::copy(src.join(f), dst.join(f))
+            .unwrap_or_else(|e| panic!("copying {f} to {}: {e}", dst.display()));
+    }
+}
+
 /// This crate's own unit tests count with the allocator they test.
 #[cfg(test)]
 #[global_allocator]
