@@ -49,6 +49,10 @@ pub struct RunArgs {
     /// Fault injection: extra delay of every LiDAR frame in real time, ms.
     #[arg(long, default_value_t = 0.0, hide = true)]
     pub lidar_delay_ms: f64,
+    /// Print one JSON document on stdout at the end (every run's counters, wall time and
+    /// outputs, and the accuracy); the progress lines go to stderr.
+    #[arg(long)]
+    pub json: bool,
 }
 
 impl RunArgs {
@@ -65,12 +69,24 @@ impl RunArgs {
             out: PathBuf::from("out"),
             iceoryx2_config: None,
             lidar_delay_ms: 0.0,
+            json: false,
         }
     }
 }
 
 /// Runs `roadfuse run`.
 pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
+    // With --json, stdout holds only the document: the human lines go to stderr.
+    macro_rules! say {
+        ($($t:tt)*) => {
+            if args.json {
+                eprintln!($($t)*)
+            } else {
+                println!($($t)*)
+            }
+        };
+    }
+    let mut results = Vec::new();
     let set = crate::load(config_dir)?;
     let opts = RunOptions {
         method: args.method.clone(),
@@ -95,7 +111,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             } else {
                 "cached"
             };
-            println!("default scenario: {} ({how})", dir.display());
+            say!("default scenario: {} ({how})", dir.display());
             dir
         }
     };
@@ -117,7 +133,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .context("installing the signal handler")?;
     }
-    println!(
+    say!(
         "roadfuse run: {} run(s) of {}, method {}, tune {}, {}",
         replay.runs.len(),
         replay.dataset.display(),
@@ -128,7 +144,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             None => "replay (as fast as the tracker takes frames)".into(),
         }
     );
-    println!(
+    say!(
         "  radar calibration: {}",
         match &theta_path {
             None => "none (radar positions and clock uncorrected)".into(),
@@ -143,7 +159,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     for i in 0..replay.runs.len() {
         let scope = replay.prepare(i, "rf")?;
         let run_name = scope.name.clone();
-        println!(
+        say!(
             "  {run_name}: iceoryx2 prefix {}, root {}",
             scope.prefix,
             scope.root.display()
@@ -174,7 +190,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
                 )
             })
             .collect();
-        println!(
+        say!(
             "\n{run_name}: {} steps, {} confirmed tracks, {:.1} s wall; {}",
             get("steps"),
             get("confirmed_tracks"),
@@ -182,22 +198,33 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             sensors.join("; ")
         );
         let lat = out.join(format!("latency_{run_name}"));
-        print!(
+        say!(
             "{}",
-            std::fs::read_to_string(lat.join("table.txt")).unwrap_or_default()
+            std::fs::read_to_string(lat.join("table.txt"))
+                .unwrap_or_default()
+                .trim_end()
         );
-        println!(
+        let track_log = roadfuse_pipeline::fusion_loop::track_log_path(out, &run_name);
+        say!(
             "  outputs: {}, {}/ (.hgrm, .hlog), logs in {}",
-            roadfuse_pipeline::fusion_loop::track_log_path(out, &run_name).display(),
+            track_log.display(),
             lat.display(),
             logs.display()
         );
+        results.push(serde_json::json!({
+            "run": run_name,
+            "counters": r.counters,
+            "wall_s": r.wall_s,
+            "interrupted": r.interrupted,
+            "track_log": track_log,
+            "latency_dir": lat,
+        }));
         if r.interrupted {
             return Err(crate::Interrupted(format!("by a signal after {run_name}")).into());
         }
     }
     if args.realtime.is_none() {
-        println!(
+        say!(
             "  (replay: the drivers publish as fast as the tracker takes frames, so transport and \
              end_to_end include the time a frame waits in the queue; `roadfuse bench pipeline` \
              measures delivery latency)"
@@ -205,6 +232,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     }
     let method = roadfuse_fusion::config::Method::parse(&args.method)
         .with_context(|| format!("--method {}", args.method))?;
+    let mut accuracy_json = None;
     match accuracy(
         &set,
         &replay.dataset,
@@ -214,16 +242,31 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         method,
         &args.tune,
     ) {
-        Ok(Some(line)) => println!("{line}"),
+        Ok(Some((line, summary))) => {
+            say!("{line}");
+            accuracy_json = Some(summary);
+        }
         Ok(None) => {}
-        Err(e) => println!("accuracy: not scored ({e:#})"),
+        Err(e) => say!("accuracy: not scored ({e:#})"),
+    }
+    if args.json {
+        let doc = serde_json::json!({
+            "dataset": replay.dataset,
+            "method": args.method,
+            "tune": args.tune,
+            "realtime": args.realtime,
+            "runs": results,
+            "accuracy": accuracy_json,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
     }
     Ok(())
 }
 
 /// What the runs achieved: their track logs scored against the dataset's target reference
 /// with the paper's sticky evaluator (and against the scene's ground truth where the dataset
-/// has one), the same scoring as `roadfuse eval`; `None` when no run has a segment.
+/// has one), the same scoring as `roadfuse eval`, as a line and as JSON; `None` when no run
+/// has a segment.
 fn accuracy(
     set: &roadfuse_runtime::config_set::ConfigSet,
     dataset: &Path,
@@ -232,7 +275,7 @@ fn accuracy(
     out: &Path,
     method: roadfuse_fusion::config::Method,
     tune: &str,
-) -> Result<Option<String>> {
+) -> Result<Option<(String, serde_json::Value)>> {
     use roadfuse_data::manifest::Split;
     let theta = match theta_path {
         Some(p) => roadfuse_experiment::read_calibration_set(p)?,
@@ -279,8 +322,16 @@ fn accuracy(
             scene.mota, scene.idf1, scene.counts.id_switches
         ));
     }
-    if let Some(png) = figure {
+    if let Some(png) = &figure {
         line.push_str(&format!("\n  bird's-eye view: {}", png.display()));
     }
-    Ok(Some(line))
+    let summary = serde_json::json!({
+        "segments": o.segments,
+        "rmse_mean_m": o.rmse_mean_m,
+        "rmse_pooled_m": o.pooled.rmse_m,
+        "match_rate_mean": o.match_rate_mean,
+        "scene": r.scene,
+        "birdseye": figure,
+    });
+    Ok(Some((line, summary)))
 }

@@ -746,3 +746,39 @@ fn a_tune_written_into_a_configuration_folder_is_usable_as_it_is() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `run --json`: one JSON document on stdout with every run's counters and outputs and the
+/// accuracy; the human lines go to stderr.
+#[test]
+fn run_prints_json() {
+    let ds = small_dataset();
+    let out = temp("runjson");
+    let o = roadfuse()
+        .args(["run", "--json", "--dataset"])
+        .arg(&ds)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON only on stdout");
+    assert_eq!(v["runs"][0]["run"], "run02", "the evaluation run: {v}");
+    let steps: u64 = v["runs"][0]["counters"]["steps"]
+        .as_str()
+        .and_then(|s| s.parse().ok())
+        .expect("steps counter");
+    assert!(steps > 100, "{v}");
+    assert!(
+        std::path::Path::new(v["runs"][0]["track_log"].as_str().expect("path")).is_file(),
+        "{v}"
+    );
+    assert!(
+        v["accuracy"]["match_rate_mean"]
+            .as_f64()
+            .is_some_and(|m| m > 0.5),
+        "{v}"
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("roadfuse run: 1 run(s)"), "{stderr}");
+    std::fs::remove_dir_all(&out).ok();
+}
