@@ -156,8 +156,6 @@ struct Slot {
     info: InfoSum,
     /// Score rule: the frame being applied associated a detection with the track.
     frame_hit: bool,
-    /// Score rule: the frame's sensor sees the track hidden behind another (occlusion).
-    hidden: bool,
 }
 
 /// Everything a [`Tracker`]'s future steps depend on, copied out of it: its tracks, its last
@@ -721,14 +719,11 @@ fn frame_misses(
     scored: std::ops::Range<usize>,
     rank: usize,
 ) {
-    // Which of the missed tracks are hidden, against every track as the frame found them.
-    for i in scored.clone() {
-        slots[i].hidden = !slots[i].frame_hit && deleter.hidden(rank, tracks, i);
-    }
+    // A miss changes only the track's score, not what hides it (positions and statuses).
     for i in scored {
-        let slot = &mut slots[i];
-        if !core::mem::take(&mut slot.frame_hit) {
-            deleter.frame_miss(&mut tracks[i], rank, slot.hidden);
+        if !core::mem::take(&mut slots[i].frame_hit) {
+            let hidden = deleter.hidden(rank, tracks, i);
+            deleter.frame_miss(&mut tracks[i], rank, hidden);
         }
     }
 }
