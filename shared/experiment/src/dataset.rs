@@ -457,14 +457,29 @@ fn split_name(split: Split) -> &'static str {
 /// Whether `manifest` (of `dataset`) has runs of `split` with segments to score; the error of
 /// [`Experiment::scored_runs`] if not, for commands that check before they load the runs.
 pub(crate) fn require_scored(dataset: &Path, manifest: &Manifest, split: Split) -> Result<()> {
-    let runs: Vec<_> = manifest.runs.iter().filter(|r| r.split == split).collect();
-    if runs.is_empty() {
-        Err(missing_split(dataset, split))
-    } else if runs.iter().all(|r| r.segments.is_empty()) {
-        Err(no_segments(dataset, split))
-    } else {
-        Ok(())
+    let of_split = manifest.runs.iter().filter(|r| r.split == split);
+    require_segments(dataset, split, of_split.map(|r| r.segments.len()))
+}
+
+/// `Ok` when some run of `split` has a segment (`segments`: the segment counts of the split's
+/// runs); else the error for a split without runs, or for one whose runs have no segment.
+fn require_segments(
+    dataset: &Path,
+    split: Split,
+    segments: impl IntoIterator<Item = usize>,
+) -> Result<()> {
+    let mut any_run = false;
+    for n in segments {
+        if n > 0 {
+            return Ok(());
+        }
+        any_run = true;
     }
+    Err(if any_run {
+        no_segments(dataset, split)
+    } else {
+        missing_split(dataset, split)
+    })
 }
 
 fn no_segments(dataset: &Path, split: Split) -> ExperimentError {
@@ -590,12 +605,8 @@ impl Experiment {
     /// otherwise be reported as a result).
     pub fn scored_runs(&self, split: Split) -> Result<Vec<usize>> {
         let runs = self.runs_of(split);
-        if runs.is_empty() {
-            return Err(missing_split(&self.dataset, split));
-        }
-        if runs.iter().all(|&r| self.runs[r].segments.is_empty()) {
-            return Err(no_segments(&self.dataset, split));
-        }
+        let segments = runs.iter().map(|&r| self.runs[r].segments.len());
+        require_segments(&self.dataset, split, segments)?;
         Ok(runs)
     }
 
