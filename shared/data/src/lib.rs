@@ -34,3 +34,11 @@ pub mod sim;
 pub mod track_record;
 pub mod transform;
 pub mod truth;
+
+/// FNV-1a, 64 bit, of `bytes`: a content fingerprint that is stable across platforms and
+/// releases (not a cryptographic hash).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}

@@ -1128,12 +1128,7 @@ fn radar_decls(cfg: &SimConfig) -> Vec<RadarDecl> {
 /// configuration and options so that a change regenerates it.
 pub fn default_scenario_dir(cache_dir: &Path, cfg: &SimConfig, opts: &SimOptions) -> PathBuf {
     let key = format!("{cfg:?}{opts:?}{}", env!("CARGO_PKG_VERSION"));
-    // FNV-1a: stable across platforms and releases.
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in key.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
+    let h = crate::fnv1a64(key.as_bytes());
     cache_dir.join(format!("sim-{h:016x}"))
 }
 

@@ -87,13 +87,6 @@ struct Timing {
     total_s: f64,
 }
 
-/// FNV-1a, 64 bit: a content fingerprint of a small file (not a cryptographic hash).
-fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
 fn write_json(out: &Path, name: &str, value: &impl Serialize) -> Result<()> {
     let p = out.join(format!("{name}.json"));
     std::fs::write(&p, serde_json::to_string_pretty(value)?)
@@ -118,7 +111,7 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     let provenance = roadfuse_runtime::provenance::Provenance::now();
     let manifest_path = dataset.join(roadfuse_data::manifest::MANIFEST_FILE);
     let manifest_hash = std::fs::read(&manifest_path)
-        .map(|b| format!("{:016x}", fnv1a64(&b)))
+        .map(|b| format!("{:016x}", roadfuse_data::fnv1a64(&b)))
         .context_with(|| format!("reading {}", manifest_path.display()))?;
     let _ = writeln!(
         md,
