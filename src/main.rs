@@ -182,8 +182,13 @@ struct SimArgs {
 /// Loads and validates every configuration file of `dir` (the one loader, [`ConfigSet`]),
 /// reporting the problems of all of them together.
 fn load(dir: &Path) -> Result<ConfigSet> {
+    Ok(load_listing(dir)?)
+}
+
+/// [`load`] with its problems as a list (what `validate --json` prints).
+fn load_listing(dir: &Path) -> Result<ConfigSet, roadfuse_fusion::config::ConfigErrors> {
     tracing::debug!(dir = %dir.display(), "loading the configuration");
-    Ok(ConfigSet::load(Some(dir))?)
+    ConfigSet::load(Some(dir))
 }
 
 /// The error of a command stopped by SIGINT or SIGTERM: the process then exits with 130
@@ -465,10 +470,9 @@ fn man(out: Option<&Path>) -> Result<()> {
 }
 
 fn validate(dir: &Path, json: bool) -> Result<()> {
-    tracing::debug!(dir = %dir.display(), "loading the configuration");
     let mut problems = Vec::new();
     let mut counts = None;
-    match ConfigSet::load(Some(dir)) {
+    match load_listing(dir) {
         Err(errors) => problems.extend(errors.0.iter().map(ToString::to_string)),
         Ok(loaded) => {
             let mut resolved = 0;

@@ -230,8 +230,6 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
              measures delivery latency)"
         );
     }
-    let method = roadfuse_fusion::config::Method::parse(&args.method)
-        .with_context(|| format!("--method {}", args.method))?;
     let mut accuracy_json = None;
     match accuracy(
         &set,
@@ -239,7 +237,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         theta_path.as_deref(),
         &replay.runs,
         out,
-        method,
+        replay.checked.method,
         &args.tune,
     ) {
         Ok(Some((line, summary))) => {
