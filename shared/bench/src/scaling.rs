@@ -18,8 +18,8 @@
 //!
 //! Output ([`run`]): the [`Report`], its text tables ([`tables`]: one per (method, sensors) and
 //! the summary ratio of the step cost at 1024 tracks to that at 32 tracks (≤ 40 is near-linear; exact
-//! linear growth gives 32), and `scaling.png` (log-log, one line per method and sensor count) and
-//! `scaling.json` (every row) in [`Options::out`].
+//! linear growth gives 32), and `scaling.png` with `scaling.svg` next to it (log-log, one line
+//! per method and sensor count) and `scaling.json` (every row) in [`Options::out`].
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -560,7 +560,8 @@ pub struct Outcome {
 }
 
 /// Runs the benchmark with the limits, priors and method tables of `files` (the sensors are
-/// the bench's own); writes `scaling.json` and `scaling.png` into [`Options::out`]. `stop` is
+/// the bench's own); writes `scaling.json`, `scaling.png` and `scaling.svg` into
+/// [`Options::out`]. `stop` is
 /// asked before every step.
 pub fn run(
     files: &ConfigSet,
@@ -662,6 +663,7 @@ fn chart(report: &Report) -> LineChart {
             .map(|s| Series {
                 name: format!("{}, {} sensors", s[0].method.to_uppercase(), s[0].sensors),
                 points: s.iter().map(|r| (r.tracks as f64, r.median_us)).collect(),
+                errors: Vec::new(),
             })
             .collect(),
     }

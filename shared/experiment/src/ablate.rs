@@ -42,6 +42,9 @@ pub struct RateRow {
     pub tune: String,
     /// Segment-averaged RMSE, m.
     pub rmse_m: f64,
+    /// Standard deviation of the per-segment RMSE behind `rmse_m`, m (the rate plot's error
+    /// bars).
+    pub rmse_sd_m: f64,
     /// Relative RMSE change against the best row at this rate, %.
     pub delta_pct: f64,
     /// Segment-averaged MAE, m.
@@ -81,6 +84,7 @@ pub fn rate(
                     method: m.name().to_owned(),
                     tune: (*tune).to_owned(),
                     rmse_m: r.overall.rmse_mean_m,
+                    rmse_sd_m: r.overall.rmse_std_m,
                     delta_pct: f64::NAN,
                     mae_m: r.overall.mae_mean_m,
                     match_rate: r.overall.match_rate_mean,

@@ -1,4 +1,5 @@
-//! Renders one example of every figure from synthetic data, to eyeball the house style.
+//! Renders one example of every figure from synthetic data, to eyeball the house style; each
+//! figure is written as PNG and SVG side by side.
 //!
 //! `cargo run -p roadfuse-plot --example gallery [-- OUT_DIR]` (default `/tmp/plot-examples`).
 
@@ -93,6 +94,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .iter()
                     .map(|r: &f64| (*r, base + slope * (10.0f64 / r).ln()))
                     .collect(),
+                // Per-segment spread grows as the LiDAR gets rarer.
+                errors: rates
+                    .iter()
+                    .map(|r: &f64| 0.1 * base + 0.05 * (10.0f64 / r).ln())
+                    .collect(),
             })
             .collect(),
     };
@@ -110,10 +116,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Series {
                 name: "associate + update".into(),
                 points: tracks.iter().map(|n| (*n, 0.8 * n * n + 3.0 * n)).collect(),
+                errors: Vec::new(),
             },
             Series {
                 name: "predict".into(),
                 points: tracks.iter().map(|n| (*n, 0.4 * n)).collect(),
+                errors: Vec::new(),
             },
         ],
     };
@@ -128,6 +136,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let reference: Vec<(f64, f64)> = (0..=80).map(|i| lane(f64::from(i), 0.0)).collect();
     let (mut radar, mut lidar, mut a, mut b, mut ghost) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    // The target's track is lost for a while and re-acquired under the same id: two stretches.
+    let mut a2 = Vec::new();
     for i in 0..=80 {
         let s = f64::from(i);
         for (truth, track) in [(lane(s, 0.0), &mut a), (lane(s * 0.9 + 4.0, 3.5), &mut b)] {
@@ -146,6 +156,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 truth.1 + 0.25 * noise.normal(),
             ));
         }
+        if i > 55 {
+            a2.push(a.pop().unwrap_or_default());
+        }
         if (40..52).contains(&i) {
             let p = lane(s, -4.0);
             ghost.push((p.0 + 0.4 * noise.normal(), p.1 + 0.4 * noise.normal()));
@@ -155,7 +168,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         title: "Segment 3 — bird's-eye view (local ENU)".into(),
         reference,
         detections: vec![("radar".into(), radar), ("LiDAR (CV)".into(), lidar)],
-        tracks: vec![(3, a), (7, b), (12, ghost)],
+        tracks: vec![(3, a.drain(..50).collect()), (7, b), (12, ghost), (3, a2)],
+        highlight: Some(3),
     };
     birdseye(dir.join("birdseye.png"), &view)?;
 
@@ -179,6 +193,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .collect();
         samples.sort_by(f64::total_cmp);
         let n = samples.len();
+        // 200 000 samples resolve percentiles up to 1 − 1/n ≈ 99.9995 %: stop at 5 nines.
         let pts: Vec<(f64, f64)> = (0..=500)
             .map(|i| {
                 let t = 5.0 * f64::from(i) / 500.0;

@@ -1,9 +1,14 @@
-//! Axis scales and tick generation: maps data values into "plot space" (linear, log10, or the
-//! HdrHistogram-style `1/(1−p)` percentile scale), pads data extents into axis ranges, and picks
-//! major ticks with their labels plus unlabelled minor ticks.
+//! Axis scales and ticks: maps data values into "plot space" (linear, log10, or the
+//! HdrHistogram-style `1/(1−p)` percentile scale), pads data extents into axis ranges, picks
+//! labelled major ticks and unlabelled minor ticks, and exposes a finished [`Axis`] to plotters
+//! as a coordinate ([`Ranged`]) so the chart API draws the mesh, ticks and labels.
 //!
 //! Everything here is pure arithmetic on `f64`; it never panics on non-finite input, it reports
 //! it (`None` or [`Fail::Input`]).
+
+use std::ops::Range;
+
+use plotters::coord::ranged1d::{KeyPointHint, NoDefaultFormatting, Ranged, ValueFormatter};
 
 use crate::error::Fail;
 
@@ -48,6 +53,8 @@ impl Scale {
 /// A finished axis: range in plot space plus ticks.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Axis {
+    /// How data values map onto the axis.
+    pub scale: Scale,
     /// Lower end of the axis in plot space.
     pub lo: f64,
     /// Upper end of the axis in plot space (`hi > lo`).
@@ -58,10 +65,73 @@ pub(crate) struct Axis {
     pub minor: Vec<f64>,
 }
 
+impl Scale {
+    /// Plot-space coordinate → data value (inverse of [`Scale::forward`]).
+    pub(crate) fn inverse(self, t: f64) -> f64 {
+        match self {
+            Scale::Linear => t,
+            Scale::Log10 => 10f64.powf(t),
+            Scale::Percentile => 100.0 * (1.0 - 10f64.powf(-t)),
+        }
+    }
+}
+
 impl Axis {
-    /// Position of `t` along the axis as a fraction (0 at `lo`, 1 at `hi`).
-    pub(crate) fn frac(&self, t: f64) -> f64 {
-        (t - self.lo) / (self.hi - self.lo)
+    /// The label of the major tick at data value `v` (empty if there is none).
+    fn label_at(&self, v: f64) -> String {
+        let Some(t) = self.scale.forward(v) else {
+            return String::new();
+        };
+        let tol = 1e-6 * (self.hi - self.lo);
+        self.major
+            .iter()
+            .find(|(m, _)| (m - t).abs() <= tol)
+            .map(|(_, s)| s.clone())
+            .unwrap_or_default()
+    }
+}
+
+/// The axis as a plotters coordinate: values are data values (percentiles on a percentile
+/// axis), key points are the ticks chosen here (bold = labelled majors, light = minors).
+impl Ranged for Axis {
+    type FormatOption = NoDefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, value: &f64, limit: (i32, i32)) -> i32 {
+        // Values without a position (≤ 0 on a log axis) sit at the low end; nothing is ever
+        // mapped more than a few plot lengths outside, so no element explodes in size.
+        let t = self.scale.forward(*value).unwrap_or(match self.scale {
+            Scale::Percentile if *value >= 100.0 => self.hi,
+            _ => self.lo,
+        });
+        let f = ((t - self.lo) / (self.hi - self.lo)).clamp(-4.0, 5.0);
+        let f = if f.is_finite() { f } else { 0.0 };
+        limit.0 + (f * f64::from(limit.1 - limit.0)).round() as i32
+    }
+
+    fn key_points<H: KeyPointHint>(&self, hint: H) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            self.minor.iter().map(|t| self.scale.inverse(*t)).collect()
+        } else {
+            self.major
+                .iter()
+                .map(|(t, _)| self.scale.inverse(*t))
+                .collect()
+        }
+    }
+
+    fn range(&self) -> Range<f64> {
+        self.scale.inverse(self.lo)..self.scale.inverse(self.hi)
+    }
+}
+
+impl ValueFormatter<f64> for Axis {
+    fn format(value: &f64) -> String {
+        format!("{value}")
+    }
+
+    fn format_ext(&self, value: &f64) -> String {
+        self.label_at(*value)
     }
 }
 
@@ -92,8 +162,9 @@ pub(crate) fn padded(scale: Scale, ext: Option<(f64, f64)>, frac: f64) -> (f64, 
         return default_range(scale);
     };
     if scale == Scale::Percentile {
-        // Always start at 0 % and end on a whole "nines" decade, at least 99 %.
-        let top = (hi - 1e-9).ceil().max(2.0);
+        // Always start at 0 % and end on the first whole "nines" decade at or above the largest
+        // percentile present (never further), at least 90 %.
+        let top = (hi - 1e-9).ceil().max(1.0);
         return (0.0, top);
     }
     let span = hi - lo;
@@ -191,8 +262,7 @@ fn fmt_linear(v: f64, step: f64, mag: f64) -> String {
     typographic_minus(s)
 }
 
-/// Label for `m × 10^e` (m in 1..=9) on a log axis. Non-plain labels use `^` to mark the
-/// exponent, which the frame renders as a superscript (`10^−3`, `2×10^5`).
+/// Label for `m × 10^e` (m in 1..=9) on a log axis: a plain number, or `10⁻³` / `2×10⁵`.
 fn fmt_log(m: u32, e: i32, plain: bool) -> String {
     if plain {
         if e >= 0 {
@@ -204,19 +274,32 @@ fn fmt_log(m: u32, e: i32, plain: bool) -> String {
             format!("{v:.decimals$}")
         }
     } else if m == 1 {
-        typographic_minus(format!("10^{e}"))
+        format!("10{}", superscript(e))
     } else {
-        typographic_minus(format!("{m}×10^{e}"))
+        format!("{m}×10{}", superscript(e))
     }
 }
 
-/// Label for a whole-decade percentile tick: 0 → `0%`, 1 → `90%`, 2 → `99%`, 3 → `99.9%`, …
+/// `e` in superscript digits (`−3` → `⁻³`).
+fn superscript(e: i32) -> String {
+    const DIGITS: [char; 10] = ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'];
+    let mut s = String::new();
+    if e < 0 {
+        s.push('⁻');
+    }
+    for c in e.unsigned_abs().to_string().chars() {
+        s.push(DIGITS[c.to_digit(10).unwrap_or(0) as usize]);
+    }
+    s
+}
+
+/// Label for a whole-decade percentile tick: 0 → `0 %`, 1 → `90 %`, 2 → `99 %`, 3 → `99.9 %`, …
 pub(crate) fn percentile_label(decade: u32) -> String {
     match decade {
-        0 => "0%".to_owned(),
-        1 => "90%".to_owned(),
-        2 => "99%".to_owned(),
-        n => format!("99.{}%", "9".repeat(n as usize - 2)),
+        0 => "0 %".to_owned(),
+        1 => "90 %".to_owned(),
+        2 => "99 %".to_owned(),
+        n => format!("99.{} %", "9".repeat(n as usize - 2)),
     }
 }
 
@@ -242,6 +325,7 @@ pub(crate) fn build(
         Scale::Percentile => percentile_ticks(lo, hi, len_px),
     };
     Ok(Axis {
+        scale,
         lo,
         hi,
         major,
@@ -413,9 +497,9 @@ mod tests {
         assert!(!a.minor.is_empty());
         // Many decades: whole decades only, superscript form outside the plain range.
         let a = build(Scale::Log10, 0.0, 8.0, 600.0, 90.0).unwrap();
-        assert!(labels(&a).contains(&"10^8"), "{:?}", labels(&a));
+        assert!(labels(&a).contains(&"10⁸"), "{:?}", labels(&a));
         let a = build(Scale::Log10, -9.0, -1.0, 600.0, 90.0).unwrap();
-        assert!(labels(&a).contains(&"10^\u{2212}8"), "{:?}", labels(&a));
+        assert!(labels(&a).contains(&"10⁻⁸"), "{:?}", labels(&a));
         assert!(a.major.iter().all(|(t, _)| t.fract() == 0.0));
     }
 
@@ -432,9 +516,32 @@ mod tests {
         let a = build(Scale::Percentile, lo, hi, 800.0, 90.0).unwrap();
         assert_eq!(
             labels(&a),
-            ["0%", "90%", "99%", "99.9%", "99.99%", "99.999%"]
+            ["0 %", "90 %", "99 %", "99.9 %", "99.99 %", "99.999 %"]
         );
         assert!(!a.minor.is_empty());
+        // 99.9 % is exactly the third decade: the axis ends there, not at 99.99 %.
+        let t = Scale::Percentile.forward(99.9).unwrap();
+        assert_eq!(padded(Scale::Percentile, extent([0.0, t]), 0.0), (0.0, 3.0));
+        assert_eq!(padded(Scale::Percentile, extent([0.0]), 0.0), (0.0, 1.0));
+    }
+
+    #[test]
+    fn axis_maps_data_values_and_offers_its_ticks_as_key_points() {
+        let a = build(Scale::Log10, 0.0, 2.0, 600.0, 90.0).unwrap();
+        assert_eq!(a.map(&1.0, (0, 200)), 0);
+        assert_eq!(a.map(&10.0, (0, 200)), 100);
+        assert_eq!(a.map(&100.0, (0, 200)), 200);
+        // No position (≤ 0 on a log axis, NaN): the low end, never a panic.
+        assert_eq!(a.map(&0.0, (0, 200)), 0);
+        assert_eq!(a.map(&f64::NAN, (0, 200)), 0);
+        // Far outside: clamped to a few plot lengths.
+        assert!(a.map(&1e300, (0, 200)) <= 1000);
+        let bold = a.key_points(plotters::coord::ranged1d::BoldPoints(10));
+        assert!(bold.iter().any(|v| (v - 10.0).abs() < 1e-9), "{bold:?}");
+        assert_eq!(a.format_ext(&10.0), "10");
+        let p = build(Scale::Percentile, 0.0, 3.0, 600.0, 90.0).unwrap();
+        assert_eq!(p.map(&99.0, (0, 300)), 200);
+        assert_eq!(p.format_ext(&99.9), "99.9 %");
     }
 
     #[test]

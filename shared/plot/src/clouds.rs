@@ -4,14 +4,19 @@
 
 use std::path::Path;
 
+use plotters::backend::DrawingBackend;
+use plotters::coord::Shift;
+use plotters::drawing::DrawingArea;
+use plotters::element::{Rectangle, Text};
+use plotters::series::DashedLineSeries;
 use plotters::style::Color;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::axis::Scale;
-use crate::canvas::{Canvas, PlotOptions, Rect, render};
+use crate::chart::{self, AxisReq, Chart, Occupancy, Spec, Style, Target, text_width};
 use crate::error::{Fail, PlotError};
-use crate::frame::{self, AxisReq, Frame, FrameSpec};
-use crate::style::{INK, MUTED, Marker, REFERENCE, WHITE, series_color, size};
-use crate::text::{HAlign, VAlign};
+use crate::render::{Figure, PlotOptions, render};
+use crate::style::{INK, MUTED, Marker, REFERENCE, WHITE, marker, series_color, size};
 
 /// One panel of [`error_clouds`].
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -25,14 +30,16 @@ pub struct ErrorCloud {
 /// Radii of the dashed reference circles, metres.
 pub const CIRCLE_RADII_M: [f64; 3] = [1.0, 2.0, 5.0];
 
-/// Write the error-cloud figure for `panels` as a PNG of the default size (1000×800) to `path`.
+/// Write the error-cloud figure for `panels` as `path` (PNG) and the same name with `.svg`,
+/// 1000×800.
 ///
 /// Panels are laid out in a near-square grid (2×2 for four methods). All panels share one
 /// symmetric axis range, chosen to frame the smallest range circle that contains 99.5 % of all
 /// pooled points (beyond 5 m: the 99.5th percentile itself); points outside the view are
 /// counted in a note in that panel. Non-finite points are skipped and counted too. An empty
 /// `panels` slice is an error ([`PlotError::InvalidInput`]); a panel without points shows
-/// "no data".
+/// "no data". The SVG draws at most [`SVG_MAX_POINTS`] points per panel (an even subsample,
+/// stated in a note) so that it stays a manageable file; the PNG draws them all.
 pub fn error_clouds(path: impl AsRef<Path>, panels: &[ErrorCloud]) -> Result<(), PlotError> {
     error_clouds_with(path, panels, &PlotOptions::default())
 }
@@ -50,8 +57,13 @@ pub fn error_clouds_with(
             reason: "error_clouds needs at least one panel".to_owned(),
         });
     }
-    render(path, options, |cv| draw(cv, panels))
+    render(path, options, &Clouds(panels))
 }
+
+/// Most points per panel the SVG draws.
+pub const SVG_MAX_POINTS: usize = 5_000;
+
+struct Clouds<'p>(&'p [ErrorCloud]);
 
 /// Grid shape (rows, columns) for `n` panels.
 fn grid_shape(n: usize) -> (usize, usize) {
@@ -96,38 +108,58 @@ fn marker_style(n: usize) -> (f64, f64) {
     (r, alpha)
 }
 
-fn draw(cv: &Canvas<'_>, panels: &[ErrorCloud]) -> Result<(), Fail> {
-    let (rows, cols) = grid_shape(panels.len());
-    let cells = cv.full.grid(rows, cols);
-    let e = view_extent(panels);
-    for (i, (panel, cell)) in panels.iter().zip(cells).enumerate() {
-        let ts = ((cell.w() / cv.px(500.0)).min(cell.h() / cv.px(400.0))).clamp(0.55, 1.0);
-        let frame = frame::draw(
-            cv,
-            cell,
-            &FrameSpec {
-                title: &panel.title,
-                x: AxisReq {
-                    label: "east error (m)",
-                    scale: Scale::Linear,
-                    range: (-e, e),
+impl Figure for Clouds<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        st: &Style,
+    ) -> Result<(), Fail> {
+        let panels = self.0;
+        let (rows, cols) = grid_shape(panels.len());
+        let cells = root.split_evenly((rows, cols));
+        let e = view_extent(panels);
+        for (i, (panel, cell)) in panels.iter().zip(&cells).enumerate() {
+            let (w, h) = cell.dim_in_pixel();
+            let ts = (f64::from(w) / st.px(500.0))
+                .min(f64::from(h) / st.px(400.0))
+                .clamp(0.55, 1.0);
+            let pst = st.scaled(ts);
+            let chart = chart::build(
+                cell,
+                &pst,
+                &Spec {
+                    title: &panel.title,
+                    x: AxisReq {
+                        label: "east error (m)",
+                        scale: Scale::Linear,
+                        range: (-e, e),
+                    },
+                    y: AxisReq {
+                        label: "north error (m)",
+                        scale: Scale::Linear,
+                        range: (-e, e),
+                    },
+                    equal_aspect: true,
                 },
-                y: AxisReq {
-                    label: "north error (m)",
-                    scale: Scale::Linear,
-                    range: (-e, e),
-                },
-                equal_aspect: true,
-                text_scale: ts,
-            },
-        )?;
-        draw_panel(cv, &frame, panel, i)?;
+            )?;
+            draw_panel(chart, &pst, panel, i)?;
+        }
+        Ok(())
     }
-    Ok(())
 }
 
-fn draw_panel(cv: &Canvas<'_>, frame: &Frame, panel: &ErrorCloud, i: usize) -> Result<(), Fail> {
-    let ts = frame.ts;
+/// Is `p` inside the chart's view?
+fn in_view<DB: DrawingBackend>(chart: &Chart<'_, DB>, (x, y): (f64, f64)) -> bool {
+    let (xr, yr) = (chart.x_range(), chart.y_range());
+    x >= xr.start && x <= xr.end && y >= yr.start && y <= yr.end
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    mut chart: Chart<'_, DB>,
+    st: &Style,
+    panel: &ErrorCloud,
+    i: usize,
+) -> Result<(), Fail> {
     let finite: Vec<(f64, f64)> = panel
         .points_m
         .iter()
@@ -135,79 +167,95 @@ fn draw_panel(cv: &Canvas<'_>, frame: &Frame, panel: &ErrorCloud, i: usize) -> R
         .filter(|(e, n)| e.is_finite() && n.is_finite())
         .collect();
     let non_finite = panel.points_m.len() - finite.len();
-    let (r, alpha) = marker_style(finite.len());
-    let color = series_color(i).mix(alpha);
-    let radius = cv.px(r * ts.sqrt());
+    let visible: Vec<(f64, f64)> = finite
+        .iter()
+        .copied()
+        .filter(|p| in_view(&chart, *p))
+        .collect();
+    let outside = finite.len() - visible.len();
     // Small cross marking the reference position, under the data.
-    let (cx, cy) = frame.to_px((0.0, 0.0));
-    cv.marker((cx, cy), Marker::Plus, cv.px(4.0 * ts), INK.to_rgba(), None)?;
-    let mut outside = 0usize;
-    for p in &finite {
-        let q = frame.to_px(*p);
-        if frame.plot.contains(q) {
-            cv.marker(q, Marker::Circle, radius, color, None)?;
-        } else {
-            outside += 1;
-        }
-    }
+    chart.draw_series(std::iter::once(marker(
+        (0.0, 0.0),
+        Marker::Plus,
+        st.ipx(4.0),
+        INK.to_rgba(),
+        None,
+    )))?;
+    let stride = if st.target == Target::Svg && visible.len() > SVG_MAX_POINTS {
+        visible.len().div_ceil(SVG_MAX_POINTS)
+    } else {
+        1
+    };
+    // A thinned SVG cloud keeps the PNG's look: marker style for the points it draws.
+    let (r, alpha) = marker_style(finite.len() / stride);
+    let color = series_color(i).mix(alpha);
+    let radius = st.ipx(r).max(1);
+    let drawn = visible.iter().step_by(stride);
+    let n_drawn = drawn.clone().count();
+    chart.draw_series(drawn.map(|p| marker(*p, Marker::Circle, radius, color, None)))?;
 
-    // Dashed range circles on top of the cloud, then inline labels at 45° on a white halo.
-    let pen = cv.pen(REFERENCE.mix(0.9), 1.2 * ts.max(0.8));
-    let label_font = cv.font(size::NOTE * ts, false, REFERENCE);
-    let ppm = frame.px_per_unit_x();
+    // Dashed range circles on top of the cloud (only their parts inside the view), then
+    // inline labels at 45° on a white halo where they fit.
+    let pen = REFERENCE.mix(0.9).stroke_width(st.width(1.2));
     for rm in CIRCLE_RADII_M {
-        let rp = rm * ppm;
-        let n = ((rp * 0.5).ceil() as usize).clamp(48, 2000);
-        let pts: Vec<(f64, f64)> = (0..=n)
+        let n = 720;
+        let ring: Vec<(f64, f64)> = (0..=n)
             .map(|j| {
-                let a = std::f64::consts::TAU * j as f64 / n as f64;
-                (cx + rp * a.cos(), cy - rp * a.sin())
+                let a = std::f64::consts::TAU * f64::from(j) / f64::from(n);
+                (rm * a.cos(), rm * a.sin())
             })
             .collect();
-        cv.dashed(&pts, &pen, cv.px(6.0 * ts), cv.px(4.0 * ts), &frame.plot)?;
+        let (xr, yr) = (chart.x_range(), chart.y_range());
+        let visible_at = |(x, y): &(f64, f64)| xr.contains(x) && yr.contains(y);
+        for run in ring.split(|p| !visible_at(p)) {
+            if run.len() >= 2 {
+                chart.draw_series(DashedLineSeries::new(
+                    run.iter().copied(),
+                    st.ipx(6.0).max(1),
+                    st.ipx(4.0).max(1),
+                    pen,
+                ))?;
+            }
+        }
     }
-    let pad = cv.px(2.0 * ts);
-    let centre_mark = cv.px(6.0 * ts);
-    let mut taken = vec![Rect {
-        x0: cx - centre_mark,
-        y0: cy - centre_mark,
-        x1: cx + centre_mark,
-        y1: cy + centre_mark,
-    }];
+    let area = chart.plotting_area().strip_coord_spec();
+    let (pw, ph) = chart::plot_size(&chart);
+    let label_font = st.font(size::NOTE, false, REFERENCE);
+    let pad = st.ipx(2.0);
+    let (cx, cy) = chart::local(&chart, (0.0, 0.0));
+    let mark = st.ipx(6.0);
+    let mut taken = vec![(cx - mark, cy - mark, cx + mark, cy + mark)];
     for rm in CIRCLE_RADII_M {
-        let d = std::f64::consts::FRAC_1_SQRT_2 * rm * ppm;
-        let at = (cx + d, cy - d);
+        let d = std::f64::consts::FRAC_1_SQRT_2 * rm;
+        let (x, y) = chart::local(&chart, (d, d));
         let text = format!("{rm} m");
-        let ext = cv.measure(&text, &label_font);
-        let halo = Rect {
-            x0: at.0 - 0.5 * ext.width - pad,
-            y0: at.1 - 0.5 * ext.cap - pad,
-            x1: at.0 + 0.5 * ext.width + pad,
-            y1: at.1 + 0.5 * ext.cap + pad,
-        };
-        let inside = halo.x0 >= frame.plot.x0
-            && halo.x1 <= frame.plot.x1
-            && halo.y0 >= frame.plot.y0
-            && halo.y1 <= frame.plot.y1;
-        let overlaps = taken
+        let half_w = (0.5 * text_width(&area, &text, &label_font)).round() as i32 + pad;
+        let half_h = (0.5 * st.px(size::NOTE)).round() as i32 + pad;
+        let halo = (x - half_w, y - half_h, x + half_w, y + half_h);
+        let inside = halo.0 >= 0 && halo.1 >= 0 && halo.2 < pw && halo.3 < ph;
+        let clear = taken
             .iter()
-            .any(|t| t.x0 < halo.x1 && halo.x0 < t.x1 && t.y0 < halo.y1 && halo.y0 < t.y1);
-        if inside && !overlaps {
-            cv.fill_rect(&halo, WHITE.mix(0.9))?;
-            cv.text(&text, at, &label_font, HAlign::Center, VAlign::Middle)?;
+            .all(|t| !(t.0 < halo.2 && halo.0 < t.2 && t.1 < halo.3 && halo.1 < t.3));
+        if inside && clear {
+            area.draw(&Rectangle::new(
+                [(halo.0, halo.1), (halo.2, halo.3)],
+                WHITE.mix(0.9).filled(),
+            ))?;
+            area.draw(&Text::new(
+                text,
+                (x, y),
+                label_font.pos(Pos::new(HPos::Center, VPos::Center)),
+            ))?;
             taken.push(halo);
         }
     }
 
     if finite.is_empty() {
-        let style = cv.font(size::LABEL * ts, false, MUTED);
-        let at = (
-            0.5 * (frame.plot.x0 + frame.plot.x1),
-            frame.plot.y0 + 0.25 * frame.plot.h(),
-        );
-        cv.text("no data", at, &style, HAlign::Center, VAlign::Middle)?;
+        let style = st
+            .font(size::LABEL, false, MUTED)
+            .pos(Pos::new(HPos::Center, VPos::Center));
+        area.draw(&Text::new("no data", (pw / 2, ph / 4), style))?;
     }
-    frame.finish(cv)?;
     let mut notes = Vec::new();
     if outside > 0 {
         notes.push(format!("{outside} of {} points outside view", finite.len()));
@@ -215,8 +263,23 @@ fn draw_panel(cv: &Canvas<'_>, frame: &Frame, panel: &ErrorCloud, i: usize) -> R
     if non_finite > 0 {
         notes.push(format!("{non_finite} non-finite points skipped"));
     }
-    frame.corner_notes(cv, &notes)?;
-    Ok(())
+    if n_drawn < visible.len() {
+        notes.push(format!(
+            "SVG shows every {stride}th point ({n_drawn} of {})",
+            visible.len()
+        ));
+    }
+    // Notes go in the corner the cloud (centred) and the circle labels cover least.
+    let mut occupied = Occupancy::new(&chart, st);
+    for p in visible.iter().step_by(visible.len().div_ceil(5000).max(1)) {
+        occupied.point(chart::local(&chart, *p));
+    }
+    for t in &taken {
+        occupied.line(&[(t.0, t.1), (t.2, t.3)]);
+    }
+    let placement = chart::place(&chart, st, &occupied, &[], &notes);
+    chart::draw_notes(&chart, st, &placement, &notes)?;
+    chart::finish(&chart, st)
 }
 
 #[cfg(test)]

@@ -24,7 +24,7 @@ pub enum PlotError {
         /// What is wrong with the input.
         reason: String,
     },
-    /// Rasterising failed inside the drawing backend.
+    /// Drawing failed inside a plotters backend (bitmap or SVG).
     #[error("{}: drawing failed: {message}", path.display())]
     Draw {
         /// Output file the figure was meant for.
@@ -41,7 +41,8 @@ pub enum PlotError {
         #[source]
         source: png::EncodingError,
     },
-    /// The PNG (or its parent directory) could not be written.
+    /// The PNG, the SVG or their parent directory could not be written (`path` is the file
+    /// that failed).
     #[error("{}: cannot write file: {source}", path.display())]
     Io {
         /// Output file the figure was meant for.

@@ -1,7 +1,10 @@
-//! The visual house style shared by every figure: colour palette, marker shapes, per-id track
-//! colours, and text sizes (in logical pixels of a 1000×800 figure).
+//! The visual house style shared by every figure: colour palette, marker shapes (as plotters
+//! elements), per-id track colours, and text sizes (in logical pixels of a 1000×800 figure).
 
-use plotters::style::RGBColor;
+use plotters::backend::DrawingBackend;
+use plotters::element::{Drawable, PointCollection};
+use plotters::style::{Color, RGBAColor, RGBColor, ShapeStyle};
+use plotters_backend::{BackendCoord, DrawingErrorKind};
 
 /// Series colours (the "tab10" palette): distinguishable, print- and colour-blind-friendlier
 /// than pure RGB primaries.
@@ -33,8 +36,8 @@ pub(crate) const GRID: RGBColor = RGBColor(0xdd, 0xdd, 0xdd);
 pub(crate) const GRID_MINOR: RGBColor = RGBColor(0xef, 0xef, 0xef);
 /// Reference geometry (range circles, reference trajectory).
 pub(crate) const REFERENCE: RGBColor = RGBColor(0x33, 0x33, 0x33);
-/// Reference trajectory underlay in bird's-eye views.
-pub(crate) const REFERENCE_LINE: RGBColor = RGBColor(0xa8, 0xa8, 0xa8);
+/// The bird's-eye view's highlighted track (the target's): a red no track colour uses.
+pub(crate) const HIGHLIGHT: RGBColor = RGBColor(0xe4, 0x1a, 0x1c);
 /// Background.
 pub(crate) const WHITE: RGBColor = RGBColor(0xff, 0xff, 0xff);
 
@@ -57,11 +60,11 @@ pub(crate) mod size {
 }
 
 /// Track colours, disjoint from the first sensor colours (blue, orange) so that tracks never
-/// look like detections.
+/// look like detections, and from [`HIGHLIGHT`].
 const TRACK_PALETTE: [RGBColor; 10] = [
     RGBColor(0x94, 0x67, 0xbd), // purple
     RGBColor(0x2c, 0xa0, 0x2c), // green
-    RGBColor(0xd6, 0x27, 0x28), // red
+    RGBColor(0x1b, 0x7f, 0x79), // teal
     RGBColor(0x17, 0xbe, 0xcf), // cyan
     RGBColor(0x8c, 0x56, 0x4b), // brown
     RGBColor(0xe3, 0x77, 0xc2), // pink
@@ -127,6 +130,156 @@ pub(crate) fn series_marker(i: usize) -> Marker {
     ALL[i % ALL.len()]
 }
 
+/// How a marker looks: shape, "radius" in backend pixels, fill, optional outline.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct MarkStyle {
+    pub shape: Marker,
+    pub r: i32,
+    pub fill: RGBAColor,
+    pub edge: Option<ShapeStyle>,
+}
+
+/// A plotters element: a marker at a data coordinate (in a series) or a legend glyph at a
+/// pixel (a short line and/or a marker in its middle). One type for every shape, drawn with
+/// the backend's primitives, so that a series of mixed markers needs no boxed elements.
+#[derive(Debug, Clone)]
+pub(crate) struct Glyph<C> {
+    at: C,
+    /// Line to the right of `at`: length in pixels and style.
+    line: Option<(i32, ShapeStyle)>,
+    mark: Option<MarkStyle>,
+    /// Marker centre's offset right of `at`, pixels.
+    mark_dx: i32,
+}
+
+/// A marker of `shape` centred at `at` with "radius" `r` backend pixels, filled with `fill`,
+/// optionally outlined by `edge`.
+pub(crate) fn marker<C>(
+    at: C,
+    shape: Marker,
+    r: i32,
+    fill: RGBAColor,
+    edge: Option<ShapeStyle>,
+) -> Glyph<C> {
+    Glyph {
+        at,
+        line: None,
+        mark: Some(MarkStyle {
+            shape,
+            r,
+            fill,
+            edge,
+        }),
+        mark_dx: 0,
+    }
+}
+
+/// A legend glyph at `p` (pixels, the left end): a `len`-pixel line in `line` and/or a marker
+/// in its middle.
+pub(crate) fn legend_glyph(
+    p: (i32, i32),
+    len: i32,
+    line: Option<ShapeStyle>,
+    mark: Option<MarkStyle>,
+) -> Glyph<(i32, i32)> {
+    Glyph {
+        at: p,
+        line: line.map(|s| (len, s)),
+        mark,
+        mark_dx: len / 2,
+    }
+}
+
+impl<'a, C> PointCollection<'a, C> for &'a Glyph<C> {
+    type Point = &'a C;
+    type IntoIter = std::iter::Once<&'a C>;
+
+    fn point_iter(self) -> Self::IntoIter {
+        std::iter::once(&self.at)
+    }
+}
+
+impl<C, DB: DrawingBackend> Drawable<DB> for Glyph<C> {
+    fn draw<I: Iterator<Item = BackendCoord>>(
+        &self,
+        mut pos: I,
+        backend: &mut DB,
+        _: (u32, u32),
+    ) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+        let Some((x, y)) = pos.next() else {
+            return Ok(());
+        };
+        if let Some((len, style)) = &self.line {
+            backend.draw_path(vec![(x, y), (x + len, y)], style)?;
+        }
+        if let Some(m) = &self.mark {
+            draw_mark(backend, (x + self.mark_dx, y), m)?;
+        }
+        Ok(())
+    }
+}
+
+fn draw_mark<DB: DrawingBackend>(
+    backend: &mut DB,
+    (x, y): BackendCoord,
+    m: &MarkStyle,
+) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+    let r = m.r.max(1);
+    let rf = f64::from(r);
+    let pts = |v: &[(f64, f64)]| -> Vec<BackendCoord> {
+        v.iter()
+            .map(|(dx, dy)| (x + (dx * rf).round() as i32, y + (dy * rf).round() as i32))
+            .collect()
+    };
+    let fill = m.fill.filled();
+    let polygon = |backend: &mut DB, v: Vec<BackendCoord>| {
+        backend.fill_polygon(v.iter().copied(), &fill)?;
+        if let Some(e) = &m.edge {
+            let mut closed = v.clone();
+            closed.extend(v.first().copied());
+            backend.draw_path(closed, e)?;
+        }
+        Ok(())
+    };
+    match m.shape {
+        Marker::Circle => {
+            backend.draw_circle((x, y), r as u32, &fill, true)?;
+            if let Some(e) = &m.edge {
+                backend.draw_circle((x, y), r as u32, e, false)?;
+            }
+            Ok(())
+        }
+        Marker::Square => polygon(
+            backend,
+            pts(&[(-0.9, -0.9), (0.9, -0.9), (0.9, 0.9), (-0.9, 0.9)]),
+        ),
+        Marker::TriangleUp => polygon(backend, pts(&[(0.0, -1.25), (1.08, 0.62), (-1.08, 0.62)])),
+        Marker::TriangleDown => {
+            polygon(backend, pts(&[(0.0, 1.25), (1.08, -0.62), (-1.08, -0.62)]))
+        }
+        Marker::Diamond => polygon(
+            backend,
+            pts(&[(0.0, -1.25), (1.0, 0.0), (0.0, 1.25), (-1.0, 0.0)]),
+        ),
+        Marker::Plus | Marker::Cross => {
+            let (a, b) = if m.shape == Marker::Plus {
+                (
+                    pts(&[(-1.2, 0.0), (1.2, 0.0)]),
+                    pts(&[(0.0, -1.2), (0.0, 1.2)]),
+                )
+            } else {
+                (
+                    pts(&[(-0.95, -0.95), (0.95, 0.95)]),
+                    pts(&[(-0.95, 0.95), (0.95, -0.95)]),
+                )
+            };
+            let pen = m.fill.stroke_width((rf * 0.55).round().max(1.0) as u32);
+            backend.draw_path(a, &pen)?;
+            backend.draw_path(b, &pen)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -139,6 +292,7 @@ mod tests {
             }
             assert_ne!(track_color(i), series_color(0));
             assert_ne!(track_color(i), series_color(1));
+            assert_ne!(track_color(i), HIGHLIGHT);
         }
     }
 }

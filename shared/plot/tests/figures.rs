@@ -1,5 +1,6 @@
 //! End-to-end tests of the four figure functions: each writes a decodable PNG of the requested
-//! size, draws what it should, and survives hostile input (empty, NaN/inf, single points,
+//! size and a well-formed SVG next to it, draws what it should (checked on the PNG's pixels
+//! and on the SVG's elements), and survives hostile input (empty, NaN/inf, single points,
 //! identical x, non-positive values on log axes) without panicking.
 
 use std::path::{Path, PathBuf};
@@ -62,6 +63,60 @@ fn decode(path: &Path) -> Image {
     }
 }
 
+/// The SVG written next to the PNG `png`: exists, is an SVG document. Returns its text.
+fn svg(png: &Path) -> String {
+    let path = png.with_extension("svg");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{} next to the PNG: {e}", path.display()));
+    assert!(
+        text.trim_start().starts_with("<svg"),
+        "{} is not an SVG",
+        path.display()
+    );
+    assert!(
+        text.trim_end().ends_with("</svg>"),
+        "{} is not closed",
+        path.display()
+    );
+    text
+}
+
+/// Decode the PNG and read the SVG of one figure.
+fn figure(png: &Path) -> (Image, String) {
+    (decode(png), svg(png))
+}
+
+/// `(attributes, content)` of every `<text>` element of an SVG.
+fn svg_texts(svg: &str) -> Vec<(String, String)> {
+    svg.split("<text")
+        .skip(1)
+        .filter_map(|rest| {
+            let (attrs, body) = rest.split_once('>')?;
+            let (content, _) = body.split_once("</text>")?;
+            Some((attrs.to_owned(), content.trim().to_owned()))
+        })
+        .collect()
+}
+
+/// Value of attribute `name` in an element's attribute text.
+fn attr(attrs: &str, name: &str) -> Option<String> {
+    let key = format!(" {name}=\"");
+    let start = attrs.find(&key)? + key.len();
+    let end = attrs[start..].find('"')?;
+    Some(attrs[start..start + end].to_owned())
+}
+
+/// Elements `<tag …>` of an SVG whose attributes contain `needle`.
+fn count_elements(svg: &str, tag: &str, needle: &str) -> usize {
+    svg.split(&format!("<{tag} "))
+        .skip(1)
+        .filter(|rest| {
+            rest.split_once('>')
+                .is_some_and(|(a, _)| a.contains(needle))
+        })
+        .count()
+}
+
 fn is_white(p: [u8; 3]) -> bool {
     p == [255, 255, 255]
 }
@@ -105,12 +160,12 @@ fn error_clouds_writes_png_of_default_and_requested_size() {
         .collect();
     let p = out(&dir, "clouds.png");
     error_clouds(&p, &panels).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (1000, 800));
 
     let p = out(&dir, "clouds_small.png");
     error_clouds_with(&p, &panels, &PlotOptions::new(640, 480)).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (640, 480));
 }
 
@@ -121,8 +176,8 @@ fn error_cloud_points_at_the_origin_are_drawn_at_the_panel_centre() {
     let without = out(&dir, "without.png");
     error_clouds(&with, &[cloud("points", vec![(0.0, 0.0); 500])]).unwrap();
     error_clouds(&without, &[cloud("points", Vec::new())]).unwrap();
-    let a = decode(&with);
-    let b = decode(&without);
+    let (a, _) = figure(&with);
+    let (b, _) = figure(&without);
     assert_ne!(a.rgb, b.rgb, "points must change the figure");
 
     // The origin is the centre of the (single, symmetric) plot area, which sits slightly right
@@ -176,7 +231,7 @@ fn error_clouds_handle_hostile_input() {
     for (name, panels) in cases {
         let p = out(&dir, &format!("{name}.png"));
         error_clouds(&p, &panels).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let img = decode(&p);
+        let (img, _) = figure(&p);
         assert_eq!((img.width, img.height), (1000, 800), "{name}");
     }
 }
@@ -189,7 +244,7 @@ fn error_clouds_with_tens_of_thousands_of_points() {
         .collect();
     let p = out(&dir, "dense.png");
     error_clouds(&p, &panels).unwrap();
-    decode(&p);
+    figure(&p);
 }
 
 #[test]
@@ -218,6 +273,7 @@ fn series(name: &str, points: Vec<(f64, f64)>) -> Series {
     Series {
         name: name.to_owned(),
         points,
+        errors: Vec::new(),
     }
 }
 
@@ -235,41 +291,50 @@ fn line_chart_writes_png_with_log_x() {
     );
     let p = out(&dir, "rates.png");
     line_chart(&p, &chart).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (1000, 800));
     // The first series is drawn in the first palette colour.
     assert!(img.count((0, 0, img.width, img.height), is_blue) > 200);
 
     let p = out(&dir, "rates_wide.png");
     line_chart_with(&p, &chart, &PlotOptions::new(1600, 600)).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (1600, 600));
 }
+
+/// The first palette colour as the SVG writes it.
+const BLUE_SVG: &str = "#1F77B4";
 
 #[test]
 fn line_chart_log_axes_skip_non_positive_values() {
     let dir = tempfile::tempdir().unwrap();
     // Documented behaviour: x <= 0 or y <= 0 on a log axis is skipped, not an error.
-    let chart = rate_chart(
-        true,
-        true,
-        vec![series(
-            "cost",
-            vec![
-                (0.0, 1.0),
-                (-1.0, 2.0),
-                (1.0, 0.0),
-                (2.0, -3.0),
-                (10.0, 100.0),
-                (100.0, 1e4),
-            ],
-        )],
-    );
+    let points = vec![
+        (0.0, 1.0),
+        (-1.0, 2.0),
+        (1.0, 0.0),
+        (2.0, -3.0),
+        (10.0, 100.0),
+        (100.0, 1e4),
+    ];
+    let positive = points.iter().filter(|(x, y)| *x > 0.0 && *y > 0.0).count();
+    let skipped = points.len() - positive;
+    let chart = rate_chart(true, true, vec![series("cost", points)]);
     let p = out(&dir, "loglog_partial.png");
     line_chart(&p, &chart).unwrap();
-    decode(&p);
+    let (_, svg) = figure(&p);
+    // The note states how many were skipped …
+    let note = format!("{skipped} points not shown");
+    assert!(
+        svg_texts(&svg).iter().any(|(_, t)| t.starts_with(&note)),
+        "no note {note:?} in {:?}",
+        svg_texts(&svg)
+    );
+    // … and only the positive points got a marker (plus the one in the legend).
+    let markers = count_elements(&svg, "circle", &format!("fill=\"{BLUE_SVG}\""));
+    assert_eq!(markers, positive + 1);
 
-    // Nothing positive at all: still a valid (empty) figure.
+    // Nothing positive at all: still a valid (empty) figure, saying so.
     let chart = rate_chart(
         true,
         true,
@@ -277,7 +342,95 @@ fn line_chart_log_axes_skip_non_positive_values() {
     );
     let p = out(&dir, "loglog_empty.png");
     line_chart(&p, &chart).unwrap();
-    decode(&p);
+    let (_, svg) = figure(&p);
+    let texts = svg_texts(&svg);
+    assert!(texts.iter().any(|(_, t)| t == "no data"), "{texts:?}");
+    assert!(
+        texts
+            .iter()
+            .any(|(_, t)| t.starts_with("2 points not shown"))
+    );
+}
+
+#[test]
+fn line_chart_draws_error_bars_where_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let blue_line = format!("stroke=\"{BLUE_SVG}\"");
+    let mut s = series("EKF", vec![(1.0, 1.0), (2.0, 1.5), (5.0, 1.2), (10.0, 0.9)]);
+    // Two usable σ; zero and NaN draw no bar.
+    s.errors = vec![0.2, 0.3, 0.0, f64::NAN];
+    let bars = s
+        .errors
+        .iter()
+        .filter(|e| e.is_finite() && **e > 0.0)
+        .count();
+    let p = out(&dir, "bars.png");
+    line_chart(&p, &rate_chart(true, false, vec![s.clone()])).unwrap();
+    let (img, svg) = figure(&p);
+    // Each bar is a vertical stroke and two caps in the series colour.
+    assert_eq!(count_elements(&svg, "line", &blue_line), 3 * bars);
+
+    let mut plain = s.clone();
+    plain.errors.clear();
+    let p0 = out(&dir, "no_bars.png");
+    line_chart(&p0, &rate_chart(true, false, vec![plain])).unwrap();
+    let (img0, svg0) = figure(&p0);
+    assert_eq!(count_elements(&svg0, "line", &blue_line), 0);
+    // The bars add series-coloured pixels to the PNG too.
+    let all = (0, 0, img.width, img.height);
+    assert!(img.count(all, is_blue) > img0.count(all, is_blue) + 20);
+
+    // `errors` shorter than `points`: the points past its end get no bar.
+    let mut short = s.clone();
+    short.errors = vec![0.2];
+    let p1 = out(&dir, "one_bar.png");
+    line_chart(&p1, &rate_chart(true, false, vec![short])).unwrap();
+    let (_, svg1) = figure(&p1);
+    assert_eq!(count_elements(&svg1, "line", &blue_line), 3);
+}
+
+#[test]
+fn log_y_error_bars_reaching_zero_stop_at_the_axis() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = series("cost", vec![(1.0, 1.0), (10.0, 10.0), (100.0, 100.0)]);
+    s.errors = vec![5.0, 20.0, 1e6];
+    let p = out(&dir, "log_bars.png");
+    line_chart(&p, &rate_chart(true, true, vec![s])).unwrap();
+    let (img, svg) = figure(&p);
+    assert_eq!(
+        count_elements(&svg, "line", &format!("stroke=\"{BLUE_SVG}\"")),
+        9
+    );
+    assert_eq!((img.width, img.height), (1000, 800));
+}
+
+#[test]
+fn text_is_drawn_from_the_embedded_font() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = out(&dir, "title.png");
+    line_chart(
+        &p,
+        &rate_chart(
+            false,
+            false,
+            vec![series("a", vec![(0.0, 1.0), (1.0, 2.0)])],
+        ),
+    )
+    .unwrap();
+    let (img, svg) = figure(&p);
+    // The title's glyphs darken the top band of the PNG (no system font was needed for it).
+    let dark = |p: [u8; 3]| p.iter().all(|c| *c < 100);
+    assert!(img.count((300, 0, 700, 40), dark) > 100);
+    // The SVG names the embedded family.
+    let texts = svg_texts(&svg);
+    let (attrs, _) = texts
+        .iter()
+        .find(|(_, t)| t == "RMSE against LiDAR rate")
+        .expect("title text");
+    assert_eq!(
+        attr(attrs, "font-family").as_deref(),
+        Some("Noto Sans, sans-serif")
+    );
 }
 
 #[test]
@@ -355,7 +508,7 @@ fn line_chart_handles_degenerate_input() {
     for (name, chart) in cases {
         let p = out(&dir, &format!("{name}.png"));
         line_chart(&p, &chart).unwrap_or_else(|e| panic!("{name}: {e}"));
-        decode(&p);
+        figure(&p);
     }
 }
 
@@ -370,7 +523,7 @@ fn values_too_large_to_span_are_an_error_not_a_panic() {
     let p = out(&dir, "overflow.png");
     match line_chart(&p, &chart) {
         Ok(()) => {
-            decode(&p);
+            figure(&p);
         }
         Err(e) => {
             assert!(matches!(e, PlotError::InvalidInput { .. }), "{e:?}");
@@ -414,6 +567,7 @@ fn segment_view() -> BirdsEye {
             ),
         ],
         reference,
+        highlight: None,
     }
 }
 
@@ -422,7 +576,7 @@ fn birdseye_writes_png() {
     let dir = tempfile::tempdir().unwrap();
     let p = out(&dir, "bev.png");
     birdseye(&p, &segment_view()).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (1000, 800));
     assert!(
         img.count((0, 0, img.width, img.height), is_blue) > 50,
@@ -431,8 +585,90 @@ fn birdseye_writes_png() {
 
     let p = out(&dir, "bev_square.png");
     birdseye_with(&p, &segment_view(), &PlotOptions::new(800, 800)).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (800, 800));
+}
+
+/// The highlight red as the SVG writes it, and its pixels in the PNG.
+const HIGHLIGHT_SVG: &str = "#E41A1C";
+
+fn is_highlight(p: [u8; 3]) -> bool {
+    p[0] > 180 && p[1] < 80 && p[2] < 80
+}
+
+#[test]
+fn birdseye_highlights_the_target_track_and_labels_each_id_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut view = segment_view();
+    // Track 42 is the target's, broken into five stretches along the reference.
+    let stretches: Vec<(u64, Vec<(f64, f64)>)> = (0..5)
+        .map(|k| {
+            let pts = view
+                .reference
+                .iter()
+                .skip(k * 10)
+                .take(8)
+                .map(|(x, y)| (x + 0.1, y - 0.1))
+                .collect();
+            (42, pts)
+        })
+        .collect();
+    view.tracks = vec![(1, view.tracks[0].1.clone())];
+    view.tracks.extend(stretches);
+    view.highlight = Some(42);
+    let p = out(&dir, "bev_highlight.png");
+    birdseye(&p, &view).unwrap();
+    let (img, svg) = figure(&p);
+    // Every stretch of the highlighted track is drawn in the highlight colour …
+    assert_eq!(
+        count_elements(&svg, "polyline", &format!("stroke=\"{HIGHLIGHT_SVG}\"")),
+        5 + 1, // and the legend glyph
+    );
+    assert!(img.count((0, 0, img.width, img.height), is_highlight) > 200);
+    // … the track is named in the legend, and its id is labelled exactly once.
+    let texts = svg_texts(&svg);
+    let count = |s: &str| texts.iter().filter(|(_, t)| t == s).count();
+    assert_eq!(count("#42"), 1, "{texts:?}");
+    assert_eq!(count("#1"), 1, "{texts:?}");
+    assert!(
+        texts.iter().any(|(_, t)| t.contains("track #42")),
+        "{texts:?}"
+    );
+
+    // Without a highlight, nothing is drawn in the highlight colour.
+    view.highlight = None;
+    let p = out(&dir, "bev_plain.png");
+    birdseye(&p, &view).unwrap();
+    let (img, svg) = figure(&p);
+    assert_eq!(
+        count_elements(&svg, "polyline", &format!("stroke=\"{HIGHLIGHT_SVG}\"")),
+        0
+    );
+    assert_eq!(img.count((0, 0, img.width, img.height), is_highlight), 0);
+    assert_eq!(
+        svg_texts(&svg).iter().filter(|(_, t)| t == "#42").count(),
+        1
+    );
+}
+
+#[test]
+fn birdseye_drops_overlapping_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    // 30 tracks ending at the same place: their labels would all overlap, so one is kept.
+    let view = BirdsEye {
+        tracks: (0..30u64)
+            .map(|id| (id, vec![(-10.0 - id as f64, -5.0), (0.0, 0.0)]))
+            .collect(),
+        ..BirdsEye::default()
+    };
+    let p = out(&dir, "bev_crowded.png");
+    birdseye(&p, &view).unwrap();
+    let (_, svg) = figure(&p);
+    let labels = svg_texts(&svg)
+        .into_iter()
+        .filter(|(_, t)| t.starts_with('#'))
+        .count();
+    assert_eq!(labels, 1);
 }
 
 #[test]
@@ -482,7 +718,7 @@ fn birdseye_handles_degenerate_input() {
     for (name, view) in cases {
         let p = out(&dir, &format!("{name}.png"));
         birdseye(&p, &view).unwrap_or_else(|e| panic!("{name}: {e}"));
-        decode(&p);
+        figure(&p);
     }
 }
 
@@ -510,14 +746,99 @@ fn percentile_plot_writes_png() {
     };
     let p = out(&dir, "pct.png");
     percentile_plot(&p, &chart).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (1000, 800));
     assert!(img.count((0, 0, img.width, img.height), is_blue) > 200);
 
     let p = out(&dir, "pct_small.png");
     percentile_plot_with(&p, &chart, &PlotOptions::new(500, 400)).unwrap();
-    let img = decode(&p);
+    let (img, _) = figure(&p);
     assert_eq!((img.width, img.height), (500, 400));
+}
+
+/// The tick labels of one axis of a percentile plot's SVG: `(label, position)` where the
+/// position is the `y` (left axis) or `x` (bottom axis) attribute.
+fn axis_labels(svg: &str, left: bool) -> Vec<(String, f64)> {
+    svg_texts(svg)
+        .into_iter()
+        .filter(|(a, _)| {
+            if left {
+                attr(a, "text-anchor").as_deref() == Some("end")
+            } else {
+                attr(a, "text-anchor").as_deref() == Some("middle")
+                    && attr(a, "dy").as_deref() == Some("0.76em")
+            }
+        })
+        .filter_map(|(a, t)| {
+            let pos = attr(&a, if left { "y" } else { "x" })?.parse().ok()?;
+            Some((t, pos))
+        })
+        .collect()
+}
+
+#[test]
+fn percentile_plot_has_a_log_latency_axis() {
+    let dir = tempfile::tempdir().unwrap();
+    let chart = PercentileChart {
+        title: "latency".to_owned(),
+        y_label: "latency (µs)".to_owned(),
+        series: vec![latency_series("a", 3.0), latency_series("b", 7.0)],
+    };
+    let p = out(&dir, "pct_log.png");
+    percentile_plot(&p, &chart).unwrap();
+    let (_, svg) = figure(&p);
+    let ticks: Vec<(f64, f64)> = axis_labels(&svg, true)
+        .into_iter()
+        .filter_map(|(t, y)| Some((t.parse::<f64>().ok()?, y)))
+        .collect();
+    assert!(ticks.len() >= 3, "{ticks:?}");
+    // Equal ratios are equal distances: pixels per decade are the same between any two ticks.
+    let (v0, y0) = ticks[0];
+    let per_decade: Vec<f64> = ticks[1..]
+        .iter()
+        .map(|(v, y)| (y0 - y) / (v / v0).log10())
+        .collect();
+    for k in &per_decade {
+        assert!(
+            (k - per_decade[0]).abs() < 2.0,
+            "{ticks:?} → {per_decade:?}"
+        );
+    }
+    // … which a linear axis would not give: the values span more than a decade.
+    assert!(ticks.last().unwrap().0 / v0 >= 10.0, "{ticks:?}");
+}
+
+#[test]
+fn percentile_axis_ends_at_the_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let labels_for = |top: f64, name: &str| {
+        let pts: Vec<(f64, f64)> = (0..=30)
+            .map(|i| {
+                let p = 100.0 * (1.0 - 10f64.powf(-top * f64::from(i) / 30.0));
+                (p, 1.0 + f64::from(i))
+            })
+            .collect();
+        let chart = PercentileChart {
+            series: vec![("a".to_owned(), pts)],
+            ..PercentileChart::default()
+        };
+        let p = out(&dir, name);
+        percentile_plot(&p, &chart).unwrap();
+        let (_, svg) = figure(&p);
+        axis_labels(&svg, false)
+            .into_iter()
+            .map(|(t, _)| t)
+            .collect::<Vec<_>>()
+    };
+    // Data up to 99.9 % (three nines): the axis stops there.
+    assert_eq!(
+        labels_for(3.0, "p999.png"),
+        ["0 %", "90 %", "99 %", "99.9 %"]
+    );
+    // Up to 99.95 %: the next label, 99.99 %, ends the axis.
+    let l = labels_for(-(0.0005f64.log10()), "p9995.png");
+    assert_eq!(l.last().map(String::as_str), Some("99.99 %"), "{l:?}");
+    assert!(!l.iter().any(|s| s == "99.999 %"), "{l:?}");
 }
 
 #[test]
@@ -576,7 +897,7 @@ fn percentile_plot_handles_degenerate_input() {
     for (name, c) in cases {
         let p = out(&dir, &format!("{name}.png"));
         percentile_plot(&p, &c).unwrap_or_else(|e| panic!("{name}: {e}"));
-        decode(&p);
+        figure(&p);
     }
 }
 
@@ -619,5 +940,5 @@ fn missing_parent_directories_are_created() {
         ),
     )
     .unwrap();
-    decode(&p);
+    figure(&p);
 }

@@ -1,5 +1,6 @@
-//! The report's PNG figures besides the error clouds: RMSE against the LiDAR rate, and the
-//! bird's-eye view of one segment.
+//! The report's figures besides the error clouds (each a PNG with an SVG next to it): RMSE
+//! against the LiDAR rate with the per-segment spread as error bars, and the bird's-eye view of
+//! one segment with the track matched to the reference highlighted.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -12,15 +13,21 @@ use crate::ablate::RateRow;
 use crate::{Experiment, Hooks, Job, Result, Variant, kind_name};
 use roadfuse_eval::TrackPoint;
 
+/// RMSE against the LiDAR rate, one line per method and tune, ±1 standard deviation of the
+/// per-segment RMSE as error bars.
 pub(super) fn rate_plot(rows: &[RateRow], out: &Path) -> Result<()> {
     let mut series: Vec<Series> = Vec::new();
     for r in rows {
         let name = format!("{} ({} tune)", r.method, r.tune);
         match series.iter_mut().find(|s| s.name == name) {
-            Some(s) => s.points.push((r.rate_hz, r.rmse_m)),
+            Some(s) => {
+                s.points.push((r.rate_hz, r.rmse_m));
+                s.errors.push(r.rmse_sd_m);
+            }
             None => series.push(Series {
                 name,
                 points: vec![(r.rate_hz, r.rmse_m)],
+                errors: vec![r.rmse_sd_m],
             }),
         }
     }
@@ -29,7 +36,7 @@ pub(super) fn rate_plot(rows: &[RateRow], out: &Path) -> Result<()> {
         &LineChart {
             title: "RMSE against LiDAR refresh rate".into(),
             x_label: "LiDAR rate [Hz]".into(),
-            y_label: "segment-averaged RMSE [m]".into(),
+            y_label: "segment-averaged RMSE [m] (bars: ±1 SD over segments)".into(),
             log_x: true,
             log_y: false,
             series,
@@ -65,9 +72,10 @@ pub(super) fn birdseye(
     Ok(())
 }
 
-/// Draws to `path` the bird's-eye view of run `run`'s depart segment (else its first): the
-/// reference, the detections and the confirmed `tracks` (per step stamp, as a track log holds
-/// them) near the reference, over the 30 s around the segment's middle; `what` names the
+/// Draws to `path` (a PNG, with an SVG next to it) the bird's-eye view of run `run`'s depart
+/// segment (else its first): the reference, the detections and the confirmed `tracks` (per
+/// step stamp, as a track log holds them) near the reference, over the 30 s around the
+/// segment's middle, with the target's track ([`matched_track`]) highlighted; `what` names the
 /// tracks in the title. `false` when the run has no segment (nothing drawn).
 pub fn birdseye_of(
     exp: &Experiment,
@@ -135,6 +143,9 @@ pub fn birdseye_of(
             lines[line].1.push((p.x_m, p.y_m));
         }
     }
+    let reference_at =
+        |t: i64| roadfuse_data::convert::reference_at(&data.reference, t, 100_000_000);
+    let highlight = matched_track(tracks.range(t0..=t1), reference_at, exp.eval.gate_m);
     roadfuse_plot::birdseye(
         path,
         &BirdsEye {
@@ -150,7 +161,80 @@ pub fn birdseye_of(
                 .map(|s| (s.sensor.name.clone(), near(&s.frames)))
                 .collect(),
             tracks: lines,
+            highlight,
         },
     )?;
     Ok(true)
+}
+
+/// The target's track over `steps` (stamp, confirmed tracks): the id that is the nearest track
+/// within `gate_m` of the reference (`reference_at` the stamp) at the most steps; ties go to
+/// the smaller id. `None` when no track ever comes within the gate.
+pub(super) fn matched_track<'a>(
+    steps: impl IntoIterator<Item = (&'a i64, &'a Vec<TrackPoint>)>,
+    reference_at: impl Fn(i64) -> Option<(f64, f64)>,
+    gate_m: f64,
+) -> Option<u64> {
+    let mut wins: BTreeMap<u64, usize> = BTreeMap::new();
+    for (&t, pts) in steps {
+        let Some((rx, ry)) = reference_at(t) else {
+            continue;
+        };
+        let nearest = pts
+            .iter()
+            .map(|p| (p.id, (p.x_m - rx).hypot(p.y_m - ry)))
+            .filter(|(_, d)| *d <= gate_m)
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        if let Some((id, _)) = nearest {
+            *wins.entry(id).or_default() += 1;
+        }
+    }
+    // Most steps first; among equals the smallest id (the map iterates ids ascending).
+    wins.into_iter()
+        .fold(None, |best: Option<(u64, usize)>, (id, n)| match best {
+            Some((_, m)) if m >= n => best,
+            _ => Some((id, n)),
+        })
+        .map(|(id, _)| id)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(id: u64, x: f64) -> TrackPoint {
+        TrackPoint {
+            id,
+            x_m: x,
+            y_m: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_matched_track_is_nearest_within_the_gate_most_often() {
+        // Reference at x = 0 throughout. Track 7 is nearest at three steps, track 3 at two
+        // (once while 7 is absent), track 9 is always too far, NaN never wins.
+        let steps: BTreeMap<i64, Vec<TrackPoint>> = [
+            (0, vec![at(7, 0.5), at(3, 1.0), at(9, 8.0)]),
+            (1, vec![at(7, 0.2), at(3, 2.0)]),
+            (2, vec![at(3, 0.1), at(7, 0.4)]),
+            (3, vec![at(3, 1.5), at(9, 6.0)]),
+            (4, vec![at(7, -0.3), at(9, f64::NAN)]),
+        ]
+        .into_iter()
+        .collect();
+        let reference = |_t: i64| Some((0.0, 0.0));
+        assert_eq!(matched_track(&steps, reference, 5.0), Some(7));
+        // A tighter gate leaves track 7 only two steps (0.2, -0.3; 0.5 and 0.4 fall out) and
+        // track 3 one (0.1): still 7.
+        assert_eq!(matched_track(&steps, reference, 0.35), Some(7));
+        // Nothing within the gate, or no reference: no highlight.
+        assert_eq!(matched_track(&steps, reference, 0.05), None);
+        assert_eq!(matched_track(&steps, |_| None, 5.0), None);
+        // A tie goes to the smaller id.
+        let tie: BTreeMap<i64, Vec<TrackPoint>> = [(0, vec![at(5, 0.1)]), (1, vec![at(2, 0.1)])]
+            .into_iter()
+            .collect();
+        assert_eq!(matched_track(&tie, reference, 5.0), Some(2));
+    }
 }

@@ -290,7 +290,7 @@ pub(super) fn section_rate(md: &mut String, rows: &[RateRow], seen_within_ns: Op
     }
     let _ = writeln!(
         md,
-        "\n![RMSE against LiDAR rate](rmse_vs_rate.png)\n\n*Segment-averaged RMSE against the LiDAR refresh rate, per method and tune.*\n"
+        "\n![RMSE against LiDAR rate](rmse_vs_rate.png)\n\n*Segment-averaged RMSE against the LiDAR refresh rate, per method and tune; bars ±1 standard deviation of the per-segment RMSE.* (SVG: [rmse_vs_rate.svg](rmse_vs_rate.svg))\n"
     );
 }
 

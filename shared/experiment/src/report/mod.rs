@@ -1,6 +1,6 @@
 //! Every experiment of the paper's Results on one dataset, written to a folder as `report.md`
 //! (every table, beside the paper's values where the paper has one), one JSON file per table,
-//! and PNG figures:
+//! and figures (each a PNG with the same figure as SVG next to it):
 //!
 //! - `calibration`: θ estimated from the calibration runs (used for everything after it);
 //! - `tune`: the grid search of every method on the calibration runs, at the full LiDAR rate
@@ -325,13 +325,13 @@ fn eval_section(
     roadfuse_plot::error_clouds(out.join("error_clouds.png"), &clouds)?;
     let _ = writeln!(
         md,
-        "![Pooled error clouds](error_clouds.png)\n\n*Pooled localisation error (track − reference) per method; dashed circles at 1, 2 and 5 m (the paper's `fig:error_cloud_methods_grid`).*\n"
+        "![Pooled error clouds](error_clouds.png)\n\n*Pooled localisation error (track − reference) per method; dashed circles at 1, 2 and 5 m (the paper's `fig:error_cloud_methods_grid`).* (SVG: [error_clouds.svg](error_clouds.svg))\n"
     );
     if let Some(&run) = runs.first() {
         figures::birdseye(exp, run, full, out, hooks)?;
         let _ = writeln!(
             md,
-            "![Bird's-eye view](birdseye.png)\n\n*Run {}, depart segment, 30 s around its middle, AEKF: the target reference, and the radar and LiDAR detections and confirmed tracks within 12 m of it.*\n",
+            "![Bird's-eye view](birdseye.png)\n\n*Run {}, depart segment, 30 s around its middle, AEKF: the target reference (black), the track matched to it (red), and the radar and LiDAR detections and other confirmed tracks within 12 m of it.* (SVG: [birdseye.svg](birdseye.svg))\n",
             exp.runs[run].name
         );
     }
