@@ -942,3 +942,14 @@ fn missing_parent_directories_are_created() {
     .unwrap();
     figure(&p);
 }
+
+#[test]
+fn an_svg_output_path_is_an_error_not_an_overwrite() {
+    let dir = tempfile::tempdir().unwrap();
+    // The SVG goes next to the PNG under the same stem; a `.svg` path would collide with it.
+    let p = out(&dir, "fig.svg");
+    let err = line_chart(&p, &LineChart::default()).unwrap_err();
+    assert!(matches!(err, PlotError::InvalidInput { .. }), "{err:?}");
+    assert_eq!(err.path(), p);
+    assert!(!p.exists());
+}
