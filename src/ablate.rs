@@ -153,23 +153,30 @@ fn print(exp: &Experiment, args: &AblateArgs, methods: &[Method], hooks: &Hooks<
             let tunes = [args.tune.as_str(), &args.sparse_tune];
             let rows = rate(exp, methods, &tunes, &args.rates, hooks)?;
             let legend = scene_legend(exp);
-            show(args.json, rows.as_slice(), |r| print_rate(r, &legend))
+            show(exp, args.json, rows.as_slice(), |r| print_rate(r, &legend))
         }
         Which::Motion => {
             let rows = rate(exp, methods, &[&args.tune], &args.rates, hooks)?;
-            show(args.json, rows.as_slice(), |r| print_motion(r, methods))
+            show(exp, args.json, rows.as_slice(), |r| {
+                print_motion(r, methods)
+            })
         }
         Which::Occlusion => {
             let rows = occlusion(exp, methods, &args.tune, &args.durations, hooks)?;
-            show(args.json, rows.as_slice(), print_occlusion)
+            show(exp, args.json, rows.as_slice(), print_occlusion)
         }
     }
 }
 
-/// Prints `rows` as JSON, or as text with `text`.
-fn show<T: serde::Serialize + ?Sized>(json: bool, rows: &T, text: impl FnOnce(&T)) -> Result<()> {
+/// Prints `rows` as JSON (with `exp`'s provenance), or as text with `text`.
+fn show<T: serde::Serialize + ?Sized>(
+    exp: &Experiment,
+    json: bool,
+    rows: &T,
+    text: impl FnOnce(&T),
+) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(rows)?);
+        crate::experiment::print_json(&roadfuse_experiment::provenance::of(exp)?, &rows)?;
     } else {
         text(rows);
     }

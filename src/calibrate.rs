@@ -144,8 +144,16 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     ));
     std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
     if args.json {
-        let report = Report { radars: &estimates };
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        let doc = serde_json::json!({
+            "provenance": {
+                "build": roadfuse_runtime::provenance::Provenance::now(),
+                "dataset": roadfuse_experiment::provenance::DatasetProvenance::of(&args.dataset)?,
+                "radars": opts.radars,
+                "options": opts.calibration,
+            },
+            "results": Report { radars: &estimates },
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         estimates.iter().for_each(print_estimate);
         println!("wrote {}", out.display());

@@ -162,8 +162,10 @@ pub fn eval(config_dir: &Path, args: &EvalArgs) -> Result<()> {
     let results =
         with_hooks(|hooks| evaluate_variant(&exp, split, &methods, &args.tune, &variant, hooks))?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&results)?);
-        return Ok(());
+        return crate::experiment::print_json(
+            &roadfuse_experiment::provenance::of(&exp)?,
+            &results,
+        );
     }
     println!(
         "{} {} runs of {}, tune {}, radar calibration {}",

@@ -13,6 +13,17 @@ use roadfuse_data::manifest::Split;
 use roadfuse_eval::SceneMetrics;
 use roadfuse_experiment::{DatasetOptions, Experiment, Hooks, Progress, ScoringOptions};
 
+/// Prints a command's `--json` document: `results` beside their `provenance` (the build, the
+/// dataset, θ, the scoring and every method's parameters; [`roadfuse_experiment::provenance`]).
+pub fn print_json(
+    provenance: &roadfuse_experiment::provenance::ResultProvenance,
+    results: &impl serde::Serialize,
+) -> Result<()> {
+    let doc = roadfuse_experiment::provenance::document(provenance, results)?;
+    println!("{}", serde_json::to_string_pretty(&doc)?);
+    Ok(())
+}
+
 /// The dataset options every experiment command takes.
 #[derive(clap::Args, Debug, Clone)]
 pub struct DatasetArgs {

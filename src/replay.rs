@@ -83,8 +83,7 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
             "gate_m": GATE_M,
             "methods": rows,
         });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-        return Ok(());
+        return crate::experiment::print_json(&replay.provenance(&loaded)?, &doc);
     }
     println!(
         "\n{:<6} {:>4} {:>14} {:>8} {:>7} {:>9} {:>10} {:>10}",

@@ -226,7 +226,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
     if args.realtime.is_none() {
         say!(
             "  (replay: the drivers publish as fast as the tracker takes frames, so transport and \
-             end_to_end include the time a frame waits in the queue; `roadfuse bench pipeline` \
+             track_published include the time a frame waits in the queue; `roadfuse bench pipeline` \
              measures delivery latency)"
         );
     }
@@ -256,7 +256,17 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             "runs": results,
             "accuracy": accuracy_json,
         });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
+        let theta = match &theta_path {
+            Some(p) => roadfuse_experiment::read_calibration_set(p)?,
+            None => Default::default(),
+        };
+        let provenance = roadfuse_experiment::provenance::of_parts(
+            &replay.dataset,
+            &set,
+            &(theta, theta_path.clone()),
+            None,
+        )?;
+        crate::experiment::print_json(&provenance, &doc)?;
     }
     Ok(())
 }

@@ -148,8 +148,7 @@ pub fn tune(config_dir: &Path, args: &TuneArgs) -> Result<()> {
         result.comparison = Some(compare(&result, &g)?);
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&result)?);
-        return Ok(());
+        return crate::experiment::print_json(&roadfuse_experiment::provenance::of(&exp)?, &result);
     }
     let name = args.name.clone().unwrap_or_else(|| match args.lidar_rate {
         Some(hz) => format!("tuned_{}hz", format!("{hz}").replace('.', "p")),

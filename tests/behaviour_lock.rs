@@ -1,6 +1,6 @@
 //! The behaviour lock of the structural refactor (issue 12): on a fixed simulated dataset, the
 //! track log of every method through the process pipeline (`roadfuse run`) and the output of
-//! `roadfuse eval --json` hash to the values they had before the first file moved.
+//! results of `roadfuse eval --json` hash to the values they had before the first file moved.
 //!
 //! The test speaks only to the `roadfuse` binary, the interface that stays put while the code
 //! behind it is rearranged; a refactor that changes one bit of a track or of a score fails here.
@@ -60,8 +60,10 @@ const EXPECTED_TRACK_LOGS: [(&str, u64); 4] = [
 /// Re-recorded when the eval JSON gained the pooled RMSE and the whole-scene metrics (issue 15;
 /// the track logs above did not change), and again when the scene score left out tracks on
 /// present but uncounted ("don't care") vehicles and counted them (`ignored_tracks`; the track
-/// logs again unchanged).
-const EXPECTED_EVAL_JSON: u64 = 0x1fdf_d61b_6cdc_ae9c;
+/// logs again unchanged). Re-recorded once more when `eval --json` put its results beside their
+/// provenance (issue 16), now hashing the results in canonical form: the results before (b3ecb1e)
+/// and of the new document parsed to equal JSON values.
+const EXPECTED_EVAL_JSON: u64 = 0x79ec_b1b1_2d3d_8c76;
 
 #[test]
 fn track_logs_of_every_method_and_eval_json_are_unchanged() {
@@ -99,8 +101,15 @@ fn track_logs_of_every_method_and_eval_json_are_unchanged() {
         let _ = std::fs::remove_dir_all(&out);
     }
     let json = roadfuse(&["eval", "--dataset", ds_s, "--json"]);
-    assert!(json.contains("\"overall\""), "{json}");
-    let eval_hash = fnv1a(json.as_bytes());
+    let doc: serde_json::Value = serde_json::from_str(&json).expect("eval --json is JSON");
+    // The provenance names this dataset and its seed; the results are what is locked, in
+    // serde_json's canonical form (sorted keys, no whitespace).
+    let generated = &doc["provenance"]["dataset"]["generated_with"];
+    assert_eq!(generated["seed"], 12, "{json}");
+    assert_eq!(generated["runs"], 2, "{json}");
+    let results = &doc["results"];
+    assert!(results[0]["overall"].is_object(), "{json}");
+    let eval_hash = fnv1a(results.to_string().as_bytes());
     let _ = std::fs::remove_dir_all(&ds);
     let shown: Vec<String> = got
         .iter()

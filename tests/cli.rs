@@ -175,7 +175,7 @@ fn default_job_generates_the_default_scenario_once_and_runs_the_pipeline() {
         "transport_lidar",
         "scheduler_wait",
         "update_loop",
-        "end_to_end",
+        "track_published",
     ] {
         assert!(
             first.lines().any(|l| l.starts_with(metric)),
@@ -204,7 +204,7 @@ fn default_job_generates_the_default_scenario_once_and_runs_the_pipeline() {
         .expect("eval");
     assert!(eval.status.success(), "{eval:?}");
     let v: serde_json::Value = serde_json::from_slice(&eval.stdout).expect("JSON");
-    let o = &v[0]["overall"];
+    let o = &v["results"][0]["overall"];
     let want = format!(
         "target RMSE {:.3} m averaged over segments, {:.3} m pooled; match rate {:.3}",
         o["rmse_mean_m"].as_f64().expect("rmse"),
@@ -341,11 +341,59 @@ fn eval_prints_the_overall_and_by_segment_tables_and_json() {
         .expect("eval --json");
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_str(&text).expect("eval --json is JSON");
+    let methods: Vec<&str> = v["results"]
+        .as_array()
+        .expect("a result per method")
+        .iter()
+        .filter_map(|r| r["method"].as_str())
+        .collect();
+    assert_eq!(methods, ["lidar", "aekf"], "{text}");
+    assert!(v["results"][1]["by_segment"].is_object(), "{text}");
+    // The provenance (issue 16): the build, the command line, the dataset with the simulator's
+    // seed and split it was generated with, θ, the scoring and every method's parameters.
+    let p = &v["provenance"];
+    assert_eq!(p["build"]["version"], env!("CARGO_PKG_VERSION"));
+    let commit = p["build"]["commit"].as_str().expect("commit");
     assert!(
-        text.trim_start().starts_with('[') && text.contains("\"method\": \"aekf\""),
-        "{text}"
+        commit == "unknown"
+            || (commit.len() == 12 && commit.bytes().all(|b| b.is_ascii_hexdigit())),
+        "{commit}"
     );
-    assert!(text.contains("\"by_segment\""), "{text}");
+    let line: Vec<&str> = p["build"]["command_line"]
+        .as_array()
+        .expect("command line")
+        .iter()
+        .filter_map(|a| a.as_str())
+        .collect();
+    assert_eq!(line[1..4], ["eval", "--methods", "lidar,aekf"], "{line:?}");
+    assert!(
+        p["build"]["machine"]["cores"]
+            .as_u64()
+            .is_some_and(|c| c >= 1)
+    );
+    assert_eq!(p["dataset"]["path"], ds.to_str().expect("utf-8"));
+    let sim = &p["dataset"]["generated_with"];
+    assert_eq!(
+        (&sim["runs"], &sim["calibration_runs"], &sim["seed"]),
+        (&2.into(), &1.into(), &4.into())
+    );
+    assert!(
+        p["calibration"]["radars"]["radar"]["dx_m"].is_number(),
+        "{p}"
+    );
+    assert_eq!(p["scoring"]["target"]["gate_m"], 5.0);
+    let aekf_full = &p["config"]["methods"]["tune"]["full"]["aekf"];
+    assert!(
+        aekf_full.is_object(),
+        "the full tune's AEKF parameters: {p}"
+    );
+    assert!(
+        p["config"]["sensors"]["sensor"]
+            .as_array()
+            .is_some_and(|s| s.len() >= 2),
+        "{p}"
+    );
     let bad = roadfuse()
         .args(["eval", "--methods", "kalman", "--dataset"])
         .arg(&ds)
@@ -608,7 +656,12 @@ fn validate_and_replay_print_json() {
         .output()
         .expect("runs");
     assert!(out.status.success(), "{out:?}");
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON only on stdout");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON only on stdout");
+    assert_eq!(
+        doc["provenance"]["dataset"]["path"],
+        ds.to_str().expect("utf-8")
+    );
+    let v = &doc["results"];
     let methods: Vec<&str> = v["methods"]
         .as_array()
         .expect("methods")
@@ -733,7 +786,10 @@ fn a_tune_written_into_a_configuration_folder_is_usable_as_it_is() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
-    assert_eq!(v[0]["tune"], "mine");
+    assert_eq!(v["results"][0]["tune"], "mine");
+    // The provenance records the tune's parameters as they were used.
+    let used = &v["provenance"]["config"]["methods"]["tune"]["mine"]["lidar"];
+    assert!(used.is_object(), "{v}");
 
     let again = tune();
     let stderr = String::from_utf8_lossy(&again.stderr);
@@ -761,7 +817,12 @@ fn run_prints_json() {
         .output()
         .expect("runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON only on stdout");
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON only on stdout");
+    assert_eq!(
+        doc["provenance"]["dataset"]["path"],
+        ds.to_str().expect("utf-8")
+    );
+    let v = &doc["results"];
     assert_eq!(v["runs"][0]["run"], "run02", "the evaluation run: {v}");
     let steps: u64 = v["runs"][0]["counters"]["steps"]
         .as_str()

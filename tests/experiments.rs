@@ -44,9 +44,26 @@ fn dataset() -> PathBuf {
     )
 }
 
+/// A command's `--json` results, after checking the document carries their provenance: the
+/// build and the dataset the command was given, by its manifest's hash.
 fn json(args: &[&str]) -> Value {
     let text = run_ok(args);
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{args:?}: not JSON ({e}):\n{text}"))
+    let mut doc: Value =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{args:?}: not JSON ({e}):\n{text}"));
+    let p = &doc["provenance"];
+    assert_eq!(p["build"]["version"], env!("CARGO_PKG_VERSION"), "{args:?}");
+    let at = args
+        .iter()
+        .position(|a| *a == "--dataset")
+        .expect("--dataset");
+    assert_eq!(p["dataset"]["path"], args[at + 1], "{args:?}");
+    let manifest = std::fs::read(Path::new(args[at + 1]).join("dataset.toml")).expect("manifest");
+    assert_eq!(
+        p["dataset"]["manifest_fnv1a64"],
+        format!("{:016x}", roadfuse_data::fnv1a64(&manifest)),
+        "{args:?}"
+    );
+    doc["results"].take()
 }
 
 fn num(v: &Value, path: &[&str]) -> f64 {

@@ -13,6 +13,7 @@ use roadfuse_data::manifest::{Manifest, Split, load_run};
 use roadfuse_data::records::{LidarDetection, RadarObject};
 use roadfuse_data::sim::{
     LidarLabel, OpportunityRow, RadarLabel, SimConfig, SimOptions, TruthRow, generate,
+    generated_with,
 };
 use roadfuse_data::transform::{CalibrationFile, Pose2, body_to_enu};
 
@@ -257,6 +258,16 @@ fn same_seed_gives_byte_identical_files_whatever_the_threads() {
     let tc = tree_bytes(&c);
     let radar = PathBuf::from("run01/radar.csv");
     assert_ne!(ta[&radar], tc[&radar], "another seed, other data");
+    // The options read back from the dataset (what a report's provenance records).
+    assert_eq!(generated_with(&a), Some(opts));
+    assert_eq!(generated_with(&c), Some(SimOptions { seed: 43, ..opts }));
+    // A dataset without the file, or with another first line, is not called simulated.
+    let sim = c.join(roadfuse_data::sim::SIM_FILE);
+    let text = std::fs::read_to_string(&sim).expect("sim.toml");
+    std::fs::write(&sim, text.replacen("seed 43", "seed 43x", 1)).expect("edit");
+    assert_eq!(generated_with(&c), None);
+    std::fs::remove_file(&sim).expect("remove");
+    assert_eq!(generated_with(&c), None);
     for d in [a, b, c] {
         let _ = std::fs::remove_dir_all(d);
     }

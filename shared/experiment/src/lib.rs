@@ -21,6 +21,7 @@ pub mod dataset;
 pub mod demo;
 pub mod error;
 pub mod eval;
+pub mod provenance;
 pub mod replay;
 pub mod report;
 pub mod track_log;

@@ -253,6 +253,11 @@ pub struct Replay {
 }
 
 impl Replay {
+    /// The provenance of this replay's results with `loaded` (the configuration it runs).
+    pub fn provenance(&self, loaded: &ConfigSet) -> Result<crate::provenance::ResultProvenance> {
+        crate::provenance::of_parts(&self.dataset, loaded, &self.theta, None)
+    }
+
     /// Loads the manifest and θ (`calibration`, else the dataset's file, else the identity) and
     /// selects `run`, else every evaluation run.
     pub fn prepare(

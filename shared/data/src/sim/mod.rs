@@ -59,7 +59,7 @@ pub const STEP_NS: i64 = 10_000_000;
 const MAX_RUN_S: f64 = 900.0;
 
 /// How many runs and which seed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct SimOptions {
     /// Runs to generate (the paper: 15).
     pub runs: usize,
@@ -77,6 +77,44 @@ impl Default for SimOptions {
             seed: 1,
         }
     }
+}
+
+/// Where `sim` records how a dataset was generated: `truth/sim.toml`, the simulator
+/// configuration, under a first line [`sim_header`] writes and [`generated_with`] reads.
+pub const SIM_FILE: &str = "truth/sim.toml";
+
+/// `truth/sim.toml`'s first line: the options a dataset was generated with.
+fn sim_header(opts: &SimOptions) -> String {
+    format!(
+        "# Simulator configuration used; seed {}, {} runs ({} calibration).",
+        opts.seed, opts.runs, opts.calibration_runs
+    )
+}
+
+/// The options `dataset` was generated with, read from the first line of its
+/// [`SIM_FILE`]; `None` when it has none or the line is not [`sim_header`]'s (a recorded, not
+/// simulated, dataset).
+pub fn generated_with(dataset: &Path) -> Option<SimOptions> {
+    use std::io::{BufRead, Read};
+    let file = std::fs::File::open(dataset.join(SIM_FILE)).ok()?;
+    let mut line = String::new();
+    // One line, at most 256 bytes: a hostile file costs nothing.
+    std::io::BufReader::new(file)
+        .take(256)
+        .read_line(&mut line)
+        .ok()?;
+    let rest = line
+        .trim_end()
+        .strip_prefix("# Simulator configuration used; seed ")?;
+    let (seed, rest) = rest.split_once(", ")?;
+    let (runs, rest) = rest.split_once(" runs (")?;
+    let calibration = rest.strip_suffix(" calibration).")?;
+    let opts = SimOptions {
+        seed: seed.parse().ok()?,
+        runs: runs.parse().ok()?,
+        calibration_runs: calibration.parse().ok()?,
+    };
+    (sim_header(&opts) == line.trim_end()).then_some(opts)
 }
 
 /// Why a dataset could not be generated.
@@ -1090,10 +1128,7 @@ pub fn generate(
     })?;
     write_text(
         &out.join("truth").join("sim.toml"),
-        &format!(
-            "# Simulator configuration used; seed {}, {} runs ({} calibration).\n{sim_text}",
-            opts.seed, opts.runs, opts.calibration_runs
-        ),
+        &format!("{}\n{sim_text}", sim_header(opts)),
     )?;
     Ok(summary)
 }
