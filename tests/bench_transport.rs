@@ -77,6 +77,9 @@ fn every_transport_and_wait_mode_gives_a_consistent_row_and_nothing_is_left() {
     )
     .expect("transport.json parses");
     assert_eq!(on_disk, report);
+    // And the one-way percentile plot beside it.
+    let png = std::fs::read(out.join("one_way_percentiles.png")).expect("the figure");
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "a PNG");
 
     let rows = report["rows"].as_array().expect("rows");
     assert_eq!(rows.len(), TRANSPORTS.len() * WAITS.len(), "{report}");

@@ -229,7 +229,7 @@ fn latency_files_read_back_and_match_the_printed_table() {
         "transport_lidar",
         "scheduler_wait",
         "update_loop",
-        "end_to_end",
+        "track_published",
     ] {
         let row: Vec<String> = stdout
             .lines()

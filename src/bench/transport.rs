@@ -57,7 +57,8 @@ pub struct Args {
     /// The iceoryx2 configuration (the prefix and root folder are overridden per measurement).
     #[arg(long, default_value = "config/iceoryx2.toml")]
     pub iceoryx2_config: PathBuf,
-    /// Output folder for transport.json and one .hgrm file per row and figure (created).
+    /// Output folder (created) for transport.json, one .hgrm file per metric (each row's one
+    /// way and round trip) and one_way_percentiles.png.
     #[arg(long, default_value = "out/bench-transport")]
     pub out: PathBuf,
     /// Print the JSON document (transport.json) instead of the table.
@@ -121,9 +122,10 @@ pub fn run(a: &Args) -> Result<()> {
     } else {
         print!("{}", transport::table(&o.report));
         println!(
-            "wrote {} and {} .hgrm files to {}",
+            "wrote {}, {} .hgrm files and {} to {}",
             o.json_path.display(),
             o.hgrm_files,
+            o.figure.display(),
             a.out.display()
         );
     }

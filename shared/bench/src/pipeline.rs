@@ -586,14 +586,9 @@ fn collect(
         "update_loop",
         "rerun_step",
         "rollback",
-        "end_to_end",
+        "track_published",
     ] {
-        let metric = if m == "end_to_end" {
-            "track_published"
-        } else {
-            m
-        };
-        read(lat.join(format!("{m}.hlog")), metric, "tracker")?;
+        read(lat.join(format!("{m}.hlog")), m, "tracker")?;
     }
     let probe = out.join("probe");
     read(
@@ -673,18 +668,7 @@ fn plot(out: &Path, run: &RunReport, histograms: &[Histogram<u64>]) -> Result<()
         .rows
         .iter()
         .zip(histograms)
-        .map(|(r, h)| {
-            let pts: Vec<(f64, f64)> = h
-                .iter_quantiles(5)
-                .map(|v| {
-                    (
-                        (v.quantile_iterated_to() * 100.0).min(99.9999),
-                        v.value_iterated_to() as f64 / 1000.0,
-                    )
-                })
-                .collect();
-            (r.metric.clone(), pts)
-        })
+        .map(|(r, h)| (r.metric.clone(), crate::resolved_percentiles(h)))
         .collect();
     let chart = roadfuse_plot::PercentileChart {
         title: format!("roadfuse bench pipeline, {}", run.label),

@@ -7,7 +7,8 @@
 //! - `transport_<sensor>`: frame received − frame published, per sensor;
 //! - `scheduler_wait`: step fired − newest contributing frame received;
 //! - `update_loop`: the duration of `Tracker::step`;
-//! - `end_to_end`: track frame published − newest contributing frame published.
+//! - `track_published`: track frame published − newest contributing frame published (the
+//!   probe of `bench pipeline` measures `end_to_end`, to the track frame received).
 //!
 //! Back-pressure: a sensor's subscriber is only read while the scheduler has room for it, so a
 //! sensor running ahead waits in its transport queue (and then its driver blocks) instead of
@@ -462,7 +463,7 @@ pub fn run_tracker(
         [
             "scheduler_wait",
             "update_loop",
-            "end_to_end",
+            "track_published",
             "rerun_step",
             "rollback",
         ]

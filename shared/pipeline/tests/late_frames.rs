@@ -291,13 +291,13 @@ fn a_simulated_live_run_folds_late_frames_into_the_replays_log_or_drops_them() {
         let i = r.latency.index(name).expect("metric");
         r.latency.metrics()[i].histogram().clone()
     };
-    let e2e = metric(&folded, "end_to_end");
+    let e2e = metric(&folded, "track_published");
     assert!(e2e.len() > 100);
     assert!(e2e.max() <= 5 * TICK_NS as u64, "{}", e2e.max());
     let (dropped, log) = live(realtime(0, false));
     assert_eq!(dropped.scheduler.sensors[1].late, 50);
     assert_ne!(upto(&log, last), expected);
     // The deadline scheduler publishes a step only at its deadline, ~a step after its frames.
-    let e2e = metric(&dropped, "end_to_end");
+    let e2e = metric(&dropped, "track_published");
     assert!(e2e.value_at_quantile(0.5) > 20 * MS as u64);
 }

@@ -154,7 +154,8 @@ pub struct Options {
     pub fault_drop_ping: Option<u64>,
     /// The iceoryx2 configuration (the prefix and root folder are overridden per measurement).
     pub iceoryx2_config: PathBuf,
-    /// Output folder for transport.json and one .hgrm file per row and figure (created).
+    /// Output folder (created) for transport.json, one .hgrm file per metric (each row's one
+    /// way and round trip) and `one_way_percentiles.png`.
     pub out: PathBuf,
     /// The binary whose `bench-peer` subcommand runs [`peer`].
     pub peer_exe: PathBuf,
@@ -306,6 +307,8 @@ pub struct Outcome {
     pub json_path: PathBuf,
     /// `.hgrm` files written.
     pub hgrm_files: usize,
+    /// The percentile plot of every row's one-way latency.
+    pub figure: PathBuf,
 }
 
 fn dedup<T: PartialEq + Copy>(v: &[T]) -> Vec<T> {
@@ -504,6 +507,24 @@ pub fn run(
         prefixes: ctx.prefixes.borrow().clone(),
         roots: ctx.roots.borrow().clone(),
     };
+    let figure = args.out.join("one_way_percentiles.png");
+    let chart = roadfuse_plot::PercentileChart {
+        title: "roadfuse bench transport: one-way latency".into(),
+        y_label: "one-way latency (µs)".into(),
+        series: set
+            .metrics()
+            .iter()
+            .step_by(2)
+            .map(|m| {
+                (
+                    m.name().to_owned(),
+                    crate::resolved_percentiles(m.histogram()),
+                )
+            })
+            .collect(),
+    };
+    roadfuse_plot::percentile_plot(&figure, &chart)
+        .with_context(|| format!("writing {}", figure.display()))?;
     let report = build_report(args, &rows, &set, &hgrm, &ipc, measurements);
     let json = crate::json_with_provenance(&report).context("serialising the report")?;
     let json_path = args.out.join("transport.json");
@@ -514,6 +535,7 @@ pub fn run(
         json,
         json_path,
         hgrm_files: hgrm.len(),
+        figure,
     })
 }
 #[cfg(test)]
