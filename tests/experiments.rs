@@ -248,7 +248,8 @@ fn report_writes_tables_json_and_figures() {
         &std::fs::read(out.join("provenance.json")).expect("provenance.json"),
     )
     .expect("JSON");
-    let args: Vec<&str> = p["provenance"]["command_line"]
+    let p = &p["provenance"];
+    let args: Vec<&str> = p["build"]["command_line"]
         .as_array()
         .expect("command line")
         .iter()
@@ -256,7 +257,7 @@ fn report_writes_tables_json_and_figures() {
         .collect();
     assert_eq!(&args[1..3], ["report", "--dataset"], "{p}");
     assert!(
-        p["provenance"]["machine"]["cores"]
+        p["build"]["machine"]["cores"]
             .as_u64()
             .is_some_and(|c| c >= 1),
         "{p}"
@@ -265,17 +266,20 @@ fn report_writes_tables_json_and_figures() {
     let fnv = manifest.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &b| {
         (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
     });
-    assert_eq!(p["manifest_fnv1a64"], format!("{fnv:016x}"));
+    assert_eq!(p["dataset"]["manifest_fnv1a64"], format!("{fnv:016x}"));
     // config/methods.toml, [tune.sim.aekf]: gate = 16.0.
     assert_eq!(
-        p["tunes"]["sim"]["aekf"]["gate"], 16.0,
+        p["config"]["methods"]["tune"]["sim"]["aekf"]["gate"], 16.0,
         "the sim tune's AEKF gate: {p}"
     );
+    // θ in use, per radar, and the simulator's options read back from the dataset.
     assert!(
-        p["calibration"]["toml"]
-            .as_str()
-            .is_some_and(|t| t.contains("dx_m")),
+        p["calibration"]["radars"]["radar"]["dx_m"].is_number(),
         "{p}"
+    );
+    assert!(
+        md.contains("roadfuse sim, seed 7, 7 runs of which 2 calibration"),
+        "{md}"
     );
     let _ = std::fs::remove_dir_all(&out);
 }

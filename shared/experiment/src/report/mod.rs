@@ -115,9 +115,16 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
         .context_with(|| format!("reading {}", manifest_path.display()))?;
     let _ = writeln!(
         md,
-        "## Provenance\n\n{}- dataset: `{}` (dataset.toml FNV-1a 64 {manifest_hash})\n- configuration: `{}`\n\nThe θ and every method's parameters used are in `provenance.json`.\n",
+        "## Provenance\n\n{}- dataset: `{}` (dataset.toml FNV-1a 64 {manifest_hash}; {})\n- configuration: `{}`\n\nThe θ, the evaluator settings and every method's parameters used are in `provenance.json`.\n",
         provenance.markdown(),
         dataset.display(),
+        roadfuse_data::sim::generated_with(dataset).map_or(
+            "recorded, not simulated".into(),
+            |g| format!(
+                "roadfuse sim, seed {}, {} runs of which {} calibration",
+                g.seed, g.runs, g.calibration_runs
+            )
+        ),
         opts.config_dir
             .as_deref()
             .map_or("compiled-in".into(), |d| d.display().to_string()),
@@ -225,23 +232,16 @@ pub fn write(opts: &ReportOptions, hooks: &Hooks<'_>) -> Result<ReportOutcome> {
     }
     let _ = writeln!(md, "| **total** | **{:.1}** |", timing.total_s);
     write_json(out, "timing", &timing)?;
-    let theta_text = match &theta_path {
-        Some(p) => {
-            Some(std::fs::read_to_string(p).context_with(|| format!("reading {}", p.display()))?)
-        }
-        None => None,
-    };
-    let used = |tune: &str| exp.loaded.methods.tune.get(tune).cloned();
+    // The record of report.md's block (taken at the start) with what the run used: θ, the
+    // scoring, every configuration document as parsed (the tunes written above included).
+    let mut recorded = crate::provenance::of(&exp)?;
+    recorded.build = provenance;
     write_json(
         out,
         "provenance",
         &serde_json::json!({
-            "provenance": provenance,
-            "dataset": dataset,
-            "manifest_fnv1a64": manifest_hash,
-            "config_dir": opts.config_dir,
-            "calibration": { "path": theta_path, "toml": theta_text },
-            "tunes": { &full: used(&full), &sparse: used(&sparse) },
+            "provenance": recorded,
+            "tunes_used": { "full_rate": full, "sparse": sparse },
         }),
     )?;
     let p = out.join("report.md");
