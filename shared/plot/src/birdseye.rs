@@ -15,7 +15,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{Color, RGBAColor, ShapeStyle};
 
 use crate::axis::{self, Scale};
-use crate::chart::{self, AxisReq, Chart, Occupancy, Rect4, Spec, Style, plural, text_width};
+use crate::chart::{self, AxisReq, Chart, Occupancy, Rect4, Spec, Style, text_width};
 use crate::error::{Fail, PlotError};
 use crate::render::{Figure, PlotOptions, render};
 use crate::style::{
@@ -347,17 +347,7 @@ impl Figure for BirdsEye {
         if lines_empty && self.detections.iter().all(|(_, d)| !d.iter().any(finite)) {
             chart::center_note(&chart, st, "no data")?;
         }
-        let mut notes = Vec::new();
-        if skipped > 0 {
-            notes.push(format!(
-                "{skipped} non-finite point{} not shown",
-                plural(skipped)
-            ));
-        }
-        let placement = chart::place(&chart, st, &occupied, &legend, &notes);
-        chart::draw_notes(&chart, st, &placement, &notes)?;
-        chart::finish(&chart, st)?;
-        chart::draw_legend(&mut chart, st, &placement)
+        chart::close(&mut chart, st, &occupied, &legend, (skipped, "non-finite"))
     }
 }
 

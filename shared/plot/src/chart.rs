@@ -449,6 +449,25 @@ pub(crate) fn place<DB: DrawingBackend>(
 }
 
 /// Draw the series legend (the labelled series, in drawing order) in `placement.legend`.
+/// Ends a panel: a note saying how many points were `skipped` and `why` (none when nothing
+/// was), the legend and the notes placed where they hide the least of `occupied`, the frame.
+pub(crate) fn close<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    st: &Style,
+    occupied: &Occupancy,
+    legend: &[String],
+    (skipped, why): (usize, &str),
+) -> Result<(), Fail> {
+    let notes: Vec<String> = (skipped > 0)
+        .then(|| format!("{skipped} point{} not shown ({why})", plural(skipped)))
+        .into_iter()
+        .collect();
+    let placement = place(chart, st, occupied, legend, &notes);
+    draw_notes(chart, st, &placement, &notes)?;
+    finish(chart, st)?;
+    draw_legend(chart, st, &placement)
+}
+
 pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a>(
     chart: &mut Chart<'a, DB>,
     st: &Style,
@@ -496,6 +515,6 @@ pub(crate) fn draw_notes<DB: DrawingBackend>(
 }
 
 /// Plural suffix.
-pub(crate) fn plural(n: usize) -> &'static str {
+fn plural(n: usize) -> &'static str {
     if n == 1 { "" } else { "s" }
 }

@@ -12,7 +12,7 @@ use plotters::series::LineSeries;
 use plotters::style::Color;
 
 use crate::axis::{self, Scale};
-use crate::chart::{self, AxisReq, Occupancy, Spec, Style, plural};
+use crate::chart::{self, AxisReq, Occupancy, Spec, Style};
 use crate::error::{Fail, PlotError};
 use crate::render::{Figure, PlotOptions, render};
 use crate::style::{MarkStyle, WHITE, marker, series_color, series_marker};
@@ -246,21 +246,11 @@ impl Figure for LineChart {
         if valid().next().is_none() {
             chart::center_note(&chart, st, "no data")?;
         }
-        let mut notes = Vec::new();
-        if skipped > 0 {
-            let why = if self.log_x || self.log_y {
-                "non-finite or ≤ 0 on a log axis"
-            } else {
-                "non-finite"
-            };
-            notes.push(format!(
-                "{skipped} point{} not shown ({why})",
-                plural(skipped)
-            ));
-        }
-        let placement = chart::place(&chart, st, &occupied, &legend, &notes);
-        chart::draw_notes(&chart, st, &placement, &notes)?;
-        chart::finish(&chart, st)?;
-        chart::draw_legend(&mut chart, st, &placement)
+        let why = if self.log_x || self.log_y {
+            "non-finite or ≤ 0 on a log axis"
+        } else {
+            "non-finite"
+        };
+        chart::close(&mut chart, st, &occupied, &legend, (skipped, why))
     }
 }

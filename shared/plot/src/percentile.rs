@@ -13,7 +13,7 @@ use plotters::series::LineSeries;
 use plotters::style::Color;
 
 use crate::axis::{self, Scale};
-use crate::chart::{self, AxisReq, Occupancy, Spec, Style, plural};
+use crate::chart::{self, AxisReq, Occupancy, Spec, Style};
 use crate::error::{Fail, PlotError};
 use crate::render::{Figure, PlotOptions, render};
 use crate::style::{MarkStyle, WHITE, legend_glyph, marker, series_color, series_marker};
@@ -151,16 +151,7 @@ impl Figure for PercentileChart {
         if all().next().is_none() {
             chart::center_note(&chart, st, "no data")?;
         }
-        let mut notes = Vec::new();
-        if skipped > 0 {
-            notes.push(format!(
-                "{skipped} point{} not shown (non-finite or ≤ 0, or percentile outside 0 ≤ p < 100)",
-                plural(skipped)
-            ));
-        }
-        let placement = chart::place(&chart, st, &occupied, &legend, &notes);
-        chart::draw_notes(&chart, st, &placement, &notes)?;
-        chart::finish(&chart, st)?;
-        chart::draw_legend(&mut chart, st, &placement)
+        let why = "non-finite or ≤ 0, or percentile outside 0 ≤ p < 100";
+        chart::close(&mut chart, st, &occupied, &legend, (skipped, why))
     }
 }
