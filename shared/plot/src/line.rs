@@ -27,6 +27,8 @@ pub struct Series {
     /// Error bars: `errors[i]` is the ±σ drawn vertically around `points[i]` (e.g. the standard
     /// deviation behind a mean). Empty for none; missing, non-finite, zero or negative entries
     /// draw no bar at that point. On a log y axis a bar reaching `≤ 0` is cut at the axis.
+    /// When several series have bars, each is drawn shifted sideways by a small fixed share of
+    /// the x axis (dodged), so their bars at one x stand side by side.
     pub errors: Vec<f64>,
 }
 
@@ -65,6 +67,15 @@ pub fn line_chart_with(
     render(path.as_ref(), options, chart)
 }
 
+/// Every point that can be shown, of every series.
+fn valid(prepared: &[Prepared]) -> impl Iterator<Item = &(f64, f64)> {
+    prepared.iter().flat_map(|p| p.points.iter().flatten())
+}
+
+/// Sideways shift between two dodged series with error bars, as a share of the x axis (all of
+/// them together span at most 4 % of it).
+const DODGE: f64 = 0.006;
+
 /// Most points per series that still get individual markers.
 const MAX_MARKED: usize = 80;
 /// Most series listed in the legend; the rest are summarised in one line.
@@ -93,7 +104,7 @@ impl Figure for LineChart {
         } else {
             Scale::Linear
         };
-        let prepared: Vec<Prepared> = self
+        let mut prepared: Vec<Prepared> = self
             .series
             .iter()
             .map(|s| {
@@ -115,12 +126,34 @@ impl Figure for LineChart {
                 Prepared { points, errors }
             })
             .collect();
-        let valid = || prepared.iter().flat_map(|p| p.points.iter().flatten());
         let skipped = prepared
             .iter()
             .flat_map(|p| &p.points)
             .filter(|p| p.is_none())
             .count();
+        let x_range = axis::padded(
+            xs,
+            axis::extent(valid(&prepared).filter_map(|p| xs.forward(p.0))),
+            0.05,
+        );
+        // Series with error bars are dodged: each is drawn shifted sideways by a fraction of
+        // the x axis, so bars of several series at one x stand side by side, not on top of
+        // each other (the shift is in plot space, the same on a log axis at every decade).
+        let with_bars: Vec<usize> = (0..prepared.len())
+            .filter(|&i| prepared[i].errors.iter().any(Option::is_some))
+            .collect();
+        if with_bars.len() > 1 {
+            let step = (x_range.1 - x_range.0) * DODGE.min(0.04 / with_bars.len() as f64);
+            let mid = (with_bars.len() - 1) as f64 / 2.0;
+            for (k, &i) in with_bars.iter().enumerate() {
+                let dx = (k as f64 - mid) * step;
+                for (x, _) in prepared[i].points.iter_mut().flatten() {
+                    if let Some(t) = xs.forward(*x) {
+                        *x = xs.inverse(t + dx);
+                    }
+                }
+            }
+        }
         // y extent includes the bar ends that can be shown.
         let bar_ends = prepared.iter().flat_map(|p| {
             p.points
@@ -131,15 +164,10 @@ impl Figure for LineChart {
                     _ => Vec::new(),
                 })
         });
-        let x_range = axis::padded(
-            xs,
-            axis::extent(valid().filter_map(|p| xs.forward(p.0))),
-            0.05,
-        );
         let y_range = axis::padded(
             ys,
             axis::extent(
-                valid()
+                valid(&prepared)
                     .map(|p| p.1)
                     .chain(bar_ends)
                     .filter_map(|v| ys.forward(v)),
@@ -243,7 +271,7 @@ impl Figure for LineChart {
             legend.push(more);
         }
 
-        if valid().next().is_none() {
+        if valid(&prepared).next().is_none() {
             chart::center_note(&chart, st, "no data")?;
         }
         let why = if self.log_x || self.log_y {

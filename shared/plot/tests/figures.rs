@@ -389,6 +389,55 @@ fn line_chart_draws_error_bars_where_given() {
     assert_eq!(count_elements(&svg1, "line", &blue_line), 3);
 }
 
+/// The `x1` of every vertical `<line>` (an error bar's stroke) in `stroke`'s colour.
+fn bar_columns(svg: &str, stroke: &str) -> Vec<f64> {
+    let attr = |tag: &str, name: &str| -> Option<f64> {
+        let (_, rest) = tag.split_once(&format!(" {name}=\""))?;
+        rest.split('"').next()?.parse().ok()
+    };
+    svg.split("<line ")
+        .skip(1)
+        .filter_map(|rest| rest.split_once('>').map(|(a, _)| format!(" {a}")))
+        .filter(|a| a.contains(&format!("stroke=\"{stroke}\"")))
+        .filter_map(|a| {
+            let (x1, x2) = (attr(&a, "x1")?, attr(&a, "x2")?);
+            (x1 == x2).then_some(x1)
+        })
+        .collect()
+}
+
+#[test]
+fn error_bars_of_series_at_one_x_stand_side_by_side() {
+    // Two series with the same points and bars: drawn on the same x, the second's bars would
+    // hide the first's. They are dodged apart, by the same small shift at every point.
+    let dir = tempfile::tempdir().unwrap();
+    let pts = vec![(1.0, 1.0), (10.0, 2.0)];
+    let mut a = series("a", pts.clone());
+    a.errors = vec![0.3, 0.3];
+    let mut b = series("b", pts);
+    b.errors = vec![0.3, 0.3];
+    let p = out(&dir, "dodged.png");
+    line_chart(&p, &rate_chart(true, false, vec![a.clone(), b])).unwrap();
+    let (_, svg) = figure(&p);
+    let (xa, xb) = (bar_columns(&svg, BLUE_SVG), bar_columns(&svg, "#FF7F0E"));
+    assert_eq!((xa.len(), xb.len()), (2, 2), "{xa:?} {xb:?}");
+    let shifts: Vec<f64> = xa.iter().zip(&xb).map(|(a, b)| b - a).collect();
+    assert!(shifts.iter().all(|d| *d >= 3.0), "apart: {shifts:?}");
+    assert!(
+        (shifts[0] - shifts[1]).abs() <= 1.0,
+        "same shift: {shifts:?}"
+    );
+    // One series alone is not moved: its bars stand where its undodged points are.
+    let p1 = out(&dir, "alone.png");
+    line_chart(&p1, &rate_chart(true, false, vec![a])).unwrap();
+    let (_, svg1) = figure(&p1);
+    let alone = bar_columns(&svg1, BLUE_SVG);
+    assert!(
+        alone.iter().zip(&xa).all(|(s, d)| s > d),
+        "{alone:?} {xa:?}"
+    );
+}
+
 #[test]
 fn log_y_error_bars_reaching_zero_stop_at_the_axis() {
     let dir = tempfile::tempdir().unwrap();

@@ -158,7 +158,7 @@ pub(super) fn section_tune(
     );
     let _ = writeln!(
         md,
-        "{scene_note}\n\n| tune | method | γ | σ_a [m/s²] | σ_ψ̇ [rad/s] | σ_r [m] | σ_l [m] | RMSE [m] | match | grid points | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|---|---|---|---|{SCENE_RULE}"
+        "{scene_note}\n\n| tune | method | γ | σ_a [m/s²] | σ_ψ̇ as yaw accel. [rad/s²] | σ_r [m] | σ_l [m] | RMSE [m] | match | grid points | pooled RMSE [m] |{SCENE_COLUMNS}\n|---|---|---|---|---|---|---|---|---|---|---|{SCENE_RULE}"
     );
     for (tune, r) in results {
         if let Some(b) = r.scored.first() {
