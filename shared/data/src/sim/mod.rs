@@ -1123,11 +1123,11 @@ pub fn generate(
             .to_toml("The radars' true miscalibration theta; roadfuse calibrate must recover it."),
     )?;
     let sim_text = toml::to_string(cfg).map_err(|e| SimError::Io {
-        path: "truth/sim.toml".into(),
+        path: SIM_FILE.into(),
         message: e.to_string(),
     })?;
     write_text(
-        &out.join("truth").join("sim.toml"),
+        &out.join(SIM_FILE),
         &format!("{}\n{sim_text}", sim_header(opts)),
     )?;
     Ok(summary)
