@@ -230,16 +230,27 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
              measures delivery latency)"
         );
     }
+    // θ as every radar's set, read once for the accuracy and the provenance.
+    let theta_set = match &theta_path {
+        Some(p) => roadfuse_experiment::read_calibration_set(p).map(|t| (t, Some(p.clone()))),
+        None => Ok((Default::default(), None)),
+    };
     let mut accuracy_json = None;
-    match accuracy(
-        &set,
-        &replay.dataset,
-        theta_path.as_deref(),
-        &replay.runs,
-        out,
-        replay.checked.method,
-        &args.tune,
-    ) {
+    let scored = theta_set
+        .as_ref()
+        .map_err(|e| anyhow!("{e:#}"))
+        .and_then(|theta| {
+            accuracy(
+                &set,
+                &replay.dataset,
+                theta,
+                &replay.runs,
+                out,
+                replay.checked.method,
+                &args.tune,
+            )
+        });
+    match scored {
         Ok(Some((line, summary))) => {
             say!("{line}");
             accuracy_json = Some(summary);
@@ -256,16 +267,8 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             "runs": results,
             "accuracy": accuracy_json,
         });
-        let theta = match &theta_path {
-            Some(p) => roadfuse_experiment::read_calibration_set(p)?,
-            None => Default::default(),
-        };
-        let provenance = roadfuse_experiment::provenance::of_parts(
-            &replay.dataset,
-            &set,
-            &(theta, theta_path.clone()),
-            None,
-        )?;
+        let provenance =
+            roadfuse_experiment::provenance::of_parts(&replay.dataset, &set, &theta_set?, None)?;
         crate::experiment::print_json(&provenance, &doc)?;
     }
     Ok(())
@@ -278,22 +281,18 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
 fn accuracy(
     set: &roadfuse_runtime::config_set::ConfigSet,
     dataset: &Path,
-    theta_path: Option<&Path>,
+    theta: &(roadfuse_data::transform::CalibrationSet, Option<PathBuf>),
     runs: &[String],
     out: &Path,
     method: roadfuse_fusion::config::Method,
     tune: &str,
 ) -> Result<Option<(String, serde_json::Value)>> {
     use roadfuse_data::manifest::Split;
-    let theta = match theta_path {
-        Some(p) => roadfuse_experiment::read_calibration_set(p)?,
-        None => Default::default(),
-    };
     let exp = roadfuse_experiment::Experiment::load(
         dataset,
         set.clone(),
         &[Split::Calibration, Split::Evaluation],
-        (theta, theta_path.map(Path::to_path_buf)),
+        theta.clone(),
     )?;
     let step_ns = roadfuse_runtime::scheduler::SchedulerConfig::default().step_ns;
     let mut segments = Vec::new();
