@@ -20,7 +20,7 @@ use roadfuse_runtime::transport::{
     DetectionSink, DetectionSource, Ipc, SendPolicy, ipc_config, remove_prefix_files,
 };
 use roadfuse_testkit::watchdog::{ChildGuard, wait_for};
-use roadfuse_wire::services::DETECTIONS;
+use roadfuse_wire::services::{DETECTIONS, TAP};
 
 const SITE: &str = "bp";
 const SENSOR: &str = "radar";
@@ -88,6 +88,19 @@ impl Drop for Scope {
     }
 }
 
+/// Like [`wait_line`], returning the line.
+fn read_line_with(out: &mut BufReader<ChildStdout>, what: &str) -> String {
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = out.read_line(&mut line).expect("child stdout");
+        assert!(n > 0, "the reader child ended before printing {what:?}");
+        if line.contains(what) {
+            return line.trim().to_owned();
+        }
+    }
+}
+
 /// Reads the child's stdout until a line containing `what` (the harness prints others, and
 /// `test child_reader ... ` before the child's first line).
 fn wait_line(out: &mut BufReader<ChildStdout>, what: &str) {
@@ -120,10 +133,33 @@ fn child_reader() {
         .collect();
     let cfg = ipc_config(&shipped(), Some(&prefix), Some(&root)).expect("config");
     let node = Ipc::new(&cfg, "reader-child", SITE).expect("node");
-    let mut sub = node.detection_subscriber(SENSOR).expect("subscriber");
+    let mut sub = if mode == "tap" {
+        node.detection_tap_subscriber(SENSOR)
+            .expect("tap subscriber")
+    } else {
+        node.detection_subscriber(SENSOR).expect("subscriber")
+    };
     let mut got = 0u64;
     let _ = sub.try_recv(&mut |_| got += 1).expect("receive");
     println!("READY");
+    if mode == "tap" {
+        // An observer that reads nothing until told (and is SIGSTOPped meanwhile), then drains
+        // its queue once and reports what it held.
+        let mut s = String::new();
+        let _ = std::io::stdin().read_line(&mut s);
+        let mut seqs = Vec::new();
+        while sub
+            .try_recv(&mut |f| seqs.push(f.header.sequence))
+            .expect("receive")
+        {}
+        let first = seqs.first().copied().unwrap_or(u64::MAX);
+        let contiguous = seqs.windows(2).all(|w| w[1] == w[0] + 1);
+        println!(
+            "TAP count={} first={first} contiguous={contiguous}",
+            seqs.len()
+        );
+        return;
+    }
     if mode == "stuck" {
         // Never reads again: blocks until the parent kills it.
         let mut s = String::new();
@@ -348,5 +384,57 @@ fn a_killed_reader_is_cleaned_up_and_no_longer_waited_for() {
         "the blockage did not persist: {s:?}"
     );
     assert_eq!((s.subscribers, s.stuck), (1, 0), "{s:?}");
+    finish(batch, [driver, tracker]);
+}
+
+#[test]
+fn a_stopped_observer_on_the_tap_costs_the_driver_nothing_and_keeps_the_newest_frames() {
+    let n = 1_000u64;
+    let tap_queue = TAP.subscriber_max_buffer_size as u64;
+    let mut scope = Scope::new("tap");
+    let (seqs_rx, tracker_ready, tracker) = tracker_side(&scope, n as usize);
+    watch(&tracker_ready, "tracker-side subscriber");
+    let (batch, sent, created, driver) = publisher(&scope);
+    watch(&created, "publisher creation");
+    let mut out = scope.spawn_reader("tap", "");
+    let pid = scope.pid();
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGSTOP) }, 0);
+    wait_stopped(pid);
+    batch.send(n).expect("publisher thread");
+    let s = watch(&sent, "publishing past a stopped observer");
+    // The observer is not a reader of the detections service: nothing waited, nothing was
+    // given up on, and the tracker side got every frame in order.
+    assert_eq!(
+        (
+            s.undelivered,
+            s.given_up,
+            s.stuck,
+            s.reached_none,
+            s.subscribers
+        ),
+        (0, 0, 0, 0, 1),
+        "{s:?}"
+    );
+    assert_in_order(&watch(&seqs_rx, "tracker side"), n as usize);
+    // SAFETY: as above.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGCONT) }, 0);
+    use std::io::Write;
+    let stdin = scope
+        .child
+        .as_mut()
+        .and_then(|c| c.child_mut())
+        .and_then(|c| c.stdin.as_mut())
+        .expect("stdin");
+    writeln!(stdin, "drain").expect("tell the observer");
+    // Its overflowing queue kept the newest `tap_queue` frames, contiguous.
+    let line = read_line_with(&mut out, "TAP ");
+    assert_eq!(
+        line,
+        format!(
+            "TAP count={tap_queue} first={} contiguous=true",
+            n - tap_queue
+        )
+    );
     finish(batch, [driver, tracker]);
 }

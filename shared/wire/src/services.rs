@@ -47,6 +47,20 @@ pub const DETECTIONS: PubSubSettings = PubSubSettings {
     safe_overflow: false,
 };
 
+/// A sensor's tap service: its driver publishes a copy of every detection frame for observers
+/// (the recorder, the viewer) while any observer is attached. Its queues overflow (the oldest
+/// frame is replaced), so an observer that stops reading, or is stopped, can never stall the
+/// driver; an observer sees what it missed as gaps in the frames' sequence numbers. The
+/// detections service itself stays lossless by back-pressure for the tracker.
+pub const TAP: PubSubSettings = PubSubSettings {
+    max_publishers: 1,
+    max_subscribers: 4,
+    max_nodes: 8,
+    subscriber_max_buffer_size: 256,
+    history_size: 0,
+    safe_overflow: true,
+};
+
 /// The tracks service: the tracker publishes, probes and viewers subscribe. A slow viewer must
 /// never stall the tracker, so its queue overflows (the tracker's own track log is lossless).
 pub const TRACKS: PubSubSettings = PubSubSettings {
@@ -79,6 +93,13 @@ pub fn detections_name(site: &str, sensor: &str) -> Result<String, WireError> {
     check_segment("site", site)?;
     check_segment("sensor", sensor)?;
     Ok(format!("roadfuse/{site}/sensors/{sensor}/detections"))
+}
+
+/// `roadfuse/<site>/sensors/<sensor>/tap`: the observers' copy of a sensor's detections.
+pub fn tap_name(site: &str, sensor: &str) -> Result<String, WireError> {
+    check_segment("site", site)?;
+    check_segment("sensor", sensor)?;
+    Ok(format!("roadfuse/{site}/sensors/{sensor}/tap"))
 }
 
 /// `roadfuse/<site>/tracks`
@@ -182,6 +203,16 @@ pub fn open_detections<S: Service>(
 }
 
 #[cfg(feature = "ipc")]
+/// Opens (or creates) a sensor's tap service with the [`TAP`] settings.
+pub fn open_tap<S: Service>(
+    node: &Node<S>,
+    site: &str,
+    sensor: &str,
+) -> Result<PortFactory<S, DetectionFrame, ()>, WireError> {
+    open(node, tap_name(site, sensor)?, TAP)
+}
+
+#[cfg(feature = "ipc")]
 /// Opens (or creates) the site's tracks service with the [`TRACKS`] settings.
 pub fn open_tracks<S: Service>(
     node: &Node<S>,
@@ -202,6 +233,11 @@ mod tests {
         );
         assert_eq!(tracks_name("s").as_deref(), Ok("roadfuse/s/tracks"));
         assert_eq!(stats_name("s").as_deref(), Ok("roadfuse/s/stats"));
+        assert_eq!(
+            tap_name("s", "lidar").as_deref(),
+            Ok("roadfuse/s/sensors/lidar/tap")
+        );
+        assert!(tap_name("s", "a/b").is_err());
         assert_eq!(
             detections_ready_name("s").as_deref(),
             Ok("roadfuse/s/detections/ready")

@@ -183,6 +183,15 @@ impl Ipc {
             .create()
             .map_err(|e| setup(format!("publisher on {name}"), e))?;
         let wake = self.notifier(services::detections_ready_name(&self.site))?;
+        let tap_name =
+            services::tap_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
+        let tap_factory =
+            services::open_tap(&self.node, &self.site, sensor).map_err(|e| setup(&tap_name, e))?;
+        let tap = tap_factory
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| setup(format!("publisher on {tap_name}"), e))?;
         Ok(IpcDetectionPublisher {
             factory,
             publisher,
@@ -191,6 +200,13 @@ impl Ipc {
             readers,
             reached_none: 0,
             config: self.node.config().clone(),
+            tap: Tap {
+                factory: tap_factory,
+                publisher: tap,
+                name: tap_name,
+                sent: 0,
+                failed: 0,
+            },
         })
     }
 
@@ -203,6 +219,28 @@ impl Ipc {
             services::detections_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
         let factory = services::open_detections(&self.node, &self.site, sensor)
             .map_err(|e| setup(&name, e))?;
+        let subscriber = factory
+            .subscriber_builder()
+            .create()
+            .map_err(|e| setup(format!("subscriber on {name}"), e))?;
+        Ok(IpcDetectionSubscriber {
+            factory,
+            subscriber,
+            name,
+        })
+    }
+
+    /// A subscriber on a sensor's tap (`roadfuse/<site>/sensors/<sensor>/tap`): the copy of its
+    /// detection frames for observers (recorder, viewer). The tap's queue overflows, so this
+    /// reader can never stall the driver; frames it did not read in time are replaced, and show
+    /// as gaps in `header.sequence`.
+    pub fn detection_tap_subscriber(
+        &self,
+        sensor: &str,
+    ) -> Result<IpcDetectionSubscriber, TransportError> {
+        let name = services::tap_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
+        let factory =
+            services::open_tap(&self.node, &self.site, sensor).map_err(|e| setup(&name, e))?;
         let subscriber = factory
             .subscriber_builder()
             .create()
@@ -323,6 +361,17 @@ fn ipc_send<T: WireFrame>(
     name: &str,
     build: &mut dyn FnMut(&mut T),
 ) -> Result<usize, TransportError> {
+    ipc_send_then(publisher, wake, name, build, &mut |_| {})
+}
+
+/// [`ipc_send`], with `before_send` given the finished frame (stamped) just before it is sent.
+fn ipc_send_then<T: WireFrame>(
+    publisher: &Publisher<ipc::Service, T, ()>,
+    wake: &WakeNotifier,
+    name: &str,
+    build: &mut dyn FnMut(&mut T),
+    before_send: &mut dyn FnMut(&T),
+) -> Result<usize, TransportError> {
     let send_err = |e: &dyn core::fmt::Debug| TransportError::Send {
         channel: name.to_owned(),
         reason: format!("{e:?}"),
@@ -331,6 +380,7 @@ fn ipc_send<T: WireFrame>(
     let frame = T::init_zeroed(sample.payload_mut());
     build(frame);
     frame.stamp_publish(monotonic_ns());
+    before_send(frame);
     // SAFETY: `init_zeroed` initialised every byte of the payload.
     let sample = unsafe { sample.assume_init() };
     let reached = sample.send().map_err(|e| send_err(&e))?;
@@ -384,6 +434,45 @@ pub struct IpcDetectionPublisher {
     readers: std::sync::Arc<StuckReaders>,
     reached_none: u64,
     config: Config,
+    tap: Tap,
+}
+
+/// The publisher of a sensor's tap service ([`services::TAP`]): a copy of each frame, sent only
+/// while an observer is attached, into queues that overflow.
+struct Tap {
+    factory: DetFactory,
+    publisher: Publisher<ipc::Service, DetectionFrame, ()>,
+    name: String,
+    sent: u64,
+    failed: u64,
+}
+
+impl Tap {
+    /// Sends a copy of `frame` if any observer is attached (one shared-memory read otherwise).
+    /// A failure is counted, never returned: observers must not be able to fail a driver.
+    fn copy(&mut self, frame: &DetectionFrame) {
+        if self.factory.dynamic_config().number_of_subscribers() == 0 {
+            return;
+        }
+        let Ok(mut sample) = self.publisher.loan_uninit() else {
+            self.failed += 1;
+            return;
+        };
+        // SAFETY: `frame` is a valid, initialised `DetectionFrame` and the slot is a distinct
+        // allocation of the same type, so the two cannot overlap; after the copy every byte of
+        // the slot is initialised (the type is plain old data: integers and floats only).
+        let sample = unsafe {
+            sample
+                .payload_mut()
+                .as_mut_ptr()
+                .copy_from_nonoverlapping(frame, 1);
+            sample.assume_init()
+        };
+        match sample.send() {
+            Ok(_) => self.sent += 1,
+            Err(_) => self.failed += 1,
+        }
+    }
 }
 
 impl IpcDetectionPublisher {
@@ -391,12 +480,31 @@ impl IpcDetectionPublisher {
     pub fn service_name(&self) -> &str {
         &self.name
     }
+
+    /// Frames copied to the sensor's tap for observers.
+    pub fn tapped(&self) -> u64 {
+        self.tap.sent
+    }
+
+    /// Frames the tap could not take (loan or send refused; the detections service is not
+    /// affected).
+    pub fn tap_failed(&self) -> u64 {
+        self.tap.failed
+    }
+
+    /// The tap's service name.
+    pub fn tap_name(&self) -> &str {
+        &self.tap.name
+    }
 }
 
 impl DetectionSink for IpcDetectionPublisher {
     fn send(&mut self, build: &mut dyn FnMut(&mut DetectionFrame)) -> Result<(), TransportError> {
         self.readers.begin_send();
-        let sent = ipc_send(&self.publisher, &self.wake, &self.name, build);
+        let tap = &mut self.tap;
+        let sent = ipc_send_then(&self.publisher, &self.wake, &self.name, build, &mut |f| {
+            tap.copy(f)
+        });
         if self.readers.end_send() {
             // A reader was given up on: if it was killed, remove its port now so that it is
             // not waited for again (iceoryx2 would otherwise keep it until the next node

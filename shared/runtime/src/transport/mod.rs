@@ -42,6 +42,14 @@
 //! tracker descheduled on a loaded host must not lose frames) and a live driver
 //! [`SendPolicy::LIVE_MS`] (a live sensor's frames must not queue behind a dead viewer). The
 //! handler, the stuck table and the counters allocate nothing.
+//!
+//! **Observers** (the recorder, the viewer) do not read the detections service: every detection
+//! publisher also copies each frame, while an observer is attached, to the sensor's *tap*
+//! (`roadfuse/<site>/sensors/<sensor>/tap`, [`roadfuse_wire::services::TAP`]), whose queues
+//! overflow. An observer that is slow, stopped or dead therefore costs a driver one 8 KiB copy
+//! per frame and never a wait, and the tracker's back-pressure is untouched
+//! ([`Ipc::detection_tap_subscriber`]). Observers read tracks from the tracks service, which
+//! overflows already.
 
 use iceoryx2::prelude::ZeroCopySend;
 use roadfuse_wire::{DetectionFrame, TrackFrame};
