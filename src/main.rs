@@ -74,8 +74,12 @@ enum Command {
     /// `serve`'s deployment with faults injected on a schedule; a row of RSS, latency,
     /// restarts and counters per interval, and a JSON summary.
     Soak(soak::SoakArgs),
-    /// Replay a dataset through the tracker in-process with every method and score it.
+    /// Replay a dataset through the tracker in-process with every method and score it; with
+    /// `--mcap`, replay a recording through the tracker and compare with its recorded tracks.
     Replay(replay::ReplayArgs),
+    /// Record every detection frame, track frame and the health counters of a running
+    /// deployment to MCAP (rotated by size or time), until SIGINT/SIGTERM.
+    Record(roadfuse_pipeline::nodes::recorder::Args),
     /// The paper's overall and by-segment tables on a dataset (sticky evaluator).
     Eval(eval::EvalArgs),
     /// Estimate the radar calibration θ from the calibration runs; writes calibration.toml.
@@ -262,6 +266,10 @@ fn dispatch(cli: Cli) -> Result<()> {
             roadfuse_pipeline::process::init_logging();
             return roadfuse_pipeline::nodes::probe::run(a);
         }
+        Some(Command::Record(a)) => {
+            roadfuse_pipeline::process::init_logging();
+            return roadfuse_pipeline::nodes::recorder::run(a);
+        }
         _ => {}
     }
     let level = match (cli.quiet, cli.verbose) {
@@ -309,7 +317,8 @@ fn dispatch(cli: Cli) -> Result<()> {
             | Command::CvBridge(_)
             | Command::UdpIngest(_)
             | Command::SynthDriver(_)
-            | Command::Probe(_),
+            | Command::Probe(_)
+            | Command::Record(_),
         ) => Ok(()),
         Some(Command::Stream(args)) => stream::stream(&cli.config_dir, &args),
         Some(Command::Demo(args)) => demo::demo(&cli.config_dir, &args),

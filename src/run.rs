@@ -49,6 +49,10 @@ pub struct RunArgs {
     /// Fault injection: extra delay of every LiDAR frame in real time, ms.
     #[arg(long, default_value_t = 0.0, hide = true)]
     pub lidar_delay_ms: f64,
+    /// Record each run to `<DIR>/<run>.mcap` (every detection frame, track frame and health
+    /// snapshot; `roadfuse replay --mcap` replays it). Existing recordings are never overwritten.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
     /// Print one JSON document on stdout at the end (every run's counters, wall time and
     /// outputs, and the accuracy); the progress lines go to stderr.
     #[arg(long)]
@@ -69,6 +73,7 @@ impl RunArgs {
             out: PathBuf::from("out"),
             iceoryx2_config: None,
             lidar_delay_ms: 0.0,
+            record: None,
             json: false,
         }
     }
@@ -93,6 +98,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         tune: args.tune.clone(),
         realtime: args.realtime,
         lidar_delay_ms: args.lidar_delay_ms,
+        record: args.record.clone(),
         iceoryx2_config: args
             .iceoryx2_config
             .clone()
@@ -211,8 +217,24 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
             lat.display(),
             logs.display()
         );
+        if let Some((path, c)) = &r.recording {
+            let get = |k: &str| c.get(k).map_or("?", String::as_str);
+            let missed: u64 = c
+                .iter()
+                .filter(|(k, _)| k.starts_with("recorder.missed."))
+                .filter_map(|(_, v)| v.parse::<u64>().ok())
+                .sum();
+            say!(
+                "  recording: {} ({} file(s)), {} track frames, {missed} detection frames missed, {} dropped",
+                path.display(),
+                get("files"),
+                get("recorder.tracks"),
+                get("recorder.queue_full")
+            );
+        }
         results.push(serde_json::json!({
             "run": run_name,
+            "recording": r.recording.as_ref().map(|(p, c)| serde_json::json!({"path": p, "counters": c})),
             "counters": r.counters,
             "wall_s": r.wall_s,
             "interrupted": r.interrupted,

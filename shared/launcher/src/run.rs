@@ -51,6 +51,8 @@ pub struct RunOptions {
     pub lidar_delay_ms: f64,
     /// The iceoryx2 configuration file.
     pub iceoryx2_config: PathBuf,
+    /// Record each run to `<dir>/<run>.mcap` with a `record` child (issue 17).
+    pub record: Option<PathBuf>,
 }
 
 /// The checked method and its tracker configuration.
@@ -99,6 +101,12 @@ pub fn check(set: &ConfigSet, opts: &RunOptions) -> Result<Checked> {
     }
     if let Err(e) = ipc_config(&opts.iceoryx2_config, None, None) {
         problems.push(format!("--iceoryx2-config: {e}"));
+    }
+    if let Some(dir) = &opts.record
+        && dir.exists()
+        && !dir.is_dir()
+    {
+        problems.push(format!("--record {}: not a folder", dir.display()));
     }
     if !problems.is_empty() {
         return Err(LaunchError::Refused(problems).into());
@@ -264,8 +272,20 @@ pub struct RunScope {
     pub root: PathBuf,
     ipc: iceoryx2::config::Config,
     specs: Vec<ChildSpec>,
+    observers: Vec<Observer>,
     started: Instant,
 }
+
+/// A child that watches the run (the recorder): started before the others, which start only
+/// once it has created its ready file (its subscriptions are open, so it misses nothing).
+#[derive(Debug)]
+struct Observer {
+    spec: ChildSpec,
+    ready: PathBuf,
+}
+
+/// Longest wait for an observer's ready file.
+const OBSERVER_READY: Duration = Duration::from_secs(60);
 
 /// How one run ended (a failed child is an error of [`RunBatch::execute`]).
 #[derive(Debug, Clone)]
@@ -278,6 +298,9 @@ pub struct RunOutcome {
     pub left: Vec<String>,
     /// Whether the stop hook ended it.
     pub interrupted: bool,
+    /// The recording and the recorder's counters (`record_counters_<run>.txt`), with
+    /// [`RunOptions::record`].
+    pub recording: Option<(PathBuf, BTreeMap<String, String>)>,
 }
 
 impl RunBatch {
@@ -318,6 +341,22 @@ impl RunBatch {
         } else {
             vec![0; runs.len()]
         };
+        if let Some(dir) = &opts.record {
+            let taken: Vec<String> = runs
+                .iter()
+                .map(|r| dir.join(format!("{r}.mcap")))
+                .filter(|p| p.exists())
+                .map(|p| p.display().to_string())
+                .collect();
+            if !taken.is_empty() {
+                bail!(
+                    "--record: recordings exist already (a recording is never overwritten): {}",
+                    taken.join(", ")
+                );
+            }
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating the recording folder {}", dir.display()))?;
+        }
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let out = out.canonicalize().context("output folder")?;
         let logs = out.join("logs");
@@ -439,12 +478,40 @@ impl RunBatch {
             };
             specs.push(spec);
         }
+        let mut observers = Vec::new();
+        if let Some(dir) = &self.opts.record {
+            let ready = root.join(format!("record-{run_name}.ready"));
+            let _ = std::fs::remove_file(&ready);
+            let mut rargs = vec![
+                "record".to_owned(),
+                "--out".to_owned(),
+                dir.join(format!("{run_name}.mcap")).display().to_string(),
+                "--until-tracker-exits".to_owned(),
+                "--status".to_owned(),
+                roadfuse_pipeline::health::status_path(&self.out, run_name)
+                    .display()
+                    .to_string(),
+                "--counters".to_owned(),
+                self.out
+                    .join(format!("record_counters_{run_name}.txt"))
+                    .display()
+                    .to_string(),
+                "--ready-file".to_owned(),
+                ready.display().to_string(),
+            ];
+            rargs.extend(process_args.iter().cloned());
+            observers.push(Observer {
+                spec: child(&self.exe, &format!("{run_name}-record"), &rargs, &self.logs),
+                ready,
+            });
+        }
         Ok(RunScope {
             name: run_name.clone(),
             prefix,
             root,
             ipc,
             specs,
+            observers,
             started,
         })
     }
@@ -464,9 +531,10 @@ impl RunBatch {
             root,
             ipc,
             specs,
+            observers,
             started,
         } = scope;
-        let (failure, interrupted) = supervise_batch(specs, &ipc, stop, on_stop);
+        let (failure, interrupted) = supervise_batch(observers, specs, &ipc, stop, on_stop);
         let left = cleanup(&prefix, &root, &self.opts.iceoryx2_config);
         if let Some(f) = failure {
             bail!("run {name}: {f}");
@@ -478,19 +546,34 @@ impl RunBatch {
             Err(_) if interrupted => BTreeMap::new(),
             Err(e) => return Err(e.into()),
         };
+        let recording = match &self.opts.record {
+            Some(dir) => {
+                let path = self.out.join(format!("record_counters_{name}.txt"));
+                let c = match read_counters(&path) {
+                    Ok(c) => c,
+                    Err(_) if interrupted => BTreeMap::new(),
+                    Err(e) => return Err(e.into()),
+                };
+                Some((dir.join(format!("{name}.mcap")), c))
+            }
+            None => None,
+        };
         Ok(RunOutcome {
             counters,
             wall_s: started.elapsed().as_secs_f64(),
             left,
             interrupted,
+            recording,
         })
     }
 }
 
-/// Starts `specs` under a supervisor (never restarted, dead nodes' resources removed after
-/// each exit) and waits for all of them. The first failure, or `stop`, terminates the others.
-/// Returns the failure (name, status, log tail) and whether `stop` ended the run.
+/// Starts the `observers`, each waited for until its ready file exists, then `specs`, under a
+/// supervisor (never restarted, dead nodes' resources removed after each exit), and waits for
+/// all of them. The first failure, or `stop`, terminates the others. Returns the failure
+/// (name, status, log tail) and whether `stop` ended the run.
 fn supervise_batch(
+    observers: Vec<Observer>,
     specs: Vec<ChildSpec>,
     ipc: &iceoryx2::config::Config,
     stop: &dyn Fn() -> bool,
@@ -499,7 +582,41 @@ fn supervise_batch(
     let mut sup = Supervisor::new();
     sup.set_drop_grace(GRACE);
     let mut failure: Option<String> = None;
+    for o in observers {
+        let name = o.spec.name.clone();
+        let spec = o
+            .spec
+            .policy(RestartPolicy::never())
+            .on_exit(cleanup_hook(ipc.clone()));
+        let id = match sup.spawn(spec) {
+            Ok(id) => id,
+            Err(e) => {
+                failure = Some(format!("{e}"));
+                break;
+            }
+        };
+        let deadline = Instant::now() + OBSERVER_READY;
+        while !o.ready.exists() && failure.is_none() {
+            note_failure(sup.poll(), &mut failure, false, &sup);
+            if stop() || Instant::now() > deadline || sup.pid(id).is_none() {
+                if failure.is_none() && !stop() {
+                    let log = sup.log_path(id).unwrap_or(Path::new("?"));
+                    failure = Some(format!(
+                        "{name} did not get ready; last lines of {}:\n{}",
+                        log.display(),
+                        last_lines(log, 15)
+                    ));
+                }
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = std::fs::remove_file(&o.ready);
+    }
     for spec in specs {
+        if failure.is_some() {
+            break;
+        }
         let spec = spec
             .policy(RestartPolicy::never())
             .on_exit(cleanup_hook(ipc.clone()));
@@ -564,6 +681,7 @@ mod tests {
             realtime: None,
             lidar_delay_ms: 0.0,
             iceoryx2_config: PathBuf::from("/nonexistent/iceoryx2.toml"),
+            record: None,
         }
     }
 

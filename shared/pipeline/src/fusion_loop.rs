@@ -144,6 +144,9 @@ pub struct TrackerReport {
     pub interrupted: bool,
     /// From the first frame received to the last step published, ns (0 without input).
     pub active_ns: i64,
+    /// Track frames published (every step fired, re-runs included; a refused step publishes
+    /// none).
+    pub track_frames: u64,
     /// Per sensor, in input order: replay only, whether its publisher left without its
     /// end-of-stream frame (a driver that died, or whose end of stream a stuck tracker was not
     /// given): the sensor was then ended, so that the run finishes instead of waiting forever.
@@ -517,6 +520,7 @@ pub fn run_tracker(
     }
     let mut interrupted = false;
     let mut last_publish_ns = 0i64;
+    let mut track_frames = 0u64;
     let start_ns = clock.now_ns();
     let mut last_progress_ns = start_ns;
     let mut stall_reported = false;
@@ -660,6 +664,7 @@ pub fn run_tracker(
                 })
                 .map_err(PipelineError::Transport)?;
                 last_publish_ns = publish_mono;
+                track_frames += 1;
                 health.update.record(t1 - t0);
                 health.confirmed_last_step = tracks.len() as u64;
                 if step.t_k_ns >= opts.record_from_ns {
@@ -767,6 +772,7 @@ pub fn run_tracker(
         confirmed_tracks: node.out.confirmed_ids,
         latency: node.latency,
         interrupted,
+        track_frames,
         active_ns: node
             .first_recv_ns
             .map_or(0, |f| (last_publish_ns - f).max(0)),

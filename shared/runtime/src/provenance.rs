@@ -103,7 +103,7 @@ fn parse_loadavg(text: &str) -> Option<[f64; 3]> {
 
 /// `t` as `YYYY-MM-DDTHH:MM:SSZ` (the civil-from-days conversion of the proleptic Gregorian
 /// calendar; times before 1970 print as 1970-01-01T00:00:00Z).
-fn rfc3339_utc(t: std::time::SystemTime) -> String {
+pub fn rfc3339_utc(t: std::time::SystemTime) -> String {
     let secs = t
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());

@@ -6,6 +6,7 @@
 pub mod cv_bridge;
 pub mod probe;
 pub mod radar_driver;
+pub mod recorder;
 pub mod synth_driver;
 pub mod tracker;
 pub mod udp_ingest;

@@ -176,6 +176,7 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
         r.scheduler.deadline_steps
     ));
     s.push_str(&format!("track_rows = {}\n", r.track_rows));
+    s.push_str(&format!("track_frames = {}\n", r.track_frames));
     s.push_str(&format!("confirmed_tracks = {}\n", r.confirmed_tracks));
     s.push_str(&format!("interrupted = {}\n", r.interrupted));
     s.push_str(&format!("active_ns = {}\n", r.active_ns));
