@@ -29,12 +29,59 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub calibration: Option<PathBuf>,
     /// Print the table as JSON on stdout (the progress lines go to stderr).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "mcap")]
     pub json: bool,
+    /// Replay this MCAP recording (`roadfuse record`, `run --record`) through the tracker
+    /// instead of a dataset, and compare the track frames with the recorded ones.
+    #[arg(long, conflicts_with_all = ["dataset", "run", "calibration"])]
+    pub mcap: Option<PathBuf>,
+    /// The tracker options of the recorded run (the same configuration reproduces its tracks).
+    #[command(flatten)]
+    pub tracker: McapTrackerArgs,
+}
+
+/// The tracker options of `replay --mcap`: those of the tracker process, with its defaults.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct McapTrackerArgs {
+    /// Method preset: lidar, radar, sekf, aekf.
+    #[arg(long, requires = "mcap", default_value = "aekf")]
+    pub method: String,
+    /// Output folder of the replay's track log (`tracks_<name>.csv`).
+    #[arg(long, requires = "mcap", default_value = "out")]
+    pub out: PathBuf,
+    /// Name of the replay's outputs (default: the recording's file stem).
+    #[arg(long, requires = "mcap")]
+    pub name: Option<String>,
+    /// Real-time mode at this multiple of real time, each frame at its recorded arrival on a
+    /// simulated clock (what a live tracker did); without it, replay mode (steps closed by
+    /// stamps, as `roadfuse run` without `--realtime`).
+    #[arg(long, requires = "mcap", num_args = 0..=1, default_missing_value = "1.0")]
+    pub realtime: Option<f64>,
+    /// Real time: how long after its wall time a step may wait for late sensors, ms.
+    #[arg(long, requires = "mcap", default_value_t = 50.0)]
+    pub slack_ms: f64,
+    /// Real time: the late-frame horizon, ms (default: tracker.toml `[live]`).
+    #[arg(long, requires = "mcap", value_parser = clap::value_parser!(u64).range(0..=60_000))]
+    pub horizon_ms: Option<u64>,
+    /// Real time: fire a step at its first frame (default: tracker.toml `[live]`).
+    #[arg(long, requires = "mcap")]
+    pub eager: Option<bool>,
+    /// Silence after which a sensor is absent, ms.
+    #[arg(long, requires = "mcap", default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
+    pub sensor_timeout_ms: u64,
+    /// Scheduler step, ms.
+    #[arg(long, requires = "mcap", default_value_t = 100.0)]
+    pub step_ms: f64,
+    /// Fail (exit status 1) unless every recorded step is reproduced bit for bit.
+    #[arg(long, requires = "mcap")]
+    pub expect_identical: bool,
 }
 
 /// Runs the replay job.
 pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
+    if let Some(mcap) = &args.mcap {
+        return replay_mcap(config_dir, mcap, &args.tune, &args.tracker);
+    }
     // Ctrl-C/SIGTERM ends the replay between two steps.
     crate::experiment::stop_flag();
     let loaded = load(config_dir)?;
@@ -112,5 +159,118 @@ pub fn replay(config_dir: &Path, args: &ReplayArgs) -> Result<()> {
     println!(
         "evaluator, which comes with `roadfuse eval`). Step times are wall clock of Tracker::step."
     );
+    Ok(())
+}
+
+/// `roadfuse replay --mcap`: the recording through the tracker node's loop, its track log
+/// written, its track frames compared with the recorded ones
+/// ([`roadfuse_pipeline::mcap_replay`]).
+fn replay_mcap(config_dir: &Path, mcap: &Path, tune: &str, a: &McapTrackerArgs) -> Result<()> {
+    use anyhow::{Context, bail};
+    use roadfuse_pipeline::mcap_replay::{Pace, replay_mcap};
+    use roadfuse_pipeline::nodes::tracker::{Timing, scheduler_config};
+    let set = load(config_dir)?;
+    let Some(method) = roadfuse_fusion::config::Method::parse(&a.method) else {
+        bail!(
+            "--method {:?}: expected one of {}",
+            a.method,
+            roadfuse_fusion::config::Method::NAMES
+        );
+    };
+    let cfg = set.resolve(method, tune)?;
+    let sched = scheduler_config(
+        &set,
+        &cfg,
+        &Timing {
+            realtime: a.realtime,
+            slack_ms: a.slack_ms,
+            horizon_ms: a.horizon_ms,
+            eager: a.eager,
+            sensor_timeout_ms: a.sensor_timeout_ms,
+            step_ms: a.step_ms,
+        },
+    )?;
+    let pace = if a.realtime.is_some() {
+        Pace::Arrivals
+    } else {
+        Pace::Stamps
+    };
+    let name = match &a.name {
+        Some(n) => n.clone(),
+        None => mcap
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("replay")
+            .to_owned(),
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let log_path = roadfuse_pipeline::fusion_loop::track_log_path(&a.out, &name);
+    let mut log = roadfuse_pipeline::track_log::RotatingFile::create(
+        &log_path,
+        roadfuse_pipeline::fusion_loop::TRACK_LOG_HEADER,
+        roadfuse_pipeline::track_log::RotationSettings::default(),
+    )
+    .with_context(|| format!("creating the track log {}", log_path.display()))?;
+    println!(
+        "replaying {} through {} ({tune}) in {} mode",
+        mcap.display(),
+        method.name(),
+        if pace == Pace::Arrivals {
+            "real-time (recorded arrivals, simulated clock)"
+        } else {
+            "replay (stamps)"
+        }
+    );
+    let r = replay_mcap(
+        mcap,
+        cfg,
+        sched,
+        pace,
+        &mut log,
+        &roadfuse_pipeline::NodeOptions {
+            health_interval_ns: 0,
+            log_header: false,
+            ..Default::default()
+        },
+    )
+    .with_context(|| format!("replaying {}", mcap.display()))?;
+    std::io::Write::flush(&mut log).context("flushing the track log")?;
+    let frames: Vec<String> = r.frames.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    println!(
+        "  read: {} detection frames ({}), {} health snapshots",
+        r.frames.values().sum::<u64>(),
+        frames.join(", "),
+        r.health_snapshots
+    );
+    println!(
+        "  tracker: {} steps, {} track frames, {} confirmed tracks, {} track-log rows -> {}",
+        r.report.scheduler.steps,
+        r.report.track_frames,
+        r.report.confirmed_tracks,
+        r.report.track_rows,
+        log_path.display()
+    );
+    let c = &r.comparison;
+    println!(
+        "  compared with the recording: {} recorded steps ({} frames), {} replayed ({} frames): {} identical, {} differing, {} only recorded, {} only replayed",
+        c.recorded_steps,
+        c.recorded_frames,
+        c.replayed_steps,
+        c.replayed_frames,
+        c.identical,
+        c.differing,
+        c.only_recorded,
+        c.only_replayed
+    );
+    if c.reproduced() {
+        println!("  reproduced: every recorded step's final track frame, bit for bit");
+    } else if let Some(step) = c.first_difference {
+        println!(
+            "  NOT reproduced: the first difference is at step {step} (same configuration? the recorded run's --method, --tune, --realtime and timing options)"
+        );
+    }
+    if a.expect_identical && !c.reproduced() {
+        bail!("--expect-identical: the replay did not reproduce the recording's track frames");
+    }
     Ok(())
 }

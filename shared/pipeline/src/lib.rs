@@ -9,6 +9,7 @@
 pub mod driver;
 pub mod fusion_loop;
 pub mod health;
+pub mod mcap_replay;
 pub mod nodes;
 pub mod process;
 pub mod simulated;

@@ -218,6 +218,102 @@ fn write_counters(path: &Path, r: &TrackerReport) -> Result<()> {
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
 }
 
+/// The scheduling options of a tracker: the node's and `roadfuse replay --mcap`'s (the same
+/// configuration gives the same steps).
+#[derive(Debug, Clone, Copy)]
+pub struct Timing {
+    /// Real-time mode at this multiple of real time (`None`: replay mode).
+    pub realtime: Option<f64>,
+    /// Real time: how long after its wall time a step may wait for late sensors, ms.
+    pub slack_ms: f64,
+    /// Real time: the late-frame horizon, ms (`None`: tracker.toml `[live]`).
+    pub horizon_ms: Option<u64>,
+    /// Real time: eager firing (`None`: tracker.toml `[live]`).
+    pub eager: Option<bool>,
+    /// Silence after which a sensor is absent, ms (a sensor's own timeout overrides it).
+    pub sensor_timeout_ms: u64,
+    /// The step, ms.
+    pub step_ms: f64,
+}
+
+impl Timing {
+    /// The tracker process's options.
+    pub fn of(args: &Args) -> Self {
+        Self {
+            realtime: args.realtime,
+            slack_ms: args.slack_ms,
+            horizon_ms: args.horizon_ms,
+            eager: args.eager,
+            sensor_timeout_ms: args.sensor_timeout_ms,
+            step_ms: args.step_ms,
+        }
+    }
+}
+
+/// The scheduler configuration of a tracker fusing `cfg`'s enabled sensors with `timing`: each
+/// sensor's liveness timeout from its `[[sensor]]` block, the late-frame horizon and eager
+/// firing from tracker.toml `[live]` unless given (real time only; a replay waits).
+pub fn scheduler_config(
+    config: &roadfuse_runtime::config_set::ConfigSet,
+    cfg: &roadfuse_fusion::TrackerConfig,
+    timing: &Timing,
+) -> Result<SchedulerConfig> {
+    let mut problems = Vec::new();
+    if let Some(speed) = timing.realtime
+        && !(speed.is_finite() && speed > 0.0)
+    {
+        problems.push(format!("--realtime must be finite and > 0, got {speed}"));
+    }
+    if !(timing.slack_ms.is_finite() && timing.slack_ms >= 0.0) {
+        problems.push(format!(
+            "--slack-ms must be finite and >= 0, got {}",
+            timing.slack_ms
+        ));
+    }
+    if !(timing.step_ms.is_finite() && timing.step_ms >= 1.0 && timing.step_ms <= 10_000.0) {
+        problems.push(format!(
+            "--step-ms must be in [1, 10000], got {}",
+            timing.step_ms
+        ));
+    }
+    if !problems.is_empty() {
+        bail!("tracker timing options: {}", problems.join("; "));
+    }
+    let mode = match timing.realtime {
+        Some(speed) => Mode::RealTime {
+            speed,
+            slack_ns: (timing.slack_ms * 1e6) as i64,
+        },
+        None => Mode::Replay,
+    };
+    // Each sensor's own liveness timeout, from its [[sensor]] block.
+    let mut sensor_timeouts_ns = Vec::new();
+    for s in cfg.sensors.iter().filter(|s| s.enabled) {
+        if let Some(ms) = config.sensor(&s.name)?.liveness_timeout_ms {
+            sensor_timeouts_ns.push((s.id, ms as i64 * 1_000_000));
+        }
+    }
+    // The late-frame horizon and eager firing apply to real time only (a replay waits).
+    let live = config.tracker.live;
+    let (horizon_ns, eager) = match mode {
+        Mode::RealTime { .. } => (
+            timing.horizon_ms.unwrap_or(live.horizon_ms) as i64 * 1_000_000,
+            timing.eager.unwrap_or(live.eager),
+        ),
+        Mode::Replay => (0, false),
+    };
+    Ok(SchedulerConfig {
+        step_ns: (timing.step_ms * 1e6) as i64,
+        mode,
+        horizon_ns,
+        eager,
+        sensor_timeout_ns: timing.sensor_timeout_ms as i64 * 1_000_000,
+        sensor_timeouts_ns,
+        max_batches_per_step: cfg.limits.max_batches_per_step,
+        ..SchedulerConfig::default()
+    })
+}
+
 /// Runs the process with `args` until its stream ends or a termination request arrives.
 pub fn run(args: &Args) -> Result<()> {
     let (boundary, flush_interval_ns, health_interval_ns) = boundary_options(args)?;
@@ -233,39 +329,7 @@ pub fn run(args: &Args) -> Result<()> {
         );
     };
     let cfg = started.config.resolve(method, &args.tune)?;
-    let mode = match args.realtime {
-        Some(speed) => Mode::RealTime {
-            speed,
-            slack_ns: (args.slack_ms * 1e6) as i64,
-        },
-        None => Mode::Replay,
-    };
-    // Each sensor's own liveness timeout, from its [[sensor]] block.
-    let mut sensor_timeouts_ns = Vec::new();
-    for s in cfg.sensors.iter().filter(|s| s.enabled) {
-        if let Some(ms) = started.config.sensor(&s.name)?.liveness_timeout_ms {
-            sensor_timeouts_ns.push((s.id, ms as i64 * 1_000_000));
-        }
-    }
-    // The late-frame horizon and eager firing apply to real time only (a replay waits).
-    let live = started.config.tracker.live;
-    let (horizon_ns, eager) = match mode {
-        Mode::RealTime { .. } => (
-            args.horizon_ms.unwrap_or(live.horizon_ms) as i64 * 1_000_000,
-            args.eager.unwrap_or(live.eager),
-        ),
-        Mode::Replay => (0, false),
-    };
-    let sched = SchedulerConfig {
-        step_ns: (args.step_ms * 1e6) as i64,
-        mode,
-        horizon_ns,
-        eager,
-        sensor_timeout_ns: args.sensor_timeout_ms as i64 * 1_000_000,
-        sensor_timeouts_ns,
-        max_batches_per_step: cfg.limits.max_batches_per_step,
-        ..SchedulerConfig::default()
-    };
+    let sched = scheduler_config(&started.config, &cfg, &Timing::of(args))?;
     tracing::info!(?cfg, ?sched, "tracker configuration");
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
