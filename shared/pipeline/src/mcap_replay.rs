@@ -51,7 +51,7 @@ pub enum Pace {
 pub enum ReplayError {
     /// The recording could not be read (names the file and what is wrong).
     #[error(transparent)]
-    Record(#[from] RecordError),
+    Record(Box<RecordError>),
     /// The tracker configuration does not fit the recording.
     #[error("{0}")]
     Mismatch(String),
@@ -66,6 +66,12 @@ pub enum ReplayError {
     /// The tracker loop failed.
     #[error(transparent)]
     Pipeline(#[from] PipelineError),
+}
+
+impl From<RecordError> for ReplayError {
+    fn from(e: RecordError) -> Self {
+        Self::Record(Box::new(e))
+    }
 }
 
 /// What a replay did, and how it compares with the recording.
