@@ -69,6 +69,11 @@ pub struct DeployArgs {
     /// The window of the restart limit, s.
     #[arg(long, default_value_t = 60.0)]
     pub restart_window_s: f64,
+    /// Record every detection frame, track frame and health snapshot to MCAP in this folder
+    /// (one file per start of the recorder; default: the `[record]` block of runtime.toml, if
+    /// any, else no recording).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
 }
 
 /// Options of `roadfuse serve`.
@@ -107,6 +112,7 @@ impl DeployArgs {
             restart_limit: self.restart_limit,
             restart_window_s: self.restart_window_s,
             exe: std::env::current_exe().context("locating the roadfuse binary")?,
+            record: self.record.clone(),
         })
     }
 }
@@ -141,6 +147,9 @@ pub fn serve(config_dir: &Path, args: &ServeArgs) -> Result<()> {
         dep.root.display(),
         dep.out.join("children.json").display()
     );
+    if let Some(dir) = &dep.recordings {
+        println!("roadfuse serve: recording to {}", dir.display());
+    }
     let started = Instant::now();
     let every = Duration::from_secs_f64(args.status_every);
     let mut next_status = started + every;

@@ -77,6 +77,9 @@ pub struct DeployOptions {
     pub restart_window_s: f64,
     /// The binary whose `tracker` and `synth-driver` subcommands are the children.
     pub exe: PathBuf,
+    /// Record everything into this folder (overrides `[record] dir` of runtime.toml, and
+    /// records even without that block).
+    pub record: Option<PathBuf>,
 }
 
 impl DeployOptions {
@@ -181,6 +184,10 @@ pub struct Deployment {
     pub policy: RestartPolicy,
     /// Each driver's base arguments (without fault options), by sensor.
     pub driver_args: Vec<Vec<String>>,
+    /// The observers (the recorder, the viewer) by name, with their ids.
+    pub observers: Vec<(String, ChildId)>,
+    /// Where the recorder writes, when there is one.
+    pub recordings: Option<PathBuf>,
 }
 
 /// A live driver as `serve` starts it.
@@ -381,6 +388,31 @@ impl Deployment {
             .zip(&driver_args)
             .map(|(name, synth)| live_driver(&loaded, name, &exe, synth.clone(), &common, anchor))
             .collect::<Result<_>>()?;
+        // Observers first, so that they see the first frames.
+        let mut observers = Vec::new();
+        let record = match (
+            &args.record,
+            loaded.runtime.as_ref().and_then(|r| r.record.clone()),
+        ) {
+            (Some(dir), block) => Some((dir.clone(), block.unwrap_or_default())),
+            (None, Some(block)) => Some((out.join(&block.dir), block)),
+            (None, None) => None,
+        };
+        if let Some((dir, block)) = &record {
+            let mut r_args = vec![
+                "record".to_owned(),
+                "--out-dir".into(),
+                s(dir),
+                "--max-mb".into(),
+                block.max_mb.to_string(),
+                "--max-duration-s".into(),
+                block.max_duration_s.to_string(),
+                "--status".into(),
+                s(&roadfuse_pipeline::health::status_path(&out, "live")),
+            ];
+            r_args.extend(common.iter().cloned());
+            observers.push(("record".to_owned(), spawn(&mut sup, "record", &r_args)?));
+        }
         let tracker = spawn(&mut sup, "tracker", &t_args)?;
         let mut drivers = Vec::new();
         for (name, d) in sensors.iter().zip(live) {
@@ -408,6 +440,8 @@ impl Deployment {
             rate: args.rate,
             policy,
             driver_args,
+            observers,
+            recordings: record.map(|(dir, _)| dir),
         };
         d.write_children()?;
         Ok(d)
@@ -554,6 +588,7 @@ pub(crate) mod tests {
             restart_limit: 10,
             restart_window_s: 60.0,
             exe: PathBuf::from("/nonexistent/roadfuse"),
+            record: None,
         }
     }
 

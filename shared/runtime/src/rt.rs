@@ -51,6 +51,70 @@ pub struct RuntimeFile {
     /// Per-role overrides.
     #[serde(default)]
     pub process: BTreeMap<String, ProcessOptions>,
+    /// `[record]`: a live deployment (`roadfuse serve`) records everything to MCAP.
+    pub record: Option<RecordBlock>,
+    /// `[view]`: a live deployment serves the Foxglove live view.
+    pub view: Option<ViewBlock>,
+}
+
+/// `[record]` of the runtime file: the recorder a live deployment starts (`roadfuse record
+/// --out-dir`; a restarted recorder begins a new file).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordBlock {
+    /// The recordings' folder; relative: inside the deployment's output folder.
+    #[serde(default = "RecordBlock::default_dir")]
+    pub dir: String,
+    /// Rotate to a new file past this many MiB (0: never by size).
+    #[serde(default = "RecordBlock::default_max_mb")]
+    pub max_mb: u64,
+    /// Rotate to a new file after this long, s (0: never by time).
+    #[serde(default = "RecordBlock::default_max_duration_s")]
+    pub max_duration_s: f64,
+}
+
+impl Default for RecordBlock {
+    fn default() -> Self {
+        Self {
+            dir: Self::default_dir(),
+            max_mb: Self::default_max_mb(),
+            max_duration_s: Self::default_max_duration_s(),
+        }
+    }
+}
+
+impl RecordBlock {
+    fn default_dir() -> String {
+        "recordings".to_owned()
+    }
+    fn default_max_mb() -> u64 {
+        1024
+    }
+    fn default_max_duration_s() -> f64 {
+        3600.0
+    }
+}
+
+/// `[view]` of the runtime file: the Foxglove WebSocket server a live deployment starts.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewBlock {
+    /// The address to listen on (keep it on loopback unless the network is trusted: the
+    /// protocol has no authentication).
+    #[serde(default = "ViewBlock::default_host")]
+    pub host: String,
+    /// The port (0: any free port).
+    #[serde(default = "ViewBlock::default_port")]
+    pub port: u16,
+}
+
+impl ViewBlock {
+    fn default_host() -> String {
+        "127.0.0.1".to_owned()
+    }
+    fn default_port() -> u16 {
+        8765
+    }
 }
 
 /// Every problem found in a runtime file.
@@ -154,6 +218,28 @@ impl RuntimeFile {
                 ));
             }
             check_block(origin, &format!("process.{role}"), o, &mut errors);
+        }
+        if let Some(r) = &file.record {
+            if r.dir.trim().is_empty() {
+                errors.push(format!("{origin}: record.dir: must not be empty"));
+            }
+            if !(r.max_duration_s.is_finite() && r.max_duration_s >= 0.0) {
+                errors.push(format!(
+                    "{origin}: record.max_duration_s: must be finite and >= 0, got {}",
+                    r.max_duration_s
+                ));
+            }
+            if r.max_mb > u64::MAX / (1024 * 1024) {
+                errors.push(format!("{origin}: record.max_mb: too large: {}", r.max_mb));
+            }
+        }
+        if let Some(v) = &file.view
+            && v.host.parse::<std::net::IpAddr>().is_err()
+        {
+            errors.push(format!(
+                "{origin}: view.host: {:?} is not an IP address",
+                v.host
+            ));
         }
         if errors.is_empty() {
             Ok(file)
@@ -393,6 +479,34 @@ send_timeout_ms = 0
             "no file: event wait, no pinning, normal scheduler"
         );
         assert_eq!(Realtime::default().wait, WaitMode::Event);
+    }
+
+    #[test]
+    fn record_and_view_blocks_default_and_are_checked() {
+        let f =
+            RuntimeFile::from_toml("[record]\n[view]\nport = 9000\n", "rt.toml").expect("valid");
+        let r = f.record.expect("record");
+        assert_eq!(
+            (r.dir.as_str(), r.max_mb, r.max_duration_s),
+            ("recordings", 1024, 3600.0)
+        );
+        let v = f.view.expect("view");
+        assert_eq!((v.host.as_str(), v.port), ("127.0.0.1", 9000));
+        assert_eq!(
+            RuntimeFile::from_toml("", "rt.toml").expect("empty").record,
+            None,
+            "no block: no recorder"
+        );
+        let e = RuntimeFile::from_toml(
+            "[record]\ndir = \" \"\nmax_duration_s = -1.0\n[view]\nhost = \"localhost:1\"\n",
+            "rt.toml",
+        )
+        .expect_err("refused")
+        .to_string();
+        for what in ["record.dir", "record.max_duration_s", "view.host"] {
+            assert!(e.contains(&format!("rt.toml: {what}")), "{e}");
+        }
+        assert!(RuntimeFile::from_toml("[record]\nmax_gb = 1\n", "rt.toml").is_err());
     }
 
     #[test]
