@@ -51,6 +51,11 @@ pub struct Args {
     /// The fold scheduler's late-frame horizon, ms.
     #[arg(long, default_value_t = 500)]
     pub horizon_ms: u64,
+    /// Observers beside the pipeline, run one after the other and compared: none, record (the
+    /// MCAP recorder), view (the Foxglove viewer), record+view; e.g. `none,record+view` gives
+    /// their cost in the same run of the machine. Default: none.
+    #[arg(long, value_delimiter = ',')]
+    pub observers: Vec<String>,
     /// Stamp every sensor at the period boundary (by default sensor i of n samples i/n of a
     /// period later, as unsynchronised sensors do).
     #[arg(long)]
@@ -89,6 +94,7 @@ pub fn run(config_dir: &Path, a: &Args) -> Result<()> {
         slack_ms: a.slack_ms,
         schedulers: a.scheduler.clone(),
         horizon_ms: a.horizon_ms,
+        observers: a.observers.clone(),
         in_phase: a.in_phase,
         v2x_delay_ms: a.v2x_delay_ms,
         out: a.out.clone(),

@@ -70,6 +70,10 @@ pub struct Options {
     /// Mean delivery delay of the LiDAR-kind sensors' frames (a V2X link, jitter a quarter of
     /// it, FIFO), ms; 0: on time.
     pub v2x_delay_ms: f64,
+    /// Observer sets to run one after the other, each `none`, `record`, `view` or
+    /// `record+view` (the recorder and the Foxglove viewer beside the pipeline, to measure what
+    /// they cost it); empty: `none`.
+    pub observers: Vec<String>,
     /// Output folder.
     pub out: PathBuf,
     /// Keep every raw sample (`.samples` files beside the histograms).
@@ -112,6 +116,42 @@ pub struct ProcessRow {
     pub cpu_share: f64,
 }
 
+/// Which observers run beside the pipeline in a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Observers {
+    /// The recorder (`roadfuse record`).
+    pub record: bool,
+    /// The Foxglove viewer (`roadfuse view`).
+    pub view: bool,
+}
+
+impl Observers {
+    fn parse(s: &str) -> Option<Self> {
+        let mut o = Self::default();
+        if s == "none" {
+            return Some(o);
+        }
+        for part in s.split('+') {
+            match part {
+                "record" if !o.record => o.record = true,
+                "view" if !o.view => o.view = true,
+                _ => return None,
+            }
+        }
+        Some(o)
+    }
+
+    /// Its name (`none`, `record`, `view`, `record+view`).
+    pub fn name(self) -> &'static str {
+        match (self.record, self.view) {
+            (false, false) => "none",
+            (true, false) => "record",
+            (false, true) => "view",
+            (true, true) => "record+view",
+        }
+    }
+}
+
 /// One run of the benchmark (one wait mode and tracker scheduler).
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
@@ -120,6 +160,8 @@ pub struct RunReport {
     pub wait: String,
     /// The tracker's scheduler (`deadline` or `fold`).
     pub scheduler: String,
+    /// The observers beside the pipeline (`none`, `record`, `view`, `record+view`).
+    pub observers: String,
     /// `<wait>-<scheduler>`: names the run's folder and plot.
     pub label: String,
     /// The run's iceoryx2 prefix (its files are removed afterwards).
@@ -165,8 +207,8 @@ pub struct Report {
     pub runs: Vec<RunReport>,
 }
 
-/// The (wait mode, scheduler) runs to do, or every problem of the options at once.
-pub fn check(args: &Options) -> Result<Vec<(Option<WaitMode>, Scheduler)>> {
+/// The (wait mode, scheduler, observers) runs to do, or every problem of the options at once.
+pub fn check(args: &Options) -> Result<Vec<(Option<WaitMode>, Scheduler, Observers)>> {
     let mut problems = Traffic {
         sensors: Some(args.sensors),
         targets: args.targets,
@@ -239,10 +281,30 @@ pub fn check(args: &Options) -> Result<Vec<(Option<WaitMode>, Scheduler)>> {
             args.v2x_delay_ms
         ));
     }
+    let mut observers = Vec::new();
+    for name in &args.observers {
+        match Observers::parse(name) {
+            Some(o) if observers.contains(&o) => {
+                problems.push(format!("--observers: {name} is listed twice"));
+            }
+            Some(o) => observers.push(o),
+            None => problems.push(format!(
+                "--observers {name:?}: expected none, record, view or record+view (several comma-separated)"
+            )),
+        }
+    }
+    if observers.is_empty() {
+        observers.push(Observers::default());
+    }
     if problems.is_empty() {
         Ok(waits
             .iter()
-            .flat_map(|w| schedulers.iter().map(move |s| (*w, *s)))
+            .flat_map(|w| {
+                let observers = &observers;
+                schedulers
+                    .iter()
+                    .flat_map(move |s| observers.iter().map(move |o| (*w, *s, *o)))
+            })
             .collect())
     } else {
         bail!("{}", problems.join("\n"))
@@ -299,7 +361,7 @@ pub fn run(
     // The same options the processes will read from the copy.
     let set = ConfigSet::load(Some(&cfg_dir))?;
     let mut runs = Vec::new();
-    for (k, (wait, sched)) in waits.iter().enumerate() {
+    for (k, (wait, sched, observers)) in waits.iter().enumerate() {
         // Without --wait, the tracker's mode as runtime.toml resolves it, said so.
         let wait_name = wait.map_or_else(
             || {
@@ -312,9 +374,20 @@ pub fn run(
             },
             |w| w.name().to_owned(),
         );
-        let label = format!("{wait_name}-{}", sched.name());
+        let mut label = format!("{wait_name}-{}", sched.name());
+        if *observers != Observers::default() {
+            label = format!("{label}-{}", observers.name().replace('+', "-"));
+        }
         progress(&label);
-        let mut run = run_once(&cfg_dir, args, *wait, *sched, &label, k, &set, stop)?;
+        let mut run = run_once(
+            &cfg_dir,
+            args,
+            (*wait, *sched, *observers),
+            &label,
+            k,
+            &set,
+            stop,
+        )?;
         run.wait = wait_name;
         runs.push(run);
     }
@@ -340,8 +413,7 @@ pub fn run(
 fn run_once(
     cfg_dir: &Path,
     args: &Options,
-    wait: Option<WaitMode>,
-    sched: Scheduler,
+    (wait, sched, observers): (Option<WaitMode>, Scheduler, Observers),
     label: &str,
     k: usize,
     set: &ConfigSet,
@@ -394,6 +466,7 @@ fn run_once(
         r.to_string()
     };
     let started = Instant::now();
+    let mut observer_ids = Vec::new();
     let result = (|| -> Result<Vec<(String, f64, f64)>> {
         let mut spawn = |spec: ChildSpec| {
             sup.spawn(
@@ -401,6 +474,32 @@ fn run_once(
                     .on_exit(cleanup_hook(ipc.clone())),
             )
         };
+        // Observers first (they never slow what they watch: they read the taps).
+        if observers.record {
+            let mut r_args = vec![
+                "record".to_owned(),
+                "--out".into(),
+                s(&out.join("recording.mcap")),
+                "--until-tracker-exits".into(),
+                "--counters".into(),
+                s(&out.join("record_counters.txt")),
+            ];
+            r_args.extend(common.iter().cloned());
+            observer_ids.push(spawn(child(exe, "record", &r_args, &logs))?);
+            names_rt.push(("record".into(), resolved("record")));
+        }
+        if observers.view {
+            let mut v_args = vec![
+                "view".to_owned(),
+                "--port".into(),
+                "0".into(),
+                "--port-file".into(),
+                s(&out.join("view_port.txt")),
+            ];
+            v_args.extend(common.iter().cloned());
+            observer_ids.push(spawn(child(exe, "view", &v_args, &logs))?);
+            names_rt.push(("view".into(), resolved("view")));
+        }
         let mut t_args = vec![
             "tracker".to_owned(),
             "--method".into(),
@@ -498,7 +597,20 @@ fn run_once(
         });
         let names: Vec<String> = names_rt.iter().map(|(n, _)| n.clone()).collect();
         let mut cpu: Vec<Option<(f64, f64)>> = vec![None; names.len()];
+        let mut observers_told = false;
         while cpu.iter().any(Option::is_none) {
+            // Once the pipeline has finished, the observers are asked to stop (the recorder
+            // also ends by itself when the tracker has gone).
+            let pipeline_done = cpu
+                .iter()
+                .enumerate()
+                .all(|(i, c)| c.is_some() || observer_ids.iter().any(|id| id.0 == i));
+            if pipeline_done && !observers_told {
+                observers_told = true;
+                for id in &observer_ids {
+                    sup.signal(*id, libc::SIGTERM);
+                }
+            }
             ensure!(!stop(), "stopped; logs in {}", logs.display());
             if started.elapsed() > budget {
                 bail!(
@@ -545,6 +657,7 @@ fn run_once(
     let cpu = result?;
     let mut run = collect(&out, args, label, wall_s, &cpu, &names_rt)?;
     run.scheduler = sched.name().to_owned();
+    run.observers = observers.name().to_owned();
     run.iceoryx2_prefix = prefix;
     Ok(run)
 }
@@ -646,9 +759,17 @@ fn collect(
             cpu_share: (user_s + sys_s) / wall_s.max(1e-9),
         })
         .collect();
+    if let Ok(r) = read_counters(&out.join("record_counters.txt")) {
+        for (k, v) in &r {
+            if let Ok(v) = v.parse::<u64>() {
+                counters.insert(format!("record.{k}"), v);
+            }
+        }
+    }
     let run = RunReport {
         wait: label.to_owned(),
         scheduler: String::new(),
+        observers: String::new(),
         label: label.to_owned(),
         iceoryx2_prefix: String::new(),
         wall_s,
@@ -701,8 +822,8 @@ pub fn render(report: &Report, out: &Path) -> String {
     );
     for run in &report.runs {
         s.push_str(&format!(
-            "\n== wait {}, scheduler {} (wall {:.1} s) ==\n",
-            run.wait, run.scheduler, run.wall_s
+            "\n== wait {}, scheduler {}, observers {} (wall {:.1} s) ==\n",
+            run.wait, run.scheduler, run.observers, run.wall_s
         ));
         s.push_str(&format!(
             "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
@@ -769,6 +890,18 @@ pub fn render(report: &Report, out: &Path) -> String {
             get("probe.missed_steps")
         ));
         s.push_str(&line);
+        if c.keys().any(|k| k.starts_with("record.")) {
+            let missed: u64 = c
+                .iter()
+                .filter(|(k, _)| k.starts_with("record.recorder.missed."))
+                .map(|(_, v)| v)
+                .sum();
+            s.push_str(&format!(
+                "recorder: {} track frames, {missed} detection frames missed, {} dropped (writer behind)\n",
+                get("record.recorder.tracks"),
+                get("record.recorder.queue_full")
+            ));
+        }
         if report.mode == "flood" {
             let active_s = get("tracker.active_ns") as f64 * 1e-9;
             s.push_str(&format!(
