@@ -104,6 +104,9 @@ enum Command {
     Stream(stream::StreamArgs),
     /// Run every method on a seeded synthetic lane scene (a load generator, no dataset).
     Demo(demo::DemoArgs),
+    /// The live viewer: every sensor's detections and the tracks, served to the Foxglove app
+    /// over its WebSocket protocol (ws://127.0.0.1:8765 by default) until SIGTERM/Ctrl-C.
+    View(roadfuse_view::Args),
     /// Check the configuration files and list every problem at once.
     Validate {
         /// Print the result as JSON on stdout (`valid`, the counts, every problem).
@@ -313,6 +316,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         ) => Ok(()),
         Some(Command::Stream(args)) => stream::stream(&cli.config_dir, &args),
         Some(Command::Demo(args)) => demo::demo(&cli.config_dir, &args),
+        Some(Command::View(args)) => roadfuse_view::run(&args),
         Some(Command::Validate { json }) => validate(&cli.config_dir, json),
         Some(Command::Status(args)) => status::status(&args),
         Some(Command::Sim(args)) => sim(&args),
