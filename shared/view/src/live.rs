@@ -4,7 +4,7 @@
 //!
 //! **Why the viewer cannot slow the pipeline.** It reads each sensor's detections through
 //! [`open_detections`] (the per-sensor tap service with overflow, which every driver publishes
-//! a copy to, once it exists) and the tracks service, which allows overflow with history 1: a
+//! a copy to while an observer is attached) and the tracks service, which allows overflow with history 1: a
 //! slow or stopped viewer loses its own oldest samples, and no publisher ever waits for it.
 //! Only this thread touches iceoryx2; it copies each frame out of shared memory at once,
 //! releasing the sample, and converts it only when a client subscribes to the channel. The
@@ -41,13 +41,12 @@ use crate::convert::{
 };
 use crate::reference::Reference;
 
-/// The subscriber the viewer reads a sensor's detections through: the sensor's tap, the
-/// observers' copy with overflow, so that the viewer can never stall its driver.
-///
-/// Until the runtime has the tap this reads the detections service itself (its publisher waits
-/// at most its send timeout for a reader, then gives up on it); switching is this one line.
+/// The subscriber the viewer reads a sensor's detections through: the sensor's tap
+/// ([`Ipc::detection_tap_subscriber`]), the observers' copy whose queue overflows, so that the
+/// viewer can never stall its driver (frames it did not read in time are replaced and show as
+/// gaps in `header.sequence`).
 pub fn open_detections(node: &Ipc, sensor: &str) -> Result<IpcDetectionSubscriber, TransportError> {
-    node.detection_subscriber(sensor)
+    node.detection_tap_subscriber(sensor)
 }
 
 /// The longest the drain thread blocks when nothing arrived before it looks at its
@@ -399,7 +398,7 @@ pub fn serve(
         let mut got = false;
         for input in &mut inputs {
             // At most a buffer's worth per pass, so that one busy sensor cannot starve the rest.
-            for _ in 0..roadfuse_wire::services::DETECTIONS.subscriber_max_buffer_size {
+            for _ in 0..roadfuse_wire::services::TAP.subscriber_max_buffer_size {
                 let scratch = &mut input.scratch;
                 if !input.sub.try_recv(&mut |f| copy_detections(scratch, f))? {
                     break;

@@ -403,11 +403,9 @@ fn detections_are_shown_per_sensor_and_a_malformed_frame_is_counted_not_shown() 
     let dep = Deployment::new("det");
     let viewer = dep.start_viewer();
     let node = dep.node("test-radar-driver");
+    // A driver's publisher: it copies every frame to the radar's tap, which the viewer reads
+    // (its tap subscriber exists once the viewer listens); no tracker reads the detections.
     let mut radar = node.detection_publisher("radar").expect("radar publisher");
-    assert!(
-        radar.wait_for_subscriber(WATCHDOG.as_millis() as u64, &|| false),
-        "the viewer subscribes to the radar"
-    );
     let mut client = Client::connect(viewer.addr);
     client.subscribe(1, "/detections/radar");
     client.subscribe(2, "/tf");
