@@ -294,7 +294,7 @@ fn known_tracks() -> Vec<TrackState> {
             8,
             TrackStatus::Confirmed,
             2,
-            [-1.0 / 7.0, 123.456_789, 0.0, 3.141_592_653_589_793, -0.0],
+            [-1.0 / 7.0, 123.456_789, 0.0, std::f64::consts::PI, -0.0],
         ),
         track(
             11,
@@ -487,4 +487,143 @@ fn detections_are_shown_per_sensor_and_a_malformed_frame_is_counted_not_shown() 
             assert_eq!(m.log_time, STAMP_NS as u64, "only the valid frame is shown");
         }
     }
+}
+
+#[derive(Parser)]
+struct TrackerCli {
+    #[command(flatten)]
+    args: roadfuse_pipeline::nodes::tracker::Args,
+}
+
+/// The target of the run: 10 m/s east along y = 5 m, seen by both sensors.
+fn target_x_m(t_ns: i64) -> f64 {
+    -60.0 + 10.0 * t_ns as f64 * 1e-9
+}
+
+#[test]
+fn during_a_run_the_tracks_shown_are_the_tracks_the_tracker_published() {
+    let dep = Deployment::new("run");
+    let viewer = dep.start_viewer();
+    let out = dep.dir.join("tracker");
+    let argv: Vec<String> = [
+        "tracker",
+        "--out",
+        &out.display().to_string(),
+        "--run",
+        "viewed",
+        "--health-interval-s",
+        "0",
+        "--config-dir",
+        &config_dir().display().to_string(),
+        "--iceoryx2-prefix",
+        &dep.prefix,
+        "--iceoryx2-root",
+        &dep.root.display().to_string(),
+        "--site",
+        &dep.site,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let tracker_args = TrackerCli::try_parse_from(argv)
+        .expect("tracker options")
+        .args;
+    let (tracker_tx, tracker_done) = mpsc::channel();
+    std::thread::spawn(move || {
+        let r = roadfuse_pipeline::nodes::tracker::run(&tracker_args);
+        let _ = tracker_tx.send(r.map_err(|e| format!("{e:#}")));
+    });
+    let mut client = Client::connect(viewer.addr);
+    client.subscribe(1, "/tracks/state");
+
+    // The drivers: 3 s of a radar and a LiDAR at 10 Hz, then the end of both streams.
+    let node = dep.node("test-drivers");
+    let mut radar = node.detection_publisher("radar").expect("radar publisher");
+    let mut lidar = node.detection_publisher("lidar").expect("lidar publisher");
+    for p in [&radar, &lidar] {
+        assert!(
+            p.wait_for_subscriber(WATCHDOG.as_millis() as u64, &|| false),
+            "the tracker subscribes"
+        );
+    }
+    const T0_NS: i64 = 1_765_000_000_000_000_000;
+    for k in 0..30u64 {
+        let t = T0_NS + k as i64 * 100_000_000;
+        let x = target_x_m(t - T0_NS);
+        radar
+            .send(&mut |f| {
+                f.header.sensor_id = 1;
+                f.header.sequence = k;
+                f.header.stamp_ns = t;
+                f.push(Detection::at(x, 5.0).with_motion(10.0, 0.0))
+                    .expect("valid");
+            })
+            .expect("radar frame");
+        lidar
+            .send(&mut |f| {
+                f.header.sensor_id = 2;
+                f.header.sequence = k;
+                f.header.stamp_ns = t + 20_000_000;
+                f.push(Detection::at(x + 0.2, 5.1)).expect("valid");
+            })
+            .expect("lidar frame");
+    }
+    for (p, id) in [(&mut radar, 1u16), (&mut lidar, 2u16)] {
+        p.send(&mut |f| {
+            f.header.sensor_id = id;
+            f.header.sequence = 30;
+            f.header.stamp_ns = T0_NS + 3_000_000_000;
+            f.header.flags = roadfuse_wire::FLAG_END_OF_STREAM;
+        })
+        .expect("end of stream");
+    }
+
+    // At least one frame with a track is shown while the tracker runs.
+    let mut shown = Vec::new();
+    loop {
+        let m = client.next_of(1);
+        let doc: serde_json::Value = serde_json::from_slice(&m.payload).expect("JSON");
+        let has_tracks = !doc["tracks"].as_array().expect("tracks").is_empty();
+        shown.push(doc);
+        if has_tracks {
+            break;
+        }
+    }
+    tracker_done
+        .recv_timeout(WATCHDOG)
+        .expect("watchdog: the tracker ends at the end of its streams")
+        .expect("the tracker ends without error");
+    let report = viewer.finish();
+    while let Some(m) = client.next_data() {
+        if m.subscription == 1 {
+            shown.push(serde_json::from_slice(&m.payload).expect("JSON"));
+        }
+    }
+    assert_eq!(report.invalid(), 0, "{report}");
+
+    // Every frame shown holds exactly the tracker's rows of its step, bit for bit.
+    let log = std::fs::read(out.join("tracks_viewed.csv")).expect("the tracker's track log");
+    let rows = roadfuse_data::track_record::read_track_log(&log).expect("track log");
+    assert!(!rows.is_empty(), "the tracker confirmed the target");
+    let mut compared = 0;
+    for doc in &shown {
+        let step = doc["step"].as_u64().expect("step");
+        let want: Vec<_> = rows.iter().filter(|r| r.step == step).collect();
+        let got = doc["tracks"].as_array().expect("tracks");
+        assert_eq!(got.len(), want.len(), "step {step}: {doc}");
+        for (g, r) in got.iter().zip(want) {
+            assert_eq!(g["id"].as_u64(), Some(r.id));
+            assert_eq!(doc["stamp_ns"].as_i64(), Some(r.stamp_ns));
+            let x: Vec<u64> = g["x"]
+                .as_array()
+                .expect("x")
+                .iter()
+                .map(|v| v.as_f64().expect("number").to_bits())
+                .collect();
+            let logged = [r.x_m, r.y_m, r.v_mps, r.yaw_rad, r.yaw_rate_radps].map(f64::to_bits);
+            assert_eq!(x, logged, "step {step} track {}", r.id);
+            compared += 1;
+        }
+    }
+    assert!(compared > 0, "no shown frame held a track");
 }
