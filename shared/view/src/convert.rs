@@ -434,10 +434,30 @@ pub fn sensor_transforms(poses: &[SensorPose], stamp_ns: i64) -> FrameTransforms
     }
 }
 
+/// The transforms `site` → `sensor/<name>` of the sensors riding on the CV, at its pose
+/// `(east_m, north_m, yaw_rad)` at `stamp_ns`.
+pub fn cv_transforms(sensors: &[String], stamp_ns: i64, cv: (f64, f64, f64)) -> FrameTransforms {
+    let poses: Vec<SensorPose> = sensors
+        .iter()
+        .map(|name| SensorPose {
+            name: name.clone(),
+            east_m: cv.0,
+            north_m: cv.1,
+            yaw_rad: cv.2,
+        })
+        .collect();
+    sensor_transforms(&poses, stamp_ns)
+}
+
 /// The target's reference position at `stamp_ns` as a scene update: a green sphere (2 m) with
-/// the text `reference`; with no position, just the deletion of the earlier marker (the
-/// reference does not cover that time).
-pub fn reference_scene(stamp_ns: i64, position: Option<(f64, f64)>) -> SceneUpdate {
+/// the text `reference`, and the CV at its pose `(east_m, north_m, yaw_rad)` as a blue box
+/// labelled `CV` when known; with neither, just the deletion of the earlier markers (the
+/// recording does not cover that time).
+pub fn reference_scene(
+    stamp_ns: i64,
+    position: Option<(f64, f64)>,
+    cv: Option<(f64, f64, f64)>,
+) -> SceneUpdate {
     let mut update = SceneUpdate {
         deletions: vec![delete_all(stamp_ns)],
         entities: Vec::new(),
@@ -461,6 +481,28 @@ pub fn reference_scene(stamp_ns: i64, position: Option<(f64, f64)>) -> SceneUpda
             scale_invariant: true,
             color: Some(green),
             text: "reference".to_owned(),
+        });
+        update.entities.push(e);
+    }
+    if let Some((x, y, yaw)) = cv {
+        let mut e = entity(stamp_ns, "cv".to_owned());
+        let blue = rgba(0.2, 0.4, 1.0, 0.7);
+        e.cubes.push(CubePrimitive {
+            pose: Some(pose(x, y, 0.5 * TRACK_BOX_M[2], yaw)),
+            size: Some(Vector3 {
+                x: TRACK_BOX_M[0],
+                y: TRACK_BOX_M[1],
+                z: TRACK_BOX_M[2],
+            }),
+            color: Some(blue),
+        });
+        e.texts.push(TextPrimitive {
+            pose: Some(pose(x, y, TRACK_BOX_M[2] + 1.0, 0.0)),
+            billboard: true,
+            font_size: 12.0,
+            scale_invariant: true,
+            color: Some(blue),
+            text: "CV".to_owned(),
         });
         update.entities.push(e);
     }
@@ -677,13 +719,17 @@ mod tests {
 
     #[test]
     fn the_reference_marker_is_cleared_where_the_reference_has_no_position() {
-        let s = reference_scene(1, Some((5.0, 6.0)));
+        let s = reference_scene(1, Some((5.0, 6.0)), Some((1.0, 2.0, 0.0)));
         let p = s.entities[0].spheres[0]
             .pose
             .and_then(|p| p.position)
             .expect("position");
         assert_eq!((p.x, p.y), (5.0, 6.0));
-        let s = reference_scene(1, None);
+        assert_eq!(s.entities[1].id, "cv");
+        let s = reference_scene(1, None, None);
         assert!(s.entities.is_empty() && s.deletions.len() == 1);
+        let tf = cv_transforms(&["lidar".to_owned()], 7, (3.0, 4.0, 0.0));
+        assert_eq!(tf.transforms[0].child_frame_id, "sensor/lidar");
+        assert_eq!(tf.transforms[0].timestamp.expect("stamped").nsec(), 7);
     }
 }

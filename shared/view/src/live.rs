@@ -36,8 +36,8 @@ use serde::Serialize;
 
 use crate::check::{check_detection_frame, check_track_frame};
 use crate::convert::{
-    SensorPose, compass_to_yaw_rad, detection_scene, log_time_ns, reference_scene, sensor_color,
-    sensor_transforms, track_scene, track_state_json,
+    SensorPose, compass_to_yaw_rad, cv_transforms, detection_scene, log_time_ns, reference_scene,
+    sensor_color, sensor_transforms, track_scene, track_state_json,
 };
 use crate::reference::Reference;
 
@@ -225,6 +225,10 @@ struct TrackOutputs {
     scene: Channel<SceneUpdate>,
     state: Arc<RawChannel>,
     reference: Option<(Channel<SceneUpdate>, Reference)>,
+    /// `/tf`: the fixed poses, and with a reference the CV's pose at each track frame.
+    tf: Channel<FrameTransforms>,
+    /// The sensors riding on the CV (`frame = "body"`, `pose_source = "cv_gnss"`).
+    cv_sensors: Vec<String>,
 }
 
 /// Copies the header and the valid entries of a received frame (the rest is never read).
@@ -343,9 +347,18 @@ pub fn serve(
                 r,
             )
         }),
+        tf: ctx.channel_builder(TF_TOPIC).build::<FrameTransforms>(),
+        cv_sensors: inputs
+            .iter()
+            .filter(|i| {
+                i.spec.frame == roadfuse_fusion::config::CoordinateFrame::Body
+                    && i.spec.pose_source.as_deref() == Some("cv_gnss")
+            })
+            .map(|i| i.spec.name.clone())
+            .collect(),
     };
     let health = json_channel(&ctx, HEALTH_TOPIC, health_schema())?;
-    let tf = ctx.channel_builder(TF_TOPIC).build::<FrameTransforms>();
+    let tf = &outputs.tf;
     let poses = sensor_transforms(
         &sensor_poses(&inputs.iter().map(|s| s.spec.clone()).collect::<Vec<_>>()),
         0,
@@ -442,7 +455,7 @@ pub fn serve(
                 &inputs,
                 &outputs,
                 last_tracks.as_deref(),
-                &tf,
+                tf,
                 &poses,
             ));
         }
@@ -547,6 +560,7 @@ fn send_tracks(
     let stamp = frame.header.stamp_ns;
     let meta = PartialMetadata::with_log_time(log_time_ns(stamp));
     let reference = out.reference.as_ref().and_then(|(_, r)| r.at(stamp));
+    let cv = out.reference.as_ref().and_then(|(_, r)| r.cv_at(stamp));
     let sink = target.map(|(_, s)| s);
     let wanted = |id: ChannelId| target.is_none_or(|(c, _)| c == id);
     let mut sent = false;
@@ -566,8 +580,16 @@ fn send_tracks(
         && wanted(channel.id())
         && channel.has_sinks()
     {
-        channel.log_with_meta_to_sink(&reference_scene(stamp, reference), meta, sink);
+        channel.log_with_meta_to_sink(&reference_scene(stamp, reference, cv), meta, sink);
         sent = true;
+    }
+    if let Some(cv) = cv
+        && target.is_none()
+        && !out.cv_sensors.is_empty()
+        && out.tf.has_sinks()
+    {
+        out.tf
+            .log_with_meta(&cv_transforms(&out.cv_sensors, stamp, cv), meta);
     }
     sent
 }

@@ -67,6 +67,11 @@ impl Deployment {
 
     /// Starts the viewer in a thread; returns once it listens.
     fn start_viewer(&self) -> Viewer {
+        self.start_viewer_with(&[])
+    }
+
+    /// [`Self::start_viewer`] with more options.
+    fn start_viewer_with(&self, extra: &[&str]) -> Viewer {
         let port_file = self.dir.join("port");
         let argv: Vec<String> = [
             "view",
@@ -86,6 +91,7 @@ impl Deployment {
             &self.site,
         ]
         .iter()
+        .chain(extra)
         .map(|s| s.to_string())
         .collect();
         let args = Cli::try_parse_from(argv).expect("viewer options").args;
@@ -626,4 +632,138 @@ fn during_a_run_the_tracks_shown_are_the_tracks_the_tracker_published() {
         }
     }
     assert!(compared > 0, "no shown frame held a track");
+}
+
+#[test]
+fn replaying_a_dataset_run_shows_the_targets_reference_at_each_track_frame() {
+    use roadfuse_data::csvio::{Mode, read_records};
+    use roadfuse_data::manifest::Manifest;
+    use roadfuse_data::records::TargetFix;
+    let dataset = roadfuse_testkit::dataset::shared(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        roadfuse_testkit::dataset::Spec::new(1, 0, 3),
+    );
+    let manifest = Manifest::load(&dataset).expect("manifest");
+    let run = &manifest.runs[0];
+    let (fixes, _) = read_records::<TargetFix>(&dataset.join(run.target_gnss_path()), Mode::Strict)
+        .expect("target GNSS");
+    let reference = roadfuse_data::convert::reference_track(&manifest.site, &fixes);
+    // Two fixes in the middle of the run: a frame at the first one's time and one half way.
+    let (a, b) = (
+        reference[reference.len() / 2],
+        reference[reference.len() / 2 + 1],
+    );
+    let half_ns = a.0 + (b.0 - a.0) / 2;
+    let w = (half_ns - a.0) as f64 / (b.0 - a.0) as f64;
+    let want_half = (a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2));
+
+    let dep = Deployment::new("ref");
+    let viewer = dep.start_viewer_with(&[
+        "--dataset",
+        &dataset.display().to_string(),
+        "--run",
+        &run.name,
+    ]);
+    let node = dep.node("test-tracker");
+    let mut tracks = node.track_publisher().expect("track publisher");
+    let mut client = Client::connect(viewer.addr);
+    client.subscribe(1, "/tracks/state");
+    client.subscribe(2, "/reference");
+    for (step, stamp) in [(1u64, a.0), (2, half_ns)] {
+        tracks
+            .send(&mut |f| {
+                f.header.step = step;
+                f.header.stamp_ns = stamp;
+                f.push(known_tracks()[0]).expect("valid");
+            })
+            .expect("send");
+        // The latest frame may come twice (sent, and replayed to the new subscription).
+        let doc = loop {
+            let doc: serde_json::Value =
+                serde_json::from_slice(&client.next_of(1).payload).expect("JSON");
+            assert!(doc["step"].as_u64() <= Some(step), "{doc}");
+            if doc["step"] == step {
+                break doc;
+            }
+        };
+        let r = &doc["reference"];
+        let got = (
+            r["east_m"].as_f64().expect("east"),
+            r["north_m"].as_f64().expect("north"),
+        );
+        let want = if step == 1 { (a.1, a.2) } else { want_half };
+        assert!(
+            (got.0 - want.0).abs() < 1e-9 && (got.1 - want.1).abs() < 1e-9,
+            "step {step}: {got:?} != {want:?}"
+        );
+        let scene = loop {
+            let m = client.next_of(2);
+            if m.log_time == stamp as u64 {
+                break m;
+            }
+        };
+        let scene: foxglove::messages::SceneUpdate =
+            prost::Message::decode(scene.payload.as_slice()).expect("SceneUpdate");
+        let marker = scene
+            .entities
+            .iter()
+            .find(|e| e.id == "reference")
+            .expect("the reference marker");
+        let p = marker.spheres[0]
+            .pose
+            .and_then(|p| p.position)
+            .expect("position");
+        assert_eq!((p.x, p.y), got);
+        assert!(
+            scene.entities.iter().any(|e| e.id == "cv"),
+            "the CV is drawn from its GNSS"
+        );
+    }
+    drop(client);
+    viewer.finish();
+}
+
+#[test]
+fn the_trackers_status_file_is_published_on_health() {
+    use roadfuse_pipeline::health::{STATUS_VERSION, Status, write_status};
+    let dep = Deployment::new("hl");
+    let status_path = dep.dir.join("status_live.json");
+    let status = Status {
+        version: STATUS_VERSION,
+        process: "tracker".into(),
+        run: "live".into(),
+        pid: 1,
+        unix_time_s: 1.0,
+        uptime_s: 2.0,
+        interval_s: 5.0,
+        steps: 4321,
+        steps_interval: 50,
+        confirmed_tracks: 3,
+        update_p99_us: Some(12.5),
+        update_max_us: Some(40.0),
+        sensors: Vec::new(),
+        warnings: Vec::new(),
+    };
+    write_status(&status_path, &status).expect("status file");
+    let viewer = dep.start_viewer_with(&["--status", &status_path.display().to_string()]);
+    let mut client = Client::connect(viewer.addr);
+    client.subscribe(1, "/health");
+    let doc: serde_json::Value = serde_json::from_slice(&client.next_of(1).payload).expect("JSON");
+    assert_eq!(doc["tracker"]["steps"], 4321, "{doc}");
+    assert_eq!(doc["tracker"]["confirmed_tracks"], 3);
+    assert_eq!(doc["viewer"]["tracks"]["name"], "tracks");
+    assert!(doc["tracker_error"].is_null(), "{doc}");
+    // A status file that goes away is reported, not fatal.
+    std::fs::remove_file(&status_path).expect("remove");
+    loop {
+        let doc: serde_json::Value =
+            serde_json::from_slice(&client.next_of(1).payload).expect("JSON");
+        if doc["tracker"].is_null() {
+            assert!(doc["tracker_error"].is_string(), "{doc}");
+            break;
+        }
+    }
+    drop(client);
+    let report = viewer.finish();
+    assert!(report.health >= 2, "{report}");
 }
