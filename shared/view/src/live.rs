@@ -50,7 +50,9 @@ pub fn open_detections(node: &Ipc, sensor: &str) -> Result<IpcDetectionSubscribe
 }
 
 /// The longest the drain thread blocks when nothing arrived before it looks at its
-/// subscribers, the stop request and the clock again.
+/// subscribers, the stop request and the clock again (event mode: on the detections' wake
+/// event; a track frame waits at most this long). In poll mode (`--wait poll`) the viewer
+/// sleeps 1 ms instead of busy-polling a core: it is no part of the latency path.
 pub const IDLE_WAIT: Duration = Duration::from_millis(5);
 
 /// Topic of a sensor's detections.
