@@ -84,6 +84,22 @@ pub struct InputCounters {
     pub heartbeats: u64,
     /// Frames converted and handed to the WebSocket server (a client was subscribed).
     pub sent: u64,
+    /// Frames the viewer never saw: gaps in the detection frames' `sequence` (the tap replaced
+    /// them while the viewer was behind) or in the track frames' `step`.
+    pub missed: u64,
+}
+
+impl InputCounters {
+    /// Counts the frames missed before the frame numbered `n` (a sequence or a step) after
+    /// `last`; a number that does not advance (a restarted publisher, a revision) misses none.
+    fn note_number(&mut self, last: &mut Option<u64>, n: u64) {
+        if let Some(l) = *last
+            && n > l
+        {
+            self.missed += n - l - 1;
+        }
+        *last = Some(n);
+    }
 }
 
 /// The viewer's counters, printed at exit and published on `/health`.
@@ -117,8 +133,8 @@ impl std::fmt::Display for Report {
         for c in self.detections.iter().chain([&self.tracks]) {
             write!(
                 f,
-                "; {} {} frames ({} invalid, {} heartbeats, {} sent)",
-                c.name, c.received, c.invalid, c.heartbeats, c.sent
+                "; {} {} frames ({} invalid, {} heartbeats, {} missed, {} sent)",
+                c.name, c.received, c.invalid, c.heartbeats, c.missed, c.sent
             )?;
         }
         write!(
@@ -182,7 +198,8 @@ fn state_schema() -> Schema {
 fn health_schema() -> Schema {
     let counters = serde_json::json!({"type": "object", "properties": {
         "name": {"type": "string"}, "received": {"type": "integer"}, "invalid": {"type": "integer"},
-        "heartbeats": {"type": "integer"}, "sent": {"type": "integer"}}});
+        "heartbeats": {"type": "integer"}, "sent": {"type": "integer"},
+        "missed": {"type": "integer"}}});
     let schema = serde_json::json!({
         "title": "roadfuse.ViewHealth",
         "description": "The viewer's counters and, with --status, the tracker's status file (docs/operations.md)",
@@ -219,6 +236,7 @@ struct SensorInput {
     color: foxglove::messages::Color,
     scratch: Box<DetectionFrame>,
     last: Option<Box<DetectionFrame>>,
+    last_sequence: Option<u64>,
     counters: InputCounters,
 }
 
@@ -335,6 +353,7 @@ pub fn serve(
             color: sensor_color(i),
             scratch: DetectionFrame::boxed(0, 0, 0),
             last: None,
+            last_sequence: None,
         });
     }
     let mut track_sub = node
@@ -381,9 +400,7 @@ pub fn serve(
             )
         })?;
     let port = server.port();
-    let addr: SocketAddr = format!("{}:{port}", args.host)
-        .parse()
-        .unwrap_or_else(|_| SocketAddr::from(([127, 0, 0, 1], port)));
+    let addr = listening_addr(&args.host, port);
     if let Some(path) = &args.port_file {
         write_port_file(path, port)?;
     }
@@ -405,7 +422,7 @@ pub fn serve(
     let mut newest_stamp_ns: Option<i64> = None;
     let health_every = Duration::from_secs_f64(args.health_interval_s);
     let mut next_health = Instant::now();
-    let mut warned_invalid = false;
+    let mut last_step = None;
     loop {
         if stop() || node.termination_requested() {
             break;
@@ -419,7 +436,7 @@ pub fn serve(
                     break;
                 }
                 got = true;
-                on_detection_frame(input, &mut newest_stamp_ns, &mut warned_invalid);
+                on_detection_frame(input, &mut newest_stamp_ns);
             }
         }
         while track_sub.try_recv(&mut |f| copy_tracks(&mut track_scratch, f))? {
@@ -427,13 +444,16 @@ pub fn serve(
             report.tracks.received += 1;
             if let Err(e) = check_track_frame(&track_scratch) {
                 report.tracks.invalid += 1;
-                if !std::mem::replace(&mut warned_invalid, true) {
+                if report.tracks.invalid == 1 {
                     tracing::warn!(
                         "view: dropped an invalid track frame: {e} (later ones are counted)"
                     );
                 }
                 continue;
             }
+            report
+                .tracks
+                .note_number(&mut last_step, track_scratch.header.step);
             let stamp = track_scratch.header.stamp_ns;
             newest_stamp_ns = Some(newest_stamp_ns.map_or(stamp, |n| n.max(stamp)));
             let frame = match &mut last_tracks {
@@ -501,6 +521,17 @@ pub fn serve(
     Ok(report)
 }
 
+/// The address a client reaches the server at: `host` (an address, or a name resolved) and the
+/// bound port; 127.0.0.1 when the name does not resolve.
+fn listening_addr(host: &str, port: u16) -> SocketAddr {
+    use std::net::ToSocketAddrs as _;
+    (host, port)
+        .to_socket_addrs()
+        .ok()
+        .and_then(|mut a| a.next())
+        .unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], port)))
+}
+
 /// The log time of a `/health` message: the newest sample stamp seen (so that the Plot panel
 /// shows it on the same time axis as the frames), or the wall clock before the first frame.
 fn health_time(newest_stamp_ns: Option<i64>) -> u64 {
@@ -514,16 +545,19 @@ fn health_time(newest_stamp_ns: Option<i64>) -> u64 {
 
 /// A detection frame just copied into `input.scratch`: counted, checked, kept as the last one
 /// and sent when a client listens.
-fn on_detection_frame(input: &mut SensorInput, newest: &mut Option<i64>, warned: &mut bool) {
+fn on_detection_frame(input: &mut SensorInput, newest: &mut Option<i64>) {
     input.counters.received += 1;
     let f = &input.scratch;
     if let Err(e) = check_detection_frame(f, input.spec.id) {
         input.counters.invalid += 1;
-        if !std::mem::replace(warned, true) {
+        if input.counters.invalid == 1 {
             tracing::warn!(sensor = %input.spec.name, "view: dropped an invalid detection frame: {e} (later ones are counted)");
         }
         return;
     }
+    input
+        .counters
+        .note_number(&mut input.last_sequence, f.header.sequence);
     if f.header.flags & FLAG_HEARTBEAT != 0 {
         input.counters.heartbeats += 1;
         return;
@@ -626,5 +660,33 @@ fn replay(
     match last_tracks {
         Some(frame) => send_tracks(tracks, frame, Some((channel, sink))),
         None => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_in_the_numbering_are_counted_as_missed_frames() {
+        let mut c = InputCounters::default();
+        let mut last = None;
+        for n in [4, 5, 9, 9, 2, 3] {
+            c.note_number(&mut last, n);
+        }
+        // 6, 7, 8 were never seen; a repeat (a revision) and a restart (2) miss nothing.
+        assert_eq!(c.missed, 3);
+        assert_eq!(last, Some(3));
+    }
+
+    #[test]
+    fn the_listening_address_resolves_names_and_keeps_addresses() {
+        assert_eq!(
+            listening_addr("127.0.0.1", 9),
+            SocketAddr::from(([127, 0, 0, 1], 9))
+        );
+        assert_eq!(listening_addr("::1", 9).port(), 9);
+        assert!(listening_addr("::1", 9).is_ipv6());
+        assert!(listening_addr("localhost", 10).ip().is_loopback());
     }
 }
