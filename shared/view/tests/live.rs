@@ -767,3 +767,58 @@ fn the_trackers_status_file_is_published_on_health() {
     let report = viewer.finish();
     assert!(report.health >= 2, "{report}");
 }
+
+#[test]
+fn a_client_that_stops_reading_never_holds_up_the_viewer() {
+    let dep = Deployment::new("slow");
+    let viewer = dep.start_viewer_with(&["--backlog", "8"]);
+    let node = dep.node("test-tracker");
+    let mut tracks = node.track_publisher().expect("track publisher");
+    // A subscribes and then never reads again: its socket and its queue fill up.
+    let mut stuck = Client::connect(viewer.addr);
+    stuck.subscribe(1, "/tracks/state");
+    let full: Vec<TrackState> = (1..=roadfuse_wire::MAX_TRACKS as u64)
+        .map(|id| {
+            track(
+                id,
+                TrackStatus::Confirmed,
+                0,
+                [id as f64, -(id as f64), 1.0, 0.5, 0.0],
+            )
+        })
+        .collect();
+    // About 60 KB of JSON per frame: 120 MB in all, far more than the socket buffers hold.
+    const FRAMES: u64 = 2_000;
+    for step in 1..=FRAMES {
+        tracks
+            .send(&mut |f| {
+                f.header.step = step;
+                f.header.stamp_ns = step as i64 * 100_000_000;
+                for t in &full {
+                    f.push(*t).expect("valid");
+                }
+            })
+            .expect("the tracks service never waits for a reader");
+    }
+    // The viewer still serves: a second client gets the last frame.
+    let mut fresh = Client::connect(viewer.addr);
+    fresh.subscribe(1, "/tracks/state");
+    loop {
+        let doc: serde_json::Value =
+            serde_json::from_slice(&fresh.next_of(1).payload).expect("JSON");
+        if doc["step"] == FRAMES {
+            assert_eq!(doc["tracks"].as_array().map(Vec::len), Some(full.len()));
+            break;
+        }
+    }
+    drop((stuck, fresh));
+    let report = viewer.finish();
+    // From its first frame on, every frame was received or counted as missed (the tracks
+    // service replaces the oldest for a reader that is behind); none was invalid.
+    assert!(report.tracks.sent >= 1, "{report}");
+    assert!(
+        report.tracks.received + report.tracks.missed <= FRAMES,
+        "{report}"
+    );
+    assert_eq!(report.invalid(), 0, "{report}");
+}
