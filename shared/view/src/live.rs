@@ -401,8 +401,12 @@ pub fn serve(
         })?;
     let port = server.port();
     let addr = listening_addr(&args.host, port);
-    if let Some(path) = &args.port_file {
-        write_port_file(path, port)?;
+    if let Some(path) = &args.port_file
+        && let Err(e) = write_port_file(path, port)
+    {
+        // The server would otherwise go on serving without its owner.
+        drop(server.stop());
+        return Err(e);
     }
     tracing::info!(
         url = %format!("ws://{}:{port}", args.host),
