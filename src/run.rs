@@ -53,6 +53,10 @@ pub struct RunArgs {
     /// snapshot; `roadfuse replay --mcap` replays it). Existing recordings are never overwritten.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+    /// Serve the Foxglove live view of each run on this port of 127.0.0.1 (0: any free port;
+    /// the port is written to `<out>/view_port_<run>.txt`), with the dataset's reference.
+    #[arg(long, value_name = "PORT")]
+    pub view: Option<u16>,
     /// Print one JSON document on stdout at the end (every run's counters, wall time and
     /// outputs, and the accuracy); the progress lines go to stderr.
     #[arg(long)]
@@ -74,6 +78,7 @@ impl RunArgs {
             iceoryx2_config: None,
             lidar_delay_ms: 0.0,
             record: None,
+            view: None,
             json: false,
         }
     }
@@ -99,6 +104,7 @@ pub fn run(config_dir: &Path, args: &RunArgs) -> Result<()> {
         realtime: args.realtime,
         lidar_delay_ms: args.lidar_delay_ms,
         record: args.record.clone(),
+        view: args.view,
         iceoryx2_config: args
             .iceoryx2_config
             .clone()

@@ -74,6 +74,10 @@ pub struct DeployArgs {
     /// any, else no recording).
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+    /// Serve the Foxglove live view on this port (0: any free port, written to
+    /// `<out>/view_port.txt`; default: the `[view]` block of runtime.toml, if any, else none).
+    #[arg(long, value_name = "PORT")]
+    pub view: Option<u16>,
 }
 
 /// Options of `roadfuse serve`.
@@ -113,6 +117,7 @@ impl DeployArgs {
             restart_window_s: self.restart_window_s,
             exe: std::env::current_exe().context("locating the roadfuse binary")?,
             record: self.record.clone(),
+            view: self.view,
         })
     }
 }
@@ -149,6 +154,12 @@ pub fn serve(config_dir: &Path, args: &ServeArgs) -> Result<()> {
     );
     if let Some(dir) = &dep.recordings {
         println!("roadfuse serve: recording to {}", dir.display());
+    }
+    if let Some((host, port, file)) = &dep.view {
+        println!(
+            "roadfuse serve: Foxglove live view on ws://{host}:{port} (the bound port is written to {})",
+            file.display()
+        );
     }
     let started = Instant::now();
     let every = Duration::from_secs_f64(args.status_every);

@@ -31,22 +31,14 @@ fn dataset() -> PathBuf {
 
 /// A copy of the bundled configuration with a 5 s late-frame horizon.
 fn config(dir: &Path) -> PathBuf {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
     let dst = dir.join("config");
-    std::fs::create_dir_all(&dst).expect("config dir");
-    for e in std::fs::read_dir(&src).expect("config") {
-        let e = e.expect("entry");
-        if e.path().is_file() {
-            std::fs::copy(e.path(), dst.join(e.file_name())).expect("copy");
-        }
-    }
-    let tracker = std::fs::read_to_string(dst.join("tracker.toml")).expect("tracker.toml");
-    assert!(tracker.contains("horizon_ms = 500"), "the bundled horizon");
-    std::fs::write(
-        dst.join("tracker.toml"),
-        tracker.replace("horizon_ms = 500", "horizon_ms = 5000"),
-    )
-    .expect("write");
+    roadfuse_testkit::copy_config(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config"), &dst);
+    roadfuse_testkit::edit_config(
+        &dst,
+        "tracker.toml",
+        "horizon_ms = 500",
+        "horizon_ms = 5000",
+    );
     dst
 }
 

@@ -53,6 +53,9 @@ pub struct RunOptions {
     pub iceoryx2_config: PathBuf,
     /// Record each run to `<dir>/<run>.mcap` with a `record` child (issue 17).
     pub record: Option<PathBuf>,
+    /// Serve the Foxglove live view of each run on this port of 127.0.0.1 (0: any free port,
+    /// written to `<out>/view_port_<run>.txt`) with a `view` child.
+    pub view: Option<u16>,
 }
 
 /// The checked method and its tracker configuration.
@@ -282,6 +285,11 @@ pub struct RunScope {
 struct Observer {
     spec: ChildSpec,
     ready: PathBuf,
+    /// Whether it ends by itself when the run does (the recorder); otherwise (the viewer) it
+    /// is sent SIGTERM once the tracker and the drivers have exited.
+    ends_itself: bool,
+    /// Whether its ready file is removed once seen (a port file is kept: tools read it).
+    remove_ready: bool,
 }
 
 /// Longest wait for an observer's ready file.
@@ -503,6 +511,34 @@ impl RunBatch {
             observers.push(Observer {
                 spec: child(&self.exe, &format!("{run_name}-record"), &rargs, &self.logs),
                 ready,
+                ends_itself: true,
+                remove_ready: true,
+            });
+        }
+        if let Some(port) = self.opts.view {
+            let port_file = self.out.join(format!("view_port_{run_name}.txt"));
+            let _ = std::fs::remove_file(&port_file);
+            let mut vargs = vec![
+                "view".to_owned(),
+                "--port".to_owned(),
+                port.to_string(),
+                "--port-file".to_owned(),
+                port_file.display().to_string(),
+                "--status".to_owned(),
+                roadfuse_pipeline::health::status_path(&self.out, run_name)
+                    .display()
+                    .to_string(),
+                "--dataset".to_owned(),
+                self.dataset.display().to_string(),
+                "--run".to_owned(),
+                run_name.clone(),
+            ];
+            vargs.extend(process_args.iter().cloned());
+            observers.push(Observer {
+                spec: child(&self.exe, &format!("{run_name}-view"), &vargs, &self.logs),
+                ready: port_file,
+                ends_itself: false,
+                remove_ready: false,
             });
         }
         Ok(RunScope {
@@ -582,6 +618,8 @@ fn supervise_batch(
     let mut sup = Supervisor::new();
     sup.set_drop_grace(GRACE);
     let mut failure: Option<String> = None;
+    // The observers that must be told when the run is over.
+    let mut to_stop = Vec::new();
     for o in observers {
         let name = o.spec.name.clone();
         let spec = o
@@ -611,8 +649,14 @@ fn supervise_batch(
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        let _ = std::fs::remove_file(&o.ready);
+        if o.remove_ready {
+            let _ = std::fs::remove_file(&o.ready);
+        }
+        if !o.ends_itself {
+            to_stop.push(id);
+        }
     }
+    let mut pipeline = Vec::new();
     for spec in specs {
         if failure.is_some() {
             break;
@@ -620,12 +664,16 @@ fn supervise_batch(
         let spec = spec
             .policy(RestartPolicy::never())
             .on_exit(cleanup_hook(ipc.clone()));
-        if let Err(e) = sup.spawn(spec) {
-            failure = Some(format!("{e}"));
-            break;
+        match sup.spawn(spec) {
+            Ok(id) => pipeline.push(id),
+            Err(e) => {
+                failure = Some(format!("{e}"));
+                break;
+            }
         }
     }
     let mut interrupted = false;
+    let mut told = false;
     while failure.is_none() {
         if stop() {
             interrupted = true;
@@ -636,6 +684,13 @@ fn supervise_batch(
         note_failure(events, &mut failure, interrupted, &sup);
         if sup.settled() {
             break;
+        }
+        // The run is over when the tracker and the drivers are: the viewer is told so.
+        if !told && pipeline.iter().all(|id| sup.pid(*id).is_none()) {
+            told = true;
+            for id in &to_stop {
+                sup.signal(*id, libc::SIGTERM);
+            }
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -682,6 +737,7 @@ mod tests {
             lidar_delay_ms: 0.0,
             iceoryx2_config: PathBuf::from("/nonexistent/iceoryx2.toml"),
             record: None,
+            view: None,
         }
     }
 

@@ -80,6 +80,9 @@ pub struct DeployOptions {
     /// Record everything into this folder (overrides `[record] dir` of runtime.toml, and
     /// records even without that block).
     pub record: Option<PathBuf>,
+    /// Serve the Foxglove live view on this port (overrides `[view] port` of runtime.toml, and
+    /// serves even without that block).
+    pub view: Option<u16>,
 }
 
 impl DeployOptions {
@@ -188,6 +191,8 @@ pub struct Deployment {
     pub observers: Vec<(String, ChildId)>,
     /// Where the recorder writes, when there is one.
     pub recordings: Option<PathBuf>,
+    /// The viewer's host, port as asked, and the file it writes its bound port to.
+    pub view: Option<(String, u16, PathBuf)>,
 }
 
 /// A live driver as `serve` starts it.
@@ -413,6 +418,33 @@ impl Deployment {
             r_args.extend(common.iter().cloned());
             observers.push(("record".to_owned(), spawn(&mut sup, "record", &r_args)?));
         }
+        let view = match (
+            args.view,
+            loaded.runtime.as_ref().and_then(|r| r.view.clone()),
+        ) {
+            (Some(port), block) => Some((
+                block.map_or_else(|| "127.0.0.1".to_owned(), |b| b.host),
+                port,
+            )),
+            (None, Some(block)) => Some((block.host, block.port)),
+            (None, None) => None,
+        };
+        let view_port_file = out.join("view_port.txt");
+        if let Some((host, port)) = &view {
+            let mut v_args = vec![
+                "view".to_owned(),
+                "--host".into(),
+                host.clone(),
+                "--port".into(),
+                port.to_string(),
+                "--port-file".into(),
+                s(&view_port_file),
+                "--status".into(),
+                s(&roadfuse_pipeline::health::status_path(&out, "live")),
+            ];
+            v_args.extend(common.iter().cloned());
+            observers.push(("view".to_owned(), spawn(&mut sup, "view", &v_args)?));
+        }
         let tracker = spawn(&mut sup, "tracker", &t_args)?;
         let mut drivers = Vec::new();
         for (name, d) in sensors.iter().zip(live) {
@@ -442,6 +474,7 @@ impl Deployment {
             driver_args,
             observers,
             recordings: record.map(|(dir, _)| dir),
+            view: view.map(|(host, port)| (host, port, view_port_file.clone())),
         };
         d.write_children()?;
         Ok(d)
@@ -589,6 +622,7 @@ pub(crate) mod tests {
             restart_window_s: 60.0,
             exe: PathBuf::from("/nonexistent/roadfuse"),
             record: None,
+            view: None,
         }
     }
 

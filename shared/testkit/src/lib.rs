@@ -58,6 +58,20 @@ pub fn copy_config(src: &Path, dst: &Path) {
     }
 }
 
+/// Replaces `from` by `to` in the configuration file `dir/file` (a test's copy).
+///
+/// # Panics
+/// On any I/O error, or when `from` is not in the file (the bundled file changed: the test
+/// would silently test something else).
+pub fn edit_config(dir: &Path, file: &str, from: &str, to: &str) {
+    let path = dir.join(file);
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    assert!(text.contains(from), "{} has no {from:?}", path.display());
+    std::fs::write(&path, text.replacen(from, to, 1))
+        .unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
+}
+
 /// This crate's own unit tests count with the allocator they test.
 #[cfg(test)]
 #[global_allocator]
