@@ -151,15 +151,28 @@ fn exec_start_flags_exist_in_the_binaries_help() {
     let set: BTreeSet<&str> = binaries.iter().map(String::as_str).collect();
     assert_eq!(
         set,
-        BTreeSet::from(["cv-bridge", "radar-driver", "tracker", "udp-ingest"]),
+        BTreeSet::from([
+            "cv-bridge",
+            "radar-driver",
+            "record",
+            "tracker",
+            "udp-ingest",
+            "view"
+        ]),
         "a unit per process"
     );
+}
+
+/// The observers' units (recorder, viewer): optional, not on the fusion path, so they neither
+/// speak the notify protocol nor have a watchdog (a stuck observer holds nothing up).
+fn is_observer(unit: &Path) -> bool {
+    unit.file_name()
+        .is_some_and(|n| n == "roadfuse-record.service" || n == "roadfuse-view.service")
 }
 
 #[test]
 fn units_carry_supervision_limits_and_hardening() {
     let want_service = [
-        ("Type", "notify"),
         ("Restart", "always"),
         ("RuntimeDirectory", "roadfuse"),
         ("RuntimeDirectoryMode", "0700"),
@@ -176,7 +189,6 @@ fn units_carry_supervision_limits_and_hardening() {
         ("Unit", "StartLimitIntervalSec"),
         ("Unit", "StartLimitBurst"),
         ("Service", "RestartSec"),
-        ("Service", "WatchdogSec"),
         ("Service", "LimitMEMLOCK"),
         ("Service", "LimitRTPRIO"),
     ];
@@ -190,6 +202,23 @@ fn units_carry_supervision_limits_and_hardening() {
     for u in services() {
         let unit = parse_unit(&u);
         let get = |s: &str, k: &str| unit.get(&(s.to_owned(), k.to_owned()));
+        let (kind, watchdog) = if is_observer(&u) {
+            ("simple", None)
+        } else {
+            ("notify", Some(()))
+        };
+        assert_eq!(
+            get("Service", "Type").map(|v| v.as_slice()),
+            Some(&[kind.to_owned()][..]),
+            "{}: Type",
+            u.display()
+        );
+        assert_eq!(
+            get("Service", "WatchdogSec").map(|_| ()),
+            watchdog,
+            "{}: WatchdogSec on the fusion path only",
+            u.display()
+        );
         for (k, v) in want_service {
             assert_eq!(
                 get("Service", k).map(|v| v.as_slice()),
@@ -254,7 +283,14 @@ fn systemd_analyze_verify_accepts_the_units() {
     let _ = std::fs::remove_dir_all(&dir);
     let bin = dir.join("bin");
     std::fs::create_dir_all(&bin).expect("dir");
-    for b in ["tracker", "radar-driver", "cv-bridge", "udp-ingest"] {
+    for b in [
+        "tracker",
+        "radar-driver",
+        "cv-bridge",
+        "udp-ingest",
+        "record",
+        "view",
+    ] {
         std::os::unix::fs::symlink(env!("CARGO_BIN_EXE_roadfuse"), bin.join(b)).expect("link");
     }
     let mut files = Vec::new();
