@@ -238,6 +238,8 @@ impl Feed {
                         .insert(frame.header.step, track_frame_digest(&frame));
                 }
                 Some(Ok(Recorded::Health { .. })) => self.health += 1,
+                // The reference is for scoring and export; the tracker never reads it.
+                Some(Ok(Recorded::Reference { .. })) => {}
             }
         }
     }

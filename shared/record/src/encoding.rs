@@ -1,6 +1,7 @@
 //! The message encodings of a recording: the little-endian binary layouts of detection and
-//! track frames (`roadfuse.detection_frame.v1`, `roadfuse.track_frame.v1`), the JSON of the
-//! health counters, and the schema texts that describe them inside the file.
+//! track frames (`roadfuse.detection_frame.v1`, `roadfuse.track_frame.v1`) and of reference
+//! points (`roadfuse.reference.v1`), the JSON of the health counters, and the schema texts that
+//! describe them inside the file.
 //!
 //! Encoding writes the header fields and the first `count` entries, field by field, in
 //! declaration order, with no padding; decoding checks the exact length against the claimed
@@ -15,6 +16,7 @@ use roadfuse_wire::{
 };
 
 use crate::error::DecodeError;
+use crate::info::ReferencePoint;
 
 /// `message_encoding` of the detection channels.
 pub const DETECTION_ENCODING: &str = "roadfuse.detection_frame.v1";
@@ -22,6 +24,8 @@ pub const DETECTION_ENCODING: &str = "roadfuse.detection_frame.v1";
 pub const TRACK_ENCODING: &str = "roadfuse.track_frame.v1";
 /// `message_encoding` of the `/health` channel.
 pub const HEALTH_ENCODING: &str = "json";
+/// `message_encoding` of the `/reference` channel.
+pub const REFERENCE_ENCODING: &str = "roadfuse.reference.v1";
 
 /// Schema encoding of the two binary layouts: the schema data is a UTF-8 text that describes
 /// the layout for a person (and for tools that show it); no machine parses it.
@@ -35,6 +39,8 @@ pub const DETECTION_SCHEMA_NAME: &str = "roadfuse.DetectionFrame";
 pub const TRACK_SCHEMA_NAME: &str = "roadfuse.TrackFrame";
 /// Schema name of the health counters.
 pub const HEALTH_SCHEMA_NAME: &str = "roadfuse.HealthCounters";
+/// Schema name of the reference layout.
+pub const REFERENCE_SCHEMA_NAME: &str = "roadfuse.Reference";
 
 /// Bytes of the encoded detection-frame header.
 pub const DETECTION_HEADER_BYTES: usize = 40;
@@ -44,6 +50,8 @@ pub const DETECTION_BYTES: usize = 64;
 pub const TRACK_HEADER_BYTES: usize = 48;
 /// Bytes of one encoded track.
 pub const TRACK_BYTES: usize = 184;
+/// Bytes of one encoded reference point.
+pub const REFERENCE_BYTES: usize = 48;
 
 /// Schema data of [`DETECTION_SCHEMA_NAME`].
 pub const DETECTION_SCHEMA_TEXT: &str = "\
@@ -81,6 +89,19 @@ count x track (184 bytes each):
   u64 id, u32 status (0 tentative, 1 confirmed), u32 hits, u32 misses, u32 reserved,
   f64 x[5] (px m, py m, v m/s, yaw rad, yaw_rate rad/s),
   f64 p_upper[15] (covariance upper triangle, row-major)
+";
+
+/// Schema data of [`REFERENCE_SCHEMA_NAME`].
+pub const REFERENCE_SCHEMA_TEXT: &str = "\
+roadfuse.reference.v1: the target vehicle's reference position at one sample time, in the
+site ENU frame. Little-endian, no padding, floats as IEEE-754 bit patterns (NaN = absent).
+Length = 48 exactly.
+  i64 stamp_ns         (sample time, common time base)
+  f64 x_m              (east of the site origin, finite)
+  f64 y_m              (north of the site origin, finite)
+  f64 up_m             (up from the origin's tangent plane, or NaN)
+  f64 vel_east_mps     (or NaN; NaN together with vel_north_mps)
+  f64 vel_north_mps    (or NaN)
 ";
 
 /// Schema data of [`HEALTH_SCHEMA_NAME`]: a JSON object of counter name to non-negative
@@ -341,6 +362,43 @@ pub fn validate_track_frame(frame: &TrackFrame) -> Result<(), DecodeError> {
     Ok(())
 }
 
+/// Encodes one reference point (the caller validates first).
+pub fn encode_reference(point: &ReferencePoint, out: &mut Vec<u8>) {
+    out.clear();
+    out.reserve(REFERENCE_BYTES);
+    out.extend_from_slice(&point.stamp_ns.to_le_bytes());
+    for v in [
+        point.x_m,
+        point.y_m,
+        point.up_m,
+        point.vel_east_mps,
+        point.vel_north_mps,
+    ] {
+        out.extend_from_slice(&v.to_bits().to_le_bytes());
+    }
+}
+
+/// Decodes and validates one reference point.
+pub fn decode_reference(data: &[u8]) -> Result<ReferencePoint, DecodeError> {
+    if data.len() != REFERENCE_BYTES {
+        return Err(DecodeError::Length {
+            expected: REFERENCE_BYTES,
+            found: data.len(),
+        });
+    }
+    let mut c = Cursor { bytes: data };
+    let point = ReferencePoint {
+        stamp_ns: c.i64()?,
+        x_m: c.f64()?,
+        y_m: c.f64()?,
+        up_m: c.f64()?,
+        vel_east_mps: c.f64()?,
+        vel_north_mps: c.f64()?,
+    };
+    point.validate().map_err(DecodeError::Reference)?;
+    Ok(point)
+}
+
 /// Decodes health counters: a JSON object of non-negative integers.
 pub fn decode_health(data: &[u8]) -> Result<BTreeMap<String, u64>, DecodeError> {
     serde_json::from_slice(data).map_err(|e| DecodeError::Json(e.to_string()))
@@ -385,6 +443,26 @@ mod tests {
         assert!(matches!(
             decode_detection_frame(&out),
             Err(DecodeError::Length { .. })
+        ));
+    }
+
+    #[test]
+    fn reference_points_round_trip_bit_for_bit_and_bad_ones_are_refused() {
+        let mut p = ReferencePoint::at(-3, -0.0, 1e-300);
+        p.vel_east_mps = 2.5;
+        p.vel_north_mps = -7.25;
+        let mut out = Vec::new();
+        encode_reference(&p, &mut out);
+        assert_eq!(out.len(), REFERENCE_BYTES);
+        assert_eq!(decode_reference(&out).expect("decodes"), p);
+        for cut in 0..out.len() {
+            assert!(decode_reference(&out[..cut]).is_err());
+        }
+        // x_m = +inf.
+        out[8..16].copy_from_slice(&f64::INFINITY.to_bits().to_le_bytes());
+        assert!(matches!(
+            decode_reference(&out),
+            Err(DecodeError::Reference(_))
         ));
     }
 }

@@ -7,6 +7,8 @@ use std::path::PathBuf;
 use roadfuse_wire::WireError;
 use thiserror::Error;
 
+use crate::info::ReferenceError;
+
 /// What is wrong with one message's payload.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum DecodeError {
@@ -38,6 +40,9 @@ pub enum DecodeError {
     /// A log time past `i64::MAX` ns cannot be a CLOCK_MONOTONIC arrival time.
     #[error("log time {0} ns is past i64::MAX")]
     LogTime(u64),
+    /// The reference point fails validation.
+    #[error("invalid {0}")]
+    Reference(ReferenceError),
     /// The frame's sensor id is not the one its channel was registered with.
     #[error("frame sensor_id {found} on a channel registered for sensor_id {channel}")]
     SensorMismatch {
@@ -98,6 +103,23 @@ pub enum RecordError {
         kind: &'static str,
         /// What is wrong.
         error: DecodeError,
+    },
+    /// A reference point handed to the recorder fails validation; nothing was written.
+    #[error("{}: refusing to record an invalid {error}", path.display())]
+    InvalidReference {
+        /// The file being written.
+        path: PathBuf,
+        /// What is wrong.
+        error: ReferenceError,
+    },
+    /// The recording metadata ([`crate::RecordingInfo`]) is invalid: refused by the recorder,
+    /// or unreadable in a file. Every problem names its metadata key.
+    #[error("{}: recording metadata {:?}: {}", path.display(), crate::RECORDING_METADATA_NAME, problems.join("; "))]
+    Metadata {
+        /// The file.
+        path: PathBuf,
+        /// Every problem, each `key: message`.
+        problems: Vec<String>,
     },
     /// A detection frame from a sensor id that was not registered with
     /// [`crate::Recorder::add_sensor`].

@@ -1,11 +1,13 @@
 //! MCAP recordings of a roadfuse run: this crate owns the on-disk layout of a recording, the
-//! [`Recorder`] that writes it and the validating [`Reader`] that reads it back, so that
-//! `roadfuse record` and `roadfuse replay --mcap` agree on one format.
+//! [`Recorder`] that writes it, the validating [`Reader`] that reads it back, so that
+//! `roadfuse record` and `roadfuse replay --mcap` agree on one format, and the [`export`] of a
+//! recording to the dataset format (`roadfuse export`).
 //!
 //! # What a recording holds
 //!
-//! Every detection frame of every sensor, every track frame and snapshots of the health
-//! counters, each with its **arrival time**: the CLOCK_MONOTONIC ns at which the recording
+//! Every detection frame of every sensor, every track frame, snapshots of the health counters
+//! and, when the recorder knows it (a replayed dataset run), the target vehicle's reference
+//! track, each with its **arrival time**: the CLOCK_MONOTONIC ns at which the recording
 //! process received it, as given by the caller. A replay feeds the detection frames in file
 //! order with these arrival times; the frames themselves round-trip bit for bit (NaN payloads
 //! included), so the same configuration reproduces the recorded tracks.
@@ -22,25 +24,50 @@
 //! | `/detections/<sensor name>`, one per sensor | `roadfuse.detection_frame.v1` | `roadfuse.DetectionFrame`, `roadfuse-layout` | binary, below |
 //! | `/tracks` | `roadfuse.track_frame.v1` | `roadfuse.TrackFrame`, `roadfuse-layout` | binary, below |
 //! | `/health` | `json` | `roadfuse.HealthCounters`, `jsonschema` | JSON object of counter name → non-negative integer |
+//! | `/reference` | `roadfuse.reference.v1` | `roadfuse.Reference`, `roadfuse-layout` | binary, below: one reference point ([`ReferencePoint`]) |
 //!
 //! A detection channel's metadata holds `sensor_id` (decimal `u16`) and `sensor_name`; the
 //! reader checks every frame's `header.sensor_id` against it. Sensor names follow the wire's
-//! service-name rule (1–64 of `[A-Za-z0-9_-]`). Each file also has one MCAP metadata record
-//! named `roadfuse.recording` with `file_index` (0, 1, … within the rotation set) and
-//! `wire_schema_version`.
+//! service-name rule (1–64 of `[A-Za-z0-9_-]`). Every channel exists in every file, with
+//! messages or not.
+//!
+//! `/reference` carries the target vehicle's reference position (a dataset's `target_gnss.csv`
+//! in the site ENU frame): one message per sample, its sample time in the payload
+//! (`stamp_ns`, common time base). The recorder of a replayed run writes the whole track when
+//! it starts, so the messages' log times are the recorder's start, not the samples' times.
+//! Trackers never read it; [`export`] writes it back as `target_gnss.csv`.
+//!
+//! ## The metadata record
+//!
+//! Each file has one MCAP metadata record named `roadfuse.recording` ([`recording_info`] reads
+//! it back as a [`RecordingInfo`]):
+//!
+//! | key | value |
+//! |---|---|
+//! | `file_index` | 0, 1, … within the rotation set |
+//! | `wire_schema_version` | the wire's `SCHEMA_VERSION` |
+//! | `site.name` | optional: free-text site name |
+//! | `site.origin_lat_deg`, `site.origin_lon_deg`, `site.origin_alt_m` | optional, all three or none: the WGS84 origin of the site ENU frame every position is in (decimal text, shortest round-trip form) |
+//! | `site.boresight_deg` | optional: compass direction the (first) radar faces |
+//! | `run.name` | optional: the dataset run the recording replayed |
+//! | `run.segments` | optional: that run's segments, a JSON array of `{"kind": "approach"\|"depart", "start_ns", "end_ns"}` |
+//!
+//! The recorder refuses info the reader would refuse (origin out of range, a run name outside
+//! `[A-Za-z0-9_-]`, a segment with `end_ns <= start_ns`).
 //!
 //! For each message: `log_time` = arrival time (ns, CLOCK_MONOTONIC of the recorder);
 //! `publish_time` = the frame's `publish_mono_ns` (0 if negative; the exact value is in the
-//! payload), for health the arrival time; `sequence` counts per channel from 0 across the
+//! payload), for health and reference points the arrival time; `sequence` counts per channel from 0 across the
 //! whole recording (it does not restart in a rotation file, so a missing file shows as a gap).
 //!
 //! ## The binary layouts
 //!
 //! Schema encoding `roadfuse-layout` means: the schema data is a short UTF-8 text describing
 //! the layout for people and tools that display schemas; no program parses it (the text is
-//! [`encoding::DETECTION_SCHEMA_TEXT`] and [`encoding::TRACK_SCHEMA_TEXT`]). Both layouts are
-//! little-endian, with no padding, floats as IEEE-754 bit patterns, and only the `count` used
-//! entries after the header; the payload length must be exactly header + count × entry.
+//! [`encoding::DETECTION_SCHEMA_TEXT`], [`encoding::TRACK_SCHEMA_TEXT`] and
+//! [`encoding::REFERENCE_SCHEMA_TEXT`]). The layouts are little-endian, with no padding, floats
+//! as IEEE-754 bit patterns, and for frames only the `count` used entries after the header;
+//! the payload length must be exactly header + count × entry.
 //!
 //! `roadfuse.detection_frame.v1` — 40-byte header then `count` (≤ 128) 64-byte detections:
 //!
@@ -59,7 +86,14 @@
 //! track: u64 id | u32 status | u32 hits | u32 misses | u32 reserved | f64 x[5] | f64 p_upper[15]
 //! ```
 //!
-//! The field order and sizes are those of the wire structs ([`roadfuse_wire::FrameHeader`],
+//! `roadfuse.reference.v1` — exactly 48 bytes; NaN = absent (the velocity's two components
+//! together); the position must be finite:
+//!
+//! ```text
+//! i64 stamp_ns | f64 x_m | f64 y_m | f64 up_m | f64 vel_east_mps | f64 vel_north_mps
+//! ```
+//!
+//! The field order and sizes of the frames are those of the wire structs ([`roadfuse_wire::FrameHeader`],
 //! [`roadfuse_wire::Detection`], [`roadfuse_wire::TrackFrameHeader`],
 //! [`roadfuse_wire::TrackState`]). A decoded frame's unused entries are zero. A change to
 //! either layout gets a new `.vN` encoding name; the reader refuses encodings it does not
@@ -71,8 +105,8 @@
 //! recorder closes the file (summary and all) and continues in the next one. File `N` of the
 //! recording `F.mcap` is `F.N.mcap`: `F.mcap`, `F.1.mcap`, `F.2.mcap`, … ([`rotation_path`];
 //! a name without an extension gets `.N` appended). Every file is self-contained: it repeats
-//! the header, the schemas and every channel (all registered sensors, `/tracks`, `/health`),
-//! so each one opens on its own. The recorder refuses to start when `F.mcap` or `F.1.mcap`
+//! the header, the schemas, every channel (all registered sensors, `/tracks`, `/health`,
+//! `/reference`) and the metadata record, so each one opens on its own. The recorder refuses to start when `F.mcap` or `F.1.mcap`
 //! already exists; [`recording_files`] finds the set again (`F.mcap`, then `F.N.mcap` while
 //! they exist) and [`read_recording`] reads all of it in order.
 //!
@@ -111,13 +145,15 @@
 
 pub mod encoding;
 pub mod error;
+pub mod info;
 pub mod reader;
 pub mod writer;
 
 pub use error::{DecodeError, RecordError};
+pub use info::{DatasetRun, RecordingInfo, ReferenceError, ReferencePoint, SiteInfo, dataset_run};
 pub use reader::{
     ChannelSummary, FileSummary, READ_RECORD_LIMIT_BYTES, Reader, Recorded, read_recording,
-    recording_files, summary,
+    recording_files, recording_info, summary,
 };
 pub use writer::{Recorder, RecorderOptions, rotation_path};
 
@@ -125,6 +161,8 @@ pub use writer::{Recorder, RecorderOptions, rotation_path};
 pub const TRACKS_TOPIC: &str = "/tracks";
 /// Topic of the health counters.
 pub const HEALTH_TOPIC: &str = "/health";
+/// Topic of the target vehicle's reference points.
+pub const REFERENCE_TOPIC: &str = "/reference";
 /// Prefix of the detection topics, followed by the sensor name.
 pub const DETECTIONS_TOPIC_PREFIX: &str = "/detections/";
 /// Detection-channel metadata key of the sensor id (decimal).

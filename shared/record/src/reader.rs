@@ -1,6 +1,7 @@
 //! [`Reader`]: reads a recording back, file after file, message by message, validating
-//! everything (container, channels, payloads) and stopping at the first error; and
-//! [`summary`], the per-channel counts from a file's MCAP summary.
+//! everything (container, channels, payloads) and stopping at the first error;
+//! [`recording_info`], the recording metadata of a file; and [`summary`], the per-channel
+//! counts from a file's MCAP summary.
 
 use std::{
     collections::{BTreeMap, HashMap, VecDeque},
@@ -12,20 +13,23 @@ use std::{
 use mcap::{
     Channel,
     io::MessageReader,
+    records::{Record, op},
     sans_io::{
-        LinearReaderOptions,
+        LinearReadEvent, LinearReader, LinearReaderOptions,
         summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions},
     },
 };
 use roadfuse_wire::{DetectionFrame, TrackFrame};
 
 use crate::{
-    METADATA_SENSOR_ID, METADATA_SENSOR_NAME,
+    METADATA_SENSOR_ID, METADATA_SENSOR_NAME, RECORDING_METADATA_NAME,
     encoding::{
-        DETECTION_ENCODING, HEALTH_ENCODING, TRACK_ENCODING, decode_detection_frame, decode_health,
-        decode_track_frame, encode_detection_frame, encode_track_frame,
+        DETECTION_ENCODING, HEALTH_ENCODING, REFERENCE_ENCODING, TRACK_ENCODING,
+        decode_detection_frame, decode_health, decode_reference, decode_track_frame,
+        encode_detection_frame, encode_track_frame,
     },
     error::{DecodeError, RecordError},
+    info::{RecordingInfo, ReferencePoint},
     writer::rotation_path,
 };
 
@@ -37,7 +41,7 @@ pub const READ_RECORD_LIMIT_BYTES: usize = 16 * 1024 * 1024;
 ///
 /// Equality is bitwise on what a recording keeps: the frame headers and the used entries
 /// (floats by bit pattern, so equal NaNs are equal and `-0.0 != 0.0`), the counters, the
-/// sensor name and the arrival time.
+/// sensor name, the reference points and the arrival time.
 #[derive(Debug, Clone)]
 pub enum Recorded {
     /// A detection frame of the sensor registered as `sensor` (its channel's name).
@@ -63,6 +67,14 @@ pub enum Recorded {
         /// Counter name → value.
         counters: BTreeMap<String, u64>,
     },
+    /// The target vehicle's reference position at one sample time (`/reference`).
+    Reference {
+        /// When the point was recorded, CLOCK_MONOTONIC ns (not its sample time, which is
+        /// `point.stamp_ns`).
+        arrival_ns: i64,
+        /// The point, in the site ENU frame.
+        point: ReferencePoint,
+    },
 }
 
 impl Recorded {
@@ -71,7 +83,8 @@ impl Recorded {
         match self {
             Self::Detection { arrival_ns, .. }
             | Self::Track { arrival_ns, .. }
-            | Self::Health { arrival_ns, .. } => *arrival_ns,
+            | Self::Health { arrival_ns, .. }
+            | Self::Reference { arrival_ns, .. } => *arrival_ns,
         }
     }
 }
@@ -117,6 +130,13 @@ impl PartialEq for Recorded {
                     counters: counters_b,
                 },
             ) => arrival_ns == arrival_b && counters == counters_b,
+            (
+                Self::Reference { arrival_ns, point },
+                Self::Reference {
+                    arrival_ns: arrival_b,
+                    point: point_b,
+                },
+            ) => arrival_ns == arrival_b && point == point_b,
             _ => false,
         }
     }
@@ -147,6 +167,7 @@ enum Kind {
     Detection { sensor_id: u16, sensor: String },
     Track,
     Health,
+    Reference,
 }
 
 struct OpenReader {
@@ -253,6 +274,7 @@ fn channel_kind(channel: &Channel<'_>) -> Result<Kind, DecodeError> {
         }
         TRACK_ENCODING => Ok(Kind::Track),
         HEALTH_ENCODING => Ok(Kind::Health),
+        REFERENCE_ENCODING => Ok(Kind::Reference),
         other => Err(DecodeError::UnknownEncoding(other.to_owned())),
     }
 }
@@ -300,13 +322,80 @@ fn decode(open: &mut OpenReader, message: &mcap::Message<'_>) -> Result<Recorded
             arrival_ns,
             counters: decode_health(data).map_err(fail)?,
         }),
+        Kind::Reference => Ok(Recorded::Reference {
+            arrival_ns,
+            point: decode_reference(data).map_err(fail)?,
+        }),
     }
+}
+
+/// The recording metadata ([`RecordingInfo`]: site origin, run, segments) of the file `path`
+/// (any file of a recording: each repeats it), from its `roadfuse.recording` metadata record.
+///
+/// The recorder writes that record before any message, so only the records before the first
+/// message are read (memory bounded by [`READ_RECORD_LIMIT_BYTES`]); a file without one has no
+/// info ([`RecordingInfo::default`]). This does not check the rest of the file: the
+/// [`Reader`] does. Errors name the file: unreadable, not MCAP, or a record whose entries are
+/// invalid ([`RecordError::Metadata`], each problem naming its key).
+pub fn recording_info(path: impl AsRef<Path>) -> Result<RecordingInfo, RecordError> {
+    let path = path.as_ref();
+    let mcap_err = |source| RecordError::Mcap {
+        path: path.to_path_buf(),
+        what: "reading the metadata",
+        source,
+    };
+    let mut file = File::open(path).map_err(|source| RecordError::Io {
+        path: path.to_path_buf(),
+        what: "opening the recording",
+        source,
+    })?;
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default().with_record_length_limit(READ_RECORD_LIMIT_BYTES),
+    );
+    while let Some(event) = reader.next_event() {
+        match event.map_err(mcap_err)? {
+            LinearReadEvent::ReadRequest(n) => {
+                let read = loop {
+                    match file.read(reader.insert(n)) {
+                        Ok(read) => break read,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                        Err(source) => {
+                            return Err(RecordError::Io {
+                                path: path.to_path_buf(),
+                                what: "reading",
+                                source,
+                            });
+                        }
+                    }
+                };
+                reader.notify_read(read);
+            }
+            LinearReadEvent::Record { opcode, .. } if opcode == op::MESSAGE => break,
+            LinearReadEvent::Record { opcode, data } if opcode == op::METADATA => {
+                let Record::Metadata(m) = mcap::parse_record(opcode, data).map_err(mcap_err)?
+                else {
+                    continue;
+                };
+                if m.name != RECORDING_METADATA_NAME {
+                    continue;
+                }
+                return RecordingInfo::from_metadata(&m.metadata).map_err(|problems| {
+                    RecordError::Metadata {
+                        path: path.to_path_buf(),
+                        problems,
+                    }
+                });
+            }
+            LinearReadEvent::Record { .. } => {}
+        }
+    }
+    Ok(RecordingInfo::default())
 }
 
 /// One channel of a file, from its summary.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChannelSummary {
-    /// Channel topic (`/detections/<sensor>`, `/tracks`, `/health`).
+    /// Channel topic (`/detections/<sensor>`, `/tracks`, `/health`, `/reference`).
     pub topic: String,
     /// The channel's message encoding.
     pub message_encoding: String,

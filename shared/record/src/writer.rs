@@ -1,5 +1,6 @@
-//! [`Recorder`]: writes detection frames, track frames and health counters to MCAP, one
-//! self-contained file at a time, rotating by size or arrival time ([`RecorderOptions`],
+//! [`Recorder`]: writes detection frames, track frames, health counters and reference points
+//! to MCAP, one self-contained file at a time, each with the recording metadata
+//! ([`RecordingInfo`]), rotating by size or arrival time ([`RecorderOptions`],
 //! [`rotation_path`]).
 
 use std::{
@@ -14,15 +15,17 @@ use mcap::{WriteOptions, Writer, records::MessageHeader, records::Metadata};
 use roadfuse_wire::{DetectionFrame, SCHEMA_VERSION, TrackFrame, services::check_segment};
 
 use crate::{
-    HEALTH_TOPIC, METADATA_SENSOR_ID, METADATA_SENSOR_NAME, RECORDING_METADATA_NAME, TRACKS_TOPIC,
-    detection_topic,
+    HEALTH_TOPIC, METADATA_SENSOR_ID, METADATA_SENSOR_NAME, RECORDING_METADATA_NAME,
+    REFERENCE_TOPIC, TRACKS_TOPIC, detection_topic,
     encoding::{
         DETECTION_ENCODING, DETECTION_SCHEMA_NAME, DETECTION_SCHEMA_TEXT, HEALTH_ENCODING,
         HEALTH_SCHEMA_ENCODING, HEALTH_SCHEMA_NAME, HEALTH_SCHEMA_TEXT, LAYOUT_SCHEMA_ENCODING,
-        TRACK_ENCODING, TRACK_SCHEMA_NAME, TRACK_SCHEMA_TEXT, encode_detection_frame,
-        encode_health, encode_track_frame, validate_track_frame,
+        REFERENCE_ENCODING, REFERENCE_SCHEMA_NAME, REFERENCE_SCHEMA_TEXT, TRACK_ENCODING,
+        TRACK_SCHEMA_NAME, TRACK_SCHEMA_TEXT, encode_detection_frame, encode_health,
+        encode_reference, encode_track_frame, validate_track_frame,
     },
     error::{DecodeError, RecordError},
+    info::{RecordingInfo, ReferencePoint},
 };
 
 /// Target size of one MCAP chunk before it is closed (uncompressed). The reader's record
@@ -77,6 +80,7 @@ enum Topic {
     Detections(u16),
     Tracks,
     Health,
+    Reference,
 }
 
 /// The file being written and its channel ids.
@@ -104,13 +108,33 @@ pub struct Recorder {
     files: Vec<PathBuf>,
     sequences: BTreeMap<Topic, u32>,
     buf: Vec<u8>,
+    info: BTreeMap<String, String>,
 }
 
 impl Recorder {
     /// Creates `base` (which must not exist, nor its first rotation file) and writes its
-    /// header, schemas and the `/tracks` and `/health` channels.
+    /// header, schemas, the `/tracks`, `/health` and `/reference` channels and the recording
+    /// metadata without any [`RecordingInfo`].
     pub fn create(base: impl Into<PathBuf>, options: RecorderOptions) -> Result<Self, RecordError> {
+        Self::create_with(base, options, &RecordingInfo::default())
+    }
+
+    /// [`Recorder::create`] with `info` (site origin, run, segments) in the metadata record of
+    /// every file. Invalid info is refused before anything is created
+    /// ([`RecordError::Metadata`], every problem listed).
+    pub fn create_with(
+        base: impl Into<PathBuf>,
+        options: RecorderOptions,
+        info: &RecordingInfo,
+    ) -> Result<Self, RecordError> {
         let base = base.into();
+        let problems = info.problems();
+        if !problems.is_empty() {
+            return Err(RecordError::Metadata {
+                path: base,
+                problems,
+            });
+        }
         let next = rotation_path(&base, 1);
         if next.exists() {
             return Err(RecordError::Io {
@@ -127,6 +151,7 @@ impl Recorder {
             files: Vec::new(),
             sequences: BTreeMap::new(),
             buf: Vec::new(),
+            info: info.to_metadata(),
         };
         recorder.current = Some(recorder.open_file(0)?);
         Ok(recorder)
@@ -237,6 +262,27 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         let data = encode_health(counters);
         self.write(Topic::Health, arrival_ns, arrival_ns, &data)
+    }
+
+    /// Records the target vehicle's reference position at one sample time (`point.stamp_ns`),
+    /// received at `arrival_ns`, on `/reference`. The point is validated first
+    /// ([`ReferencePoint::validate`]).
+    pub fn write_reference(
+        &mut self,
+        arrival_ns: i64,
+        point: &ReferencePoint,
+    ) -> Result<(), RecordError> {
+        point
+            .validate()
+            .map_err(|error| RecordError::InvalidReference {
+                path: self.path(),
+                error,
+            })?;
+        let mut buf = std::mem::take(&mut self.buf);
+        encode_reference(point, &mut buf);
+        let result = self.write(Topic::Reference, arrival_ns, arrival_ns, &buf);
+        self.buf = buf;
+        result
     }
 
     /// Closes the current file with its summary and returns every file of the recording.
@@ -379,6 +425,13 @@ impl Recorder {
                 HEALTH_SCHEMA_TEXT.as_bytes(),
             )
             .map_err(mcap_err("writing a schema"))?;
+        let reference_schema = writer
+            .add_schema(
+                REFERENCE_SCHEMA_NAME,
+                LAYOUT_SCHEMA_ENCODING,
+                REFERENCE_SCHEMA_TEXT.as_bytes(),
+            )
+            .map_err(mcap_err("writing a schema"))?;
         let mut channels = BTreeMap::new();
         let none = BTreeMap::new();
         let id = writer
@@ -389,13 +442,17 @@ impl Recorder {
             .add_channel(health_schema, HEALTH_TOPIC, HEALTH_ENCODING, &none)
             .map_err(mcap_err("writing a channel"))?;
         channels.insert(Topic::Health, id);
+        let id = writer
+            .add_channel(reference_schema, REFERENCE_TOPIC, REFERENCE_ENCODING, &none)
+            .map_err(mcap_err("writing a channel"))?;
+        channels.insert(Topic::Reference, id);
+        let mut metadata = self.info.clone();
+        metadata.insert("file_index".to_owned(), index.to_string());
+        metadata.insert("wire_schema_version".to_owned(), SCHEMA_VERSION.to_string());
         writer
             .write_metadata(&Metadata {
                 name: RECORDING_METADATA_NAME.to_owned(),
-                metadata: BTreeMap::from([
-                    ("file_index".to_owned(), index.to_string()),
-                    ("wire_schema_version".to_owned(), SCHEMA_VERSION.to_string()),
-                ]),
+                metadata,
             })
             .map_err(mcap_err("writing the recording metadata"))?;
         let mut file = OpenFile {

@@ -11,16 +11,28 @@ use std::{
 
 use common::{XorShift, detection_frame, scratch, track_frame};
 use roadfuse_record::{
-    DecodeError, RecordError, Recorded, Recorder, RecorderOptions, encoding, read_recording,
-    summary,
+    DecodeError, RecordError, Recorded, Recorder, RecorderOptions, RecordingInfo, ReferenceError,
+    ReferencePoint, SiteInfo, encoding, read_recording, recording_info, summary,
 };
 use roadfuse_wire::{MAX_DETECTIONS, WireError};
 
 /// A small finished recording and its decoded messages.
 fn good_recording(dir: &Path) -> (PathBuf, Vec<Recorded>) {
     let path = dir.join("good.mcap");
-    let mut rec = Recorder::create(&path, RecorderOptions::default()).expect("create");
+    let info = RecordingInfo {
+        site: Some(SiteInfo {
+            name: None,
+            origin_lat_deg: 61.5,
+            origin_lon_deg: 23.75,
+            origin_alt_m: 150.0,
+            boresight_deg: None,
+        }),
+        ..RecordingInfo::default()
+    };
+    let mut rec = Recorder::create_with(&path, RecorderOptions::default(), &info).expect("create");
     rec.add_sensor(1, "radar").expect("sensor");
+    rec.write_reference(0, &ReferencePoint::at(-1, 2.0, 3.0))
+        .expect("reference");
     for i in 0..6u64 {
         rec.write_detection(100 * i as i64, &detection_frame(1, i, 3, i))
             .expect("detection");
@@ -33,7 +45,7 @@ fn good_recording(dir: &Path) -> (PathBuf, Vec<Recorded>) {
     let messages = read_recording(&path)
         .collect::<Result<Vec<_>, _>>()
         .expect("good file reads");
-    assert_eq!(messages.len(), 13);
+    assert_eq!(messages.len(), 14);
     (path, messages)
 }
 
@@ -77,6 +89,16 @@ fn truncated_files_are_errors() {
         assert_names_file(&err, &cut_path);
         let err = summary(&cut_path).expect_err("no summary in a truncated file");
         assert_names_file(&err, &cut_path);
+        // The metadata is near the start: a cut after it still gives it, one before it an
+        // error naming the file, never a panic or a wrong origin.
+        match recording_info(&cut_path) {
+            Ok(info) => assert!(
+                info == RecordingInfo::default()
+                    || info.site.as_ref().map(|s| s.origin_lat_deg) == Some(61.5),
+                "cut at {cut}: {info:?}"
+            ),
+            Err(e) => assert_names_file(&e, &cut_path),
+        }
     }
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
@@ -330,6 +352,38 @@ fn wrong_lengths_invalid_values_and_bad_channels_are_refused() {
         craft(&path, "json", &[], bad);
         assert!(matches!(message_error(&path), DecodeError::Json(_)));
     }
+    // Reference points: wrong lengths, a non-finite position, half a velocity.
+    let reference = "roadfuse.reference.v1";
+    let mut point = Vec::new();
+    encoding::encode_reference(&ReferencePoint::at(5, 1.0, 2.0), &mut point);
+    for cut in [0, 8, 47] {
+        craft(&path, reference, &[], &point[..cut]);
+        assert_eq!(
+            message_error(&path),
+            DecodeError::Length {
+                expected: 48,
+                found: cut
+            }
+        );
+    }
+    let mut long = point.clone();
+    long.push(0);
+    craft(&path, reference, &[], &long);
+    assert!(matches!(message_error(&path), DecodeError::Length { .. }));
+    let mut inf = point.clone();
+    inf[16..24].copy_from_slice(&f64::NEG_INFINITY.to_bits().to_le_bytes());
+    craft(&path, reference, &[], &inf);
+    assert!(matches!(
+        message_error(&path),
+        DecodeError::Reference(ReferenceError::NonFinite { field: "y_m", .. })
+    ));
+    let mut half = point.clone();
+    half[32..40].copy_from_slice(&1.5f64.to_bits().to_le_bytes());
+    craft(&path, reference, &[], &half);
+    assert_eq!(
+        message_error(&path),
+        DecodeError::Reference(ReferenceError::HalfVelocity)
+    );
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
 
@@ -357,5 +411,59 @@ fn huge_claimed_record_lengths_are_refused_without_allocating_them() {
     let missing = dir.join("missing.mcap");
     let (_, err) = read_all(&missing);
     assert_names_file(&err.expect("missing file"), &missing);
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}
+
+/// A file with a hand-written `roadfuse.recording` metadata record.
+fn craft_metadata(path: &Path, entries: &[(&str, &str)]) {
+    let file = std::fs::File::create(path).expect("create");
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .create(BufWriter::new(file))
+        .expect("writer");
+    w.write_metadata(&mcap::records::Metadata {
+        name: "roadfuse.recording".to_owned(),
+        metadata: entries
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+    })
+    .expect("metadata");
+    w.finish().expect("finish");
+}
+
+#[test]
+fn bad_metadata_is_refused_naming_the_file_and_every_key() {
+    let dir = scratch("metadata");
+    let path = dir.join("meta.mcap");
+    craft_metadata(
+        &path,
+        &[
+            ("file_index", "0"),
+            ("site.origin_lat_deg", "61.5"),
+            ("site.origin_lon_deg", "east"),
+            ("site.origin_alt_m", "1e400"),
+            ("run.segments", "[{\"kind\":\"approach\",\"start_ns\":5,\"end_ns\":5}]"),
+        ],
+    );
+    let e = recording_info(&path).expect_err("refused");
+    assert_names_file(&e, &path);
+    let RecordError::Metadata { problems, .. } = &e else {
+        panic!("a metadata error, got {e}")
+    };
+    for key in ["site.origin_lon_deg", "site.origin_alt_m", "run.segments[0]"] {
+        assert!(problems.iter().any(|p| p.starts_with(key)), "{key}: {problems:?}");
+    }
+    // Half an origin is refused too; unknown keys and other records are not a problem.
+    craft_metadata(&path, &[("site.origin_lat_deg", "61.5"), ("x", "y")]);
+    let e = recording_info(&path).expect_err("refused");
+    assert!(e.to_string().contains("needs all three"), "{e}");
+    craft_metadata(&path, &[("x", "y")]);
+    assert_eq!(recording_info(&path).expect("info"), RecordingInfo::default());
+    // Not an MCAP file, a missing file.
+    std::fs::write(&path, b"hello, world").expect("write");
+    assert_names_file(&recording_info(&path).expect_err("not MCAP"), &path);
+    let missing = dir.join("missing.mcap");
+    assert_names_file(&recording_info(&missing).expect_err("missing"), &missing);
     std::fs::remove_dir_all(&dir).expect("clean up");
 }

@@ -1,14 +1,17 @@
 //! Round trips through the recorder and the reader, the file checked independently with the
-//! `mcap` crate's own readers, and rotation by size and by time.
+//! `mcap` crate's own readers, rotation by size and by time, and the recording metadata (site,
+//! run, segments) in every file.
 
 mod common;
 
 use std::collections::BTreeMap;
 
 use common::{detection_frame, edge_detection_frames, nan_with_payload, scratch, track_frame};
+use roadfuse_data::manifest::{Segment, SegmentKind};
 use roadfuse_record::{
-    RecordError, Recorded, Recorder, RecorderOptions, read_recording, recording_files,
-    rotation_path, summary,
+    RecordError, Recorded, Recorder, RecorderOptions, RecordingInfo, ReferenceError,
+    ReferencePoint, SiteInfo, read_recording, recording_files, recording_info, rotation_path,
+    summary,
 };
 use roadfuse_wire::{DetectionFrame, MAX_DETECTIONS, MAX_TRACKS};
 
@@ -39,6 +42,7 @@ fn record(
                 arrival_ns,
                 counters,
             } => rec.write_health(*arrival_ns, counters),
+            Recorded::Reference { arrival_ns, point } => rec.write_reference(*arrival_ns, point),
         }
         .expect("write");
     }
@@ -84,7 +88,23 @@ fn edge_run() -> Vec<Recorded> {
         arrival_ns: t + 11,
         counters: BTreeMap::new(),
     });
+    out.extend(reference_points().into_iter().map(|point| Recorded::Reference {
+        arrival_ns: t + 12,
+        point,
+    }));
     out
+}
+
+/// Reference points with every edge: a negative stamp, -0.0, a NaN height with a payload,
+/// a full velocity, equal stamps.
+fn reference_points() -> Vec<ReferencePoint> {
+    let mut full = ReferencePoint::at(40_000_000, 1e-300, -123.456_789);
+    full.up_m = -0.25;
+    full.vel_east_mps = -7.31;
+    full.vel_north_mps = 0.0;
+    let mut nan = ReferencePoint::at(40_000_000, -0.0, 5.0);
+    nan.up_m = nan_with_payload(77);
+    vec![ReferencePoint::at(-20_000_000, 0.5, 0.25), full, nan]
 }
 
 #[test]
@@ -142,6 +162,7 @@ fn the_mcap_crate_reads_channels_schemas_and_counts() {
             Recorded::Detection { sensor, .. } => format!("/detections/{sensor}"),
             Recorded::Track { .. } => "/tracks".to_owned(),
             Recorded::Health { .. } => "/health".to_owned(),
+            Recorded::Reference { .. } => "/reference".to_owned(),
         };
         *expected.entry(topic).or_default() += 1;
     }
@@ -198,6 +219,17 @@ fn the_mcap_crate_reads_channels_schemas_and_counts() {
             .message_encoding,
         "roadfuse.track_frame.v1"
     );
+    let reference = s
+        .channels
+        .values()
+        .find(|c| c.topic == "/reference")
+        .expect("reference channel");
+    assert_eq!(reference.message_encoding, "roadfuse.reference.v1");
+    let schema = reference.schema.as_ref().expect("schema");
+    assert_eq!(
+        (schema.name.as_str(), schema.encoding.as_str()),
+        ("roadfuse.Reference", "roadfuse-layout")
+    );
 
     // The mcap crate's message stream: times, sequences, order.
     let messages: Vec<mcap::Message> = mcap::MessageStream::new(&bytes)
@@ -228,6 +260,29 @@ fn the_mcap_crate_reads_channels_schemas_and_counts() {
                 let back: BTreeMap<String, u64> =
                     serde_json::from_slice(&m.data).expect("plain JSON");
                 assert_eq!(&back, counters);
+            }
+            Recorded::Reference { arrival_ns, point } => {
+                assert_eq!(m.publish_time, *arrival_ns as u64);
+                // The documented layout, field by field.
+                assert_eq!(m.data.len(), 48);
+                let f = |i: usize| {
+                    let mut b = [0; 8];
+                    b.copy_from_slice(&m.data[i..i + 8]);
+                    b
+                };
+                assert_eq!(i64::from_le_bytes(f(0)), point.stamp_ns);
+                for (i, v) in [
+                    point.x_m,
+                    point.y_m,
+                    point.up_m,
+                    point.vel_east_mps,
+                    point.vel_north_mps,
+                ]
+                .into_iter()
+                .enumerate()
+                {
+                    assert_eq!(u64::from_le_bytes(f(8 + 8 * i)), v.to_bits());
+                }
             }
         }
     }
@@ -263,12 +318,13 @@ fn per_file_counts(files: &[std::path::PathBuf]) -> Vec<u64> {
                     "/detections/cv-lidar_7",
                     "/detections/radar",
                     "/health",
+                    "/reference",
                     "/tracks"
                 ],
                 "{}",
                 f.display()
             );
-            assert_eq!(s.schemas.len(), 3);
+            assert_eq!(s.schemas.len(), 4);
             s.stats.expect("stats").message_count
         })
         .collect()
@@ -419,6 +475,30 @@ fn refused_input_writes_nothing_and_the_recorder_goes_on() {
         rec.write_health(-1, &counters(1)),
         Err(RecordError::NegativeTime { arrival_ns: -1, .. })
     ));
+    for bad in [
+        ReferencePoint::at(0, f64::INFINITY, 0.0),
+        ReferencePoint::at(0, 0.0, f64::NAN),
+        ReferencePoint {
+            vel_east_mps: 1.0,
+            ..ReferencePoint::at(0, 0.0, 0.0)
+        },
+    ] {
+        let e = rec.write_reference(1, &bad).unwrap_err();
+        assert!(matches!(e, RecordError::InvalidReference { .. }), "{e}");
+        assert!(e.to_string().contains("run.mcap"), "{e}");
+    }
+    assert!(matches!(
+        rec.write_reference(-1, &ReferencePoint::at(0, 0.0, 0.0)),
+        Err(RecordError::NegativeTime { arrival_ns: -1, .. })
+    ));
+    assert!(matches!(
+        ReferencePoint {
+            vel_north_mps: 1.0,
+            ..ReferencePoint::at(0, 0.0, 0.0)
+        }
+        .validate(),
+        Err(ReferenceError::HalfVelocity)
+    ));
     rec.write_detection(2, &detection_frame(1, 0, 1, 0))
         .expect("still records");
     rec.finish().expect("finish");
@@ -428,5 +508,117 @@ fn refused_input_writes_nothing_and_the_recorder_goes_on() {
         .err()
         .expect("an existing recording is not overwritten");
     assert!(e.to_string().contains("run.mcap"), "{e}");
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}
+
+fn site_info() -> RecordingInfo {
+    RecordingInfo {
+        site: Some(SiteInfo {
+            name: Some("Hervanta, \"north\" pole".to_owned()),
+            origin_lat_deg: 61.449_123_4,
+            origin_lon_deg: 23.856_987_6,
+            origin_alt_m: -0.0,
+            boresight_deg: Some(247.5),
+        }),
+        run: Some("eval-01".to_owned()),
+        segments: vec![
+            Segment {
+                kind: SegmentKind::Approach,
+                start_ns: 12_000_000_000,
+                end_ns: 41_500_000_000,
+            },
+            Segment {
+                kind: SegmentKind::Depart,
+                start_ns: 41_500_000_000,
+                end_ns: 70_000_000_000,
+            },
+        ],
+    }
+}
+
+#[test]
+fn the_recording_info_is_in_every_file_and_reads_back_exactly() {
+    let dir = scratch("info");
+    let path = dir.join("run.mcap");
+    let info = site_info();
+    let mut rec = Recorder::create_with(
+        &path,
+        RecorderOptions {
+            max_bytes: Some(1_000),
+            max_duration_ns: None,
+        },
+        &info,
+    )
+    .expect("create");
+    rec.add_sensor(1, "radar").expect("radar");
+    let points = reference_points();
+    for p in &points {
+        rec.write_reference(10, p).expect("reference");
+    }
+    for i in 0..6u64 {
+        rec.write_detection(100 + i as i64, &detection_frame(1, i, 4, i))
+            .expect("detection");
+    }
+    let files = rec.finish().expect("finish");
+    assert!(files.len() > 2, "rotated: {files:?}");
+    for f in &files {
+        let back = recording_info(f).expect("info");
+        assert_eq!(back, info, "{}", f.display());
+        assert_eq!(
+            back.site.as_ref().map(|s| s.origin_alt_m.to_bits()),
+            Some((-0.0f64).to_bits())
+        );
+        // Beside the file bookkeeping, as the mcap crate sees it.
+        let bytes = std::fs::read(f).expect("read");
+        let summary = mcap::Summary::read(&bytes).expect("parses").expect("summary");
+        assert_eq!(summary.metadata_indexes.len(), 1);
+    }
+    let read: Vec<ReferencePoint> = read_recording(&path)
+        .filter_map(|m| match m.expect("reads") {
+            Recorded::Reference { arrival_ns, point } => {
+                assert_eq!(arrival_ns, 10);
+                Some(point)
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(read, points);
+    assert!(read[2].up_m.is_nan() && read[2].up_m.to_bits() == nan_with_payload(77).to_bits());
+
+    // Without info: nothing but the bookkeeping, and the reader says so.
+    let plain = dir.join("plain.mcap");
+    Recorder::create(&plain, RecorderOptions::default())
+        .expect("create")
+        .finish()
+        .expect("finish");
+    assert_eq!(recording_info(&plain).expect("info"), RecordingInfo::default());
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}
+
+#[test]
+fn invalid_info_is_refused_before_any_file_is_created() {
+    let dir = scratch("bad-info");
+    let path = dir.join("run.mcap");
+    let mut info = site_info();
+    if let Some(site) = info.site.as_mut() {
+        site.origin_lat_deg = 91.0;
+        site.boresight_deg = Some(f64::NAN);
+    }
+    info.run = Some("eval 01".to_owned());
+    info.segments[1].end_ns = info.segments[1].start_ns;
+    let e = Recorder::create_with(&path, RecorderOptions::default(), &info)
+        .err()
+        .expect("refused");
+    let text = e.to_string();
+    for key in [
+        "site.origin_lat_deg",
+        "site.boresight_deg",
+        "run.name",
+        "run.segments[1]",
+        "run.mcap",
+    ] {
+        assert!(text.contains(key), "{key}: {text}");
+    }
+    assert!(!path.exists());
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
