@@ -181,7 +181,9 @@ impl RecordingInfo {
         if let Some(site) = &self.site {
             let range = |out: &mut Vec<String>, key: &str, v: f64, lo: f64, hi: f64| {
                 if !(v.is_finite() && (lo..=hi).contains(&v)) {
-                    out.push(format!("{key}: must be finite and in [{lo}, {hi}], got {v}"));
+                    out.push(format!(
+                        "{key}: must be finite and in [{lo}, {hi}], got {v}"
+                    ));
                 }
             };
             range(&mut out, META_SITE_LAT, site.origin_lat_deg, -90.0, 90.0);
@@ -195,7 +197,9 @@ impl RecordingInfo {
             if let Some(b) = site.boresight_deg
                 && !(b.is_finite() && (0.0..360.0).contains(&b))
             {
-                out.push(format!("{META_SITE_BORESIGHT}: must be in [0, 360), got {b}"));
+                out.push(format!(
+                    "{META_SITE_BORESIGHT}: must be in [0, 360), got {b}"
+                ));
             }
         }
         if let Some(run) = &self.run
@@ -324,7 +328,8 @@ pub struct DatasetRun {
 pub fn dataset_run(dataset: &Path, run: &str) -> Result<DatasetRun, RecordingError> {
     let manifest = Manifest::load(dataset)?;
     let found = find_run(&manifest, run)?;
-    let (fixes, _) = read_records::<TargetFix>(&dataset.join(found.target_gnss_path()), Mode::Strict)?;
+    let (fixes, _) =
+        read_records::<TargetFix>(&dataset.join(found.target_gnss_path()), Mode::Strict)?;
     let site = &manifest.site;
     let frame = EnuFrame::new(Geodetic {
         lat_deg: site.origin_lat_deg,

@@ -16,6 +16,14 @@
 //! flattened to `name → integer` (`steps`, `sensor.<name>.accepted`, …). The recorder's own
 //! counters (`recorder.*`) are recorded with each snapshot and once at the end.
 //!
+//! **The reference and the site.** With `--dataset DIR --run NAME` (a replay of that dataset
+//! run) the run's target reference (`target_gnss.csv` in the site frame,
+//! [`roadfuse_record::dataset_run`]) is recorded on `/reference` when the recorder starts,
+//! every point stamped with that arrival time, and the dataset's site and the run's name and
+//! segments go into the recording's metadata, so that `roadfuse export` can write the dataset
+//! back. Without them the site origin of the sensors file (`[site]`), when it has one, is
+//! recorded (a live deployment).
+//!
 //! **Ending.** SIGINT/SIGTERM, or with `--until-tracker-exits` (a batch replay) once the
 //! tracker's publisher has come and gone and every queue is drained. The recording is always
 //! closed with its summary; the counters go to `--counters FILE` (`key = value` lines) if
@@ -27,7 +35,7 @@ use std::time::{Duration, SystemTime};
 
 use anyhow::{Context, Result, bail};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
-use roadfuse_record::{Recorder, RecorderOptions};
+use roadfuse_record::{Recorder, RecorderOptions, RecordingInfo, ReferencePoint, SiteInfo};
 use roadfuse_runtime::clock::monotonic_ns;
 use roadfuse_runtime::transport::{
     DetectionSource, Ipc, IpcDetectionSubscriber, IpcTrackSubscriber, IpcWake, MAX_WAIT,
@@ -80,6 +88,14 @@ pub struct Args {
     /// publishers after it and nothing is missed.
     #[arg(long)]
     pub ready_file: Option<PathBuf>,
+    /// The dataset folder whose run `--run` is being replayed: the run's target reference is
+    /// recorded on `/reference` at the start, and the dataset's site and the run's segments go
+    /// into the recording's metadata (for `roadfuse export`).
+    #[arg(long, requires = "run", value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+    /// With `--dataset`: the run being replayed.
+    #[arg(long, requires = "dataset", value_name = "NAME")]
+    pub run: Option<String>,
     /// Configuration folder, iceoryx2 and real-time options.
     #[command(flatten)]
     pub process: ProcessArgs,
@@ -142,6 +158,37 @@ fn recording_path(args: &Args) -> Result<PathBuf> {
         n += 1;
     }
     Ok(path)
+}
+
+/// The recording's metadata and reference: from `--dataset`/`--run` (the dataset's site, the
+/// run's name, segments and target reference), else the sensors file's site, if any.
+fn recording_context(
+    args: &Args,
+    sensors_site: Option<&roadfuse_fusion::config::SiteOrigin>,
+) -> Result<(RecordingInfo, Vec<ReferencePoint>)> {
+    if let (Some(dataset), Some(run)) = (&args.dataset, &args.run) {
+        let d = roadfuse_record::dataset_run(dataset, run).with_context(|| {
+            format!(
+                "--dataset {} --run {run}: reading the run's site, segments and reference",
+                dataset.display()
+            )
+        })?;
+        return Ok((d.info, d.reference));
+    }
+    let site = sensors_site.map(|s| SiteInfo {
+        name: None,
+        origin_lat_deg: s.origin_lat_deg,
+        origin_lon_deg: s.origin_lon_deg,
+        origin_alt_m: s.origin_alt_m,
+        boresight_deg: None,
+    });
+    Ok((
+        RecordingInfo {
+            site,
+            ..RecordingInfo::default()
+        },
+        Vec::new(),
+    ))
 }
 
 /// One message from the reader to the writer thread.
@@ -213,8 +260,15 @@ pub fn run(args: &Args) -> Result<()> {
     let (rotation, status_every) = options(args)?;
     let path = recording_path(args)?;
     let started = args.process.start("record")?;
-    let mut recorder = Recorder::create(&path, rotation)
+    let (info, reference) = recording_context(args, started.config.sensors.site.as_ref())?;
+    let mut recorder = Recorder::create_with(&path, rotation, &info)
         .with_context(|| format!("starting the recording {}", path.display()))?;
+    let at = monotonic_ns();
+    for point in &reference {
+        recorder
+            .write_reference(at, point)
+            .with_context(|| format!("recording the reference in {}", path.display()))?;
+    }
     let sensors: Vec<(u16, String)> = started
         .config
         .sensors
@@ -246,7 +300,13 @@ pub fn run(args: &Args) -> Result<()> {
     if let Some(ready) = &args.ready_file {
         std::fs::write(ready, b"").with_context(|| format!("writing {}", ready.display()))?;
     }
-    tracing::info!(recording = %path.display(), sensors = sensors.len(), "recording");
+    tracing::info!(
+        recording = %path.display(),
+        sensors = sensors.len(),
+        reference_points = reference.len(),
+        site = info.site.is_some(),
+        "recording"
+    );
     let (tx, rx) = bounded::<Msg>(QUEUE_FRAMES);
     let status_file = args.status.clone();
     let writer = std::thread::Builder::new()
@@ -512,6 +572,16 @@ mod tests {
             Cli::try_parse_from(["record", "--out", "a", "--out-dir", "b"]).is_err(),
             "not both"
         );
+        for half in [["--dataset", "d"], ["--run", "r"]] {
+            assert!(
+                Cli::try_parse_from(["record", "--out", "a", half[0], half[1]]).is_err(),
+                "{half:?} needs the other"
+            );
+        }
+        let both =
+            Cli::parse_from(["record", "--out", "a", "--dataset", "d", "--run", "eval-01"]).args;
+        assert_eq!(both.dataset.as_deref(), Some(Path::new("d")));
+        assert_eq!(both.run.as_deref(), Some("eval-01"));
     }
 
     #[test]
