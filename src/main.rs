@@ -17,6 +17,7 @@ mod dataset;
 mod demo;
 mod eval;
 mod experiment;
+mod export;
 mod replay;
 mod report;
 mod run;
@@ -80,6 +81,9 @@ enum Command {
     /// Record every detection frame, track frame and the health counters of a running
     /// deployment to MCAP (rotated by size or time), until SIGINT/SIGTERM.
     Record(roadfuse_pipeline::nodes::recorder::Args),
+    /// Write a recording back as a dataset (docs/dataset-format.md): one run with its radars,
+    /// LiDAR, CV pose, reference and arrival times, for `dataset check`, `eval` and `replay`.
+    Export(export::ExportArgs),
     /// The paper's overall and by-segment tables on a dataset (sticky evaluator).
     Eval(eval::EvalArgs),
     /// Estimate the radar calibration θ from the calibration runs; writes calibration.toml.
@@ -305,6 +309,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Some(Command::Serve(args)) => serve::serve(&cli.config_dir, &args),
         Some(Command::Soak(args)) => soak::soak(&cli.config_dir, &args),
         Some(Command::Replay(args)) => replay::replay(&cli.config_dir, &args),
+        Some(Command::Export(args)) => export::export(&args),
         Some(Command::Eval(args)) => eval::eval(&cli.config_dir, &args),
         Some(Command::Calibrate(args)) => calibrate::run(&args),
         Some(Command::Ablate(args)) => ablate::ablate(&cli.config_dir, &args),

@@ -145,6 +145,7 @@
 
 pub mod encoding;
 pub mod error;
+pub mod export;
 pub mod info;
 pub mod reader;
 pub mod writer;

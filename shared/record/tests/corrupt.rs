@@ -443,7 +443,10 @@ fn bad_metadata_is_refused_naming_the_file_and_every_key() {
             ("site.origin_lat_deg", "61.5"),
             ("site.origin_lon_deg", "east"),
             ("site.origin_alt_m", "1e400"),
-            ("run.segments", "[{\"kind\":\"approach\",\"start_ns\":5,\"end_ns\":5}]"),
+            (
+                "run.segments",
+                "[{\"kind\":\"approach\",\"start_ns\":5,\"end_ns\":5}]",
+            ),
         ],
     );
     let e = recording_info(&path).expect_err("refused");
@@ -451,15 +454,25 @@ fn bad_metadata_is_refused_naming_the_file_and_every_key() {
     let RecordError::Metadata { problems, .. } = &e else {
         panic!("a metadata error, got {e}")
     };
-    for key in ["site.origin_lon_deg", "site.origin_alt_m", "run.segments[0]"] {
-        assert!(problems.iter().any(|p| p.starts_with(key)), "{key}: {problems:?}");
+    for key in [
+        "site.origin_lon_deg",
+        "site.origin_alt_m",
+        "run.segments[0]",
+    ] {
+        assert!(
+            problems.iter().any(|p| p.starts_with(key)),
+            "{key}: {problems:?}"
+        );
     }
     // Half an origin is refused too; unknown keys and other records are not a problem.
     craft_metadata(&path, &[("site.origin_lat_deg", "61.5"), ("x", "y")]);
     let e = recording_info(&path).expect_err("refused");
     assert!(e.to_string().contains("needs all three"), "{e}");
     craft_metadata(&path, &[("x", "y")]);
-    assert_eq!(recording_info(&path).expect("info"), RecordingInfo::default());
+    assert_eq!(
+        recording_info(&path).expect("info"),
+        RecordingInfo::default()
+    );
     // Not an MCAP file, a missing file.
     std::fs::write(&path, b"hello, world").expect("write");
     assert_names_file(&recording_info(&path).expect_err("not MCAP"), &path);

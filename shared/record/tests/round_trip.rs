@@ -88,10 +88,14 @@ fn edge_run() -> Vec<Recorded> {
         arrival_ns: t + 11,
         counters: BTreeMap::new(),
     });
-    out.extend(reference_points().into_iter().map(|point| Recorded::Reference {
-        arrival_ns: t + 12,
-        point,
-    }));
+    out.extend(
+        reference_points()
+            .into_iter()
+            .map(|point| Recorded::Reference {
+                arrival_ns: t + 12,
+                point,
+            }),
+    );
     out
 }
 
@@ -570,7 +574,9 @@ fn the_recording_info_is_in_every_file_and_reads_back_exactly() {
         );
         // Beside the file bookkeeping, as the mcap crate sees it.
         let bytes = std::fs::read(f).expect("read");
-        let summary = mcap::Summary::read(&bytes).expect("parses").expect("summary");
+        let summary = mcap::Summary::read(&bytes)
+            .expect("parses")
+            .expect("summary");
         assert_eq!(summary.metadata_indexes.len(), 1);
     }
     let read: Vec<ReferencePoint> = read_recording(&path)
@@ -591,7 +597,10 @@ fn the_recording_info_is_in_every_file_and_reads_back_exactly() {
         .expect("create")
         .finish()
         .expect("finish");
-    assert_eq!(recording_info(&plain).expect("info"), RecordingInfo::default());
+    assert_eq!(
+        recording_info(&plain).expect("info"),
+        RecordingInfo::default()
+    );
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
 
