@@ -115,9 +115,11 @@ fn a_recorded_run_has_every_frame_and_replays_to_a_byte_identical_track_log() {
             "/detections/lidar",
             "/detections/radar",
             "/health",
+            "/reference",
             "/tracks"
         ]
     );
+    assert_eq!(schemas["/reference"], "roadfuse.Reference");
     assert_eq!(schemas["/detections/radar"], "roadfuse.DetectionFrame");
     assert_eq!(schemas["/tracks"], "roadfuse.TrackFrame");
     assert_eq!(schemas["/health"], "roadfuse.HealthCounters");
@@ -164,6 +166,24 @@ fn a_recorded_run_has_every_frame_and_replays_to_a_byte_identical_track_log() {
             live_log.len()
         );
     }
+    // And back to the dataset format, with the run's reference and segments (`run` gave the
+    // recorder the dataset run): a dataset `roadfuse eval` scores.
+    let exported = dir.join("exported");
+    let text = roadfuse(
+        &cfg,
+        &[
+            "export",
+            "--mcap",
+            file.to_str().expect("utf-8"),
+            "--out",
+            exported.to_str().expect("utf-8"),
+        ],
+    );
+    assert!(exported.join("dataset.toml").is_file(), "{text}");
+    roadfuse(
+        &cfg,
+        &["eval", "--dataset", exported.to_str().expect("utf-8")],
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

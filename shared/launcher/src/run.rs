@@ -506,6 +506,12 @@ impl RunBatch {
                     .to_string(),
                 "--ready-file".to_owned(),
                 ready.display().to_string(),
+                // The run's reference, site and segments, so that `roadfuse export` can make
+                // the recording a dataset again.
+                "--dataset".to_owned(),
+                self.dataset.display().to_string(),
+                "--run".to_owned(),
+                run_name.clone(),
             ];
             rargs.extend(process_args.iter().cloned());
             observers.push(Observer {
