@@ -62,15 +62,6 @@ fn roadfuse(config: &Path, args: &[&str]) -> String {
     text
 }
 
-fn counters(path: &Path) -> BTreeMap<String, u64> {
-    std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-        .lines()
-        .filter_map(|l| l.split_once(" = "))
-        .filter_map(|(k, v)| Some((k.to_owned(), v.parse().ok()?)))
-        .collect()
-}
-
 #[test]
 fn a_recorded_run_has_every_frame_and_replays_to_a_byte_identical_track_log() {
     let dir = temp("rt");
@@ -94,8 +85,8 @@ fn a_recorded_run_has_every_frame_and_replays_to_a_byte_identical_track_log() {
         ],
     );
     assert!(text.contains("recording: "), "{text}");
-    let tracker = counters(&out.join("counters_run02.txt"));
-    let recorder = counters(&out.join("record_counters_run02.txt"));
+    let tracker = roadfuse_testkit::read_counters(&out.join("counters_run02.txt"));
+    let recorder = roadfuse_testkit::read_counters(&out.join("record_counters_run02.txt"));
     let file = rec.join("run02.mcap");
 
     // The file, with the mcap crate alone: channels, schemas, and a count per channel.

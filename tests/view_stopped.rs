@@ -32,15 +32,6 @@ fn temp(tag: &str) -> PathBuf {
     d
 }
 
-fn counters(path: &Path) -> BTreeMap<String, u64> {
-    std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-        .lines()
-        .filter_map(|l| l.split_once(" = "))
-        .filter_map(|(k, v)| Some((k.to_owned(), v.parse().ok()?)))
-        .collect()
-}
-
 /// `roadfuse run` of run02 at 20× real time into `out`, with `extra` options.
 fn start_run(cfg: &Path, ds: &Path, out: &Path, extra: &[&str]) -> ChildGuard {
     ChildGuard::spawn(
@@ -237,8 +228,8 @@ fn a_client_sees_the_tracks_published_and_a_stopped_viewer_changes_nothing() {
     }
 
     // The stopped viewer (and the recorder) changed nothing for the tracker.
-    let a = counters(&plain_out.join("counters_run02.txt"));
-    let b = counters(&tracker_done);
+    let a = roadfuse_testkit::read_counters(&plain_out.join("counters_run02.txt"));
+    let b = roadfuse_testkit::read_counters(&tracker_done);
     for sensor in ["radar", "lidar"] {
         for what in ["received", "accepted"] {
             let k = format!("{what}.{sensor}");

@@ -72,6 +72,20 @@ pub fn edit_config(dir: &Path, file: &str, from: &str, to: &str) {
         .unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
 }
 
+/// The integer `key = value` lines of a counters file a process wrote (`counters_<run>.txt`,
+/// `record_counters_<run>.txt`, …); other lines are skipped.
+///
+/// # Panics
+/// When the file cannot be read.
+pub fn read_counters(path: &Path) -> std::collections::BTreeMap<String, u64> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter_map(|l| l.split_once(" = "))
+        .filter_map(|(k, v)| Some((k.to_owned(), v.parse().ok()?)))
+        .collect()
+}
+
 /// This crate's own unit tests count with the allocator they test.
 #[cfg(test)]
 #[global_allocator]

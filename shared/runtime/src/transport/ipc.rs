@@ -219,15 +219,7 @@ impl Ipc {
             services::detections_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
         let factory = services::open_detections(&self.node, &self.site, sensor)
             .map_err(|e| setup(&name, e))?;
-        let subscriber = factory
-            .subscriber_builder()
-            .create()
-            .map_err(|e| setup(format!("subscriber on {name}"), e))?;
-        Ok(IpcDetectionSubscriber {
-            factory,
-            subscriber,
-            name,
-        })
+        IpcDetectionSubscriber::on(factory, name)
     }
 
     /// A subscriber on a sensor's tap (`roadfuse/<site>/sensors/<sensor>/tap`): the copy of its
@@ -241,15 +233,7 @@ impl Ipc {
         let name = services::tap_name(&self.site, sensor).map_err(|e| setup("service name", e))?;
         let factory =
             services::open_tap(&self.node, &self.site, sensor).map_err(|e| setup(&name, e))?;
-        let subscriber = factory
-            .subscriber_builder()
-            .create()
-            .map_err(|e| setup(format!("subscriber on {name}"), e))?;
-        Ok(IpcDetectionSubscriber {
-            factory,
-            subscriber,
-            name,
-        })
+        IpcDetectionSubscriber::on(factory, name)
     }
 
     /// Opens the wake service `name` (a name from [`services`]).
@@ -551,6 +535,21 @@ pub struct IpcDetectionSubscriber {
     factory: DetFactory,
     subscriber: Subscriber<ipc::Service, DetectionFrame, ()>,
     name: String,
+}
+
+impl IpcDetectionSubscriber {
+    /// A subscriber on the opened service `name`.
+    fn on(factory: DetFactory, name: String) -> Result<Self, TransportError> {
+        let subscriber = factory
+            .subscriber_builder()
+            .create()
+            .map_err(|e| setup(format!("subscriber on {name}"), e))?;
+        Ok(Self {
+            factory,
+            subscriber,
+            name,
+        })
+    }
 }
 
 impl DetectionSource for IpcDetectionSubscriber {
