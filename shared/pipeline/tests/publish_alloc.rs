@@ -398,6 +398,59 @@ fn iceoryx2_publish_loop_past_a_stuck_reader_allocates_nothing_more() {
     );
 }
 
+/// An observer on the sensor's tap (the recorder, the viewer; here one that never reads, so its
+/// overflowing queue replaces frames) costs the publish loop one more loan and send per frame
+/// and nothing else: iceoryx2's own per-loan allocation twice per frame, no more.
+#[test]
+fn iceoryx2_publish_loop_with_an_observer_on_the_tap_allocates_nothing_more() {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/iceoryx2.toml");
+    let prefix = format!("rfpt_{}_", std::process::id());
+    let cfg = ipc_config(&shipped, Some(&prefix), None).expect("config");
+    let rx_node = Ipc::new(&cfg, "tap-rx", "pt").expect("node");
+    let mut sub = rx_node.detection_subscriber("radar").expect("subscriber");
+    let mut observer = rx_node
+        .detection_tap_subscriber("radar")
+        .expect("tap subscriber");
+    let tx_node = Ipc::new(&cfg, "tap-tx", "pt").expect("node");
+    let mut publ = tx_node.detection_publisher("radar").expect("publisher");
+    assert!(!observer.try_recv(&mut |_| {}).expect("receive"));
+    let data = frames(40, 1);
+    let opts = PublishOptions::default();
+    let mut received = 0;
+    let mut drain = |sub: &mut dyn DetectionSource| {
+        while sub.try_recv(&mut |_| received += 1).expect("receive") {}
+    };
+    // Warm-up past the tap's queue (256 frames), so that it overflows from then on.
+    for _ in 0..8 {
+        publish(1, &data, &mut publ, &opts, &|| false).expect("warm-up");
+        drain(&mut sub);
+    }
+    let tapped_before = publ.tapped();
+    let mut total = 0;
+    for _ in 0..5 {
+        let (allocs, stats) =
+            counted(|| publish(1, &data, &mut publ, &opts, &|| false).expect("publish"));
+        total += allocs;
+        assert_eq!((stats.frames, stats.undelivered), (41, 0));
+        drain(&mut sub);
+    }
+    assert_eq!(received, 13 * 41, "the tracker side got every frame");
+    assert_eq!(
+        publ.tapped() - tapped_before,
+        5 * 41,
+        "every frame was tapped"
+    );
+    assert_eq!(publ.tap_failed(), 0);
+    let raw_total = raw_iceoryx2_allocations(&cfg, "pt");
+    drop((sub, observer, publ, rx_node, tx_node));
+    remove_prefix_files(&prefix);
+    assert_eq!(
+        total,
+        2 * raw_total,
+        "the tap adds one iceoryx2 loan per frame and nothing of roadfuse's ({total} vs 2 × raw {raw_total} for 205 frames)"
+    );
+}
+
 /// The live driver's loop (`synth-driver --live`: paced on the deployment's clock, publishing
 /// until stopped) allocates nothing per frame either: 500 live frames of 64 targets, counted after
 /// a warm-up run, at 1000× real time so that the test takes well under a second of pacing.
