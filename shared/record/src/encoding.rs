@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 
 use roadfuse_wire::{
-    Detection, DetectionFrame, FrameHeader, MAX_DETECTIONS, MAX_TRACKS, SCHEMA_VERSION, TrackFrame,
+    Detection, DetectionFrame, FrameHeader, MAX_DETECTIONS, MAX_TRACKS, TrackFrame,
     TrackFrameHeader, TrackState, WireError,
 };
 
@@ -324,42 +324,10 @@ pub fn decode_track_frame(data: &[u8]) -> Result<Box<TrackFrame>, DecodeError> {
 /// The frame-level check the wire has for detection frames, for track frames: schema
 /// version, count within capacity, `truncated` 0 or 1, every track valid.
 pub fn validate_track_frame(frame: &TrackFrame) -> Result<(), DecodeError> {
-    let h = &frame.header;
-    if h.schema_version != SCHEMA_VERSION {
-        return Err(DecodeError::Invalid {
-            index: None,
-            error: WireError::SchemaVersion {
-                found: h.schema_version,
-                expected: SCHEMA_VERSION,
-            },
-        });
-    }
-    if h.count as usize > MAX_TRACKS {
-        return Err(DecodeError::Invalid {
-            index: None,
-            error: WireError::CountOverCapacity {
-                count: h.count,
-                capacity: MAX_TRACKS,
-            },
-        });
-    }
-    if h.truncated > 1 {
-        return Err(DecodeError::Invalid {
-            index: None,
-            error: WireError::OutOfRange {
-                field: "truncated",
-                value: f64::from(h.truncated),
-                allowed: "0 or 1",
-            },
-        });
-    }
-    for (i, t) in frame.tracks().iter().enumerate() {
-        t.validate().map_err(|error| DecodeError::Invalid {
-            index: Some(i),
-            error,
-        })?;
-    }
-    Ok(())
+    frame.validate().map_err(|e| DecodeError::Invalid {
+        index: e.index,
+        error: e.error,
+    })
 }
 
 /// Encodes one reference point (the caller validates first).

@@ -1,11 +1,8 @@
 //! The viewer's checks of a received frame before anything of it is shown: a detection frame
 //! through the wire's own [`DetectionFrame::validate`] plus its sensor id, a track frame through
-//! the same checks the wire has per track ([`roadfuse_wire::TrackState::validate`]) and its
-//! header. A frame that fails is counted and dropped, never shown and never a panic.
+//! [`TrackFrame::validate`]. A frame that fails is counted and dropped, never shown and never a panic.
 
-use roadfuse_wire::{
-    DetectionFrame, MAX_TRACKS, SCHEMA_VERSION, TrackFrame, WireError, detection::FrameError,
-};
+use roadfuse_wire::{DetectionFrame, TrackFrame, WireError, detection::FrameError};
 use thiserror::Error;
 
 /// Why a received frame is not shown.
@@ -38,10 +35,6 @@ impl From<FrameError> for FrameProblem {
     }
 }
 
-fn header(error: WireError) -> FrameProblem {
-    FrameProblem::Wire { index: None, error }
-}
-
 /// Checks a detection frame received on the service of the sensor with id `sensor_id`.
 pub fn check_detection_frame(frame: &DetectionFrame, sensor_id: u16) -> Result<(), FrameProblem> {
     frame.validate()?;
@@ -57,39 +50,16 @@ pub fn check_detection_frame(frame: &DetectionFrame, sensor_id: u16) -> Result<(
 /// Checks a received track frame: schema version, count within capacity, `truncated` 0 or 1,
 /// every track valid (finite state and covariance, a known status).
 pub fn check_track_frame(frame: &TrackFrame) -> Result<(), FrameProblem> {
-    let h = &frame.header;
-    if h.schema_version != SCHEMA_VERSION {
-        return Err(header(WireError::SchemaVersion {
-            found: h.schema_version,
-            expected: SCHEMA_VERSION,
-        }));
-    }
-    if h.count as usize > MAX_TRACKS {
-        return Err(header(WireError::CountOverCapacity {
-            count: h.count,
-            capacity: MAX_TRACKS,
-        }));
-    }
-    if h.truncated > 1 {
-        return Err(header(WireError::OutOfRange {
-            field: "truncated",
-            value: f64::from(h.truncated),
-            allowed: "0 or 1",
-        }));
-    }
-    for (i, t) in frame.tracks().iter().enumerate() {
-        t.validate().map_err(|error| FrameProblem::Wire {
-            index: Some(i),
-            error,
-        })?;
-    }
-    Ok(())
+    frame.validate().map_err(|e| FrameProblem::Wire {
+        index: e.index,
+        error: e.error,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use roadfuse_wire::{Detection, TrackState, TrackStatus};
+    use roadfuse_wire::{Detection, MAX_TRACKS, TrackState, TrackStatus};
 
     #[test]
     fn detection_frames_are_checked_by_the_wire_and_their_sensor_id() {

@@ -36,7 +36,9 @@ pub mod track;
 pub use datagram::{DatagramError, DatagramHeader, FrameKind, PlatformPose};
 pub use detection::{Detection, DetectionFrame, FrameHeader, MAX_DETECTIONS};
 pub use error::WireError;
-pub use track::{MAX_TRACKS, TrackFrame, TrackFrameHeader, TrackState, TrackStatus};
+pub use track::{
+    MAX_TRACKS, TrackFrame, TrackFrameError, TrackFrameHeader, TrackState, TrackStatus,
+};
 
 /// Layout version of every sample in this crate. Bumped together with the `type_name` suffix
 /// whenever a field changes, so that a process built against another layout fails loudly when

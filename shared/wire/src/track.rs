@@ -131,7 +131,50 @@ pub struct TrackFrame {
 const _: () = assert!(size_of::<TrackFrameHeader>() == 48);
 const _: () = assert!(size_of::<TrackFrame>() == 48 + 184 * MAX_TRACKS);
 
+/// A track-frame validation failure, with the track index when one entry is at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}{error}", index.map(|i| format!("track {i}: ")).unwrap_or_default())]
+pub struct TrackFrameError {
+    /// Index of the offending track, if the fault is in one.
+    pub index: Option<usize>,
+    /// What is wrong.
+    pub error: WireError,
+}
+
 impl TrackFrame {
+    /// Checks a received frame: schema version, count within capacity, `truncated` 0 or 1,
+    /// every track valid (finite state and covariance, a known status).
+    pub fn validate(&self) -> Result<(), TrackFrameError> {
+        let h = &self.header;
+        let header = |error| Err(TrackFrameError { index: None, error });
+        if h.schema_version != SCHEMA_VERSION {
+            return header(WireError::SchemaVersion {
+                found: h.schema_version,
+                expected: SCHEMA_VERSION,
+            });
+        }
+        if h.count as usize > MAX_TRACKS {
+            return header(WireError::CountOverCapacity {
+                count: h.count,
+                capacity: MAX_TRACKS,
+            });
+        }
+        if h.truncated > 1 {
+            return header(WireError::OutOfRange {
+                field: "truncated",
+                value: f64::from(h.truncated),
+                allowed: "0 or 1",
+            });
+        }
+        for (i, t) in self.tracks().iter().enumerate() {
+            t.validate().map_err(|error| TrackFrameError {
+                index: Some(i),
+                error,
+            })?;
+        }
+        Ok(())
+    }
+
     /// Zero-fills a frame in place and starts it for `step` at `stamp_ns`.
     pub fn init_in_place(slot: &mut MaybeUninit<Self>, step: u64, stamp_ns: i64) -> &mut Self {
         // SAFETY: all fields are integers or floats; all-zero is a valid value for each.
@@ -189,6 +232,38 @@ mod tests {
             }
         }
         assert_eq!(expected, 15);
+    }
+
+    #[test]
+    fn a_track_frame_is_validated_header_first_then_each_track_by_index() {
+        let mut f = TrackFrame::boxed(1, 0);
+        let t = TrackState {
+            id: 1,
+            status: TrackStatus::Confirmed as u32,
+            hits: 1,
+            misses: 0,
+            reserved: 0,
+            x: [1.0, 2.0, 3.0, 0.5, 0.0],
+            p_upper: [0.0; 15],
+        };
+        f.push(t).expect("room");
+        f.push(t).expect("room");
+        assert_eq!(f.validate(), Ok(()));
+        f.tracks[1].x[2] = f64::INFINITY;
+        let e = f.validate().expect_err("non-finite speed");
+        assert_eq!(e.index, Some(1));
+        assert!(e.to_string().starts_with("track 1: "), "{e}");
+        f.header.truncated = 2;
+        assert_eq!(f.validate().expect_err("truncated").index, None);
+        f.header.truncated = 0;
+        f.header.schema_version += 1;
+        assert!(matches!(
+            f.validate(),
+            Err(TrackFrameError {
+                index: None,
+                error: WireError::SchemaVersion { .. }
+            })
+        ));
     }
 
     #[test]
