@@ -627,6 +627,9 @@ fn supervise_batch(
     // The observers that must be told when the run is over.
     let mut to_stop = Vec::new();
     for o in observers {
+        if failure.is_some() {
+            break;
+        }
         let name = o.spec.name.clone();
         let spec = o
             .spec
