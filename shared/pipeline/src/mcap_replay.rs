@@ -32,7 +32,7 @@ use roadfuse_record::{RecordError, Recorded, read_recording};
 use roadfuse_runtime::clock::{Clock, SimClock};
 use roadfuse_runtime::scheduler::{Mode, SchedulerConfig};
 use roadfuse_runtime::transport::{DetectionSource, TrackSink, TransportError, Wake};
-use roadfuse_wire::{DetectionFrame, FLAG_END_OF_STREAM, TrackFrame};
+use roadfuse_wire::{DetectionFrame, FLAG_END_OF_STREAM, TrackFrame, TrackFrameHeader};
 
 use crate::PipelineError;
 use crate::fusion_loop::{Input, NodeOptions, TrackerReport, run_tracker};
@@ -349,16 +349,19 @@ impl Wake for Jump {
     }
 }
 
-/// The replay's track sink: a digest per step (last revision), and a count.
+/// The replay's track sink: a digest per step (last revision), and a count. One frame is built
+/// into again and again: resetting its header (count 0) is what a fresh slot gives the tracker,
+/// since only the first `count` tracks are ever read.
 struct Digests {
     frame: Box<TrackFrame>,
+    blank: TrackFrameHeader,
     steps: BTreeMap<u64, u64>,
     frames: u64,
 }
 
 impl TrackSink for Digests {
     fn send(&mut self, build: &mut dyn FnMut(&mut TrackFrame)) -> Result<(), TransportError> {
-        *self.frame = *TrackFrame::boxed(0, 0);
+        self.frame.header = self.blank;
         build(&mut self.frame);
         self.steps
             .insert(self.frame.header.step, track_frame_digest(&self.frame));
@@ -493,8 +496,10 @@ pub fn replay_mcap(
             && f.exhausted()
             && clock.now_ns() > f.last_arrival_ns.saturating_add(tail_ns)
     };
+    let frame = TrackFrame::boxed(0, 0);
     let mut sink = Digests {
-        frame: TrackFrame::boxed(0, 0),
+        blank: frame.header,
+        frame,
         steps: BTreeMap::new(),
         frames: 0,
     };
@@ -506,11 +511,10 @@ pub fn replay_mcap(
         },
         ..*opts
     };
-    let report = run_tracker(
+    let mut report = run_tracker(
         cfg, sched, inputs, &mut sink, log, clock_dyn, &stop, &node_opts,
     )?;
     // A live recording ends by the stop above, which is not an interruption.
-    let mut report = report;
     if pace == Pace::Arrivals {
         report.interrupted = false;
     }

@@ -88,7 +88,8 @@ impl Drop for Scope {
     }
 }
 
-/// Like [`wait_line`], returning the line.
+/// Reads the child's stdout until a line containing `what` and returns it, trimmed (the
+/// harness prints others, and `test child_reader ... ` before the child's first line).
 fn read_line_with(out: &mut BufReader<ChildStdout>, what: &str) -> String {
     let mut line = String::new();
     loop {
@@ -101,18 +102,9 @@ fn read_line_with(out: &mut BufReader<ChildStdout>, what: &str) -> String {
     }
 }
 
-/// Reads the child's stdout until a line containing `what` (the harness prints others, and
-/// `test child_reader ... ` before the child's first line).
+/// [`read_line_with`], the line itself not needed.
 fn wait_line(out: &mut BufReader<ChildStdout>, what: &str) {
-    let mut line = String::new();
-    loop {
-        line.clear();
-        let n = out.read_line(&mut line).expect("child stdout");
-        assert!(n > 0, "the reader child ended before printing {what:?}");
-        if line.contains(what) {
-            return;
-        }
-    }
+    read_line_with(out, what);
 }
 
 /// The reader half, run as a child process: subscribes, receives once (which connects it to

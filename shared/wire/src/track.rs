@@ -234,10 +234,9 @@ mod tests {
         assert_eq!(expected, 15);
     }
 
-    #[test]
-    fn a_track_frame_is_validated_header_first_then_each_track_by_index() {
-        let mut f = TrackFrame::boxed(1, 0);
-        let t = TrackState {
+    /// A valid confirmed track.
+    fn confirmed_track() -> TrackState {
+        TrackState {
             id: 1,
             status: TrackStatus::Confirmed as u32,
             hits: 1,
@@ -245,7 +244,13 @@ mod tests {
             reserved: 0,
             x: [1.0, 2.0, 3.0, 0.5, 0.0],
             p_upper: [0.0; 15],
-        };
+        }
+    }
+
+    #[test]
+    fn a_track_frame_is_validated_header_first_then_each_track_by_index() {
+        let mut f = TrackFrame::boxed(1, 0);
+        let t = confirmed_track();
         f.push(t).expect("room");
         f.push(t).expect("room");
         assert_eq!(f.validate(), Ok(()));
@@ -269,15 +274,7 @@ mod tests {
     #[test]
     fn track_frame_push_and_truncation() {
         let mut f = TrackFrame::boxed(3, 300);
-        let t = TrackState {
-            id: 1,
-            status: TrackStatus::Confirmed as u32,
-            hits: 1,
-            misses: 0,
-            reserved: 0,
-            x: [1.0, 2.0, 3.0, 0.5, 0.0],
-            p_upper: [0.0; 15],
-        };
+        let t = confirmed_track();
         for _ in 0..MAX_TRACKS {
             f.push(t).expect("room");
         }

@@ -407,7 +407,6 @@ const FINAL_DRAIN_PASSES: usize = 1024;
 
 /// Drains the taps and the tracks service into `tx` until the end (see the module doc); on a
 /// termination request, what is queued already is still read.
-#[allow(clippy::too_many_arguments)]
 fn read_loop(
     args: &Args,
     node: &Ipc,
